@@ -1,0 +1,169 @@
+//! `condex collect`: the paper's 30 random grasps per object, in parallel across cores,
+//! written as shards of fixed object ranges so an interrupted run resumes exactly where it
+//! stopped (finished shards are kept, unfinished ones redone, nothing duplicated).
+
+use anyhow::{Context, Result, bail};
+use condex_dataset::{DatasetWriter, ObjectRecord, RUN_FORMAT, RunInfo, Sensitivity, ShardData, TrialRow, fnv_hex};
+use condex_sim::collect::Collector;
+use condex_sim::objects::ObjectSet;
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(clap::Args, Clone)]
+pub struct CollectArgs {
+    /// Object set from `condex objects generate`.
+    #[arg(long)]
+    pub objects: PathBuf,
+    #[arg(long)]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 30)]
+    pub trials_per_object: u32,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Worker threads (default: every core).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Every Nth object also runs its grasps on its homogeneous twin (the physics
+    /// sensitivity figure); 0 turns it off.
+    #[arg(long, default_value_t = 10)]
+    pub sensitivity_every: u32,
+    /// Simulation config (default: the embedded config/sim.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Camera calibration TOML (default: the embedded simulation camera).
+    #[arg(long)]
+    pub calibration: Option<PathBuf>,
+}
+
+const OBJECTS_PER_SHARD: u32 = 16;
+
+pub fn run(a: &CollectArgs) -> Result<()> {
+    let mut config = crate::load_config(a.config.as_deref())?;
+    if a.trials_per_object == 0 {
+        bail!("--trials-per-object must be at least 1");
+    }
+    config.collection.trials_per_object = a.trials_per_object;
+    let calibration = crate::load_calibration(a.calibration.as_deref())?;
+    let set = ObjectSet::load(&a.objects)?;
+    let config_text = toml::to_string(&config).context("serializing the config")?;
+    let run_info = RunInfo {
+        format: RUN_FORMAT.into(),
+        dataset: set.manifest.dataset.name().into(),
+        homogeneous: set.manifest.homogeneous,
+        objects_dir: a.objects.display().to_string(),
+        objects_manifest_hash: fnv_hex(&set.manifest_bytes),
+        seed: a.seed,
+        trials_per_object: a.trials_per_object,
+        objects_per_shard: OBJECTS_PER_SHARD,
+        sim_config_hash: fnv_hex(config_text.as_bytes()),
+        object_count: set.objects.len() as u32,
+        sensitivity_every: a.sensitivity_every,
+    };
+    let writer = DatasetWriter::open(&a.out, run_info)?;
+    let missing = writer.missing_shards();
+    let todo_objects: u64 = missing.iter().map(|&k| writer.shard_objects(k).len() as u64).sum();
+    if missing.len() < writer.shard_count() as usize {
+        tracing::info!(
+            "resuming {}: {} of {} shards already done, {} objects to go",
+            a.out.display(), writer.shard_count() as usize - missing.len(), writer.shard_count(), todo_objects
+        );
+    }
+    let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs.max(1))
+        .thread_name(|i| format!("collect-{i}"))
+        .build()
+        .context("starting the worker threads")?;
+    let bar = ProgressBar::new(todo_objects);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} collect [{bar:40}] {pos}/{len} objects {msg} eta {eta}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    let started = Instant::now();
+    let trials_done = std::sync::atomic::AtomicU64::new(0);
+    let sensitivity_every = a.sensitivity_every;
+    let seed = a.seed;
+    let intrinsics = calibration.intrinsics;
+    let result: Result<()> = pool.install(|| {
+        missing.par_iter().try_for_each_init(
+            || Collector::new(&config, intrinsics),
+            |collector, &k| -> Result<()> {
+                let mut shard = ShardData::default();
+                for index in writer.shard_objects(k) {
+                    let (object, split) = &set.objects[index as usize];
+                    // The collection seed enters through the object's own seed.
+                    let mut object = object.clone();
+                    object.seed = condex_sim::seeds::derive_seed(seed, &[&object.seed.to_string()]);
+                    let trials = collector.collect(&object);
+                    let sensitivity = (sensitivity_every > 0 && index % sensitivity_every == 0).then(|| {
+                        let twin = collector.rerun_homogeneous(&object, &trials);
+                        Sensitivity {
+                            trials: twin.len() as u32,
+                            flips: twin.iter().zip(&trials.trials).filter(|(h, t)| h.success() != t.outcome.success()).count() as u32,
+                            homogeneous_positives: twin.iter().filter(|h| h.success()).count() as u32,
+                        }
+                    });
+                    let positives = trials.trials.iter().filter(|t| t.outcome.success()).count() as u32;
+                    shard.objects.push(ObjectRecord {
+                        index,
+                        name: object.name.clone(),
+                        category: object.category.clone(),
+                        split: *split,
+                        candidates: trials.candidates as u32,
+                        trials: trials.trials.len() as u32,
+                        positives,
+                        camera_height_m: trials.camera_height_m,
+                        sensitivity,
+                    });
+                    for t in &trials.trials {
+                        let g = &t.grasp_in_world;
+                        shard.rows.push(TrialRow {
+                            crop: t.crop.to_vec(),
+                            depth_m: t.grasp.depth_m as f32,
+                            label: t.outcome.success() as u8,
+                            object: index,
+                            result: t.outcome.result.code(),
+                            grasp: [
+                                t.grasp.center_px[0] as f32,
+                                t.grasp.center_px[1] as f32,
+                                t.grasp.angle_rad as f32,
+                                t.grasp.width_m as f32,
+                                g.center_in_world.x as f32,
+                                g.center_in_world.y as f32,
+                                g.center_in_world.z as f32,
+                                g.axis_in_world.y.atan2(g.axis_in_world.x) as f32,
+                            ],
+                        });
+                    }
+                    let done = trials_done.fetch_add(trials.trials.len() as u64, std::sync::atomic::Ordering::Relaxed)
+                        + trials.trials.len() as u64;
+                    bar.inc(1);
+                    bar.set_message(format!("{:.0} trials/s", done as f64 / started.elapsed().as_secs_f64()));
+                }
+                writer.write(k, &shard)?;
+                Ok(())
+            },
+        )
+    });
+    bar.finish_and_clear();
+    result?;
+    let manifest = writer.finish()?;
+    let seconds = started.elapsed().as_secs_f64();
+    let positives: u64 = manifest.objects.iter().map(|o| o.positives as u64).sum();
+    let new_trials = trials_done.load(std::sync::atomic::Ordering::Relaxed);
+    println!(
+        "collected {} trials on {} objects into {} ({} new trials in {:.1} s, {:.0} trials/s on {} threads); positive rate {:.3}",
+        manifest.total_rows,
+        manifest.objects.len(),
+        a.out.display(),
+        new_trials,
+        seconds,
+        new_trials as f64 / seconds.max(1e-9),
+        jobs,
+        positives as f64 / manifest.total_rows.max(1) as f64
+    );
+    Ok(())
+}

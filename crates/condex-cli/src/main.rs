@@ -1,0 +1,148 @@
+//! `condex`: the one binary of the stack. Every user command (object generation, data
+//! collection, dataset statistics, benchmarks, the demo) is a subcommand; later the cell's
+//! nodes run as `condex node <name>`.
+
+mod bench;
+mod collect;
+mod demo;
+mod plot;
+mod stats;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use condex_camera::CameraCalibration;
+use condex_sim::{DatasetKind, SimConfig};
+use std::path::{Path, PathBuf};
+
+#[derive(Parser)]
+#[command(name = "condex", version, about = "ConDex: meta-learned regrasping, from simulation to a robot cell")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Object datasets (Letters URDF, Bottles MJCF).
+    Objects {
+        #[command(subcommand)]
+        command: ObjectsCommand,
+    },
+    /// Collect physics-simulated grasp trials on an object set (resumable).
+    Collect(collect::CollectArgs),
+    /// Inspect a collected dataset.
+    Dataset {
+        #[command(subcommand)]
+        command: DatasetCommand,
+    },
+    /// Benchmarks (one figure a line: name, value, unit; JSON beside).
+    Bench {
+        #[command(subcommand)]
+        command: BenchCommand,
+    },
+    /// The data pipeline end to end on embedded defaults: generate Letters objects, collect
+    /// trials, print the statistics and plot them.
+    Demo(demo::DemoArgs),
+}
+
+#[derive(Subcommand)]
+enum ObjectsCommand {
+    /// Generate a dataset's objects with their per-part physics.
+    Generate(GenerateArgs),
+}
+
+#[derive(clap::Args)]
+struct GenerateArgs {
+    /// letters (URDF) or bottles (MJCF).
+    #[arg(long)]
+    dataset: DatasetKind,
+    /// Uniform density and one friction per object (for the "DexNet pretrained" baseline).
+    #[arg(long)]
+    homogeneous: bool,
+    /// Instances per category (default from the config: 210 Letters, 84 Bottles).
+    #[arg(long)]
+    instances_per_category: Option<u32>,
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[arg(long)]
+    out: PathBuf,
+    /// Simulation config (default: the embedded config/sim.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+enum DatasetCommand {
+    /// Positive rates per category and overall, the physics sensitivity, and the plot.
+    Stats(stats::StatsArgs),
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Grasp trials per second per core, rendering and sampling times.
+    Sim(bench::BenchSimArgs),
+}
+
+fn main() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Objects { command: ObjectsCommand::Generate(a) } => generate(&a).map(|_| ()),
+        Command::Collect(a) => collect::run(&a),
+        Command::Dataset { command: DatasetCommand::Stats(a) } => stats::run(&a).map(|_| ()),
+        Command::Bench { command: BenchCommand::Sim(a) } => bench::run(&a),
+        Command::Demo(a) => demo::run(&a),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+pub(crate) fn load_config(path: Option<&Path>) -> Result<SimConfig> {
+    Ok(SimConfig::load(path)?)
+}
+
+pub(crate) fn load_calibration(path: Option<&Path>) -> Result<CameraCalibration> {
+    match path {
+        None => Ok(CameraCalibration::sim_default()),
+        Some(p) => CameraCalibration::load(p).with_context(|| "loading the camera calibration"),
+    }
+}
+
+fn generate(a: &GenerateArgs) -> Result<condex_sim::objects::ObjectsManifest> {
+    let config = load_config(a.config.as_deref())?;
+    if a.instances_per_category == Some(0) {
+        anyhow::bail!("--instances-per-category must be at least 1");
+    }
+    let objects = condex_sim::objects::generate(a.dataset, a.homogeneous, a.instances_per_category, a.seed, &config);
+    let manifest = condex_sim::objects::write_objects(&a.out, a.dataset, a.homogeneous, a.seed, &objects, &config)?;
+    let per_split = |s| manifest.objects.iter().filter(|o| o.split == s).count();
+    println!(
+        "wrote {} {} objects{} to {} (train {}, ic {}, cc {})",
+        manifest.objects.len(),
+        a.dataset.name(),
+        if a.homogeneous { " (homogeneous)" } else { "" },
+        a.out.display(),
+        per_split(condex_dataset::Split::Train),
+        per_split(condex_dataset::Split::Ic),
+        per_split(condex_dataset::Split::Cc),
+    );
+    Ok(manifest)
+}
+
+pub(crate) fn generate_objects(
+    dataset: DatasetKind,
+    instances: Option<u32>,
+    seed: u64,
+    out: &Path,
+    config: Option<PathBuf>,
+) -> Result<()> {
+    generate(&GenerateArgs { dataset, homogeneous: false, instances_per_category: instances, seed, out: out.to_owned(), config })
+        .map(|_| ())
+}

@@ -1,0 +1,298 @@
+//! The collected grasp-trial dataset on disk: safetensors shards of (crop x, gripper depth
+//! z, label y, object, grasp pose) rows plus a JSON manifest; the resumable writer used by
+//! `condex collect`, the reader used by training and `condex dataset stats`, the train/IC/CC
+//! splits, and the statistics the paper reports.
+//!
+//! Layout of a dataset directory:
+//! ```text
+//! run.json                    the collection's parameters (checked on resume)
+//! shards/shard-00000.safetensors  rows of objects [0, 16), ...; written atomically
+//! manifest.json               written last: every object, every shard, the summary
+//! ```
+//! This crate has no physics in it, so training can read datasets without linking rapier.
+
+mod shard;
+mod stats;
+
+pub use shard::{GRASP_FIELDS, ObjectRecord, SHARD_FORMAT, Sensitivity, ShardData, TrialRow, read_shard, write_shard};
+pub use stats::{CategoryStats, DatasetStats, compute_stats};
+
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Which evaluation an object serves.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Split {
+    /// Meta-training.
+    Train,
+    /// Held-out instances of training categories (intra-category).
+    Ic,
+    /// Instances of held-out categories (cross-category).
+    Cc,
+}
+
+impl Split {
+    pub fn name(self) -> &'static str {
+        match self {
+            Split::Train => "train",
+            Split::Ic => "ic",
+            Split::Cc => "cc",
+        }
+    }
+}
+
+impl std::str::FromStr for Split {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "train" => Ok(Split::Train),
+            "ic" => Ok(Split::Ic),
+            "cc" => Ok(Split::Cc),
+            other => Err(format!("unknown split `{other}`: use train, ic or cc")),
+        }
+    }
+}
+
+/// Every failure reading or writing a dataset; each names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: not a valid condex dataset file: {message}")]
+    Corrupt { path: PathBuf, message: String },
+    #[error("{path}: {message}")]
+    Mismatch { path: PathBuf, message: String },
+}
+
+pub(crate) fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> DatasetError + '_ {
+    move |source| DatasetError::Io { path: path.to_owned(), source }
+}
+
+/// Writes `bytes` to `path` atomically (temporary file in the same directory, then rename),
+/// so a killed process never leaves a half-written file under the final name.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
+    use std::io::Write;
+    let tmp = path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
+    let mut f = std::fs::File::create(&tmp).map_err(io_err(&tmp))?;
+    f.write_all(bytes).map_err(io_err(&tmp))?;
+    f.sync_all().map_err(io_err(&tmp))?;
+    drop(f);
+    std::fs::rename(&tmp, path).map_err(io_err(path))
+}
+
+/// The parameters of a collection run; a resumed run must match them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunInfo {
+    pub format: String,
+    pub dataset: String,
+    pub homogeneous: bool,
+    /// The objects directory the trials were collected on.
+    pub objects_dir: String,
+    /// FNV-1a hash of the objects manifest, hex.
+    pub objects_manifest_hash: String,
+    pub seed: u64,
+    pub trials_per_object: u32,
+    pub objects_per_shard: u32,
+    /// FNV-1a hash of the simulation config's TOML, hex.
+    pub sim_config_hash: String,
+    pub object_count: u32,
+    /// Objects that also run their grasps on the homogeneous twin (physics sensitivity).
+    pub sensitivity_every: u32,
+}
+
+pub const RUN_FORMAT: &str = "condex-trials-run/1";
+pub const MANIFEST_FORMAT: &str = "condex-trials/1";
+
+/// One shard in the manifest.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ShardEntry {
+    pub file: String,
+    pub first_object: u32,
+    pub objects: u32,
+    pub rows: u32,
+}
+
+/// `manifest.json` of a finished collection.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    pub format: String,
+    pub run: RunInfo,
+    pub objects: Vec<ObjectRecord>,
+    pub shards: Vec<ShardEntry>,
+    pub total_rows: u64,
+}
+
+/// FNV-1a 64 of some bytes, as 16 hex digits.
+pub fn fnv_hex(bytes: &[u8]) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h = (h ^ *b as u64).wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+pub fn shard_file_name(index: u32) -> String {
+    format!("shards/shard-{index:05}.safetensors")
+}
+
+/// The collection writer: knows which shards exist, writes new ones atomically and the
+/// manifest at the end. Every shard holds a fixed range of object indices, so a resumed run
+/// redoes exactly the missing ranges and nothing is duplicated.
+pub struct DatasetWriter {
+    dir: PathBuf,
+    run: RunInfo,
+}
+
+impl DatasetWriter {
+    /// Opens (or starts) a collection in `dir`. If `dir` already holds a run with other
+    /// parameters, that is an error naming the differing field.
+    pub fn open(dir: &Path, run: RunInfo) -> Result<Self, DatasetError> {
+        std::fs::create_dir_all(dir.join("shards")).map_err(io_err(dir))?;
+        let run_path = dir.join("run.json");
+        if run_path.exists() {
+            let text = std::fs::read_to_string(&run_path).map_err(io_err(&run_path))?;
+            let old: RunInfo = serde_json::from_str(&text).map_err(|e| DatasetError::Corrupt {
+                path: run_path.clone(),
+                message: e.to_string(),
+            })?;
+            if old != run {
+                let (a, b) = (serde_json::to_value(&old).unwrap(), serde_json::to_value(&run).unwrap());
+                let field = a
+                    .as_object()
+                    .unwrap()
+                    .iter()
+                    .find(|(k, v)| b.get(k.as_str()) != Some(v))
+                    .map(|(k, v)| format!("`{k}` was {v}, now {}", b[k.as_str()]))
+                    .unwrap_or_default();
+                return Err(DatasetError::Mismatch {
+                    path: run_path,
+                    message: format!(
+                        "this directory holds a collection with other parameters ({field}); \
+                         use another --out directory or delete this one"
+                    ),
+                });
+            }
+        } else {
+            let text = serde_json::to_string_pretty(&run).expect("run info serializes");
+            write_atomic(&run_path, text.as_bytes())?;
+        }
+        // Leftovers of a killed run are never valid shards.
+        if let Ok(entries) = std::fs::read_dir(dir.join("shards")) {
+            for e in entries.flatten() {
+                if e.path().extension().is_some_and(|x| x == "tmp") {
+                    let _ = std::fs::remove_file(e.path());
+                }
+            }
+        }
+        Ok(Self { dir: dir.to_owned(), run })
+    }
+
+    pub fn shard_count(&self) -> u32 {
+        self.run.object_count.div_ceil(self.run.objects_per_shard)
+    }
+
+    /// Object index range of shard `k`.
+    pub fn shard_objects(&self, k: u32) -> std::ops::Range<u32> {
+        let start = k * self.run.objects_per_shard;
+        start..(start + self.run.objects_per_shard).min(self.run.object_count)
+    }
+
+    /// Shards not yet written (or unreadable: those are collected again).
+    pub fn missing_shards(&self) -> Vec<u32> {
+        (0..self.shard_count())
+            .filter(|&k| {
+                let path = self.dir.join(shard_file_name(k));
+                !path.exists() || read_shard(&path).map(|s| s.objects.len() as u32 != self.shard_objects(k).len() as u32).unwrap_or(true)
+            })
+            .collect()
+    }
+
+    /// Writes shard `k` (atomically).
+    pub fn write(&self, k: u32, data: &ShardData) -> Result<(), DatasetError> {
+        let path = self.dir.join(shard_file_name(k));
+        write_shard(&path, data)
+    }
+
+    /// Reads every shard back and writes `manifest.json`; the collection is then complete.
+    pub fn finish(&self) -> Result<Manifest, DatasetError> {
+        let mut objects = Vec::new();
+        let mut shards = Vec::new();
+        let mut total_rows = 0u64;
+        for k in 0..self.shard_count() {
+            let file = shard_file_name(k);
+            let data = read_shard(&self.dir.join(&file))?;
+            let range = self.shard_objects(k);
+            shards.push(ShardEntry {
+                file,
+                first_object: range.start,
+                objects: range.len() as u32,
+                rows: data.rows.len() as u32,
+            });
+            total_rows += data.rows.len() as u64;
+            objects.extend(data.objects);
+        }
+        let manifest = Manifest { format: MANIFEST_FORMAT.into(), run: self.run.clone(), objects, shards, total_rows };
+        let text = serde_json::to_string_pretty(&manifest).expect("manifest serializes");
+        write_atomic(&self.dir.join("manifest.json"), text.as_bytes())?;
+        Ok(manifest)
+    }
+}
+
+/// A finished dataset, opened for reading.
+pub struct Dataset {
+    pub dir: PathBuf,
+    pub manifest: Manifest,
+}
+
+impl Dataset {
+    pub fn open(dir: &Path) -> Result<Self, DatasetError> {
+        let path = dir.join("manifest.json");
+        let text = std::fs::read_to_string(&path).map_err(|source| match source.kind() {
+            std::io::ErrorKind::NotFound => DatasetError::Mismatch {
+                path: path.clone(),
+                message: "no manifest.json: this is not a finished collection (run or resume `condex collect` on it)".into(),
+            },
+            _ => DatasetError::Io { path: path.clone(), source },
+        })?;
+        let manifest: Manifest = serde_json::from_str(&text)
+            .map_err(|e| DatasetError::Corrupt { path: path.clone(), message: e.to_string() })?;
+        if manifest.format != MANIFEST_FORMAT {
+            return Err(DatasetError::Mismatch {
+                path,
+                message: format!("format `{}`, this build reads `{MANIFEST_FORMAT}`", manifest.format),
+            });
+        }
+        Ok(Self { dir: dir.to_owned(), manifest })
+    }
+
+    /// Reads one shard; its file is checked against the manifest.
+    pub fn shard(&self, k: usize) -> Result<ShardData, DatasetError> {
+        let entry = &self.manifest.shards[k];
+        let path = self.dir.join(&entry.file);
+        let data = read_shard(&path)?;
+        if data.rows.len() as u32 != entry.rows || data.objects.len() as u32 != entry.objects {
+            return Err(DatasetError::Mismatch {
+                path,
+                message: format!(
+                    "holds {} rows of {} objects, the manifest says {} rows of {}",
+                    data.rows.len(), data.objects.len(), entry.rows, entry.objects
+                ),
+            });
+        }
+        Ok(data)
+    }
+
+    /// Every row of the dataset, in object order.
+    pub fn rows(&self) -> Result<Vec<TrialRow>, DatasetError> {
+        let mut rows = Vec::with_capacity(self.manifest.total_rows as usize);
+        for k in 0..self.manifest.shards.len() {
+            rows.extend(self.shard(k)?.rows);
+        }
+        Ok(rows)
+    }
+}

@@ -1,0 +1,326 @@
+//! Antipodal grasp candidates from a depth image, after gqcnn's
+//! `AntipodalDepthImageGraspSampler`: edge pixels from depth gradients, surface normals
+//! from the gradient direction, pairs of edge pixels whose normals lie in each other's
+//! friction cone and whose distance fits the gripper, then a sampled gripper depth.
+
+use crate::ImageGrasp;
+use condex_camera::{CameraIntrinsics, DepthImage};
+use rand::seq::SliceRandom;
+use rand::{Rng, RngExt};
+use serde::{Deserialize, Serialize};
+
+/// Sampler parameters (`[sampler]` in `config/sim.toml`).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AntipodalConfig {
+    /// Friction coefficient defining the friction cone, half-angle atan(mu).
+    pub friction_coef: f64,
+    /// Depth gradient (central difference, m per pixel) above which a pixel is an edge.
+    pub depth_grad_thresh_m: f64,
+    pub min_width_m: f64,
+    pub max_width_m: f64,
+    /// The gripper depth is sampled at this fraction [low, high] of the local object height
+    /// (from the nearest surface between the contacts down to the background beside them),
+    /// and at least `min_depth_offset_m` below that surface.
+    pub depth_fraction: [f64; 2],
+    pub min_depth_offset_m: f64,
+    /// Fingertips stay this far above the local background (deepest nearby pixel).
+    pub tip_clearance_m: f64,
+    pub max_candidates: usize,
+    /// Edge pixels kept (a random subset) before pairing.
+    pub max_edge_pixels: usize,
+    /// Two candidates closer than this (pixels, center distance) are duplicates.
+    pub min_grasp_distance_px: f64,
+}
+
+impl AntipodalConfig {
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        let pos = |name: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 { Ok(()) } else { Err((name, format!("{v} must be positive"))) }
+        };
+        pos("friction_coef", self.friction_coef)?;
+        pos("depth_grad_thresh_m", self.depth_grad_thresh_m)?;
+        pos("min_width_m", self.min_width_m)?;
+        pos("max_width_m", self.max_width_m)?;
+        if self.min_width_m >= self.max_width_m {
+            return Err(("max_width_m", "must exceed min_width_m".into()));
+        }
+        if !(self.min_depth_offset_m.is_finite() && self.min_depth_offset_m >= 0.0) {
+            return Err(("min_depth_offset_m", "must be >= 0".into()));
+        }
+        let [lo, hi] = self.depth_fraction;
+        if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo < hi && hi <= 1.0) {
+            return Err(("depth_fraction", format!("[{lo}, {hi}] must satisfy 0 <= low < high <= 1")));
+        }
+        if !(self.tip_clearance_m.is_finite() && self.tip_clearance_m >= 0.0) {
+            return Err(("tip_clearance_m", "must be >= 0".into()));
+        }
+        if self.max_candidates == 0 {
+            return Err(("max_candidates", "must be at least 1".into()));
+        }
+        if self.max_edge_pixels < 2 {
+            return Err(("max_edge_pixels", "must be at least 2".into()));
+        }
+        if !(self.min_grasp_distance_px.is_finite() && self.min_grasp_distance_px >= 0.0) {
+            return Err(("min_grasp_distance_px", "must be >= 0".into()));
+        }
+        Ok(())
+    }
+}
+
+/// The open fingers' footprint, for the image-space collision check: each finger is a
+/// `thickness_m` x `width_m` rectangle whose inner face sits `clearance_m` outside a contact.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FingerFootprint {
+    pub thickness_m: f64,
+    pub width_m: f64,
+    pub clearance_m: f64,
+    /// Finger length below the palm: no grasp reaches deeper than this below the top.
+    pub length_m: f64,
+    /// The widest opening of the gripper.
+    pub max_opening_m: f64,
+}
+
+impl FingerFootprint {
+    /// Whether both open fingers can come straight down to `depth_m` without touching a
+    /// surface seen in the image (every pixel under their footprints lies deeper).
+    pub fn is_free(&self, image: &DepthImage, intrinsics: &CameraIntrinsics, grasp: &ImageGrasp) -> bool {
+        let m_per_px = grasp.depth_m / intrinsics.fx;
+        let opening = (grasp.width_m + 2.0 * self.clearance_m).min(self.max_opening_m);
+        let (s, c) = grasp.angle_rad.sin_cos();
+        let half_w = self.width_m / 2.0 / m_per_px;
+        for sign in [-1.0, 1.0] {
+            let inner = opening / 2.0 / m_per_px;
+            let outer = inner + self.thickness_m / m_per_px;
+            let mut a = inner;
+            while a <= outer + 1e-9 {
+                let mut b = -half_w;
+                while b <= half_w + 1e-9 {
+                    let x = grasp.center_px[0] + sign * a * c - b * s;
+                    let y = grasp.center_px[1] + sign * a * s + b * c;
+                    let d = image.get_clamped(x.round() as i64, y.round() as i64) as f64;
+                    if d > 0.0 && d < grasp.depth_m {
+                        return false;
+                    }
+                    b += 1.0;
+                }
+                a += 1.0;
+            }
+        }
+        true
+    }
+}
+
+struct Edge {
+    u: f64,
+    v: f64,
+    nx: f64,
+    ny: f64,
+}
+
+/// Antipodal candidates on `image`, at most `config.max_candidates`, in random order.
+/// Missing pixels (0) are treated as background and never become contacts. With `fingers`,
+/// candidates whose open fingers would land on a surface are dropped.
+pub fn sample_antipodal<R: Rng + ?Sized>(
+    image: &DepthImage,
+    intrinsics: &CameraIntrinsics,
+    config: &AntipodalConfig,
+    fingers: Option<&FingerFootprint>,
+    rng: &mut R,
+) -> Vec<ImageGrasp> {
+    let (w, h) = (image.width as i64, image.height as i64);
+    let mut edges = Vec::new();
+    for v in 1..h - 1 {
+        for u in 1..w - 1 {
+            let d = image.get_clamped(u, v);
+            if d <= 0.0 {
+                continue;
+            }
+            let gx = (image.get_clamped(u + 1, v) - image.get_clamped(u - 1, v)) as f64 / 2.0;
+            let gy = (image.get_clamped(u, v + 1) - image.get_clamped(u, v - 1)) as f64 / 2.0;
+            let g = (gx * gx + gy * gy).sqrt();
+            if g <= config.depth_grad_thresh_m {
+                continue;
+            }
+            let (nx, ny) = (gx / g, gy / g); // outward: toward the deeper side
+            // Keep only the near side of the step: the contact lies on the object.
+            let outside = image.get_clamped((u as f64 + 1.5 * nx).round() as i64, (v as f64 + 1.5 * ny).round() as i64);
+            if outside > 0.0 && outside <= d {
+                continue;
+            }
+            edges.push(Edge { u: u as f64, v: v as f64, nx, ny });
+        }
+    }
+    if edges.len() < 2 {
+        return Vec::new();
+    }
+    edges.shuffle(rng);
+    edges.truncate(config.max_edge_pixels);
+
+    let cos_cone = config.friction_coef.atan().cos();
+    let mut pairs = Vec::new();
+    for i in 0..edges.len() {
+        let a = &edges[i];
+        let depth_a = image.get_clamped(a.u as i64, a.v as i64) as f64;
+        let meters_per_px = depth_a / intrinsics.fx;
+        for b in &edges[i + 1..] {
+            let (dx, dy) = (b.u - a.u, b.v - a.v);
+            let dist_px = (dx * dx + dy * dy).sqrt();
+            let width_m = dist_px * meters_per_px;
+            if width_m < config.min_width_m || width_m > config.max_width_m {
+                continue;
+            }
+            let (vx, vy) = (dx / dist_px, dy / dist_px);
+            // Jaw at a pushes along +v against outward normal n_a ~ -v; at b, n_b ~ +v.
+            if -(a.nx * vx + a.ny * vy) >= cos_cone && (b.nx * vx + b.ny * vy) >= cos_cone {
+                pairs.push((a.u, a.v, b.u, b.v));
+            }
+        }
+    }
+    pairs.shuffle(rng);
+
+    let mut out: Vec<ImageGrasp> = Vec::new();
+    for (ua, va, ub, vb) in pairs {
+        if out.len() >= config.max_candidates {
+            break;
+        }
+        let center = [(ua + ub) / 2.0, (va + vb) / 2.0];
+        if out.iter().any(|g| {
+            let (ex, ey) = (g.center_px[0] - center[0], g.center_px[1] - center[1]);
+            (ex * ex + ey * ey).sqrt() < config.min_grasp_distance_px
+        }) {
+            continue;
+        }
+        let (dx, dy) = (ub - ua, vb - va);
+        let dist_px = (dx * dx + dy * dy).sqrt();
+        let (vx, vy) = (dx / dist_px, dy / dist_px);
+        // Nearest surface between the contacts, and the background just outside them.
+        let steps = dist_px.ceil().max(1.0) as usize;
+        let top = (0..=steps)
+            .map(|k| {
+                let t = k as f64 / steps as f64;
+                image.get_clamped((ua + t * dx).round() as i64, (va + t * dy).round() as i64)
+            })
+            .filter(|d| *d > 0.0)
+            .fold(f32::INFINITY, f32::min) as f64;
+        let background = [(ua - 4.0 * vx, va - 4.0 * vy), (ub + 4.0 * vx, vb + 4.0 * vy)]
+            .iter()
+            .map(|&(x, y)| image.get_clamped(x.round() as i64, y.round() as i64))
+            .filter(|d| *d > 0.0)
+            .fold(f32::NEG_INFINITY, f32::max) as f64;
+        if !top.is_finite() || !background.is_finite() {
+            continue;
+        }
+        let height = background - top;
+        let lo = top + (config.depth_fraction[0] * height).max(config.min_depth_offset_m);
+        let mut hi = (top + config.depth_fraction[1] * height).min(background - config.tip_clearance_m);
+        if let Some(f) = fingers {
+            hi = hi.min(top + f.length_m - config.tip_clearance_m); // the palm stays above the top
+        }
+        if hi <= lo {
+            continue;
+        }
+        let depth_m = rng.random_range(lo..hi);
+        let width_m = dist_px * depth_m / intrinsics.fx;
+        let grasp = ImageGrasp { center_px: center, angle_rad: vy.atan2(vx), width_m, depth_m };
+        if fingers.is_some_and(|f| !f.is_free(image, intrinsics, &grasp)) {
+            continue;
+        }
+        out.push(grasp);
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn config() -> AntipodalConfig {
+        AntipodalConfig {
+            friction_coef: 0.8,
+            depth_grad_thresh_m: 0.004,
+            min_width_m: 0.005,
+            max_width_m: 0.075,
+            depth_fraction: [0.1, 1.0],
+            min_depth_offset_m: 0.003,
+            tip_clearance_m: 0.002,
+            max_candidates: 50,
+            max_edge_pixels: 1000,
+            min_grasp_distance_px: 2.0,
+        }
+    }
+
+    /// A 3 cm wide, 2 cm tall bar along image y at 0.6 m.
+    fn bar() -> (DepthImage, CameraIntrinsics) {
+        let k = CameraIntrinsics::realsense_640x480();
+        let mut img = DepthImage::filled(640, 480, 0.6);
+        let half_px = (0.015 * k.fx / 0.58) as i64;
+        for v in 100..380 {
+            for u in 320 - half_px..320 + half_px {
+                img.depth_m[v * 640 + u as usize] = 0.58;
+            }
+        }
+        (img, k)
+    }
+
+    #[test]
+    fn candidates_cross_the_bar_within_the_cone() {
+        let (img, k) = bar();
+        let c = config();
+        let grasps = sample_antipodal(&img, &k, &c, None, &mut ChaCha8Rng::seed_from_u64(3));
+        assert!(grasps.len() >= 20, "{} candidates", grasps.len());
+        let cone = c.friction_coef.atan();
+        for g in &grasps {
+            let a = g.angle_rad.cos().abs();
+            assert!(a >= cone.cos() - 1e-9, "axis {} rad is outside the friction cone", g.angle_rad);
+            assert!((g.center_px[0] - 319.5).abs() < 2.0, "center {:?}", g.center_px);
+            assert!(g.depth_m >= 0.58 + c.min_depth_offset_m - 1e-9);
+            assert!(g.depth_m <= 0.6 - c.tip_clearance_m + 1e-9);
+            assert!((0.025..0.04).contains(&g.width_m), "width {}", g.width_m);
+        }
+    }
+
+    #[test]
+    fn a_flat_image_has_no_candidates_and_seeds_repeat() {
+        let k = CameraIntrinsics::realsense_640x480();
+        let flat = DepthImage::filled(640, 480, 0.6);
+        assert!(sample_antipodal(&flat, &k, &config(), None, &mut ChaCha8Rng::seed_from_u64(1)).is_empty());
+        let (img, _) = bar();
+        let a = sample_antipodal(&img, &k, &config(), None, &mut ChaCha8Rng::seed_from_u64(9));
+        let b = sample_antipodal(&img, &k, &config(), None, &mut ChaCha8Rng::seed_from_u64(9));
+        assert_eq!(a, b);
+    }
+
+    #[test]
+    fn fingers_landing_on_a_neighbour_are_rejected() {
+        let (mut img, k) = bar();
+        let fingers = FingerFootprint { thickness_m: 0.01, width_m: 0.02, clearance_m: 0.01, length_m: 0.045, max_opening_m: 0.08 };
+        let free = sample_antipodal(&img, &k, &config(), Some(&fingers), &mut ChaCha8Rng::seed_from_u64(4));
+        assert!(!free.is_empty(), "a lone bar is graspable");
+        // A second bar 1.4 cm to the right of the first: the right finger would land on it.
+        for v in 0..480 {
+            for u in 350..400 {
+                img.depth_m[v * 640 + u] = 0.58;
+            }
+        }
+        let crowded = sample_antipodal(&img, &k, &config(), Some(&fingers), &mut ChaCha8Rng::seed_from_u64(4));
+        assert!(crowded.iter().all(|g| g.center_px[0] > 340.0 || g.center_px[0] < 300.0),
+            "no grasp across the first bar survives: {crowded:?}");
+    }
+
+    #[test]
+    fn too_wide_objects_are_not_grasped() {
+        let k = CameraIntrinsics::realsense_640x480();
+        let mut img = DepthImage::filled(640, 480, 0.6);
+        for v in 100..380 {
+            for u in 150..490 {
+                img.depth_m[v * 640 + u] = 0.55; // 30 cm wide
+            }
+        }
+        let grasps = sample_antipodal(&img, &k, &config(), None, &mut ChaCha8Rng::seed_from_u64(2));
+        assert!(grasps.is_empty(), "{grasps:?}");
+    }
+}

@@ -1,0 +1,137 @@
+//! Data collection for one object, the paper's protocol: settle the object (random yaw),
+//! render one noisy depth image from a random camera height, sample antipodal candidates on
+//! it, execute `collection.trials_per_object` of them chosen at random in the physics
+//! simulator, and keep (crop x, gripper depth z, label y, grasp pose) of each. Every random
+//! choice is drawn from the object's own seed, so results do not depend on scheduling.
+
+use crate::SimConfig;
+use crate::object::ObjectModel;
+use crate::physics::{GraspSimulator, SettledObject, TrialOutcome};
+use crate::render::{Mesh, render_depth};
+use crate::seeds::{rng_for, uniform};
+use condex_camera::{CameraCalibration, CameraIntrinsics, DepthImage};
+use condex_grasp::{DepthCrop, FingerFootprint, ImageGrasp, WorldGrasp, grasp_crop, sample_antipodal};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use rand::RngExt;
+use rand::seq::SliceRandom;
+
+/// One executed grasp.
+#[derive(Clone, Debug)]
+pub struct Trial {
+    pub crop: DepthCrop,
+    pub grasp: ImageGrasp,
+    pub grasp_in_world: WorldGrasp,
+    pub outcome: TrialOutcome,
+}
+
+/// Everything collected on one object.
+#[derive(Clone, Debug)]
+pub struct ObjectTrials {
+    pub candidates: usize,
+    pub camera_height_m: f64,
+    pub world_from_camera: Isometry3<f64>,
+    pub world_from_object: Isometry3<f64>,
+    pub trials: Vec<Trial>,
+    /// The depth image the candidates were sampled on (noisy).
+    pub depth: DepthImage,
+}
+
+/// The scene of one object: its settled pose, camera and image, ready for trials.
+pub struct Scene {
+    pub settled: SettledObject,
+    pub world_from_camera: Isometry3<f64>,
+    pub camera_height_m: f64,
+    pub depth: DepthImage,
+}
+
+/// The gripper's open-finger footprint, for the sampler's image-space collision check.
+pub fn finger_footprint(config: &SimConfig) -> FingerFootprint {
+    FingerFootprint {
+        thickness_m: config.gripper.finger_thickness_m,
+        width_m: config.gripper.pad_width_m,
+        clearance_m: config.gripper.approach_clearance_m,
+        length_m: config.gripper.finger_length_m,
+        max_opening_m: config.gripper.max_opening_m,
+    }
+}
+
+/// Collects trials; one per worker thread (it owns a physics pipeline).
+pub struct Collector {
+    sim: GraspSimulator,
+    intrinsics: CameraIntrinsics,
+}
+
+impl Collector {
+    pub fn new(config: &SimConfig, intrinsics: CameraIntrinsics) -> Self {
+        Self { sim: GraspSimulator::new(config), intrinsics }
+    }
+
+    pub fn simulator(&mut self) -> &mut GraspSimulator {
+        &mut self.sim
+    }
+
+    /// The pose an object is placed at for collection: a random yaw about the table origin
+    /// and a few millimeters of offset, from the object's seed.
+    pub fn placement(object: &ObjectModel) -> Isometry3<f64> {
+        let mut rng = rng_for(object.seed, &["placement"]);
+        let yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+        let dx = rng.random_range(-0.01..0.01);
+        let dy = rng.random_range(-0.01..0.01);
+        Isometry3::from_parts(
+            Translation3::new(dx, dy, 0.0),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+        )
+    }
+
+    /// Settles `object` at `world_from_object` and renders its depth image.
+    pub fn scene(&mut self, object: &ObjectModel, world_from_object: &Isometry3<f64>) -> Scene {
+        let config = self.sim.config().clone();
+        let settled = self.sim.settle(object, world_from_object);
+        let mut rng = rng_for(object.seed, &["camera"]);
+        let camera_height_m = uniform(&mut rng, config.camera.height_m);
+        let world_from_camera = CameraCalibration::looking_down(camera_height_m);
+        let mesh = Mesh::of_object(object).transformed(&settled.world_from_object);
+        let mut depth = render_depth(&self.intrinsics, &world_from_camera, &[&mesh]);
+        config.camera.noise.apply(&mut depth, &mut rng);
+        Scene { settled, world_from_camera, camera_height_m, depth }
+    }
+
+    /// The paper's protocol on one object.
+    pub fn collect(&mut self, object: &ObjectModel) -> ObjectTrials {
+        let config = self.sim.config().clone();
+        let world_from_object = Self::placement(object);
+        let scene = self.scene(object, &world_from_object);
+        let mut rng = rng_for(object.seed, &["grasps"]);
+        let fingers = finger_footprint(&config);
+        let mut candidates =
+            sample_antipodal(&scene.depth, &self.intrinsics, &config.sampler, Some(&fingers), &mut rng);
+        let count = candidates.len();
+        candidates.shuffle(&mut rng);
+        candidates.truncate(config.collection.trials_per_object as usize);
+        let trials = candidates
+            .into_iter()
+            .map(|grasp| {
+                let grasp_in_world = grasp.to_world(&self.intrinsics, &scene.world_from_camera);
+                let outcome = self.sim.run_trial(&scene.settled, &grasp_in_world);
+                Trial { crop: grasp_crop(&scene.depth, &grasp), grasp, grasp_in_world, outcome }
+            })
+            .collect();
+        ObjectTrials {
+            candidates: count,
+            camera_height_m: scene.camera_height_m,
+            world_from_camera: scene.world_from_camera,
+            world_from_object: scene.settled.world_from_object,
+            trials,
+            depth: scene.depth,
+        }
+    }
+
+    /// The physics sensitivity check: the same world grasps on the object's homogeneous
+    /// twin (same shape and mass, uniform density, mean friction), placed the same way.
+    /// Returns the twin's outcomes, in order.
+    pub fn rerun_homogeneous(&mut self, object: &ObjectModel, trials: &ObjectTrials) -> Vec<TrialOutcome> {
+        let twin = object.homogenized();
+        let settled = self.sim.settle(&twin, &Self::placement(object));
+        trials.trials.iter().map(|t| self.sim.run_trial(&settled, &t.grasp_in_world)).collect()
+    }
+}

@@ -1,0 +1,320 @@
+//! `config/sim.toml`: every range and setting of object generation, physics, the gripper,
+//! the grasp trial, the camera and data collection. The repository's file is embedded as the
+//! default, so the binary runs without one.
+
+use crate::SimError;
+use condex_camera::DepthNoise;
+use condex_grasp::AntipodalConfig;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The embedded default (`config/sim.toml`).
+pub const DEFAULT_SIM_TOML: &str = include_str!("../../../config/sim.toml");
+
+/// A closed interval `[low, high]`.
+pub type Range = [f64; 2];
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LettersConfig {
+    pub categories: Vec<String>,
+    pub cross_category: Vec<String>,
+    pub instances_per_category: u32,
+    pub ic_fraction: f64,
+    pub cell_pitch_m: Range,
+    pub cube_edge_fraction: Range,
+    /// Log-uniform.
+    pub density_kg_m3: Range,
+    pub friction: Range,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BottlesConfig {
+    pub cross_category: Vec<String>,
+    pub variants_per_shape: u32,
+    pub ic_fraction: f64,
+    pub scale: Range,
+    pub fill_fraction: Range,
+    pub dense_density_kg_m3: Range,
+    pub light_density_kg_m3: Range,
+    pub dense_friction: Range,
+    pub light_friction: Range,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PhysicsConfig {
+    pub rate_hz: f64,
+    pub solver_iterations: usize,
+    pub contact_natural_frequency_hz: f64,
+    pub table_friction: f64,
+    pub settle_max_steps: u32,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GripperConfig {
+    pub max_opening_m: f64,
+    pub max_force_n: f64,
+    pub grasp_force_n: f64,
+    pub close_speed_m_s: f64,
+    pub finger_length_m: f64,
+    pub pad_width_m: f64,
+    pub finger_thickness_m: f64,
+    pub finger_mass_kg: f64,
+    pub finger_friction: f64,
+    pub palm_extents_m: [f64; 3],
+    pub approach_clearance_m: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrialConfig {
+    pub close_time_s: f64,
+    pub lift_height_m: f64,
+    pub lift_time_s: f64,
+    pub hold_time_s: f64,
+    pub shake_amplitude_m: f64,
+    pub shake_frequency_hz: f64,
+    pub shake_time_s: f64,
+    pub max_tilt_deg: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    pub height_m: Range,
+    pub noise: DepthNoise,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CollectionConfig {
+    pub trials_per_object: u32,
+}
+
+/// The whole simulation config.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfig {
+    pub letters: LettersConfig,
+    pub bottles: BottlesConfig,
+    pub physics: PhysicsConfig,
+    pub gripper: GripperConfig,
+    pub trial: TrialConfig,
+    pub camera: CameraConfig,
+    pub sampler: AntipodalConfig,
+    pub collection: CollectionConfig,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self::from_toml_str(DEFAULT_SIM_TOML, Path::new("<embedded config/sim.toml>"))
+            .expect("the embedded config/sim.toml is valid")
+    }
+}
+
+struct Check<'a> {
+    path: &'a Path,
+}
+
+impl Check<'_> {
+    fn err(&self, field: &str, message: impl Into<String>) -> SimError {
+        SimError::Config { path: self.path.to_owned(), field: field.into(), message: message.into() }
+    }
+    fn positive(&self, field: &str, v: f64) -> Result<(), SimError> {
+        if v.is_finite() && v > 0.0 { Ok(()) } else { Err(self.err(field, format!("{v} must be a positive number"))) }
+    }
+    fn range(&self, field: &str, r: Range, min: f64, max: f64) -> Result<(), SimError> {
+        let [lo, hi] = r;
+        if !(lo.is_finite() && hi.is_finite() && lo <= hi && lo >= min && hi <= max) {
+            return Err(self.err(field, format!("[{lo}, {hi}] must be [low, high] with {min} <= low <= high <= {max}")));
+        }
+        Ok(())
+    }
+    fn fraction(&self, field: &str, v: f64) -> Result<(), SimError> {
+        if (0.0..1.0).contains(&v) { Ok(()) } else { Err(self.err(field, format!("{v} must be in [0, 1)"))) }
+    }
+}
+
+impl SimConfig {
+    /// Parses and validates a config; `path` names the source in errors.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, SimError> {
+        let config: SimConfig = toml::from_str(text)
+            .map_err(|e| SimError::ConfigParse { path: path.to_owned(), message: e.to_string() })?;
+        config.validate(path)?;
+        Ok(config)
+    }
+
+    /// Reads `path`, or the embedded default when `None`.
+    pub fn load(path: Option<&Path>) -> Result<Self, SimError> {
+        match path {
+            None => Ok(Self::default()),
+            Some(p) => {
+                let text = std::fs::read_to_string(p)
+                    .map_err(|source| SimError::Io { path: p.to_owned(), source })?;
+                Self::from_toml_str(&text, p)
+            }
+        }
+    }
+
+    /// Checks every value; the error names the field (`section.field`).
+    pub fn validate(&self, path: &Path) -> Result<(), SimError> {
+        let c = Check { path };
+        let l = &self.letters;
+        if l.categories.is_empty() {
+            return Err(c.err("letters.categories", "list at least one category"));
+        }
+        for cat in &l.categories {
+            if !crate::letters::CATEGORIES.contains(&cat.as_str()) {
+                return Err(c.err("letters.categories", format!(
+                    "unknown category `{cat}`; known: {:?}", crate::letters::CATEGORIES)));
+            }
+        }
+        for cat in &l.cross_category {
+            if !l.categories.contains(cat) {
+                return Err(c.err("letters.cross_category", format!("`{cat}` is not in letters.categories")));
+            }
+        }
+        if l.instances_per_category == 0 {
+            return Err(c.err("letters.instances_per_category", "must be at least 1"));
+        }
+        c.fraction("letters.ic_fraction", l.ic_fraction)?;
+        c.range("letters.cell_pitch_m", l.cell_pitch_m, 0.005, 0.1)?;
+        c.range("letters.cube_edge_fraction", l.cube_edge_fraction, 0.3, 1.0)?;
+        c.range("letters.density_kg_m3", l.density_kg_m3, 1.0, 50_000.0)?;
+        c.range("letters.friction", l.friction, 0.0, 5.0)?;
+
+        let b = &self.bottles;
+        for shape in &b.cross_category {
+            if !crate::bottles::SHAPES.contains(&shape.as_str()) {
+                return Err(c.err("bottles.cross_category", format!(
+                    "unknown shape `{shape}`; known: {:?}", crate::bottles::SHAPES)));
+            }
+        }
+        if b.variants_per_shape == 0 {
+            return Err(c.err("bottles.variants_per_shape", "must be at least 1"));
+        }
+        c.fraction("bottles.ic_fraction", b.ic_fraction)?;
+        c.range("bottles.scale", b.scale, 0.1, 10.0)?;
+        c.range("bottles.fill_fraction", b.fill_fraction, 0.0, 1.0)?;
+        c.range("bottles.dense_density_kg_m3", b.dense_density_kg_m3, 1.0, 50_000.0)?;
+        c.range("bottles.light_density_kg_m3", b.light_density_kg_m3, 1.0, 50_000.0)?;
+        c.range("bottles.dense_friction", b.dense_friction, 0.0, 5.0)?;
+        c.range("bottles.light_friction", b.light_friction, 0.0, 5.0)?;
+
+        let p = &self.physics;
+        c.range("physics.rate_hz", [p.rate_hz, p.rate_hz], 30.0, 10_000.0)?;
+        if !(1..=100).contains(&p.solver_iterations) {
+            return Err(c.err("physics.solver_iterations", "must be in 1..=100"));
+        }
+        c.range("physics.contact_natural_frequency_hz", [p.contact_natural_frequency_hz; 2], 1.0, 1e6)?;
+        c.range("physics.table_friction", [p.table_friction; 2], 0.0, 5.0)?;
+        if p.settle_max_steps == 0 {
+            return Err(c.err("physics.settle_max_steps", "must be at least 1"));
+        }
+
+        let g = &self.gripper;
+        for (name, v) in [
+            ("gripper.max_opening_m", g.max_opening_m),
+            ("gripper.max_force_n", g.max_force_n),
+            ("gripper.grasp_force_n", g.grasp_force_n),
+            ("gripper.close_speed_m_s", g.close_speed_m_s),
+            ("gripper.finger_length_m", g.finger_length_m),
+            ("gripper.pad_width_m", g.pad_width_m),
+            ("gripper.finger_thickness_m", g.finger_thickness_m),
+            ("gripper.finger_mass_kg", g.finger_mass_kg),
+            ("gripper.finger_friction", g.finger_friction),
+        ] {
+            c.positive(name, v)?;
+        }
+        for v in g.palm_extents_m {
+            c.positive("gripper.palm_extents_m", v)?;
+        }
+        if g.grasp_force_n > g.max_force_n {
+            return Err(c.err("gripper.grasp_force_n", format!(
+                "{} N exceeds gripper.max_force_n ({} N)", g.grasp_force_n, g.max_force_n)));
+        }
+        if !(g.approach_clearance_m.is_finite() && g.approach_clearance_m >= 0.0) {
+            return Err(c.err("gripper.approach_clearance_m", "must be >= 0"));
+        }
+
+        let t = &self.trial;
+        for (name, v) in [
+            ("trial.close_time_s", t.close_time_s),
+            ("trial.lift_height_m", t.lift_height_m),
+            ("trial.lift_time_s", t.lift_time_s),
+            ("trial.max_tilt_deg", t.max_tilt_deg),
+        ] {
+            c.positive(name, v)?;
+        }
+        for (name, v) in [
+            ("trial.hold_time_s", t.hold_time_s),
+            ("trial.shake_amplitude_m", t.shake_amplitude_m),
+            ("trial.shake_frequency_hz", t.shake_frequency_hz),
+            ("trial.shake_time_s", t.shake_time_s),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(c.err(name, format!("{v} must be >= 0")));
+            }
+        }
+
+        c.range("camera.height_m", self.camera.height_m, 0.1, 5.0)?;
+        self.camera.noise.validate().map_err(|(f, m)| c.err(&format!("camera.noise.{f}"), m))?;
+        self.sampler.validate().map_err(|(f, m)| c.err(&format!("sampler.{f}"), m))?;
+        if self.sampler.max_width_m > g.max_opening_m {
+            return Err(c.err("sampler.max_width_m", format!(
+                "{} m exceeds the gripper stroke gripper.max_opening_m ({} m)",
+                self.sampler.max_width_m, g.max_opening_m)));
+        }
+        if self.collection.trials_per_object == 0 {
+            return Err(c.err("collection.trials_per_object", "must be at least 1"));
+        }
+        Ok(())
+    }
+
+    /// The simulation time step, seconds.
+    pub fn dt_s(&self) -> f64 {
+        1.0 / self.physics.rate_hz
+    }
+}
+
+/// Where a config came from, for messages.
+pub fn describe(path: Option<&Path>) -> PathBuf {
+    path.map(Path::to_owned).unwrap_or_else(|| PathBuf::from("<embedded config/sim.toml>"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_default_is_valid() {
+        let c = SimConfig::default();
+        assert_eq!(c.letters.categories.len(), 10);
+        assert_eq!(c.collection.trials_per_object, 30);
+    }
+
+    fn err_of(text: &str) -> String {
+        SimConfig::from_toml_str(text, Path::new("sim.toml")).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn bad_values_name_the_field() {
+        let e = err_of(&DEFAULT_SIM_TOML.replace("grasp_force_n = 40.0", "grasp_force_n = 90.0"));
+        assert!(e.contains("sim.toml") && e.contains("gripper.grasp_force_n"), "{e}");
+        let e = err_of(&DEFAULT_SIM_TOML.replace("friction = [0.05, 1.5]", "friction = [1.5, 0.05]"));
+        assert!(e.contains("letters.friction"), "{e}");
+        let e = err_of(&DEFAULT_SIM_TOML.replace("cross_category = [\"S\", \"G\"]", "cross_category = [\"Q\"]"));
+        assert!(e.contains("letters.cross_category"), "{e}");
+        let e = err_of(&DEFAULT_SIM_TOML.replace("field_cell_px = 16", "field_cell_px = 0"));
+        assert!(e.contains("camera.noise.field_cell_px"), "{e}");
+    }
+
+    #[test]
+    fn unknown_fields_are_errors() {
+        let e = err_of(&DEFAULT_SIM_TOML.replace("[trial]", "[trial]\nwobble = 1.0"));
+        assert!(e.contains("wobble"), "{e}");
+    }
+}

@@ -1,0 +1,437 @@
+//! The physics grasp trial in rapier3d: a table, the object dropped and settled once, and a
+//! parallel-jaw gripper (kinematic palm, two dynamic fingers on force-limited prismatic
+//! joint motors). A trial clones the settled world, so every trial on an object starts from
+//! the same state and its outcome does not depend on which trials ran before.
+//!
+//! Protocol: check the top-down approach for collisions, place the open gripper, close with
+//! the configured force, lift, hold, shake; success = the object is lifted, still touched by
+//! both fingers, and has not swung more than `trial.max_tilt_deg` in the hand.
+//!
+//! rapier3d 0.36 uses glam (f32) math; everything outside this module is nalgebra f64.
+//! The world frame is the table frame: z up, the table top at z = 0.
+
+use crate::config::SimConfig;
+use crate::object::{ObjectModel, PartShape};
+use condex_grasp::WorldGrasp;
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use rapier3d::prelude::*;
+use serde::{Deserialize, Serialize};
+
+pub(crate) fn to_pose(iso: &Isometry3<f64>) -> Pose {
+    let t = iso.translation.vector;
+    let q = iso.rotation.quaternion();
+    Pose::from_parts(
+        Vector::new(t.x as f32, t.y as f32, t.z as f32),
+        Rotation::from_xyzw(q.i as f32, q.j as f32, q.k as f32, q.w as f32).normalize(),
+    )
+}
+
+pub(crate) fn to_iso(pose: &Pose) -> Isometry3<f64> {
+    let t = pose.translation;
+    let q = pose.rotation;
+    Isometry3::from_parts(
+        Translation3::new(t.x as f64, t.y as f64, t.z as f64),
+        UnitQuaternion::new_normalize(Quaternion::new(q.w as f64, q.x as f64, q.y as f64, q.z as f64)),
+    )
+}
+
+fn vec3(v: Vector3<f64>) -> Vector {
+    Vector::new(v.x as f32, v.y as f32, v.z as f32)
+}
+
+/// The rapier shape of a part, in the part frame. Boxes are boxes; cylinders and capsules
+/// are the convex hulls of the same polygonal meshes the depth renderer draws. That keeps
+/// physics and images identical, and gives a flat pad a polygonal contact patch: rapier's
+/// exact cylinder meets a box in one or two points, which carry no torsional friction, so
+/// every off-center grasp of a bottle would spin out.
+pub(crate) fn part_shape(shape: &PartShape) -> SharedShape {
+    match *shape {
+        PartShape::Box { half_extents_m: [x, y, z] } => SharedShape::cuboid(x as f32, y as f32, z as f32),
+        PartShape::Cylinder { .. } | PartShape::Capsule { .. } => {
+            let mesh = crate::render::Mesh::of_shape(shape);
+            let points: Vec<Vector> =
+                mesh.vertices.iter().map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32)).collect();
+            SharedShape::convex_hull(&points).expect("a cylinder mesh has a 3D hull")
+        }
+    }
+}
+
+/// Why a trial ended as it did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TrialResult {
+    Success,
+    /// The open gripper's top-down approach would hit the object or the table.
+    ApproachCollision,
+    /// The fingers closed on nothing.
+    Missed,
+    /// The object fell out or was not lifted.
+    Dropped,
+    /// The object swung in the grasp beyond `trial.max_tilt_deg`.
+    Tilted,
+}
+
+impl TrialResult {
+    pub fn code(self) -> u8 {
+        self as u8
+    }
+    pub fn from_code(code: u8) -> Option<Self> {
+        [Self::Success, Self::ApproachCollision, Self::Missed, Self::Dropped, Self::Tilted]
+            .get(code as usize)
+            .copied()
+    }
+}
+
+/// What a trial measured.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrialOutcome {
+    pub result: TrialResult,
+    /// Gap between the fingers once closed, meters (0 if the trial ended before closing).
+    pub closed_gap_m: f64,
+    /// Physics steps the trial took.
+    pub steps: u32,
+}
+
+impl TrialOutcome {
+    pub fn success(&self) -> bool {
+        self.result == TrialResult::Success
+    }
+}
+
+/// The cloneable part of a rapier world.
+#[derive(Clone)]
+struct WorldState {
+    bodies: RigidBodySet,
+    colliders: ColliderSet,
+    islands: IslandManager,
+    broad_phase: BroadPhaseBvh,
+    narrow_phase: NarrowPhase,
+    impulse_joints: ImpulseJointSet,
+    multibody_joints: MultibodyJointSet,
+    ccd: CCDSolver,
+}
+
+impl WorldState {
+    fn new() -> Self {
+        Self {
+            bodies: RigidBodySet::new(),
+            colliders: ColliderSet::new(),
+            islands: IslandManager::new(),
+            broad_phase: BroadPhaseBvh::new(),
+            narrow_phase: NarrowPhase::new(),
+            impulse_joints: ImpulseJointSet::new(),
+            multibody_joints: MultibodyJointSet::new(),
+            ccd: CCDSolver::new(),
+        }
+    }
+
+    fn step(&mut self, pipeline: &mut PhysicsPipeline, params: &IntegrationParameters) {
+        let mut soft = SoftBodySet::default();
+        pipeline.step(
+            Vector::new(0.0, 0.0, -9.81),
+            params,
+            &mut self.islands,
+            &mut self.broad_phase,
+            &mut self.narrow_phase,
+            &mut self.bodies,
+            &mut self.colliders,
+            &mut self.impulse_joints,
+            &mut self.multibody_joints,
+            &mut soft,
+            &mut self.ccd,
+            &(),
+            &(),
+        );
+    }
+}
+
+/// An object at rest on the table, ready for any number of trials.
+#[derive(Clone)]
+pub struct SettledObject {
+    state: WorldState,
+    object: RigidBodyHandle,
+    object_colliders: Vec<ColliderHandle>,
+    table_collider: ColliderHandle,
+    /// The object's pose at rest.
+    pub world_from_object: Isometry3<f64>,
+    /// Height of the object's top at rest, meters.
+    pub top_z_m: f64,
+}
+
+/// Runs grasp trials with one configuration; holds the reusable pipeline.
+pub struct GraspSimulator {
+    config: SimConfig,
+    params: IntegrationParameters,
+    pipeline: PhysicsPipeline,
+}
+
+const TABLE_HALF_M: f32 = 0.5;
+
+impl GraspSimulator {
+    pub fn new(config: &SimConfig) -> Self {
+        let mut params = IntegrationParameters::default();
+        params.dt = config.dt_s() as f32;
+        params.num_solver_iterations = config.physics.solver_iterations;
+        params.friction_model = FrictionModel::Coulomb;
+        // rapier's soft contacts have a stiffness proportional to the effective mass
+        // (k = m w^2): at the default 30 Hz a 15 g cube squeezed by two 12 N fingers behaves
+        // like a 500 N/m spring and the fingers pass through it. Grasping needs near-rigid
+        // contacts; see `physics.contact_natural_frequency_hz`.
+        params.contact_softness.natural_frequency = config.physics.contact_natural_frequency_hz as f32;
+        Self { config: config.clone(), params, pipeline: PhysicsPipeline::new() }
+    }
+
+    pub fn config(&self) -> &SimConfig {
+        &self.config
+    }
+
+    /// Places `object` on the table at `world_from_object` (its z = 0 plane on the table) and
+    /// steps until it rests, or `physics.settle_max_steps`.
+    pub fn settle(&mut self, object: &ObjectModel, world_from_object: &Isometry3<f64>) -> SettledObject {
+        let mut state = WorldState::new();
+        let table = state.bodies.insert(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.025)));
+        let table_collider = state.colliders.insert_with_parent(
+            ColliderBuilder::cuboid(TABLE_HALF_M, TABLE_HALF_M, 0.025)
+                .friction(self.config.physics.table_friction as f32)
+                .friction_combine_rule(CoefficientCombineRule::Multiply),
+            table,
+            &mut state.bodies,
+        );
+        let lifted = Isometry3::translation(0.0, 0.0, 0.0005) * world_from_object;
+        let handle = state.bodies.insert(
+            RigidBodyBuilder::dynamic().pose(to_pose(&lifted)).can_sleep(true),
+        );
+        let object_colliders = object
+            .parts
+            .iter()
+            .map(|p| {
+                state.colliders.insert_with_parent(
+                    ColliderBuilder::new(part_shape(&p.shape))
+                        .position(to_pose(&p.object_from_part))
+                        .density(p.density_kg_m3 as f32)
+                        .friction(p.friction as f32)
+                        .friction_combine_rule(CoefficientCombineRule::Multiply),
+                    handle,
+                    &mut state.bodies,
+                )
+            })
+            .collect();
+        let mut still = 0;
+        for _ in 0..self.config.physics.settle_max_steps {
+            state.step(&mut self.pipeline, &self.params);
+            let b = &state.bodies[handle];
+            if b.is_sleeping() || (b.linvel().length() < 1e-3 && b.angvel().length() < 1e-2) {
+                still += 1;
+                if still >= 10 {
+                    break;
+                }
+            } else {
+                still = 0;
+            }
+        }
+        let world_from_object = to_iso(state.bodies[handle].position());
+        let mut settled = SettledObject {
+            state,
+            object: handle,
+            object_colliders,
+            table_collider,
+            world_from_object,
+            top_z_m: 0.0,
+        };
+        settled.top_z_m = settled.top_z();
+        settled
+    }
+
+    /// Executes one top-down grasp on a settled object.
+    pub fn run_trial(&mut self, settled: &SettledObject, grasp: &WorldGrasp) -> TrialOutcome {
+        let g = &self.config.gripper;
+        let t = &self.config.trial;
+        let dt = self.config.dt_s();
+        let fail = |result, gap, steps| TrialOutcome { result, closed_gap_m: gap, steps };
+
+        // Grasp frame: x = closing axis, z = up, origin at the fingertip center.
+        let x_axis = grasp.axis_in_world.into_inner();
+        let y_axis = Vector3::z().cross(&x_axis);
+        let rotation = UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(
+            nalgebra::Matrix3::from_columns(&[x_axis, y_axis, Vector3::z()]),
+        ));
+        let world_from_grasp = Isometry3::from_parts(grasp.center_in_world.coords.into(), rotation);
+        let opening = (grasp.width_m + 2.0 * g.approach_clearance_m).min(g.max_opening_m);
+        let half_t = g.finger_thickness_m / 2.0;
+        let finger_offset = |sign: f64, z: f64| Isometry3::translation(sign * (opening / 2.0 + half_t), 0.0, z);
+        let palm_z = g.finger_length_m + g.palm_extents_m[2] / 2.0;
+
+        // 1. The approach: fingers and palm swept straight down from far above.
+        if grasp.center_in_world.z < 0.0 {
+            return fail(TrialResult::ApproachCollision, 0.0, 0);
+        }
+        let sweep_half = 0.5;
+        let finger_sweep = SharedShape::cuboid(half_t as f32, (g.pad_width_m / 2.0) as f32, sweep_half as f32);
+        let palm_sweep = SharedShape::cuboid(
+            (g.palm_extents_m[0] / 2.0) as f32,
+            (g.palm_extents_m[1] / 2.0) as f32,
+            sweep_half as f32,
+        );
+        let sweeps = [
+            (finger_sweep.clone(), world_from_grasp * finger_offset(-1.0, sweep_half)),
+            (finger_sweep, world_from_grasp * finger_offset(1.0, sweep_half)),
+            (palm_sweep, world_from_grasp * Isometry3::translation(0.0, 0.0, g.finger_length_m + sweep_half)),
+        ];
+        for (shape, pose) in &sweeps {
+            let pose = to_pose(pose);
+            for &h in settled.object_colliders.iter().chain([&settled.table_collider]) {
+                let c = &settled.state.colliders[h];
+                if rapier3d::parry::query::intersection_test(&pose, shape.as_ref(), c.position(), c.shape())
+                    .map(|i| i.intersecting)
+                    .unwrap_or(true)
+                {
+                    return fail(TrialResult::ApproachCollision, 0.0, 0);
+                }
+            }
+        }
+
+        // 2. Place the open gripper.
+        let mut state = settled.state.clone();
+        let palm_pose0 = world_from_grasp * Isometry3::translation(0.0, 0.0, palm_z);
+        let palm = state.bodies.insert(RigidBodyBuilder::kinematic_position_based().pose(to_pose(&palm_pose0)));
+        state.colliders.insert_with_parent(
+            ColliderBuilder::cuboid(
+                (g.palm_extents_m[0] / 2.0) as f32,
+                (g.palm_extents_m[1] / 2.0) as f32,
+                (g.palm_extents_m[2] / 2.0) as f32,
+            ),
+            palm,
+            &mut state.bodies,
+        );
+        let finger_volume = g.finger_thickness_m * g.pad_width_m * g.finger_length_m;
+        let finger_center_z = g.finger_length_m / 2.0;
+        let mut fingers = [RigidBodyHandle::invalid(); 2];
+        let mut finger_colliders = [ColliderHandle::invalid(); 2];
+        for (k, sign) in [-1.0f64, 1.0].into_iter().enumerate() {
+            let pose = world_from_grasp * finger_offset(sign, finger_center_z);
+            let body = state.bodies.insert(
+                RigidBodyBuilder::dynamic()
+                    .pose(to_pose(&pose))
+                    .can_sleep(false)
+                    .ccd_enabled(false),
+            );
+            finger_colliders[k] = state.colliders.insert_with_parent(
+                ColliderBuilder::cuboid(half_t as f32, (g.pad_width_m / 2.0) as f32, (g.finger_length_m / 2.0) as f32)
+                    .density((g.finger_mass_kg / finger_volume) as f32)
+                    .friction(g.finger_friction as f32)
+                    .friction_combine_rule(CoefficientCombineRule::Multiply),
+                body,
+                &mut state.bodies,
+            );
+            // Joint coordinate = the finger center's distance from the grasp center, along
+            // the outward direction; the motor drives it inward with a capped force.
+            let joint = PrismaticJointBuilder::new(vec3(Vector3::x() * sign))
+                .local_anchor1(vec3(Vector3::new(0.0, 0.0, finger_center_z - palm_z)))
+                .local_anchor2(Vector::ZERO)
+                .limits([(half_t + 0.0005) as f32, (g.max_opening_m / 2.0 + half_t) as f32])
+                .motor_model(MotorModel::ForceBased)
+                .motor_velocity(-(g.close_speed_m_s as f32), 200.0)
+                .motor_max_force(g.grasp_force_n as f32)
+                .contacts_enabled(false);
+            state.impulse_joints.insert(palm, body, joint, true);
+            fingers[k] = body;
+        }
+
+        let mut steps = 0u32;
+        let gap = |state: &WorldState| -> f64 {
+            let a = to_iso(state.bodies[fingers[0]].position()).translation.vector;
+            let b = to_iso(state.bodies[fingers[1]].position()).translation.vector;
+            ((b - a).dot(&x_axis) - 2.0 * half_t).max(0.0)
+        };
+
+        // 3. Close until the fingers stop.
+        let close_steps = (t.close_time_s / dt).ceil() as u32;
+        let mut still = 0;
+        for k in 0..close_steps {
+            state.step(&mut self.pipeline, &self.params);
+            steps += 1;
+            let speed = fingers
+                .iter()
+                .map(|&f| state.bodies[f].linvel().dot(vec3(x_axis)).abs())
+                .fold(0.0f32, f32::max);
+            if k > 5 && speed < 0.003 {
+                still += 1;
+                if still >= 4 {
+                    break;
+                }
+            } else {
+                still = 0;
+            }
+        }
+        let closed_gap = gap(&state);
+        if closed_gap < 0.002 {
+            return fail(TrialResult::Missed, closed_gap, steps);
+        }
+        let palm_from_object0 = to_iso(state.bodies[palm].position()).inverse()
+            * to_iso(state.bodies[settled.object].position());
+        let rest_z = settled.world_from_object.translation.z;
+
+        // 4-6. Lift, hold, shake; the palm follows a smooth kinematic path.
+        let lift_steps = (t.lift_time_s / dt).ceil() as u32;
+        let hold_steps = (t.hold_time_s / dt).ceil() as u32;
+        let shake_steps = (t.shake_time_s / dt).ceil() as u32;
+        let max_tilt = t.max_tilt_deg.to_radians();
+        for k in 1..=lift_steps + hold_steps + shake_steps {
+            let lift_s = (k as f64 / lift_steps as f64).min(1.0);
+            let smooth = lift_s * lift_s * (3.0 - 2.0 * lift_s);
+            let shake_t = k.saturating_sub(lift_steps + hold_steps) as f64 * dt;
+            let shake = t.shake_amplitude_m * (std::f64::consts::TAU * t.shake_frequency_hz * shake_t).sin();
+            let target = Isometry3::translation(0.0, 0.0, t.lift_height_m * smooth)
+                * Isometry3::from_parts((y_axis * shake).into(), UnitQuaternion::identity())
+                * palm_pose0;
+            state.bodies[palm].set_next_kinematic_position(to_pose(&target));
+            state.step(&mut self.pipeline, &self.params);
+            steps += 1;
+            if k % 8 == 0 || k == lift_steps + hold_steps + shake_steps {
+                let palm_now = to_iso(state.bodies[palm].position());
+                let object_now = to_iso(state.bodies[settled.object].position());
+                let rel = palm_now.inverse() * object_now;
+                let tilt = (rel.rotation * palm_from_object0.rotation.inverse()).angle();
+                if tilt > max_tilt {
+                    return fail(TrialResult::Tilted, closed_gap, steps);
+                }
+                let lifted_by = object_now.translation.z - rest_z;
+                if k > lift_steps / 2 && lifted_by < 0.25 * t.lift_height_m * smooth {
+                    return fail(TrialResult::Dropped, closed_gap, steps);
+                }
+            }
+        }
+        let object_z = state.bodies[settled.object].position().translation.z as f64;
+        let touching = |finger: ColliderHandle| {
+            settled.object_colliders.iter().any(|&c| {
+                state.narrow_phase.contact_pair(finger, c).is_some_and(|p| p.has_any_active_contact())
+            })
+        };
+        let held = touching(finger_colliders[0]) && touching(finger_colliders[1]);
+        if !held || object_z - rest_z < 0.5 * t.lift_height_m {
+            return fail(TrialResult::Dropped, closed_gap, steps);
+        }
+        TrialOutcome { result: TrialResult::Success, closed_gap_m: closed_gap, steps }
+    }
+}
+
+impl SettledObject {
+    /// The object's axis-aligned top at rest (max z over its colliders' bounding boxes).
+    fn top_z(&self) -> f64 {
+        self.object_colliders
+            .iter()
+            .map(|&h| self.state.colliders[h].compute_aabb().maxs.z as f64)
+            .fold(0.0, f64::max)
+    }
+
+    /// The object's center of mass in the world, at rest.
+    pub fn center_of_mass_in_world(&self) -> Point3<f64> {
+        let c = self.state.bodies[self.object].center_of_mass();
+        Point3::new(c.x as f64, c.y as f64, c.z as f64)
+    }
+
+    /// The object's mass as rapier computed it from the parts' densities.
+    pub fn mass_kg(&self) -> f64 {
+        self.state.bodies[self.object].mass() as f64
+    }
+}
