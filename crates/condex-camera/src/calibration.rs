@@ -81,7 +81,7 @@ impl CameraCalibration {
             provenance: Provenance {
                 date: "2026-12-14".into(),
                 method: "nominal (simulation)".into(),
-                notes: String::new(),
+                notes: "Intrinsics of a RealSense D435 depth stream at 640x480 (fx = fy = 615 px, principal point at the image center). Not a calibration of a physical camera.".into(),
                 residual_rotation_deg: None,
                 residual_translation_m: None,
             },
@@ -167,6 +167,12 @@ mod tests {
         let text = cal.to_toml_string();
         let back = CameraCalibration::from_toml_str(&text, Path::new("x.toml")).unwrap();
         assert_eq!(back, cal);
+    }
+
+    #[test]
+    fn the_shipped_sim_calibration_is_the_default() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../calibration/sim_camera.toml");
+        assert_eq!(CameraCalibration::load(&path).unwrap(), CameraCalibration::sim_default());
     }
 
     #[test]

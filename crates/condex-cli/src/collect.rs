@@ -141,7 +141,13 @@ pub fn run(a: &CollectArgs) -> Result<()> {
                     let done = trials_done.fetch_add(trials.trials.len() as u64, std::sync::atomic::Ordering::Relaxed)
                         + trials.trials.len() as u64;
                     bar.inc(1);
-                    bar.set_message(format!("{:.0} trials/s", done as f64 / started.elapsed().as_secs_f64()));
+                    let rate = done as f64 / started.elapsed().as_secs_f64();
+                    bar.set_message(format!("{rate:.0} trials/s"));
+                    // Without a terminal the bar is hidden: log every tenth of the way.
+                    let objects_done = bar.position();
+                    if bar.is_hidden() && (objects_done * 10 / todo_objects.max(1)) != ((objects_done - 1) * 10 / todo_objects.max(1)) {
+                        tracing::info!("collect: {objects_done}/{todo_objects} objects, {rate:.0} trials/s");
+                    }
                 }
                 writer.write(k, &shard)?;
                 Ok(())

@@ -166,9 +166,10 @@ impl DatasetWriter {
                     .as_object()
                     .unwrap()
                     .iter()
-                    .find(|(k, v)| b.get(k.as_str()) != Some(v))
+                    .filter(|(k, v)| b.get(k.as_str()) != Some(v))
                     .map(|(k, v)| format!("`{k}` was {v}, now {}", b[k.as_str()]))
-                    .unwrap_or_default();
+                    .collect::<Vec<_>>()
+                    .join("; ");
                 return Err(DatasetError::Mismatch {
                     path: run_path,
                     message: format!(

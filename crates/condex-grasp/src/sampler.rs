@@ -222,7 +222,8 @@ pub fn sample_antipodal<R: Rng + ?Sized>(
             continue;
         }
         let depth_m = rng.random_range(lo..hi);
-        let width_m = dist_px * depth_m / intrinsics.fx;
+        // The contacts are the object's silhouette, seen at its top: measure the width there.
+        let width_m = dist_px * top / intrinsics.fx;
         let grasp = ImageGrasp { center_px: center, angle_rad: vy.atan2(vx), width_m, depth_m };
         if fingers.is_some_and(|f| !f.is_free(image, intrinsics, &grasp)) {
             continue;

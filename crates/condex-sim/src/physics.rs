@@ -169,10 +169,12 @@ const TABLE_HALF_M: f32 = 0.5;
 
 impl GraspSimulator {
     pub fn new(config: &SimConfig) -> Self {
-        let mut params = IntegrationParameters::default();
-        params.dt = config.dt_s() as f32;
-        params.num_solver_iterations = config.physics.solver_iterations;
-        params.friction_model = FrictionModel::Coulomb;
+        let mut params = IntegrationParameters {
+            dt: config.dt_s() as f32,
+            num_solver_iterations: config.physics.solver_iterations,
+            friction_model: FrictionModel::Coulomb,
+            ..IntegrationParameters::default()
+        };
         // rapier's soft contacts have a stiffness proportional to the effective mass
         // (k = m w^2): at the default 30 Hz a 15 g cube squeezed by two 12 N fingers behaves
         // like a 500 N/m spring and the fingers pass through it. Grasping needs near-rigid

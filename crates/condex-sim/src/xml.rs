@@ -104,7 +104,7 @@ pub(crate) fn pose_from_xyz_rpy(xyz: &[f64], rpy: &[f64]) -> Isometry3<f64> {
 pub(crate) fn pose_from_pos_wxyz(pos: &[f64], wxyz: &[f64]) -> Option<Isometry3<f64>> {
     let q = Quaternion::new(wxyz[0], wxyz[1], wxyz[2], wxyz[3]);
     let n = q.norm();
-    if !(n > 1e-9) {
+    if n.is_nan() || n <= 1e-9 {
         return None;
     }
     Some(Isometry3::from_parts(
