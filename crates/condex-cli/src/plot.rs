@@ -76,7 +76,7 @@ pub fn dataset_stats(stats: &DatasetStats, path: &Path) -> Result<()> {
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(45)
-        .build_cartesian_2d((0..bars.len()).into_segmented(), 0.0f64..1.0)
+        .build_cartesian_2d((0..bars.len() - 1).into_segmented(), 0.0f64..1.0)
         .map_err(err(path))?;
     chart
         .configure_mesh()

@@ -4,7 +4,8 @@
 //! variant is uniformly scaled and filled from one end: parts below the fill level are dense
 //! with high friction (liquid, label), parts above light and slippery (empty plastic), so one
 //! end is consistently denser. Which end is the dense one is drawn per variant, so the shape
-//! alone does not give it away.
+//! alone does not give it away. Bodies are at most 6 cm across at scale 1 (7.2 cm at the
+//! largest scale), so every body fits the Franka Hand's 8 cm stroke.
 
 use crate::config::BottlesConfig;
 use crate::object::{DatasetKind, ObjectModel, Part, PartShape};
@@ -42,20 +43,20 @@ fn segments(shape: &str) -> Option<Vec<(Section, f64, &'static str)>> {
         vec![(s, len / 3.0, "body0"), (s, len / 3.0, "body1"), (s, len / 3.0, "body2")]
     };
     let mut v = match shape {
-        "water" => body3(Cyl(0.033), 0.135),
-        "wine" => body3(Cyl(0.036), 0.165),
+        "water" => body3(Cyl(0.03), 0.135),
+        "wine" => body3(Cyl(0.03), 0.165),
         "soda" => {
-            let mut v = body3(Cyl(0.031), 0.10);
-            v.insert(2, (Cyl(0.026), 0.03, "waist"));
+            let mut v = body3(Cyl(0.029), 0.10);
+            v.insert(2, (Cyl(0.025), 0.03, "waist"));
             v
         }
-        "flask" => body3(Box(0.045, 0.02), 0.11),
-        "jug" => body3(Box(0.032, 0.035), 0.12),
+        "flask" => body3(Box(0.03, 0.018), 0.11),
+        "jug" => body3(Box(0.029, 0.032), 0.12),
         "vial" => body3(Cyl(0.02), 0.105),
-        "sauce" => body3(Cyl(0.03), 0.09),
+        "sauce" => body3(Cyl(0.028), 0.09),
         "sports" => {
-            let mut v = body3(Cyl(0.035), 0.11);
-            v.insert(2, (Cyl(0.028), 0.04, "waist"));
+            let mut v = body3(Cyl(0.03), 0.11);
+            v.insert(2, (Cyl(0.025), 0.04, "waist"));
             v
         }
         _ => return None,
