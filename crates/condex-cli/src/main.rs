@@ -1,5 +1,5 @@
 //! `condex`: the one binary of the stack. Every user command (object generation, data
-//! collection, dataset statistics, benchmarks, the demo) is a subcommand; later the cell's
+//! collection, dataset statistics, training, benchmarks, the demo) is a subcommand; later the cell's
 //! nodes run as `condex node <name>`.
 
 mod bench;
@@ -7,6 +7,7 @@ mod collect;
 mod demo;
 mod plot;
 mod stats;
+mod train;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
@@ -35,6 +36,8 @@ enum Command {
         #[command(subcommand)]
         command: DatasetCommand,
     },
+    /// Train ConDex or DexNet on a collected dataset.
+    Train(train::TrainArgs),
     /// Benchmarks (one figure a line: name, value, unit; JSON beside).
     Bench {
         #[command(subcommand)]
@@ -99,6 +102,7 @@ fn main() {
         Command::Dataset { command: DatasetCommand::Stats(a) } => stats::run(&a).map(|_| ()),
         Command::Bench { command: BenchCommand::Sim(a) } => bench::run(&a),
         Command::Demo(a) => demo::run(&a),
+        Command::Train(a) => train::run(&a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -1,0 +1,72 @@
+//! Online adaptation: the task embedding of one object, updated trial by trial. Adding a
+//! trial costs one encoder pass and a vector add (the running sum and count of r_i);
+//! scoring N candidates uses the current mean. The meta-parameters stay fixed. This is the
+//! API the grasp planner calls; `reset` starts a new object.
+
+use crate::net::{GraspNet, Method};
+use candle_core::{DType, Device, Result, Tensor};
+
+/// The context of one object.
+pub struct AdaptationState {
+    sum: Tensor,
+    count: usize,
+}
+
+impl AdaptationState {
+    pub fn new(net: &GraspNet, device: &Device) -> Result<Self> {
+        Ok(Self { sum: Tensor::zeros(net.network.embedding_dim, DType::F32, device)?, count: 0 })
+    }
+
+    /// Forget every trial (a new object).
+    pub fn reset(&mut self) -> Result<()> {
+        self.sum = self.sum.zeros_like()?;
+        self.count = 0;
+        Ok(())
+    }
+
+    pub fn count(&self) -> usize {
+        self.count
+    }
+
+    /// Adds one executed trial: its crop [32, 32] (meters), gripper depth and outcome.
+    pub fn add_trial(&mut self, net: &GraspNet, crop: &[f32], depth_m: f32, success: bool) -> Result<()> {
+        self.add_trials(net, crop, &[depth_m], &[success])
+    }
+
+    /// Adds several trials at once (same result as adding them one by one).
+    pub fn add_trials(&mut self, net: &GraspNet, crops: &[f32], depth_m: &[f32], success: &[bool]) -> Result<()> {
+        if net.method != Method::Condex || depth_m.is_empty() {
+            return Ok(());
+        }
+        let n = depth_m.len();
+        let device = self.sum.device().clone();
+        let x = Tensor::from_slice(crops, (n, 1, 32, 32), &device)?;
+        let z = Tensor::from_slice(depth_m, (n, 1), &device)?;
+        let y: Vec<f32> = success.iter().map(|&s| s as u8 as f32).collect();
+        let y = Tensor::from_slice(&y, (n, 1), &device)?;
+        let (f, p) = net.features(&x, &z)?;
+        let r = net.encode(&f, &p, &y)?.expect("condex has an encoder");
+        self.sum = (&self.sum + r.sum(0)?)?;
+        self.count += n;
+        Ok(())
+    }
+
+    /// The task embedding r (zeros before any trial).
+    pub fn embedding(&self) -> Result<Tensor> {
+        if self.count == 0 { Ok(self.sum.clone()) } else { self.sum.affine(1.0 / self.count as f64, 0.0) }
+    }
+
+    /// Success probability of each candidate: crops [N * 32 * 32] and depths [N].
+    pub fn score(&self, net: &GraspNet, crops: &[f32], depth_m: &[f32]) -> Result<Vec<f32>> {
+        let n = depth_m.len();
+        if n == 0 {
+            return Ok(Vec::new());
+        }
+        let device = self.sum.device().clone();
+        let x = Tensor::from_slice(crops, (n, 1, 32, 32), &device)?;
+        let z = Tensor::from_slice(depth_m, (n, 1), &device)?;
+        let (f, p) = net.features(&x, &z)?;
+        let r = self.embedding()?.unsqueeze(0)?.broadcast_as((n, net.network.embedding_dim))?.contiguous()?;
+        GraspNet::success_probability(&net.head(&f, &p, Some(&r))?)?.to_vec1()
+    }
+}

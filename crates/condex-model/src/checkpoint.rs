@@ -1,0 +1,125 @@
+//! Checkpoints: every weight as safetensors, plus the method, network config, input
+//! normalization and training summary as JSON under the header's `condex` metadata key.
+//! Loading rebuilds the network from that config and checks every tensor's name and shape;
+//! a mismatch names the tensor and both shapes.
+
+use crate::ModelError;
+use crate::config::NetworkConfig;
+use crate::net::{GraspNet, Method, Normalization};
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::Path;
+
+pub const CHECKPOINT_FORMAT: &str = "condex-checkpoint/1";
+
+/// What a checkpoint says about itself.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointMeta {
+    pub format: String,
+    pub method: Method,
+    pub network: NetworkConfig,
+    pub normalization: Normalization,
+    /// Free-form training record: dataset, steps, seed, validation error.
+    pub training: serde_json::Value,
+}
+
+/// A network with its variables, for training and saving.
+pub struct Model {
+    pub net: GraspNet,
+    pub vars: VarMap,
+}
+
+impl Model {
+    /// A freshly initialized network; the same seed gives the same weights.
+    pub fn new(method: Method, network: &NetworkConfig, normalization: Normalization, seed: u64, device: &Device) -> Result<Self, ModelError> {
+        let vars = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vars, DType::F32, device);
+        let net = GraspNet::new(method, network, normalization, vb)?;
+        deterministic_init(&vars, seed)?;
+        Ok(Self { net, vars })
+    }
+
+    pub fn parameter_count(&self) -> usize {
+        self.vars.all_vars().iter().map(|v| v.elem_count()).sum()
+    }
+
+    /// Writes the checkpoint atomically (a crash never leaves a half-written file).
+    pub fn save(&self, path: &Path, training: serde_json::Value) -> Result<(), ModelError> {
+        let meta = CheckpointMeta {
+            format: CHECKPOINT_FORMAT.into(),
+            method: self.net.method,
+            network: self.net.network.clone(),
+            normalization: self.net.normalization,
+            training,
+        };
+        let data = self.vars.data().lock().expect("var map lock");
+        let mut names: Vec<&String> = data.keys().collect();
+        names.sort();
+        let tensors: Vec<(String, Tensor)> = names.iter().map(|n| ((*n).clone(), data[*n].as_tensor().clone())).collect();
+        let info = HashMap::from([("condex".to_string(), serde_json::to_string(&meta).expect("meta serializes"))]);
+        let bytes = safetensors::serialize(tensors.iter().map(|(n, t)| (n.as_str(), t)), Some(info))
+            .map_err(|e| ModelError::Checkpoint { path: path.to_owned(), message: e.to_string() })?;
+        condex_dataset::write_atomic(path, &bytes).map_err(|e| ModelError::Checkpoint { path: path.to_owned(), message: e.to_string() })
+    }
+
+    /// Reads a checkpoint written by [`Model::save`].
+    pub fn load(path: &Path, device: &Device) -> Result<(Self, CheckpointMeta), ModelError> {
+        let ck = |message: String| ModelError::Checkpoint { path: path.to_owned(), message };
+        let bytes = std::fs::read(path).map_err(|source| ModelError::Io { path: path.to_owned(), source })?;
+        let (_, metadata) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| ck(format!("not a safetensors file: {e}")))?;
+        let meta_text = metadata
+            .metadata()
+            .as_ref()
+            .and_then(|m| m.get("condex"))
+            .ok_or_else(|| ck("no `condex` metadata: not a condex checkpoint".into()))?;
+        let meta: CheckpointMeta = serde_json::from_str(meta_text).map_err(|e| ck(format!("metadata: {e}")))?;
+        if meta.format != CHECKPOINT_FORMAT {
+            return Err(ck(format!("format `{}`, this build reads `{CHECKPOINT_FORMAT}`", meta.format)));
+        }
+        let model = Self::new(meta.method, &meta.network, meta.normalization, 0, device)?;
+        let file = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| ck(e.to_string()))?;
+        let data = model.vars.data().lock().expect("var map lock");
+        for (name, var) in data.iter() {
+            let view = file.tensor(name).map_err(|_| ck(format!("tensor `{name}` is missing (the network expects {:?})", var.dims())))?;
+            if view.shape() != var.dims() {
+                return Err(ck(format!("tensor `{name}` has shape {:?}, the network expects {:?}", view.shape(), var.dims())));
+            }
+            if view.dtype() != safetensors::Dtype::F32 {
+                return Err(ck(format!("tensor `{name}` is {:?}, expected F32", view.dtype())));
+            }
+            let values: Vec<f32> = view.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+            var.set(&Tensor::from_vec(values, view.shape(), device)?)?;
+        }
+        let known: std::collections::HashSet<&String> = data.keys().collect();
+        if let Some(extra) = file.names().into_iter().find(|n| !known.contains(&n.to_string())) {
+            return Err(ck(format!("tensor `{extra}` is not part of a {} network of this width", meta.method.name())));
+        }
+        drop(data);
+        Ok((model, meta))
+    }
+}
+
+/// Re-initializes every variable from `seed` (uniform +-1/sqrt(fan_in), biases zero), so
+/// training runs repeat bit for bit.
+fn deterministic_init(vars: &VarMap, seed: u64) -> Result<(), ModelError> {
+    use rand::{RngExt, SeedableRng};
+    let data = vars.data().lock().expect("var map lock");
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    for name in names {
+        let var = &data[name];
+        let dims = var.dims().to_vec();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ crate::fnv(name.as_bytes()));
+        let values: Vec<f32> = if name.ends_with(".bias") {
+            vec![0.0; var.elem_count()]
+        } else {
+            let fan_in: usize = dims[1..].iter().product::<usize>().max(1);
+            let bound = (1.0 / fan_in as f64).sqrt() as f32 * 3f32.sqrt();
+            (0..var.elem_count()).map(|_| rng.random_range(-bound..bound)).collect()
+        };
+        var.set(&Tensor::from_vec(values, dims.as_slice(), var.device())?)?;
+    }
+    Ok(())
+}

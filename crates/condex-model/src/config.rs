@@ -1,0 +1,122 @@
+//! `config/model/*.toml`: the network's widths and the training schedule.
+
+use crate::ModelError;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The light CPU model (the default).
+pub const LIGHT_TOML: &str = include_str!("../../../config/model/light.toml");
+/// The paper-width model.
+pub const FULL_TOML: &str = include_str!("../../../config/model/full.toml");
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetworkConfig {
+    pub conv_filters: usize,
+    pub fc3: usize,
+    pub pose_fc: usize,
+    pub fc4: usize,
+    pub embedding_dim: usize,
+    pub encoder_hidden: usize,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainingConfig {
+    pub learning_rate: f64,
+    pub weight_decay: f64,
+    pub batch_objects: usize,
+    pub batch_samples: usize,
+    pub max_context: usize,
+    pub max_steps: usize,
+    pub eval_every: usize,
+    pub patience: usize,
+    pub seed: u64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    pub network: NetworkConfig,
+    pub training: TrainingConfig,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Self::from_toml_str(LIGHT_TOML, Path::new("<embedded config/model/light.toml>")).expect("embedded model config is valid")
+    }
+}
+
+impl ModelConfig {
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, ModelError> {
+        let c: ModelConfig = toml::from_str(text)
+            .map_err(|e| ModelError::Config { path: path.to_owned(), field: "(parse)".into(), message: e.to_string() })?;
+        c.validate(path)?;
+        Ok(c)
+    }
+
+    pub fn load(path: Option<&Path>) -> Result<Self, ModelError> {
+        match path {
+            None => Ok(Self::default()),
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|source| ModelError::Io { path: p.to_owned(), source })?;
+                Self::from_toml_str(&text, p)
+            }
+        }
+    }
+
+    pub fn validate(&self, path: &Path) -> Result<(), ModelError> {
+        let err = |field: &str, message: String| ModelError::Config { path: path.to_owned(), field: field.into(), message };
+        let n = &self.network;
+        for (field, v) in [
+            ("network.conv_filters", n.conv_filters),
+            ("network.fc3", n.fc3),
+            ("network.pose_fc", n.pose_fc),
+            ("network.fc4", n.fc4),
+            ("network.embedding_dim", n.embedding_dim),
+            ("network.encoder_hidden", n.encoder_hidden),
+        ] {
+            if v == 0 || v > 8192 {
+                return Err(err(field, format!("{v} must be in 1..=8192")));
+            }
+        }
+        let t = &self.training;
+        if !(t.learning_rate.is_finite() && t.learning_rate > 0.0 && t.learning_rate < 1.0) {
+            return Err(err("training.learning_rate", format!("{} must be in (0, 1)", t.learning_rate)));
+        }
+        if !(t.weight_decay.is_finite() && t.weight_decay >= 0.0) {
+            return Err(err("training.weight_decay", "must be >= 0".into()));
+        }
+        for (field, v) in [
+            ("training.batch_objects", t.batch_objects),
+            ("training.batch_samples", t.batch_samples),
+            ("training.max_steps", t.max_steps),
+            ("training.eval_every", t.eval_every),
+            ("training.patience", t.patience),
+        ] {
+            if v == 0 {
+                return Err(err(field, "must be at least 1".into()));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_configs_parse() {
+        ModelConfig::default();
+        ModelConfig::from_toml_str(FULL_TOML, Path::new("full.toml")).unwrap();
+    }
+
+    #[test]
+    fn bad_fields_are_named() {
+        let e = ModelConfig::from_toml_str(&LIGHT_TOML.replace("fc3 = 128", "fc3 = 0"), Path::new("m.toml")).unwrap_err();
+        assert!(e.to_string().contains("m.toml") && e.to_string().contains("network.fc3"), "{e}");
+        let e = ModelConfig::from_toml_str(&LIGHT_TOML.replace("[training]", "[training]\nmomentum = 0.9"), Path::new("m.toml")).unwrap_err();
+        assert!(e.to_string().contains("momentum"), "{e}");
+    }
+}

@@ -1,0 +1,285 @@
+//! The GQ-CNN's convolutions: SAME-padded, stride 1, as fused CPU kernels (candle CustomOps)
+//! that run im2col one image at a time into a reused buffer and call a GEMM.
+//!
+//! Why: candle 0.11's CPU conv2d backward goes through conv_transpose2d, about 10x its
+//! forward. A first im2col-op version fixed that, but it materialized the whole batch's
+//! columns (786 MB per step for the light network's conv1_2 at 480 crops). That is above
+//! glibc's mmap threshold, so every step mapped fresh pages, and 35% of the time went into the
+//! kernel zeroing them. These kernels never hold more than one image's columns per thread.
+//! The backward recomputes columns rather than storing them.
+
+use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
+use gemm::Parallelism;
+use rayon::prelude::*;
+
+fn contiguous_f32<'a>(storage: &'a CpuStorage, layout: &Layout, op: &str) -> Result<&'a [f32]> {
+    let data = storage.as_slice::<f32>()?;
+    match layout.contiguous_offsets() {
+        Some((start, end)) => Ok(&data[start..end]),
+        None => candle_core::bail!("{op}: the input must be contiguous"),
+    }
+}
+
+#[derive(Clone, Copy)]
+struct Geometry {
+    c: usize,
+    h: usize,
+    w: usize,
+    k: usize,
+}
+
+impl Geometry {
+    fn row(&self) -> usize {
+        self.c * self.k * self.k
+    }
+    fn hw(&self) -> usize {
+        self.h * self.w
+    }
+
+    /// One image [C, H, W] -> columns [H * W, C * k * k] (zero padding k / 2).
+    fn im2col(&self, src: &[f32], cols: &mut [f32]) {
+        let Geometry { c, h, w, k } = *self;
+        let (p, row) = (k / 2, self.row());
+        for oy in 0..h {
+            for ox in 0..w {
+                let dst = &mut cols[(oy * w + ox) * row..(oy * w + ox + 1) * row];
+                for ci in 0..c {
+                    for ky in 0..k {
+                        let iy = oy as isize + ky as isize - p as isize;
+                        let d = &mut dst[(ci * k + ky) * k..(ci * k + ky + 1) * k];
+                        if iy < 0 || iy >= h as isize {
+                            d.fill(0.0);
+                            continue;
+                        }
+                        let base = (ci * h + iy as usize) * w;
+                        let x0 = ox as isize - p as isize;
+                        if x0 >= 0 && x0 as usize + k <= w {
+                            // The whole kernel row lies inside the image: one copy.
+                            d.copy_from_slice(&src[base + x0 as usize..base + x0 as usize + k]);
+                        } else {
+                            for (kx, v) in d.iter_mut().enumerate() {
+                                let ix = x0 + kx as isize;
+                                *v = if ix >= 0 && ix < w as isize { src[base + ix as usize] } else { 0.0 };
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// The adjoint of `im2col`: adds columns back into one image [C, H, W].
+    fn col2im(&self, cols: &[f32], dst: &mut [f32]) {
+        let Geometry { c, h, w, k } = *self;
+        let (p, row) = (k / 2, self.row());
+        for oy in 0..h {
+            for ox in 0..w {
+                let g = &cols[(oy * w + ox) * row..(oy * w + ox + 1) * row];
+                for ci in 0..c {
+                    for ky in 0..k {
+                        let iy = oy as isize + ky as isize - p as isize;
+                        if iy < 0 || iy >= h as isize {
+                            continue;
+                        }
+                        let base = (ci * h + iy as usize) * w;
+                        let x0 = ox as isize - p as isize;
+                        let gk = &g[(ci * k + ky) * k..(ci * k + ky + 1) * k];
+                        if x0 >= 0 && x0 as usize + k <= w {
+                            for (d, v) in dst[base + x0 as usize..base + x0 as usize + k].iter_mut().zip(gk) {
+                                *d += v;
+                            }
+                        } else {
+                            for (kx, v) in gk.iter().enumerate() {
+                                let ix = x0 + kx as isize;
+                                if ix >= 0 && ix < w as isize {
+                                    dst[base + ix as usize] += v;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// dst (m x n) := [dst +] a (m x k) * b (k x n); strides in elements (row, column).
+#[allow(clippy::too_many_arguments)]
+fn matmul(
+    (m, n, k): (usize, usize, usize),
+    dst: &mut [f32],
+    (d_rs, d_cs): (usize, usize),
+    accumulate: bool,
+    a: &[f32],
+    (a_rs, a_cs): (usize, usize),
+    b: &[f32],
+    (b_rs, b_cs): (usize, usize),
+) {
+    assert!(m > 0 && n > 0 && k > 0);
+    assert!((m - 1) * d_rs + (n - 1) * d_cs < dst.len());
+    assert!((m - 1) * a_rs + (k - 1) * a_cs < a.len());
+    assert!((k - 1) * b_rs + (n - 1) * b_cs < b.len());
+    // SAFETY: the asserts above keep every index gemm touches inside the three slices.
+    unsafe {
+        gemm::gemm(
+            m, n, k,
+            dst.as_mut_ptr(), d_cs as isize, d_rs as isize, accumulate,
+            a.as_ptr(), a_cs as isize, a_rs as isize,
+            b.as_ptr(), b_cs as isize, b_rs as isize,
+            1.0, 1.0, false, false, false,
+            Parallelism::None,
+        );
+    }
+}
+
+/// x [N, C, H, W] (*) weight [O, C, k, k] -> [N, O, H, W].
+struct Conv {
+    k: usize,
+}
+
+impl CustomOp2 for Conv {
+    fn name(&self) -> &'static str {
+        "condex-conv2d-same"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (n, c, h, w) = l1.shape().dims4()?;
+        let o = l2.shape().dims4()?.0;
+        let x = contiguous_f32(s1, l1, self.name())?;
+        let wt = contiguous_f32(s2, l2, self.name())?;
+        let g = Geometry { c, h, w, k: self.k };
+        let (hw, row) = (g.hw(), g.row());
+        let mut out = vec![0f32; n * o * hw];
+        out.par_chunks_mut(o * hw).enumerate().for_each_init(
+            || vec![0f32; hw * row],
+            |cols, (b, y)| {
+                g.im2col(&x[b * c * hw..(b + 1) * c * hw], cols);
+                // y [O, HW] = W [O, row] * cols^T [row, HW]
+                matmul((o, hw, row), y, (hw, 1), false, wt, (row, 1), cols, (1, row));
+            },
+        );
+        Ok((CpuStorage::F32(out), Shape::from((n, o, h, w))))
+    }
+
+    fn bwd(&self, x: &Tensor, weight: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let grad = grad.contiguous()?;
+        let (_, c, h, w) = x.dims4()?;
+        let dx = grad.apply_op2_no_bwd(&weight.contiguous()?, &ConvGradInput { g: Geometry { c, h, w, k: self.k } })?;
+        let dw = x.contiguous()?.apply_op2_no_bwd(&grad, &ConvGradWeight { k: self.k })?;
+        Ok((Some(dx), Some(dw)))
+    }
+}
+
+/// grad [N, O, H, W], weight [O, C, k, k] -> dx [N, C, H, W].
+struct ConvGradInput {
+    g: Geometry,
+}
+
+impl CustomOp2 for ConvGradInput {
+    fn name(&self) -> &'static str {
+        "condex-conv2d-same-grad-input"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (n, o, _, _) = l1.shape().dims4()?;
+        let grad = contiguous_f32(s1, l1, self.name())?;
+        let wt = contiguous_f32(s2, l2, self.name())?;
+        let g = self.g;
+        let (hw, row) = (g.hw(), g.row());
+        let mut out = vec![0f32; n * g.c * hw];
+        out.par_chunks_mut(g.c * hw).enumerate().for_each_init(
+            || vec![0f32; hw * row],
+            |cols, (b, dx)| {
+                // dcols [HW, row] = grad_b^T [HW, O] * W [O, row]
+                matmul((hw, row, o), cols, (row, 1), false, &grad[b * o * hw..(b + 1) * o * hw], (1, hw), wt, (row, 1));
+                g.col2im(cols, dx);
+            },
+        );
+        Ok((CpuStorage::F32(out), Shape::from((n, g.c, g.h, g.w))))
+    }
+}
+
+/// x [N, C, H, W], grad [N, O, H, W] -> dW [O, C, k, k].
+struct ConvGradWeight {
+    k: usize,
+}
+
+impl CustomOp2 for ConvGradWeight {
+    fn name(&self) -> &'static str {
+        "condex-conv2d-same-grad-weight"
+    }
+
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (n, c, h, w) = l1.shape().dims4()?;
+        let o = l2.shape().dims4()?.1;
+        let x = contiguous_f32(s1, l1, self.name())?;
+        let grad = contiguous_f32(s2, l2, self.name())?;
+        let g = Geometry { c, h, w, k: self.k };
+        let (hw, row) = (g.hw(), g.row());
+        let threads = rayon::current_num_threads().max(1);
+        let per = n.div_ceil(threads);
+        let partials: Vec<Vec<f32>> = (0..threads)
+            .into_par_iter()
+            .map(|t| {
+                let mut dw = vec![0f32; o * row];
+                let mut cols = vec![0f32; hw * row];
+                for b in t * per..((t + 1) * per).min(n) {
+                    g.im2col(&x[b * c * hw..(b + 1) * c * hw], &mut cols);
+                    // dW [O, row] += grad_b [O, HW] * cols [HW, row]
+                    matmul((o, row, hw), &mut dw, (row, 1), true, &grad[b * o * hw..(b + 1) * o * hw], (hw, 1), &cols, (row, 1));
+                }
+                dw
+            })
+            .collect();
+        let mut dw = vec![0f32; o * row];
+        for p in partials {
+            for (a, b) in dw.iter_mut().zip(p) {
+                *a += b;
+            }
+        }
+        Ok((CpuStorage::F32(dw), Shape::from((o, c, self.k, self.k))))
+    }
+}
+
+/// A SAME-padded, stride-1 convolution: x [N, C, H, W], weight [O, C, k, k] (odd k),
+/// bias [O] -> [N, O, H, W].
+pub fn conv2d_same(x: &Tensor, weight: &Tensor, bias: &Tensor) -> Result<Tensor> {
+    let (_, c, _, _) = x.dims4()?;
+    let (o, wc, k, k2) = weight.dims4()?;
+    if wc != c || k != k2 || k % 2 == 0 {
+        candle_core::bail!("conv2d_same: input has {c} channels, kernel is {:?}", weight.dims());
+    }
+    x.contiguous()?.apply_op2(&weight.contiguous()?, Conv { k })?.broadcast_add(&bias.reshape((1, o, 1, 1))?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+
+    fn data(len: usize, salt: usize) -> Vec<f32> {
+        (0..len).map(|i| (((i * 7919 + salt * 104729) % 1000) as f32 / 500.0) - 1.0).collect()
+    }
+
+    #[test]
+    fn matches_candles_conv2d_and_its_gradients() {
+        let dev = Device::Cpu;
+        for (n, c, o, k, hw) in [(2, 1, 3, 7, 8), (3, 3, 4, 5, 6), (5, 4, 2, 3, 5)] {
+            let x = Var::from_vec(data(n * c * hw * hw, 1), (n, c, hw, hw), &dev).unwrap();
+            let wt = Var::from_vec(data(o * c * k * k, 2), (o, c, k, k), &dev).unwrap();
+            let b = Var::from_vec(data(o, 3), o, &dev).unwrap();
+            let ours = conv2d_same(&x, &wt, &b).unwrap();
+            let theirs = x.conv2d(&wt, k / 2, 1, 1, 1).unwrap().broadcast_add(&b.reshape((1, o, 1, 1)).unwrap()).unwrap();
+            let diff = (&ours - &theirs).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+            assert!(diff < 1e-4, "forward differs by {diff}");
+            let g1 = ours.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+            let g2 = theirs.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+            for (name, v) in [("x", x.as_tensor()), ("weight", wt.as_tensor()), ("bias", b.as_tensor())] {
+                let (a, bb) = (g1.get(v).unwrap(), g2.get(v).unwrap());
+                let d = (a - bb).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+                let scale = bb.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap().max(1.0);
+                assert!(d / scale < 1e-4, "{name} gradient differs by {d} (scale {scale}) for c={c} o={o} k={k}");
+            }
+        }
+    }
+}

@@ -1,0 +1,199 @@
+//! The networks. The GQ-CNN follows gqcnn's `cfg/train_dex-net_2.0.yaml`: a 32x32x1 depth
+//! crop through conv1_1 7x7, conv1_2 5x5 + LRN + max-pool 2, conv2_1 3x3, conv2_2 3x3 + LRN +
+//! max-pool 2 (SAME padding, ReLU), fc3; a pose stream fc on the gripper depth z; fc4 over
+//! both; fc5 to two logits (success is the last).
+//!
+//! ConDex adds a Conditional Neural Process. The encoder h(x, z, y) maps a context trial to r_i
+//! (the trial's trunk features, pose features and label through a two-layer MLP). The mean of
+//! the r_i is the task embedding r (any K, including 0, where r = 0). The decoder is the
+//! GQ-CNN head with r concatenated at fc4.
+//!
+//! **The encoder and decoder share the conv trunk and fc3.** Each trial's image features are
+//! computed once, whether it serves as context or target; in the cell, a trial's r_i is
+//! computed once when its outcome arrives. The trunk learns from both losses; and sharing
+//! halves the parameters, which matters for the CPU model.
+
+use crate::config::NetworkConfig;
+use crate::lrn::lrn;
+use candle_core::{D, DType, Module, Result, Tensor};
+use crate::conv::conv2d_same;
+use candle_nn::{Linear, VarBuilder, linear};
+use serde::{Deserialize, Serialize};
+
+/// Which network a checkpoint holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// GQ-CNN with the CNP encoder; scores depend on the object's context.
+    Condex,
+    /// GQ-CNN alone (DexNet 2.0); trained on heterogeneous or homogeneous data.
+    Dexnet,
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "condex" => Ok(Method::Condex),
+            "dexnet" => Ok(Method::Dexnet),
+            other => Err(format!("unknown method `{other}`: use condex or dexnet")),
+        }
+    }
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Condex => "condex",
+            Method::Dexnet => "dexnet",
+        }
+    }
+}
+
+/// Scalar input normalization from the training set (stored in checkpoints).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Normalization {
+    pub im_mean: f32,
+    pub im_std: f32,
+    pub pose_mean: f32,
+    pub pose_std: f32,
+}
+
+impl Normalization {
+    /// Normalized crops [N, 1, 32, 32] and depths [N, 1].
+    pub fn apply(&self, crops: &Tensor, depth_m: &Tensor) -> Result<(Tensor, Tensor)> {
+        let x = crops.affine(1.0 / self.im_std as f64, -(self.im_mean / self.im_std) as f64)?;
+        let z = depth_m.affine(1.0 / self.pose_std as f64, -(self.pose_mean / self.pose_std) as f64)?;
+        Ok((x, z))
+    }
+}
+
+const LRN: (usize, f64, f64, f64) = (2, 2e-5, 0.75, 1.0);
+
+/// A SAME-padded conv layer (weights named as candle-nn's: `<name>.weight`, `<name>.bias`).
+struct Conv {
+    weight: Tensor,
+    bias: Tensor,
+}
+
+impl Conv {
+    fn new(in_c: usize, out_c: usize, k: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(Self { weight: vb.get((out_c, in_c, k, k), "weight")?, bias: vb.get(out_c, "bias")? })
+    }
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        conv2d_same(x, &self.weight, &self.bias)
+    }
+}
+
+/// Conv trunk + fc3 + pose stream: image and pose features of grasp candidates.
+pub struct Trunk {
+    conv1_1: Conv,
+    conv1_2: Conv,
+    conv2_1: Conv,
+    conv2_2: Conv,
+    fc3: Linear,
+    pc1: Linear,
+}
+
+impl Trunk {
+    fn new(cfg: &NetworkConfig, vb: VarBuilder) -> Result<Self> {
+        let f = cfg.conv_filters;
+        Ok(Self {
+            conv1_1: Conv::new(1, f, 7, vb.pp("conv1_1"))?,
+            conv1_2: Conv::new(f, f, 5, vb.pp("conv1_2"))?,
+            conv2_1: Conv::new(f, f, 3, vb.pp("conv2_1"))?,
+            conv2_2: Conv::new(f, f, 3, vb.pp("conv2_2"))?,
+            fc3: linear(f * 8 * 8, cfg.fc3, vb.pp("fc3"))?,
+            pc1: linear(1, cfg.pose_fc, vb.pp("pc1"))?,
+        })
+    }
+
+    /// Normalized crops [N, 1, 32, 32] and depths [N, 1] -> ([N, fc3], [N, pose_fc]).
+    pub fn forward(&self, x: &Tensor, z: &Tensor) -> Result<(Tensor, Tensor)> {
+        let (r, a, b, k) = LRN;
+        let h = self.conv1_1.forward(x)?.relu()?;
+        let h = lrn(&self.conv1_2.forward(&h)?.relu()?, r, a, b, k)?.max_pool2d(2)?;
+        let h = self.conv2_1.forward(&h)?.relu()?;
+        let h = lrn(&self.conv2_2.forward(&h)?.relu()?, r, a, b, k)?.max_pool2d(2)?;
+        let h = self.fc3.forward(&h.flatten_from(1)?)?.relu()?;
+        let p = self.pc1.forward(z)?.relu()?;
+        Ok((h, p))
+    }
+}
+
+/// The CNP encoder h: (image features, pose features, label) -> r_i.
+pub struct Encoder {
+    l1: Linear,
+    l2: Linear,
+}
+
+impl Encoder {
+    fn new(cfg: &NetworkConfig, vb: VarBuilder) -> Result<Self> {
+        Ok(Self {
+            l1: linear(cfg.fc3 + cfg.pose_fc + 1, cfg.encoder_hidden, vb.pp("enc1"))?,
+            l2: linear(cfg.encoder_hidden, cfg.embedding_dim, vb.pp("enc2"))?,
+        })
+    }
+
+    /// Features [N, fc3], [N, pose_fc] and labels [N, 1] (0 or 1) -> r_i [N, embedding_dim].
+    pub fn forward(&self, f: &Tensor, p: &Tensor, y: &Tensor) -> Result<Tensor> {
+        let y = y.affine(2.0, -1.0)?; // labels as -1 / +1
+        let h = self.l1.forward(&Tensor::cat(&[f, p, &y], 1)?)?.relu()?;
+        self.l2.forward(&h)
+    }
+}
+
+/// A GQ-CNN, with the ConDex encoder when `method` is ConDex.
+pub struct GraspNet {
+    pub method: Method,
+    pub network: NetworkConfig,
+    pub normalization: Normalization,
+    trunk: Trunk,
+    encoder: Option<Encoder>,
+    fc4: Linear,
+    fc5: Linear,
+}
+
+impl GraspNet {
+    pub fn new(method: Method, network: &NetworkConfig, normalization: Normalization, vb: VarBuilder) -> Result<Self> {
+        let extra = if method == Method::Condex { network.embedding_dim } else { 0 };
+        Ok(Self {
+            method,
+            network: network.clone(),
+            normalization,
+            trunk: Trunk::new(network, vb.clone())?,
+            encoder: (method == Method::Condex).then(|| Encoder::new(network, vb.clone())).transpose()?,
+            fc4: linear(network.fc3 + network.pose_fc + extra, network.fc4, vb.pp("fc4"))?,
+            fc5: linear(network.fc4, 2, vb.pp("fc5"))?,
+        })
+    }
+
+    /// Image and pose features of raw crops [N, 1, 32, 32] (meters) and depths [N, 1].
+    pub fn features(&self, crops: &Tensor, depth_m: &Tensor) -> Result<(Tensor, Tensor)> {
+        let (x, z) = self.normalization.apply(crops, depth_m)?;
+        self.trunk.forward(&x, &z)
+    }
+
+    /// r_i of context trials from their features and labels [N, 1]; `None` for DexNet.
+    pub fn encode(&self, f: &Tensor, p: &Tensor, y: &Tensor) -> Result<Option<Tensor>> {
+        self.encoder.as_ref().map(|e| e.forward(f, p, y)).transpose()
+    }
+
+    /// Logits [N, 2] from features and, for ConDex, the task embedding per row [N, R].
+    pub fn head(&self, f: &Tensor, p: &Tensor, r: Option<&Tensor>) -> Result<Tensor> {
+        let input = match (self.method, r) {
+            (Method::Condex, Some(r)) => Tensor::cat(&[f, p, r], 1)?,
+            (Method::Condex, None) => {
+                let zeros = Tensor::zeros((f.dim(0)?, self.network.embedding_dim), DType::F32, f.device())?;
+                Tensor::cat(&[f, p, &zeros], 1)?
+            }
+            (Method::Dexnet, _) => Tensor::cat(&[f, p], 1)?,
+        };
+        self.fc5.forward(&self.fc4.forward(&input)?.relu()?)
+    }
+
+    /// Success probabilities [N] from logits [N, 2].
+    pub fn success_probability(logits: &Tensor) -> Result<Tensor> {
+        candle_nn::ops::softmax(logits, D::Minus1)?.narrow(1, 1, 1)?.squeeze(1)
+    }
+}

@@ -1,0 +1,269 @@
+//! Training (`condex train`) and the error-rate measure the evaluation uses.
+//!
+//! ConDex meta-training follows the paper. Each step samples `batch_objects` training
+//! objects, draws K in 0..=max_context, splits each object's trials at random into K context
+//! and the rest as targets, and minimizes the cross-entropy over the targets. DexNet trains on
+//! random batches of single trials. Both use AdamW, evaluate the validation error every
+//! `eval_every` steps, keep the best checkpoint, and stop early after `patience` evaluations
+//! without improvement. A NaN loss stops training with an error; the last good checkpoint
+//! stays as it was.
+
+use crate::checkpoint::Model;
+use crate::config::ModelConfig;
+use crate::data::{ObjectSpan, TrialTable};
+use crate::net::{GraspNet, Method};
+use crate::ModelError;
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use condex_dataset::Split;
+use rand::seq::{IndexedRandom, SliceRandom};
+use rand::{Rng, RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::Path;
+use std::time::Instant;
+
+/// One progress report.
+#[derive(Clone, Copy, Debug)]
+pub struct Progress {
+    pub step: usize,
+    pub max_steps: usize,
+    pub loss: f32,
+    /// Set on evaluation steps.
+    pub val_error: Option<f64>,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct TrainReport {
+    pub method: Method,
+    pub steps: usize,
+    pub best_step: usize,
+    pub best_val_error: f64,
+    pub stopped_early: bool,
+    pub parameters: usize,
+    pub seconds: f64,
+    pub train_objects: usize,
+    pub val_objects: usize,
+}
+
+/// Training objects of the table, split into (train, validation): `fraction` of the
+/// training-split objects, chosen by `seed`, validate.
+pub fn split_validation(table: &TrialTable, seed: u64, fraction: f64) -> (Vec<&ObjectSpan>, Vec<&ObjectSpan>) {
+    let mut train: Vec<&ObjectSpan> = table.objects.iter().filter(|o| o.split == Split::Train && o.len >= 2).collect();
+    train.shuffle(&mut ChaCha8Rng::seed_from_u64(seed ^ 0x005e_ed0f_da7a));
+    let n_val = ((train.len() as f64 * fraction).ceil() as usize).clamp(1, train.len().saturating_sub(1).max(1));
+    let val = train.split_off(train.len() - n_val);
+    (train, val)
+}
+
+fn row_tensor(rows: &[u32], device: &Device) -> candle_core::Result<Tensor> {
+    Tensor::from_slice(rows, rows.len(), device)
+}
+
+/// Image and pose features of `rows`, computed in chunks.
+pub fn features_of(net: &GraspNet, table: &TrialTable, rows: &[u32]) -> candle_core::Result<(Tensor, Tensor)> {
+    let device = table.crops.device();
+    let (mut fs, mut ps) = (Vec::new(), Vec::new());
+    for chunk in rows.chunks(512) {
+        let idx = row_tensor(chunk, device)?;
+        let (f, p) = net.features(&table.crops.index_select(&idx, 0)?, &table.depth_m.index_select(&idx, 0)?)?;
+        fs.push(f);
+        ps.push(p);
+    }
+    Ok((Tensor::cat(&fs, 0)?, Tensor::cat(&ps, 0)?))
+}
+
+/// Error rate (FP + FN) / (P + N) at threshold 0.5 on `objects`, with `k` context trials
+/// drawn at random (`draws` times per object) and the object's other trials as targets.
+/// DexNet ignores the context.
+pub fn error_rate<R: Rng + ?Sized>(
+    net: &GraspNet,
+    table: &TrialTable,
+    objects: &[&ObjectSpan],
+    k: usize,
+    draws: usize,
+    rng: &mut R,
+) -> Result<f64, ModelError> {
+    let device = table.crops.device();
+    let (mut errors, mut total) = (0usize, 0usize);
+    for o in objects {
+        if o.len <= k {
+            continue;
+        }
+        let rows: Vec<u32> = (o.start as u32..(o.start + o.len) as u32).collect();
+        let (f, p) = features_of(net, table, &rows)?;
+        let labels = &table.labels[o.start..o.start + o.len];
+        let y = Tensor::from_vec(labels.iter().map(|&l| l as f32).collect::<Vec<_>>(), (o.len, 1), device)?;
+        let r_all = net.encode(&f, &p, &y)?;
+        let draws = if net.method == Method::Dexnet || k == 0 { 1 } else { draws };
+        for _ in 0..draws {
+            let mut order: Vec<u32> = (0..o.len as u32).collect();
+            order.shuffle(rng);
+            let (ctx, tgt) = order.split_at(k);
+            let tgt_idx = row_tensor(tgt, device)?;
+            let r = match (&r_all, k) {
+                (Some(r_all), k) if k > 0 => Some(r_all.index_select(&row_tensor(ctx, device)?, 0)?.mean_keepdim(0)?),
+                _ => None,
+            };
+            let r = r.map(|r| r.broadcast_as((tgt.len(), net.network.embedding_dim))?.contiguous()).transpose()?;
+            let logits = net.head(&f.index_select(&tgt_idx, 0)?, &p.index_select(&tgt_idx, 0)?, r.as_ref())?;
+            let prob: Vec<f32> = GraspNet::success_probability(&logits)?.to_vec1()?;
+            for (q, &t) in prob.iter().zip(tgt) {
+                errors += ((*q >= 0.5) != (labels[t as usize] == 1)) as usize;
+                total += 1;
+            }
+        }
+    }
+    Ok(if total == 0 { f64::NAN } else { errors as f64 / total as f64 })
+}
+
+/// The validation figure early stopping watches: mean error over K in {0, 5, 10} (ConDex)
+/// or the plain error (DexNet).
+fn validation_error(net: &GraspNet, table: &TrialTable, val: &[&ObjectSpan], seed: u64) -> Result<f64, ModelError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0a11_da7e);
+    match net.method {
+        Method::Dexnet => error_rate(net, table, val, 0, 1, &mut rng),
+        Method::Condex => {
+            let ks = [0, 5, 10];
+            let mut sum = 0.0;
+            for k in ks {
+                sum += error_rate(net, table, val, k, 3, &mut rng)?;
+            }
+            Ok(sum / ks.len() as f64)
+        }
+    }
+}
+
+/// Trains `method` on `table`, writing the best checkpoint to `out`. `init` continues from
+/// a loaded model (resume); otherwise the network starts fresh with the normalization of the
+/// training objects.
+pub fn train(
+    table: &TrialTable,
+    method: Method,
+    config: &ModelConfig,
+    out: &Path,
+    init: Option<(Model, usize)>,
+    dataset_note: serde_json::Value,
+    on_progress: &mut dyn FnMut(Progress),
+) -> Result<TrainReport, ModelError> {
+    let t = &config.training;
+    let device = table.crops.device().clone();
+    let (train_objects, val_objects) = split_validation(table, t.seed, 0.05);
+    if train_objects.is_empty() {
+        return Err(ModelError::Training("the dataset has no training-split objects with trials".into()));
+    }
+    let (model, start_step) = match init {
+        Some((m, step)) => (m, step),
+        None => {
+            let norm = table.normalization(&train_objects);
+            (Model::new(method, &config.network, norm, t.seed, &device)?, 0)
+        }
+    };
+    if model.net.method != method {
+        return Err(ModelError::Training(format!(
+            "the checkpoint to resume holds a {} network, not {}", model.net.method.name(), method.name())));
+    }
+    let mut opt = AdamW::new(
+        model.vars.all_vars(),
+        ParamsAdamW { lr: t.learning_rate, weight_decay: t.weight_decay, ..Default::default() },
+    )?;
+    let mut rng = ChaCha8Rng::seed_from_u64(t.seed.wrapping_add(start_step as u64));
+    // Episodes use objects with the full number of trials, so every batch is rectangular.
+    let episode_len = train_objects.iter().map(|o| o.len).max().unwrap_or(0);
+    let episodic: Vec<&ObjectSpan> = train_objects.iter().copied().filter(|o| o.len == episode_len).collect();
+    let train_rows: Vec<u32> =
+        train_objects.iter().flat_map(|o| o.start as u32..(o.start + o.len) as u32).collect();
+    let started = Instant::now();
+    let (mut best_error, mut best_step, mut stale) = (f64::INFINITY, start_step, 0usize);
+    let mut step = start_step;
+    let mut stopped_early = false;
+    while step < t.max_steps {
+        step += 1;
+        let loss = match method {
+            Method::Condex => {
+                let b = t.batch_objects.min(episodic.len());
+                let tt = episode_len;
+                let k = rng.random_range(0..=t.max_context.min(tt - 1));
+                let mut idx: Vec<u32> = Vec::with_capacity(b * tt);
+                for o in episodic.sample(&mut rng, b) {
+                    let mut rows: Vec<u32> = (o.start as u32..(o.start + o.len) as u32).collect();
+                    rows.shuffle(&mut rng);
+                    idx.extend_from_slice(&rows);
+                }
+                let ids = row_tensor(&idx, &device)?;
+                let (f, p) = model.net.features(&table.crops.index_select(&ids, 0)?, &table.depth_m.index_select(&ids, 0)?)?;
+                let labels: Vec<u32> = idx.iter().map(|&r| table.labels[r as usize] as u32).collect();
+                let fd = f.dim(1)?;
+                let pd = p.dim(1)?;
+                let f = f.reshape((b, tt, fd))?;
+                let p = p.reshape((b, tt, pd))?;
+                let r = if k > 0 {
+                    let yc: Vec<f32> = (0..b).flat_map(|i| (0..k).map(move |j| (i, j))).map(|(i, j)| labels[i * tt + j] as f32).collect();
+                    let yc = Tensor::from_vec(yc, (b * k, 1), &device)?;
+                    let fc = f.narrow(1, 0, k)?.reshape((b * k, fd))?;
+                    let pc = p.narrow(1, 0, k)?.reshape((b * k, pd))?;
+                    let ri = model.net.encode(&fc, &pc, &yc)?.expect("condex encodes");
+                    ri.reshape((b, k, config.network.embedding_dim))?.mean(1)?
+                } else {
+                    Tensor::zeros((b, config.network.embedding_dim), DType::F32, &device)?
+                };
+                let m = tt - k;
+                let ft = f.narrow(1, k, m)?.reshape((b * m, fd))?;
+                let pt = p.narrow(1, k, m)?.reshape((b * m, pd))?;
+                let rt = r.unsqueeze(1)?.broadcast_as((b, m, config.network.embedding_dim))?.reshape((b * m, config.network.embedding_dim))?;
+                let yt: Vec<u32> = (0..b).flat_map(|i| (k..tt).map(move |j| (i, j))).map(|(i, j)| labels[i * tt + j]).collect();
+                let yt = Tensor::from_vec(yt, b * m, &device)?;
+                let logits = model.net.head(&ft, &pt, Some(&rt))?;
+                candle_nn::loss::cross_entropy(&logits, &yt)?
+            }
+            Method::Dexnet => {
+                let idx: Vec<u32> = (0..t.batch_samples).map(|_| train_rows[rng.random_range(0..train_rows.len())]).collect();
+                let ids = row_tensor(&idx, &device)?;
+                let (f, p) = model.net.features(&table.crops.index_select(&ids, 0)?, &table.depth_m.index_select(&ids, 0)?)?;
+                let y: Vec<u32> = idx.iter().map(|&r| table.labels[r as usize] as u32).collect();
+                let logits = model.net.head(&f, &p, None)?;
+                candle_nn::loss::cross_entropy(&logits, &Tensor::from_vec(y, idx.len(), &device)?)?
+            }
+        };
+        let loss_value: f32 = loss.to_scalar()?;
+        if !loss_value.is_finite() {
+            return Err(ModelError::Training(format!(
+                "the loss became {loss_value} at step {step}; stopped. The last good checkpoint (step {best_step}) is unchanged at {}; try a lower training.learning_rate",
+                out.display()
+            )));
+        }
+        opt.backward_step(&loss)?;
+        let mut val_error = None;
+        if step % t.eval_every == 0 || step == t.max_steps {
+            let e = validation_error(&model.net, table, &val_objects, t.seed)?;
+            val_error = Some(e);
+            if e < best_error {
+                best_error = e;
+                best_step = step;
+                stale = 0;
+                model.save(out, serde_json::json!({
+                    "dataset": dataset_note, "step": step, "seed": t.seed, "val_error": e,
+                    "train_objects": train_objects.len(), "val_objects": val_objects.len(),
+                    "config": config,
+                }))?;
+            } else {
+                stale += 1;
+            }
+        }
+        on_progress(Progress { step, max_steps: t.max_steps, loss: loss_value, val_error });
+        if stale >= t.patience {
+            stopped_early = true;
+            break;
+        }
+    }
+    Ok(TrainReport {
+        method,
+        steps: step,
+        best_step,
+        best_val_error: best_error,
+        stopped_early,
+        parameters: model.parameter_count(),
+        seconds: started.elapsed().as_secs_f64(),
+        train_objects: train_objects.len(),
+        val_objects: val_objects.len(),
+    })
+}

@@ -1,0 +1,166 @@
+//! The networks, the adaptation state, checkpoints and training, on synthetic data whose
+//! labels depend on a hidden per-object property, so context is the only way to predict them.
+
+use candle_core::Device;
+use condex_dataset::Split;
+use condex_model::config::{FULL_TOML, ModelConfig};
+use condex_model::train::{error_rate, split_validation, train};
+use condex_model::{AdaptationState, Method, Model, NetworkConfig, Normalization, ObjectSpan, TrialTable};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::Path;
+
+fn norm() -> Normalization {
+    Normalization { im_mean: 0.6, im_std: 0.02, pose_mean: 0.6, pose_std: 0.02 }
+}
+
+fn tiny() -> NetworkConfig {
+    NetworkConfig { conv_filters: 4, fc3: 32, pose_fc: 4, fc4: 32, embedding_dim: 16, encoder_hidden: 32 }
+}
+
+/// Objects of 20 trials. A trial's crop shows a step at horizontal offset s in [-1, 1]; its
+/// label is (s > 0), inverted on objects whose hidden flag is set (half of them).
+fn synthetic(objects: usize, seed: u64) -> TrialTable {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (mut crops, mut depth, mut labels, mut spans) = (vec![], vec![], vec![], vec![]);
+    for o in 0..objects {
+        let flipped = o % 2 == 1;
+        let start = labels.len();
+        for _ in 0..20 {
+            let s: f32 = rng.random_range(-1.0..1.0);
+            let edge = (16.0 + s * 12.0) as usize;
+            for _r in 0..32 {
+                for c in 0..32 {
+                    crops.push(if c < edge { 0.58 } else { 0.62 });
+                }
+            }
+            depth.push(0.6);
+            labels.push(((s > 0.0) != flipped) as u8);
+        }
+        spans.push(ObjectSpan { index: o as u32, category: "syn".into(), split: Split::Train, start, len: 20 });
+    }
+    TrialTable::from_parts(crops, depth, labels, spans, &Device::Cpu).unwrap()
+}
+
+#[test]
+fn the_full_width_gqcnn_has_about_5_4_million_parameters() {
+    let cfg = ModelConfig::from_toml_str(FULL_TOML, Path::new("full.toml")).unwrap();
+    let m = Model::new(Method::Dexnet, &cfg.network, norm(), 0, &Device::Cpu).unwrap();
+    let n = m.parameter_count();
+    assert!((5_300_000..5_600_000).contains(&n), "{n} parameters");
+}
+
+#[test]
+fn adaptation_is_the_running_mean_and_order_free() {
+    let m = Model::new(Method::Condex, &tiny(), norm(), 1, &Device::Cpu).unwrap();
+    let table = synthetic(1, 3);
+    let rows: Vec<usize> = (0..6).collect();
+    let mut one_by_one = AdaptationState::new(&m.net, &Device::Cpu).unwrap();
+    assert!(one_by_one.embedding().unwrap().to_vec1::<f32>().unwrap().iter().all(|&v| v == 0.0), "K = 0: r = 0");
+    for &r in &rows {
+        one_by_one.add_trial(&m.net, table.crop(r), table.depth(r), table.labels[r] == 1).unwrap();
+    }
+    let mut reversed = AdaptationState::new(&m.net, &Device::Cpu).unwrap();
+    for &r in rows.iter().rev() {
+        reversed.add_trial(&m.net, table.crop(r), table.depth(r), table.labels[r] == 1).unwrap();
+    }
+    let mut batch = AdaptationState::new(&m.net, &Device::Cpu).unwrap();
+    let crops: Vec<f32> = rows.iter().flat_map(|&r| table.crop(r).to_vec()).collect();
+    let depths: Vec<f32> = rows.iter().map(|&r| table.depth(r)).collect();
+    let labels: Vec<bool> = rows.iter().map(|&r| table.labels[r] == 1).collect();
+    batch.add_trials(&m.net, &crops, &depths, &labels).unwrap();
+    let (a, b, c) = (
+        one_by_one.embedding().unwrap().to_vec1::<f32>().unwrap(),
+        reversed.embedding().unwrap().to_vec1::<f32>().unwrap(),
+        batch.embedding().unwrap().to_vec1::<f32>().unwrap(),
+    );
+    for ((x, y), z) in a.iter().zip(&b).zip(&c) {
+        assert!((x - y).abs() < 1e-5 && (x - z).abs() < 1e-5);
+    }
+    assert_eq!(one_by_one.count(), 6);
+    let scores = one_by_one.score(&m.net, &crops, &depths).unwrap();
+    assert_eq!(scores.len(), 6);
+    assert!(scores.iter().all(|s| (0.0..=1.0).contains(s)));
+    one_by_one.reset().unwrap();
+    assert_eq!(one_by_one.count(), 0);
+}
+
+#[test]
+fn checkpoints_round_trip_and_mismatches_name_the_tensor() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.safetensors");
+    let m = Model::new(Method::Condex, &tiny(), norm(), 2, &Device::Cpu).unwrap();
+    m.save(&path, serde_json::json!({"note": "test"})).unwrap();
+    let (back, meta) = Model::load(&path, &Device::Cpu).unwrap();
+    assert_eq!(meta.method, Method::Condex);
+    assert_eq!(meta.normalization, norm());
+    let table = synthetic(1, 4);
+    let crops: Vec<f32> = (0..5).flat_map(|r| table.crop(r).to_vec()).collect();
+    let depths = vec![0.6; 5];
+    let s1 = AdaptationState::new(&m.net, &Device::Cpu).unwrap().score(&m.net, &crops, &depths).unwrap();
+    let s2 = AdaptationState::new(&back.net, &Device::Cpu).unwrap().score(&back.net, &crops, &depths).unwrap();
+    assert_eq!(s1, s2, "bit for bit");
+
+    // A file whose config says one width and whose tensors have another.
+    let mut bytes = std::fs::read(&path).unwrap();
+    let pattern = b"\\\"fc3\\\":32";
+    let at = bytes.windows(pattern.len()).position(|w| w == pattern).expect("the metadata holds the width");
+    bytes[at + pattern.len() - 2..at + pattern.len()].copy_from_slice(b"48");
+    std::fs::write(&path, &bytes).unwrap();
+    let e = Model::load(&path, &Device::Cpu).err().unwrap().to_string();
+    assert!(e.contains("m.safetensors") && e.contains("fc3.weight") && e.contains("[32, 256]") && e.contains("[48, 256]"), "{e}");
+
+    // Not a checkpoint at all.
+    std::fs::write(&path, b"not a checkpoint").unwrap();
+    let e = Model::load(&path, &Device::Cpu).err().unwrap().to_string();
+    assert!(e.contains("m.safetensors"), "{e}");
+}
+
+#[test]
+fn a_nan_loss_stops_training_and_keeps_the_last_checkpoint() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("best.safetensors");
+    std::fs::write(&out, b"previous good checkpoint").unwrap();
+    let mut table = synthetic(8, 5);
+    let mut crops: Vec<f32> = (0..table.labels.len()).flat_map(|r| table.crop(r).to_vec()).collect();
+    crops[100] = f32::NAN;
+    table = TrialTable::from_parts(crops, vec![0.6; table.labels.len()], table.labels.clone(), table.objects.clone(), &Device::Cpu).unwrap();
+    let cfg = ModelConfig { network: tiny(), ..ModelConfig::default() };
+    let e = train(&table, Method::Dexnet, &cfg, &out, None, serde_json::Value::Null, &mut |_| {}).unwrap_err().to_string();
+    assert!(e.contains("NaN") && e.contains("unchanged"), "{e}");
+    assert_eq!(std::fs::read(&out).unwrap(), b"previous good checkpoint");
+}
+
+/// Half the objects invert the rule: without context no model beats ~50% error; ConDex with
+/// context learns which kind of object it faces.
+#[test]
+fn condex_uses_context_where_dexnet_cannot() {
+    let table = synthetic(64, 7);
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = ModelConfig { network: tiny(), ..ModelConfig::default() };
+    cfg.training.max_steps = 100;
+    cfg.training.eval_every = 50;
+    cfg.training.patience = 100;
+    cfg.training.batch_objects = 8;
+    cfg.training.batch_samples = 128;
+    cfg.training.max_context = 10;
+    cfg.training.learning_rate = 0.003;
+    let condex = dir.path().join("condex.safetensors");
+    let dexnet = dir.path().join("dexnet.safetensors");
+    train(&table, Method::Condex, &cfg, &condex, None, serde_json::Value::Null, &mut |_| {}).unwrap();
+    train(&table, Method::Dexnet, &cfg, &dexnet, None, serde_json::Value::Null, &mut |_| {}).unwrap();
+    let (c, _) = Model::load(&condex, &Device::Cpu).unwrap();
+    let (d, _) = Model::load(&dexnet, &Device::Cpu).unwrap();
+    let held_out = synthetic(40, 99);
+    let objects: Vec<&ObjectSpan> = held_out.objects.iter().collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let c10 = error_rate(&c.net, &held_out, &objects, 10, 4, &mut rng).unwrap();
+    let c0 = error_rate(&c.net, &held_out, &objects, 0, 1, &mut rng).unwrap();
+    let d0 = error_rate(&d.net, &held_out, &objects, 0, 1, &mut rng).unwrap();
+    eprintln!("condex K=10 {c10:.3}, condex K=0 {c0:.3}, dexnet {d0:.3}");
+    assert!(d0 > 0.35, "dexnet cannot know the hidden flag: {d0}");
+    assert!(c10 < 0.2, "condex with 10 context trials: {c10}");
+    assert!(c10 < c0 - 0.15, "context helps: {c0} -> {c10}");
+    let (tr, val) = split_validation(&table, 0, 0.05);
+    assert_eq!(tr.len() + val.len(), 64);
+}
