@@ -94,9 +94,7 @@ pub fn run(a: &CollectArgs) -> Result<()> {
                 let mut shard = ShardData::default();
                 for index in writer.shard_objects(k) {
                     let (object, split) = &set.objects[index as usize];
-                    // The collection seed enters through the object's own seed.
-                    let mut object = object.clone();
-                    object.seed = condex_sim::seeds::derive_seed(seed, &[&object.seed.to_string()]);
+                    let object = Collector::seeded(object, seed);
                     let trials = collector.collect(&object);
                     let sensitivity = (sensitivity_every > 0 && index % sensitivity_every == 0).then(|| {
                         let twin = collector.rerun_homogeneous(&object, &trials);

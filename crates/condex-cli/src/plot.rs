@@ -110,8 +110,7 @@ pub fn object_grasps(objects_dir: &Path, index: usize, seed: u64, path: &Path) -
     register_font();
     let set = condex_sim::objects::ObjectSet::load(objects_dir)?;
     let (object, _) = set.objects.get(index).ok_or_else(|| anyhow!("object set {} has no object {index}", objects_dir.display()))?;
-    let mut object = object.clone();
-    object.seed = condex_sim::seeds::derive_seed(seed, &[&object.seed.to_string()]);
+    let object = Collector::seeded(object, seed);
     let config = condex_sim::SimConfig::default();
     let intrinsics = condex_camera::CameraIntrinsics::realsense_640x480();
     let trials = Collector::new(&config, intrinsics).collect(&object);

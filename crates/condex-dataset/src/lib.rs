@@ -127,13 +127,18 @@ pub struct Manifest {
     pub total_rows: u64,
 }
 
-/// FNV-1a 64 of some bytes, as 16 hex digits.
-pub fn fnv_hex(bytes: &[u8]) -> String {
+/// FNV-1a 64 of some bytes.
+pub fn fnv64(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for b in bytes {
         h = (h ^ *b as u64).wrapping_mul(0x0100_0000_01b3);
     }
-    format!("{h:016x}")
+    h
+}
+
+/// FNV-1a 64 of some bytes, as 16 hex digits.
+pub fn fnv_hex(bytes: &[u8]) -> String {
+    format!("{:016x}", fnv64(bytes))
 }
 
 pub fn shard_file_name(index: u32) -> String {

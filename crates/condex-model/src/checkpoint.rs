@@ -81,7 +81,10 @@ impl Model {
         let model = Self::new(meta.method, &meta.network, meta.normalization, 0, device)?;
         let file = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| ck(e.to_string()))?;
         let data = model.vars.data().lock().expect("var map lock");
-        for (name, var) in data.iter() {
+        let mut names: Vec<&String> = data.keys().collect();
+        names.sort(); // the first mismatch reported is the same every run
+        for name in names {
+            let var = &data[name];
             let view = file.tensor(name).map_err(|_| ck(format!("tensor `{name}` is missing (the network expects {:?})", var.dims())))?;
             if view.shape() != var.dims() {
                 return Err(ck(format!("tensor `{name}` has shape {:?}, the network expects {:?}", view.shape(), var.dims())));
@@ -111,7 +114,7 @@ fn deterministic_init(vars: &VarMap, seed: u64) -> Result<(), ModelError> {
     for name in names {
         let var = &data[name];
         let dims = var.dims().to_vec();
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ crate::fnv(name.as_bytes()));
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ condex_dataset::fnv64(name.as_bytes()));
         let values: Vec<f32> = if name.ends_with(".bias") {
             vec![0.0; var.elem_count()]
         } else {

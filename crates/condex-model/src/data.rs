@@ -56,14 +56,7 @@ impl TrialTable {
         if crops.iter().chain(&depth).any(|v| !v.is_finite()) {
             return Err(ModelError::Data { path: dataset.dir.clone(), message: "a crop or depth is NaN or infinite".into() });
         }
-        Ok(Self {
-            crops: Tensor::from_slice(&crops, (n, 1, 32, 32), device)?,
-            depth_m: Tensor::from_slice(&depth, (n, 1), device)?,
-            labels,
-            objects,
-            crops_host: crops,
-            depth_host: depth,
-        })
+        Self::from_parts(crops, depth, labels, objects, device)
     }
 
     /// A table from rows in memory (tests, synthetic data).

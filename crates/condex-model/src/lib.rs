@@ -38,11 +38,3 @@ pub enum ModelError {
     #[error("tensor computation: {0}")]
     Candle(#[from] candle_core::Error),
 }
-
-pub(crate) fn fnv(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in bytes {
-        h = (h ^ *b as u64).wrapping_mul(0x0100_0000_01b3);
-    }
-    h
-}

@@ -108,7 +108,9 @@ fn checkpoints_round_trip_and_mismatches_name_the_tensor() {
     bytes[at + pattern.len() - 2..at + pattern.len()].copy_from_slice(b"48");
     std::fs::write(&path, &bytes).unwrap();
     let e = Model::load(&path, &Device::Cpu).err().unwrap().to_string();
-    assert!(e.contains("m.safetensors") && e.contains("fc3.weight") && e.contains("[32, 256]") && e.contains("[48, 256]"), "{e}");
+    // In name order the first tensor whose shape depends on fc3 is the encoder's first layer
+    // (input fc3 + pose_fc + 1 = 32 + 4 + 1 in the file, 48 + 4 + 1 expected).
+    assert!(e.contains("m.safetensors") && e.contains("tensor `enc1.weight`") && e.contains("[32, 37]") && e.contains("[32, 53]"), "{e}");
 
     // Not a checkpoint at all.
     std::fs::write(&path, b"not a checkpoint").unwrap();
@@ -123,7 +125,9 @@ fn a_nan_loss_stops_training_and_keeps_the_last_checkpoint() {
     std::fs::write(&out, b"previous good checkpoint").unwrap();
     let mut table = synthetic(8, 5);
     let mut crops: Vec<f32> = (0..table.labels.len()).flat_map(|r| table.crop(r).to_vec()).collect();
-    crops[100] = f32::NAN;
+    for row in 0..table.labels.len() {
+        crops[row * 1024 + 100] = f32::NAN; // whichever rows a batch draws, the loss is NaN
+    }
     table = TrialTable::from_parts(crops, vec![0.6; table.labels.len()], table.labels.clone(), table.objects.clone(), &Device::Cpu).unwrap();
     let cfg = ModelConfig { network: tiny(), ..ModelConfig::default() };
     let e = train(&table, Method::Dexnet, &cfg, &out, None, serde_json::Value::Null, &mut |_| {}).unwrap_err().to_string();

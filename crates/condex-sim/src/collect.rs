@@ -70,6 +70,14 @@ impl Collector {
         &mut self.sim
     }
 
+    /// `object` with the collection's `seed` mixed into its own seed: every random choice of
+    /// its collection (placement, camera, noise, grasps) then depends on both.
+    pub fn seeded(object: &ObjectModel, seed: u64) -> ObjectModel {
+        let mut object = object.clone();
+        object.seed = crate::seeds::derive_seed(seed, &[&object.seed.to_string()]);
+        object
+    }
+
     /// The pose an object is placed at for collection: a random yaw about the table origin
     /// and a few millimeters of offset, from the object's seed.
     pub fn placement(object: &ObjectModel) -> Isometry3<f64> {
