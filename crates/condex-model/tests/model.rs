@@ -123,15 +123,16 @@ fn a_nan_loss_stops_training_and_keeps_the_last_checkpoint() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("best.safetensors");
     std::fs::write(&out, b"previous good checkpoint").unwrap();
-    let mut table = synthetic(8, 5);
-    let mut crops: Vec<f32> = (0..table.labels.len()).flat_map(|r| table.crop(r).to_vec()).collect();
-    for row in 0..table.labels.len() {
-        crops[row * 1024 + 100] = f32::NAN; // whichever rows a batch draws, the loss is NaN
-    }
-    table = TrialTable::from_parts(crops, vec![0.6; table.labels.len()], table.labels.clone(), table.objects.clone(), &Device::Cpu).unwrap();
+    let table = synthetic(8, 5);
     let cfg = ModelConfig { network: tiny(), ..ModelConfig::default() };
-    let e = train(&table, Method::Dexnet, &cfg, &out, None, serde_json::Value::Null, &mut |_| {}).unwrap_err().to_string();
-    assert!(e.contains("NaN") && e.contains("unchanged"), "{e}");
+    // NaN inputs would not do: ReLU maps NaN to 0. A NaN in the last layer reaches the loss.
+    let mut model = Model::new(Method::Dexnet, &tiny(), norm(), 0, &Device::Cpu).unwrap();
+    let nan = candle_core::Tensor::full(f32::NAN, (2, 32), &Device::Cpu).unwrap();
+    model.vars.set_one("fc5.weight", &nan).unwrap();
+    let e = train(&table, Method::Dexnet, &cfg, &out, Some((model, 0)), serde_json::Value::Null, &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("NaN") && e.contains("step 1") && e.contains("unchanged"), "{e}");
     assert_eq!(std::fs::read(&out).unwrap(), b"previous good checkpoint");
 }
 
