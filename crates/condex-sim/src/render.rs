@@ -5,7 +5,7 @@
 
 use crate::object::{ObjectModel, PartShape};
 use condex_camera::{CameraIntrinsics, DepthImage};
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Point3};
 
 /// Half side of the square table, meters (the physics table is the same size).
 pub const TABLE_HALF_M: f64 = 0.5;
@@ -191,21 +191,11 @@ fn rasterize(img: &mut DepthImage, k: &CameraIntrinsics, camera_from_world: &Iso
     }
 }
 
-/// The camera-frame depth of the world point, for tests and checks.
-pub fn depth_of(world_from_camera: &Isometry3<f64>, p: &Point3<f64>) -> f64 {
-    (world_from_camera.inverse() * p).z
-}
-
-/// The world ray direction through a pixel, for tests and checks.
-pub fn ray_dir(k: &CameraIntrinsics, world_from_camera: &Isometry3<f64>, u: f64, v: f64) -> Vector3<f64> {
-    world_from_camera.rotation * Vector3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
     use condex_camera::CameraCalibration;
-    use nalgebra::Point2;
+    use nalgebra::{Point2, Vector3};
 
     #[test]
     fn table_depth_is_the_camera_height_under_a_downward_camera() {
