@@ -53,6 +53,8 @@ impl Bus {
     /// Creates the node `name` in `namespace` (e.g. "cell0"); removes dead peers first.
     pub fn open(name: &str, namespace: &str) -> Result<Self, BusError> {
         let err = |what: String| BusError::Node { node: name.to_string(), what };
+        // iceoryx2 logs its own warnings (dead nodes it cleans up) at length; ours say it.
+        iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
         let node_name = NodeName::new(&format!("{namespace}/{name}")).map_err(|e| err(format!("invalid node name: {e:?}")))?;
         let node = NodeBuilder::new()
             .name(&node_name)
@@ -101,7 +103,7 @@ impl Bus {
             .max_nodes(32)
             .subscriber_max_buffer_size(if big { 2 } else { 64 })
             .subscriber_max_borrowed_samples(if big { 2 } else { 4 })
-            .history_size(if big { 1 } else { 4 })
+            .history_size(T::HISTORY)
             .enable_safe_overflow(true)
             .open_or_create()
             .map_err(|e| BusError::Topic { topic: topic.to_string(), what: format!("cannot open it for {}: {e:?}", T::NAME) })
@@ -167,10 +169,17 @@ impl Bus {
             tracing::warn!(node = %self.name, "cannot list the iceoryx2 nodes: {e:?}");
         }
         let mut names = Vec::new();
+        let ours = format!("{}/", self.namespace);
         for (name, view) in dead {
-            match view.try_remove_stale_resources() {
-                Ok(()) => tracing::warn!(node = %self.name, "peer node {name} died without cleaning up; removed its stale resources"),
-                Err(e) => tracing::warn!(node = %self.name, "peer node {name} died; its resources could not be removed yet: {e:?}"),
+            // Another node (or iceoryx2's own cleanup on open) may be removing it already.
+            let removal = match view.try_remove_stale_resources() {
+                Ok(()) => "removed its stale resources".to_string(),
+                Err(e) => format!("its stale resources are being removed ({e:?})"),
+            };
+            if name.starts_with(&ours) {
+                tracing::warn!(node = %self.name, "peer node {name} died without cleaning up; {removal}");
+            } else {
+                tracing::debug!(node = %self.name, "a node of another cell, {name}, died; {removal}");
             }
             names.push(name);
         }

@@ -1,10 +1,12 @@
 //! `condex`: the one binary of the stack. Every user command (object generation, data
-//! collection, dataset statistics, training, benchmarks, the demo) is a subcommand; later the cell's
-//! nodes run as `condex node <name>`.
+//! collection, dataset statistics, training, benchmarks, the demo) is a subcommand, and each
+//! node of the robot cell runs as `condex node <name>`.
 
 mod bench;
+mod cell_config;
 mod collect;
 mod demo;
+mod nodes;
 mod plot;
 mod stats;
 mod train;
@@ -46,6 +48,8 @@ enum Command {
     /// The data pipeline end to end on embedded defaults: generate Letters objects, collect
     /// trials, print the statistics and plot them.
     Demo(demo::DemoArgs),
+    /// Run one node of the robot cell as this process (sim-hw, arm-control, trajectory).
+    Node(nodes::NodeArgs),
 }
 
 #[derive(Subcommand)]
@@ -103,6 +107,7 @@ fn main() {
         Command::Bench { command: BenchCommand::Sim(a) } => bench::run(&a),
         Command::Demo(a) => demo::run(&a),
         Command::Train(a) => train::run(&a),
+        Command::Node(a) => nodes::run(&a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

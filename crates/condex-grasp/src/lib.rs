@@ -62,6 +62,23 @@ impl ImageGrasp {
 }
 
 impl WorldGrasp {
+    /// The parallel-jaw TCP pose that executes this top-down grasp, in the grasp's frame:
+    /// origin at the fingertip center, z pointing down (the approach), y along the closing
+    /// axis (the Franka Hand's convention). The gripper is symmetric, so of the two yaws that
+    /// close along the axis this picks the one whose x axis is closer to `preferred_x` (e.g.
+    /// the TCP's x at the arm's home posture), which keeps the wrist away from its limits.
+    pub fn tcp_pose(&self, preferred_x: &Vector3<f64>) -> Isometry3<f64> {
+        let z = -Vector3::z();
+        let mut y = self.axis_in_world.into_inner();
+        let mut x = y.cross(&z);
+        if x.dot(preferred_x) < 0.0 {
+            y = -y;
+            x = -x;
+        }
+        let r = nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[x, y, z]));
+        Isometry3::from_parts(self.center_in_world.coords.into(), nalgebra::UnitQuaternion::from_rotation_matrix(&r))
+    }
+
     /// The image grasp that sees this world grasp; `None` if its center is behind the camera.
     pub fn to_image(
         &self,
@@ -92,6 +109,23 @@ mod tests {
             Translation3::new(0.0, 0.0, height),
             UnitQuaternion::from_quaternion(Quaternion::new(0.0, 1.0, 0.0, 0.0)),
         )
+    }
+
+    #[test]
+    fn tcp_pose_points_down_and_closes_along_the_axis() {
+        let g = WorldGrasp {
+            center_in_world: Point3::new(0.1, 0.2, 0.01),
+            axis_in_world: Unit::new_normalize(Vector3::new(1.0, 1.0, 0.0)),
+            width_m: 0.03,
+        };
+        for preferred in [Vector3::x(), -Vector3::x()] {
+            let pose = g.tcp_pose(&preferred);
+            let r = pose.rotation;
+            assert!((r * Vector3::z() - (-Vector3::z())).norm() < 1e-12);
+            assert!((r * Vector3::y()).cross(&g.axis_in_world).norm() < 1e-12);
+            assert!((r * Vector3::x()).dot(&preferred) >= 0.0);
+            assert!((pose.translation.vector - g.center_in_world.coords).norm() < 1e-12);
+        }
     }
 
     proptest! {

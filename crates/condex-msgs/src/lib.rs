@@ -43,6 +43,10 @@ pub trait Message: ZeroCopySend + std::fmt::Debug + Sized + 'static {
     const NAME: &'static str;
     /// The wire type id (see [`wire`]).
     const TYPE_ID: u16;
+    /// Samples a late-joining subscriber receives from before it joined: 1 for state (the
+    /// newest state is still true), 0 for commands (a restarted node must never execute an
+    /// old command).
+    const HISTORY: usize = 0;
     fn header(&self) -> &Header;
     fn header_mut(&mut self) -> &mut Header;
     /// Checks every field; the error names the first bad one.
@@ -441,9 +445,13 @@ fn bool_byte(message: &'static str, field: &str, v: u8) -> Result<(), InvalidMes
 
 macro_rules! message {
     ($t:ident, $id:expr, |$s:ident| $body:block) => {
+        message!($t, $id, 0, |$s| $body);
+    };
+    ($t:ident, $id:expr, $history:expr, |$s:ident| $body:block) => {
         impl Message for $t {
             const NAME: &'static str = stringify!($t);
             const TYPE_ID: u16 = $id;
+            const HISTORY: usize = $history;
             fn header(&self) -> &Header { &self.header }
             fn header_mut(&mut self) -> &mut Header { &mut self.header }
             fn validate(&self) -> Result<(), InvalidMessage> {
@@ -456,20 +464,20 @@ macro_rules! message {
     };
 }
 
-message!(RawDepthFrame, 1, |s| {
+message!(RawDepthFrame, 1, 1, |s| {
     check_size("RawDepthFrame", s.width, s.height)?;
     if !(s.depth_unit_m.is_finite() && s.depth_unit_m > 0.0) {
         return Err(bad("RawDepthFrame", "depth_unit_m", format!("{} must be a positive scale", s.depth_unit_m)));
     }
 });
-message!(DepthFrame, 2, |s| {
+message!(DepthFrame, 2, 1, |s| {
     let n = check_size("DepthFrame", s.width, s.height)?;
     finite("DepthFrame", "intrinsics", &s.intrinsics)?;
     if let Some(i) = s.depth_m[..n].iter().position(|v| !v.is_finite() || *v < 0.0) {
         return Err(bad("DepthFrame", format!("depth_m[{i}]"), format!("{} is not a depth in meters", s.depth_m[i])));
     }
 });
-message!(ArmState, 3, |s| {
+message!(ArmState, 3, 1, |s| {
     finite("ArmState", "q", &s.q)?;
     finite("ArmState", "dq", &s.dq)?;
     finite("ArmState", "q_commanded", &s.q_commanded)?;
@@ -500,7 +508,7 @@ message!(GripperCommand, 5, |s| {
         }
     }
 });
-message!(GripperState, 6, |s| {
+message!(GripperState, 6, 1, |s| {
     finite1("GripperState", "width_m", s.width_m)?;
     finite1("GripperState", "force_n", s.force_n)?;
     bool_byte("GripperState", "moving", s.moving)?;
@@ -530,7 +538,7 @@ message!(GraspOutcome, 8, |s| {
 message!(Heartbeat, 9, |s| {
     s.node.validate("Heartbeat", "node")?;
 });
-message!(EStop, 10, |s| {
+message!(EStop, 10, 1, |s| {
     bool_byte("EStop", "engaged", s.engaged)?;
     s.reason.validate("EStop", "reason")?;
 });
@@ -538,7 +546,7 @@ message!(JointCommand, 11, |s| {
     finite("JointCommand", "q", &s.q)?;
     finite("JointCommand", "dq", &s.dq)?;
 });
-message!(JointState, 12, |s| {
+message!(JointState, 12, 1, |s| {
     finite("JointState", "q", &s.q)?;
     finite("JointState", "dq", &s.dq)?;
 });

@@ -3,6 +3,7 @@
 //! renderer, and per-object data collection (render, sample candidates, execute trials).
 
 pub mod bottles;
+pub mod cell;
 pub mod collect;
 pub mod config;
 pub mod letters;

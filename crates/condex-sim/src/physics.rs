@@ -35,7 +35,7 @@ pub(crate) fn to_iso(pose: &Pose) -> Isometry3<f64> {
     )
 }
 
-fn vec3(v: Vector3<f64>) -> Vector {
+pub(crate) fn vec3(v: Vector3<f64>) -> Vector {
     Vector::new(v.x as f32, v.y as f32, v.z as f32)
 }
 
@@ -100,19 +100,19 @@ impl TrialOutcome {
 
 /// The cloneable part of a rapier world.
 #[derive(Clone)]
-struct WorldState {
-    bodies: RigidBodySet,
-    colliders: ColliderSet,
-    islands: IslandManager,
-    broad_phase: BroadPhaseBvh,
-    narrow_phase: NarrowPhase,
-    impulse_joints: ImpulseJointSet,
-    multibody_joints: MultibodyJointSet,
-    ccd: CCDSolver,
+pub(crate) struct WorldState {
+    pub(crate) bodies: RigidBodySet,
+    pub(crate) colliders: ColliderSet,
+    pub(crate) islands: IslandManager,
+    pub(crate) broad_phase: BroadPhaseBvh,
+    pub(crate) narrow_phase: NarrowPhase,
+    pub(crate) impulse_joints: ImpulseJointSet,
+    pub(crate) multibody_joints: MultibodyJointSet,
+    pub(crate) ccd: CCDSolver,
 }
 
 impl WorldState {
-    fn new() -> Self {
+    pub(crate) fn new() -> Self {
         Self {
             bodies: RigidBodySet::new(),
             colliders: ColliderSet::new(),
@@ -125,7 +125,7 @@ impl WorldState {
         }
     }
 
-    fn step(&mut self, pipeline: &mut PhysicsPipeline, params: &IntegrationParameters) {
+    pub(crate) fn step(&mut self, pipeline: &mut PhysicsPipeline, params: &IntegrationParameters) {
         let mut soft = SoftBodySet::default();
         pipeline.step(
             Vector::new(0.0, 0.0, -9.81),
@@ -165,7 +165,7 @@ pub struct GraspSimulator {
     pipeline: PhysicsPipeline,
 }
 
-const TABLE_HALF_M: f32 = 0.5;
+pub(crate) const TABLE_HALF_M: f32 = 0.5;
 
 impl GraspSimulator {
     pub fn new(config: &SimConfig) -> Self {

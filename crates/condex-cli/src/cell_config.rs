@@ -1,0 +1,153 @@
+//! `config/cell.toml`: the settings of every node of the cell. Unknown fields and bad values
+//! are errors naming the field.
+
+use anyhow::{Context, Result, bail};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+pub const DEFAULT_CELL_TOML: &str = include_str!("../../../config/cell.toml");
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CellConfig {
+    pub bus: BusConfig,
+    pub robot: RobotConfig,
+    pub arm_control: ArmControlConfig,
+    pub trajectory: TrajectoryConfig,
+    pub sim_hw: SimHwConfig,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BusConfig {
+    pub namespace: String,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotConfig {
+    pub world_from_base_translation_m: [f64; 3],
+    pub world_from_base_rpy_rad: [f64; 3],
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmControlConfig {
+    pub rate_hz: f64,
+    pub spin_us: u64,
+    pub realtime_priority: i32,
+    pub setpoint_timeout_ms: u64,
+    pub hardware_timeout_ms: u64,
+    pub min_grasp_width_m: f64,
+    pub max_gripper_force_n: f64,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrajectoryConfig {
+    pub lookahead_ms: u64,
+    pub send_period_ms: u64,
+    pub start_delay_ms: u64,
+    pub grasp_force_n: f64,
+    pub gripper_speed_m_s: f64,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimHwConfig {
+    pub rate_hz: f64,
+    pub spin_us: u64,
+    pub realtime_priority: i32,
+    pub hold_after_ms: u64,
+    pub camera_rate_hz: f64,
+    pub object_category: String,
+    pub object_instance: u32,
+    pub object_seed: u64,
+}
+
+fn range(field: &str, value: f64, lo: f64, hi: f64) -> Result<()> {
+    if !(value.is_finite() && value >= lo && value <= hi) {
+        bail!("field `{field}`: {value} is not in [{lo}, {hi}]");
+    }
+    Ok(())
+}
+
+impl CellConfig {
+    pub fn load(path: Option<&Path>) -> Result<Self> {
+        let (text, name) = match path {
+            None => (DEFAULT_CELL_TOML.to_string(), "config/cell.toml (embedded)".to_string()),
+            Some(p) => (std::fs::read_to_string(p).with_context(|| format!("reading the cell config {}", p.display()))?, p.display().to_string()),
+        };
+        let config: CellConfig = toml::from_str(&text).with_context(|| format!("cell config {name}"))?;
+        config.validate().with_context(|| format!("cell config {name}"))?;
+        Ok(config)
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let ns = &self.bus.namespace;
+        if ns.is_empty() || ns.len() > 64 || !ns.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
+            bail!("field `bus.namespace`: {ns:?} must be 1-64 letters, digits, '-' or '_'");
+        }
+        for (i, v) in self.robot.world_from_base_translation_m.iter().enumerate() {
+            range(&format!("robot.world_from_base_translation_m[{i}]"), *v, -5.0, 5.0)?;
+        }
+        for (i, v) in self.robot.world_from_base_rpy_rad.iter().enumerate() {
+            range(&format!("robot.world_from_base_rpy_rad[{i}]"), *v, -7.0, 7.0)?;
+        }
+        let a = &self.arm_control;
+        range("arm_control.rate_hz", a.rate_hz, 100.0, 4000.0)?;
+        range("arm_control.spin_us", a.spin_us as f64, 0.0, 1000.0)?;
+        range("arm_control.realtime_priority", a.realtime_priority as f64, 0.0, 99.0)?;
+        range("arm_control.setpoint_timeout_ms", a.setpoint_timeout_ms as f64, 2.0, 500.0)?;
+        range("arm_control.hardware_timeout_ms", a.hardware_timeout_ms as f64, 2.0, 5000.0)?;
+        range("arm_control.min_grasp_width_m", a.min_grasp_width_m, 0.0, 0.05)?;
+        range("arm_control.max_gripper_force_n", a.max_gripper_force_n, 1.0, 70.0)?;
+        let t = &self.trajectory;
+        range("trajectory.lookahead_ms", t.lookahead_ms as f64, 2.0, condex_msgs::SETPOINT_CHUNK as f64 - 4.0)?;
+        range("trajectory.send_period_ms", t.send_period_ms as f64, 1.0, t.lookahead_ms as f64 / 2.0)?;
+        range("trajectory.start_delay_ms", t.start_delay_ms as f64, 1.0, 1000.0)?;
+        range("trajectory.grasp_force_n", t.grasp_force_n, 1.0, a.max_gripper_force_n)?;
+        range("trajectory.gripper_speed_m_s", t.gripper_speed_m_s, 0.001, 0.2)?;
+        let s = &self.sim_hw;
+        range("sim_hw.rate_hz", s.rate_hz, 100.0, 4000.0)?;
+        range("sim_hw.spin_us", s.spin_us as f64, 0.0, 1000.0)?;
+        range("sim_hw.realtime_priority", s.realtime_priority as f64, 0.0, 99.0)?;
+        range("sim_hw.hold_after_ms", s.hold_after_ms as f64, 1.0, 1000.0)?;
+        range("sim_hw.camera_rate_hz", s.camera_rate_hz, 0.1, 90.0)?;
+        let categories = condex_sim::SimConfig::default().letters.categories;
+        if !categories.contains(&s.object_category) {
+            bail!("field `sim_hw.object_category`: {:?} is not a Letters category ({})", s.object_category, categories.join(", "));
+        }
+        range("sim_hw.object_instance", s.object_instance as f64, 0.0, 1000.0)?;
+        Ok(())
+    }
+
+    pub fn world_from_base(&self) -> Isometry3<f64> {
+        let [x, y, z] = self.robot.world_from_base_translation_m;
+        let [r, p, yaw] = self.robot.world_from_base_rpy_rad;
+        Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(r, p, yaw))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_embedded_config_is_valid() {
+        CellConfig::load(None).unwrap();
+    }
+
+    #[test]
+    fn bad_values_and_unknown_fields_name_the_field() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("cell.toml");
+        std::fs::write(&p, DEFAULT_CELL_TOML.replace("setpoint_timeout_ms = 20", "setpoint_timeout_ms = 0")).unwrap();
+        let e = format!("{:#}", CellConfig::load(Some(&p)).unwrap_err());
+        assert!(e.contains("arm_control.setpoint_timeout_ms") && e.contains("cell.toml"), "{e}");
+        std::fs::write(&p, DEFAULT_CELL_TOML.replace("[sim_hw]", "[sim_hw]\nbogus = 1")).unwrap();
+        let e = format!("{:#}", CellConfig::load(Some(&p)).unwrap_err());
+        assert!(e.contains("bogus"), "{e}");
+    }
+}

@@ -1,0 +1,576 @@
+//! The `arm-control` node: the 1 kHz loop between the planners and the hardware.
+//!
+//! Each cycle (absolute deadlines, sleep then spin): read the hardware, honour the e-stop,
+//! take the newest setpoint chunk, pick the sample due now, pass it through the
+//! [`LimitEnforcer`] (the last step before the hardware: nothing outside the joint position,
+//! velocity and acceleration limits ever leaves), command the arm, publish `ArmState`.
+//!
+//! Safety behaviour ([`ArmController`], unit-tested without processes):
+//! - Setpoints stop while moving (the chunk ran out without being the motion's last, or none
+//!   arrived for `setpoint_timeout_ms`): a controlled stop within the limits, then `Faulted`.
+//! - E-stop engaged: braking starts in the same cycle; `EStopped` until released. Releasing
+//!   the e-stop (an `EStop` with `engaged = 0`) also resets a fault once the arm is at rest.
+//! - Setpoints arriving while stopping, faulted or e-stopped are ignored (counted).
+//! - Hardware silent for `hardware_timeout_ms`: `Faulted`.
+//!
+//! After a grasp's lift phase it decides the outcome from the gripper (the fingers stopped on
+//! something at least `min_grasp_width_m` wide) and publishes the `GraspOutcome` with the
+//! crop and gripper depth of the matching `GraspCommand`: the planner's new context trial.
+
+use super::{Housekeeping, NodeContext};
+use crate::cell_config::ArmControlConfig;
+use anyhow::{Context, Result};
+use condex_hw::bus_backend::{BusArm, gripper_setpoint};
+use condex_hw::rt::Ticker;
+use condex_hw::{Arm, Gripper, GripperSetpoint};
+use condex_motion::{Joints, LimitEnforcer, Robot};
+use condex_msgs::{ArmMode, ArmState, EStop, GraspCommand, GraspOutcome, GripperCommand, GripperState, JointSetpoints, Phase, Pose, now_ns};
+
+/// What one cycle decided.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CycleOutput {
+    pub q: Joints,
+    pub dq: Joints,
+    pub mode: ArmMode,
+    pub phase: Phase,
+    pub grasp_id: u64,
+    /// Set on the cycle a grasp's lift phase ended: decide its outcome now.
+    pub lift_done: Option<u64>,
+}
+
+/// The control logic of one arm, independent of processes and clocks.
+pub struct ArmController {
+    enforcer: LimitEnforcer,
+    dt_s: f64,
+    setpoint_timeout_ns: u64,
+    mode: ArmMode,
+    chunk: Option<JointSetpoints>,
+    /// The chunk before `chunk`: a late cycle (catching up) may still be inside it while the
+    /// newest chunk already starts later.
+    previous_chunk: Option<JointSetpoints>,
+    chunk_received_ns: u64,
+    estop: bool,
+    phase: Phase,
+    grasp_id: u64,
+    /// Largest distance per joint between the arm and a new chunk's current sample (20 ms at
+    /// the velocity limit): farther is a jump (e.g. a stale motion after a restart).
+    jump_limit: Joints,
+    rejecting_jumps: bool,
+    pub setpoints_ignored: u64,
+    pub commands_clamped: u64,
+    pub non_finite_commands: u64,
+}
+
+impl ArmController {
+    pub fn new(robot: &Robot, dt_s: f64, setpoint_timeout_ms: u64, measured_q: &Joints) -> Result<Self> {
+        Ok(Self {
+            enforcer: LimitEnforcer::new(robot.limits(), dt_s, 0.01, measured_q)?,
+            dt_s,
+            setpoint_timeout_ns: setpoint_timeout_ms * 1_000_000,
+            mode: ArmMode::Idle,
+            chunk: None,
+            previous_chunk: None,
+            chunk_received_ns: 0,
+            estop: false,
+            phase: Phase::None,
+            grasp_id: 0,
+            jump_limit: robot.limits().velocity.map(|v| v * 0.02),
+            rejecting_jumps: false,
+            setpoints_ignored: 0,
+            commands_clamped: 0,
+            non_finite_commands: 0,
+        })
+    }
+
+    #[cfg(test)]
+    pub fn mode(&self) -> ArmMode {
+        self.mode
+    }
+
+    /// A new (validated) chunk of setpoints.
+    pub fn on_setpoints(&mut self, chunk: &JointSetpoints, now_ns: u64) {
+        if matches!(self.mode, ArmMode::Stopping | ArmMode::Faulted | ArmMode::EStopped) {
+            self.setpoints_ignored += 1;
+            return;
+        }
+        let dt = chunk.dt_ns.max(1) as u64;
+        let i = ((now_ns.saturating_sub(chunk.t0_ns) + dt / 2) / dt).min(chunk.count as u64 - 1) as usize;
+        let last = self.enforcer.last().q;
+        if let Some(j) = (0..7).find(|&j| (chunk.q[i][j] - last[j]).abs() > self.jump_limit[j]) {
+            if !self.rejecting_jumps {
+                tracing::warn!(
+                    grasp_id = chunk.grasp_id,
+                    "rejected setpoints: joint {} would jump {:.3} rad from the arm's position (a stale or foreign motion)",
+                    j + 1,
+                    chunk.q[i][j] - last[j]
+                );
+            }
+            self.rejecting_jumps = true;
+            self.setpoints_ignored += 1;
+            return;
+        }
+        self.rejecting_jumps = false;
+        self.previous_chunk = self.chunk.replace(*chunk);
+        self.chunk_received_ns = now_ns;
+    }
+
+    /// An e-stop message: engage, or release (which also resets a fault at rest).
+    pub fn on_estop(&mut self, engaged: bool) {
+        if engaged {
+            if !self.estop {
+                tracing::warn!("e-stop engaged: braking");
+            }
+            self.estop = true;
+            self.mode = ArmMode::EStopped;
+            self.chunk = None;
+        } else {
+            self.estop = false;
+            if matches!(self.mode, ArmMode::EStopped | ArmMode::Faulted) && self.enforcer.is_at_rest() {
+                tracing::info!("e-stop released: reset to idle");
+                self.mode = ArmMode::Idle;
+                self.chunk = None;
+            }
+        }
+    }
+
+    /// The hardware stopped answering.
+    pub fn on_hardware_silent(&mut self) {
+        if self.mode != ArmMode::Faulted {
+            tracing::error!("the hardware stopped reporting joint state: faulted");
+        }
+        self.mode = ArmMode::Faulted;
+        self.chunk = None;
+    }
+
+    fn brake(&mut self) -> Joints {
+        self.enforcer.stop_step()
+    }
+
+    /// One control cycle at `now_ns`.
+    pub fn cycle(&mut self, now_ns: u64) -> CycleOutput {
+        let previous_phase = self.phase;
+        let previous_grasp = self.grasp_id;
+        let q = match self.mode {
+            ArmMode::EStopped | ArmMode::Faulted => self.brake(),
+            ArmMode::Stopping => {
+                let q = self.brake();
+                if self.enforcer.is_at_rest() {
+                    tracing::warn!("controlled stop complete: faulted until reset (release the e-stop topic to reset)");
+                    self.mode = ArmMode::Faulted;
+                    self.phase = Phase::None;
+                }
+                q
+            }
+            ArmMode::Idle | ArmMode::Moving => self.follow(now_ns),
+        };
+        let dq = self.enforcer.last().dq;
+        let lift_done = (previous_phase == Phase::Lift && (self.phase != Phase::Lift || self.grasp_id != previous_grasp))
+            .then_some(previous_grasp);
+        let _ = self.dt_s;
+        CycleOutput { q, dq, mode: self.mode, phase: self.phase, grasp_id: self.grasp_id, lift_done }
+    }
+
+    fn follow(&mut self, now_ns: u64) -> Joints {
+        let hold = self.enforcer.last().q;
+        let starts_later = |c: &JointSetpoints| now_ns + c.dt_ns as u64 / 2 < c.t0_ns;
+        let covers = |c: &JointSetpoints| !starts_later(c) && now_ns < c.t0_ns + c.count as u64 * c.dt_ns as u64;
+        let chunk = match (&self.chunk, &self.previous_chunk) {
+            (None, _) => {
+                self.mode = ArmMode::Idle;
+                return self.enforce(&hold);
+            }
+            (Some(c), Some(p)) if starts_later(c) && covers(p) => p,
+            (Some(c), _) => c,
+        };
+        let dt = chunk.dt_ns as u64;
+        let count = chunk.count as usize;
+        let stale = now_ns.saturating_sub(self.chunk_received_ns) > self.setpoint_timeout_ns;
+        if now_ns + dt / 2 < chunk.t0_ns {
+            // Due in the future: hold until it starts.
+            return self.enforce(&hold);
+        }
+        let i = ((now_ns + dt / 2 - chunk.t0_ns) / dt) as usize;
+        let finished = chunk.last == 1 && i >= count - 1;
+        if finished {
+            let target = chunk.q[count - 1];
+            self.grasp_id = chunk.grasp_id;
+            self.phase = Phase::None;
+            self.mode = ArmMode::Idle;
+            return self.enforce(&target);
+        }
+        if i >= count || stale {
+            tracing::warn!(
+                grasp_id = chunk.grasp_id,
+                "setpoints stopped while moving ({} ms since the last chunk): controlled stop",
+                now_ns.saturating_sub(self.chunk_received_ns) / 1_000_000
+            );
+            self.mode = ArmMode::Stopping;
+            self.chunk = None;
+            self.previous_chunk = None;
+            return self.brake();
+        }
+        self.mode = ArmMode::Moving;
+        self.grasp_id = chunk.grasp_id;
+        self.phase = Phase::from_code(chunk.phase[i]).unwrap_or(Phase::None);
+        let target = chunk.q[i];
+        self.enforce(&target)
+    }
+
+    #[cfg(test)]
+    fn chunk_count(&self) -> usize {
+        self.chunk.is_some() as usize + self.previous_chunk.is_some() as usize
+    }
+
+    fn enforce(&mut self, target: &Joints) -> Joints {
+        let e = self.enforcer.enforce(target);
+        if e.clamped {
+            self.commands_clamped += 1;
+            if self.commands_clamped <= 3 || self.commands_clamped.is_power_of_two() {
+                let worst = (0..7).max_by(|&a, &b| (target[a] - e.q[a]).abs().total_cmp(&(target[b] - e.q[b]).abs())).unwrap_or(0);
+                tracing::warn!(
+                    clamped = self.commands_clamped,
+                    "clamped a command to the joint limits: joint {} asked {:.6} rad, sent {:.6} rad",
+                    worst + 1,
+                    target[worst],
+                    e.q[worst]
+                );
+            }
+        }
+        if e.non_finite_input {
+            self.non_finite_commands += 1;
+        }
+        e.q
+    }
+}
+
+/// The grasp commands seen recently, to attach their crops to outcomes.
+struct RecentCommands {
+    commands: Vec<GraspCommand>,
+}
+
+impl RecentCommands {
+    fn push(&mut self, c: GraspCommand) {
+        if self.commands.len() >= 16 {
+            self.commands.remove(0);
+        }
+        self.commands.push(c);
+    }
+    fn get(&self, grasp_id: u64) -> Option<&GraspCommand> {
+        self.commands.iter().rev().find(|c| c.grasp_id == grasp_id)
+    }
+}
+
+fn clamp_gripper(s: GripperSetpoint, max_force_n: f64, clamped: &mut u64) -> GripperSetpoint {
+    let mut c = |v: f64, lo: f64, hi: f64| {
+        let r = v.clamp(lo, hi);
+        if r != v {
+            *clamped += 1;
+        }
+        r
+    };
+    match s {
+        GripperSetpoint::Move { width_m, speed_m_s } => GripperSetpoint::Move { width_m: c(width_m, 0.0, 0.08), speed_m_s: c(speed_m_s, 0.001, 0.2) },
+        GripperSetpoint::Grasp { width_m, speed_m_s, force_n } => {
+            GripperSetpoint::Grasp { width_m: c(width_m, 0.0, 0.08), speed_m_s: c(speed_m_s, 0.001, 0.2), force_n: c(force_n, 1.0, max_force_n) }
+        }
+        GripperSetpoint::Stop => GripperSetpoint::Stop,
+    }
+}
+
+pub fn run(ctx: NodeContext) -> Result<()> {
+    let cfg: ArmControlConfig = ctx.config.arm_control.clone();
+    let robot = Robot::panda();
+    let dt_s = 1.0 / cfg.rate_hz;
+    let mut hw = BusArm::open(&ctx.bus, &ctx.topics)?;
+    let setpoints = ctx.bus.subscriber::<JointSetpoints>(&ctx.topics.setpoints)?;
+    let gripper_commands = ctx.bus.subscriber::<GripperCommand>(&ctx.topics.gripper_command)?;
+    let grasp_commands = ctx.bus.subscriber::<GraspCommand>(&ctx.topics.grasp_command)?;
+    let estop = ctx.bus.subscriber::<EStop>(&ctx.topics.estop)?;
+    let mut arm_state = ctx.bus.publisher::<ArmState>(&ctx.topics.arm_state, "panda_link0")?;
+    let mut gripper_state = ctx.bus.publisher::<GripperState>(&ctx.topics.gripper_state, "panda_hand")?;
+    let mut outcomes = ctx.bus.publisher::<GraspOutcome>(&ctx.topics.grasp_outcome, "panda_link0")?;
+    let mut housekeeping = Housekeeping::new(&ctx)?;
+
+    // Wait for the hardware's first joint state: the controller starts where the arm is.
+    let started = now_ns();
+    let first = loop {
+        if let Some(r) = Arm::read(&mut hw)? {
+            break r;
+        }
+        if ctx.bus.termination_requested() {
+            return Ok(());
+        }
+        if now_ns() - started > 30_000_000_000 {
+            anyhow::bail!("no joint state from the hardware on topic {:?} after 30 s: is sim-hw (or the arm driver) running?", ctx.topics.hw_joint_state);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    };
+    let mut controller = ArmController::new(&robot, dt_s, cfg.setpoint_timeout_ms, &first.q).context("starting the arm controller")?;
+    let mut recent = RecentCommands { commands: Vec::new() };
+    let mut gripper_clamped = 0u64;
+    crate::nodes::realtime(cfg.realtime_priority);
+    let mut ticker = Ticker::new(dt_s, cfg.spin_us);
+    let hardware_timeout_ns = cfg.hardware_timeout_ms * 1_000_000;
+    tracing::info!("ready: controlling the arm from q = {:?}", first.q);
+    println!("condex node arm-control ready");
+    let mut cycle = 0u64;
+    loop {
+        let (deadline_ns, _late) = ticker.wait();
+        cycle += 1;
+        if cycle % 16 == 0 && ctx.bus.termination_requested() {
+            break;
+        }
+        let measured = Arm::read(&mut hw)?;
+        if measured.is_some_and(|m| deadline_ns.saturating_sub(m.stamp_ns) > hardware_timeout_ns) {
+            controller.on_hardware_silent();
+        }
+        while let Some(e) = estop.receive()? {
+            controller.on_estop(e.engaged == 1);
+        }
+        while let Some(c) = grasp_commands.receive()? {
+            recent.push(*c);
+        }
+        if let Some(chunk) = setpoints.latest()? {
+            controller.on_setpoints(&chunk, deadline_ns);
+        }
+        let out = controller.cycle(deadline_ns);
+        Arm::command(&mut hw, &out.q, &out.dq)?;
+
+        if let Some(g) = gripper_commands.latest()? {
+            if matches!(out.mode, ArmMode::Idle | ArmMode::Moving) {
+                let s = clamp_gripper(gripper_setpoint(&g), cfg.max_gripper_force_n, &mut gripper_clamped);
+                Gripper::command(&mut hw, &s)?;
+            } else {
+                controller.setpoints_ignored += 1;
+            }
+        }
+        if out.mode == ArmMode::EStopped && cycle % 100 == 0 {
+            Gripper::command(&mut hw, &GripperSetpoint::Stop)?;
+        }
+        let gripper = Gripper::read(&mut hw)?;
+        if let Some(g) = gripper {
+            gripper_state.send_with(|m| {
+                m.width_m = g.width_m;
+                m.force_n = g.force_n;
+                m.moving = g.moving as u8;
+                m.object_detected = g.object_detected as u8;
+            })?;
+        }
+        if let Some(grasp_id) = out.lift_done {
+            let success = gripper.is_some_and(|g| g.object_detected && g.width_m >= cfg.min_grasp_width_m);
+            let command = recent.get(grasp_id).copied();
+            tracing::info!(grasp_id, success, "grasp outcome after the lift (gripper {:?})", gripper);
+            outcomes.send_with(|m| {
+                m.grasp_id = grasp_id;
+                m.success = success as u8;
+                if let Some(g) = gripper {
+                    m.width_m = g.width_m;
+                    m.force_n = g.force_n;
+                }
+                if let Some(c) = command {
+                    m.object_id = c.object_id;
+                    m.attempt = c.attempt;
+                    m.depth_m = c.depth_m;
+                    m.crop = c.crop;
+                }
+            })?;
+        }
+        let q_measured = measured.map_or(out.q, |m| m.q);
+        let dq_measured = measured.map_or([0.0; 7], |m| m.dq);
+        let tcp = Pose::from_isometry(&robot.fk(&q_measured));
+        let (rejected, _) = (setpoints.counts().1 + controller.setpoints_ignored, 0);
+        let clamped = controller.commands_clamped + controller.non_finite_commands + gripper_clamped;
+        arm_state.send_with(|m| {
+            m.q = q_measured;
+            m.dq = dq_measured;
+            m.q_commanded = out.q;
+            m.tcp_in_base = tcp;
+            m.mode = out.mode.code();
+            m.phase = out.phase.code();
+            m.grasp_id = out.grasp_id;
+            m.setpoints_rejected = rejected;
+            m.commands_clamped = clamped;
+        })?;
+        housekeeping.tick(&ctx.bus, deadline_ns)?;
+    }
+    tracing::info!(
+        "stopping: {} commands clamped, {} setpoints rejected or ignored, {} overruns",
+        controller.commands_clamped,
+        setpoints.counts().1 + controller.setpoints_ignored,
+        ticker.overruns
+    );
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+
+    fn chunk(t0_ns: u64, q: impl Fn(usize) -> Joints, count: usize, last: bool, phase: Phase) -> JointSetpoints {
+        let mut c = *condex_msgs::boxed_zeroed::<JointSetpoints>();
+        c.grasp_id = 7;
+        c.t0_ns = t0_ns;
+        c.dt_ns = MS as u32;
+        c.count = count as u32;
+        c.last = last as u8;
+        for k in 0..count {
+            c.q[k] = q(k);
+            c.phase[k] = phase.code();
+        }
+        c
+    }
+
+    fn setup() -> (Robot, ArmController, Joints) {
+        let robot = Robot::panda();
+        let home = robot.home();
+        let c = ArmController::new(&robot, 0.001, 20, &home).unwrap();
+        (robot, c, home)
+    }
+
+    #[test]
+    fn follows_a_chunk_and_ends_idle_at_its_last_sample() {
+        let (_, mut c, home) = setup();
+        let q = |k: usize| {
+            // Constant acceleration of 5 rad/s^2 from rest: within every limit.
+            let mut q = home;
+            q[0] += 0.5 * 5.0 * (k as f64 * 1e-3).powi(2);
+            q
+        };
+        c.on_setpoints(&chunk(10 * MS, q, 20, true, Phase::Approach), 10 * MS);
+        for t in 10..29 {
+            let out = c.cycle(t * MS);
+            assert_eq!(out.mode, ArmMode::Moving);
+            assert!((out.q[0] - q((t - 10) as usize)[0]).abs() < 1e-12);
+        }
+        let out = c.cycle(29 * MS);
+        assert_eq!(out.mode, ArmMode::Idle);
+        assert_eq!(c.commands_clamped, 0);
+    }
+
+    #[test]
+    fn setpoints_that_stop_mid_motion_bring_a_controlled_stop_then_a_fault() {
+        let (robot, mut c, home) = setup();
+        // Joint 1 moving at 0.5 rad/s, then the chunks stop coming.
+        let v = 0.5e-3;
+        let mut t = 0;
+        for n in 0..10 {
+            let q0 = home[0] + v * (n * 10) as f64;
+            c.on_setpoints(&chunk(t, |k| { let mut q = home; q[0] = q0 + v * k as f64; q }, 30, false, Phase::ToPregrasp), t);
+            for _ in 0..10 {
+                c.cycle(t);
+                t += MS;
+            }
+        }
+        assert_eq!(c.mode(), ArmMode::Moving);
+        let mut last_dq = c.enforcer.last().dq[0];
+        let a_max = robot.limits().acceleration[0];
+        let mut steps = 0;
+        while c.mode() != ArmMode::Faulted {
+            let out = c.cycle(t);
+            t += MS;
+            steps += 1;
+            assert!(((out.dq[0] - last_dq) / 0.001).abs() <= a_max * (1.0 + 1e-6), "braking within the acceleration limit");
+            last_dq = out.dq[0];
+            assert!(steps < 2000, "stopped in time");
+        }
+        assert!(c.enforcer.is_at_rest());
+        // Setpoints are ignored while faulted; releasing the e-stop resets.
+        c.on_setpoints(&chunk(t, |_| home, 5, true, Phase::Home), t);
+        assert_eq!(c.setpoints_ignored, 1);
+        c.on_estop(false);
+        assert_eq!(c.mode(), ArmMode::Idle);
+    }
+
+    #[test]
+    fn estop_brakes_in_the_same_cycle() {
+        let (_, mut c, home) = setup();
+        let v = 1e-3;
+        for t in 0..50u64 {
+            c.on_setpoints(&chunk(t * MS, |k| { let mut q = home; q[1] += v * (t as usize + k) as f64; q }, 30, false, Phase::ToPregrasp), t * MS);
+            c.cycle(t * MS);
+        }
+        let before = c.enforcer.last().dq[1];
+        c.on_estop(true);
+        let out = c.cycle(50 * MS);
+        assert_eq!(out.mode, ArmMode::EStopped);
+        assert!(out.dq[1].abs() < before.abs(), "slower already: {} -> {}", before, out.dq[1]);
+    }
+
+    #[test]
+    fn a_wild_chunk_never_leaves_the_limits() {
+        let (robot, mut c, home) = setup();
+        let l = robot.limits().clone();
+        let mut prev = home;
+        let mut prev_dq = [0.0; 7];
+        for t in 0..300u64 {
+            // Bang-bang around wherever the arm is, as far as the jump check lets through.
+            let base = c.enforcer.last().q;
+            let wild = |k: usize| {
+                let mut q = base;
+                for (j, v) in q.iter_mut().enumerate() {
+                    *v += if (k + j + t as usize / 7) % 2 == 0 { 0.04 } else { -0.04 };
+                }
+                q
+            };
+            c.on_setpoints(&chunk(t * MS, wild, 30, false, Phase::Approach), t * MS);
+            let out = c.cycle(t * MS);
+            for j in 0..7 {
+                assert!(out.q[j] >= l.position_min[j] && out.q[j] <= l.position_max[j]);
+                let dq = (out.q[j] - prev[j]) / 0.001;
+                assert!(dq.abs() <= l.velocity[j] * (1.0 + 1e-6), "joint {j} velocity {dq}");
+                assert!(((dq - prev_dq[j]) / 0.001).abs() <= l.acceleration[j] * (1.0 + 1e-6));
+                prev_dq[j] = dq;
+            }
+            prev = out.q;
+        }
+        assert!(c.commands_clamped > 0);
+    }
+
+    #[test]
+    fn a_late_cycle_keeps_following_the_previous_chunk() {
+        let (_, mut c, home) = setup();
+        let q = |k: usize| {
+            let mut q = home;
+            q[0] += 0.5 * 5.0 * (k as f64 * 1e-3).powi(2);
+            q
+        };
+        c.on_setpoints(&chunk(0, q, 30, false, Phase::Approach), 0);
+        for t in 0..10 {
+            c.cycle(t * MS);
+        }
+        // The next chunk starts at 15 ms, but this (late) cycle is still at 10 ms.
+        let mut next = chunk(15 * MS, |k| q(k + 15), 30, false, Phase::Approach);
+        next.grasp_id = 7;
+        c.on_setpoints(&next, 10 * MS);
+        assert_eq!(c.chunk_count(), 2);
+        for t in 10..30 {
+            let out = c.cycle(t * MS);
+            assert!((out.q[0] - q(t as usize)[0]).abs() < 1e-12, "t = {t} ms");
+        }
+        assert_eq!(c.commands_clamped, 0);
+    }
+
+    #[test]
+    fn a_chunk_far_from_the_arm_is_rejected() {
+        let (_, mut c, home) = setup();
+        let mut far = home;
+        far[2] += 0.5;
+        c.on_setpoints(&chunk(0, |_| far, 10, true, Phase::Home), 0);
+        assert_eq!(c.setpoints_ignored, 1);
+        assert_eq!(c.cycle(MS).q, home);
+    }
+
+    #[test]
+    fn the_end_of_a_lift_is_reported_once() {
+        let (_, mut c, home) = setup();
+        let mut chunk_lift = chunk(0, |_| home, 10, false, Phase::Lift);
+        for k in 5..10 {
+            chunk_lift.phase[k] = Phase::Place.code();
+        }
+        c.on_setpoints(&chunk_lift, 0);
+        let done: Vec<_> = (0..10).filter_map(|t| c.cycle(t * MS).lift_done).collect();
+        assert_eq!(done, vec![7]);
+    }
+}

@@ -1,0 +1,118 @@
+//! The `sim-hw` node: the simulated hardware. A 1 kHz loop steps the rapier cell world with
+//! the gripper at the forward kinematics of the newest joint command and publishes joint and
+//! gripper state; a camera thread renders the table and object at `camera_rate_hz` and
+//! publishes raw u16 depth frames, written in place in shared memory. No joint command for
+//! `hold_after_ms` and the arm holds still. An object that leaves the table is put back.
+
+use super::{Housekeeping, NodeContext};
+use crate::cell_config::SimHwConfig;
+use anyhow::{Context, Result};
+use condex_bus::Bus;
+use condex_hw::bus_backend::gripper_setpoint;
+use condex_hw::rt::Ticker;
+use condex_hw::sim::{SimCamera, SimHardware};
+use condex_motion::Robot;
+use condex_msgs::{GripperCommand, GripperState, JointCommand, JointState, RawDepthFrame, now_ns};
+use condex_sim::collect::Collector;
+use condex_sim::render::Mesh;
+use condex_sim::{DatasetKind, ObjectModel, SimConfig};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+
+/// The configured Letters object.
+pub fn configured_object(cfg: &SimHwConfig, sim: &SimConfig) -> Result<ObjectModel> {
+    let set = condex_sim::objects::generate(DatasetKind::Letters, false, Some(cfg.object_instance + 1), cfg.object_seed, sim);
+    set.into_iter()
+        .map(|(o, _)| o)
+        .find(|o| o.category == cfg.object_category && o.instance == cfg.object_instance)
+        .with_context(|| format!("field `sim_hw.object_instance`: no Letters {} instance {}", cfg.object_category, cfg.object_instance))
+}
+
+pub fn run(ctx: NodeContext) -> Result<()> {
+    let cfg = ctx.config.sim_hw.clone();
+    let sim_config = SimConfig::default();
+    let robot = Robot::panda();
+    let dt_s = 1.0 / cfg.rate_hz;
+    let world_from_base = ctx.config.world_from_base();
+    let mut hw = SimHardware::new(&sim_config, robot.clone(), world_from_base, robot.home(), dt_s, cfg.hold_after_ms);
+    let object = configured_object(&cfg, &sim_config)?;
+    let placement = Collector::placement(&object);
+    hw.set_object(&object, &placement);
+    tracing::info!("object {} on the table", object.name);
+
+    let commands = ctx.bus.subscriber::<JointCommand>(&ctx.topics.hw_joint_command)?;
+    let gripper_commands = ctx.bus.subscriber::<GripperCommand>(&ctx.topics.hw_gripper_command)?;
+    let mut joint_state = ctx.bus.publisher::<JointState>(&ctx.topics.hw_joint_state, "panda_link0")?;
+    let mut gripper_state = ctx.bus.publisher::<GripperState>(&ctx.topics.hw_gripper_state, "panda_hand")?;
+    let mut housekeeping = Housekeeping::new(&ctx)?;
+
+    // The camera renders on its own thread (1.6 ms a frame would break the 1 kHz loop).
+    let scene: Arc<Mutex<Option<Mesh>>> = Arc::new(Mutex::new(hw.world().object_mesh_in_world()));
+    let stop = Arc::new(AtomicBool::new(false));
+    let camera = {
+        let (scene, stop) = (scene.clone(), stop.clone());
+        let (namespace, topic, rate) = (ctx.config.bus.namespace.clone(), ctx.topics.raw_depth.clone(), cfg.camera_rate_hz);
+        let calibration = condex_camera::CameraCalibration::sim_default();
+        let noise = sim_config.camera.noise.clone();
+        std::thread::Builder::new().name("camera".into()).spawn(move || -> Result<()> {
+            let bus = Bus::open("sim-hw-camera", &namespace)?;
+            let mut frames = bus.publisher::<RawDepthFrame>(&topic, "camera_depth_optical_frame")?;
+            let mut camera = SimCamera::new(calibration, noise, 0);
+            let mut ticker = Ticker::new(1.0 / rate, 0);
+            while !stop.load(Ordering::Relaxed) {
+                ticker.wait();
+                let mesh = scene.lock().expect("scene lock").clone();
+                let img = camera.render(mesh.as_ref());
+                frames.send_with(|f| SimCamera::write_raw(&img, f))?;
+            }
+            Ok(())
+        })?
+    };
+
+    crate::nodes::realtime(cfg.realtime_priority);
+    let mut ticker = Ticker::new(dt_s, cfg.spin_us);
+    tracing::info!("ready");
+    println!("condex node sim-hw ready");
+    let mut cycle = 0u64;
+    let result = (|| -> Result<()> {
+        loop {
+            let (deadline_ns, _) = ticker.wait();
+            cycle += 1;
+            if cycle % 16 == 0 && ctx.bus.termination_requested() {
+                return Ok(());
+            }
+            let command = commands.latest()?;
+            if let Some(g) = gripper_commands.latest()? {
+                hw.command_gripper(&gripper_setpoint(&g));
+            }
+            hw.step(deadline_ns, command.as_ref().map(|c| &c.q));
+            let (q, dq) = hw.joints();
+            joint_state.send_with(|m| {
+                m.q = q;
+                m.dq = dq;
+            })?;
+            let g = hw.gripper();
+            gripper_state.send_with(|m| {
+                m.width_m = g.width_m;
+                m.force_n = g.force_n;
+                m.moving = g.moving as u8;
+                m.object_detected = g.object_detected as u8;
+            })?;
+            if cycle % 33 == 0 {
+                if hw.world().object_off_table() {
+                    tracing::warn!("the object left the table: putting it back");
+                    hw.set_object(&object, &placement);
+                }
+                *scene.lock().expect("scene lock") = hw.world().object_mesh_in_world();
+            }
+            housekeeping.tick(&ctx.bus, now_ns())?;
+        }
+    })();
+    stop.store(true, Ordering::Relaxed);
+    match camera.join() {
+        Ok(r) => r.context("the camera thread")?,
+        Err(_) => anyhow::bail!("the camera thread panicked"),
+    }
+    tracing::info!("stopping: {} limit clamps, {} watchdog holds", hw.limit_clamps, hw.watchdog_holds);
+    result
+}

@@ -1,0 +1,193 @@
+//! The simulated hardware: a position-controlled Panda whose TCP (forward kinematics of the
+//! commanded joints) carries the gripper of the rapier cell world, and the depth camera over
+//! the table. The `sim-hw` node steps it at 1 kHz.
+//!
+//! The arm tracks its position command exactly, one cycle late (the way a well-tuned joint
+//! impedance controller looks at 1 kHz); like a real arm it refuses to leave its position
+//! limits. Its own watchdog: no command for `hold_after_ms` and the arm holds still.
+
+use crate::GripperSetpoint;
+use condex_camera::{CameraCalibration, DepthImage, DepthNoise};
+use condex_motion::{Joints, Robot};
+use condex_msgs::RawDepthFrame;
+use condex_sim::cell::{CellWorld, FingerReading, FingerTarget};
+use condex_sim::render::{render_depth, Mesh};
+use condex_sim::{ObjectModel, SimConfig};
+use nalgebra::Isometry3;
+
+pub struct SimHardware {
+    robot: Robot,
+    world: CellWorld,
+    world_from_base: Isometry3<f64>,
+    dt_s: f64,
+    q: Joints,
+    dq: Joints,
+    last_command_ns: Option<u64>,
+    hold_after_ns: u64,
+    /// Commands the arm refused to follow past its position limits.
+    pub limit_clamps: u64,
+    /// Times the watchdog made the arm hold (commands stopped).
+    pub watchdog_holds: u64,
+    holding: bool,
+}
+
+impl SimHardware {
+    pub fn new(config: &SimConfig, robot: Robot, world_from_base: Isometry3<f64>, q0: Joints, dt_s: f64, hold_after_ms: u64) -> Self {
+        let world_from_tcp = world_from_base * robot.fk(&q0);
+        let world = CellWorld::new(config, dt_s, &world_from_tcp);
+        Self {
+            robot,
+            world,
+            world_from_base,
+            dt_s,
+            q: q0,
+            dq: [0.0; 7],
+            last_command_ns: None,
+            hold_after_ns: hold_after_ms * 1_000_000,
+            limit_clamps: 0,
+            watchdog_holds: 0,
+            holding: true,
+        }
+    }
+
+    pub fn set_object(&mut self, model: &ObjectModel, world_from_object: &Isometry3<f64>) {
+        self.world.set_object(model, world_from_object);
+    }
+
+    pub fn world(&self) -> &CellWorld {
+        &self.world
+    }
+
+    pub fn joints(&self) -> (Joints, Joints) {
+        (self.q, self.dq)
+    }
+
+    pub fn world_from_tcp(&self) -> Isometry3<f64> {
+        self.world_from_base * self.robot.fk(&self.q)
+    }
+
+    pub fn gripper(&self) -> FingerReading {
+        self.world.fingers()
+    }
+
+    pub fn command_gripper(&mut self, setpoint: &GripperSetpoint) {
+        let max = 0.08;
+        self.world.set_finger_target(match *setpoint {
+            GripperSetpoint::Move { width_m, speed_m_s } => FingerTarget::Move { width_m: width_m.clamp(0.0, max), speed_m_s: speed_m_s.clamp(0.001, 0.2) },
+            GripperSetpoint::Grasp { speed_m_s, force_n, .. } => FingerTarget::Grasp { speed_m_s: speed_m_s.clamp(0.001, 0.2), force_n: force_n.clamp(0.0, 70.0) },
+            GripperSetpoint::Stop => FingerTarget::Stop,
+        });
+    }
+
+    /// One 1 kHz cycle at time `now_ns`, with the newest joint command if one arrived.
+    pub fn step(&mut self, now_ns: u64, command: Option<&Joints>) {
+        let previous = self.q;
+        match command {
+            Some(q_cmd) if q_cmd.iter().all(|v| v.is_finite()) => {
+                let limits = self.robot.limits();
+                let clamped = limits.clamp(q_cmd);
+                if clamped != *q_cmd {
+                    self.limit_clamps += 1;
+                }
+                self.q = clamped;
+                self.last_command_ns = Some(now_ns);
+                self.holding = false;
+            }
+            _ => {
+                let silent = self.last_command_ns.is_none_or(|t| now_ns.saturating_sub(t) > self.hold_after_ns);
+                if silent && !self.holding {
+                    self.holding = true;
+                    self.watchdog_holds += 1;
+                    tracing::warn!("no joint commands for {} ms: the arm holds still", self.hold_after_ns / 1_000_000);
+                }
+            }
+        }
+        for i in 0..7 {
+            self.dq[i] = (self.q[i] - previous[i]) / self.dt_s;
+        }
+        let world_from_tcp = self.world_from_tcp();
+        self.world.step(&world_from_tcp);
+    }
+
+    pub fn is_holding(&self) -> bool {
+        self.holding
+    }
+}
+
+/// The simulated depth camera: renders the table and the object, adds DexNet-form noise, and
+/// writes a raw u16 frame in millimeters (0 = no reading), as a RealSense does.
+pub struct SimCamera {
+    pub calibration: CameraCalibration,
+    pub noise: DepthNoise,
+    rng: rand_chacha::ChaCha8Rng,
+}
+
+impl SimCamera {
+    pub fn new(calibration: CameraCalibration, noise: DepthNoise, seed: u64) -> Self {
+        use rand::SeedableRng;
+        Self { calibration, noise, rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed) }
+    }
+
+    pub fn render(&mut self, object_in_world: Option<&Mesh>) -> DepthImage {
+        let meshes: Vec<&Mesh> = object_in_world.into_iter().collect();
+        let mut img = render_depth(&self.calibration.intrinsics, &self.calibration.world_from_camera, &meshes);
+        self.noise.apply(&mut img, &mut self.rng);
+        img
+    }
+
+    /// Quantizes `img` into a raw frame (1 mm units).
+    pub fn write_raw(img: &DepthImage, out: &mut RawDepthFrame) {
+        out.width = img.width;
+        out.height = img.height;
+        out.depth_unit_m = 0.001;
+        for (o, &d) in out.data.iter_mut().zip(&img.depth_m) {
+            *o = if d.is_finite() && d > 0.0 { (d * 1000.0).round().clamp(0.0, u16::MAX as f32) as u16 } else { 0 };
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hw() -> SimHardware {
+        let robot = Robot::panda();
+        let home = robot.home();
+        SimHardware::new(&SimConfig::default(), robot, Isometry3::translation(-0.55, 0.0, 0.0), home, 0.001, 20)
+    }
+
+    #[test]
+    fn the_arm_follows_commands_and_holds_when_they_stop() {
+        let mut hw = hw();
+        let mut q = hw.joints().0;
+        let mut t = 0;
+        for _ in 0..100 {
+            q[0] += 0.0005;
+            t += 1_000_000;
+            hw.step(t, Some(&q));
+        }
+        assert_eq!(hw.joints().0, q);
+        assert!((hw.joints().1[0] - 0.5).abs() < 1e-9, "dq = 0.0005 rad per ms");
+        for _ in 0..50 {
+            t += 1_000_000;
+            hw.step(t, None);
+        }
+        assert!(hw.is_holding());
+        assert_eq!(hw.joints().0, q, "holds where the commands stopped");
+        assert_eq!(hw.joints().1, [0.0; 7]);
+        assert_eq!(hw.watchdog_holds, 1);
+    }
+
+    #[test]
+    fn commands_beyond_the_position_limits_are_clamped() {
+        let mut hw = hw();
+        let mut q = hw.joints().0;
+        q[3] = 1.0; // joint 4 must stay below -0.0698 rad
+        hw.step(1_000_000, Some(&q));
+        assert!(hw.joints().0[3] <= -0.0698 + 1e-9);
+        assert_eq!(hw.limit_clamps, 1);
+        q[2] = f64::NAN;
+        hw.step(2_000_000, Some(&q));
+        assert!(hw.joints().0.iter().all(|v| v.is_finite()));
+    }
+}

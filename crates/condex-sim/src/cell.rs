@@ -1,0 +1,350 @@
+//! The live cell world for the simulated hardware (`sim-hw`): the same table, object physics
+//! and parallel-jaw gripper as the grasp trials, but stepped in real time with the gripper's
+//! palm following the arm's TCP pose (forward kinematics of the commanded joints) and the
+//! fingers driven by gripper commands instead of a scripted trial.
+//!
+//! Frames: world = the table frame (z up, table top at z = 0). The TCP frame is the Franka
+//! Hand's: z out of the flange (down for a top-down grasp), y the fingers' closing direction,
+//! origin at the fingertip center.
+
+use crate::config::SimConfig;
+use crate::object::ObjectModel;
+use crate::physics::{part_shape, to_iso, to_pose, vec3, WorldState, TABLE_HALF_M};
+use crate::render::Mesh;
+use nalgebra::{Isometry3, Matrix3, Rotation3, UnitQuaternion, Vector3};
+use rapier3d::prelude::*;
+
+/// What the fingers are asked to do.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum FingerTarget {
+    /// Move to an opening (m) at a speed (m/s).
+    Move { width_m: f64, speed_m_s: f64 },
+    /// Close at a speed until they squeeze with a force (N).
+    Grasp { speed_m_s: f64, force_n: f64 },
+    /// Hold where they are.
+    Stop,
+}
+
+/// The gripper as its sensors report it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FingerReading {
+    pub width_m: f64,
+    pub force_n: f64,
+    pub moving: bool,
+    /// A grasp stopped on something: the fingers stalled before closing.
+    pub object_detected: bool,
+}
+
+struct CellObject {
+    model: ObjectModel,
+    body: RigidBodyHandle,
+}
+
+/// The table, one object and the gripper, stepped at `dt_s`.
+pub struct CellWorld {
+    config: SimConfig,
+    params: IntegrationParameters,
+    pipeline: PhysicsPipeline,
+    state: WorldState,
+    object: Option<CellObject>,
+    palm: RigidBodyHandle,
+    fingers: [RigidBodyHandle; 2],
+    joints: [ImpulseJointHandle; 2],
+    target: FingerTarget,
+    /// The position motors' current set point (finger center offset from the axis), m.
+    finger_setpoint_m: f64,
+    stalled_steps: u32,
+    world_from_tcp: Isometry3<f64>,
+}
+
+/// TCP frame -> the trial's grasp frame (x = closing axis, z = up).
+fn tcp_from_grasp() -> Isometry3<f64> {
+    let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[Vector3::y(), Vector3::x(), -Vector3::z()]));
+    Isometry3::from_parts(Default::default(), UnitQuaternion::from_rotation_matrix(&r))
+}
+
+impl CellWorld {
+    /// A world with the table and an open gripper at `world_from_tcp`, no object yet.
+    pub fn new(config: &SimConfig, dt_s: f64, world_from_tcp: &Isometry3<f64>) -> Self {
+        let mut params = IntegrationParameters {
+            dt: dt_s as f32,
+            num_solver_iterations: config.physics.solver_iterations,
+            friction_model: FrictionModel::Coulomb,
+            ..IntegrationParameters::default()
+        };
+        params.contact_softness.natural_frequency = config.physics.contact_natural_frequency_hz as f32;
+        let mut state = WorldState::new();
+        let table = state.bodies.insert(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.025)));
+        state.colliders.insert_with_parent(
+            ColliderBuilder::cuboid(TABLE_HALF_M, TABLE_HALF_M, 0.025)
+                .friction(config.physics.table_friction as f32)
+                .friction_combine_rule(CoefficientCombineRule::Multiply),
+            table,
+            &mut state.bodies,
+        );
+        let g = &config.gripper;
+        let half_t = g.finger_thickness_m / 2.0;
+        let palm_z = g.finger_length_m + g.palm_extents_m[2] / 2.0;
+        let world_from_palm = world_from_tcp * tcp_from_grasp() * Isometry3::translation(0.0, 0.0, palm_z);
+        let palm = state.bodies.insert(RigidBodyBuilder::kinematic_position_based().pose(to_pose(&world_from_palm)));
+        state.colliders.insert_with_parent(
+            ColliderBuilder::cuboid((g.palm_extents_m[0] / 2.0) as f32, (g.palm_extents_m[1] / 2.0) as f32, (g.palm_extents_m[2] / 2.0) as f32),
+            palm,
+            &mut state.bodies,
+        );
+        let open_m = g.max_opening_m / 2.0 + half_t;
+        let finger_volume = g.finger_thickness_m * g.pad_width_m * g.finger_length_m;
+        let finger_center_z = g.finger_length_m / 2.0;
+        let mut fingers = [RigidBodyHandle::invalid(); 2];
+        let mut joints = [ImpulseJointHandle::invalid(); 2];
+        for (k, sign) in [-1.0f64, 1.0].into_iter().enumerate() {
+            let pose = world_from_tcp * tcp_from_grasp() * Isometry3::translation(sign * open_m, 0.0, finger_center_z);
+            let body = state.bodies.insert(RigidBodyBuilder::dynamic().pose(to_pose(&pose)).can_sleep(false));
+            state.colliders.insert_with_parent(
+                ColliderBuilder::cuboid(half_t as f32, (g.pad_width_m / 2.0) as f32, (g.finger_length_m / 2.0) as f32)
+                    .density((g.finger_mass_kg / finger_volume) as f32)
+                    .friction(g.finger_friction as f32)
+                    .friction_combine_rule(CoefficientCombineRule::Multiply),
+                body,
+                &mut state.bodies,
+            );
+            let joint = PrismaticJointBuilder::new(vec3(Vector3::x() * sign))
+                .local_anchor1(vec3(Vector3::new(0.0, 0.0, finger_center_z - palm_z)))
+                .local_anchor2(Vector::ZERO)
+                .limits([(half_t + 0.0005) as f32, open_m as f32])
+                .motor_model(MotorModel::ForceBased)
+                .motor_position(open_m as f32, 4000.0, 200.0)
+                .motor_max_force(g.max_force_n as f32)
+                .contacts_enabled(false);
+            joints[k] = state.impulse_joints.insert(palm, body, joint, true);
+            fingers[k] = body;
+        }
+        Self {
+            config: config.clone(),
+            params,
+            pipeline: PhysicsPipeline::new(),
+            state,
+            object: None,
+            palm,
+            fingers,
+            joints,
+            target: FingerTarget::Move { width_m: g.max_opening_m, speed_m_s: 0.1 },
+            finger_setpoint_m: open_m,
+            stalled_steps: 0,
+            world_from_tcp: *world_from_tcp,
+        }
+    }
+
+    /// Replaces the object on the table: placed at `world_from_object` and settled (the
+    /// gripper should be away from the table).
+    pub fn set_object(&mut self, model: &ObjectModel, world_from_object: &Isometry3<f64>) {
+        self.remove_object();
+        let lifted = Isometry3::translation(0.0, 0.0, 0.0005) * world_from_object;
+        let body = self.state.bodies.insert(RigidBodyBuilder::dynamic().pose(to_pose(&lifted)).can_sleep(true));
+        for p in &model.parts {
+            self.state.colliders.insert_with_parent(
+                    ColliderBuilder::new(part_shape(&p.shape))
+                        .position(to_pose(&p.object_from_part))
+                        .density(p.density_kg_m3 as f32)
+                        .friction(p.friction as f32)
+                        .friction_combine_rule(CoefficientCombineRule::Multiply),
+                body,
+                &mut self.state.bodies,
+            );
+        }
+        self.object = Some(CellObject { model: model.clone(), body });
+        let tcp = self.world_from_tcp;
+        for _ in 0..self.config.physics.settle_max_steps {
+            self.step(&tcp);
+        }
+    }
+
+    pub fn remove_object(&mut self) {
+        if let Some(o) = self.object.take() {
+            let s = &mut self.state;
+            s.bodies.remove(o.body, &mut s.islands, &mut s.colliders, &mut s.impulse_joints, &mut s.multibody_joints, &mut SoftBodySet::default(), true);
+        }
+    }
+
+    pub fn object_model(&self) -> Option<&ObjectModel> {
+        self.object.as_ref().map(|o| &o.model)
+    }
+
+    /// The object's pose now.
+    pub fn world_from_object(&self) -> Option<Isometry3<f64>> {
+        self.object.as_ref().map(|o| to_iso(self.state.bodies[o.body].position()))
+    }
+
+    /// True when the object lies off the table (fell, or was dropped outside it).
+    pub fn object_off_table(&self) -> bool {
+        self.world_from_object().is_some_and(|p| {
+            let t = p.translation.vector;
+            t.z < -0.05 || t.x.abs() > TABLE_HALF_M as f64 || t.y.abs() > TABLE_HALF_M as f64
+        })
+    }
+
+    /// The object's mesh in the world, for the depth camera.
+    pub fn object_mesh_in_world(&self) -> Option<Mesh> {
+        let o = self.object.as_ref()?;
+        Some(Mesh::of_object(&o.model).transformed(&to_iso(self.state.bodies[o.body].position())))
+    }
+
+    pub fn set_finger_target(&mut self, target: FingerTarget) {
+        if target != self.target {
+            self.stalled_steps = 0;
+        }
+        self.target = target;
+    }
+
+    fn finger_offsets_m(&self) -> [f64; 2] {
+        let palm = to_iso(self.state.bodies[self.palm].position());
+        self.fingers.map(|f| {
+            let p = palm.inverse() * to_iso(self.state.bodies[f].position());
+            p.translation.vector.x.abs()
+        })
+    }
+
+    /// The gripper's sensors.
+    pub fn fingers(&self) -> FingerReading {
+        let half_t = self.config.gripper.finger_thickness_m / 2.0;
+        let [a, b] = self.finger_offsets_m();
+        let width_m = (a + b - 2.0 * half_t).max(0.0);
+        let speed = self
+            .fingers
+            .iter()
+            .map(|&f| {
+                let palm_v = self.state.bodies[self.palm].linvel();
+                (self.state.bodies[f].linvel() - palm_v).length() as f64
+            })
+            .fold(0.0, f64::max);
+        let stalled = self.stalled_steps >= 20;
+        let (force_n, object_detected) = match self.target {
+            FingerTarget::Grasp { force_n, .. } if stalled && width_m > 0.002 => (force_n, true),
+            _ => (0.0, false),
+        };
+        FingerReading { width_m, force_n, moving: speed > 0.003 && !stalled, object_detected }
+    }
+
+    /// One physics step with the palm moved to `world_from_tcp`.
+    pub fn step(&mut self, world_from_tcp: &Isometry3<f64>) {
+        let g = &self.config.gripper;
+        let dt = self.params.dt as f64;
+        let half_t = g.finger_thickness_m / 2.0;
+        let palm_z = g.finger_length_m + g.palm_extents_m[2] / 2.0;
+        self.world_from_tcp = *world_from_tcp;
+        let world_from_palm = world_from_tcp * tcp_from_grasp() * Isometry3::translation(0.0, 0.0, palm_z);
+        self.state.bodies[self.palm].set_next_kinematic_position(to_pose(&world_from_palm));
+        let offsets = self.finger_offsets_m();
+        match self.target {
+            FingerTarget::Move { width_m, speed_m_s } => {
+                let goal = (width_m.clamp(0.0, g.max_opening_m)) / 2.0 + half_t;
+                let step = speed_m_s.max(1e-4) / 2.0 * dt;
+                self.finger_setpoint_m += (goal - self.finger_setpoint_m).clamp(-step, step);
+                for &j in &self.joints {
+                    if let Some(joint) = self.state.impulse_joints.get_mut(j, true) {
+                        joint.data.set_motor_model(JointAxis::LinX, MotorModel::ForceBased);
+                        joint.data.set_motor_position(JointAxis::LinX, self.finger_setpoint_m as f32, 4000.0, 200.0);
+                        joint.data.set_motor_max_force(JointAxis::LinX, g.max_force_n as f32);
+                    }
+                }
+            }
+            FingerTarget::Grasp { speed_m_s, force_n } => {
+                for &j in &self.joints {
+                    if let Some(joint) = self.state.impulse_joints.get_mut(j, true) {
+                        joint.data.set_motor_velocity(JointAxis::LinX, -(speed_m_s as f32), 200.0);
+                        joint.data.set_motor_max_force(JointAxis::LinX, force_n.min(g.max_force_n) as f32);
+                    }
+                }
+                self.finger_setpoint_m = (offsets[0] + offsets[1]) / 2.0;
+            }
+            FingerTarget::Stop => {
+                let hold = (offsets[0] + offsets[1]) / 2.0;
+                for &j in &self.joints {
+                    if let Some(joint) = self.state.impulse_joints.get_mut(j, true) {
+                        joint.data.set_motor_position(JointAxis::LinX, hold as f32, 4000.0, 200.0);
+                    }
+                }
+                self.finger_setpoint_m = hold;
+            }
+        }
+        self.state.step(&mut self.pipeline, &self.params);
+        let after = self.finger_offsets_m();
+        let moved = (after[0] - offsets[0]).abs().max((after[1] - offsets[1]).abs());
+        if moved < 0.003 * dt {
+            self.stalled_steps = self.stalled_steps.saturating_add(1);
+        } else {
+            self.stalled_steps = 0;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::object::{Part, PartShape};
+
+    fn cube(edge: f64) -> ObjectModel {
+        let h = edge / 2.0;
+        ObjectModel {
+            name: "cube".into(),
+            dataset: crate::DatasetKind::Letters,
+            category: "test".into(),
+            instance: 0,
+            seed: 1,
+            parts: vec![Part {
+                name: "c".into(),
+                shape: PartShape::Box { half_extents_m: [h, h, h] },
+                object_from_part: Isometry3::translation(0.0, 0.0, h),
+                density_kg_m3: 500.0,
+                friction: 0.8,
+            }],
+        }
+    }
+
+    fn down_at(x: f64, y: f64, z: f64) -> Isometry3<f64> {
+        Isometry3::from_parts(nalgebra::Translation3::new(x, y, z), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI))
+    }
+
+    #[test]
+    fn the_gripper_follows_the_tcp_and_lifts_a_cube() {
+        let config = SimConfig::default();
+        let mut world = CellWorld::new(&config, 0.001, &down_at(0.0, 0.0, 0.3));
+        world.set_object(&cube(0.03), &Isometry3::identity());
+        // Down to the cube's middle, close, lift 10 cm.
+        for k in 0..=300 {
+            world.step(&down_at(0.0, 0.0, 0.3 - (0.3 - 0.015) * k as f64 / 300.0));
+        }
+        world.set_finger_target(FingerTarget::Grasp { speed_m_s: 0.1, force_n: 40.0 });
+        for _ in 0..400 {
+            world.step(&down_at(0.0, 0.0, 0.015));
+        }
+        let held = world.fingers();
+        assert!((held.width_m - 0.03).abs() < 0.002, "closed on the cube: {held:?}");
+        assert!(held.object_detected && held.force_n > 0.0);
+        for k in 0..=500 {
+            world.step(&down_at(0.0, 0.0, 0.015 + 0.1 * k as f64 / 500.0));
+        }
+        let z = world.world_from_object().unwrap().translation.z;
+        assert!(z > 0.09, "the cube was lifted to z = {z}");
+        // Open: it falls back onto the table.
+        world.set_finger_target(FingerTarget::Move { width_m: 0.08, speed_m_s: 0.1 });
+        for _ in 0..1500 {
+            world.step(&down_at(0.0, 0.0, 0.115));
+        }
+        let z = world.world_from_object().unwrap().translation.z;
+        assert!(z < 0.01, "the cube fell back: z = {z}");
+        assert!(!world.object_off_table());
+    }
+
+    #[test]
+    fn closing_on_nothing_detects_no_object() {
+        let config = SimConfig::default();
+        let mut world = CellWorld::new(&config, 0.001, &down_at(0.0, 0.0, 0.3));
+        world.set_finger_target(FingerTarget::Grasp { speed_m_s: 0.1, force_n: 40.0 });
+        for _ in 0..1000 {
+            world.step(&down_at(0.0, 0.0, 0.3));
+        }
+        let r = world.fingers();
+        assert!(r.width_m < 0.002 && !r.object_detected, "{r:?}");
+    }
+}
