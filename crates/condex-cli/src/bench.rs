@@ -100,3 +100,10 @@ pub fn run(a: &BenchSimArgs) -> Result<()> {
     println!("wrote {}", a.out.display());
     Ok(())
 }
+
+/// What the figures were measured on (cores, load average), for the JSON beside them.
+pub fn machine_note() -> serde_json::Value {
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0);
+    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
+    json!({ "cores": cores, "loadavg": load.split_whitespace().take(3).collect::<Vec<_>>().join(" ") })
+}

@@ -3,6 +3,8 @@
 //! node of the robot cell runs as `condex node <name>`.
 
 mod bench;
+mod bench_control;
+mod bench_ipc;
 mod cell_config;
 mod collect;
 mod demo;
@@ -88,12 +90,16 @@ enum DatasetCommand {
 enum BenchCommand {
     /// Grasp trials per second per core, rendering and sampling times.
     Sim(bench::BenchSimArgs),
+    /// Process-to-process latency: iceoryx2 vs zenoh vs a Unix socket, 1 KB to 4 MB.
+    Ipc(bench_ipc::BenchIpcArgs),
+    /// 1 kHz loop lateness under load, and ruckig's update time.
+    Control(bench_control::BenchControlArgs),
 }
 
 fn main() {
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info,zenoh=warn,zenoh_transport=warn".into()),
         )
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
@@ -105,6 +111,8 @@ fn main() {
         Command::Collect(a) => collect::run(&a),
         Command::Dataset { command: DatasetCommand::Stats(a) } => stats::run(&a).map(|_| ()),
         Command::Bench { command: BenchCommand::Sim(a) } => bench::run(&a),
+        Command::Bench { command: BenchCommand::Ipc(a) } => bench_ipc::run(&a),
+        Command::Bench { command: BenchCommand::Control(a) } => bench_control::run(&a),
         Command::Demo(a) => demo::run(&a),
         Command::Train(a) => train::run(&a),
         Command::Node(a) => nodes::run(&a),
