@@ -8,6 +8,7 @@ mod bench_ipc;
 mod cell_config;
 mod collect;
 mod demo;
+mod eval;
 mod nodes;
 mod plot;
 mod stats;
@@ -42,6 +43,8 @@ enum Command {
     },
     /// Train ConDex or DexNet on a collected dataset.
     Train(train::TrainArgs),
+    /// The paper's error rate vs number of context trials (JSON + PNG).
+    Eval(eval::EvalArgs),
     /// Benchmarks (one figure a line: name, value, unit; JSON beside).
     Bench {
         #[command(subcommand)]
@@ -115,6 +118,7 @@ fn main() {
         Command::Bench { command: BenchCommand::Control(a) } => bench_control::run(&a),
         Command::Demo(a) => demo::run(&a),
         Command::Train(a) => train::run(&a),
+        Command::Eval(a) => eval::run(&a),
         Command::Node(a) => nodes::run(&a),
     };
     if let Err(e) = result {

@@ -144,3 +144,48 @@ pub fn object_grasps(objects_dir: &Path, index: usize, seed: u64, path: &Path) -
     root.present().map_err(err(path))?;
     Ok(())
 }
+
+/// Error rate against the number of context trials, one line per method; context-free
+/// methods (DexNet) dashed, as the paper draws them.
+pub fn error_vs_context(title: &str, curves: &[(String, bool, Vec<f64>)], path: &Path) -> Result<()> {
+    register_font();
+    let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(err(path))?;
+    let k_max = curves.iter().map(|c| c.2.len()).max().unwrap_or(1).saturating_sub(1).max(1);
+    let y_max = curves.iter().flat_map(|c| c.2.iter().copied()).filter(|v| v.is_finite()).fold(0.0f64, f64::max);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(14)
+        .x_label_area_size(42)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0.0f64..k_max as f64, 0.0f64..(y_max * 1.15).max(0.05))
+        .map_err(err(path))?;
+    chart.configure_mesh().x_desc("context trials").y_desc("error rate (FP + FN) / (P + N)").draw().map_err(err(path))?;
+    for (i, (name, flat, curve)) in curves.iter().enumerate() {
+        let color = Palette99::pick(i).to_rgba();
+        let points: Vec<(f64, f64)> = curve.iter().enumerate().filter(|(_, v)| v.is_finite()).map(|(k, &v)| (k as f64, v)).collect();
+        let series = if *flat {
+            let mut dashed = Vec::new();
+            for w in points.windows(2) {
+                let (a, b) = (w[0], w[1]);
+                dashed.push(PathElement::new(vec![a, ((a.0 + b.0) / 2.0, (a.1 + b.1) / 2.0)], color.stroke_width(2)));
+            }
+            chart.draw_series(dashed).map_err(err(path))?
+        } else {
+            chart.draw_series(LineSeries::new(points.clone(), color.stroke_width(3))).map_err(err(path))?
+        };
+        series.label(name.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(3)));
+        if !*flat {
+            chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, color.filled()))).map_err(err(path))?;
+        }
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .draw()
+        .map_err(err(path))?;
+    root.present().map_err(err(path))?;
+    Ok(())
+}

@@ -83,10 +83,30 @@ pub fn error_rate<R: Rng + ?Sized>(
     draws: usize,
     rng: &mut R,
 ) -> Result<f64, ModelError> {
+    Ok(error_curve(net, table, objects, &[k], draws, rng, &mut |_| {})?[0])
+}
+
+/// Error rate at each context count in `ks` (the paper's curve), with features computed once
+/// per object: for every object and count k, `draws` random splits into k context trials and
+/// the rest as targets. Objects with no more trials than the largest k are skipped, so every
+/// count is measured on the same objects; every method consumes the random draws alike, so
+/// for one seed all methods are scored on the same splits.
+pub fn error_curve<R: Rng + ?Sized>(
+    net: &GraspNet,
+    table: &TrialTable,
+    objects: &[&ObjectSpan],
+    ks: &[usize],
+    draws: usize,
+    rng: &mut R,
+    on_object: &mut dyn FnMut(usize),
+) -> Result<Vec<f64>, ModelError> {
     let device = table.crops.device();
-    let (mut errors, mut total) = (0usize, 0usize);
-    for o in objects {
-        if o.len <= k {
+    let k_max = ks.iter().copied().max().unwrap_or(0);
+    let mut errors = vec![0usize; ks.len()];
+    let mut totals = vec![0usize; ks.len()];
+    for (n, o) in objects.iter().enumerate() {
+        on_object(n);
+        if o.len <= k_max {
             continue;
         }
         let rows: Vec<u32> = (o.start as u32..(o.start + o.len) as u32).collect();
@@ -94,26 +114,41 @@ pub fn error_rate<R: Rng + ?Sized>(
         let labels = &table.labels[o.start..o.start + o.len];
         let y = Tensor::from_vec(labels.iter().map(|&l| l as f32).collect::<Vec<_>>(), (o.len, 1), device)?;
         let r_all = net.encode(&f, &p, &y)?;
-        let draws = if net.method == Method::Dexnet || k == 0 { 1 } else { draws };
-        for _ in 0..draws {
-            let mut order: Vec<u32> = (0..o.len as u32).collect();
-            order.shuffle(rng);
-            let (ctx, tgt) = order.split_at(k);
-            let tgt_idx = row_tensor(tgt, device)?;
-            let r = match (&r_all, k) {
-                (Some(r_all), k) if k > 0 => Some(r_all.index_select(&row_tensor(ctx, device)?, 0)?.mean_keepdim(0)?),
-                _ => None,
-            };
-            let r = r.map(|r| r.broadcast_as((tgt.len(), net.network.embedding_dim))?.contiguous()).transpose()?;
-            let logits = net.head(&f.index_select(&tgt_idx, 0)?, &p.index_select(&tgt_idx, 0)?, r.as_ref())?;
-            let prob: Vec<f32> = GraspNet::success_probability(&logits)?.to_vec1()?;
-            for (q, &t) in prob.iter().zip(tgt) {
-                errors += ((*q >= 0.5) != (labels[t as usize] == 1)) as usize;
-                total += 1;
+        // DexNet's scores do not depend on the split: score every trial once.
+        let dexnet_prob: Option<Vec<f32>> = match r_all {
+            None => Some(GraspNet::success_probability(&net.head(&f, &p, None)?)?.to_vec1()?),
+            Some(_) => None,
+        };
+        for (ki, &k) in ks.iter().enumerate() {
+            // The same draws for every method (DexNet's are cheap: its scores are computed once),
+            // so all methods see the same context/target splits for one seed.
+            let draws = if k == 0 { 1 } else { draws };
+            for _ in 0..draws {
+                let mut order: Vec<u32> = (0..o.len as u32).collect();
+                order.shuffle(rng);
+                let (ctx, tgt) = order.split_at(k);
+                let prob: Vec<f32> = match (&r_all, &dexnet_prob) {
+                    (_, Some(all)) => tgt.iter().map(|&t| all[t as usize]).collect(),
+                    (Some(r_all), None) => {
+                        let tgt_idx = row_tensor(tgt, device)?;
+                        let r = if k > 0 {
+                            Some(r_all.index_select(&row_tensor(ctx, device)?, 0)?.mean_keepdim(0)?.broadcast_as((tgt.len(), net.network.embedding_dim))?.contiguous()?)
+                        } else {
+                            None
+                        };
+                        let logits = net.head(&f.index_select(&tgt_idx, 0)?, &p.index_select(&tgt_idx, 0)?, r.as_ref())?;
+                        GraspNet::success_probability(&logits)?.to_vec1()?
+                    }
+                    (None, None) => unreachable!("DexNet scores are computed above"),
+                };
+                for (q, &t) in prob.iter().zip(tgt) {
+                    errors[ki] += ((*q >= 0.5) != (labels[t as usize] == 1)) as usize;
+                    totals[ki] += 1;
+                }
             }
         }
     }
-    Ok(if total == 0 { f64::NAN } else { errors as f64 / total as f64 })
+    Ok(errors.iter().zip(&totals).map(|(&e, &t)| if t == 0 { f64::NAN } else { e as f64 / t as f64 }).collect())
 }
 
 /// The validation figure early stopping watches: mean error over K in {0, 5, 10} (ConDex)

@@ -4,7 +4,7 @@
 use candle_core::Device;
 use condex_dataset::Split;
 use condex_model::config::{FULL_TOML, ModelConfig};
-use condex_model::train::{error_rate, split_validation, train};
+use condex_model::train::{error_curve, error_rate, split_validation, train};
 use condex_model::{AdaptationState, Method, Model, NetworkConfig, Normalization, ObjectSpan, TrialTable};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -168,4 +168,13 @@ fn condex_uses_context_where_dexnet_cannot() {
     assert!(c10 < c0 - 0.15, "context helps: {c0} -> {c10}");
     let (tr, val) = split_validation(&table, 0, 0.05);
     assert_eq!(tr.len() + val.len(), 64);
+    // The evaluation's curve: DexNet flat, ConDex falling with context, and at K = 0 both
+    // measures agree exactly (no context draw is random).
+    let ks = [0, 5, 10];
+    let cc = error_curve(&c.net, &held_out, &objects, &ks, 4, &mut rng, &mut |_| {}).unwrap();
+    let dc = error_curve(&d.net, &held_out, &objects, &ks, 4, &mut rng, &mut |_| {}).unwrap();
+    assert_eq!(dc[0], d0);
+    assert!(dc.iter().all(|&e| (e - dc[0]).abs() < 0.03), "dexnet is flat: {dc:?}");
+    assert!((cc[0] - c0).abs() < 1e-12, "{cc:?} vs {c0}");
+    assert!(cc[2] < cc[0] - 0.15, "{cc:?}");
 }

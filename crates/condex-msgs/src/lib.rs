@@ -8,11 +8,13 @@
 //! as `u32` codes and decoded with a check, because a message in shared memory may come from a
 //! buggy or older peer and an out-of-range Rust enum would be undefined behaviour.
 //!
-//! The small messages also derive serde (JSON for logs, the zenoh bridge and the MCAP
-//! recorder). Every message has one binary wire form, [`wire`]: a versioned 16-byte header and
+//! Every message but the two depth frames also derives serde (JSON for logs, the zenoh
+//! bridge and the MCAP recorder); the frames (1.2 MB) travel only in the binary wire form and
+//! are recorded as images. Every message has one binary wire form, [`wire`]: a versioned 16-byte header and
 //! the struct's little-endian `repr(C)` bytes, documented for non-Rust clients.
 
 pub mod wire;
+mod big_array;
 
 use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
@@ -316,7 +318,7 @@ pub struct ArmState {
 /// The trajectory node sends chunks ahead of time, overlapping, so arm-control always holds
 /// the next milliseconds of the motion and two 1 kHz loops on different clocks need not meet.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 pub struct JointSetpoints {
     pub header: Header,
     pub grasp_id: u64,
@@ -324,8 +326,11 @@ pub struct JointSetpoints {
     pub dt_ns: u32,
     pub count: u32,
     /// [`Phase`] code of each sample.
+    #[serde(with = "big_array")]
     pub phase: [u32; SETPOINT_CHUNK],
+    #[serde(with = "big_array")]
     pub q: [[f64; ARM_DOF]; SETPOINT_CHUNK],
+    #[serde(with = "big_array")]
     pub dq: [[f64; ARM_DOF]; SETPOINT_CHUNK],
     /// 1 on the last chunk of a motion: the arm is at rest at its final sample.
     pub last: u8,
@@ -365,7 +370,7 @@ pub struct GripperState {
 /// A grasp to execute, from the planner: the TCP pose at the grasp in the robot base frame
 /// and the crop and gripper depth the planner scored (they become context when it is done).
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 pub struct GraspCommand {
     pub header: Header,
     pub grasp_id: u64,
@@ -380,12 +385,13 @@ pub struct GraspCommand {
     pub depth_m: f32,
     pub _pad: u32,
     /// The 32x32 grasp-aligned depth crop, meters.
+    #[serde(with = "big_array")]
     pub crop: [f32; CROP_PIXELS],
 }
 
 /// A grasp's result, from arm-control after the lift: the new context trial.
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 pub struct GraspOutcome {
     pub header: Header,
     pub grasp_id: u64,
@@ -398,6 +404,7 @@ pub struct GraspOutcome {
     pub force_n: f64,
     pub depth_m: f32,
     pub _pad2: u32,
+    #[serde(with = "big_array")]
     pub crop: [f32; CROP_PIXELS],
 }
 
@@ -615,6 +622,17 @@ mod tests {
         let json = serde_json::to_string(&h).unwrap();
         assert_eq!(json, r#"{"seq":7,"stamp_ns":99,"frame_id":"panda_link0"}"#);
         assert_eq!(serde_json::from_str::<Header>(&json).unwrap(), h);
+    }
+
+    #[test]
+    fn big_arrays_round_trip_json() {
+        let mut c = *boxed_zeroed::<GraspCommand>();
+        c.crop[1023] = 0.25;
+        c.grasp_in_base = Pose::IDENTITY;
+        let back: GraspCommand = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
+        let e = serde_json::from_str::<GraspCommand>(&serde_json::to_string(&c).unwrap().replace("0.25]", "0.25,1.0]"));
+        assert!(e.unwrap_err().to_string().contains("1024"));
     }
 
     #[test]

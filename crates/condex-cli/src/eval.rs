@@ -1,0 +1,113 @@
+//! `condex eval`: the paper's error rate vs number of context trials, (FP + FN) / (P + N) at
+//! threshold 0.5, for context counts 0..=20 on the IC or CC objects of a collected dataset,
+//! for each checkpoint given. Writes `error-vs-context-<split>.json` and `.png` into `--out`.
+//!
+//! Every method is measured on the same objects and the same random context draws (one seed);
+//! DexNet ignores the context, so its curve is flat by construction.
+
+use anyhow::{Context, Result, bail};
+use candle_core::Device;
+use condex_dataset::{Dataset, Split};
+use condex_model::{Method, Model, TrialTable};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::SeedableRng;
+use serde_json::json;
+use std::path::PathBuf;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EvalSplit {
+    Ic,
+    Cc,
+}
+
+#[derive(clap::Args)]
+pub struct EvalArgs {
+    /// A collected dataset (`condex collect`).
+    #[arg(long)]
+    pub data: PathBuf,
+    #[arg(long)]
+    pub split: EvalSplit,
+    /// Where the JSON and the plot go.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Checkpoints to compare (`condex train --out`); one curve each.
+    #[arg(long, num_args = 1.., required = true)]
+    pub checkpoint: Vec<PathBuf>,
+    /// Random context draws per object and count.
+    #[arg(long, default_value_t = 5)]
+    pub draws: usize,
+    /// Largest context count (the paper: 20; training used at most 15).
+    #[arg(long, default_value_t = 20)]
+    pub max_context: usize,
+    /// Evaluate only the first N objects of the split (0 = all).
+    #[arg(long, default_value_t = 0)]
+    pub objects: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+}
+
+pub fn run(a: &EvalArgs) -> Result<()> {
+    let device = Device::Cpu;
+    let dataset = Dataset::open(&a.data)?;
+    let table = TrialTable::load(&dataset, &device).with_context(|| format!("loading {}", a.data.display()))?;
+    let split = match a.split {
+        EvalSplit::Ic => Split::Ic,
+        EvalSplit::Cc => Split::Cc,
+    };
+    let mut objects: Vec<_> = table.objects.iter().filter(|o| o.split == split && o.len > a.max_context).collect();
+    if a.objects > 0 {
+        objects.truncate(a.objects);
+    }
+    if objects.is_empty() {
+        bail!("{} has no {} objects with more than {} trials", a.data.display(), split.name(), a.max_context);
+    }
+    let ks: Vec<usize> = (0..=a.max_context).collect();
+    let mut methods = Vec::new();
+    for path in &a.checkpoint {
+        let (model, meta) = Model::load(path, &device).with_context(|| format!("loading checkpoint {}", path.display()))?;
+        let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
+        let bar = ProgressBar::new(objects.len() as u64);
+        bar.set_style(ProgressStyle::with_template("{spinner} eval {msg} [{bar:40}] {pos}/{len} objects eta {eta}").expect("template").progress_chars("=> "));
+        bar.set_message(name.clone());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
+        let curve = condex_model::train::error_curve(&model.net, &table, &objects, &ks, a.draws, &mut rng, &mut |n| bar.set_position(n as u64))?;
+        bar.finish_and_clear();
+        println!(
+            "{name} ({}): error at 0 / 5 / 10 / 20 contexts: {}",
+            model.net.method.name(),
+            [0, 5, 10, 20].iter().filter_map(|&k| curve.get(k).map(|e| format!("{e:.3}"))).collect::<Vec<_>>().join(" / ")
+        );
+        methods.push(json!({
+            "name": name,
+            "method": model.net.method.name(),
+            "checkpoint": path.display().to_string(),
+            "training": meta.training,
+            "error_rate": curve,
+        }));
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let report = json!({
+        "dataset": a.data.display().to_string(),
+        "split": split.name(),
+        "objects": objects.len(),
+        "draws_per_object_and_count": a.draws,
+        "context_counts": ks,
+        "seed": a.seed,
+        "methods": methods,
+    });
+    let json_path = a.out.join(format!("error-vs-context-{}.json", split.name()));
+    std::fs::write(&json_path, serde_json::to_string_pretty(&report)?).with_context(|| format!("writing {}", json_path.display()))?;
+    let png_path = a.out.join(format!("error-vs-context-{}.png", split.name()));
+    let curves: Vec<(String, bool, Vec<f64>)> = report["methods"]
+        .as_array()
+        .expect("methods")
+        .iter()
+        .map(|m| {
+            let curve = m["error_rate"].as_array().expect("curve").iter().map(|v| v.as_f64().unwrap_or(f64::NAN)).collect();
+            (m["name"].as_str().unwrap_or("").to_string(), m["method"] == Method::Dexnet.name(), curve)
+        })
+        .collect();
+    crate::plot::error_vs_context(&format!("error rate vs context trials, {} ({} objects)", split.name().to_uppercase(), objects.len()), &curves, &png_path)?;
+    println!("wrote {} and {}", json_path.display(), png_path.display());
+    Ok(())
+}
