@@ -48,11 +48,35 @@ pub struct Provenance {
     pub residual_translation_m: Option<f64>,
 }
 
+/// A pose in a TOML file: translation in meters, unit quaternion [x, y, z, w].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct PoseToml {
-    translation_m: [f64; 3],
-    rotation_xyzw: [f64; 4],
+pub struct PoseToml {
+    pub translation_m: [f64; 3],
+    pub rotation_xyzw: [f64; 4],
+}
+
+impl PoseToml {
+    pub fn from_isometry(iso: &Isometry3<f64>) -> Self {
+        let q = iso.rotation.quaternion();
+        let t = iso.translation.vector;
+        Self { translation_m: [t.x, t.y, t.z], rotation_xyzw: [q.i, q.j, q.k, q.w] }
+    }
+
+    /// The isometry, or what is wrong with the numbers (for an error naming the field).
+    pub fn to_isometry(&self) -> Result<Isometry3<f64>, String> {
+        let t = self.translation_m;
+        if t.iter().any(|x| !x.is_finite()) {
+            return Err("translation_m must be finite".into());
+        }
+        let [x, y, z, w] = self.rotation_xyzw;
+        let q = Quaternion::new(w, x, y, z);
+        let norm = q.norm();
+        if !norm.is_finite() || (norm - 1.0).abs() > 1e-3 {
+            return Err(format!("rotation_xyzw has norm {norm}; give a unit quaternion [x, y, z, w]"));
+        }
+        Ok(Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), UnitQuaternion::from_quaternion(q)))
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -10,7 +10,9 @@ mod calibration;
 mod image;
 mod noise;
 
-pub use calibration::{CalibrationError, CameraCalibration, Provenance};
+pub mod hand_eye;
+
+pub use calibration::{CalibrationError, CameraCalibration, PoseToml, Provenance};
 pub use image::DepthImage;
 pub use noise::DepthNoise;
 

@@ -5,6 +5,7 @@
 mod bench;
 mod bench_control;
 mod bench_ipc;
+mod calibrate;
 mod cell_config;
 mod collect;
 mod demo;
@@ -53,6 +54,11 @@ enum Command {
     /// The data pipeline end to end on embedded defaults: generate Letters objects, collect
     /// trials, print the statistics and plot them.
     Demo(demo::DemoArgs),
+    /// Calibration of the cell (hand-eye).
+    Calibrate {
+        #[command(subcommand)]
+        command: CalibrateCommand,
+    },
     /// Run one node of the robot cell as this process (sim-hw, arm-control, trajectory).
     Node(nodes::NodeArgs),
 }
@@ -90,6 +96,12 @@ enum DatasetCommand {
 }
 
 #[derive(Subcommand)]
+enum CalibrateCommand {
+    /// Solve AX = XB (Park-Martin) from robot/target pose pairs; writes the hand-eye TOML.
+    HandEye(calibrate::HandEyeArgs),
+}
+
+#[derive(Subcommand)]
 enum BenchCommand {
     /// Grasp trials per second per core, rendering and sampling times.
     Sim(bench::BenchSimArgs),
@@ -108,6 +120,8 @@ fn main() {
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_thread_names(true)
         .init();
+    // iceoryx2 prints its own warnings to stderr; ours go through tracing.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Objects { command: ObjectsCommand::Generate(a) } => generate(&a).map(|_| ()),
@@ -120,6 +134,7 @@ fn main() {
         Command::Train(a) => train::run(&a),
         Command::Eval(a) => eval::run(&a),
         Command::Node(a) => nodes::run(&a),
+        Command::Calibrate { command: CalibrateCommand::HandEye(a) } => calibrate::hand_eye(&a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");
