@@ -205,17 +205,29 @@ impl<T: Message> Publisher<T> {
     /// Loans a zeroed sample in shared memory, lets `fill` write it in place, stamps the
     /// header (sequence, monotonic time, frame id) and sends it: no copy of the payload.
     pub fn send_with(&mut self, fill: impl FnOnce(&mut T)) -> Result<(), BusError> {
+        self.send_if(|m| {
+            fill(m);
+            true
+        })
+        .map(|_| ())
+    }
+
+    /// Like [`Publisher::send_with`], but `fill` may decline (return false): the loaned
+    /// sample is then dropped unsent. Returns whether it was sent.
+    pub fn send_if(&mut self, fill: impl FnOnce(&mut T) -> bool) -> Result<bool, BusError> {
         let io = |what: String| BusError::Io { topic: self.topic.clone(), what };
         let mut sample = self.publisher.loan_uninit().map_err(|e| io(format!("cannot loan a sample: {e:?}")))?;
         let msg = condex_msgs::zero_in_place(sample.payload_mut());
-        fill(msg);
+        if !fill(msg) {
+            return Ok(false);
+        }
         self.seq += 1;
         *msg.header_mut() = condex_msgs::Header::new(self.seq, &self.frame_id);
         // SAFETY: the payload was initialized by `zero_in_place` above.
         let sample = unsafe { sample.assume_init() };
         sample.send().map_err(|e| io(format!("cannot send: {e:?}")))?;
         self.notifier.notify().map_err(|e| io(format!("cannot notify: {e:?}")))?;
-        Ok(())
+        Ok(true)
     }
 
     /// Sends a copy of `msg` with a fresh header.

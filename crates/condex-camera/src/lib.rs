@@ -11,6 +11,7 @@ mod image;
 mod noise;
 
 pub mod hand_eye;
+pub mod ingest;
 
 pub use calibration::{CalibrationError, CameraCalibration, PoseToml, Provenance};
 pub use image::DepthImage;

@@ -14,6 +14,7 @@ pub struct CellConfig {
     pub bus: BusConfig,
     pub robot: RobotConfig,
     pub arm_control: ArmControlConfig,
+    pub camera_ingest: CameraIngestConfig,
     pub trajectory: TrajectoryConfig,
     pub sim_hw: SimHwConfig,
 }
@@ -41,6 +42,14 @@ pub struct ArmControlConfig {
     pub hardware_timeout_ms: u64,
     pub min_grasp_width_m: f64,
     pub max_gripper_force_n: f64,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraIngestConfig {
+    pub min_depth_m: f32,
+    pub max_depth_m: f32,
+    pub max_hole_fraction: f64,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -103,6 +112,10 @@ impl CellConfig {
         range("arm_control.hardware_timeout_ms", a.hardware_timeout_ms as f64, 2.0, 5000.0)?;
         range("arm_control.min_grasp_width_m", a.min_grasp_width_m, 0.0, 0.05)?;
         range("arm_control.max_gripper_force_n", a.max_gripper_force_n, 1.0, 70.0)?;
+        let c = &self.camera_ingest;
+        range("camera_ingest.min_depth_m", c.min_depth_m as f64, 0.0, 10.0)?;
+        range("camera_ingest.max_depth_m", c.max_depth_m as f64, c.min_depth_m as f64 + 0.01, 20.0)?;
+        range("camera_ingest.max_hole_fraction", c.max_hole_fraction, 0.0, 1.0)?;
         let t = &self.trajectory;
         range("trajectory.lookahead_ms", t.lookahead_ms as f64, 2.0, condex_msgs::SETPOINT_CHUNK as f64 - 4.0)?;
         range("trajectory.send_period_ms", t.send_period_ms as f64, 1.0, t.lookahead_ms as f64 / 2.0)?;

@@ -3,6 +3,7 @@
 //! | node | in | out |
 //! | --- | --- | --- |
 //! | `sim-hw` | hardware joint/gripper commands | joint/gripper state at 1 kHz, raw depth at 30 Hz |
+//! | `camera-ingest` | raw depth frames | metric `DepthFrame`s (holes filled, validated) |
 //! | `arm-control` | setpoint chunks, gripper commands, e-stop | hardware commands at 1 kHz, `ArmState`, `GripperState`, `GraspOutcome` |
 //! | `trajectory` | `GraspCommand`, `ArmState` | setpoint chunks (ruckig), gripper commands |
 //!
@@ -10,6 +11,7 @@
 //! its log), and stops cleanly on SIGINT/SIGTERM.
 
 pub mod arm_control;
+pub mod camera_ingest;
 pub mod sim_hw;
 pub mod trajectory;
 
@@ -22,6 +24,7 @@ use std::path::PathBuf;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum NodeName {
     SimHw,
+    CameraIngest,
     ArmControl,
     Trajectory,
 }
@@ -30,6 +33,7 @@ impl NodeName {
     pub fn as_str(self) -> &'static str {
         match self {
             NodeName::SimHw => "sim-hw",
+            NodeName::CameraIngest => "camera-ingest",
             NodeName::ArmControl => "arm-control",
             NodeName::Trajectory => "trajectory",
         }
@@ -103,6 +107,7 @@ pub fn run(a: &NodeArgs) -> Result<()> {
     tracing::info!(namespace = %ctx.config.bus.namespace, "starting node {}", a.name.as_str());
     match a.name {
         NodeName::SimHw => sim_hw::run(ctx),
+        NodeName::CameraIngest => camera_ingest::run(ctx),
         NodeName::ArmControl => arm_control::run(ctx),
         NodeName::Trajectory => trajectory::run(ctx),
     }
