@@ -98,7 +98,7 @@ impl Bus {
         self.node
             .service_builder(&self.service_name(topic)?)
             .publish_subscribe::<T>()
-            .max_publishers(4)
+            .max_publishers(16)
             .max_subscribers(16)
             .max_nodes(32)
             .subscriber_max_buffer_size(if big { 2 } else { 64 })

@@ -15,6 +15,7 @@ pub struct CellConfig {
     pub robot: RobotConfig,
     pub arm_control: ArmControlConfig,
     pub camera_ingest: CameraIngestConfig,
+    pub grasp_planner: GraspPlannerConfig,
     pub trajectory: TrajectoryConfig,
     pub sim_hw: SimHwConfig,
 }
@@ -54,6 +55,19 @@ pub struct CameraIngestConfig {
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
+pub struct GraspPlannerConfig {
+    pub planner: String,
+    pub condex_checkpoint: std::path::PathBuf,
+    pub dexnet_checkpoint: std::path::PathBuf,
+    pub num_candidates: usize,
+    pub max_attempts: u32,
+    pub settle_ms: u64,
+    pub grasp_timeout_s: u64,
+    pub seed: u64,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TrajectoryConfig {
     pub lookahead_ms: u64,
     pub send_period_ms: u64,
@@ -70,7 +84,7 @@ pub struct SimHwConfig {
     pub realtime_priority: i32,
     pub hold_after_ms: u64,
     pub camera_rate_hz: f64,
-    pub object_category: String,
+    pub object_categories: Vec<String>,
     pub object_instance: u32,
     pub object_seed: u64,
 }
@@ -116,6 +130,14 @@ impl CellConfig {
         range("camera_ingest.min_depth_m", c.min_depth_m as f64, 0.0, 10.0)?;
         range("camera_ingest.max_depth_m", c.max_depth_m as f64, c.min_depth_m as f64 + 0.01, 20.0)?;
         range("camera_ingest.max_hole_fraction", c.max_hole_fraction, 0.0, 1.0)?;
+        let g = &self.grasp_planner;
+        if g.planner != "condex" && g.planner != "dexnet" {
+            bail!("field `grasp_planner.planner`: {:?} is not \"condex\" or \"dexnet\"", g.planner);
+        }
+        range("grasp_planner.num_candidates", g.num_candidates as f64, 1.0, 5000.0)?;
+        range("grasp_planner.max_attempts", g.max_attempts as f64, 1.0, 100.0)?;
+        range("grasp_planner.settle_ms", g.settle_ms as f64, 0.0, 10_000.0)?;
+        range("grasp_planner.grasp_timeout_s", g.grasp_timeout_s as f64, 1.0, 3600.0)?;
         let t = &self.trajectory;
         range("trajectory.lookahead_ms", t.lookahead_ms as f64, 2.0, condex_msgs::SETPOINT_CHUNK as f64 - 4.0)?;
         range("trajectory.send_period_ms", t.send_period_ms as f64, 1.0, t.lookahead_ms as f64 / 2.0)?;
@@ -129,8 +151,11 @@ impl CellConfig {
         range("sim_hw.hold_after_ms", s.hold_after_ms as f64, 1.0, 1000.0)?;
         range("sim_hw.camera_rate_hz", s.camera_rate_hz, 0.1, 90.0)?;
         let categories = condex_sim::SimConfig::default().letters.categories;
-        if !categories.contains(&s.object_category) {
-            bail!("field `sim_hw.object_category`: {:?} is not a Letters category ({})", s.object_category, categories.join(", "));
+        if s.object_categories.is_empty() {
+            bail!("field `sim_hw.object_categories`: give at least one Letters category ({})", categories.join(", "));
+        }
+        if let Some(c) = s.object_categories.iter().find(|c| !categories.contains(c)) {
+            bail!("field `sim_hw.object_categories`: {c:?} is not a Letters category ({})", categories.join(", "));
         }
         range("sim_hw.object_instance", s.object_instance as f64, 0.0, 1000.0)?;
         Ok(())

@@ -4,6 +4,7 @@
 //! | --- | --- | --- |
 //! | `sim-hw` | hardware joint/gripper commands | joint/gripper state at 1 kHz, raw depth at 30 Hz |
 //! | `camera-ingest` | raw depth frames | metric `DepthFrame`s (holes filled, validated) |
+//! | `grasp-planner` | `DepthFrame`, `GraspOutcome`, `ArmState` | `GraspCommand` (ConDex online adaptation, or DexNet) |
 //! | `arm-control` | setpoint chunks, gripper commands, e-stop | hardware commands at 1 kHz, `ArmState`, `GripperState`, `GraspOutcome` |
 //! | `trajectory` | `GraspCommand`, `ArmState` | setpoint chunks (ruckig), gripper commands |
 //!
@@ -12,6 +13,7 @@
 
 pub mod arm_control;
 pub mod camera_ingest;
+pub mod grasp_planner;
 pub mod sim_hw;
 pub mod trajectory;
 
@@ -25,6 +27,7 @@ use std::path::PathBuf;
 pub enum NodeName {
     SimHw,
     CameraIngest,
+    GraspPlanner,
     ArmControl,
     Trajectory,
 }
@@ -34,6 +37,7 @@ impl NodeName {
         match self {
             NodeName::SimHw => "sim-hw",
             NodeName::CameraIngest => "camera-ingest",
+            NodeName::GraspPlanner => "grasp-planner",
             NodeName::ArmControl => "arm-control",
             NodeName::Trajectory => "trajectory",
         }
@@ -108,6 +112,7 @@ pub fn run(a: &NodeArgs) -> Result<()> {
     match a.name {
         NodeName::SimHw => sim_hw::run(ctx),
         NodeName::CameraIngest => camera_ingest::run(ctx),
+        NodeName::GraspPlanner => grasp_planner::run(ctx),
         NodeName::ArmControl => arm_control::run(ctx),
         NodeName::Trajectory => trajectory::run(ctx),
     }

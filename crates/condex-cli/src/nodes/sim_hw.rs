@@ -12,20 +12,22 @@ use condex_hw::bus_backend::gripper_setpoint;
 use condex_hw::rt::Ticker;
 use condex_hw::sim::{SimCamera, SimHardware};
 use condex_motion::Robot;
-use condex_msgs::{GripperCommand, GripperState, JointCommand, JointState, RawDepthFrame, now_ns};
+use condex_msgs::{GraspOutcome, GripperCommand, GripperState, JointCommand, JointState, RawDepthFrame, now_ns};
 use condex_sim::collect::Collector;
 use condex_sim::render::Mesh;
 use condex_sim::{DatasetKind, ObjectModel, SimConfig};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
-/// The configured Letters object.
-pub fn configured_object(cfg: &SimHwConfig, sim: &SimConfig) -> Result<ObjectModel> {
-    let set = condex_sim::objects::generate(DatasetKind::Letters, false, Some(cfg.object_instance + 1), cfg.object_seed, sim);
+/// The `n`-th configured Letters object: categories cycle, instances count up.
+pub fn configured_object(cfg: &SimHwConfig, sim: &SimConfig, n: usize) -> Result<ObjectModel> {
+    let category = &cfg.object_categories[n % cfg.object_categories.len()];
+    let instance = cfg.object_instance + (n / cfg.object_categories.len()) as u32;
+    let set = condex_sim::objects::generate(DatasetKind::Letters, false, Some(instance + 1), cfg.object_seed, sim);
     set.into_iter()
         .map(|(o, _)| o)
-        .find(|o| o.category == cfg.object_category && o.instance == cfg.object_instance)
-        .with_context(|| format!("field `sim_hw.object_instance`: no Letters {} instance {}", cfg.object_category, cfg.object_instance))
+        .find(|o| &o.category == category && o.instance == instance)
+        .with_context(|| format!("field `sim_hw.object_categories`: no Letters {category} instance {instance}"))
 }
 
 pub fn run(ctx: NodeContext) -> Result<()> {
@@ -35,10 +37,13 @@ pub fn run(ctx: NodeContext) -> Result<()> {
     let dt_s = 1.0 / cfg.rate_hz;
     let world_from_base = ctx.config.world_from_base();
     let mut hw = SimHardware::new(&sim_config, robot.clone(), world_from_base, robot.home(), dt_s, cfg.hold_after_ms);
-    let object = configured_object(&cfg, &sim_config)?;
-    let placement = Collector::placement(&object);
+    let mut object_index = 0usize;
+    let mut object = configured_object(&cfg, &sim_config, object_index)?;
+    let mut placement = Collector::placement(&object);
     hw.set_object(&object, &placement);
     tracing::info!("object {} on the table", object.name);
+    let outcomes = ctx.bus.subscriber::<GraspOutcome>(&ctx.topics.grasp_outcome)?;
+    let max_attempts = ctx.config.grasp_planner.max_attempts;
 
     let commands = ctx.bus.subscriber::<JointCommand>(&ctx.topics.hw_joint_command)?;
     let gripper_commands = ctx.bus.subscriber::<GripperCommand>(&ctx.topics.hw_gripper_command)?;
@@ -98,6 +103,17 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                 m.moving = g.moving as u8;
                 m.object_detected = g.object_detected as u8;
             })?;
+            while let Some(o) = outcomes.receive()? {
+                // A success (the object is in the hand) or the last failed attempt: the next
+                // object takes the table.
+                if o.success == 1 || o.attempt >= max_attempts {
+                    object_index += 1;
+                    object = configured_object(&cfg, &sim_config, object_index)?;
+                    placement = Collector::placement(&object);
+                    hw.set_object(&object, &placement);
+                    tracing::info!("object {} on the table", object.name);
+                }
+            }
             if cycle % 33 == 0 {
                 if hw.world().object_off_table() {
                     tracing::warn!("the object left the table: putting it back");
