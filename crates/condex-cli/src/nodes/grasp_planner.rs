@@ -46,6 +46,8 @@ pub struct Planner {
     pub preferred_x_in_base: Vector3<f64>,
     pub failed_in_base: Vec<Point3<f64>>,
     pub dexnet_exclusion_m: f64,
+    /// Milliseconds of the last `plan`: sampling, cropping, scoring.
+    pub last_timing_ms: [f64; 3],
     rng: rand_chacha::ChaCha8Rng,
 }
 
@@ -65,6 +67,7 @@ impl Planner {
             preferred_x_in_base: robot.fk(&robot.home()).rotation * Vector3::x(),
             failed_in_base: Vec::new(),
             dexnet_exclusion_m: 0.02,
+            last_timing_ms: [0.0; 3],
             rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),
         })
     }
@@ -91,14 +94,18 @@ impl Planner {
 
     /// Candidates on `image`, scored, best first.
     pub fn plan(&mut self, image: &DepthImage) -> Result<Vec<Candidate>> {
+        let t0 = Instant::now();
         let grasps = sample_antipodal(image, &self.intrinsics, &self.sampler, Some(&self.fingers), &mut self.rng);
         if grasps.is_empty() {
             return Ok(Vec::new());
         }
+        let t1 = Instant::now();
         let crops: Vec<[f32; 1024]> = grasps.iter().map(|g| grasp_crop(image, g)).collect();
         let flat: Vec<f32> = crops.iter().flatten().copied().collect();
         let depths: Vec<f32> = grasps.iter().map(|g| g.depth_m as f32).collect();
+        let t2 = Instant::now();
         let scores = self.adaptation.score(&self.model.net, &flat, &depths)?;
+        self.last_timing_ms = [t1 - t0, t2 - t1, t2.elapsed()].map(|d| d.as_secs_f64() * 1e3);
         let mut out: Vec<Candidate> = grasps
             .into_iter()
             .zip(crops)
@@ -248,8 +255,11 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                     quality = best.quality,
                     candidates = candidates.len(),
                     context = planner.adaptation.count(),
-                    "planned in {:.1} ms (frame to command {:.1} ms)",
+                    "planned in {:.1} ms (sample {:.1}, crop {:.1}, score {:.1}; frame to command {:.1} ms)",
                     started.elapsed().as_secs_f64() * 1e3,
+                    planner.last_timing_ms[0],
+                    planner.last_timing_ms[1],
+                    planner.last_timing_ms[2],
                     now_ns().saturating_sub(frame_stamp) as f64 * 1e-6
                 );
                 state = State::Executing { grasp_id, since: Instant::now(), grasp_in_base: best.grasp_in_base };
