@@ -141,7 +141,9 @@ fn the_cell_executes_a_scripted_grasp_and_lifts_the_object() {
     let state = wait_for("the motion to finish", Duration::from_secs(60), || {
         arm.latest().unwrap().filter(|s| s.mode == ArmMode::Idle.code() && s.phase == Phase::None.code() && s.grasp_id == 1).map(|s| *s)
     });
-    assert_eq!(state.commands_clamped, 0, "a planned motion needs no clamping\n{}", logs_of(&nodes));
+    // A planned motion needs no clamping, unless the loop missed cycles (the skipped samples
+    // are then caught up within the limits).
+    assert!(state.commands_clamped == 0 || state.cycles_missed > 0, "{} clamps\n{}", state.commands_clamped, logs_of(&nodes));
     assert_eq!(state.setpoints_rejected, 0);
     // SIGTERM stops every node cleanly.
     for n in nodes.iter_mut().rev() {

@@ -31,7 +31,8 @@ impl BusArm {
 impl Arm for BusArm {
     fn read(&mut self) -> Result<Option<JointReading>, HwError> {
         if let Some(s) = self.joint_state.latest()? {
-            self.last_joint = Some(JointReading { q: s.q, dq: s.dq, stamp_ns: s.header.stamp_ns });
+            // Stamped on receipt: staleness is judged on this host's clock.
+            self.last_joint = Some(JointReading { q: s.q, dq: s.dq, stamp_ns: condex_msgs::now_ns() });
         }
         Ok(self.last_joint)
     }

@@ -25,6 +25,7 @@ pub enum HwError {
 pub struct JointReading {
     pub q: Joints,
     pub dq: Joints,
+    /// When the reading arrived (CLOCK_MONOTONIC on this host).
     pub stamp_ns: u64,
 }
 

@@ -4,18 +4,22 @@
 
 use condex_msgs::now_ns;
 
-/// How many missed deadlines a late loop runs through back to back before it skips. A loop
-/// that follows a 1 kHz setpoint stream must run every cycle: a skipped cycle makes the next
-/// command step two samples at once, which reads as twice the velocity.
+/// How many missed deadlines a catching-up loop runs through back to back before it skips.
 pub const MAX_CATCH_UP: u64 = 20;
 
-/// Ticks at a fixed period; `wait()` returns at each deadline, with how late it was. A late
-/// cycle runs at once (catching up, up to [`MAX_CATCH_UP`] periods behind), so every deadline
-/// gets its cycle.
+/// Ticks at a fixed period; `wait()` returns at each deadline, with how late it was.
+///
+/// Two policies for a late loop. [`Ticker::new`] catches up: the missed deadlines run back to
+/// back (up to [`MAX_CATCH_UP`] behind), right for a simulator whose time must keep up with
+/// the wall clock. [`Ticker::skipping`] skips them: right for a loop that commands hardware,
+/// which takes the newest command each of its own cycles, so a burst of commands would be a
+/// jump in real time; the skipped cycles are counted, and the controller's limit enforcer
+/// makes the stream catch up within the velocity and acceleration limits.
 pub struct Ticker {
     period_ns: u64,
     spin_ns: u64,
     next_ns: u64,
+    max_catch_up: u64,
     /// Cycles whose deadline had already passed by more than a period (skipped forward).
     pub overruns: u64,
 }
@@ -24,7 +28,12 @@ impl Ticker {
     /// `spin_us`: how long before the deadline to stop sleeping and spin (0 = sleep only).
     pub fn new(period_s: f64, spin_us: u64) -> Self {
         let period_ns = (period_s * 1e9).round() as u64;
-        Self { period_ns, spin_ns: spin_us * 1000, next_ns: now_ns() + period_ns, overruns: 0 }
+        Self { period_ns, spin_ns: spin_us * 1000, next_ns: now_ns() + period_ns, max_catch_up: MAX_CATCH_UP, overruns: 0 }
+    }
+
+    /// A ticker that skips missed deadlines instead of running them back to back.
+    pub fn skipping(period_s: f64, spin_us: u64) -> Self {
+        Self { max_catch_up: 0, ..Self::new(period_s, spin_us) }
     }
 
     pub fn period_ns(&self) -> u64 {
@@ -51,9 +60,8 @@ impl Ticker {
         }
         let late = now - deadline;
         self.next_ns += self.period_ns;
-        if now > self.next_ns + MAX_CATCH_UP * self.period_ns {
-            // Far behind (the process was stopped or starved): skip the missed deadlines
-            // rather than burst through them.
+        if now > self.next_ns + self.max_catch_up * self.period_ns {
+            // Behind by more than the policy allows: skip the missed deadlines.
             let missed = (now - self.next_ns) / self.period_ns + 1;
             self.overruns += missed;
             self.next_ns += missed * self.period_ns;
@@ -126,6 +134,17 @@ mod tests {
         let deadlines: Vec<u64> = (0..5).map(|_| t.wait().0).collect();
         assert_eq!(deadlines, (1..=5).map(|k| first + k * 1_000_000).collect::<Vec<_>>());
         assert_eq!(t.overruns, 0);
+    }
+
+    #[test]
+    fn a_skipping_ticker_never_bursts() {
+        let mut t = Ticker::skipping(0.001, 0);
+        t.wait();
+        std::thread::sleep(std::time::Duration::from_millis(5));
+        t.wait();
+        let (next, _) = t.wait();
+        assert!(t.overruns >= 3, "{}", t.overruns);
+        assert!(next + 1_000_000 >= now_ns(), "the next deadline is not in the past");
     }
 
     #[test]

@@ -40,7 +40,12 @@ pub struct InvalidMessage {
 }
 
 /// What every message type provides.
-pub trait Message: ZeroCopySend + std::fmt::Debug + Sized + 'static {
+///
+/// # Safety
+/// Implementors must be `#[repr(C)]` plain data without implicit padding, for which every
+/// bit pattern is a valid value (integers, floats, arrays of them): [`boxed_zeroed`],
+/// [`zero_in_place`] and [`wire`] rely on it. Only this crate implements it.
+pub unsafe trait Message: ZeroCopySend + std::fmt::Debug + Sized + 'static {
     /// The type's name on the wire and in recordings.
     const NAME: &'static str;
     /// The wire type id (see [`wire`]).
@@ -312,6 +317,11 @@ pub struct ArmState {
     /// Setpoints rejected (bad data) and commands clamped to the limits, since start.
     pub setpoints_rejected: u64,
     pub commands_clamped: u64,
+    /// Control cycles skipped because the loop ran late, since start.
+    pub cycles_missed: u64,
+    /// Resets (e-stop releases that cleared a fault), since start: a motion planned before a
+    /// reset must not resume after it.
+    pub resets: u64,
 }
 
 /// A chunk of 1 kHz joint position setpoints: sample `i` is due at `t0_ns + i * dt_ns`.
@@ -455,7 +465,9 @@ macro_rules! message {
         message!($t, $id, 0, |$s| $body);
     };
     ($t:ident, $id:expr, $history:expr, |$s:ident| $body:block) => {
-        impl Message for $t {
+        // SAFETY: every message here is repr(C) integers, floats and arrays of them, with
+        // explicit `_pad` fields where alignment needs them.
+        unsafe impl Message for $t {
             const NAME: &'static str = stringify!($t);
             const TYPE_ID: u16 = $id;
             const HISTORY: usize = $history;

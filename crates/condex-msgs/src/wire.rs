@@ -17,7 +17,7 @@ use crate::{InvalidMessage, Message};
 pub const MAGIC: [u8; 4] = *b"CDXM";
 pub const WIRE_VERSION: u16 = 1;
 /// Bumped whenever any message's field layout changes.
-pub const LAYOUT_VERSION: u32 = 1;
+pub const LAYOUT_VERSION: u32 = 2;
 pub const HEADER_LEN: usize = 16;
 
 #[cfg(target_endian = "big")]
@@ -139,6 +139,7 @@ mod tests {
         let mut bytes = encode(&state());
         assert!(matches!(decode::<JointState>(&bytes), Err(WireError::Type { got: 3, expected: 12, .. })));
         bytes[8] = 9;
+        bytes[9] = 0;
         let e = decode::<ArmState>(&bytes).unwrap_err();
         assert!(e.to_string().contains("layout version 9"), "{e}");
         assert!(matches!(decode::<ArmState>(&bytes[..10]), Err(WireError::Short { got: 10 })));

@@ -26,6 +26,9 @@ use condex_hw::{Arm, Gripper, GripperSetpoint};
 use condex_motion::{Joints, LimitEnforcer, Robot};
 use condex_msgs::{ArmMode, ArmState, EStop, GraspCommand, GraspOutcome, GripperCommand, GripperState, JointSetpoints, Phase, Pose, now_ns};
 
+/// A joint this far from its last command means the arm is not following (or was moved).
+const TRACKING_LIMIT_RAD: f64 = 0.05;
+
 /// What one cycle decided.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CycleOutput {
@@ -50,6 +53,14 @@ pub struct ArmController {
     previous_chunk: Option<JointSetpoints>,
     chunk_received_ns: u64,
     estop: bool,
+    /// An e-stop release that arrived while still braking: reset once at rest.
+    release_pending: bool,
+    /// False after a hardware or tracking fault: nothing is sent to the arm until a reset
+    /// re-synchronizes with where the arm really is.
+    commanding: bool,
+    measured_q: Option<Joints>,
+    /// Resets since start (reported in ArmState; a motion planned before one must not resume).
+    pub resets: u64,
     phase: Phase,
     grasp_id: u64,
     /// Largest distance per joint between the arm and a new chunk's current sample (20 ms at
@@ -72,6 +83,10 @@ impl ArmController {
             previous_chunk: None,
             chunk_received_ns: 0,
             estop: false,
+            release_pending: false,
+            commanding: true,
+            measured_q: Some(*measured_q),
+            resets: 0,
             phase: Phase::None,
             grasp_id: 0,
             jump_limit: robot.limits().velocity.map(|v| v * 0.02),
@@ -114,32 +129,84 @@ impl ArmController {
         self.chunk_received_ns = now_ns;
     }
 
-    /// An e-stop message: engage, or release (which also resets a fault at rest).
+    /// An e-stop message: engage, or release (which also resets a fault once at rest).
     pub fn on_estop(&mut self, engaged: bool) {
         if engaged {
             if !self.estop {
                 tracing::warn!("e-stop engaged: braking");
             }
             self.estop = true;
-            self.mode = ArmMode::EStopped;
-            self.chunk = None;
+            self.release_pending = false;
+            self.enter(ArmMode::EStopped);
         } else {
             self.estop = false;
-            if matches!(self.mode, ArmMode::EStopped | ArmMode::Faulted) && self.enforcer.is_at_rest() {
-                tracing::info!("e-stop released: reset to idle");
-                self.mode = ArmMode::Idle;
-                self.chunk = None;
+            if matches!(self.mode, ArmMode::EStopped | ArmMode::Faulted | ArmMode::Stopping) {
+                self.release_pending = true;
+                self.try_reset();
             }
         }
     }
 
-    /// The hardware stopped answering.
-    pub fn on_hardware_silent(&mut self) {
-        if self.mode != ArmMode::Faulted {
-            tracing::error!("the hardware stopped reporting joint state: faulted");
+    /// The newest joint reading: a command the arm does not follow (tracking error) faults.
+    pub fn on_measured(&mut self, q: &Joints) {
+        self.measured_q = Some(*q);
+        if self.commanding {
+            let last = self.enforcer.last().q;
+            if let Some(j) = (0..7).find(|&j| (q[j] - last[j]).abs() > TRACKING_LIMIT_RAD) {
+                tracing::error!("tracking error: joint {} is {:.3} rad from its command: faulted, commands stopped", j + 1, q[j] - last[j]);
+                self.commanding = false;
+                self.enter(ArmMode::Faulted);
+            }
         }
-        self.mode = ArmMode::Faulted;
+    }
+
+    /// The hardware stopped answering: faulted, and nothing is sent until a reset.
+    pub fn on_hardware_silent(&mut self) {
+        if self.mode != ArmMode::Faulted || self.commanding {
+            tracing::error!("the hardware stopped reporting joint state: faulted, commands stopped");
+        }
+        self.commanding = false;
+        self.measured_q = None;
+        self.enter(ArmMode::Faulted);
+    }
+
+    /// Whether this cycle's command should go to the hardware.
+    pub fn commanding(&self) -> bool {
+        self.commanding
+    }
+
+    fn enter(&mut self, mode: ArmMode) {
+        self.mode = mode;
+        self.phase = Phase::None;
         self.chunk = None;
+        self.previous_chunk = None;
+    }
+
+    /// A pending release resets once the arm is at rest and where its last command was.
+    fn try_reset(&mut self) {
+        if !self.release_pending || self.estop || !(self.enforcer.is_at_rest() || !self.commanding) {
+            return;
+        }
+        let Some(measured) = self.measured_q else {
+            tracing::warn!("reset refused: no joint state from the hardware");
+            self.release_pending = false;
+            return;
+        };
+        let last = self.enforcer.last().q;
+        if self.commanding && (0..7).any(|j| (measured[j] - last[j]).abs() > TRACKING_LIMIT_RAD) {
+            tracing::warn!("reset refused: the arm is not where it was commanded");
+            self.release_pending = false;
+            return;
+        }
+        if self.enforcer.reset(&measured).is_err() {
+            self.release_pending = false;
+            return;
+        }
+        self.release_pending = false;
+        self.commanding = true;
+        self.resets += 1;
+        tracing::info!(resets = self.resets, "e-stop released: reset to idle at the measured position");
+        self.enter(ArmMode::Idle);
     }
 
     fn brake(&mut self) -> Joints {
@@ -151,20 +218,26 @@ impl ArmController {
         let previous_phase = self.phase;
         let previous_grasp = self.grasp_id;
         let q = match self.mode {
-            ArmMode::EStopped | ArmMode::Faulted => self.brake(),
+            ArmMode::EStopped | ArmMode::Faulted => {
+                let q = self.brake();
+                self.try_reset();
+                q
+            }
             ArmMode::Stopping => {
                 let q = self.brake();
                 if self.enforcer.is_at_rest() {
                     tracing::warn!("controlled stop complete: faulted until reset (release the e-stop topic to reset)");
-                    self.mode = ArmMode::Faulted;
-                    self.phase = Phase::None;
+                    self.enter(ArmMode::Faulted);
+                    self.try_reset();
                 }
                 q
             }
             ArmMode::Idle | ArmMode::Moving => self.follow(now_ns),
         };
         let dq = self.enforcer.last().dq;
-        let lift_done = (previous_phase == Phase::Lift && (self.phase != Phase::Lift || self.grasp_id != previous_grasp))
+        // Only a lift that ended by the motion going on (not by a stop or fault) has an outcome.
+        let followed = matches!(self.mode, ArmMode::Idle | ArmMode::Moving);
+        let lift_done = (followed && previous_phase == Phase::Lift && (self.phase != Phase::Lift || self.grasp_id != previous_grasp))
             .then_some(previous_grasp);
         let _ = self.dt_s;
         CycleOutput { q, dq, mode: self.mode, phase: self.phase, grasp_id: self.grasp_id, lift_done }
@@ -185,11 +258,12 @@ impl ArmController {
         let dt = chunk.dt_ns as u64;
         let count = chunk.count as usize;
         let stale = now_ns.saturating_sub(self.chunk_received_ns) > self.setpoint_timeout_ns;
-        if now_ns + dt / 2 < chunk.t0_ns {
+        let future = now_ns + dt / 2 < chunk.t0_ns;
+        if future && !stale {
             // Due in the future: hold until it starts.
             return self.enforce(&hold);
         }
-        let i = ((now_ns + dt / 2 - chunk.t0_ns) / dt) as usize;
+        let i = if future { 0 } else { ((now_ns + dt / 2 - chunk.t0_ns) / dt) as usize };
         let finished = chunk.last == 1 && i >= count - 1;
         if finished {
             let target = chunk.q[count - 1];
@@ -204,9 +278,7 @@ impl ArmController {
                 "setpoints stopped while moving ({} ms since the last chunk): controlled stop",
                 now_ns.saturating_sub(self.chunk_received_ns) / 1_000_000
             );
-            self.mode = ArmMode::Stopping;
-            self.chunk = None;
-            self.previous_chunk = None;
+            self.enter(ArmMode::Stopping);
             return self.brake();
         }
         self.mode = ArmMode::Moving;
@@ -309,7 +381,9 @@ pub fn run(ctx: NodeContext) -> Result<()> {
     let mut recent = RecentCommands { commands: Vec::new() };
     let mut gripper_clamped = 0u64;
     crate::nodes::realtime(cfg.realtime_priority);
-    let mut ticker = Ticker::new(dt_s, cfg.spin_us);
+    let mut ticker = Ticker::skipping(dt_s, cfg.spin_us);
+    let mut last_reading_ns = first.stamp_ns;
+    let mut previous_mode = ArmMode::Idle;
     let hardware_timeout_ns = cfg.hardware_timeout_ms * 1_000_000;
     tracing::info!("ready: controlling the arm from q = {:?}", first.q);
     println!("condex node arm-control ready");
@@ -320,8 +394,16 @@ pub fn run(ctx: NodeContext) -> Result<()> {
         if cycle % 16 == 0 && ctx.bus.termination_requested() {
             break;
         }
+        // Readings are stamped on receipt (this host's clock), so a peer's clock cannot hide
+        // its silence.
         let measured = Arm::read(&mut hw)?;
-        if measured.is_some_and(|m| deadline_ns.saturating_sub(m.stamp_ns) > hardware_timeout_ns) {
+        if let Some(m) = measured {
+            if m.stamp_ns != last_reading_ns {
+                last_reading_ns = m.stamp_ns;
+                controller.on_measured(&m.q);
+            }
+        }
+        if now_ns().saturating_sub(last_reading_ns) > hardware_timeout_ns {
             controller.on_hardware_silent();
         }
         while let Some(e) = estop.receive()? {
@@ -334,7 +416,9 @@ pub fn run(ctx: NodeContext) -> Result<()> {
             controller.on_setpoints(&chunk, deadline_ns);
         }
         let out = controller.cycle(deadline_ns);
-        Arm::command(&mut hw, &out.q, &out.dq)?;
+        if controller.commanding() {
+            Arm::command(&mut hw, &out.q, &out.dq)?;
+        }
 
         if let Some(g) = gripper_commands.latest()? {
             if matches!(out.mode, ArmMode::Idle | ArmMode::Moving) {
@@ -344,23 +428,27 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                 controller.setpoints_ignored += 1;
             }
         }
-        if out.mode == ArmMode::EStopped && cycle % 100 == 0 {
+        if out.mode == ArmMode::EStopped && (previous_mode != ArmMode::EStopped || cycle % 100 == 0) {
             Gripper::command(&mut hw, &GripperSetpoint::Stop)?;
         }
+        previous_mode = out.mode;
+        // Telemetry below: a failed send is logged and counted, never a reason to leave the loop.
         let gripper = Gripper::read(&mut hw)?;
         if let Some(g) = gripper {
-            gripper_state.send_with(|m| {
+            if let Err(e) = gripper_state.send_with(|m| {
                 m.width_m = g.width_m;
                 m.force_n = g.force_n;
                 m.moving = g.moving as u8;
                 m.object_detected = g.object_detected as u8;
-            })?;
+            }) {
+                tracing::warn!("{e}");
+            }
         }
         if let Some(grasp_id) = out.lift_done {
             let success = gripper.is_some_and(|g| g.object_detected && g.width_m >= cfg.min_grasp_width_m);
             let command = recent.get(grasp_id).copied();
             tracing::info!(grasp_id, success, "grasp outcome after the lift (gripper {:?})", gripper);
-            outcomes.send_with(|m| {
+            let sent = outcomes.send_with(|m| {
                 m.grasp_id = grasp_id;
                 m.success = success as u8;
                 if let Some(g) = gripper {
@@ -373,14 +461,19 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                     m.depth_m = c.depth_m;
                     m.crop = c.crop;
                 }
-            })?;
+            });
+            if let Err(e) = sent {
+                tracing::error!(grasp_id, "the grasp outcome could not be published: {e}");
+            }
         }
         let q_measured = measured.map_or(out.q, |m| m.q);
         let dq_measured = measured.map_or([0.0; 7], |m| m.dq);
         let tcp = Pose::from_isometry(&robot.fk(&q_measured));
         let (rejected, _) = (setpoints.counts().1 + controller.setpoints_ignored, 0);
         let clamped = controller.commands_clamped + controller.non_finite_commands + gripper_clamped;
-        arm_state.send_with(|m| {
+        let overruns = ticker.overruns;
+        let resets = controller.resets;
+        let sent = arm_state.send_with(|m| {
             m.q = q_measured;
             m.dq = dq_measured;
             m.q_commanded = out.q;
@@ -390,8 +483,15 @@ pub fn run(ctx: NodeContext) -> Result<()> {
             m.grasp_id = out.grasp_id;
             m.setpoints_rejected = rejected;
             m.commands_clamped = clamped;
-        })?;
-        housekeeping.tick(&ctx.bus, deadline_ns)?;
+            m.cycles_missed = overruns;
+            m.resets = resets;
+        });
+        if let Err(e) = sent {
+            tracing::warn!("{e}");
+        }
+        if let Err(e) = housekeeping.tick(&ctx.bus, deadline_ns) {
+            tracing::warn!("{e}");
+        }
     }
     tracing::info!(
         "stopping: {} commands clamped, {} setpoints rejected or ignored, {} overruns",
@@ -479,8 +579,17 @@ mod tests {
         // Setpoints are ignored while faulted; releasing the e-stop resets.
         c.on_setpoints(&chunk(t, |_| home, 5, true, Phase::Home), t);
         assert_eq!(c.setpoints_ignored, 1);
+        // The reset needs the arm to be where it was commanded.
+        let mut elsewhere = c.enforcer.last().q;
+        elsewhere[0] += 0.2;
+        c.measured_q = Some(elsewhere);
+        c.on_estop(false);
+        assert_eq!(c.mode(), ArmMode::Faulted, "refused: the arm is not at its command");
+        let there = c.enforcer.last().q;
+        c.on_measured(&there);
         c.on_estop(false);
         assert_eq!(c.mode(), ArmMode::Idle);
+        assert_eq!(c.resets, 1);
     }
 
     #[test]
@@ -550,6 +659,51 @@ mod tests {
             assert!((out.q[0] - q(t as usize)[0]).abs() < 1e-12, "t = {t} ms");
         }
         assert_eq!(c.commands_clamped, 0);
+    }
+
+    #[test]
+    fn a_stop_during_the_lift_reports_no_outcome_and_a_release_while_braking_waits() {
+        let (_, mut c, home) = setup();
+        let v = 1e-3;
+        let mut t = 0;
+        for n in 0..5u64 {
+            c.on_setpoints(&chunk(t, |k| { let mut q = home; q[1] += v * (n as usize * 10 + k) as f64; q }, 30, false, Phase::Lift), t);
+            for _ in 0..10 {
+                assert_eq!(c.cycle(t).lift_done, None);
+                t += MS;
+            }
+        }
+        c.on_estop(true);
+        c.on_estop(false); // released while still braking: latched
+        let mut done = Vec::new();
+        while c.mode() != ArmMode::Idle {
+            let out = c.cycle(t);
+            done.extend(out.lift_done);
+            t += MS;
+            assert!(t < 10_000 * MS);
+        }
+        assert!(done.is_empty(), "no outcome for a lift that an e-stop ended");
+        assert_eq!(c.cycle(t).phase, Phase::None);
+        assert_eq!(c.resets, 1);
+    }
+
+    #[test]
+    fn a_silent_or_unfollowing_arm_is_not_commanded() {
+        let (_, mut c, home) = setup();
+        c.on_hardware_silent();
+        assert!(!c.commanding());
+        assert_eq!(c.cycle(MS).mode, ArmMode::Faulted);
+        let mut moved = home;
+        moved[4] += 0.3; // the arm restarted elsewhere
+        c.on_measured(&moved);
+        c.on_estop(false);
+        assert!(c.commanding());
+        assert_eq!(c.cycle(2 * MS).q, moved, "the reset resynchronized to the measured arm");
+        let mut off = moved;
+        off[0] += 0.1;
+        c.on_measured(&off);
+        assert!(!c.commanding(), "tracking error");
+        assert_eq!(c.mode(), ArmMode::Faulted);
     }
 
     #[test]

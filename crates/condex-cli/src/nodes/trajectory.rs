@@ -55,6 +55,8 @@ pub fn run(ctx: NodeContext) -> Result<()> {
     let lookahead = (t.lookahead_ms * 1_000_000 / dt_ns).clamp(1, SETPOINT_CHUNK as u64) as usize;
     let mut latest_state: Option<ArmState> = None;
     let mut active: Option<Active> = None;
+    let mut planning: Option<Planning> = None;
+    let mut started_resets: Option<u64> = None;
     tracing::info!("ready");
     println!("condex node trajectory ready");
     loop {
@@ -86,18 +88,47 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                 tracing::warn!(grasp_id = cmd.grasp_id, "refusing the grasp: the arm is {}", mode.map_or("in an unknown mode", |m| m.name()));
                 continue;
             }
-            let grasp_in_base = cmd.grasp_in_base.to_isometry();
-            match plan_in_time(&robot, &motion, active.as_ref(), &state, &grasp_in_base, t.start_delay_ms) {
-                Ok((plan, t0_ns, planning_ms)) => {
-                    tracing::info!(
-                        grasp_id = cmd.grasp_id,
-                        "planned the grasp in {planning_ms:.1} ms: {:.2} s of motion{}",
-                        plan.duration_s(),
-                        if active.is_some() { " (replanned from the current motion)" } else { "" }
-                    );
-                    active = Some(activate(&plan, active.as_ref(), cmd.grasp_id, cmd.width_m, t0_ns, dt_ns, now));
+            if planning.is_some() {
+                tracing::warn!(grasp_id = cmd.grasp_id, "refusing the grasp: still planning the previous one");
+                continue;
+            }
+            if let Some(a) = &active {
+                let phase = a.samples[a.index_at(now).min(a.samples.len() - 1)].0;
+                if matches!(phase, Phase::Close | Phase::Lift) {
+                    tracing::warn!(grasp_id = cmd.grasp_id, "refusing the grasp: grasp {} is closing or lifting (its outcome is pending)", a.grasp_id);
+                    continue;
                 }
-                Err(e) => tracing::warn!(grasp_id = cmd.grasp_id, "refusing the grasp: {e}"),
+            }
+            planning = Some(Planning::spawn(&robot, &motion, active.as_ref(), &state, *cmd, now, t.start_delay_ms * 1_000_000)?);
+        }
+        // A finished plan becomes the motion; one that finished too late for its start (a
+        // moving arm has passed that state already) is planned again with more lead time.
+        if let Some(p) = &planning {
+            if let Some(result) = p.poll() {
+                let p = planning.take().expect("planning");
+                let now = now_ns();
+                match result {
+                    Ok((plan, planning_ms)) => {
+                        let on_time = active.is_none() || now + 1_000_000 <= p.start_ns;
+                        if on_time {
+                            let t0_ns = if active.is_none() { now + 2_000_000 } else { p.start_ns };
+                            tracing::info!(
+                                grasp_id = p.command.grasp_id,
+                                "planned the grasp in {planning_ms:.1} ms: {:.2} s of motion{}",
+                                plan.duration_s(),
+                                if active.is_some() { " (replanned from the current motion)" } else { "" }
+                            );
+                            active = Some(activate(&plan, active.as_ref(), p.command.grasp_id, p.command.width_m, t0_ns, dt_ns, now));
+                            started_resets = latest_state.map(|s| s.resets);
+                        } else if p.lead_ns < 2_000_000_000 {
+                            let state = latest_state.unwrap_or(p.state);
+                            planning = Some(Planning::spawn(&robot, &motion, active.as_ref(), &state, p.command, now, p.lead_ns * 3)?);
+                        } else {
+                            tracing::warn!(grasp_id = p.command.grasp_id, "refusing the grasp: planning keeps taking longer than the lead time");
+                        }
+                    }
+                    Err(e) => tracing::warn!(grasp_id = p.command.grasp_id, "refusing the grasp: {e}"),
+                }
             }
         }
         let Some(a) = &mut active else { continue };
@@ -111,6 +142,20 @@ pub fn run(ctx: NodeContext) -> Result<()> {
             let mode = ArmMode::from_code(state.mode);
             if matches!(mode, Some(ArmMode::Faulted | ArmMode::EStopped | ArmMode::Stopping)) {
                 tracing::warn!(grasp_id = a.grasp_id, "arm-control reports {}: dropping the motion", mode.map_or("?", |m| m.name()));
+                active = None;
+                continue;
+            }
+            // A reset since the motion started (e.g. an e-stop engaged and released between two
+            // ticks): the motion is void.
+            if started_resets.is_some_and(|r| r != state.resets) {
+                tracing::warn!(grasp_id = a.grasp_id, "arm-control was reset since the motion started: dropping the motion");
+                active = None;
+                continue;
+            }
+            // Arm-control rejects a motion it cannot follow (e.g. one that would jump): stop
+            // streaming it rather than play it to an arm that stands still.
+            if now > a.t0_ns + 200_000_000 && state.grasp_id != a.grasp_id && state.mode == ArmMode::Idle.code() {
+                tracing::warn!(grasp_id = a.grasp_id, "arm-control did not take up the motion: dropping it");
                 active = None;
                 continue;
             }
@@ -162,36 +207,41 @@ pub fn run(ctx: NodeContext) -> Result<()> {
     Ok(())
 }
 
-/// Plans from where the arm will be when the new motion starts. An arm at rest starts right
-/// after planning; a moving arm continues from the current motion's state at the start time,
-/// which must lie after planning has finished: when planning takes longer than the delay,
-/// it tries again with a longer one.
-fn plan_in_time(
-    robot: &Robot,
-    motion: &GraspMotionConfig,
-    active: Option<&Active>,
-    state: &ArmState,
-    grasp_in_base: &nalgebra::Isometry3<f64>,
-    start_delay_ms: u64,
-) -> Result<(GraspPlan, u64, f64)> {
-    let mut delay_ns = start_delay_ms * 1_000_000;
-    for _ in 0..4 {
-        let began = now_ns();
-        let start_ns = began + delay_ns;
+/// A plan being computed on a worker thread (30-70 ms), so streaming goes on meanwhile.
+struct Planning {
+    command: GraspCommand,
+    state: ArmState,
+    /// When the new motion is to start (a moving arm continues from the current motion's
+    /// state then), and the lead time that was allowed.
+    start_ns: u64,
+    lead_ns: u64,
+    result: std::sync::mpsc::Receiver<Result<(GraspPlan, f64), String>>,
+}
+
+impl Planning {
+    fn spawn(robot: &Robot, motion: &GraspMotionConfig, active: Option<&Active>, state: &ArmState, command: GraspCommand, now_ns: u64, lead_ns: u64) -> Result<Self> {
+        let start_ns = now_ns + lead_ns;
         let start = match active {
             Some(a) => a.sample_at(start_ns),
             None => JointSample::at_rest(state.q_commanded),
         };
-        let plan = plan_grasp(robot, &start, grasp_in_base, motion)?;
-        let done = now_ns();
-        let planning_ms = (done - began) as f64 * 1e-6;
-        match active {
-            None => return Ok((plan, done + 2_000_000, planning_ms)),
-            Some(_) if done + 1_000_000 <= start_ns => return Ok((plan, start_ns, planning_ms)),
-            Some(_) => delay_ns = (done - began) * 3,
+        let (tx, rx) = std::sync::mpsc::channel();
+        let (robot, motion, grasp_in_base) = (robot.clone(), motion.clone(), command.grasp_in_base.to_isometry());
+        std::thread::Builder::new().name("plan".into()).spawn(move || {
+            let began = std::time::Instant::now();
+            let result = plan_grasp(&robot, &start, &grasp_in_base, &motion).map(|p| (p, began.elapsed().as_secs_f64() * 1e3)).map_err(|e| e.to_string());
+            let _ = tx.send(result);
+        })?;
+        Ok(Self { command, state: *state, start_ns, lead_ns, result: rx })
+    }
+
+    fn poll(&self) -> Option<Result<(GraspPlan, f64), String>> {
+        match self.result.try_recv() {
+            Ok(r) => Some(r),
+            Err(std::sync::mpsc::TryRecvError::Empty) => None,
+            Err(std::sync::mpsc::TryRecvError::Disconnected) => Some(Err("the planning thread died".into())),
         }
     }
-    anyhow::bail!("planning kept taking longer than the time to the motion's start")
 }
 
 /// The motion to stream: the new plan from `t0_ns` on; when it replaces a running motion, that
@@ -200,6 +250,8 @@ fn plan_in_time(
 fn activate(plan: &GraspPlan, previous: Option<&Active>, grasp_id: u64, width_m: f64, t0_ns: u64, dt_ns: u64, now_ns: u64) -> Active {
     let new = plan.samples().map(|(p, s)| (p, *s));
     match previous {
+        // The old motion ended before the new one starts: nothing to splice.
+        Some(old) if old.index_at(t0_ns) >= old.samples.len() => Active { grasp_id, width_m, samples: new.collect(), t0_ns, dt_ns, last_phase: None },
         Some(old) => {
             let from = old.index_at(now_ns.saturating_sub(BACKLOG_NS)).min(old.samples.len() - 1);
             let start = old.index_at(t0_ns).clamp(from, old.samples.len() - 1);
