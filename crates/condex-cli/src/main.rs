@@ -5,6 +5,7 @@
 mod bench;
 mod bench_control;
 mod bench_ipc;
+mod bench_model;
 mod calibrate;
 mod cell_config;
 mod collect;
@@ -109,6 +110,8 @@ enum BenchCommand {
     Ipc(bench_ipc::BenchIpcArgs),
     /// 1 kHz loop lateness under load, and ruckig's update time.
     Control(bench_control::BenchControlArgs),
+    /// The GQ-CNN in candle: inference and training throughput, the planner's scoring call.
+    Model(bench_model::BenchModelArgs),
 }
 
 fn main() {
@@ -130,6 +133,7 @@ fn main() {
         Command::Bench { command: BenchCommand::Sim(a) } => bench::run(&a),
         Command::Bench { command: BenchCommand::Ipc(a) } => bench_ipc::run(&a),
         Command::Bench { command: BenchCommand::Control(a) } => bench_control::run(&a),
+        Command::Bench { command: BenchCommand::Model(a) } => bench_model::run(&a),
         Command::Demo(a) => demo::run(&a),
         Command::Train(a) => train::run(&a),
         Command::Eval(a) => eval::run(&a),

@@ -1,0 +1,135 @@
+//! `condex bench model`: the GQ-CNN in candle on this machine's CPU, for the full-width
+//! (paper) network and the light default. Figures, one a line:
+//! - inference grasps/s at a batch of 400 (DexNet forward: trunk + head);
+//! - training samples/s at a batch of 64 (forward, backward, AdamW step);
+//! - the planner's call: 400 candidates scored against 20 context trials (ConDex), and adding
+//!   one trial to the context, as latencies (p50/p99).
+//!
+//! `benches/gqcnn_pytorch.py` builds the same layers in PyTorch for the side-by-side figure
+//! (`python3 benches/gqcnn_pytorch.py --threads N`); run both in one session.
+
+use anyhow::Result;
+use candle_core::{Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use condex_model::{AdaptationState, GraspNet, Method, Model, ModelConfig, Normalization};
+use serde_json::json;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(clap::Args)]
+pub struct BenchModelArgs {
+    /// Repetitions of each measurement.
+    #[arg(long, default_value_t = 10)]
+    pub reps: usize,
+    #[arg(long, default_value = "logs/bench-model.json")]
+    pub out: PathBuf,
+}
+
+fn norm() -> Normalization {
+    Normalization { im_mean: 0.6, im_std: 0.02, pose_mean: 0.58, pose_std: 0.02 }
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn p99(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * 0.99).round() as usize]
+}
+
+fn inputs(n: usize, device: &Device) -> Result<(Tensor, Tensor)> {
+    let x = (Tensor::randn(0f32, 1.0, (n, 1, 32, 32), device)? * 0.01)?.affine(1.0, 0.6)?;
+    let z = (Tensor::randn(0f32, 1.0, (n, 1), device)? * 0.01)?.affine(1.0, 0.58)?;
+    Ok((x, z))
+}
+
+pub fn run(a: &BenchModelArgs) -> Result<()> {
+    if cfg!(debug_assertions) {
+        eprintln!("warning: built without --release; these figures are not representative");
+    }
+    let device = Device::Cpu;
+    let threads = rayon::current_num_threads();
+    let mut results = Vec::new();
+    for (name, text) in [("full", condex_model::config::FULL_TOML), ("light", condex_model::config::LIGHT_TOML)] {
+        let cfg = ModelConfig::from_toml_str(text, std::path::Path::new(name))?;
+        // Inference, batch 400.
+        let dexnet = Model::new(Method::Dexnet, &cfg.network, norm(), 0, &device)?;
+        let (x, z) = inputs(400, &device)?;
+        let mut t = Vec::new();
+        for _ in 0..a.reps + 1 {
+            let s = Instant::now();
+            let (f, p) = dexnet.net.features(&x, &z)?;
+            let q = GraspNet::success_probability(&dexnet.net.head(&f, &p, None)?)?;
+            let _: Vec<f32> = q.to_vec1()?;
+            t.push(s.elapsed().as_secs_f64());
+        }
+        t.remove(0);
+        let inference = 400.0 / median(&mut t);
+        // Training, batch 64.
+        let (x, z) = inputs(64, &device)?;
+        let y = Tensor::from_vec((0..64u32).map(|i| i % 2).collect::<Vec<_>>(), 64, &device)?;
+        let mut opt = AdamW::new(dexnet.vars.all_vars(), ParamsAdamW { lr: 1e-4, ..Default::default() })?;
+        let mut t = Vec::new();
+        for _ in 0..a.reps + 1 {
+            let s = Instant::now();
+            let (f, p) = dexnet.net.features(&x, &z)?;
+            let loss = candle_nn::loss::cross_entropy(&dexnet.net.head(&f, &p, None)?, &y)?;
+            opt.backward_step(&loss)?;
+            let _: f32 = loss.to_scalar()?;
+            t.push(s.elapsed().as_secs_f64());
+        }
+        t.remove(0);
+        let training = 64.0 / median(&mut t);
+        // The planner's calls, ConDex.
+        let condex = Model::new(Method::Condex, &cfg.network, norm(), 0, &device)?;
+        let (cx, cz) = inputs(20, &device)?;
+        let crops: Vec<f32> = cx.flatten_all()?.to_vec1()?;
+        let depths: Vec<f32> = cz.flatten_all()?.to_vec1()?;
+        let mut state = AdaptationState::new(&condex.net, &device)?;
+        let mut add = Vec::new();
+        for i in 0..20 {
+            let s = Instant::now();
+            state.add_trial(&condex.net, &crops[i * 1024..(i + 1) * 1024], depths[i], i % 3 == 0)?;
+            add.push(s.elapsed().as_secs_f64() * 1e3);
+        }
+        let (sx, sz) = inputs(400, &device)?;
+        let cand: Vec<f32> = sx.flatten_all()?.to_vec1()?;
+        let cand_z: Vec<f32> = sz.flatten_all()?.to_vec1()?;
+        let mut score = Vec::new();
+        for _ in 0..a.reps + 1 {
+            let s = Instant::now();
+            let q = state.score(&condex.net, &cand, &cand_z)?;
+            std::hint::black_box(q);
+            score.push(s.elapsed().as_secs_f64() * 1e3);
+        }
+        score.remove(0);
+        let r = json!({
+            "network": name,
+            "parameters": dexnet.parameter_count(),
+            "threads": threads,
+            "inference_grasps_per_s_batch_400": inference,
+            "training_samples_per_s_batch_64": training,
+            "score_400_with_20_contexts_ms": { "p50": median(&mut score.clone()), "p99": p99(&mut score) },
+            "add_one_trial_ms": { "p50": median(&mut add.clone()), "p99": p99(&mut add) },
+        });
+        println!("candle {name} ({} parameters, {threads} threads): inference {inference:.0} grasps/s (batch 400)", dexnet.parameter_count());
+        println!("candle {name}: training {training:.0} samples/s (batch 64)");
+        println!(
+            "candle {name}: score 400 candidates with 20 contexts p50 {:.1} ms, p99 {:.1} ms; add one trial p50 {:.2} ms, p99 {:.2} ms",
+            r["score_400_with_20_contexts_ms"]["p50"].as_f64().unwrap_or(0.0),
+            r["score_400_with_20_contexts_ms"]["p99"].as_f64().unwrap_or(0.0),
+            r["add_one_trial_ms"]["p50"].as_f64().unwrap_or(0.0),
+            r["add_one_trial_ms"]["p99"].as_f64().unwrap_or(0.0)
+        );
+        results.push(r);
+    }
+    let report = json!({ "framework": "candle 0.11", "results": results, "machine": crate::bench::machine_note() });
+    if let Some(parent) = a.out.parent() {
+        std::fs::create_dir_all(parent).ok();
+    }
+    std::fs::write(&a.out, serde_json::to_string_pretty(&report)?)?;
+    println!("wrote {}", a.out.display());
+    Ok(())
+}
