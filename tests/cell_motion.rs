@@ -100,6 +100,11 @@ fn start_cell(tag: &str) -> (String, std::path::PathBuf, Vec<NodeProcess>) {
     (ns, logs, nodes)
 }
 
+/// Waits like `wait_for`, and on a timeout fails with every node's log.
+fn wait_or_logs<T>(what: &str, timeout: Duration, nodes: &[NodeProcess], f: impl FnMut() -> Option<T>) -> T {
+    common::try_wait_for(timeout, f).unwrap_or_else(|| panic!("timed out after {timeout:?} waiting for {what}\n{}", logs_of(nodes)))
+}
+
 fn logs_of(nodes: &[NodeProcess]) -> String {
     nodes.iter().map(|n| format!("--- {} ---\n{}", n.name, n.log_text())).collect()
 }
@@ -116,7 +121,7 @@ fn the_cell_executes_a_scripted_grasp_and_lifts_the_object() {
     wait_ready(&obs);
     obs.send_grasp(1, &grasp_in_base, width);
     let (mut lift_top_z, mut held_during_lift, mut phases) = (f64::MIN, false, Vec::new());
-    let outcome = wait_for("the grasp outcome", Duration::from_secs(60), || {
+    let outcome = wait_or_logs("the grasp outcome", Duration::from_secs(60), &nodes, || {
         while let Some(s) = arm.receive().unwrap() {
             let phase = Phase::from_code(s.phase).unwrap();
             if phases.last() != Some(&phase) {
@@ -138,7 +143,7 @@ fn the_cell_executes_a_scripted_grasp_and_lifts_the_object() {
     assert!(lift_top_z > grasp_in_base.translation.z + 0.14, "lifted 15 cm: top z {lift_top_z}");
     assert_eq!(&phases[..5], &[Phase::None, Phase::ToPregrasp, Phase::Approach, Phase::Close, Phase::Lift][..phases.len().min(5)]);
     // The motion finishes at home, at rest, with no command ever clamped.
-    let state = wait_for("the motion to finish", Duration::from_secs(60), || {
+    let state = wait_or_logs("the motion to finish", Duration::from_secs(60), &nodes, || {
         arm.latest().unwrap().filter(|s| s.mode == ArmMode::Idle.code() && s.phase == Phase::None.code() && s.grasp_id == 1).map(|s| *s)
     });
     // A planned motion needs no clamping, unless the loop missed cycles (the skipped samples
@@ -161,7 +166,7 @@ fn killing_trajectory_mid_motion_stops_the_arm_within_limits_and_a_restart_recov
     let arm = obs.bus.subscriber::<ArmState>(&obs.topics.arm_state).unwrap();
     wait_ready(&obs);
     obs.send_grasp(1, &grasp_in_base, width);
-    wait_for("the arm to move fast", Duration::from_secs(30), || {
+    wait_or_logs("the arm to move fast", Duration::from_secs(30), &nodes, || {
         arm.latest().unwrap().filter(|s| s.dq.iter().map(|v| v.abs()).fold(0.0, f64::max) > 0.2).map(|_| ())
     });
     nodes[2].kill9();
@@ -169,7 +174,7 @@ fn killing_trajectory_mid_motion_stops_the_arm_within_limits_and_a_restart_recov
     let a_max = robot.limits().acceleration;
     let mut window: Vec<ArmState> = Vec::new();
     let mut modes = Vec::new();
-    let state = wait_for("a controlled stop into Faulted", Duration::from_secs(10), || {
+    let state = wait_or_logs("a controlled stop into Faulted", Duration::from_secs(10), &nodes, || {
         while let Some(s) = arm.receive().unwrap() {
             let mode = ArmMode::from_code(s.mode).unwrap();
             if modes.last() != Some(&mode) {
@@ -209,7 +214,7 @@ fn killing_trajectory_mid_motion_stops_the_arm_within_limits_and_a_restart_recov
     wait_ready(&obs);
     let outcomes = obs.bus.subscriber::<GraspOutcome>(&obs.topics.grasp_outcome).unwrap();
     obs.send_grasp(2, &grasp_in_base, width);
-    let outcome = wait_for("the grasp outcome after the restart", Duration::from_secs(60), || outcomes.receive().unwrap().map(|o| *o));
+    let outcome = wait_or_logs("the grasp outcome after the restart", Duration::from_secs(60), &nodes, || outcomes.receive().unwrap().map(|o| *o));
     assert_eq!(outcome.grasp_id, 2, "{}", logs_of(&nodes));
     assert!(logs_of(&nodes).contains("setpoints stopped while moving"));
 }
@@ -224,7 +229,7 @@ fn killing_arm_control_leaves_the_sim_arm_holding_and_a_restart_recovers() {
     let hw = obs.bus.subscriber::<JointState>(&obs.topics.hw_joint_state).unwrap();
     wait_ready(&obs);
     obs.send_grasp(1, &grasp_in_base, width);
-    wait_for("the arm to move fast", Duration::from_secs(30), || {
+    wait_or_logs("the arm to move fast", Duration::from_secs(30), &nodes, || {
         arm.latest().unwrap().filter(|s| s.dq.iter().map(|v| v.abs()).fold(0.0, f64::max) > 0.2).map(|_| ())
     });
     nodes[1].kill9();
@@ -239,7 +244,7 @@ fn killing_arm_control_leaves_the_sim_arm_holding_and_a_restart_recovers() {
     wait_ready(&obs);
     let outcomes = obs.bus.subscriber::<GraspOutcome>(&obs.topics.grasp_outcome).unwrap();
     obs.send_grasp(2, &grasp_in_base, width);
-    let outcome = wait_for("the grasp outcome after the restart", Duration::from_secs(60), || outcomes.receive().unwrap().map(|o| *o));
+    let outcome = wait_or_logs("the grasp outcome after the restart", Duration::from_secs(60), &nodes, || outcomes.receive().unwrap().map(|o| *o));
     assert_eq!(outcome.grasp_id, 2, "{}", logs_of(&nodes));
     assert!(logs_of(&nodes).contains("died without cleaning up"), "a node noticed the dead peer:\n{}", logs_of(&nodes));
 }

@@ -90,13 +90,20 @@ impl Drop for NodeProcess {
 }
 
 /// Polls `f` every millisecond until it returns Some, or panics after `timeout` with `what`.
-pub fn wait_for<T>(what: &str, timeout: std::time::Duration, mut f: impl FnMut() -> Option<T>) -> T {
+pub fn wait_for<T>(what: &str, timeout: std::time::Duration, f: impl FnMut() -> Option<T>) -> T {
+    try_wait_for(timeout, f).unwrap_or_else(|| panic!("timed out after {timeout:?} waiting for {what}"))
+}
+
+/// Polls `f` every millisecond until it returns Some, or None after `timeout`.
+pub fn try_wait_for<T>(timeout: std::time::Duration, mut f: impl FnMut() -> Option<T>) -> Option<T> {
     let start = std::time::Instant::now();
     loop {
         if let Some(v) = f() {
-            return v;
+            return Some(v);
         }
-        assert!(start.elapsed() < timeout, "timed out after {timeout:?} waiting for {what}");
+        if start.elapsed() >= timeout {
+            return None;
+        }
         std::thread::sleep(std::time::Duration::from_millis(1));
     }
 }

@@ -26,8 +26,10 @@ use condex_hw::{Arm, Gripper, GripperSetpoint};
 use condex_motion::{Joints, LimitEnforcer, Robot};
 use condex_msgs::{ArmMode, ArmState, EStop, GraspCommand, GraspOutcome, GripperCommand, GripperState, JointSetpoints, Phase, Pose, now_ns};
 
-/// A joint this far from its last command means the arm is not following (or was moved).
+/// A joint this far from every recent command means the arm is not following (or was moved).
 const TRACKING_LIMIT_RAD: f64 = 0.05;
+/// Cycles of commands a reading is compared with.
+const HISTORY: usize = 256;
 
 /// What one cycle decided.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -59,6 +61,11 @@ pub struct ArmController {
     /// re-synchronizes with where the arm really is.
     commanding: bool,
     measured_q: Option<Joints>,
+    /// The commands of the last `HISTORY` cycles: a measured position is compared with all of
+    /// them, since readings arrive late by a cycle or, on a loaded machine, by tens of them.
+    history: [Joints; HISTORY],
+    history_len: usize,
+    history_next: usize,
     /// Resets since start (reported in ArmState; a motion planned before one must not resume).
     pub resets: u64,
     phase: Phase,
@@ -86,6 +93,9 @@ impl ArmController {
             release_pending: false,
             commanding: true,
             measured_q: Some(*measured_q),
+            history: [*measured_q; HISTORY],
+            history_len: 1,
+            history_next: 1,
             resets: 0,
             phase: Phase::None,
             grasp_id: 0,
@@ -151,9 +161,13 @@ impl ArmController {
     pub fn on_measured(&mut self, q: &Joints) {
         self.measured_q = Some(*q);
         if self.commanding {
-            let last = self.enforcer.last().q;
-            if let Some(j) = (0..7).find(|&j| (q[j] - last[j]).abs() > TRACKING_LIMIT_RAD) {
-                tracing::error!("tracking error: joint {} is {:.3} rad from its command: faulted, commands stopped", j + 1, q[j] - last[j]);
+            // Distance to the nearest recent command (the worst joint).
+            let distance = self.history[..self.history_len]
+                .iter()
+                .map(|h| (0..7).map(|j| (q[j] - h[j]).abs()).fold(0.0, f64::max))
+                .fold(f64::INFINITY, f64::min);
+            if distance > TRACKING_LIMIT_RAD {
+                tracing::error!("tracking error: the arm is {distance:.3} rad from every command of the last {HISTORY} ms: faulted, commands stopped");
                 self.commanding = false;
                 self.enter(ArmMode::Faulted);
             }
@@ -204,6 +218,9 @@ impl ArmController {
         }
         self.release_pending = false;
         self.commanding = true;
+        self.history = [measured; HISTORY];
+        self.history_len = 1;
+        self.history_next = 1;
         self.resets += 1;
         tracing::info!(resets = self.resets, "e-stop released: reset to idle at the measured position");
         self.enter(ArmMode::Idle);
@@ -234,6 +251,9 @@ impl ArmController {
             }
             ArmMode::Idle | ArmMode::Moving => self.follow(now_ns),
         };
+        self.history[self.history_next] = q;
+        self.history_next = (self.history_next + 1) % HISTORY;
+        self.history_len = (self.history_len + 1).min(HISTORY);
         let dq = self.enforcer.last().dq;
         // Only a lift that ended by the motion going on (not by a stop or fault) has an outcome.
         let followed = matches!(self.mode, ArmMode::Idle | ArmMode::Moving);
@@ -699,6 +719,9 @@ mod tests {
         c.on_estop(false);
         assert!(c.commanding());
         assert_eq!(c.cycle(2 * MS).q, moved, "the reset resynchronized to the measured arm");
+        // A reading that lags the commands is fine; one far from all of them is not.
+        c.on_measured(&moved);
+        assert!(c.commanding());
         let mut off = moved;
         off[0] += 0.1;
         c.on_measured(&off);
