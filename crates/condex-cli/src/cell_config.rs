@@ -140,6 +140,9 @@ impl CellConfig {
         range("grasp_planner.grasp_timeout_s", g.grasp_timeout_s as f64, 1.0, 3600.0)?;
         let t = &self.trajectory;
         range("trajectory.lookahead_ms", t.lookahead_ms as f64, 2.0, condex_msgs::SETPOINT_CHUNK as f64 - 4.0)?;
+        if t.lookahead_ms <= a.setpoint_timeout_ms {
+            bail!("field `trajectory.lookahead_ms`: {} must exceed arm_control.setpoint_timeout_ms ({}), or a short stall of the stream runs the chunk out before the watchdog would", t.lookahead_ms, a.setpoint_timeout_ms);
+        }
         range("trajectory.send_period_ms", t.send_period_ms as f64, 1.0, t.lookahead_ms as f64 / 2.0)?;
         range("trajectory.start_delay_ms", t.start_delay_ms as f64, 1.0, 1000.0)?;
         range("trajectory.grasp_force_n", t.grasp_force_n, 1.0, a.max_gripper_force_n)?;
@@ -181,7 +184,7 @@ mod tests {
     fn bad_values_and_unknown_fields_name_the_field() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("cell.toml");
-        std::fs::write(&p, DEFAULT_CELL_TOML.replace("setpoint_timeout_ms = 20", "setpoint_timeout_ms = 0")).unwrap();
+        std::fs::write(&p, DEFAULT_CELL_TOML.replace("setpoint_timeout_ms = 100", "setpoint_timeout_ms = 0")).unwrap();
         let e = format!("{:#}", CellConfig::load(Some(&p)).unwrap_err());
         assert!(e.contains("arm_control.setpoint_timeout_ms") && e.contains("cell.toml"), "{e}");
         std::fs::write(&p, DEFAULT_CELL_TOML.replace("[sim_hw]", "[sim_hw]\nbogus = 1")).unwrap();

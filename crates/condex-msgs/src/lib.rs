@@ -28,7 +28,7 @@ pub const FRAME_PIXELS: usize = FRAME_WIDTH * FRAME_HEIGHT;
 /// DexNet-2.0's grasp-aligned depth crop, 32x32.
 pub const CROP_PIXELS: usize = 32 * 32;
 /// Setpoints in one [`JointSetpoints`] chunk.
-pub const SETPOINT_CHUNK: usize = 32;
+pub const SETPOINT_CHUNK: usize = 128;
 
 /// A message field a peer got wrong: which message, which field, what is wrong.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
