@@ -46,7 +46,6 @@ pub struct CycleOutput {
 /// The control logic of one arm, independent of processes and clocks.
 pub struct ArmController {
     enforcer: LimitEnforcer,
-    dt_s: f64,
     setpoint_timeout_ns: u64,
     mode: ArmMode,
     chunk: Option<JointSetpoints>,
@@ -83,7 +82,6 @@ impl ArmController {
     pub fn new(robot: &Robot, dt_s: f64, setpoint_timeout_ms: u64, measured_q: &Joints) -> Result<Self> {
         Ok(Self {
             enforcer: LimitEnforcer::new(robot.limits(), dt_s, 0.01, measured_q)?,
-            dt_s,
             setpoint_timeout_ns: setpoint_timeout_ms * 1_000_000,
             mode: ArmMode::Idle,
             chunk: None,
@@ -259,7 +257,6 @@ impl ArmController {
         let followed = matches!(self.mode, ArmMode::Idle | ArmMode::Moving);
         let lift_done = (followed && previous_phase == Phase::Lift && (self.phase != Phase::Lift || self.grasp_id != previous_grasp))
             .then_some(previous_grasp);
-        let _ = self.dt_s;
         CycleOutput { q, dq, mode: self.mode, phase: self.phase, grasp_id: self.grasp_id, lift_done }
     }
 
@@ -489,7 +486,7 @@ pub fn run(ctx: NodeContext) -> Result<()> {
         let q_measured = measured.map_or(out.q, |m| m.q);
         let dq_measured = measured.map_or([0.0; 7], |m| m.dq);
         let tcp = Pose::from_isometry(&robot.fk(&q_measured));
-        let (rejected, _) = (setpoints.counts().1 + controller.setpoints_ignored, 0);
+        let rejected = setpoints.counts().1 + controller.setpoints_ignored;
         let clamped = controller.commands_clamped + controller.non_finite_commands + gripper_clamped;
         let overruns = ticker.overruns;
         let resets = controller.resets;
