@@ -230,6 +230,16 @@ impl<T: Message> Publisher<T> {
         Ok(true)
     }
 
+    /// Connects subscribers that arrived since the last send and hands them the topic's
+    /// history (iceoryx2 does this on every send; a rarely sending publisher calls this now
+    /// and then, so a restarted node gets the history without waiting for the next sample).
+    pub fn update_connections(&self) -> Result<(), BusError> {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        self.publisher
+            .update_connections()
+            .map_err(|e| BusError::Io { topic: self.topic.clone(), what: format!("cannot update its connections: {e:?}") })
+    }
+
     /// Sends a copy of `msg` with a fresh header.
     pub fn send(&mut self, msg: &T) -> Result<(), BusError>
     where

@@ -24,6 +24,15 @@ pub enum Mount {
     EyeToHand,
 }
 
+impl Mount {
+    pub fn name(self) -> &'static str {
+        match self {
+            Mount::EyeInHand => "eye-in-hand",
+            Mount::EyeToHand => "eye-to-hand",
+        }
+    }
+}
+
 /// One calibration sample: the robot's TCP pose and the target pose the camera saw.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PosePair {
@@ -173,7 +182,48 @@ impl PosesFile {
     }
 }
 
+/// Where the camera is, as the planner needs it: fixed in the base frame, or on the TCP.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CameraMount {
+    EyeToHand { base_from_camera: Isometry3<f64> },
+    EyeInHand { tcp_from_camera: Isometry3<f64> },
+}
+
+impl CameraMount {
+    /// The camera in the base frame when the TCP was at `base_from_tcp` (eye-in-hand: at the
+    /// frame's capture).
+    pub fn base_from_camera(&self, base_from_tcp: &Isometry3<f64>) -> Isometry3<f64> {
+        match self {
+            CameraMount::EyeToHand { base_from_camera } => *base_from_camera,
+            CameraMount::EyeInHand { tcp_from_camera } => base_from_tcp * tcp_from_camera,
+        }
+    }
+}
+
 impl HandEyeFile {
+    /// Reads `calibration/hand_eye.toml`; errors name the file and the field.
+    pub fn load(path: &std::path::Path) -> Result<Self, crate::CalibrationError> {
+        let text = std::fs::read_to_string(path).map_err(|source| crate::CalibrationError::Io { path: path.to_owned(), source })?;
+        let file: HandEyeFile = toml::from_str(&text).map_err(|e| crate::CalibrationError::Parse { path: path.to_owned(), message: e.to_string() })?;
+        file.mount_transform(path)?;
+        Ok(file)
+    }
+
+    /// The transform the mount calls for; an error when it is missing or not a rigid pose.
+    pub fn mount_transform(&self, path: &std::path::Path) -> Result<CameraMount, crate::CalibrationError> {
+        let field = |name: &str, message: String| crate::CalibrationError::Field { path: path.to_owned(), field: name.to_string(), message };
+        let (name, pose) = match self.mount {
+            Mount::EyeToHand => ("base_from_camera", self.base_from_camera),
+            Mount::EyeInHand => ("tcp_from_camera", self.tcp_from_camera),
+        };
+        let pose = pose.ok_or_else(|| field(name, format!("missing: an {} calibration gives `{name}`", self.mount.name())))?;
+        let iso = pose.to_isometry().map_err(|m| field(name, m))?;
+        Ok(match self.mount {
+            Mount::EyeToHand => CameraMount::EyeToHand { base_from_camera: iso },
+            Mount::EyeInHand => CameraMount::EyeInHand { tcp_from_camera: iso },
+        })
+    }
+
     pub fn new(mount: Mount, result: &HandEyeResult, date: &str, poses: usize) -> Self {
         let pose = Some(crate::PoseToml::from_isometry(&result.transform));
         Self {

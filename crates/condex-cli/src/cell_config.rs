@@ -12,7 +12,9 @@ pub const DEFAULT_CELL_TOML: &str = include_str!("../../../config/cell.toml");
 #[serde(deny_unknown_fields)]
 pub struct CellConfig {
     pub bus: BusConfig,
+    pub launcher: LauncherConfig,
     pub robot: RobotConfig,
+    pub calibration: CalibrationConfig,
     pub arm_control: ArmControlConfig,
     pub camera_ingest: CameraIngestConfig,
     pub grasp_planner: GraspPlannerConfig,
@@ -24,6 +26,46 @@ pub struct CellConfig {
 #[serde(deny_unknown_fields)]
 pub struct BusConfig {
     pub namespace: String,
+}
+
+/// What `condex cell up` does when a node exits on its own.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Restart {
+    /// Start it again (after `restart_delay_ms`), up to `max_restarts` times in a run.
+    Always,
+    /// Stop the whole cell: the node is one the cell cannot run safely without.
+    StopCell,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LauncherConfig {
+    /// Node start order; each must say it is ready before the next starts.
+    pub order: Vec<String>,
+    pub ready_timeout_s: u64,
+    /// Per node: `always` or `stop-cell`.
+    pub restart: std::collections::BTreeMap<String, Restart>,
+    pub max_restarts: u32,
+    pub restart_delay_ms: u64,
+    /// On Ctrl-C/SIGTERM: let a grasp in progress finish for up to this long, then e-stop
+    /// and wait for the arm to rest.
+    pub finish_grasp_timeout_s: u64,
+    /// A node that has not exited this long after SIGTERM gets SIGKILL.
+    pub stop_timeout_s: u64,
+    /// The cell is stopped when no grasp outcome arrives for this long (a stuck cell).
+    pub stall_timeout_s: u64,
+    /// Run logs go to `<logs_dir>/<run-id>/`.
+    pub logs_dir: std::path::PathBuf,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationConfig {
+    /// Camera intrinsics and `world_from_camera` (world = the table frame, z up).
+    pub camera: std::path::PathBuf,
+    /// `condex calibrate hand-eye` output: `base_from_camera` or `tcp_from_camera`.
+    pub hand_eye: std::path::PathBuf,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -60,6 +102,11 @@ pub struct GraspPlannerConfig {
     pub condex_checkpoint: std::path::PathBuf,
     pub dexnet_checkpoint: std::path::PathBuf,
     pub num_candidates: usize,
+    pub policy: String,
+    pub cem_seeds: usize,
+    pub cem_iterations: usize,
+    pub cem_elite_fraction: f64,
+    pub cem_samples: usize,
     pub max_attempts: u32,
     pub settle_ms: u64,
     pub grasp_timeout_s: u64,
@@ -112,6 +159,33 @@ impl CellConfig {
         if ns.is_empty() || ns.len() > 64 || !ns.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
             bail!("field `bus.namespace`: {ns:?} must be 1-64 letters, digits, '-' or '_'");
         }
+        let l = &self.launcher;
+        let nodes = crate::nodes::NodeName::ALL.map(|n| n.as_str());
+        for (i, n) in l.order.iter().enumerate() {
+            if !nodes.contains(&n.as_str()) {
+                bail!("field `launcher.order[{i}]`: {n:?} is not a node ({})", nodes.join(", "));
+            }
+            if l.order[..i].contains(n) {
+                bail!("field `launcher.order[{i}]`: {n:?} is listed twice");
+            }
+        }
+        if let Some(missing) = nodes.iter().find(|n| !l.order.iter().any(|o| o == *n)) {
+            bail!("field `launcher.order`: {missing:?} is missing (give every node: {})", nodes.join(", "));
+        }
+        for n in l.restart.keys() {
+            if !nodes.contains(&n.as_str()) {
+                bail!("field `launcher.restart.{n}`: not a node ({})", nodes.join(", "));
+            }
+        }
+        if let Some(missing) = nodes.iter().find(|n| !l.restart.contains_key(**n)) {
+            bail!("field `launcher.restart`: no policy for {missing:?} (always or stop-cell)");
+        }
+        range("launcher.ready_timeout_s", l.ready_timeout_s as f64, 1.0, 3600.0)?;
+        range("launcher.max_restarts", l.max_restarts as f64, 0.0, 1000.0)?;
+        range("launcher.restart_delay_ms", l.restart_delay_ms as f64, 0.0, 60_000.0)?;
+        range("launcher.finish_grasp_timeout_s", l.finish_grasp_timeout_s as f64, 0.0, 600.0)?;
+        range("launcher.stop_timeout_s", l.stop_timeout_s as f64, 1.0, 600.0)?;
+        range("launcher.stall_timeout_s", l.stall_timeout_s as f64, 10.0, 86_400.0)?;
         for (i, v) in self.robot.world_from_base_translation_m.iter().enumerate() {
             range(&format!("robot.world_from_base_translation_m[{i}]"), *v, -5.0, 5.0)?;
         }
@@ -135,7 +209,14 @@ impl CellConfig {
             bail!("field `grasp_planner.planner`: {:?} is not \"condex\" or \"dexnet\"", g.planner);
         }
         range("grasp_planner.num_candidates", g.num_candidates as f64, 1.0, 5000.0)?;
-        range("grasp_planner.max_attempts", g.max_attempts as f64, 1.0, 100.0)?;
+        if g.policy != "rank" && g.policy != "cem" {
+            bail!("field `grasp_planner.policy`: {:?} is not \"rank\" or \"cem\"", g.policy);
+        }
+        range("grasp_planner.cem_seeds", g.cem_seeds as f64, 1.0, 5000.0)?;
+        range("grasp_planner.cem_iterations", g.cem_iterations as f64, 0.0, 20.0)?;
+        range("grasp_planner.cem_elite_fraction", g.cem_elite_fraction, 0.01, 1.0)?;
+        range("grasp_planner.cem_samples", g.cem_samples as f64, 1.0, 5000.0)?;
+        range("grasp_planner.max_attempts", g.max_attempts as f64, 1.0, condex_msgs::OUTCOME_HISTORY as f64)?;
         range("grasp_planner.settle_ms", g.settle_ms as f64, 0.0, 10_000.0)?;
         range("grasp_planner.grasp_timeout_s", g.grasp_timeout_s as f64, 1.0, 3600.0)?;
         let t = &self.trajectory;

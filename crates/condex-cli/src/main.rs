@@ -3,10 +3,12 @@
 //! node of the robot cell runs as `condex node <name>`.
 
 mod bench;
+mod bench_cell;
 mod bench_control;
 mod bench_ipc;
 mod bench_model;
 mod calibrate;
+mod cell;
 mod cell_config;
 mod collect;
 mod demo;
@@ -60,7 +62,12 @@ enum Command {
         #[command(subcommand)]
         command: CalibrateCommand,
     },
-    /// Run one node of the robot cell as this process (sim-hw, arm-control, trajectory).
+    /// The robot cell: `condex cell up` starts, supervises and stops every node.
+    Cell {
+        #[command(subcommand)]
+        command: CellCommand,
+    },
+    /// Run one node of the robot cell as this process.
     Node(nodes::NodeArgs),
 }
 
@@ -97,6 +104,13 @@ enum DatasetCommand {
 }
 
 #[derive(Subcommand)]
+enum CellCommand {
+    /// Start the cell (the simulated one on the embedded defaults), grasp `--objects` objects
+    /// with regrasping, stop with the arm at rest and print the summary.
+    Up(cell::CellUpArgs),
+}
+
+#[derive(Subcommand)]
 enum CalibrateCommand {
     /// Solve AX = XB (Park-Martin) from robot/target pose pairs; writes the hand-eye TOML.
     HandEye(calibrate::HandEyeArgs),
@@ -112,9 +126,24 @@ enum BenchCommand {
     Control(bench_control::BenchControlArgs),
     /// The GQ-CNN in candle: inference and training throughput, the planner's scoring call.
     Model(bench_model::BenchModelArgs),
+    /// The cell's frame -> grasp command latency (ingest, segmentation, sampling, scoring)
+    /// per policy.
+    Cell(bench_cell::BenchCellArgs),
+}
+
+/// Keeps the network's large tensors (several MB per layer at a planner's batch) in the heap:
+/// by default glibc maps each one fresh and returns it on free, and zeroing the new pages took
+/// a third of the grasp planner's scoring time. 32 MB is glibc's largest mmap threshold.
+fn keep_large_allocations() {
+    // SAFETY: mallopt only tunes the allocator; called before any other thread exists.
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, 512 << 20);
+    }
 }
 
 fn main() {
+    keep_large_allocations();
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info,zenoh=warn,zenoh_transport=warn".into()),
@@ -134,10 +163,12 @@ fn main() {
         Command::Bench { command: BenchCommand::Ipc(a) } => bench_ipc::run(&a),
         Command::Bench { command: BenchCommand::Control(a) } => bench_control::run(&a),
         Command::Bench { command: BenchCommand::Model(a) } => bench_model::run(&a),
+        Command::Bench { command: BenchCommand::Cell(a) } => bench_cell::run(&a),
         Command::Demo(a) => demo::run(&a),
         Command::Train(a) => train::run(&a),
         Command::Eval(a) => eval::run(&a),
         Command::Node(a) => nodes::run(&a),
+        Command::Cell { command: CellCommand::Up(a) } => cell::up(&a),
         Command::Calibrate { command: CalibrateCommand::HandEye(a) } => calibrate::hand_eye(&a),
     };
     if let Err(e) = result {

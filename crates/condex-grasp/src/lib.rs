@@ -7,6 +7,7 @@
 
 mod crop;
 mod sampler;
+pub mod segment;
 
 pub use crop::{CROP_SIZE, CROP_SOURCE_SIZE, DepthCrop, grasp_crop};
 pub use sampler::{AntipodalConfig, FingerFootprint, sample_antipodal};

@@ -20,6 +20,9 @@ fn contiguous_f32<'a>(storage: &'a CpuStorage, layout: &Layout, op: &str) -> Res
     }
 }
 
+/// Column floats per band of the forward pass (256 KB, within L2 with room to spare).
+const FORWARD_BAND_FLOATS: usize = 64 * 1024;
+
 #[derive(Clone, Copy)]
 struct Geometry {
     c: usize,
@@ -38,11 +41,17 @@ impl Geometry {
 
     /// One image [C, H, W] -> columns [H * W, C * k * k] (zero padding k / 2).
     fn im2col(&self, src: &[f32], cols: &mut [f32]) {
+        self.im2col_rows(src, 0, self.h, cols);
+    }
+
+    /// Output rows `y0..y0 + rows` of one image -> columns [rows * W, C * k * k].
+    fn im2col_rows(&self, src: &[f32], y0: usize, rows: usize, cols: &mut [f32]) {
         let Geometry { c, h, w, k } = *self;
         let (p, row) = (k / 2, self.row());
-        for oy in 0..h {
+        for oy in y0..y0 + rows {
             for ox in 0..w {
-                let dst = &mut cols[(oy * w + ox) * row..(oy * w + ox + 1) * row];
+                let at = (oy - y0) * w + ox;
+                let dst = &mut cols[at * row..(at + 1) * row];
                 for ci in 0..c {
                     for ky in 0..k {
                         let iy = oy as isize + ky as isize - p as isize;
@@ -150,12 +159,21 @@ impl CustomOp2 for Conv {
         let g = Geometry { c, h, w, k: self.k };
         let (hw, row) = (g.hw(), g.row());
         let mut out = vec![0f32; n * o * hw];
+        // Columns for a band of output rows at a time: a whole image's (1.6 MB for conv1_2)
+        // spills out of L2, a band's stays in it. y [O, HW] = W [O, row] * cols^T.
+        let band = (FORWARD_BAND_FLOATS / (w * row)).clamp(1, h);
         out.par_chunks_mut(o * hw).enumerate().for_each_init(
-            || vec![0f32; hw * row],
+            || vec![0f32; band * w * row],
             |cols, (b, y)| {
-                g.im2col(&x[b * c * hw..(b + 1) * c * hw], cols);
-                // y [O, HW] = W [O, row] * cols^T [row, HW]
-                matmul((o, hw, row), y, (hw, 1), false, wt, (row, 1), cols, (1, row));
+                let img = &x[b * c * hw..(b + 1) * c * hw];
+                let mut y0 = 0;
+                while y0 < h {
+                    let rows = band.min(h - y0);
+                    let cols = &mut cols[..rows * w * row];
+                    g.im2col_rows(img, y0, rows, cols);
+                    matmul((o, rows * w, row), &mut y[y0 * w..], (hw, 1), false, wt, (row, 1), cols, (1, row));
+                    y0 += rows;
+                }
             },
         );
         Ok((CpuStorage::F32(out), Shape::from((n, o, h, w))))

@@ -11,7 +11,16 @@ pub fn lrn(x: &Tensor, radius: usize, alpha: f64, beta: f64, bias: f64) -> Resul
     for k in 1..=2 * radius {
         sum = (sum + padded.narrow(1, k, channels)?)?;
     }
-    x / sum.affine(alpha, bias)?.powf(beta)?
+    let s = sum.affine(alpha, bias)?;
+    // DexNet's beta = 0.75: s^0.75 = sqrt(s) * sqrt(sqrt(s)), vectorized square roots in
+    // place of an element-by-element powf (a fifth of the network's inference time).
+    let denominator = if beta == 0.75 {
+        let r = s.sqrt()?;
+        (&r * r.sqrt()?)?
+    } else {
+        s.powf(beta)?
+    };
+    x / denominator
 }
 
 #[cfg(test)]

@@ -274,6 +274,8 @@ pub struct DepthFrame {
     pub height: u32,
     /// fx, fy, cx, cy in pixels.
     pub intrinsics: [f64; 4],
+    /// When the camera took the frame (the raw frame's stamp); the header's is ingest time.
+    pub capture_stamp_ns: u64,
     /// Row-major, `width * height` used.
     pub depth_m: [f32; FRAME_PIXELS],
 }
@@ -394,10 +396,17 @@ pub struct GraspCommand {
     /// DexNet's gripper depth z (camera frame), meters.
     pub depth_m: f32,
     pub _pad: u32,
+    /// Capture stamp of the `DepthFrame` the grasp was planned on (frame -> command
+    /// latency, and the replay's check).
+    pub frame_stamp_ns: u64,
     /// The 32x32 grasp-aligned depth crop, meters.
     #[serde(with = "big_array")]
     pub crop: [f32; CROP_PIXELS],
 }
+
+/// Outcomes a late subscriber still receives: a restarted planner resumes the current
+/// object with its context from them, so a cell allows at most this many attempts per object.
+pub const OUTCOME_HISTORY: usize = 32;
 
 /// A grasp's result, from arm-control after the lift: the new context trial.
 #[repr(C)]
@@ -412,6 +421,9 @@ pub struct GraspOutcome {
     /// Finger opening and force after the lift.
     pub width_m: f64,
     pub force_n: f64,
+    /// The executed grasp (from its `GraspCommand`): a restarted planner rebuilds the
+    /// object's context, and DexNet its excluded regions, from the outcome history.
+    pub grasp_in_base: Pose,
     pub depth_m: f32,
     pub _pad2: u32,
     #[serde(with = "big_array")]
@@ -533,7 +545,7 @@ message!(GripperState, 6, 1, |s| {
     bool_byte("GripperState", "moving", s.moving)?;
     bool_byte("GripperState", "object_detected", s.object_detected)?;
 });
-message!(GraspCommand, 7, |s| {
+message!(GraspCommand, 7, 1, |s| {
     s.grasp_in_base.validate("GraspCommand", "grasp_in_base")?;
     finite1("GraspCommand", "width_m", s.width_m)?;
     if !(0.0..=0.2).contains(&s.width_m) {
@@ -545,8 +557,9 @@ message!(GraspCommand, 7, |s| {
         return Err(bad("GraspCommand", format!("crop[{i}]"), "is not finite"));
     }
 });
-message!(GraspOutcome, 8, |s| {
+message!(GraspOutcome, 8, OUTCOME_HISTORY, |s| {
     bool_byte("GraspOutcome", "success", s.success)?;
+    s.grasp_in_base.validate("GraspOutcome", "grasp_in_base")?;
     finite1("GraspOutcome", "width_m", s.width_m)?;
     finite1("GraspOutcome", "force_n", s.force_n)?;
     finite1("GraspOutcome", "depth_m", s.depth_m as f64)?;

@@ -468,6 +468,7 @@ pub fn run(ctx: NodeContext) -> Result<()> {
             let sent = outcomes.send_with(|m| {
                 m.grasp_id = grasp_id;
                 m.success = success as u8;
+                m.grasp_in_base = Pose::from_isometry(&nalgebra::Isometry3::identity());
                 if let Some(g) = gripper {
                     m.width_m = g.width_m;
                     m.force_n = g.force_n;
@@ -477,6 +478,7 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                     m.attempt = c.attempt;
                     m.depth_m = c.depth_m;
                     m.crop = c.crop;
+                    m.grasp_in_base = c.grasp_in_base;
                 }
             });
             if let Err(e) = sent {
@@ -507,6 +509,12 @@ pub fn run(ctx: NodeContext) -> Result<()> {
             tracing::warn!("{e}");
         }
         if let Err(e) = housekeeping.tick(&ctx.bus, deadline_ns) {
+            tracing::warn!("{e}");
+        }
+        // A restarted planner gets the outcome history within 100 ms.
+        if cycle % 100 == 50
+            && let Err(e) = outcomes.update_connections()
+        {
             tracing::warn!("{e}");
         }
     }

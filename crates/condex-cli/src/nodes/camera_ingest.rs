@@ -6,7 +6,7 @@
 //! and logged, never passed on.
 
 use super::{Housekeeping, NodeContext};
-use anyhow::Result;
+use anyhow::{Context, Result};
 use condex_camera::CameraCalibration;
 use condex_camera::ingest::{inpaint, to_metric};
 use condex_hw::Camera;
@@ -16,7 +16,8 @@ use std::time::Duration;
 
 pub fn run(ctx: NodeContext) -> Result<()> {
     let cfg = ctx.config.camera_ingest.clone();
-    let calibration = CameraCalibration::sim_default();
+    let path = &ctx.config.calibration.camera;
+    let calibration = CameraCalibration::load(path).with_context(|| format!("the camera calibration (field `calibration.camera` = {})", path.display()))?;
     let k = calibration.intrinsics;
     let mut camera = BusCamera::open(&ctx.bus, &ctx.topics)?;
     let mut frames = ctx.bus.publisher::<DepthFrame>(&ctx.topics.depth, "camera_depth_optical_frame")?;
@@ -37,6 +38,7 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                 m.width = k.width;
                 m.height = k.height;
                 m.intrinsics = [k.fx, k.fy, k.cx, k.cy];
+                m.capture_stamp_ns = raw.header.stamp_ns;
                 let holes = to_metric(raw.pixels(), raw.depth_unit_m, cfg.min_depth_m, cfg.max_depth_m, &mut m.depth_m[..n]);
                 let fraction = holes as f64 / n as f64;
                 if fraction > cfg.max_hole_fraction {

@@ -33,6 +33,12 @@ pub enum NodeName {
 }
 
 impl NodeName {
+    pub const ALL: [NodeName; 5] = [NodeName::SimHw, NodeName::CameraIngest, NodeName::GraspPlanner, NodeName::ArmControl, NodeName::Trajectory];
+
+    pub fn parse(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|n| n.as_str() == name)
+    }
+
     pub fn as_str(self) -> &'static str {
         match self {
             NodeName::SimHw => "sim-hw",

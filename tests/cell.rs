@@ -1,0 +1,300 @@
+//! `condex cell up` as a real process tree on the simulated backend: it grasps objects with
+//! regrasping and stops with the arm at rest; a kill -9 of the grasp planner or the camera
+//! ingest mid-run never makes the arm move without a command, and the cell resumes when the
+//! launcher has restarted the node; a kill -9 of the launcher stops every node; bad config
+//! and missing files are named before any node starts.
+//!
+//! The tests run one at a time (each runs two 1 kHz processes on a 2-core machine).
+
+mod common;
+
+use condex_bus::{Bus, Topics};
+use condex_msgs::{ArmState, GraspCommand, GraspOutcome, Heartbeat, Phase};
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+struct Launcher {
+    child: Child,
+    out: PathBuf,
+    run_dir: PathBuf,
+}
+
+impl Launcher {
+    fn start(tag: &str, ns: &str, extra: &[&str]) -> Self {
+        let logs = common::test_log_dir(&format!("cell/{tag}"));
+        let out = logs.join("cell-up.out");
+        let file = std::fs::File::create(&out).unwrap();
+        let child = Command::new(common::condex_bin())
+            .args(["cell", "up", "--namespace", ns, "--run-id", "run", "--logs-dir"])
+            .arg(&logs)
+            .args(extra)
+            .env("RUST_LOG", "info")
+            .stdout(file.try_clone().unwrap())
+            .stderr(file)
+            .stdin(Stdio::null())
+            .spawn()
+            .unwrap();
+        Self { child, out, run_dir: logs.join("run") }
+    }
+
+    fn output(&self) -> String {
+        std::fs::read_to_string(&self.out).unwrap_or_default()
+    }
+
+    /// The launcher's output and every node log, for a failure message.
+    fn everything(&self) -> String {
+        let mut s = format!("--- cell up ---\n{}", self.output());
+        for n in ["sim-hw", "arm-control", "trajectory", "camera-ingest", "grasp-planner"] {
+            let log = std::fs::read_to_string(self.run_dir.join(format!("{n}.log"))).unwrap_or_default();
+            let tail: Vec<&str> = log.lines().rev().take(40).collect();
+            s += &format!("--- {n} (last lines) ---\n{}\n", tail.into_iter().rev().collect::<Vec<_>>().join("\n"));
+        }
+        s
+    }
+
+    fn wait_exit(&mut self, timeout: Duration) -> Option<std::process::ExitStatus> {
+        common::try_wait_for(timeout, || self.child.try_wait().unwrap())
+    }
+}
+
+impl Drop for Launcher {
+    fn drop(&mut self) {
+        // SAFETY: kill(2) on our own child; its nodes get SIGTERM when it dies.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        if self.wait_exit(Duration::from_secs(30)).is_none() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+fn alive(pid: u32) -> bool {
+    // Zombies (exited, not yet reaped) count as gone.
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| !s.split_whitespace().nth(2).is_some_and(|state| state == "Z"))
+}
+
+/// The test's view of the cell's bus.
+struct Observer {
+    _bus: Bus,
+    heartbeats: condex_bus::Subscriber<Heartbeat>,
+    commands: condex_bus::Subscriber<GraspCommand>,
+    outcomes: condex_bus::Subscriber<GraspOutcome>,
+    arm: condex_bus::Subscriber<ArmState>,
+    since_ns: u64,
+    pids: HashMap<String, u32>,
+}
+
+impl Observer {
+    fn new(ns: &str) -> Self {
+        let bus = Bus::open("test-observer", ns).unwrap();
+        let t = Topics::default();
+        Self {
+            heartbeats: bus.subscriber(&t.heartbeat).unwrap(),
+            commands: bus.subscriber(&t.grasp_command).unwrap(),
+            outcomes: bus.subscriber(&t.grasp_outcome).unwrap(),
+            arm: bus.subscriber(&t.arm_state).unwrap(),
+            _bus: bus,
+            since_ns: condex_msgs::now_ns(),
+            pids: HashMap::new(),
+        }
+    }
+
+    fn poll_heartbeats(&mut self) {
+        while let Some(h) = self.heartbeats.receive().unwrap() {
+            self.pids.insert(h.node.as_str().to_string(), h.pid);
+        }
+    }
+
+    fn next_command(&self) -> Option<GraspCommand> {
+        self.commands.receive().unwrap().map(|c| *c)
+    }
+
+    fn next_outcome(&self) -> Option<GraspOutcome> {
+        while let Some(o) = self.outcomes.receive().unwrap() {
+            if o.header.stamp_ns >= self.since_ns {
+                return Some(*o);
+            }
+        }
+        None
+    }
+
+    fn moving(&self) -> bool {
+        self.arm.latest().unwrap().is_some_and(|s| s.phase != Phase::None.code() || s.dq.iter().any(|v| v.abs() > 1e-3))
+    }
+}
+
+const NODES: [&str; 5] = ["sim-hw", "arm-control", "trajectory", "camera-ingest", "grasp-planner"];
+
+fn wait_all_nodes(obs: &mut Observer, cell: &Launcher) {
+    common::try_wait_for(Duration::from_secs(180), || {
+        obs.poll_heartbeats();
+        NODES.iter().all(|n| obs.pids.contains_key(*n)).then_some(())
+    })
+    .unwrap_or_else(|| panic!("not every node came up\n{}", cell.everything()));
+}
+
+#[test]
+fn cell_up_grasps_objects_with_regrasping_and_stops_at_rest() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let ns = format!("it-cellup-{}", std::process::id());
+    let mut obs = Observer::new(&ns);
+    let mut cell = Launcher::start("up", &ns, &["--objects", "2"]);
+    let mut commands = Vec::new();
+    let mut outcomes = Vec::new();
+    let status = common::try_wait_for(Duration::from_secs(400), || {
+        while let Some(c) = obs.next_command() {
+            commands.push(c);
+        }
+        while let Some(o) = obs.next_outcome() {
+            outcomes.push(o);
+        }
+        obs.poll_heartbeats();
+        cell.child.try_wait().unwrap()
+    })
+    .unwrap_or_else(|| panic!("cell up did not finish 2 objects in 400 s\n{}", cell.everything()));
+    let out = cell.output();
+    assert!(status.success(), "cell up failed\n{}", cell.everything());
+    for line in ["objects: 2", "success on the first attempt: ", "success within 3 attempts: ", "mean attempts per object: ", "frame to command p50: ", "cycle time per attempt p50: "] {
+        assert!(out.contains(line), "the summary lacks {line:?}\n{out}");
+    }
+    assert!(out.contains("the arm is at rest"), "{out}");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(cell.run_dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["summary"]["objects"], 2);
+    for n in NODES {
+        assert!(cell.run_dir.join(format!("{n}.log")).exists(), "no log for {n}");
+        assert!(!alive(obs.pids[n]), "{n} still runs after cell up exited");
+    }
+    // Every executed grasp was commanded; a failure is followed by a regrasp of the same
+    // object (attempt + 1, another grasp), a success or the last attempt by the next object.
+    assert!(!outcomes.is_empty());
+    for (i, o) in outcomes.iter().enumerate() {
+        let c = commands.iter().find(|c| c.grasp_id == o.grasp_id).unwrap_or_else(|| panic!("outcome {} without a command", o.grasp_id));
+        assert_eq!((c.object_id, c.attempt), (o.object_id, o.attempt));
+        assert!(c.frame_stamp_ns > 0 && c.frame_stamp_ns < c.header.stamp_ns, "the command names the frame it was planned on");
+        if let Some(next) = outcomes.get(i + 1) {
+            let nc = commands.iter().find(|c| c.grasp_id == next.grasp_id).unwrap();
+            if o.success == 0 && o.attempt < 3 {
+                assert_eq!((nc.object_id, nc.attempt), (o.object_id, o.attempt + 1), "a regrasp of the same object");
+                let moved = (nc.grasp_in_base.to_isometry().translation.vector - c.grasp_in_base.to_isometry().translation.vector).norm();
+                let turned = nc.grasp_in_base.to_isometry().rotation.angle_to(&c.grasp_in_base.to_isometry().rotation);
+                assert!(moved > 1e-4 || turned > 1e-3, "the regrasp repeats the failed grasp");
+            } else {
+                assert_eq!((nc.object_id, nc.attempt), (o.object_id + 1, 1), "the next object");
+            }
+        }
+    }
+}
+
+#[test]
+fn killed_planner_and_ingest_restart_and_the_arm_never_moves_without_a_command() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let ns = format!("it-cellkill-{}", std::process::id());
+    let mut obs = Observer::new(&ns);
+    let mut cell = Launcher::start("kill", &ns, &["--objects", "0"]);
+    wait_all_nodes(&mut obs, &cell);
+    let fail = |what: &str, cell: &Launcher| -> ! { panic!("{what}\n{}", cell.everything()) };
+
+    // A grasp in flight: kill -9 the planner.
+    let first = common::try_wait_for(Duration::from_secs(120), || obs.next_command()).unwrap_or_else(|| fail("no first grasp command", &cell));
+    let planner_pid = obs.pids["grasp-planner"];
+    // SAFETY: kill(2) on a node of this test's cell.
+    unsafe { libc::kill(planner_pid as i32, libc::SIGKILL) };
+    // The grasp in flight is finished; then the arm rests until the restarted planner
+    // commands the next grasp.
+    let outcome = common::try_wait_for(Duration::from_secs(60), || obs.next_outcome()).unwrap_or_else(|| fail("the grasp in flight has no outcome", &cell));
+    assert_eq!(outcome.grasp_id, first.grasp_id);
+    common::try_wait_for(Duration::from_secs(30), || (!obs.moving()).then_some(())).unwrap_or_else(|| fail("the arm does not come to rest", &cell));
+    let next = common::try_wait_for(Duration::from_secs(120), || {
+        if let Some(c) = obs.next_command() {
+            return Some(c);
+        }
+        assert!(!obs.moving(), "the arm moved without a command after the planner was killed\n{}", cell.everything());
+        std::thread::sleep(Duration::from_millis(2));
+        None
+    })
+    .unwrap_or_else(|| fail("no grasp command after the planner's restart", &cell));
+    obs.poll_heartbeats();
+    assert_ne!(obs.pids["grasp-planner"], planner_pid, "a new planner process");
+    // The restarted planner carries on from the outcome history.
+    let expected = if outcome.success == 1 || outcome.attempt >= 3 { (outcome.object_id + 1, 1) } else { (outcome.object_id, outcome.attempt + 1) };
+    assert_eq!((next.object_id, next.attempt), expected, "the restarted planner resumes where the cell was");
+    assert!(next.grasp_id > first.grasp_id);
+    // kill -9 the ingest while that grasp runs: the next grasp needs a frame taken after the
+    // arm is back at rest, which only a restarted ingest can deliver.
+    obs.poll_heartbeats();
+    let ingest_pid = obs.pids["camera-ingest"];
+    // SAFETY: as above.
+    unsafe { libc::kill(ingest_pid as i32, libc::SIGKILL) };
+    let killed_ns = condex_msgs::now_ns();
+    let resumed = common::try_wait_for(Duration::from_secs(60), || obs.next_outcome()).unwrap_or_else(|| fail("no outcome after the planner's restart", &cell));
+    assert_eq!(resumed.grasp_id, next.grasp_id);
+    let after = common::try_wait_for(Duration::from_secs(120), || obs.next_command()).unwrap_or_else(|| fail("no grasp command after the ingest's restart", &cell));
+    obs.poll_heartbeats();
+    assert_ne!(obs.pids["camera-ingest"], ingest_pid, "a new ingest process");
+    assert!(after.frame_stamp_ns > killed_ns, "planned on a frame from after the kill");
+    common::try_wait_for(Duration::from_secs(60), || obs.next_outcome().filter(|o| o.grasp_id == after.grasp_id)).unwrap_or_else(|| fail("no outcome after the ingest's restart", &cell));
+
+    // SIGTERM: the cell stops cleanly, the arm at rest, every node gone.
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(cell.child.id() as i32, libc::SIGTERM) };
+    let status = cell.wait_exit(Duration::from_secs(60)).unwrap_or_else(|| fail("cell up did not stop within 60 s of SIGTERM", &cell));
+    assert!(status.success(), "{}", cell.everything());
+    assert!(cell.output().contains("restarting"), "{}", cell.output());
+    assert!(!obs.moving(), "the arm is at rest after the stop");
+    for n in NODES {
+        assert!(!alive(obs.pids[n]), "{n} still runs");
+    }
+}
+
+#[test]
+fn killing_the_launcher_stops_every_node() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let ns = format!("it-celldie-{}", std::process::id());
+    let mut obs = Observer::new(&ns);
+    let mut cell = Launcher::start("die", &ns, &["--objects", "0"]);
+    wait_all_nodes(&mut obs, &cell);
+    cell.child.kill().unwrap();
+    cell.child.wait().unwrap();
+    let pids: Vec<(String, u32)> = obs.pids.iter().map(|(n, p)| (n.clone(), *p)).collect();
+    common::try_wait_for(Duration::from_secs(30), || pids.iter().all(|(_, p)| !alive(*p)).then_some(()))
+        .unwrap_or_else(|| panic!("nodes still running 30 s after the launcher died: {:?}", pids.iter().filter(|(_, p)| alive(*p)).collect::<Vec<_>>()));
+}
+
+#[test]
+fn bad_config_and_missing_files_are_named_before_any_node_starts() {
+    let dir = common::test_log_dir("cell/bad-config");
+    let bin = common::condex_bin();
+    let base = std::fs::read_to_string("config/cell.toml").unwrap();
+    let cases = [
+        ("num_candidates = 100", "num_candidates = 0", "grasp_planner.num_candidates"),
+        ("policy = \"rank\"", "policy = \"best\"", "grasp_planner.policy"),
+        ("max_restarts = 5", "max_restarts = 5\nbogus_field = 1", "bogus_field"),
+        ("models/letters-condex.safetensors", "models/no-such.safetensors", "models/no-such.safetensors"),
+        ("calibration/sim_hand_eye.toml", "calibration/no-such.toml", "calibration.hand_eye"),
+        ("grasp-planner = \"always\"", "grasp-planner = \"sometimes\"", "sometimes"),
+    ];
+    for (i, (from, to, named)) in cases.iter().enumerate() {
+        assert!(base.contains(from), "config/cell.toml has no {from:?}");
+        let path = dir.join(format!("bad{i}.toml"));
+        std::fs::write(&path, base.replacen(from, to, 1)).unwrap();
+        let started = Instant::now();
+        let out = Command::new(&bin)
+            .args(["cell", "up", "--namespace", &format!("it-bad-{}", std::process::id()), "--logs-dir"])
+            .arg(dir.join("runs"))
+            .arg("--config")
+            .arg(&path)
+            .output()
+            .unwrap();
+        let text = common::text(&out);
+        assert!(!out.status.success(), "case {i} was accepted");
+        assert!(text.contains(named), "case {i}: the error does not name {named:?}:\n{text}");
+        assert!(!text.contains("started sim-hw"), "case {i}: a node started:\n{text}");
+        assert!(started.elapsed() < Duration::from_secs(30));
+    }
+    assert!(!dir.join("runs").exists(), "no run folder for a refused config");
+}
