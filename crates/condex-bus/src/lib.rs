@@ -9,9 +9,13 @@
 //! - A [`Subscriber`] validates every sample ([`condex_msgs::Message::validate`]); a bad one
 //!   is counted, logged with the topic and the field, and never handed on.
 //!
+//! - [`bridge`] forwards configured topics to zenoh and, where allowed and authenticated,
+//!   back into the cell.
+//!
 //! Service settings are a function of the message type alone, so whichever node opens a
 //! topic first creates it with the settings every other node expects.
 
+pub mod bridge;
 mod topics;
 
 pub use topics::{TopicError, Topics};

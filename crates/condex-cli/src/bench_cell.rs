@@ -48,7 +48,7 @@ pub fn run(a: &BenchCellArgs) -> Result<()> {
     let sim = SimConfig::default();
     let robot = Robot::panda();
     let mut hw = SimHardware::new(&sim, robot.clone(), config.world_from_base(), robot.home(), 0.001, 20);
-    let mut camera = SimCamera::new(condex_camera::CameraCalibration::sim_default(), sim.camera.noise.clone(), 0);
+    let mut camera = SimCamera::new(condex_camera::CameraCalibration::sim_default(), sim.camera.noise, 0);
     let mut raw = condex_msgs::boxed_zeroed::<RawDepthFrame>();
     let mut frames = Vec::new();
     for i in 0..a.objects {

@@ -537,7 +537,7 @@ mod tests {
         let mut hw = condex_hw::sim::SimHardware::new(&sim, robot.clone(), config.world_from_base(), robot.home(), 0.001, 20);
         let object = crate::nodes::sim_hw::configured_object(&config.sim_hw, &sim, 0).unwrap();
         hw.set_object(&object, &condex_sim::collect::Collector::placement(&object));
-        let mut camera = condex_hw::sim::SimCamera::new(CameraCalibration::sim_default(), sim.camera.noise.clone(), 0);
+        let mut camera = condex_hw::sim::SimCamera::new(CameraCalibration::sim_default(), sim.camera.noise, 0);
         let image = camera.render(hw.world().object_mesh_in_world().as_ref());
         let hand_eye = HandEyeFile::load(&repo("calibration/sim_hand_eye.toml")).unwrap();
         let mount = hand_eye.mount_transform(std::path::Path::new("sim_hand_eye.toml")).unwrap();

@@ -7,11 +7,13 @@
 //! | `grasp-planner` | `DepthFrame`, `GraspOutcome`, `ArmState` | `GraspCommand` (ConDex online adaptation, or DexNet) |
 //! | `arm-control` | setpoint chunks, gripper commands, e-stop | hardware commands at 1 kHz, `ArmState`, `GripperState`, `GraspOutcome` |
 //! | `trajectory` | `GraspCommand`, `ArmState` | setpoint chunks (ruckig), gripper commands |
+//! | `bridge` | the `out` topics of config/bridge.toml; zenoh | the same on zenoh; allowed, authenticated zenoh commands into the cell |
 //!
 //! Every node sends a 1 Hz heartbeat, looks for dead peers once a second (and says so in
 //! its log), and stops cleanly on SIGINT/SIGTERM.
 
 pub mod arm_control;
+pub mod bridge;
 pub mod camera_ingest;
 pub mod grasp_planner;
 pub mod sim_hw;
@@ -30,9 +32,12 @@ pub enum NodeName {
     GraspPlanner,
     ArmControl,
     Trajectory,
+    /// Not part of `cell up` (yet): the zenoh bridge to remote machines.
+    Bridge,
 }
 
 impl NodeName {
+    /// The nodes of the cell (`condex cell up` starts each).
     pub const ALL: [NodeName; 5] = [NodeName::SimHw, NodeName::CameraIngest, NodeName::GraspPlanner, NodeName::ArmControl, NodeName::Trajectory];
 
     pub fn parse(name: &str) -> Option<Self> {
@@ -46,6 +51,7 @@ impl NodeName {
             NodeName::GraspPlanner => "grasp-planner",
             NodeName::ArmControl => "arm-control",
             NodeName::Trajectory => "trajectory",
+            NodeName::Bridge => "bridge",
         }
     }
 }
@@ -62,6 +68,9 @@ pub struct NodeArgs {
     /// Overrides bus.namespace (isolates a cell, e.g. per test).
     #[arg(long)]
     pub namespace: Option<String>,
+    /// The bridge node's config (default: the embedded config/bridge.toml).
+    #[arg(long)]
+    pub bridge: Option<PathBuf>,
 }
 
 /// What every node loads at start.
@@ -121,6 +130,7 @@ pub fn run(a: &NodeArgs) -> Result<()> {
         NodeName::GraspPlanner => grasp_planner::run(ctx),
         NodeName::ArmControl => arm_control::run(ctx),
         NodeName::Trajectory => trajectory::run(ctx),
+        NodeName::Bridge => bridge::run(ctx, a.bridge.as_deref()),
     }
 }
 

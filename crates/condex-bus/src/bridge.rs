@@ -1,0 +1,375 @@
+//! The zenoh bridge: the cell's iceoryx2 topics to remote machines and, only where allowed,
+//! back into the cell.
+//!
+//! - `out` topics go from iceoryx2 to the zenoh key `condex/<cell_id>/<topic>`, each at most
+//!   `max_rate_hz` (the newest sample wins; a 1 kHz arm state is telemetry at 50 Hz).
+//! - `into_cell` topics go from zenoh into iceoryx2. They need zenoh user/password
+//!   authentication configured (`[auth]`): the bridge then refuses every zenoh peer without
+//!   credentials in its dictionary, so an unauthenticated peer's command never arrives.
+//! - Every payload is the versioned wire form of `condex_msgs::wire` (magic, wire and layout
+//!   version, type id, length, then the `repr(C)` bytes), decodable from any language. A
+//!   payload that does not decode (another version, another type, garbage) is dropped,
+//!   counted and logged, never passed on; a decoded one is validated like any bus sample.
+//!
+//! `config/bridge.toml` is the default; every field is documented there.
+
+use crate::{Bus, BusError, Publisher, Subscriber, Topics};
+use condex_msgs::{ArmState, DepthFrame, EStop, GraspCommand, GraspOutcome, GripperState, Heartbeat, Message, wire};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+pub const DEFAULT_BRIDGE_TOML: &str = include_str!("../../../config/bridge.toml");
+
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeError {
+    #[error("bridge config {path}: {message}")]
+    Config { path: PathBuf, message: String },
+    #[error("bridge config {path}, field `{field}`: {message}")]
+    Field { path: PathBuf, field: String, message: String },
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    #[error(transparent)]
+    Bus(#[from] BusError),
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutTopic {
+    pub topic: String,
+    pub max_rate_hz: f64,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InTopic {
+    pub topic: String,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AuthConfig {
+    /// This bridge's own credentials (for the peers it connects to).
+    pub user: String,
+    pub password: String,
+    /// `user:password` lines: the peers allowed to connect.
+    pub dictionary_file: PathBuf,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BridgeConfig {
+    pub cell_id: String,
+    /// "peer" or "client" (a client needs a router in `connect`).
+    pub mode: String,
+    pub listen: Vec<String>,
+    pub connect: Vec<String>,
+    pub multicast_scouting: bool,
+    #[serde(default)]
+    pub out: Vec<OutTopic>,
+    #[serde(default)]
+    pub into_cell: Vec<InTopic>,
+    #[serde(default)]
+    pub auth: Option<AuthConfig>,
+}
+
+/// The message types a topic carries (the bridge forwards typed, validated messages).
+fn topic_type(topics: &Topics, topic: &str) -> Option<&'static str> {
+    let t = topics;
+    [
+        (&t.depth, DepthFrame::NAME),
+        (&t.grasp_command, GraspCommand::NAME),
+        (&t.grasp_outcome, GraspOutcome::NAME),
+        (&t.arm_state, ArmState::NAME),
+        (&t.gripper_state, GripperState::NAME),
+        (&t.heartbeat, Heartbeat::NAME),
+        (&t.estop, EStop::NAME),
+    ]
+    .into_iter()
+    .find(|(name, _)| name.as_str() == topic)
+    .map(|(_, ty)| ty)
+}
+
+impl BridgeConfig {
+    pub fn load(path: Option<&Path>, topics: &Topics) -> Result<Self, BridgeError> {
+        let (text, name) = match path {
+            None => (DEFAULT_BRIDGE_TOML.to_string(), PathBuf::from("config/bridge.toml (embedded)")),
+            Some(p) => (
+                std::fs::read_to_string(p).map_err(|e| BridgeError::Config { path: p.to_owned(), message: format!("cannot read it: {e}") })?,
+                p.to_owned(),
+            ),
+        };
+        let config: BridgeConfig = toml::from_str(&text).map_err(|e| BridgeError::Config { path: name.clone(), message: e.to_string() })?;
+        config.validate(&name, topics)?;
+        Ok(config)
+    }
+
+    pub fn validate(&self, path: &Path, topics: &Topics) -> Result<(), BridgeError> {
+        let field = |f: &str, message: String| BridgeError::Field { path: path.to_owned(), field: f.to_string(), message };
+        if self.cell_id.is_empty() || !self.cell_id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
+            return Err(field("cell_id", format!("{:?} must be letters, digits, '-' or '_'", self.cell_id)));
+        }
+        if self.mode != "peer" && self.mode != "client" {
+            return Err(field("mode", format!("{:?} is not \"peer\" or \"client\"", self.mode)));
+        }
+        if self.mode == "client" && self.connect.is_empty() {
+            return Err(field("connect", "a client needs a router (or peer) to connect to".into()));
+        }
+        for (name, list) in [("listen", &self.listen), ("connect", &self.connect)] {
+            for (i, e) in list.iter().enumerate() {
+                if !(e.starts_with("tcp/") || e.starts_with("tls/") || e.starts_with("quic/")) {
+                    return Err(field(&format!("{name}[{i}]"), format!("{e:?} is not a zenoh endpoint (tcp/HOST:PORT, tls/..., quic/...)")));
+                }
+            }
+        }
+        for (i, o) in self.out.iter().enumerate() {
+            if topic_type(topics, &o.topic).is_none() {
+                return Err(field(&format!("out[{i}].topic"), format!("{:?} is not a topic the bridge forwards (camera/depth, grasp/*, arm/state, gripper/state, heartbeat, estop)", o.topic)));
+            }
+            if !(o.max_rate_hz.is_finite() && o.max_rate_hz > 0.0 && o.max_rate_hz <= 10_000.0) {
+                return Err(field(&format!("out[{i}].max_rate_hz"), format!("{} is not in (0, 10000]", o.max_rate_hz)));
+            }
+        }
+        for (i, t) in self.into_cell.iter().enumerate() {
+            if topic_type(topics, &t.topic).is_none() {
+                return Err(field(&format!("into_cell[{i}].topic"), format!("{:?} is not a topic the bridge forwards", t.topic)));
+            }
+            if self.out.iter().any(|o| o.topic == t.topic) {
+                return Err(field(&format!("into_cell[{i}].topic"), format!("{:?} is also in `out`: a topic goes one way", t.topic)));
+            }
+        }
+        match &self.auth {
+            None if !self.into_cell.is_empty() => {
+                return Err(field("auth", "commands into the cell (`into_cell`) need zenoh authentication: give [auth] user, password and dictionary_file".into()));
+            }
+            Some(a) => {
+                if a.user.is_empty() || a.password.is_empty() {
+                    return Err(field("auth", "user and password must not be empty".into()));
+                }
+                let text = std::fs::read_to_string(&a.dictionary_file)
+                    .map_err(|e| field("auth.dictionary_file", format!("cannot read {}: {e}", a.dictionary_file.display())))?;
+                if !text.lines().any(|l| l.split_once(':').is_some_and(|(u, p)| !u.is_empty() && !p.is_empty())) {
+                    return Err(field("auth.dictionary_file", format!("{} has no `user:password` line", a.dictionary_file.display())));
+                }
+            }
+            None => {}
+        }
+        Ok(())
+    }
+
+    /// The zenoh session config: loopback or configured endpoints only, multicast and
+    /// gossip scouting as configured (off by default), authentication when configured.
+    pub fn zenoh_config(&self) -> Result<zenoh::Config, BridgeError> {
+        let mut c = zenoh::Config::default();
+        let mut set = |k: &str, v: String| c.insert_json5(k, &v).map_err(|e| BridgeError::Zenoh(format!("config {k}: {e}")));
+        set("mode", format!("{:?}", self.mode))?;
+        set("scouting/multicast/enabled", self.multicast_scouting.to_string())?;
+        set("scouting/gossip/enabled", "false".into())?;
+        set("listen/endpoints", serde_json::to_string(&self.listen).expect("strings"))?;
+        set("connect/endpoints", serde_json::to_string(&self.connect).expect("strings"))?;
+        if let Some(a) = &self.auth {
+            set("transport/auth/usrpwd/user", serde_json::to_string(&a.user).expect("a string"))?;
+            set("transport/auth/usrpwd/password", serde_json::to_string(&a.password).expect("a string"))?;
+            set("transport/auth/usrpwd/dictionary_file", serde_json::to_string(&a.dictionary_file).expect("a path"))?;
+        }
+        Ok(c)
+    }
+
+    pub fn key(&self, topic: &str) -> String {
+        format!("condex/{}/{topic}", self.cell_id)
+    }
+}
+
+/// Counts of one direction of one topic.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Counts {
+    pub forwarded: u64,
+    /// Out: samples superseded by a newer one within the rate limit. In: payloads that did not
+    /// decode or validate.
+    pub dropped: u64,
+}
+
+trait Forward {
+    fn topic(&self) -> &str;
+    fn poll(&mut self, now_ns: u64) -> Result<bool, BridgeError>;
+    fn counts(&self) -> Counts;
+}
+
+struct Out<T: Message> {
+    sub: Subscriber<T>,
+    publisher: zenoh::pubsub::Publisher<'static>,
+    period_ns: u64,
+    next_ns: u64,
+    pending: Option<Vec<u8>>,
+    counts: Counts,
+}
+
+impl<T: Message> Forward for Out<T> {
+    fn topic(&self) -> &str {
+        self.sub.topic()
+    }
+
+    fn poll(&mut self, now_ns: u64) -> Result<bool, BridgeError> {
+        use zenoh::Wait;
+        let mut busy = false;
+        while let Some(s) = self.sub.receive()? {
+            if self.pending.is_some() {
+                self.counts.dropped += 1;
+            }
+            self.pending = Some(wire::encode(&*s));
+            busy = true;
+        }
+        if now_ns >= self.next_ns
+            && let Some(bytes) = self.pending.take()
+        {
+            self.publisher.put(bytes).wait().map_err(|e| BridgeError::Zenoh(format!("put on {}: {e}", self.publisher.key_expr())))?;
+            self.counts.forwarded += 1;
+            self.next_ns = now_ns + self.period_ns;
+            busy = true;
+        }
+        Ok(busy)
+    }
+
+    fn counts(&self) -> Counts {
+        self.counts.clone()
+    }
+}
+
+struct In<T: Message> {
+    subscriber: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    publisher: Publisher<T>,
+    counts: Counts,
+}
+
+impl<T: Message> Forward for In<T> {
+    fn topic(&self) -> &str {
+        self.publisher.topic()
+    }
+
+    fn poll(&mut self, _now_ns: u64) -> Result<bool, BridgeError> {
+        let mut busy = false;
+        while let Ok(Some(sample)) = self.subscriber.try_recv() {
+            busy = true;
+            let bytes = sample.payload().to_bytes();
+            // Decoded straight into the loaned shared-memory sample, sent only when valid (the
+            // publisher then stamps the header with the cell's sequence and time).
+            let mut error = None;
+            let sent = self.publisher.send_if(|m| match wire::decode_into(&bytes, m) {
+                Ok(()) => true,
+                Err(e) => {
+                    error = Some(e);
+                    false
+                }
+            })?;
+            if sent {
+                self.counts.forwarded += 1;
+            } else {
+                self.counts.dropped += 1;
+                if self.counts.dropped <= 5 || self.counts.dropped.is_power_of_two() {
+                    let why = error.map_or_else(|| "no reason".to_string(), |e| e.to_string());
+                    tracing::warn!(topic = self.publisher.topic(), dropped = self.counts.dropped, "a zenoh payload on {} does not decode: {why}; dropped", sample.key_expr());
+                }
+            }
+        }
+        Ok(busy)
+    }
+
+    fn counts(&self) -> Counts {
+        self.counts.clone()
+    }
+}
+
+/// The running bridge: one zenoh session and a forwarder per configured topic.
+pub struct Bridge {
+    _session: zenoh::Session,
+    forwards: Vec<Box<dyn Forward>>,
+}
+
+impl Bridge {
+    pub fn open(bus: &Bus, topics: &Topics, config: &BridgeConfig) -> Result<Self, BridgeError> {
+        use zenoh::Wait;
+        let session = zenoh::open(config.zenoh_config()?).wait().map_err(|e| BridgeError::Zenoh(format!("opening the session: {e}")))?;
+        let mut forwards: Vec<Box<dyn Forward>> = Vec::new();
+        for o in &config.out {
+            let ty = topic_type(topics, &o.topic).expect("validated");
+            let publisher = session.declare_publisher(config.key(&o.topic)).wait().map_err(|e| BridgeError::Zenoh(format!("declaring {}: {e}", config.key(&o.topic))))?;
+            let period_ns = (1e9 / o.max_rate_hz) as u64;
+            macro_rules! out {
+                ($t:ty) => {
+                    Box::new(Out::<$t> { sub: bus.subscriber::<$t>(&o.topic)?, publisher, period_ns, next_ns: 0, pending: None, counts: Counts::default() })
+                };
+            }
+            forwards.push(match ty {
+                n if n == DepthFrame::NAME => out!(DepthFrame),
+                n if n == GraspCommand::NAME => out!(GraspCommand),
+                n if n == GraspOutcome::NAME => out!(GraspOutcome),
+                n if n == ArmState::NAME => out!(ArmState),
+                n if n == GripperState::NAME => out!(GripperState),
+                n if n == Heartbeat::NAME => out!(Heartbeat),
+                _ => out!(EStop),
+            });
+        }
+        for t in &config.into_cell {
+            let ty = topic_type(topics, &t.topic).expect("validated");
+            let subscriber = session.declare_subscriber(config.key(&t.topic)).wait().map_err(|e| BridgeError::Zenoh(format!("subscribing to {}: {e}", config.key(&t.topic))))?;
+            macro_rules! inward {
+                ($t:ty) => {
+                    Box::new(In::<$t> { subscriber, publisher: bus.publisher::<$t>(&t.topic, "")?, counts: Counts::default() })
+                };
+            }
+            forwards.push(match ty {
+                n if n == DepthFrame::NAME => inward!(DepthFrame),
+                n if n == GraspCommand::NAME => inward!(GraspCommand),
+                n if n == GraspOutcome::NAME => inward!(GraspOutcome),
+                n if n == ArmState::NAME => inward!(ArmState),
+                n if n == GripperState::NAME => inward!(GripperState),
+                n if n == Heartbeat::NAME => inward!(Heartbeat),
+                _ => inward!(EStop),
+            });
+        }
+        Ok(Self { _session: session, forwards })
+    }
+
+    /// Forwards whatever is waiting, both ways; true when something moved.
+    pub fn poll(&mut self, now_ns: u64) -> Result<bool, BridgeError> {
+        let mut busy = false;
+        for f in &mut self.forwards {
+            busy |= f.poll(now_ns)?;
+        }
+        Ok(busy)
+    }
+
+    /// (topic, direction, counts) of every forwarder.
+    pub fn counts(&self) -> Vec<(String, Counts)> {
+        self.forwards.iter().map(|f| (f.topic().to_string(), f.counts())).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_embedded_config_is_valid_and_read_only() {
+        let c = BridgeConfig::load(None, &Topics::default()).unwrap();
+        assert!(c.into_cell.is_empty(), "by default nothing comes into the cell");
+        assert!(!c.multicast_scouting);
+        assert_eq!(c.key("arm/state"), "condex/cell0/arm/state");
+    }
+
+    #[test]
+    fn commands_into_the_cell_need_authentication() {
+        let topics = Topics::default();
+        let mut c = BridgeConfig::load(None, &topics).unwrap();
+        c.into_cell.push(InTopic { topic: "grasp/command".into() });
+        let e = c.validate(Path::new("b.toml"), &topics).unwrap_err().to_string();
+        assert!(e.contains("`auth`"), "{e}");
+        let dir = tempfile::tempdir().unwrap();
+        let dict = dir.path().join("users.txt");
+        std::fs::write(&dict, "planner:secret\n").unwrap();
+        c.auth = Some(AuthConfig { user: "cell".into(), password: "pw".into(), dictionary_file: dict });
+        c.validate(Path::new("b.toml"), &topics).unwrap();
+        c.into_cell.push(InTopic { topic: "hw/joint_command".into() });
+        let e = c.validate(Path::new("b.toml"), &topics).unwrap_err().to_string();
+        assert!(e.contains("into_cell[1].topic"), "{e}");
+    }
+}

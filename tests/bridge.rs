@@ -1,0 +1,125 @@
+//! The `bridge` node as a process, with zenoh on loopback (multicast scouting off): cell
+//! telemetry reaches an authenticated remote peer as the documented wire form; a command
+//! from an unauthenticated peer never reaches the cell, an authenticated peer's does, and a
+//! payload that does not decode is dropped and counted, never passed on.
+
+mod common;
+
+use common::wait_for;
+use condex_bus::{Bus, Topics};
+use condex_msgs::{ArmState, GraspCommand, Pose, wire};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+use zenoh::Wait;
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+fn peer(endpoint: &str, credentials: Option<(&str, &str)>) -> zenoh::Result<zenoh::Session> {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", "\"peer\"").unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    c.insert_json5("scouting/gossip/enabled", "false").unwrap();
+    c.insert_json5("listen/endpoints", "[]").unwrap();
+    c.insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]")).unwrap();
+    if let Some((user, password)) = credentials {
+        c.insert_json5("transport/auth/usrpwd/user", &format!("\"{user}\"")).unwrap();
+        c.insert_json5("transport/auth/usrpwd/password", &format!("\"{password}\"")).unwrap();
+    }
+    zenoh::open(c).wait()
+}
+
+fn command(grasp_id: u64) -> Box<GraspCommand> {
+    let mut c = condex_msgs::boxed_zeroed::<GraspCommand>();
+    c.grasp_id = grasp_id;
+    c.object_id = 1;
+    c.attempt = 1;
+    c.width_m = 0.03;
+    c.grasp_in_base = Pose::from_isometry(&nalgebra::Isometry3::translation(0.5, 0.0, 0.02));
+    c
+}
+
+#[test]
+fn telemetry_goes_out_and_only_authenticated_commands_come_in() {
+    let ns = format!("it-bridge-{}", std::process::id());
+    let cell_id = format!("it{}", std::process::id());
+    let dir = common::test_log_dir("bridge");
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    std::fs::write(dir.join("users.txt"), "planner:planner-pw\n").unwrap();
+    let config = format!(
+        "cell_id = \"{cell_id}\"\nmode = \"peer\"\nlisten = [\"{endpoint}\"]\nconnect = []\nmulticast_scouting = false\n\
+         [[out]]\ntopic = \"arm/state\"\nmax_rate_hz = 50.0\n\
+         [[into_cell]]\ntopic = \"grasp/command\"\n\
+         [auth]\nuser = \"bridge\"\npassword = \"bridge-pw\"\ndictionary_file = {:?}\n",
+        dir.join("users.txt")
+    );
+    std::fs::write(dir.join("bridge.toml"), config).unwrap();
+    let log = std::fs::File::create(dir.join("bridge.log")).unwrap();
+    let mut node = Command::new(common::condex_bin())
+        .args(["node", "bridge", "--namespace", &ns, "--bridge"])
+        .arg(dir.join("bridge.toml"))
+        .env("RUST_LOG", "info")
+        .stdout(log.try_clone().unwrap())
+        .stderr(log)
+        .stdin(Stdio::null())
+        .spawn()
+        .unwrap();
+    let log_text = || std::fs::read_to_string(dir.join("bridge.log")).unwrap_or_default();
+    let bus = Bus::open("test", &ns).unwrap();
+    let topics = Topics::default();
+    let heartbeat = bus.subscriber::<condex_msgs::Heartbeat>(&topics.heartbeat).unwrap();
+    wait_for("the bridge's heartbeat", Duration::from_secs(60), || heartbeat.receive().unwrap().map(|_| ()));
+    let mut arm = bus.publisher::<ArmState>(&topics.arm_state, "panda_link0").unwrap();
+    let commands = bus.subscriber::<GraspCommand>(&topics.grasp_command).unwrap();
+
+    // Telemetry: an authenticated peer sees the arm state, decodable with the wire format.
+    let remote = peer(&endpoint, Some(("planner", "planner-pw"))).expect("an authenticated peer connects");
+    let states = remote.declare_subscriber(format!("condex/{cell_id}/arm/state")).wait().unwrap();
+    let received = wait_for("the arm state over zenoh", Duration::from_secs(30), || {
+        arm.send_with(|m| {
+            m.q[3] = -2.0;
+            m.tcp_in_base = Pose::from_isometry(&nalgebra::Isometry3::identity());
+        })
+        .unwrap();
+        std::thread::sleep(Duration::from_millis(5));
+        states.try_recv().unwrap().map(|s| s.payload().to_bytes().to_vec())
+    });
+    let state = wire::decode::<ArmState>(&received).unwrap();
+    assert_eq!(state.q[3], -2.0);
+    assert_eq!(remote.info().peers_zid().wait().count(), 1, "the authenticated peer is connected to the bridge");
+
+    // An unauthenticated peer: refused by the bridge, its command never arrives.
+    // (zenoh may refuse the session outright, or open it with no connection.)
+    if let Ok(intruder) = peer(&endpoint, None) {
+        assert_eq!(intruder.info().peers_zid().wait().count(), 0, "the bridge accepted a peer without credentials");
+        let key = format!("condex/{cell_id}/grasp/command");
+        for _ in 0..20 {
+            let _ = intruder.put(&key, wire::encode(&*command(666))).wait();
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        assert!(commands.receive().unwrap().is_none(), "an unauthenticated peer's command reached the cell\n{}", log_text());
+    }
+
+    // The authenticated peer's garbage is dropped; its valid command arrives.
+    let key = format!("condex/{cell_id}/grasp/command");
+    remote.put(&key, b"not a condex message".to_vec()).wait().unwrap();
+    let mut wrong_layout = wire::encode(&*command(7));
+    wrong_layout[8] ^= 0xff;
+    remote.put(&key, wrong_layout).wait().unwrap();
+    let got = wait_for("the authenticated command in the cell", Duration::from_secs(30), || {
+        remote.put(&key, wire::encode(&*command(42))).wait().unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+        commands.receive().unwrap().map(|c| c.grasp_id)
+    });
+    assert_eq!(got, 42, "only the valid command comes in");
+    wait_for("the bridge to log the undecodable payloads", Duration::from_secs(10), || log_text().contains("does not decode").then_some(()));
+    assert!(log_text().contains("layout version"), "the version mismatch is named:\n{}", log_text());
+
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(node.id() as i32, libc::SIGTERM) };
+    let status = common::try_wait_for(Duration::from_secs(20), || node.try_wait().unwrap()).expect("the bridge stops on SIGTERM");
+    assert!(status.success(), "{}", log_text());
+    assert!(log_text().contains("bridge counts"), "{}", log_text());
+}
