@@ -87,6 +87,7 @@ struct Observer {
     arm: condex_bus::Subscriber<ArmState>,
     since_ns: u64,
     pids: HashMap<String, u32>,
+    last_arm: std::cell::Cell<Option<ArmState>>,
 }
 
 impl Observer {
@@ -101,6 +102,7 @@ impl Observer {
             _bus: bus,
             since_ns: condex_msgs::now_ns(),
             pids: HashMap::new(),
+            last_arm: std::cell::Cell::new(None),
         }
     }
 
@@ -123,8 +125,13 @@ impl Observer {
         None
     }
 
+    /// Whether the newest arm state (the last one seen, when nothing new arrived) shows
+    /// motion: a motion phase, or joints moving.
     fn moving(&self) -> bool {
-        self.arm.latest().unwrap().is_some_and(|s| s.phase != Phase::None.code() || s.dq.iter().any(|v| v.abs() > 1e-3))
+        if let Some(s) = self.arm.latest().unwrap() {
+            self.last_arm.set(Some(*s));
+        }
+        self.last_arm.get().is_none_or(|s| s.phase != Phase::None.code() || s.dq.iter().any(|v| v.abs() > 1e-3))
     }
 }
 

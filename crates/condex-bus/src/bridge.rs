@@ -3,7 +3,8 @@
 //!
 //! - `out` topics go from iceoryx2 to the zenoh key `condex/<cell_id>/<topic>`, each at most
 //!   `max_rate_hz` (the newest sample wins; a 1 kHz arm state is telemetry at 50 Hz).
-//! - `into_cell` topics go from zenoh into iceoryx2. They need zenoh user/password
+//! - `into_cell` topics (only `grasp/command` and `estop`) go from zenoh into iceoryx2.
+//!   They need zenoh user/password
 //!   authentication configured (`[auth]`): the bridge then refuses every zenoh peer without
 //!   credentials in its dictionary, so an unauthenticated peer's command never arrives.
 //! - Every payload is the versioned wire form of `condex_msgs::wire` (magic, wire and layout
@@ -130,8 +131,13 @@ impl BridgeConfig {
             }
         }
         for (i, t) in self.into_cell.iter().enumerate() {
-            if topic_type(topics, &t.topic).is_none() {
-                return Err(field(&format!("into_cell[{i}].topic"), format!("{:?} is not a topic the bridge forwards", t.topic)));
+            // Only what a remote machine may legitimately say to a cell: a grasp to execute
+            // (a remote planner) or an e-stop. Never states, which the cell's own nodes own.
+            if t.topic != topics.grasp_command && t.topic != topics.estop {
+                return Err(field(
+                    &format!("into_cell[{i}].topic"),
+                    format!("{:?} may not come into the cell: only {:?} and {:?} may", t.topic, topics.grasp_command, topics.estop),
+                ));
             }
             if self.out.iter().any(|o| o.topic == t.topic) {
                 return Err(field(&format!("into_cell[{i}].topic"), format!("{:?} is also in `out`: a topic goes one way", t.topic)));
@@ -368,8 +374,11 @@ mod tests {
         std::fs::write(&dict, "planner:secret\n").unwrap();
         c.auth = Some(AuthConfig { user: "cell".into(), password: "pw".into(), dictionary_file: dict });
         c.validate(Path::new("b.toml"), &topics).unwrap();
-        c.into_cell.push(InTopic { topic: "hw/joint_command".into() });
-        let e = c.validate(Path::new("b.toml"), &topics).unwrap_err().to_string();
-        assert!(e.contains("into_cell[1].topic"), "{e}");
+        for forbidden in ["hw/joint_command", "arm/state"] {
+            c.into_cell.push(InTopic { topic: forbidden.into() });
+            let e = c.validate(Path::new("b.toml"), &topics).unwrap_err().to_string();
+            assert!(e.contains("into_cell[1].topic") && e.contains("may not come into the cell"), "{e}");
+            c.into_cell.pop();
+        }
     }
 }

@@ -234,12 +234,12 @@ pub fn sample_antipodal<R: Rng + ?Sized>(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
-    fn config() -> AntipodalConfig {
+    pub(crate) fn config() -> AntipodalConfig {
         AntipodalConfig {
             friction_coef: 0.8,
             depth_grad_thresh_m: 0.004,

@@ -242,18 +242,7 @@ mod tests {
         use rand::SeedableRng;
         let (img, k, wfc) = scene();
         let s = segment_object(&img, &k, &Plane::table_in_camera(&wfc, 0.0), &SegmentConfig::default()).unwrap();
-        let config = AntipodalConfig {
-            friction_coef: 0.8,
-            depth_grad_thresh_m: 0.004,
-            min_width_m: 0.005,
-            max_width_m: 0.075,
-            depth_fraction: [0.1, 1.0],
-            min_depth_offset_m: 0.003,
-            tip_clearance_m: 0.002,
-            max_candidates: 50,
-            max_edge_pixels: 1000,
-            min_grasp_distance_px: 2.0,
-        };
+        let config = crate::sampler::tests::config();
         let roi = grow(&s.object_box, 60, 640, 480);
         let whole = sample_antipodal(&img, &k, &config, None, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3));
         let part = sample_antipodal_in_roi(&img, &k, &roi, &config, None, &mut rand_chacha::ChaCha8Rng::seed_from_u64(3));

@@ -395,6 +395,7 @@ pub fn run(ctx: NodeContext) -> Result<()> {
     let mut next_grasp_id = 1u64;
     let mut state = State::WaitIdle { idle_since: None };
     let mut last_no_grasp = None::<String>;
+    let mut last_arm = None::<ArmState>;
     tracing::info!("ready: {} planner, {:?}, {} candidates per frame, up to {} attempts per object", method.name(), policy, cfg.num_candidates, cfg.max_attempts);
     println!("condex node grasp-planner ready");
     loop {
@@ -419,7 +420,11 @@ pub fn run(ctx: NodeContext) -> Result<()> {
             tracing::info!(object_id = o.object_id, attempt = o.attempt, grasp_id = o.grasp_id, success = o.success == 1, context = planner.adaptation.count(), "outcome");
             state = State::WaitIdle { idle_since: None };
         }
-        let arm_state = arm.latest()?.map(|s| *s);
+        // The newest arm state (the last one seen when nothing new arrived since).
+        if let Some(s) = arm.latest()? {
+            last_arm = Some(*s);
+        }
+        let arm_state = last_arm;
         match &mut state {
             State::Executing { since, grasp_id, moved, rest_since } => {
                 let _ = frames.latest()?;
