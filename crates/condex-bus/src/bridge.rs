@@ -368,6 +368,9 @@ mod tests {
         let mut c = BridgeConfig::load(None, &topics).unwrap();
         c.into_cell.push(InTopic { topic: "grasp/command".into() });
         let e = c.validate(Path::new("b.toml"), &topics).unwrap_err().to_string();
+        assert!(e.contains("into_cell[0].topic") && e.contains("one way"), "the default sends commands out: {e}");
+        c.out.retain(|o| o.topic != "grasp/command");
+        let e = c.validate(Path::new("b.toml"), &topics).unwrap_err().to_string();
         assert!(e.contains("`auth`"), "{e}");
         let dir = tempfile::tempdir().unwrap();
         let dict = dir.path().join("users.txt");
