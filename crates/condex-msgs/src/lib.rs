@@ -379,7 +379,8 @@ pub struct GripperState {
     pub _pad: [u8; 6],
 }
 
-/// A grasp to execute, from the planner: the TCP pose at the grasp in the robot base frame
+/// A grasp to execute, from the planner (no history: a restarted trajectory node must never
+/// pick up and execute a command sent before it started): the TCP pose at the grasp in the robot base frame
 /// and the crop and gripper depth the planner scored (they become context when it is done).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Serialize, Deserialize)]
@@ -545,7 +546,7 @@ message!(GripperState, 6, 1, |s| {
     bool_byte("GripperState", "moving", s.moving)?;
     bool_byte("GripperState", "object_detected", s.object_detected)?;
 });
-message!(GraspCommand, 7, 1, |s| {
+message!(GraspCommand, 7, |s| {
     s.grasp_in_base.validate("GraspCommand", "grasp_in_base")?;
     finite1("GraspCommand", "width_m", s.width_m)?;
     if !(0.0..=0.2).contains(&s.width_m) {
