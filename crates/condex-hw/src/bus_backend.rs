@@ -97,11 +97,18 @@ pub fn gripper_setpoint(m: &GripperCommand) -> GripperSetpoint {
 pub struct BusCamera {
     frames: Subscriber<RawDepthFrame>,
     waitset: condex_bus::WaitSet,
+    terminated: bool,
 }
 
 impl BusCamera {
     pub fn open(bus: &Bus, topics: &Topics) -> Result<Self, HwError> {
-        Ok(Self { frames: bus.subscriber(&topics.raw_depth)?, waitset: bus.waitset()? })
+        Ok(Self { frames: bus.subscriber(&topics.raw_depth)?, waitset: bus.waitset()?, terminated: false })
+    }
+
+    /// True once SIGINT/SIGTERM arrived while waiting for a frame (the WaitSet takes the
+    /// signal, so `Bus::termination_requested` no longer sees it).
+    pub fn termination_requested(&self) -> bool {
+        self.terminated
     }
 }
 
@@ -115,7 +122,11 @@ impl Camera for BusCamera {
             .waitset
             .attach_notification(self.frames.listener())
             .map_err(|e| HwError::Other(format!("cannot wait on {}: {e:?}", self.frames.topic())))?;
-        let _ = self.waitset.wait_and_process_once_with_timeout(|_| iceoryx2::prelude::CallbackProgression::Stop, timeout);
+        if let Ok(iceoryx2::waitset::WaitSetRunResult::TerminationRequest | iceoryx2::waitset::WaitSetRunResult::Interrupt) =
+            self.waitset.wait_and_process_once_with_timeout(|_| iceoryx2::prelude::CallbackProgression::Stop, timeout)
+        {
+            self.terminated = true;
+        }
         drop(guard);
         self.frames.clear_events();
         match self.frames.latest()? {

@@ -25,7 +25,7 @@ pub fn run(ctx: NodeContext) -> Result<()> {
     let (mut published, mut rejected) = (0u64, 0u64);
     tracing::info!("ready: expecting {}x{} frames", k.width, k.height);
     println!("condex node camera-ingest ready");
-    while !ctx.bus.termination_requested() {
+    while !ctx.bus.termination_requested() && !camera.termination_requested() {
         housekeeping.tick(&ctx.bus, now_ns())?;
         let mut outcome: Result<bool, String> = Ok(false);
         let mut on_frame = |raw: &RawDepthFrame| {

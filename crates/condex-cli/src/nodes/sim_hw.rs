@@ -2,7 +2,8 @@
 //! the gripper at the forward kinematics of the newest joint command and publishes joint and
 //! gripper state; a camera thread renders the table and object at `camera_rate_hz` and
 //! publishes raw u16 depth frames, written in place in shared memory. No joint command for
-//! `hold_after_ms` and the arm holds still. An object that leaves the table is put back.
+//! `hold_after_ms` and the arm holds still. An object that leaves the table is put back; the
+//! next object is placed once the arm is back home after the last attempt on the current one.
 
 use super::{Housekeeping, NodeContext};
 use crate::cell_config::SimHwConfig;
@@ -79,6 +80,8 @@ pub fn run(ctx: NodeContext) -> Result<()> {
     tracing::info!("ready");
     println!("condex node sim-hw ready");
     let mut cycle = 0u64;
+    let (mut swap_pending, mut still_cycles) = (false, 0u32);
+    let home = robot.home();
     let result = (|| -> Result<()> {
         loop {
             let (deadline_ns, _) = ticker.wait();
@@ -105,8 +108,23 @@ pub fn run(ctx: NodeContext) -> Result<()> {
             })?;
             while let Some(o) = outcomes.receive()? {
                 // A success (the object is in the hand) or the last failed attempt: the next
-                // object takes the table.
+                // object takes the table once the arm is back at rest (placed earlier, the
+                // arm's way home could knock it out of the camera's view).
                 if o.success == 1 || o.attempt >= max_attempts {
+                    swap_pending = true;
+                    still_cycles = 0;
+                }
+            }
+            if swap_pending {
+                let (q, dq) = hw.joints();
+                still_cycles = if dq.iter().all(|v| v.abs() < 1e-3) { still_cycles + 1 } else { 0 };
+                let at_home = q.iter().zip(&home).all(|(a, b)| (a - b).abs() < 1e-3);
+                // Still at home for 100 ms (well inside the planner's settle_ms of 300 ms, so
+                // its first frame shows the new object); or still anywhere for 3 s (a stopped
+                // motion).
+                let still_s = still_cycles as f64 / cfg.rate_hz;
+                if (at_home && still_s >= 0.1) || still_s >= 3.0 {
+                    swap_pending = false;
                     object_index += 1;
                     object = configured_object(&cfg, &sim_config, object_index)?;
                     placement = Collector::placement(&object);
