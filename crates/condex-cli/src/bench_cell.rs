@@ -5,6 +5,7 @@
 //! JSON beside. The live cell's figure (real processes, with the 1 kHz loops competing for
 //! the cores) is the `frame to command` line of `condex cell up`'s summary.
 
+use crate::cell::quantile;
 use crate::cell_config::CellConfig;
 use crate::nodes::grasp_planner::{Planner, PlannerSetup, Policy};
 use anyhow::Result;
@@ -34,11 +35,6 @@ pub struct BenchCellArgs {
     pub out: PathBuf,
 }
 
-fn quantile(v: &[f64], q: f64) -> f64 {
-    let mut v = v.to_vec();
-    v.sort_by(f64::total_cmp);
-    v.get(((v.len().max(1) - 1) as f64 * q).round() as usize).copied().unwrap_or(f64::NAN)
-}
 
 pub fn run(a: &BenchCellArgs) -> Result<()> {
     if cfg!(debug_assertions) {

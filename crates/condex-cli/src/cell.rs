@@ -82,7 +82,8 @@ pub struct Summary {
     pub object_time_s_mean: f64,
 }
 
-fn quantile(v: &[f64], q: f64) -> f64 {
+/// The `q` quantile of `v` (nearest rank); NaN for no samples.
+pub fn quantile(v: &[f64], q: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }
@@ -164,7 +165,7 @@ impl Summary {
 }
 
 /// A node's child process and its log.
-struct Child_ {
+struct NodeChild {
     name: NodeName,
     child: Child,
     log: PathBuf,
@@ -208,7 +209,7 @@ fn log_tail(path: &Path, lines: usize) -> String {
 }
 
 /// Waits for the "condex node <name> ready" line after `offset` in its log.
-fn wait_ready(c: &mut Child_, offset: usize, timeout: Duration, bus: &Bus) -> Result<()> {
+fn wait_ready(c: &mut NodeChild, offset: usize, timeout: Duration, bus: &Bus) -> Result<()> {
     let marker = format!("condex node {} ready", c.name.as_str());
     let start = Instant::now();
     loop {
@@ -230,7 +231,7 @@ fn wait_ready(c: &mut Child_, offset: usize, timeout: Duration, bus: &Bus) -> Re
 }
 
 /// SIGTERM, then SIGKILL after `timeout`.
-fn stop_child(c: &mut Child_, timeout: Duration) {
+fn stop_child(c: &mut NodeChild, timeout: Duration) {
     if let Ok(Some(_)) = c.child.try_wait() {
         return;
     }
@@ -299,14 +300,14 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
     let started_ns = condex_msgs::now_ns();
     let t0 = Instant::now();
 
-    let mut children: Vec<Child_> = Vec::new();
+    let mut children: Vec<NodeChild> = Vec::new();
     let mut failure = None;
     for name in &l.order {
         let name = NodeName::parse(name).expect("validated");
         let log = run_dir.join(format!("{}.log", name.as_str()));
         let child = spawn(name, &config_path, a.topics.as_deref(), &ns, &log)?;
         tracing::info!("started {} (pid {})", name.as_str(), child.id());
-        children.push(Child_ { name, child, log, restarts: 0 });
+        children.push(NodeChild { name, child, log, restarts: 0 });
         let c = children.last_mut().expect("just pushed");
         if let Err(e) = wait_ready(c, 0, Duration::from_secs(l.ready_timeout_s), &bus) {
             failure = Some(e);
