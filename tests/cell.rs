@@ -2,7 +2,9 @@
 //! regrasping and stops with the arm at rest; a kill -9 of the grasp planner or the camera
 //! ingest mid-run never makes the arm move without a command, and the cell resumes when the
 //! launcher has restarted the node; a kill -9 of the launcher stops every node; bad config
-//! and missing files are named before any node starts.
+//! and missing files are named before any node starts. Every run is recorded: the MCAP file
+//! holds exactly the grasps the bus carried, and a killed recorder's file is recovered up to
+//! its last chunk while the restarted recorder goes on in a new file.
 //!
 //! The tests run one at a time (each runs two 1 kHz processes on a 2-core machine).
 
@@ -49,7 +51,7 @@ impl Launcher {
     /// The launcher's output and every node log, for a failure message.
     fn everything(&self) -> String {
         let mut s = format!("--- cell up ---\n{}", self.output());
-        for n in ["sim-hw", "arm-control", "trajectory", "camera-ingest", "grasp-planner"] {
+        for n in NODES {
             let log = std::fs::read_to_string(self.run_dir.join(format!("{n}.log"))).unwrap_or_default();
             let tail: Vec<&str> = log.lines().rev().take(40).collect();
             s += &format!("--- {n} (last lines) ---\n{}\n", tail.into_iter().rev().collect::<Vec<_>>().join("\n"));
@@ -135,7 +137,26 @@ impl Observer {
     }
 }
 
-const NODES: [&str; 5] = ["sim-hw", "arm-control", "trajectory", "camera-ingest", "grasp-planner"];
+const NODES: [&str; 6] = ["recorder", "sim-hw", "arm-control", "trajectory", "camera-ingest", "grasp-planner"];
+
+/// The grasp ids of a recording's commands and outcomes, and its per-topic message counts.
+fn recorded_grasps(path: &std::path::Path) -> (Vec<u64>, Vec<u64>, HashMap<String, u64>) {
+    let (mut commands, mut outcomes, mut counts) = (Vec::new(), Vec::new(), HashMap::new());
+    condex_record::walk(path, |e| {
+        if let condex_record::Event::Message { channel, data, .. } = e {
+            *counts.entry(channel.topic.clone()).or_insert(0) += 1;
+            match channel.topic.as_str() {
+                "grasp/command" => commands.push(serde_json::from_slice::<GraspCommand>(data).unwrap().grasp_id),
+                "grasp/outcome" => outcomes.push(serde_json::from_slice::<GraspOutcome>(data).unwrap().grasp_id),
+                _ => {}
+            }
+        }
+        std::ops::ControlFlow::Continue(())
+    })
+    .unwrap()
+    .unwrap_or_else(|d| panic!("{} is damaged: {d:?}", path.display()));
+    (commands, outcomes, counts)
+}
 
 fn wait_all_nodes(obs: &mut Observer, cell: &Launcher) {
     common::try_wait_for(Duration::from_secs(180), || {
@@ -172,6 +193,43 @@ fn cell_up_grasps_objects_with_regrasping_and_stops_at_rest() {
     assert!(out.contains("the arm is at rest"), "{out}");
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(cell.run_dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["summary"]["objects"], 2);
+    // The recording holds exactly the grasps the bus carried, the frames, and no drops.
+    let mcap = cell.run_dir.join("cell.mcap");
+    assert!(out.contains(&format!("recording: {}", mcap.display())), "{out}");
+    let (rec_commands, rec_outcomes, counts) = recorded_grasps(&mcap);
+    assert_eq!(rec_commands, commands.iter().map(|c| c.grasp_id).collect::<Vec<_>>());
+    assert_eq!(rec_outcomes, outcomes.iter().map(|o| o.grasp_id).collect::<Vec<_>>());
+    for topic in ["camera/raw_depth", "camera/depth", "camera/depth/calibration", "arm/state", "arm/setpoints", "tf", "grasp/scene"] {
+        assert!(counts.get(topic).copied().unwrap_or(0) > 0, "nothing recorded on {topic}: {counts:?}");
+    }
+    let info = common::condex(&["record", "info", mcap.to_str().unwrap()]);
+    let text = common::text(&info);
+    assert!(info.status.success() && text.contains("camera/raw_depth") && text.contains("foxglove.RawImage"), "{text}");
+    assert!(text.contains("dropped: 0"), "the recorder dropped messages:\n{text}\n{}", std::fs::read_to_string(cell.run_dir.join("recorder.log")).unwrap_or_default());
+    // Hardware-in-the-loop replay of the recording: the real ingest, planner and trajectory
+    // on the recorded frames, arm states and outcomes reproduce every command bit for bit...
+    let replay_logs = common::test_log_dir("cell/up-replay");
+    let replay = |extra: &[&str]| {
+        Command::new(common::condex_bin())
+            .args(["replay", mcap.to_str().unwrap(), "--check", "--speed", "4", "--namespace", &format!("it-replay-{}", std::process::id()), "--logs-dir"])
+            .arg(&replay_logs)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let r = replay(&["--run-id", "same"]);
+    let text = common::text(&r);
+    let n = commands.len();
+    assert!(r.status.success() && text.contains(&format!("replayed {n} grasp commands: {n} identical, 0 different")), "{text}");
+    // ...and the check fails, naming the first difference, when the stack plans otherwise
+    // (another planner seed).
+    let base = std::fs::read_to_string("config/cell.toml").unwrap();
+    assert!(base.contains("\nseed = 0\n"));
+    let other = replay_logs.join("seed7.toml");
+    std::fs::write(&other, base.replacen("\nseed = 0\n", "\nseed = 7\n", 1)).unwrap();
+    let r = replay(&["--run-id", "seed7", "--config", other.to_str().unwrap()]);
+    let text = common::text(&r);
+    assert!(!r.status.success() && text.contains("replay check failed at the first difference: grasp 1 (object 1, attempt 1)"), "{text}");
     for n in NODES {
         assert!(cell.run_dir.join(format!("{n}.log")).exists(), "no log for {n}");
         assert!(!alive(obs.pids[n]), "{n} still runs after cell up exited");
@@ -215,6 +273,12 @@ fn killed_planner_and_ingest_restart_and_the_arm_never_moves_without_a_command()
     // commands the next grasp.
     let outcome = common::try_wait_for(Duration::from_secs(60), || obs.next_outcome()).unwrap_or_else(|| fail("the grasp in flight has no outcome", &cell));
     assert_eq!(outcome.grasp_id, first.grasp_id);
+    // kill -9 the recorder too (the first command went to its file seconds ago): the launcher
+    // starts a new one on cell.1.mcap, and the killed file is recovered below.
+    obs.poll_heartbeats();
+    let recorder_pid = obs.pids["recorder"];
+    // SAFETY: as above.
+    unsafe { libc::kill(recorder_pid as i32, libc::SIGKILL) };
     common::try_wait_for(Duration::from_secs(30), || (!obs.moving()).then_some(())).unwrap_or_else(|| fail("the arm does not come to rest", &cell));
     let next = common::try_wait_for(Duration::from_secs(120), || {
         if let Some(c) = obs.next_command() {
@@ -256,6 +320,20 @@ fn killed_planner_and_ingest_restart_and_the_arm_never_moves_without_a_command()
     for n in NODES {
         assert!(!alive(obs.pids[n]), "{n} still runs");
     }
+    assert_ne!(obs.pids["recorder"], recorder_pid, "a new recorder process");
+    // The killed recorder's file: damaged at a named offset, recovered up to its last chunk,
+    // which holds the first command. The new recorder's file is complete and holds the rest.
+    let killed = cell.run_dir.join("cell.mcap");
+    let info = common::condex(&["record", "info", killed.to_str().unwrap()]);
+    let text = common::text(&info);
+    assert!(!info.status.success() && text.contains("damaged at byte offset") && text.contains("record recover"), "{text}");
+    let recovered = cell.run_dir.join("cell.recovered.mcap");
+    let r = common::condex(&["record", "recover", killed.to_str().unwrap()]);
+    assert!(r.status.success(), "{}", common::text(&r));
+    let (early, _, _) = recorded_grasps(&recovered);
+    assert!(early.contains(&first.grasp_id), "the recovered file lacks the first command: {early:?}");
+    let (late, late_outcomes, _) = recorded_grasps(&cell.run_dir.join("cell.1.mcap"));
+    assert!(late.contains(&after.grasp_id) && late_outcomes.contains(&after.grasp_id), "the second recording lacks the last grasp: {late:?}");
 }
 
 #[test]
@@ -284,6 +362,7 @@ fn bad_config_and_missing_files_are_named_before_any_node_starts() {
         ("models/letters-condex.safetensors", "models/no-such.safetensors", "models/no-such.safetensors"),
         ("calibration/sim_hand_eye.toml", "calibration/no-such.toml", "calibration.hand_eye"),
         ("grasp-planner = \"always\"", "grasp-planner = \"sometimes\"", "sometimes"),
+        ("\"heartbeat\", \"estop\"]", "\"heartbeat\", \"estops\"]", "recorder.topics"),
     ];
     for (i, (from, to, named)) in cases.iter().enumerate() {
         assert!(base.contains(from), "config/cell.toml has no {from:?}");

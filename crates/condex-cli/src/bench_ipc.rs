@@ -183,7 +183,7 @@ fn send(t: Transport, wake: Wake, size: usize, count: usize, endpoint: &str) -> 
 }
 
 /// Loopback zenoh peer config: multicast scouting off, listening or connecting at `endpoint`.
-fn zenoh_config(listen: Option<&str>, connect: Option<&str>) -> Result<zenoh::Config> {
+pub(crate) fn zenoh_config(listen: Option<&str>, connect: Option<&str>) -> Result<zenoh::Config> {
     let mut c = zenoh::Config::default();
     let set = |c: &mut zenoh::Config, k: &str, v: String| c.insert_json5(k, &v).map_err(|e| anyhow::anyhow!("zenoh config {k}: {e}"));
     set(&mut c, "mode", "\"peer\"".into())?;

@@ -48,6 +48,12 @@ pub struct CellUpArgs {
     /// Name of this run's log folder (default: UTC date and time, and the planner).
     #[arg(long)]
     pub run_id: Option<String>,
+    /// Record the run to this MCAP file (default: <logs_dir>/<run-id>/cell.mcap).
+    #[arg(long, conflicts_with = "no_record")]
+    pub record: Option<PathBuf>,
+    /// Do not record the run.
+    #[arg(long)]
+    pub no_record: bool,
 }
 
 /// One grasp the cell executed, as the bus saw it.
@@ -165,14 +171,32 @@ impl Summary {
 }
 
 /// A node's child process and its log.
-struct NodeChild {
-    name: NodeName,
-    child: Child,
-    log: PathBuf,
-    restarts: u32,
+pub(crate) struct NodeChild {
+    pub name: NodeName,
+    pub child: Child,
+    pub log: PathBuf,
+    pub restarts: u32,
 }
 
-fn spawn(name: NodeName, config: &Path, topics: Option<&Path>, namespace: &str, log: &Path) -> Result<Child> {
+/// The recording of the recorder's `start`-th run (0: the first): `cell.mcap`, then
+/// `cell.1.mcap`, ... (a killed recorder's file stays as it was, for `condex record recover`).
+fn recording_path(first: &Path, start: u32) -> PathBuf {
+    if start == 0 {
+        return first.to_owned();
+    }
+    let stem = first.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "cell".into());
+    first.with_file_name(format!("{stem}.{start}.mcap"))
+}
+
+/// The node's command-line arguments beyond the common ones.
+fn node_args(name: NodeName, recording: Option<&Path>, restarts: u32) -> Vec<std::ffi::OsString> {
+    match (name, recording) {
+        (NodeName::Recorder, Some(first)) => vec!["--record".into(), recording_path(first, restarts).into()],
+        _ => Vec::new(),
+    }
+}
+
+pub(crate) fn spawn(name: NodeName, config: &Path, topics: Option<&Path>, namespace: &str, log: &Path, extra: &[std::ffi::OsString]) -> Result<Child> {
     use std::os::unix::process::CommandExt;
     let file = std::fs::OpenOptions::new().create(true).append(true).open(log).with_context(|| format!("opening {}", log.display()))?;
     let exe = std::env::current_exe().context("finding the condex binary")?;
@@ -181,6 +205,7 @@ fn spawn(name: NodeName, config: &Path, topics: Option<&Path>, namespace: &str, 
     if let Some(t) = topics {
         cmd.arg("--topics").arg(t);
     }
+    cmd.args(extra);
     if std::env::var_os("RUST_LOG").is_none() {
         cmd.env("RUST_LOG", "info,zenoh=warn");
     }
@@ -202,14 +227,14 @@ fn spawn(name: NodeName, config: &Path, topics: Option<&Path>, namespace: &str, 
     cmd.spawn().with_context(|| format!("starting node {}", name.as_str()))
 }
 
-fn log_tail(path: &Path, lines: usize) -> String {
+pub(crate) fn log_tail(path: &Path, lines: usize) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_default();
     let all: Vec<&str> = text.lines().collect();
     all[all.len().saturating_sub(lines)..].join("\n")
 }
 
 /// Waits for the "condex node <name> ready" line after `offset` in its log.
-fn wait_ready(c: &mut NodeChild, offset: usize, timeout: Duration, bus: &Bus) -> Result<()> {
+pub(crate) fn wait_ready(c: &mut NodeChild, offset: usize, timeout: Duration, bus: &Bus) -> Result<()> {
     let marker = format!("condex node {} ready", c.name.as_str());
     let start = Instant::now();
     loop {
@@ -231,7 +256,7 @@ fn wait_ready(c: &mut NodeChild, offset: usize, timeout: Duration, bus: &Bus) ->
 }
 
 /// SIGTERM, then SIGKILL after `timeout`.
-fn stop_child(c: &mut NodeChild, timeout: Duration) {
+pub(crate) fn stop_child(c: &mut NodeChild, timeout: Duration) {
     if let Ok(Some(_)) = c.child.try_wait() {
         return;
     }
@@ -251,7 +276,7 @@ fn stop_child(c: &mut NodeChild, timeout: Duration) {
 }
 
 /// `YYYYMMDD-HHMMSS` in UTC.
-fn utc_stamp() -> String {
+pub(crate) fn utc_stamp() -> String {
     let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0) as i64;
     let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
     let (y, m, d) = crate::calibrate::civil_from_days(days);
@@ -288,6 +313,12 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
     std::fs::write(&config_path, toml::to_string(&config)?).with_context(|| format!("writing {}", config_path.display()))?;
     let ns = config.bus.namespace.clone();
     let l = config.launcher.clone();
+    let recording = (!a.no_record).then(|| a.record.clone().unwrap_or_else(|| run_dir.join("cell.mcap")));
+    if let Some(r) = &recording
+        && let Some(dir) = r.parent().filter(|d| !d.as_os_str().is_empty())
+    {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating the recording's folder {}", dir.display()))?;
+    }
     let max_attempts = config.grasp_planner.max_attempts;
     println!("condex cell up: run {run_id}, {} planner, {} objects, logs in {}", config.grasp_planner.planner, if a.objects == 0 { "unlimited".to_string() } else { a.objects.to_string() }, run_dir.display());
 
@@ -304,8 +335,11 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
     let mut failure = None;
     for name in &l.order {
         let name = NodeName::parse(name).expect("validated");
+        if name == NodeName::Recorder && recording.is_none() {
+            continue;
+        }
         let log = run_dir.join(format!("{}.log", name.as_str()));
-        let child = spawn(name, &config_path, a.topics.as_deref(), &ns, &log)?;
+        let child = spawn(name, &config_path, a.topics.as_deref(), &ns, &log, &node_args(name, recording.as_deref(), 0))?;
         tracing::info!("started {} (pid {})", name.as_str(), child.id());
         children.push(NodeChild { name, child, log, restarts: 0 });
         let c = children.last_mut().expect("just pushed");
@@ -410,7 +444,7 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
             for i in due {
                 let c = &mut children[i];
                 let offset = std::fs::metadata(&c.log).map(|m| m.len() as usize).unwrap_or(0);
-                c.child = spawn(c.name, &config_path, a.topics.as_deref(), &ns, &c.log)?;
+                c.child = spawn(c.name, &config_path, a.topics.as_deref(), &ns, &c.log, &node_args(c.name, recording.as_deref(), c.restarts + 1))?;
                 c.restarts += 1;
                 tracing::info!("restarted {} (pid {})", c.name.as_str(), c.child.id());
                 if let Err(e) = wait_ready(c, offset, Duration::from_secs(l.ready_timeout_s), &bus) {
@@ -440,6 +474,10 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
     }
 
     let summary = Summary::of(&grasps, &outcome_times_s, max_attempts);
+    let recordings: Vec<PathBuf> = match (&recording, children.iter().find(|c| c.name == NodeName::Recorder)) {
+        (Some(first), Some(c)) => (0..=c.restarts).map(|i| recording_path(first, i)).collect(),
+        _ => Vec::new(),
+    };
     let json = serde_json::json!({
         "run_id": run_id,
         "planner": config.grasp_planner.planner,
@@ -449,6 +487,7 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
         "grasps": grasps,
         "restarts": children.iter().map(|c| (c.name.as_str(), c.restarts)).collect::<BTreeMap<_, _>>(),
         "stop": format!("{reason:?}"),
+        "recordings": recordings,
     });
     let summary_path = run_dir.join("summary.json");
     std::fs::write(&summary_path, serde_json::to_string_pretty(&json)?).with_context(|| format!("writing {}", summary_path.display()))?;
@@ -456,13 +495,16 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
     for line in summary.lines() {
         println!("{line}");
     }
+    for r in &recordings {
+        println!("recording: {} (`condex record info {}`; open it in Foxglove)", r.display(), r.display());
+    }
     match reason {
         StopReason::Failed(why) => bail!("the cell stopped: {why}"),
         StopReason::Done | StopReason::Signal => Ok(()),
     }
 }
 
-fn resting(s: &ArmState) -> bool {
+pub(crate) fn resting(s: &ArmState) -> bool {
     s.mode != ArmMode::Stopping.code() && s.phase == Phase::None.code() && s.dq.iter().all(|v| v.abs() < 1e-3)
 }
 

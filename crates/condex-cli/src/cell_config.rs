@@ -13,6 +13,7 @@ pub const DEFAULT_CELL_TOML: &str = include_str!("../../../config/cell.toml");
 pub struct CellConfig {
     pub bus: BusConfig,
     pub launcher: LauncherConfig,
+    pub recorder: RecorderConfig,
     pub robot: RobotConfig,
     pub calibration: CalibrationConfig,
     pub arm_control: ArmControlConfig,
@@ -57,6 +58,19 @@ pub struct LauncherConfig {
     pub stall_timeout_s: u64,
     /// Run logs go to `<logs_dir>/<run-id>/`.
     pub logs_dir: std::path::PathBuf,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecorderConfig {
+    /// Topic fields of config/topics.toml to record.
+    pub topics: Vec<String>,
+    pub chunk_size_kib: u64,
+    pub zstd_level: u32,
+    pub flush_interval_ms: u64,
+    pub queue_messages: usize,
+    pub poll_us: u64,
+    pub tcp_transform_rate_hz: f64,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -186,6 +200,21 @@ impl CellConfig {
         range("launcher.finish_grasp_timeout_s", l.finish_grasp_timeout_s as f64, 0.0, 600.0)?;
         range("launcher.stop_timeout_s", l.stop_timeout_s as f64, 1.0, 600.0)?;
         range("launcher.stall_timeout_s", l.stall_timeout_s as f64, 10.0, 86_400.0)?;
+        let r = &self.recorder;
+        for (i, t) in r.topics.iter().enumerate() {
+            if !crate::nodes::recorder::RECORDABLE.contains(&t.as_str()) {
+                bail!("field `recorder.topics[{i}]`: {t:?} is not a topic of config/topics.toml ({})", crate::nodes::recorder::RECORDABLE.join(", "));
+            }
+            if r.topics[..i].contains(t) {
+                bail!("field `recorder.topics[{i}]`: {t:?} is listed twice");
+            }
+        }
+        range("recorder.chunk_size_kib", r.chunk_size_kib as f64, 64.0, 1024.0 * 1024.0)?;
+        range("recorder.zstd_level", r.zstd_level as f64, 0.0, 19.0)?;
+        range("recorder.flush_interval_ms", r.flush_interval_ms as f64, 10.0, 60_000.0)?;
+        range("recorder.queue_messages", r.queue_messages as f64, 16.0, 1e6)?;
+        range("recorder.poll_us", r.poll_us as f64, 100.0, 20_000.0)?;
+        range("recorder.tcp_transform_rate_hz", r.tcp_transform_rate_hz, 0.1, 1000.0)?;
         for (i, v) in self.robot.world_from_base_translation_m.iter().enumerate() {
             range(&format!("robot.world_from_base_translation_m[{i}]"), *v, -5.0, 5.0)?;
         }

@@ -1,12 +1,14 @@
 //! `condex`: the one binary of the stack. Every user command (object generation, data
-//! collection, dataset statistics, training, benchmarks, the demo) is a subcommand, and each
+//! collection, dataset statistics, training, benchmarks, the demo, recordings) is a subcommand, and each
 //! node of the robot cell runs as `condex node <name>`.
 
 mod bench;
+mod bench_bridge;
 mod bench_cell;
 mod bench_control;
 mod bench_ipc;
 mod bench_model;
+mod bench_record;
 mod calibrate;
 mod cell;
 mod cell_config;
@@ -15,6 +17,8 @@ mod demo;
 mod eval;
 mod nodes;
 mod plot;
+mod record;
+mod replay;
 mod stats;
 mod train;
 
@@ -67,6 +71,14 @@ enum Command {
         #[command(subcommand)]
         command: CellCommand,
     },
+    /// MCAP recordings of the cell (`condex cell up` writes one per run).
+    Record {
+        #[command(subcommand)]
+        command: RecordCommand,
+    },
+    /// Hardware-in-the-loop replay: a recording in place of the camera and arm, the real
+    /// ingest, planner and trajectory nodes on it; `--check` compares every grasp command.
+    Replay(replay::ReplayArgs),
     /// Run one node of the robot cell as this process.
     Node(nodes::NodeArgs),
 }
@@ -111,6 +123,15 @@ enum CellCommand {
 }
 
 #[derive(Subcommand)]
+enum RecordCommand {
+    /// Topics, message counts, time span, size, and what the recorder dropped.
+    Info(record::InfoArgs),
+    /// Copy every readable message of a damaged recording (a killed recorder's: up to its
+    /// last complete chunk) into a complete file.
+    Recover(record::RecoverArgs),
+}
+
+#[derive(Subcommand)]
 enum CalibrateCommand {
     /// Solve AX = XB (Park-Martin) from robot/target pose pairs; writes the hand-eye TOML.
     HandEye(calibrate::HandEyeArgs),
@@ -129,6 +150,10 @@ enum BenchCommand {
     /// The cell's frame -> grasp command latency (ingest, segmentation, sampling, scoring)
     /// per policy.
     Cell(bench_cell::BenchCellArgs),
+    /// Depth frames through the zenoh bridge to a loopback peer: latency p50/p99.
+    Bridge(bench_bridge::BenchBridgeArgs),
+    /// The recorder under a cell's traffic: MB/s written, compression, CPU share, drops.
+    Record(bench_record::BenchRecordArgs),
 }
 
 /// Keeps the network's large tensors (several MB per layer at a planner's batch) in the heap:
@@ -164,12 +189,17 @@ fn main() {
         Command::Bench { command: BenchCommand::Control(a) } => bench_control::run(&a),
         Command::Bench { command: BenchCommand::Model(a) } => bench_model::run(&a),
         Command::Bench { command: BenchCommand::Cell(a) } => bench_cell::run(&a),
+        Command::Bench { command: BenchCommand::Record(a) } => bench_record::run(&a),
+        Command::Bench { command: BenchCommand::Bridge(a) } => bench_bridge::run(&a),
         Command::Demo(a) => demo::run(&a),
         Command::Train(a) => train::run(&a),
         Command::Eval(a) => eval::run(&a),
         Command::Node(a) => nodes::run(&a),
         Command::Cell { command: CellCommand::Up(a) } => cell::up(&a),
         Command::Calibrate { command: CalibrateCommand::HandEye(a) } => calibrate::hand_eye(&a),
+        Command::Record { command: RecordCommand::Info(a) } => record::info(&a),
+        Command::Replay(a) => replay::run(&a),
+        Command::Record { command: RecordCommand::Recover(a) } => record::recover(&a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

@@ -116,6 +116,9 @@ impl SimHardware {
 
 /// The simulated depth camera: renders the table and the object, adds DexNet-form noise, and
 /// writes a raw u16 frame in millimeters (0 = no reading), as a RealSense does.
+/// The simulated camera's raw unit: 1 mm, a RealSense D435's.
+pub const SIM_DEPTH_UNIT_M: f32 = 0.001;
+
 pub struct SimCamera {
     pub calibration: CameraCalibration,
     pub noise: DepthNoise,
@@ -135,13 +138,13 @@ impl SimCamera {
         img
     }
 
-    /// Quantizes `img` into a raw frame (1 mm units).
+    /// Quantizes `img` into a raw frame ([`SIM_DEPTH_UNIT_M`] units).
     pub fn write_raw(img: &DepthImage, out: &mut RawDepthFrame) {
         out.width = img.width;
         out.height = img.height;
-        out.depth_unit_m = 0.001;
+        out.depth_unit_m = SIM_DEPTH_UNIT_M;
         for (o, &d) in out.data.iter_mut().zip(&img.depth_m) {
-            *o = if d.is_finite() && d > 0.0 { (d * 1000.0).round().clamp(0.0, u16::MAX as f32) as u16 } else { 0 };
+            *o = if d.is_finite() && d > 0.0 { (d / SIM_DEPTH_UNIT_M).round().clamp(0.0, u16::MAX as f32) as u16 } else { 0 };
         }
     }
 }

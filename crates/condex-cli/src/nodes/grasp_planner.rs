@@ -90,6 +90,7 @@ pub struct Planner {
     pub failed_in_base: Vec<Point3<f64>>,
     pub dexnet_exclusion_m: f64,
     pub last_timing: PlanTiming,
+    seed: u64,
     rng: rand_chacha::ChaCha8Rng,
 }
 
@@ -123,8 +124,16 @@ impl Planner {
             failed_in_base: Vec::new(),
             dexnet_exclusion_m: 0.02,
             last_timing: PlanTiming::default(),
+            seed,
             rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed),
         })
+    }
+
+    /// The random stream of grasp `grasp_id`: what it samples depends on the seed, the grasp
+    /// and the frame only, not on how many frames were planned on before (frames without a
+    /// grasp, a restart), so a replay of a recording plans the same grasps.
+    pub fn seed_for_grasp(&mut self, grasp_id: u64) {
+        self.rng = condex_sim::seeds::rng_for(self.seed, &["grasp-planner", &grasp_id.to_string()]);
     }
 
     /// A new object: forget its context.
@@ -370,7 +379,7 @@ enum State {
     Executing { grasp_id: u64, since: Instant, moved: bool, rest_since: Option<Instant> },
 }
 
-fn resting(s: &ArmState) -> bool {
+pub(crate) fn resting(s: &ArmState) -> bool {
     s.mode == ArmMode::Idle.code() && s.phase == Phase::None.code() && s.dq.iter().all(|v| v.abs() < 1e-3)
 }
 
@@ -464,6 +473,7 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                 let frame_stamp = frame.capture_stamp_ns;
                 drop(frame);
                 let base_from_camera = setup.mount.base_from_camera(&arm_now.tcp_in_base.to_isometry());
+                planner.seed_for_grasp(next_grasp_id);
                 let candidates = match planner.plan(&image, &base_from_camera)? {
                     Ok(c) => c,
                     Err(why) => {

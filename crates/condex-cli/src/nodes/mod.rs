@@ -7,6 +7,7 @@
 //! | `grasp-planner` | `DepthFrame`, `GraspOutcome`, `ArmState` | `GraspCommand` (ConDex online adaptation, or DexNet) |
 //! | `arm-control` | setpoint chunks, gripper commands, e-stop | hardware commands at 1 kHz, `ArmState`, `GripperState`, `GraspOutcome` |
 //! | `trajectory` | `GraspCommand`, `ArmState` | setpoint chunks (ruckig), gripper commands |
+//! | `recorder` | the topics of `recorder.topics` | an MCAP file (Foxglove-viewable; `condex record info`) |
 //! | `bridge` | the `out` topics of config/bridge.toml; zenoh | the same on zenoh; allowed, authenticated zenoh commands into the cell |
 //!
 //! Every node sends a 1 Hz heartbeat, looks for dead peers once a second (and says so in
@@ -16,6 +17,7 @@ pub mod arm_control;
 pub mod bridge;
 pub mod camera_ingest;
 pub mod grasp_planner;
+pub mod recorder;
 pub mod sim_hw;
 pub mod trajectory;
 
@@ -32,13 +34,15 @@ pub enum NodeName {
     GraspPlanner,
     ArmControl,
     Trajectory,
+    /// MCAP recording of the cell's topics (`condex cell up` starts it unless `--no-record`).
+    Recorder,
     /// Not part of `cell up` (yet): the zenoh bridge to remote machines.
     Bridge,
 }
 
 impl NodeName {
     /// The nodes of the cell (`condex cell up` starts each).
-    pub const ALL: [NodeName; 5] = [NodeName::SimHw, NodeName::CameraIngest, NodeName::GraspPlanner, NodeName::ArmControl, NodeName::Trajectory];
+    pub const ALL: [NodeName; 6] = [NodeName::SimHw, NodeName::CameraIngest, NodeName::GraspPlanner, NodeName::ArmControl, NodeName::Trajectory, NodeName::Recorder];
 
     pub fn parse(name: &str) -> Option<Self> {
         Self::ALL.into_iter().find(|n| n.as_str() == name)
@@ -51,6 +55,7 @@ impl NodeName {
             NodeName::GraspPlanner => "grasp-planner",
             NodeName::ArmControl => "arm-control",
             NodeName::Trajectory => "trajectory",
+            NodeName::Recorder => "recorder",
             NodeName::Bridge => "bridge",
         }
     }
@@ -71,6 +76,9 @@ pub struct NodeArgs {
     /// The bridge node's config (default: the embedded config/bridge.toml).
     #[arg(long)]
     pub bridge: Option<PathBuf>,
+    /// The recorder node's output file (default: <logs_dir>/<namespace>.mcap).
+    #[arg(long)]
+    pub record: Option<PathBuf>,
 }
 
 /// What every node loads at start.
@@ -131,6 +139,7 @@ pub fn run(a: &NodeArgs) -> Result<()> {
         NodeName::ArmControl => arm_control::run(ctx),
         NodeName::Trajectory => trajectory::run(ctx),
         NodeName::Bridge => bridge::run(ctx, a.bridge.as_deref()),
+        NodeName::Recorder => recorder::run(ctx, a.record.as_deref()),
     }
 }
 
