@@ -203,10 +203,42 @@ trait Forward {
 struct Out<T: Message> {
     sub: Subscriber<T>,
     publisher: zenoh::pubsub::Publisher<'static>,
-    period_ns: u64,
-    next_ns: u64,
+    limit: RateLimit,
     pending: Option<Vec<u8>>,
     counts: Counts,
+}
+
+/// At most `rate` sends a second in the long run, with a burst of two: a token bucket.
+/// A stream at exactly the limit (30 Hz frames under a 30 Hz limit) goes through as it
+/// comes, jitter and all; a plain minimum interval would hold every early frame back until
+/// its slot (at 30 Hz that added 18 ms to the median frame).
+#[derive(Clone, Debug)]
+struct RateLimit {
+    period_ns: u64,
+    /// Tokens, in ns of credit (one send costs `period_ns`), up to `2 * period_ns`.
+    credit_ns: u64,
+    last_ns: u64,
+}
+
+impl RateLimit {
+    fn new(max_rate_hz: f64) -> Self {
+        let period_ns = (1e9 / max_rate_hz) as u64;
+        Self { period_ns, credit_ns: 2 * period_ns, last_ns: 0 }
+    }
+
+    /// Whether a send may go now; takes its token if so.
+    fn try_take(&mut self, now_ns: u64) -> bool {
+        if self.last_ns != 0 {
+            self.credit_ns = (self.credit_ns + now_ns.saturating_sub(self.last_ns)).min(2 * self.period_ns);
+        }
+        self.last_ns = now_ns;
+        if self.credit_ns >= self.period_ns {
+            self.credit_ns -= self.period_ns;
+            true
+        } else {
+            false
+        }
+    }
 }
 
 impl<T: Message> Forward for Out<T> {
@@ -224,12 +256,10 @@ impl<T: Message> Forward for Out<T> {
             self.pending = Some(wire::encode(&*s));
             busy = true;
         }
-        if now_ns >= self.next_ns
-            && let Some(bytes) = self.pending.take()
-        {
+        if self.pending.is_some() && self.limit.try_take(now_ns) {
+            let bytes = self.pending.take().expect("checked");
             self.publisher.put(bytes).wait().map_err(|e| BridgeError::Zenoh(format!("put on {}: {e}", self.publisher.key_expr())))?;
             self.counts.forwarded += 1;
-            self.next_ns = now_ns + self.period_ns;
             busy = true;
         }
         Ok(busy)
@@ -298,10 +328,9 @@ impl Bridge {
         for o in &config.out {
             let ty = topic_type(topics, &o.topic).expect("validated");
             let publisher = session.declare_publisher(config.key(&o.topic)).wait().map_err(|e| BridgeError::Zenoh(format!("declaring {}: {e}", config.key(&o.topic))))?;
-            let period_ns = (1e9 / o.max_rate_hz) as u64;
             macro_rules! out {
                 ($t:ty) => {
-                    Box::new(Out::<$t> { sub: bus.subscriber::<$t>(&o.topic)?, publisher, period_ns, next_ns: 0, pending: None, counts: Counts::default() })
+                    Box::new(Out::<$t> { sub: bus.subscriber::<$t>(&o.topic)?, publisher, limit: RateLimit::new(o.max_rate_hz), pending: None, counts: Counts::default() })
                 };
             }
             forwards.push(match ty {
@@ -353,6 +382,19 @@ impl Bridge {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_rate_limit_passes_a_jittery_stream_at_the_limit_and_caps_a_faster_one() {
+        let ms = 1_000_000u64;
+        // 30 Hz with +-5 ms of jitter under a 30 Hz limit: every frame goes at once.
+        let mut l = RateLimit::new(30.0);
+        let sent = (1..=300u64).filter(|&i| l.try_take(i * 33_333_333 + if i % 2 == 0 { 5 * ms } else { 0 })).count();
+        assert_eq!(sent, 300);
+        // 1 kHz into a 50 Hz limit for 10 s: about 500 go (the burst adds at most 2).
+        let mut l = RateLimit::new(50.0);
+        let sent = (1..=10_000u64).filter(|&i| l.try_take(i * ms)).count();
+        assert!((500..=502).contains(&sent), "{sent}");
+    }
 
     #[test]
     fn the_embedded_config_is_valid_and_read_only() {
