@@ -336,6 +336,63 @@ fn killed_planner_and_ingest_restart_and_the_arm_never_moves_without_a_command()
     assert!(late.contains(&after.grasp_id) && late_outcomes.contains(&after.grasp_id), "the second recording lacks the last grasp: {late:?}");
 }
 
+/// A config file's text for a bridge on loopback `port`.
+fn bridge_toml(cell_id: &str, side: &str, listen: &str, connect: &str, body: &str) -> String {
+    format!("cell_id = \"{cell_id}\"\nside = \"{side}\"\nmode = \"peer\"\nlisten = [{listen}]\nconnect = [{connect}]\nmulticast_scouting = false\n{body}")
+}
+
+#[test]
+fn a_remote_planner_behind_the_bridge_runs_the_cell() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let pid = std::process::id();
+    let (ns_cell, ns_remote, cell_id) = (format!("it-rcell-{pid}"), format!("it-rplan-{pid}"), format!("itr{pid}"));
+    let dir = common::test_log_dir("cell/remote-planner");
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("\"tcp/127.0.0.1:{port}\"");
+    std::fs::write(dir.join("users.txt"), "planner:planner-pw\n").unwrap();
+    // The robot PC: telemetry out, only authenticated grasp commands in.
+    let out: String = [("camera/depth", 30.0), ("arm/state", 50.0), ("gripper/state", 50.0), ("grasp/outcome", 1000.0)]
+        .iter()
+        .map(|(t, hz)| format!("[[out]]\ntopic = \"{t}\"\nmax_rate_hz = {hz:?}\n"))
+        .collect();
+    let cell_side = bridge_toml(&cell_id, "cell", &endpoint, "", &format!("{out}[[into_cell]]\ntopic = \"grasp/command\"\n[auth]\nuser = \"cell\"\npassword = \"cell-pw\"\ndictionary_file = {:?}\n", dir.join("users.txt")));
+    std::fs::write(dir.join("cell-bridge.toml"), cell_side).unwrap();
+    // The remote machine (another process tree on loopback): its own bus, the planner on it.
+    let inputs: String = ["camera/depth", "arm/state", "gripper/state", "grasp/outcome"].iter().map(|t| format!("[[into_cell]]\ntopic = \"{t}\"\n")).collect();
+    let remote_side = bridge_toml(&cell_id, "remote", "", &endpoint, &format!("{inputs}[[out]]\ntopic = \"grasp/command\"\nmax_rate_hz = 100.0\n[auth]\nuser = \"planner\"\npassword = \"planner-pw\"\n"));
+    std::fs::write(dir.join("remote-bridge.toml"), remote_side).unwrap();
+    let remote_planner_seen = Observer::new(&ns_remote);
+    let mut remote: Vec<common::NodeProcess> = Vec::new();
+    remote.push(common::NodeProcess::spawn_with("bridge", &ns_remote, &dir, &["--bridge", dir.join("remote-bridge.toml").to_str().unwrap()]));
+    remote.push(common::NodeProcess::spawn("grasp-planner", &ns_remote, &dir));
+    let obs = Observer::new(&ns_cell);
+    let bridge = dir.join("cell-bridge.toml");
+    let mut cell = Launcher::start("remote", &ns_cell, &["--objects", "1", "--remote-planner", "--bridge", bridge.to_str().unwrap()]);
+    let mut commands = Vec::new();
+    let status = common::try_wait_for(Duration::from_secs(300), || {
+        while let Some(c) = obs.next_command() {
+            commands.push(c);
+        }
+        cell.child.try_wait().unwrap()
+    })
+    .unwrap_or_else(|| panic!("cell up with a remote planner did not finish an object in 300 s\n{}\n--- remote ---\n{}", cell.everything(), remote.iter().map(|n| n.log_text()).collect::<Vec<_>>().join("\n")));
+    assert!(status.success(), "{}", cell.everything());
+    let out = cell.output();
+    assert!(out.contains("objects: 1") && out.contains("bridge ready"), "{out}");
+    assert!(!cell.run_dir.join("grasp-planner.log").exists(), "no planner ran in the cell");
+    // Every command the cell executed came from the remote planner, over zenoh: the remote
+    // bus saw the same grasp first.
+    assert!(!commands.is_empty());
+    let remote_commands: Vec<GraspCommand> = std::iter::from_fn(|| remote_planner_seen.next_command()).collect();
+    for c in &commands {
+        assert!(remote_commands.iter().any(|r| r.grasp_id == c.grasp_id && r.grasp_in_base == c.grasp_in_base && r.crop == c.crop), "grasp {} did not come from the remote planner", c.grasp_id);
+        assert_eq!(c.header.frame_id.as_str(), "panda_link0");
+    }
+    for n in &mut remote {
+        n.terminate(Duration::from_secs(20));
+    }
+}
+
 #[test]
 fn killing_the_launcher_stops_every_node() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());

@@ -45,11 +45,17 @@ pub struct NodeProcess {
 impl NodeProcess {
     /// Starts `condex node <name> --namespace <ns>`, its output into `<log_dir>/<name>.log`.
     pub fn spawn(name: &str, namespace: &str, log_dir: &std::path::Path) -> Self {
+        Self::spawn_with(name, namespace, log_dir, &[])
+    }
+
+    /// The same with more arguments.
+    pub fn spawn_with(name: &str, namespace: &str, log_dir: &std::path::Path, extra: &[&str]) -> Self {
         std::fs::create_dir_all(log_dir).expect("log dir");
         let log = log_dir.join(format!("{name}.log"));
         let file = std::fs::OpenOptions::new().create(true).append(true).open(&log).expect("log file");
         let child = Command::new(condex_bin())
             .args(["node", name, "--namespace", namespace])
+            .args(extra)
             .env("RUST_LOG", "info")
             .stdout(file.try_clone().expect("log file"))
             .stderr(file)

@@ -7,6 +7,10 @@
 //!   They need zenoh user/password
 //!   authentication configured (`[auth]`): the bridge then refuses every zenoh peer without
 //!   credentials in its dictionary, so an unauthenticated peer's command never arrives.
+//! - `side = "remote"` is the other end, on a remote machine that runs a planner on its own
+//!   bus: it takes the cell's telemetry (`into_cell`: frames, arm and gripper state, outcomes,
+//!   heartbeats) into that bus and sends only commands (`out`: `grasp/command`, `estop`) back,
+//!   presenting its `[auth]` credentials to the cell's bridge.
 //! - Every payload is the versioned wire form of `condex_msgs::wire` (magic, wire and layout
 //!   version, type id, length, then the `repr(C)` bytes), decodable from any language. A
 //!   payload that does not decode (another version, another type, garbage) is dropped,
@@ -52,14 +56,29 @@ pub struct AuthConfig {
     /// This bridge's own credentials (for the peers it connects to).
     pub user: String,
     pub password: String,
-    /// `user:password` lines: the peers allowed to connect.
-    pub dictionary_file: PathBuf,
+    /// `user:password` lines: the peers allowed to connect (required on a cell that takes
+    /// commands in; a remote side may leave it out and only present its own credentials).
+    #[serde(default)]
+    pub dictionary_file: Option<PathBuf>,
+}
+
+/// Which end of the link a bridge is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Side {
+    /// On the robot PC: telemetry out, at most commands in.
+    #[default]
+    Cell,
+    /// On a remote machine (a planner on a GPU workstation): telemetry in, commands out.
+    Remote,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct BridgeConfig {
     pub cell_id: String,
+    #[serde(default)]
+    pub side: Side,
     /// "peer" or "client" (a client needs a router in `connect`).
     pub mode: String,
     pub listen: Vec<String>,
@@ -88,6 +107,16 @@ fn topic_type(topics: &Topics, topic: &str) -> Option<&'static str> {
     .into_iter()
     .find(|(name, _)| name.as_str() == topic)
     .map(|(_, ty)| ty)
+}
+
+/// The frame a message type is expressed in (a message that comes in gets this bus's header).
+fn frame_of(type_name: &str) -> &'static str {
+    match type_name {
+        n if n == DepthFrame::NAME => "camera_depth_optical_frame",
+        n if n == GripperState::NAME => "panda_hand",
+        n if n == GraspCommand::NAME || n == GraspOutcome::NAME || n == ArmState::NAME => "panda_link0",
+        _ => "",
+    }
 }
 
 impl BridgeConfig {
@@ -122,39 +151,57 @@ impl BridgeConfig {
                 }
             }
         }
+        let t = topics;
+        let commands = [t.grasp_command.as_str(), t.estop.as_str()];
+        let telemetry = [t.depth.as_str(), t.arm_state.as_str(), t.gripper_state.as_str(), t.grasp_outcome.as_str(), t.heartbeat.as_str()];
         for (i, o) in self.out.iter().enumerate() {
             if topic_type(topics, &o.topic).is_none() {
                 return Err(field(&format!("out[{i}].topic"), format!("{:?} is not a topic the bridge forwards (camera/depth, grasp/*, arm/state, gripper/state, heartbeat, estop)", o.topic)));
+            }
+            if self.side == Side::Remote && !commands.contains(&o.topic.as_str()) {
+                return Err(field(&format!("out[{i}].topic"), format!("{:?}: a remote side sends only {commands:?} to the cell", o.topic)));
             }
             if !(o.max_rate_hz.is_finite() && o.max_rate_hz > 0.0 && o.max_rate_hz <= 10_000.0) {
                 return Err(field(&format!("out[{i}].max_rate_hz"), format!("{} is not in (0, 10000]", o.max_rate_hz)));
             }
         }
-        for (i, t) in self.into_cell.iter().enumerate() {
-            // Only what a remote machine may legitimately say to a cell: a grasp to execute
-            // (a remote planner) or an e-stop. Never states, which the cell's own nodes own.
-            if t.topic != topics.grasp_command && t.topic != topics.estop {
-                return Err(field(
-                    &format!("into_cell[{i}].topic"),
-                    format!("{:?} may not come into the cell: only {:?} and {:?} may", t.topic, topics.grasp_command, topics.estop),
-                ));
+        for (i, it) in self.into_cell.iter().enumerate() {
+            match self.side {
+                // Only what a remote machine may legitimately say to a cell: a grasp to
+                // execute (a remote planner) or an e-stop. Never states, which the cell's own
+                // nodes own, and never hardware commands.
+                Side::Cell if !commands.contains(&it.topic.as_str()) => {
+                    return Err(field(&format!("into_cell[{i}].topic"), format!("{:?} may not come into the cell: only {:?} and {:?} may", it.topic, t.grasp_command, t.estop)));
+                }
+                // A remote planner's inputs; never a hardware command.
+                Side::Remote if !telemetry.contains(&it.topic.as_str()) => {
+                    return Err(field(&format!("into_cell[{i}].topic"), format!("{:?}: a remote side takes in only the cell's telemetry {telemetry:?}", it.topic)));
+                }
+                _ => {}
             }
-            if self.out.iter().any(|o| o.topic == t.topic) {
-                return Err(field(&format!("into_cell[{i}].topic"), format!("{:?} is also in `out`: a topic goes one way", t.topic)));
+            if self.out.iter().any(|o| o.topic == it.topic) {
+                return Err(field(&format!("into_cell[{i}].topic"), format!("{:?} is also in `out`: a topic goes one way", it.topic)));
             }
         }
         match &self.auth {
-            None if !self.into_cell.is_empty() => {
+            None if self.side == Side::Cell && !self.into_cell.is_empty() => {
                 return Err(field("auth", "commands into the cell (`into_cell`) need zenoh authentication: give [auth] user, password and dictionary_file".into()));
             }
             Some(a) => {
                 if a.user.is_empty() || a.password.is_empty() {
                     return Err(field("auth", "user and password must not be empty".into()));
                 }
-                let text = std::fs::read_to_string(&a.dictionary_file)
-                    .map_err(|e| field("auth.dictionary_file", format!("cannot read {}: {e}", a.dictionary_file.display())))?;
-                if !text.lines().any(|l| l.split_once(':').is_some_and(|(u, p)| !u.is_empty() && !p.is_empty())) {
-                    return Err(field("auth.dictionary_file", format!("{} has no `user:password` line", a.dictionary_file.display())));
+                match &a.dictionary_file {
+                    None if self.side == Side::Cell && !self.into_cell.is_empty() => {
+                        return Err(field("auth.dictionary_file", "a cell that takes commands in needs the allowed peers (`user:password` lines)".into()));
+                    }
+                    None => {}
+                    Some(d) => {
+                        let text = std::fs::read_to_string(d).map_err(|e| field("auth.dictionary_file", format!("cannot read {}: {e}", d.display())))?;
+                        if !text.lines().any(|l| l.split_once(':').is_some_and(|(u, p)| !u.is_empty() && !p.is_empty())) {
+                            return Err(field("auth.dictionary_file", format!("{} has no `user:password` line", d.display())));
+                        }
+                    }
                 }
             }
             None => {}
@@ -175,7 +222,9 @@ impl BridgeConfig {
         if let Some(a) = &self.auth {
             set("transport/auth/usrpwd/user", serde_json::to_string(&a.user).expect("a string"))?;
             set("transport/auth/usrpwd/password", serde_json::to_string(&a.password).expect("a string"))?;
-            set("transport/auth/usrpwd/dictionary_file", serde_json::to_string(&a.dictionary_file).expect("a path"))?;
+            if let Some(d) = &a.dictionary_file {
+                set("transport/auth/usrpwd/dictionary_file", serde_json::to_string(d).expect("a path"))?;
+            }
         }
         Ok(c)
     }
@@ -348,7 +397,7 @@ impl Bridge {
             let subscriber = session.declare_subscriber(config.key(&t.topic)).wait().map_err(|e| BridgeError::Zenoh(format!("subscribing to {}: {e}", config.key(&t.topic))))?;
             macro_rules! inward {
                 ($t:ty) => {
-                    Box::new(In::<$t> { subscriber, publisher: bus.publisher::<$t>(&t.topic, "")?, counts: Counts::default() })
+                    Box::new(In::<$t> { subscriber, publisher: bus.publisher::<$t>(&t.topic, frame_of(<$t>::NAME))?, counts: Counts::default() })
                 };
             }
             forwards.push(match ty {
@@ -417,7 +466,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let dict = dir.path().join("users.txt");
         std::fs::write(&dict, "planner:secret\n").unwrap();
-        c.auth = Some(AuthConfig { user: "cell".into(), password: "pw".into(), dictionary_file: dict });
+        c.auth = Some(AuthConfig { user: "cell".into(), password: "pw".into(), dictionary_file: None });
+        assert!(c.validate(Path::new("b.toml"), &topics).unwrap_err().to_string().contains("auth.dictionary_file"));
+        c.auth = Some(AuthConfig { user: "cell".into(), password: "pw".into(), dictionary_file: Some(dict) });
         c.validate(Path::new("b.toml"), &topics).unwrap();
         for forbidden in ["hw/joint_command", "arm/state"] {
             c.into_cell.push(InTopic { topic: forbidden.into() });
@@ -425,5 +476,17 @@ mod tests {
             assert!(e.contains("into_cell[1].topic") && e.contains("may not come into the cell"), "{e}");
             c.into_cell.pop();
         }
+        // The remote side: telemetry in, commands out, never a hardware command.
+        let mut r = c.clone();
+        r.side = Side::Remote;
+        r.auth = Some(AuthConfig { user: "planner".into(), password: "pw".into(), dictionary_file: None });
+        r.out = vec![OutTopic { topic: "grasp/command".into(), max_rate_hz: 100.0 }];
+        r.into_cell = ["camera/depth", "arm/state", "grasp/outcome"].map(|t| InTopic { topic: t.into() }).to_vec();
+        r.validate(Path::new("r.toml"), &topics).unwrap();
+        r.into_cell.push(InTopic { topic: "hw/joint_command".into() });
+        assert!(r.validate(Path::new("r.toml"), &topics).unwrap_err().to_string().contains("into_cell[3].topic"));
+        r.into_cell.pop();
+        r.out.push(OutTopic { topic: "arm/state".into(), max_rate_hz: 50.0 });
+        assert!(r.validate(Path::new("r.toml"), &topics).unwrap_err().to_string().contains("out[1].topic"));
     }
 }

@@ -54,6 +54,13 @@ pub struct CellUpArgs {
     /// Do not record the run.
     #[arg(long)]
     pub no_record: bool,
+    /// The grasp planner runs on another machine: instead of the local grasp-planner, the
+    /// zenoh bridge (`--bridge`, which must take grasp/command in) takes its place.
+    #[arg(long, requires = "bridge")]
+    pub remote_planner: bool,
+    /// The bridge config for `--remote-planner`.
+    #[arg(long)]
+    pub bridge: Option<PathBuf>,
 }
 
 /// One grasp the cell executed, as the bus saw it.
@@ -157,14 +164,17 @@ impl Summary {
         for (k, (rate, n)) in self.success_by_attempt.iter().enumerate() {
             out.push(format!("success rate of attempt {}: {:.2} (of {n})", k + 1, rate));
         }
+        // A figure with no samples (one attempt has no cycle time; the first object, which has
+        // no outcome before it, no time per object) prints as "-".
+        let fig = |name: &str, v: f64, decimals: usize, unit: &str| if v.is_finite() { format!("{name}: {v:.decimals$} {unit}") } else { format!("{name}: -") };
         out.extend([
             format!("success within 3 attempts: {:.2}", self.success_within_3),
             format!("mean attempts per object: {:.2}", self.mean_attempts),
-            format!("frame to command p50: {:.0} ms", self.frame_to_command_ms_p50),
-            format!("frame to command p99: {:.0} ms", self.frame_to_command_ms_p99),
-            format!("grasp execution p50: {:.1} s", self.execution_s_p50),
-            format!("cycle time per attempt p50: {:.1} s", self.cycle_s_p50),
-            format!("time per object mean: {:.1} s", self.object_time_s_mean),
+            fig("frame to command p50", self.frame_to_command_ms_p50, 0, "ms"),
+            fig("frame to command p99", self.frame_to_command_ms_p99, 0, "ms"),
+            fig("grasp execution p50", self.execution_s_p50, 1, "s"),
+            fig("cycle time per attempt p50", self.cycle_s_p50, 1, "s"),
+            fig("time per object mean", self.object_time_s_mean, 1, "s"),
         ]);
         out
     }
@@ -189,9 +199,10 @@ fn recording_path(first: &Path, start: u32) -> PathBuf {
 }
 
 /// The node's command-line arguments beyond the common ones.
-fn node_args(name: NodeName, recording: Option<&Path>, restarts: u32) -> Vec<std::ffi::OsString> {
-    match (name, recording) {
-        (NodeName::Recorder, Some(first)) => vec!["--record".into(), recording_path(first, restarts).into()],
+fn node_args(name: NodeName, recording: Option<&Path>, bridge: Option<&Path>, restarts: u32) -> Vec<std::ffi::OsString> {
+    match (name, recording, bridge) {
+        (NodeName::Recorder, Some(first), _) => vec!["--record".into(), recording_path(first, restarts).into()],
+        (NodeName::Bridge, _, Some(b)) => vec!["--bridge".into(), b.into()],
         _ => Vec::new(),
     }
 }
@@ -302,10 +313,23 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
         config.launcher.logs_dir = d.clone();
     }
     config.validate().context("the cell config with the command-line overrides")?;
-    // Everything a node would refuse at start, refused now, before any node runs.
-    let setup = crate::nodes::grasp_planner::PlannerSetup::load(&config)?;
-    drop(setup);
     let topics = Topics::load(a.topics.as_deref())?;
+    // Everything a node would refuse at start, refused now, before any node runs.
+    let bridge = match (&a.bridge, a.remote_planner) {
+        (Some(path), true) => {
+            let b = condex_bus::bridge::BridgeConfig::load(Some(path), &topics)?;
+            if !b.into_cell.iter().any(|t| t.topic == topics.grasp_command) {
+                bail!("--remote-planner: the bridge config {} does not take {:?} in (add it to `into_cell`, with [auth])", path.display(), topics.grasp_command);
+            }
+            Some(path.clone())
+        }
+        (Some(_), false) => bail!("--bridge is for --remote-planner (a bridge for telemetry alone runs as `condex node bridge`)"),
+        _ => {
+            let setup = crate::nodes::grasp_planner::PlannerSetup::load(&config)?;
+            drop(setup);
+            None
+        }
+    };
     let run_id = a.run_id.clone().unwrap_or_else(|| format!("{}-{}", utc_stamp(), config.grasp_planner.planner));
     let run_dir = config.launcher.logs_dir.join(&run_id);
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating the run's log folder {}", run_dir.display()))?;
@@ -334,12 +358,15 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
     let mut children: Vec<NodeChild> = Vec::new();
     let mut failure = None;
     for name in &l.order {
-        let name = NodeName::parse(name).expect("validated");
+        let mut name = NodeName::parse(name).expect("validated");
         if name == NodeName::Recorder && recording.is_none() {
             continue;
         }
+        if name == NodeName::GraspPlanner && bridge.is_some() {
+            name = NodeName::Bridge;
+        }
         let log = run_dir.join(format!("{}.log", name.as_str()));
-        let child = spawn(name, &config_path, a.topics.as_deref(), &ns, &log, &node_args(name, recording.as_deref(), 0))?;
+        let child = spawn(name, &config_path, a.topics.as_deref(), &ns, &log, &node_args(name, recording.as_deref(), bridge.as_deref(), 0))?;
         tracing::info!("started {} (pid {})", name.as_str(), child.id());
         children.push(NodeChild { name, child, log, restarts: 0 });
         let c = children.last_mut().expect("just pushed");
@@ -420,7 +447,8 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
                     continue;
                 }
                 let Some(status) = c.child.try_wait()? else { continue };
-                let policy = l.restart[c.name.as_str()];
+                // The bridge stands in for the planner, and restarts like it.
+                let policy = l.restart[if c.name == NodeName::Bridge { NodeName::GraspPlanner.as_str() } else { c.name.as_str() }];
                 match policy {
                     Restart::Always if c.restarts < l.max_restarts => {
                         tracing::warn!("{} exited ({status}); restarting it in {} ms ({} of {} restarts)", c.name.as_str(), l.restart_delay_ms, c.restarts + 1, l.max_restarts);
@@ -444,7 +472,7 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
             for i in due {
                 let c = &mut children[i];
                 let offset = std::fs::metadata(&c.log).map(|m| m.len() as usize).unwrap_or(0);
-                c.child = spawn(c.name, &config_path, a.topics.as_deref(), &ns, &c.log, &node_args(c.name, recording.as_deref(), c.restarts + 1))?;
+                c.child = spawn(c.name, &config_path, a.topics.as_deref(), &ns, &c.log, &node_args(c.name, recording.as_deref(), bridge.as_deref(), c.restarts + 1))?;
                 c.restarts += 1;
                 tracing::info!("restarted {} (pid {})", c.name.as_str(), c.child.id());
                 if let Err(e) = wait_ready(c, offset, Duration::from_secs(l.ready_timeout_s), &bus) {
@@ -462,7 +490,8 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
         StopReason::Failed(_) => "error".to_string(),
     });
     let stop_timeout = Duration::from_secs(l.stop_timeout_s);
-    if let Some(c) = children.iter_mut().find(|c| c.name == NodeName::GraspPlanner) {
+    // No new grasps: the planner (or the bridge that brings a remote planner's) goes first.
+    if let Some(c) = children.iter_mut().find(|c| matches!(c.name, NodeName::GraspPlanner | NodeName::Bridge)) {
         stop_child(c, stop_timeout);
     }
     let arm_alive = children.iter_mut().any(|c| c.name == NodeName::ArmControl && matches!(c.child.try_wait(), Ok(None)));

@@ -464,8 +464,11 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                 };
                 let since = *idle_since.get_or_insert(now);
                 let Some(frame) = frames.latest()? else { continue };
-                // A frame taken after the arm came to rest and the object settled.
-                if frame.capture_stamp_ns < since + cfg.settle_ms * 1_000_000 {
+                // A frame that arrived after the arm came to rest and the object settled. Its
+                // arrival stamp (this host's clock) rather than its capture stamp (the camera
+                // host's): a planner on a remote machine (behind the zenoh bridge) compares
+                // times of one clock. Arrival is a few ms after capture.
+                if frame.header.stamp_ns < since + cfg.settle_ms * 1_000_000 {
                     continue;
                 }
                 let started = Instant::now();
