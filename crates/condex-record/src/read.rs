@@ -117,9 +117,9 @@ pub fn walk(path: &Path, mut visit: impl FnMut(Event<'_>) -> ControlFlow<()>) ->
                         schemas.get(&c.schema_id).cloned().ok_or_else(|| format!("channel {:?} names schema {}, which the file has not declared", c.topic, c.schema_id))?
                     };
                     let info = ChannelInfo { id: c.id, topic: c.topic, schema_id: c.schema_id, schema_name, schema_encoding, message_encoding: c.message_encoding, metadata: c.metadata };
-                    if !channels.contains_key(&info.id) {
+                    if let std::collections::btree_map::Entry::Vacant(slot) = channels.entry(info.id) {
                         *flow = visit(Event::Channel(&info));
-                        channels.insert(info.id, info);
+                        slot.insert(info);
                     }
                 }
                 Record::Message { header, data } => {
@@ -230,7 +230,7 @@ pub fn info(path: &Path) -> Result<Info, RecordError> {
                 info.start_ns = info.start_ns.min(header.log_time);
                 info.end_ns = info.end_ns.max(header.log_time);
             }
-            Event::Metadata { name, metadata } if name == "condex.recorder" => info.recorder = Some(metadata.clone()),
+            Event::Metadata { name: "condex.recorder", metadata } => info.recorder = Some(metadata.clone()),
             _ => {}
         }
         ControlFlow::Continue(())

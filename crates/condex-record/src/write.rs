@@ -159,7 +159,7 @@ impl McapFile {
     }
 
     pub fn write(&mut self, m: &Encoded) -> Result<(), RecordError> {
-        let id = *self.ids.get(m.channel.0).ok_or_else(|| RecordError::UnknownChannel { index: m.channel.0 })?;
+        let id = *self.ids.get(m.channel.0).ok_or(RecordError::UnknownChannel { index: m.channel.0 })?;
         let header = mcap::records::MessageHeader { channel_id: id, sequence: m.sequence, log_time: m.log_time_ns, publish_time: m.publish_time_ns };
         self.writer.write_to_known_channel(&header, &m.data).map_err(|e| RecordError::write(&self.path, e))?;
         let s = &mut self.stats[m.channel.0];
