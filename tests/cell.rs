@@ -199,7 +199,7 @@ fn cell_up_grasps_objects_with_regrasping_and_stops_at_rest() {
     let (rec_commands, rec_outcomes, counts) = recorded_grasps(&mcap);
     assert_eq!(rec_commands, commands.iter().map(|c| c.grasp_id).collect::<Vec<_>>());
     assert_eq!(rec_outcomes, outcomes.iter().map(|o| o.grasp_id).collect::<Vec<_>>());
-    for topic in ["camera/raw_depth", "camera/depth", "camera/depth/calibration", "arm/state", "arm/setpoints", "tf", "grasp/scene"] {
+    for topic in ["camera/raw_depth", "camera/depth", "camera/depth/calibration", "arm/state", "arm/setpoints", "tf", "grasp/scene", "grasp/candidates"] {
         assert!(counts.get(topic).copied().unwrap_or(0) > 0, "nothing recorded on {topic}: {counts:?}");
     }
     let info = common::condex(&["record", "info", mcap.to_str().unwrap()]);

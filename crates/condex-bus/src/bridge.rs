@@ -19,7 +19,7 @@
 //! `config/bridge.toml` is the default; every field is documented there.
 
 use crate::{Bus, BusError, Publisher, Subscriber, Topics};
-use condex_msgs::{ArmState, DepthFrame, EStop, GraspCommand, GraspOutcome, GripperState, Heartbeat, Message, wire};
+use condex_msgs::{ArmState, DepthFrame, EStop, GraspCandidates, GraspCommand, GraspOutcome, GripperState, Heartbeat, Message, wire};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -98,6 +98,7 @@ fn topic_type(topics: &Topics, topic: &str) -> Option<&'static str> {
     [
         (&t.depth, DepthFrame::NAME),
         (&t.grasp_command, GraspCommand::NAME),
+        (&t.grasp_candidates, GraspCandidates::NAME),
         (&t.grasp_outcome, GraspOutcome::NAME),
         (&t.arm_state, ArmState::NAME),
         (&t.gripper_state, GripperState::NAME),
@@ -114,7 +115,7 @@ fn frame_of(type_name: &str) -> &'static str {
     match type_name {
         n if n == DepthFrame::NAME => "camera_depth_optical_frame",
         n if n == GripperState::NAME => "panda_hand",
-        n if n == GraspCommand::NAME || n == GraspOutcome::NAME || n == ArmState::NAME => "panda_link0",
+        n if n == GraspCommand::NAME || n == GraspCandidates::NAME || n == GraspOutcome::NAME || n == ArmState::NAME => "panda_link0",
         _ => "",
     }
 }
@@ -385,6 +386,7 @@ impl Bridge {
             forwards.push(match ty {
                 n if n == DepthFrame::NAME => out!(DepthFrame),
                 n if n == GraspCommand::NAME => out!(GraspCommand),
+                n if n == GraspCandidates::NAME => out!(GraspCandidates),
                 n if n == GraspOutcome::NAME => out!(GraspOutcome),
                 n if n == ArmState::NAME => out!(ArmState),
                 n if n == GripperState::NAME => out!(GripperState),
@@ -403,6 +405,7 @@ impl Bridge {
             forwards.push(match ty {
                 n if n == DepthFrame::NAME => inward!(DepthFrame),
                 n if n == GraspCommand::NAME => inward!(GraspCommand),
+                n if n == GraspCandidates::NAME => inward!(GraspCandidates),
                 n if n == GraspOutcome::NAME => inward!(GraspOutcome),
                 n if n == ArmState::NAME => inward!(ArmState),
                 n if n == GripperState::NAME => inward!(GripperState),

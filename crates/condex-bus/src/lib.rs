@@ -141,6 +141,15 @@ impl Bus {
         Ok(Subscriber { subscriber, listener, _service: service, topic: topic.to_string(), received: Default::default(), rejected: Default::default() })
     }
 
+    /// A listener of `topic`'s events (every send wakes it), for a WaitSet that waits on a
+    /// topic without subscribing to it.
+    pub fn listener(&self, topic: &str) -> Result<Listener<ipc::Service>, BusError> {
+        self.event_service(topic)?
+            .listener_builder()
+            .create()
+            .map_err(|e| BusError::Topic { topic: topic.to_string(), what: format!("cannot create a listener: {e:?}") })
+    }
+
     /// A WaitSet that also returns on SIGINT/SIGTERM.
     pub fn waitset(&self) -> Result<WaitSet, BusError> {
         WaitSetBuilder::new()

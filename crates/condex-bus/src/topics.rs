@@ -22,6 +22,7 @@ pub struct Topics {
     pub raw_depth: String,
     pub depth: String,
     pub grasp_command: String,
+    pub grasp_candidates: String,
     pub grasp_outcome: String,
     pub setpoints: String,
     pub arm_state: String,
@@ -59,11 +60,12 @@ impl Topics {
         Ok(t)
     }
 
-    pub fn all(&self) -> [(&'static str, &str); 14] {
+    pub fn all(&self) -> [(&'static str, &str); 15] {
         [
             ("raw_depth", &self.raw_depth),
             ("depth", &self.depth),
             ("grasp_command", &self.grasp_command),
+            ("grasp_candidates", &self.grasp_candidates),
             ("grasp_outcome", &self.grasp_outcome),
             ("setpoints", &self.setpoints),
             ("arm_state", &self.arm_state),

@@ -405,6 +405,31 @@ pub struct GraspCommand {
     pub crop: [f32; CROP_PIXELS],
 }
 
+/// At most this many candidates in a [`GraspCandidates`] (CEM scores 250 + 3 x 50 = 400).
+pub const MAX_CANDIDATES: usize = 512;
+
+/// What the planner scored for a grasp, best first (for viewing and debugging: the chosen
+/// grasp is the first; its [`GraspCommand`] follows).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+pub struct GraspCandidates {
+    pub header: Header,
+    pub grasp_id: u64,
+    pub object_id: u64,
+    pub attempt: u32,
+    /// Candidates used (the rest of the arrays is zero).
+    pub count: u32,
+    /// TCP pose at each grasp, robot base frame.
+    #[serde(with = "big_array")]
+    pub grasp_in_base: [Pose; MAX_CANDIDATES],
+    /// Predicted success probability of each.
+    #[serde(with = "big_array")]
+    pub quality: [f32; MAX_CANDIDATES],
+    /// Finger opening of each, meters.
+    #[serde(with = "big_array")]
+    pub width_m: [f32; MAX_CANDIDATES],
+}
+
 /// Outcomes a late subscriber still receives: a restarted planner resumes the current
 /// object with its context from them, so a cell allows at most this many attempts per object.
 pub const OUTCOME_HISTORY: usize = 32;
@@ -566,6 +591,18 @@ message!(GraspOutcome, 8, OUTCOME_HISTORY, |s| {
     finite1("GraspOutcome", "depth_m", s.depth_m as f64)?;
     if let Some(i) = s.crop.iter().position(|v| !v.is_finite()) {
         return Err(bad("GraspOutcome", format!("crop[{i}]"), "is not finite"));
+    }
+});
+message!(GraspCandidates, 13, |s| {
+    if s.count as usize > MAX_CANDIDATES {
+        return Err(bad("GraspCandidates", "count", format!("{} is more than {MAX_CANDIDATES}", s.count)));
+    }
+    for i in 0..s.count as usize {
+        s.grasp_in_base[i].validate("GraspCandidates", &format!("grasp_in_base[{i}]"))?;
+        if !(s.quality[i].is_finite() && (0.0..=1.0).contains(&s.quality[i])) {
+            return Err(bad("GraspCandidates", format!("quality[{i}]"), format!("{} is not in [0, 1]", s.quality[i])));
+        }
+        finite1("GraspCandidates", &format!("width_m[{i}]"), s.width_m[i] as f64)?;
     }
 });
 message!(Heartbeat, 9, |s| {

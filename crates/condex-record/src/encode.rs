@@ -12,7 +12,7 @@
 //! [`condex_msgs::wire::LAYOUT_VERSION`]) and `condex_type` in its metadata: a reader refuses a
 //! recording of another layout with both versions named.
 
-use condex_msgs::{DepthFrame, GraspCommand, GraspOutcome, Message, Pose, RawDepthFrame};
+use condex_msgs::{DepthFrame, GraspCandidates, GraspCommand, GraspOutcome, Message, Pose, RawDepthFrame};
 use foxglove::Encode;
 use foxglove::messages as fg;
 use std::collections::BTreeMap;
@@ -236,6 +236,34 @@ fn entity(frame_id: &str, stamp_ns: u64, grasp_id: u64, cubes: Vec<fg::CubePrimi
                 color: Some(fg::Color { r: 1.0, g: 1.0, b: 1.0, a: 1.0 }),
                 text,
             }],
+            ..Default::default()
+        }],
+    })
+}
+
+/// Every scored candidate as a bar between the finger contacts (the TCP's y axis, the
+/// finger opening long), red (quality 0) to green (1); one entity, replaced at each plan.
+pub fn candidates_scene(c: &GraspCandidates, stamp_ns: u64) -> Vec<u8> {
+    let n = (c.count as usize).min(condex_msgs::MAX_CANDIDATES);
+    let cubes = (0..n)
+        .map(|i| {
+            let q = c.quality[i].clamp(0.0, 1.0) as f64;
+            fg::CubePrimitive {
+                pose: Some(fg_pose(&c.grasp_in_base[i])),
+                size: Some(fg::Vector3 { x: 0.002, y: c.width_m[i] as f64, z: 0.002 }),
+                color: Some(fg::Color { r: 1.0 - q, g: q, b: 0.1, a: 0.6 }),
+            }
+        })
+        .collect();
+    encode_foxglove(&fg::SceneUpdate {
+        deletions: vec![],
+        entities: vec![fg::SceneEntity {
+            timestamp: Some(timestamp(stamp_ns)),
+            frame_id: c.header.frame_id.as_str().to_string(),
+            id: "candidates".into(),
+            frame_locked: true,
+            cubes,
+            metadata: vec![fg::KeyValuePair { key: "grasp".into(), value: format!("object {} attempt {}: {n} candidates", c.object_id, c.attempt) }],
             ..Default::default()
         }],
     })

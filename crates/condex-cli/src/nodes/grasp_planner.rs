@@ -26,7 +26,7 @@ use condex_grasp::segment::{Plane, Roi, SegmentConfig, grow, sample_antipodal_in
 use condex_grasp::{FingerFootprint, ImageGrasp, grasp_crop};
 use condex_model::{AdaptationState, Method, Model};
 use condex_motion::Robot;
-use condex_msgs::{ArmMode, ArmState, DepthFrame, GraspCommand, GraspOutcome, Phase, Pose, now_ns};
+use condex_msgs::{ArmMode, ArmState, DepthFrame, GraspCandidates, GraspCommand, GraspOutcome, Phase, Pose, now_ns};
 use iceoryx2::prelude::CallbackProgression;
 use nalgebra::{Isometry3, Point3, Vector3};
 use rand::{RngExt, SeedableRng};
@@ -395,6 +395,7 @@ pub fn run(ctx: NodeContext) -> Result<()> {
     let outcomes = ctx.bus.subscriber::<GraspOutcome>(&ctx.topics.grasp_outcome)?;
     let arm = ctx.bus.subscriber::<ArmState>(&ctx.topics.arm_state)?;
     let mut commands: Publisher<GraspCommand> = ctx.bus.publisher(&ctx.topics.grasp_command, "panda_link0")?;
+    let mut scored: Publisher<GraspCandidates> = ctx.bus.publisher(&ctx.topics.grasp_candidates, "panda_link0")?;
     let mut housekeeping = Housekeeping::new(&ctx)?;
     let waitset = ctx.bus.waitset()?;
     let _frames_guard = waitset.attach_notification(frames.listener())?;
@@ -494,6 +495,18 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                 let attempt = progress.attempts + 1;
                 let (grasp_id, object_id) = (next_grasp_id, progress.object_id);
                 next_grasp_id += 1;
+                // What was scored (best first), then the command: a recording shows both.
+                scored.send_with(|m| {
+                    m.grasp_id = grasp_id;
+                    m.object_id = object_id;
+                    m.attempt = attempt;
+                    m.count = candidates.len().min(condex_msgs::MAX_CANDIDATES) as u32;
+                    for (i, c) in candidates.iter().take(condex_msgs::MAX_CANDIDATES).enumerate() {
+                        m.grasp_in_base[i] = Pose::from_isometry(&c.grasp_in_base);
+                        m.quality[i] = c.quality.clamp(0.0, 1.0);
+                        m.width_m[i] = c.grasp.width_m as f32;
+                    }
+                })?;
                 commands.send_with(|m| {
                     m.grasp_id = grasp_id;
                     m.object_id = object_id;

@@ -12,15 +12,15 @@ use super::{Housekeeping, NodeContext};
 use anyhow::{Context, Result, bail};
 use condex_bus::{Sample, Subscriber};
 use condex_camera::hand_eye::{CameraMount, HandEyeFile};
-use condex_msgs::{ArmState, DepthFrame, EStop, GraspCommand, GraspOutcome, GripperCommand, GripperState, Heartbeat, JointCommand, JointSetpoints, JointState, Message, Pose, RawDepthFrame, now_ns};
+use condex_msgs::{ArmState, DepthFrame, EStop, GraspCandidates, GraspCommand, GraspOutcome, GripperCommand, GripperState, Heartbeat, JointCommand, JointSetpoints, JointState, Message, Pose, RawDepthFrame, now_ns};
 use condex_record::{ChannelKey, ChannelSpec, Encoded, GapCounter, Recorder, View, WriteSettings, encode, realtime_ns};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Duration;
 
 /// Topic fields of config/topics.toml the recorder can take.
-pub const RECORDABLE: [&str; 14] = [
-    "raw_depth", "depth", "grasp_command", "grasp_outcome", "setpoints", "arm_state", "gripper_command", "gripper_state",
+pub const RECORDABLE: [&str; 15] = [
+    "raw_depth", "depth", "grasp_command", "grasp_candidates", "grasp_outcome", "setpoints", "arm_state", "gripper_command", "gripper_state",
     "hw_joint_command", "hw_joint_state", "hw_gripper_command", "hw_gripper_state", "heartbeat", "estop",
 ];
 
@@ -137,6 +137,13 @@ fn grasp_command(s: &Sample<GraspCommand>, out: &mut Out<'_>, key: ChannelKey) -
     out.submit(scene, &c.header, encode::grasp_command_scene(c, out.clock.realtime(c.header.stamp_ns)))
 }
 
+fn grasp_candidates(s: &Sample<GraspCandidates>, out: &mut Out<'_>, key: ChannelKey) -> Result<()> {
+    let c = s.payload();
+    out.submit(key, &c.header, encode::json(c))?;
+    let scene = out.views.scene;
+    out.submit(scene, &c.header, encode::candidates_scene(c, out.clock.realtime(c.header.stamp_ns)))
+}
+
 fn grasp_outcome(s: &Sample<GraspOutcome>, out: &mut Out<'_>, key: ChannelKey) -> Result<()> {
     let o = s.payload();
     out.submit(key, &o.header, encode::json(o))?;
@@ -184,6 +191,7 @@ fn channel_for(ctx: &NodeContext, field: &str, key: ChannelKey) -> Result<(Chann
         "raw_depth" => (ChannelSpec::raw_depth(&t.raw_depth, unit), tap_with::<RawDepthFrame>(ctx, &t.raw_depth, key, raw_depth)?),
         "depth" => (ChannelSpec::depth(&t.depth), tap_with::<DepthFrame>(ctx, &t.depth, key, depth)?),
         "grasp_command" => (ChannelSpec::json::<GraspCommand>(&t.grasp_command), tap_with::<GraspCommand>(ctx, &t.grasp_command, key, grasp_command)?),
+        "grasp_candidates" => (ChannelSpec::json::<GraspCandidates>(&t.grasp_candidates), tap_with::<GraspCandidates>(ctx, &t.grasp_candidates, key, grasp_candidates)?),
         "grasp_outcome" => (ChannelSpec::json::<GraspOutcome>(&t.grasp_outcome), tap_with::<GraspOutcome>(ctx, &t.grasp_outcome, key, grasp_outcome)?),
         "setpoints" => (ChannelSpec::json::<JointSetpoints>(&t.setpoints), tap::<JointSetpoints>(ctx, &t.setpoints, key)?),
         "arm_state" => (ChannelSpec::json::<ArmState>(&t.arm_state), tap_with::<ArmState>(ctx, &t.arm_state, key, arm_state)?),

@@ -21,6 +21,15 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 /// The `n`-th configured Letters object: categories cycle, instances count up.
+/// The object is more than 20 cm (in the table plane) from where it was placed, or more than
+/// 5 cm above it.
+fn out_of_place(pose: Option<nalgebra::Isometry3<f64>>, placement: &nalgebra::Isometry3<f64>) -> bool {
+    pose.is_some_and(|p| {
+        let d = p.translation.vector - placement.translation.vector;
+        d.xy().norm() > 0.2 || d.z > 0.05
+    })
+}
+
 pub fn configured_object(cfg: &SimHwConfig, sim: &SimConfig, n: usize) -> Result<ObjectModel> {
     let category = &cfg.object_categories[n % cfg.object_categories.len()];
     let instance = cfg.object_instance + (n / cfg.object_categories.len()) as u32;
@@ -115,22 +124,26 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                     still_cycles = 0;
                 }
             }
-            if swap_pending {
-                let (q, dq) = hw.joints();
-                still_cycles = if dq.iter().all(|v| v.abs() < 1e-3) { still_cycles + 1 } else { 0 };
-                let at_home = q.iter().zip(&home).all(|(a, b)| (a - b).abs() < 1e-3);
-                // Still at home for 100 ms (well inside the planner's settle_ms of 300 ms, so
-                // its first frame shows the new object); or still anywhere for 3 s (a stopped
-                // motion).
-                let still_s = still_cycles as f64 / cfg.rate_hz;
-                if (at_home && still_s >= 0.1) || still_s >= 3.0 {
-                    swap_pending = false;
-                    object_index += 1;
-                    object = configured_object(&cfg, &sim_config, object_index)?;
-                    placement = Collector::placement(&object);
-                    hw.set_object(&object, &placement);
-                    tracing::info!("object {} on the table", object.name);
-                }
+            let (q, dq) = hw.joints();
+            still_cycles = if dq.iter().all(|v| v.abs() < 1e-3) { still_cycles + 1 } else { 0 };
+            let at_home = q.iter().zip(&home).all(|(a, b)| (a - b).abs() < 1e-3);
+            let still_s = still_cycles as f64 / cfg.rate_hz;
+            // Still at home for 100 ms (well inside the planner's settle_ms of 300 ms, so its
+            // first frame shows the new object); or still anywhere for 3 s (a stopped motion).
+            let settled = (at_home && still_s >= 0.1) || still_s >= 3.0;
+            if swap_pending && settled {
+                swap_pending = false;
+                object_index += 1;
+                object = configured_object(&cfg, &sim_config, object_index)?;
+                placement = Collector::placement(&object);
+                hw.set_object(&object, &placement);
+                tracing::info!("object {} on the table", object.name);
+            } else if settled && cycle % 33 == 0 && out_of_place(hw.world().world_from_object(), &placement) {
+                // A failed grasp can carry the object off on a finger or push it away from
+                // the camera: the planner would see an empty table and the cell would stall.
+                // What a lab technician does: put it back where it was placed.
+                tracing::warn!("the object is out of place (carried off or pushed away) with the arm at rest: putting it back");
+                hw.set_object(&object, &placement);
             }
             if cycle % 33 == 0 {
                 if hw.world().object_off_table() {
