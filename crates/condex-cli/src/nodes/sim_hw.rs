@@ -163,3 +163,18 @@ pub fn run(ctx: NodeContext) -> Result<()> {
     tracing::info!("stopping: {} limit clamps, {} watchdog holds", hw.limit_clamps, hw.watchdog_holds);
     result
 }
+
+#[cfg(test)]
+mod tests {
+    use super::out_of_place;
+    use nalgebra::Isometry3;
+
+    #[test]
+    fn an_object_nudged_stays_one_carried_or_pushed_away_goes_back() {
+        let placed = Isometry3::translation(0.0, 0.0, 0.01);
+        assert!(!out_of_place(None, &placed));
+        assert!(!out_of_place(Some(Isometry3::translation(0.05, -0.04, 0.012)), &placed), "a failed grasp's nudge is part of the trial");
+        assert!(out_of_place(Some(Isometry3::translation(0.05, 0.0, 0.3)), &placed), "carried off on a finger");
+        assert!(out_of_place(Some(Isometry3::translation(0.25, 0.0, 0.01)), &placed), "pushed out of the camera's view");
+    }
+}
