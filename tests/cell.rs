@@ -350,6 +350,7 @@ fn a_remote_planner_behind_the_bridge_runs_the_cell() {
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let endpoint = format!("\"tcp/127.0.0.1:{port}\"");
     std::fs::write(dir.join("users.txt"), "planner:planner-pw\n").unwrap();
+    std::fs::write(dir.join("cell-users.txt"), "cell:cell-pw\n").unwrap();
     // The robot PC: telemetry out, only authenticated grasp commands in.
     let out: String = [("camera/depth", 30.0), ("arm/state", 50.0), ("gripper/state", 50.0), ("grasp/outcome", 1000.0)]
         .iter()
@@ -359,7 +360,7 @@ fn a_remote_planner_behind_the_bridge_runs_the_cell() {
     std::fs::write(dir.join("cell-bridge.toml"), cell_side).unwrap();
     // The remote machine (another process tree on loopback): its own bus, the planner on it.
     let inputs: String = ["camera/depth", "arm/state", "gripper/state", "grasp/outcome"].iter().map(|t| format!("[[into_cell]]\ntopic = \"{t}\"\n")).collect();
-    let remote_side = bridge_toml(&cell_id, "remote", "", &endpoint, &format!("{inputs}[[out]]\ntopic = \"grasp/command\"\nmax_rate_hz = 100.0\n[auth]\nuser = \"planner\"\npassword = \"planner-pw\"\n"));
+    let remote_side = bridge_toml(&cell_id, "remote", "", &endpoint, &format!("{inputs}[[out]]\ntopic = \"grasp/command\"\nmax_rate_hz = 100.0\n[auth]\nuser = \"planner\"\npassword = \"planner-pw\"\ndictionary_file = {:?}\n", dir.join("cell-users.txt")));
     std::fs::write(dir.join("remote-bridge.toml"), remote_side).unwrap();
     let remote_planner_seen = Observer::new(&ns_remote);
     let mut remote: Vec<common::NodeProcess> = Vec::new();

@@ -9,8 +9,8 @@
 //!   credentials in its dictionary, so an unauthenticated peer's command never arrives.
 //! - `side = "remote"` is the other end, on a remote machine that runs a planner on its own
 //!   bus: it takes the cell's telemetry (`into_cell`: frames, arm and gripper state, outcomes,
-//!   heartbeats) into that bus and sends only commands (`out`: `grasp/command`, `estop`) back,
-//!   presenting its `[auth]` credentials to the cell's bridge.
+//!   heartbeats) into that bus and sends only commands (`out`: `grasp/command`, `estop`) back.
+//!   It too takes in only from the authenticated peers of its dictionary (the cell's bridge).
 //! - Every payload is the versioned wire form of `condex_msgs::wire` (magic, wire and layout
 //!   version, type id, length, then the `repr(C)` bytes), decodable from any language. A
 //!   payload that does not decode (another version, another type, garbage) is dropped,
@@ -56,8 +56,8 @@ pub struct AuthConfig {
     /// This bridge's own credentials (for the peers it connects to).
     pub user: String,
     pub password: String,
-    /// `user:password` lines: the peers allowed to connect (required on a cell that takes
-    /// commands in; a remote side may leave it out and only present its own credentials).
+    /// `user:password` lines: the peers allowed to connect (required when anything comes in;
+    /// a bridge that only sends may leave it out and only present its own credentials).
     #[serde(default)]
     pub dictionary_file: Option<PathBuf>,
 }
@@ -184,17 +184,20 @@ impl BridgeConfig {
                 return Err(field(&format!("into_cell[{i}].topic"), format!("{:?} is also in `out`: a topic goes one way", it.topic)));
             }
         }
+        // Whatever comes in, on either side, comes only from authenticated peers: commands into
+        // a cell, and a remote planner's inputs (and a remote-side config run by mistake on the
+        // robot PC lets nothing in unauthenticated).
         match &self.auth {
-            None if self.side == Side::Cell && !self.into_cell.is_empty() => {
-                return Err(field("auth", "commands into the cell (`into_cell`) need zenoh authentication: give [auth] user, password and dictionary_file".into()));
+            None if !self.into_cell.is_empty() => {
+                return Err(field("auth", "topics coming in (`into_cell`) need zenoh authentication: give [auth] user, password and dictionary_file".into()));
             }
             Some(a) => {
                 if a.user.is_empty() || a.password.is_empty() {
                     return Err(field("auth", "user and password must not be empty".into()));
                 }
                 match &a.dictionary_file {
-                    None if self.side == Side::Cell && !self.into_cell.is_empty() => {
-                        return Err(field("auth.dictionary_file", "a cell that takes commands in needs the allowed peers (`user:password` lines)".into()));
+                    None if !self.into_cell.is_empty() => {
+                        return Err(field("auth.dictionary_file", "a bridge that takes topics in needs the allowed peers (`user:password` lines)".into()));
                     }
                     None => {}
                     Some(d) => {
@@ -485,6 +488,8 @@ mod tests {
         r.auth = Some(AuthConfig { user: "planner".into(), password: "pw".into(), dictionary_file: None });
         r.out = vec![OutTopic { topic: "grasp/command".into(), max_rate_hz: 100.0 }];
         r.into_cell = ["camera/depth", "arm/state", "grasp/outcome"].map(|t| InTopic { topic: t.into() }).to_vec();
+        assert!(r.validate(Path::new("r.toml"), &topics).unwrap_err().to_string().contains("auth.dictionary_file"), "telemetry in comes from authenticated peers only");
+        r.auth = Some(AuthConfig { user: "planner".into(), password: "pw".into(), dictionary_file: Some(dir.path().join("users.txt")) });
         r.validate(Path::new("r.toml"), &topics).unwrap();
         r.into_cell.push(InTopic { topic: "hw/joint_command".into() });
         assert!(r.validate(Path::new("r.toml"), &topics).unwrap_err().to_string().contains("into_cell[3].topic"));

@@ -163,6 +163,27 @@ impl Bus {
         self.node.wait(Duration::ZERO).is_err()
     }
 
+    /// The live nodes of this namespace other than this one.
+    pub fn live_peers(&self) -> Vec<String> {
+        let mut alive = Vec::new();
+        let ours = format!("{}/", self.namespace);
+        let me = format!("{}/{}", self.namespace, self.name);
+        let listed = Node::<ipc::Service>::list(self.node.config(), |state| {
+            if let NodeState::Alive(view) = state
+                && let Some(name) = view.details().as_ref().map(|d| d.name().to_string())
+                && name.starts_with(&ours)
+                && name != me
+            {
+                alive.push(name);
+            }
+            CallbackProgression::Continue
+        });
+        if let Err(e) = listed {
+            tracing::warn!(node = %self.name, "cannot list the iceoryx2 nodes: {e:?}");
+        }
+        alive
+    }
+
     /// Finds nodes whose process died without cleaning up, logs each, and removes their
     /// stale resources. Call it at start and now and then (e.g. once a second).
     pub fn reap_dead_peers(&self) -> DeadPeers {

@@ -37,6 +37,18 @@ pub struct BenchRecordArgs {
     pub out: PathBuf,
 }
 
+/// The recorder process, killed if the benchmark stops early (an error on the way).
+struct KillOnDrop(std::process::Child);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
 /// CPU seconds (user + system) of process `pid` so far.
 fn cpu_seconds(pid: u32) -> Option<f64> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
@@ -86,19 +98,21 @@ pub fn run(a: &BenchRecordArgs) -> Result<()> {
     if let Some(dir) = a.mcap.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)?;
     }
+    // The benchmark's own scratch file: a previous run's goes (recordings are never overwritten).
+    std::fs::remove_file(&a.mcap).ok();
     let log_path = a.mcap.with_extension("log");
     let log = std::fs::File::create(&log_path).with_context(|| format!("creating {}", log_path.display()))?;
-    let mut child = std::process::Command::new(std::env::current_exe()?)
+    let mut child = KillOnDrop(std::process::Command::new(std::env::current_exe()?)
         .args(["node", "recorder", "--namespace", &ns, "--record"])
         .arg(&a.mcap)
         .stdout(log.try_clone()?)
         .stderr(log)
         .spawn()
-        .context("starting the recorder node")?;
-    let pid = child.id();
+        .context("starting the recorder node")?);
+    let pid = child.0.id();
     let start = Instant::now();
     while !std::fs::read_to_string(&log_path).unwrap_or_default().contains("condex node recorder ready") {
-        if let Some(s) = child.try_wait()? {
+        if let Some(s) = child.0.try_wait()? {
             bail!("the recorder exited ({s}): {}", std::fs::read_to_string(&log_path).unwrap_or_default());
         }
         if start.elapsed() > Duration::from_secs(60) {
@@ -220,7 +234,7 @@ pub fn run(a: &BenchRecordArgs) -> Result<()> {
     let cpu = cpu_seconds(pid).unwrap_or(0.0) - cpu0;
     // SAFETY: kill(2) on our own child.
     unsafe { libc::kill(pid as i32, libc::SIGTERM) };
-    let status = child.wait()?;
+    let status = child.0.wait()?;
     if !status.success() {
         bail!("the recorder failed ({status}): {}", std::fs::read_to_string(&log_path).unwrap_or_default());
     }

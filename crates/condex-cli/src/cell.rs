@@ -338,6 +338,9 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
     let ns = config.bus.namespace.clone();
     let l = config.launcher.clone();
     let recording = (!a.no_record).then(|| a.record.clone().unwrap_or_else(|| run_dir.join("cell.mcap")));
+    if let Some(r) = recording.as_ref().filter(|r| r.exists()) {
+        bail!("the recording {} exists: a recording is never overwritten; give another --record path or --run-id", r.display());
+    }
     if let Some(r) = &recording
         && let Some(dir) = r.parent().filter(|d| !d.as_os_str().is_empty())
     {

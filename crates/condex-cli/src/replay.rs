@@ -64,10 +64,12 @@ struct Plan {
     cell_toml: Option<String>,
     commands: Vec<GraspCommand>,
     frames: usize,
+    /// Capture stamps of the recorded raw frames.
+    frame_stamps: BTreeSet<u64>,
 }
 
 fn first_pass(path: &Path, topics: &Topics) -> Result<Plan> {
-    let mut plan = Plan { cell_toml: None, commands: Vec::new(), frames: 0 };
+    let mut plan = Plan { cell_toml: None, commands: Vec::new(), frames: 0, frame_stamps: BTreeSet::new() };
     let mut seen: BTreeSet<String> = BTreeSet::new();
     let mut problem: Option<anyhow::Error> = None;
     let end = condex_record::walk(path, |e| {
@@ -81,7 +83,10 @@ fn first_pass(path: &Path, topics: &Topics) -> Result<Plan> {
                 Event::Message { channel, data, .. } if channel.topic == topics.grasp_command => {
                     plan.commands.push(encode::decode_json::<GraspCommand>(data).map_err(|w| anyhow::anyhow!("{}: a grasp command: {w}", path.display()))?);
                 }
-                Event::Message { channel, .. } if channel.topic == topics.raw_depth => plan.frames += 1,
+                Event::Message { channel, header, .. } if channel.topic == topics.raw_depth => {
+                    plan.frames += 1;
+                    plan.frame_stamps.insert(header.publish_time);
+                }
                 _ => {}
             }
             Ok(())
@@ -104,6 +109,16 @@ fn first_pass(path: &Path, topics: &Topics) -> Result<Plan> {
         if !seen.contains(topic.as_str()) {
             bail!("{}: no {topic:?} channel; replay needs {field} recorded (recorder.topics)", path.display());
         }
+    }
+    if let Some(c) = plan.commands.iter().find(|c| !plan.frame_stamps.contains(&c.frame_stamp_ns)) {
+        bail!(
+            "{}: grasp {} (object {}, attempt {}) was planned on a frame the recording does not hold (capture stamp {}); `condex record info` shows what the recorder dropped",
+            path.display(),
+            c.grasp_id,
+            c.object_id,
+            c.attempt,
+            c.frame_stamp_ns
+        );
     }
     Ok(plan)
 }
@@ -191,6 +206,11 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
 
     let ns = config.bus.namespace.clone();
     let bus = Bus::open("replay", &ns)?;
+    // Never into a running cell: the replayed trajectory node would command its arm.
+    let peers = bus.live_peers();
+    if !peers.is_empty() {
+        bail!("namespace {ns:?} has running nodes ({}): a live cell? replay needs a namespace of its own (leave out --namespace)", peers.join(", "));
+    }
     let mut raw_pub = bus.publisher::<RawDepthFrame>(&topics.raw_depth, "camera_depth_optical_frame")?;
     let mut arm_pub = bus.publisher::<ArmState>(&topics.arm_state, "panda_link0")?;
     let mut gripper_pub = bus.publisher::<GripperState>(&topics.gripper_state, "panda_hand")?;

@@ -31,6 +31,8 @@ pub enum RecordError {
     Layout { path: PathBuf, topic: String, got: String, expected: u32 },
     #[error("{path}: channel {topic:?}: {what}")]
     Decode { path: PathBuf, topic: String, what: String },
+    #[error("{path} exists: a recording is never overwritten; choose another path (or run id)")]
+    Exists { path: PathBuf },
     #[error("the recorder writing {path} stopped")]
     Stopped { path: PathBuf },
     #[error("message for channel index {index}, which the recording was not created with")]
@@ -125,6 +127,9 @@ mod tests {
         assert!((info.duration_s() - 0.199).abs() < 1e-9);
         assert_eq!(info.dropped(), Some(0));
         assert_eq!(info.recorder.unwrap()["run_id"], "t");
+        // Never overwritten.
+        let again = Recorder::start(&path, &specs(), &WriteSettings::default(), &[]).err().unwrap().to_string();
+        assert!(again.contains("never overwritten"), "{again}");
         // zstd: the frames' 614 kB each shrink.
         assert!(info.file_bytes < 20 * 614_400 / 2, "{} bytes", info.file_bytes);
     }

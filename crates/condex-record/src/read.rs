@@ -98,6 +98,10 @@ pub fn walk(path: &Path, mut visit: impl FnMut(Event<'_>) -> ControlFlow<()>) ->
             return damage(offset, format!("a record of {len} bytes runs past the end of the file ({} bytes)", buf.len()));
         }
         let body = &buf[body_start..body_start + len as usize];
+        if op == 0 {
+            // Opcode 0 is reserved: zeros where records should be (a torn write, a power loss).
+            return damage(offset, "zeros where a record should start (opcode 0x00 is reserved)".into());
+        }
         let record = match mcap::parse_record(op, body) {
             Ok(r) => r,
             Err(e) => return damage(offset, format!("record (opcode {op:#04x}) does not parse: {e}")),
@@ -137,11 +141,13 @@ pub fn walk(path: &Path, mut visit: impl FnMut(Event<'_>) -> ControlFlow<()>) ->
                     Ok(r) => r,
                     Err(e) => return damage(offset, format!("chunk cannot be read: {e}")),
                 };
-                for inner in reader {
-                    let inner = match inner {
-                        Ok(r) => r,
-                        Err(e) => return damage(offset, format!("chunk is corrupt: {e}")),
-                    };
+                // The chunk's CRC is checked only once all of it is read: nothing of a chunk
+                // reaches the visitor before the whole chunk proved intact.
+                let inner: Vec<Record<'_>> = match reader.collect::<Result<_, _>>() {
+                    Ok(records) => records,
+                    Err(e) => return damage(offset, format!("chunk is corrupt: {e}")),
+                };
+                for inner in inner {
                     if let Err(what) = handle(inner, &mut flow) {
                         return damage(offset, what);
                     }

@@ -62,6 +62,15 @@ pub struct ChannelStats {
     pub dropped_backlog: u64,
     /// Missing from the bus: gaps in a publisher's sequence numbers.
     pub dropped_bus: u64,
+    /// Received but not recordable in this channel (e.g. a raw frame in another unit).
+    pub refused: u64,
+}
+
+impl ChannelStats {
+    /// Everything of this channel that is not in the file.
+    pub fn dropped(&self) -> u64 {
+        self.dropped_backlog + self.dropped_bus + self.refused
+    }
 }
 
 /// What a finished recording holds.
@@ -78,7 +87,7 @@ impl RecordStats {
     }
 
     pub fn dropped(&self) -> u64 {
-        self.channels.values().map(|c| c.dropped_backlog + c.dropped_bus).sum()
+        self.channels.values().map(ChannelStats::dropped).sum()
     }
 
     pub fn message_bytes(&self) -> u64 {
@@ -109,6 +118,10 @@ impl McapFile {
         let io = |source| RecordError::Io { path: path.to_owned(), source };
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(io)?;
+        }
+        // A recording is never overwritten (a reused run id or --record path).
+        if std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
+            return Err(RecordError::Exists { path: path.to_owned() });
         }
         let file = File::create(path).map_err(io)?;
         let writer = mcap::WriteOptions::new()
@@ -189,7 +202,7 @@ impl McapFile {
         }
         let mut metadata = extra.clone();
         metadata.insert("channels".into(), serde_json::to_string(&channels).expect("counts serialize"));
-        metadata.insert("dropped".into(), stats.iter().map(|s| s.dropped_backlog + s.dropped_bus).sum::<u64>().to_string());
+        metadata.insert("dropped".into(), stats.iter().map(ChannelStats::dropped).sum::<u64>().to_string());
         self.writer
             .write_metadata(&mcap::records::Metadata { name: "condex.recorder".into(), metadata })
             .map_err(|e| RecordError::write(&self.path, e))?;
@@ -253,8 +266,11 @@ impl Recorder {
     /// Queues a message. `Ok(false)`: the queue was full and it was dropped (counted). An
     /// error: the writer failed (e.g. the disk is full); the recording is over.
     pub fn submit(&mut self, m: Encoded) -> Result<bool, RecordError> {
-        let Some(tx) = &self.tx else { return Err(self.writer_error()) };
         let channel = m.channel.0;
+        if channel >= self.stats.len() {
+            return Err(RecordError::UnknownChannel { index: channel });
+        }
+        let Some(tx) = &self.tx else { return Err(self.writer_error()) };
         match tx.try_send(m) {
             Ok(()) => Ok(true),
             Err(TrySendError::Full(_)) => {
@@ -274,10 +290,16 @@ impl Recorder {
 
     /// Counts `n` messages of `channel` that never reached the recorder.
     pub fn count_bus_drops(&mut self, channel: ChannelKey, n: u64) {
-        if n > 0 {
-            let s = &mut self.stats[channel.0];
+        if let (true, Some(s)) = (n > 0, self.stats.get_mut(channel.0)) {
             s.dropped_bus += n;
             tracing::warn!(topic = %self.topics[channel.0], missing = n, total = s.dropped_bus, "sequence gap: the recorder missed messages on the bus");
+        }
+    }
+
+    /// Counts a message of `channel` that arrived but cannot be recorded in it.
+    pub fn count_refused(&mut self, channel: ChannelKey) {
+        if let Some(s) = self.stats.get_mut(channel.0) {
+            s.refused += 1;
         }
     }
 

@@ -55,7 +55,9 @@ struct Out<'a> {
 
 impl Out<'_> {
     fn submit(&mut self, channel: ChannelKey, header: &condex_msgs::Header, data: Vec<u8>) -> Result<()> {
-        let m = Encoded { channel, log_time_ns: realtime_ns(), publish_time_ns: header.stamp_ns, sequence: header.seq as u32, data };
+        // Receive time on the realtime scale, but from the monotonic clock: an NTP step during
+        // a run cannot make the recording (or a replay's pacing) jump.
+        let m = Encoded { channel, log_time_ns: self.clock.realtime(now_ns()), publish_time_ns: header.stamp_ns, sequence: header.seq as u32, data };
         self.rec.submit(m)?;
         Ok(())
     }
@@ -114,7 +116,7 @@ fn raw_depth(s: &Sample<RawDepthFrame>, out: &mut Out<'_>, key: ChannelKey) -> R
         if out.views.unrecordable.is_power_of_two() {
             tracing::error!(count = out.views.unrecordable, "a raw frame in {} m units (the recording's raw depth channel is in {} m): not recorded", f.depth_unit_m, condex_hw::sim::SIM_DEPTH_UNIT_M);
         }
-        out.rec.count_bus_drops(key, 1);
+        out.rec.count_refused(key);
         return Ok(());
     }
     out.submit(key, &f.header, encode::raw_depth(f, out.clock.realtime(f.header.stamp_ns)))
@@ -301,7 +303,7 @@ pub fn run(ctx: NodeContext, out_path: Option<&Path>) -> Result<()> {
         path.display()
     );
     if dropped > 0 {
-        let per_topic: Vec<String> = stats.channels.iter().filter(|(_, c)| c.dropped_backlog + c.dropped_bus > 0).map(|(t, c)| format!("{t}: {} behind the disk, {} missed on the bus", c.dropped_backlog, c.dropped_bus)).collect();
+        let per_topic: Vec<String> = stats.channels.iter().filter(|(_, c)| c.dropped() > 0).map(|(t, c)| format!("{t}: {} behind the disk, {} missed on the bus, {} not recordable", c.dropped_backlog, c.dropped_bus, c.refused)).collect();
         tracing::error!("{line} ({})", per_topic.join("; "));
     } else {
         tracing::info!("{line}");

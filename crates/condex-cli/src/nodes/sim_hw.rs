@@ -20,7 +20,6 @@ use condex_sim::{DatasetKind, ObjectModel, SimConfig};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
-/// The `n`-th configured Letters object: categories cycle, instances count up.
 /// The object is more than 20 cm (in the table plane) from where it was placed, or more than
 /// 5 cm above it.
 fn out_of_place(pose: Option<nalgebra::Isometry3<f64>>, placement: &nalgebra::Isometry3<f64>) -> bool {
@@ -30,6 +29,7 @@ fn out_of_place(pose: Option<nalgebra::Isometry3<f64>>, placement: &nalgebra::Is
     })
 }
 
+/// The `n`-th configured Letters object: categories cycle, instances count up.
 pub fn configured_object(cfg: &SimHwConfig, sim: &SimConfig, n: usize) -> Result<ObjectModel> {
     let category = &cfg.object_categories[n % cfg.object_categories.len()];
     let instance = cfg.object_instance + (n / cfg.object_categories.len()) as u32;
