@@ -105,6 +105,25 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             score.push(s.elapsed().as_secs_f64() * 1e3);
         }
         score.remove(0);
+        // IGML: after each new trial, the first score adapts the head (inner loop on every
+        // trial so far), then scores; measured with 20 trials in the context.
+        let igml = Model::new(Method::Igml, &cfg.network, norm(), 0, &device)?;
+        let mut igml_state = AdaptationState::new(&igml.net, &device)?;
+        for i in 0..19 {
+            igml_state.add_trial(&igml.net, &crops[i * 1024..(i + 1) * 1024], depths[i], i % 3 == 0)?;
+        }
+        let mut igml_score = Vec::new();
+        for _ in 0..a.reps + 1 {
+            igml_state.add_trial(&igml.net, &crops[19 * 1024..20 * 1024], depths[19], true)?;
+            let s = Instant::now();
+            std::hint::black_box(igml_state.score(&igml.net, &cand, &cand_z)?);
+            igml_score.push(s.elapsed().as_secs_f64() * 1e3);
+            igml_state.reset()?;
+            for i in 0..19 {
+                igml_state.add_trial(&igml.net, &crops[i * 1024..(i + 1) * 1024], depths[i], i % 3 == 0)?;
+            }
+        }
+        igml_score.remove(0);
         let r = json!({
             "network": name,
             "parameters": dexnet.parameter_count(),
@@ -113,6 +132,7 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             "training_samples_per_s_batch_64": training,
             "score_400_with_20_contexts_ms": { "p50": median(&mut score.clone()), "p99": p99(&mut score) },
             "add_one_trial_ms": { "p50": median(&mut add.clone()), "p99": p99(&mut add) },
+            "igml_adapt_on_20_and_score_400_ms": { "p50": median(&mut igml_score.clone()), "p99": p99(&mut igml_score) },
         });
         println!("candle {name} ({} parameters, {threads} threads): inference {inference:.0} grasps/s (batch 400)", dexnet.parameter_count());
         println!("candle {name}: training {training:.0} samples/s (batch 64)");
@@ -122,6 +142,11 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             r["score_400_with_20_contexts_ms"]["p99"].as_f64().unwrap_or(0.0),
             r["add_one_trial_ms"]["p50"].as_f64().unwrap_or(0.0),
             r["add_one_trial_ms"]["p99"].as_f64().unwrap_or(0.0)
+        );
+        println!(
+            "candle {name}: IGML adapt on 20 contexts and score 400 candidates p50 {:.1} ms, p99 {:.1} ms",
+            r["igml_adapt_on_20_and_score_400_ms"]["p50"].as_f64().unwrap_or(0.0),
+            r["igml_adapt_on_20_and_score_400_ms"]["p99"].as_f64().unwrap_or(0.0)
         );
         results.push(r);
     }

@@ -115,6 +115,7 @@ pub struct GraspPlannerConfig {
     pub planner: String,
     pub condex_checkpoint: std::path::PathBuf,
     pub dexnet_checkpoint: std::path::PathBuf,
+    pub igml_checkpoint: std::path::PathBuf,
     pub num_candidates: usize,
     pub policy: String,
     pub cem_seeds: usize,
@@ -234,8 +235,8 @@ impl CellConfig {
         range("camera_ingest.max_depth_m", c.max_depth_m as f64, c.min_depth_m as f64 + 0.01, 20.0)?;
         range("camera_ingest.max_hole_fraction", c.max_hole_fraction, 0.0, 1.0)?;
         let g = &self.grasp_planner;
-        if g.planner != "condex" && g.planner != "dexnet" {
-            bail!("field `grasp_planner.planner`: {:?} is not \"condex\" or \"dexnet\"", g.planner);
+        if !["condex", "dexnet", "igml"].contains(&g.planner.as_str()) {
+            bail!("field `grasp_planner.planner`: {:?} is not \"condex\", \"dexnet\" or \"igml\"", g.planner);
         }
         range("grasp_planner.num_candidates", g.num_candidates as f64, 1.0, 5000.0)?;
         if g.policy != "rank" && g.policy != "cem" {

@@ -1,6 +1,8 @@
 //! `condex eval`: the paper's error rate vs number of context trials, (FP + FN) / (P + N) at
 //! threshold 0.5, for context counts 0..=20 on the IC or CC objects of a collected dataset,
-//! for each checkpoint given. Writes `error-vs-context-<split>.json` and `.png` into `--out`.
+//! for each checkpoint given. Writes `error-vs-context-<dataset>-<split>.json`, `.md` and `.png` into `--out`.
+//!
+//! `condex eval grasp` (`eval_grasp.rs`) is the grasp accuracy in simulation.
 //!
 //! Every method is measured on the same objects and the same random context draws (one seed);
 //! DexNet ignores the context, so its curve is flat by construction.
@@ -20,18 +22,31 @@ pub enum EvalSplit {
     Cc,
 }
 
+#[derive(clap::Subcommand)]
+pub enum EvalCommand {
+    /// Grasp accuracy in the physics simulator: every policy grasps the same objects in the
+    /// same scenes (JSON + PNG).
+    Grasp(crate::eval_grasp::GraspEvalArgs),
+}
+
+/// `condex eval --data DIR --split ic|cc --out DIR`: the error rate vs context count;
+/// `condex eval grasp ...`: the grasp accuracy in simulation.
 #[derive(clap::Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 pub struct EvalArgs {
+    #[command(subcommand)]
+    pub command: Option<EvalCommand>,
     /// A collected dataset (`condex collect`).
-    #[arg(long)]
-    pub data: PathBuf,
-    #[arg(long)]
-    pub split: EvalSplit,
+    #[arg(long, required = true)]
+    pub data: Option<PathBuf>,
+    #[arg(long, required = true)]
+    pub split: Option<EvalSplit>,
     /// Where the JSON and the plot go.
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Checkpoints to compare (`condex train --out`); one curve each.
-    #[arg(long, num_args = 1.., required = true)]
+    #[arg(long, required = true)]
+    pub out: Option<PathBuf>,
+    /// Checkpoints to compare (`condex train --out`); one curve each. Default: the shipped
+    /// ones for the dataset under models/ (ConDex, IGML, DexNet, DexNet pretrained).
+    #[arg(long, num_args = 1..)]
     pub checkpoint: Vec<PathBuf>,
     /// Random context draws per object and count.
     #[arg(long, default_value_t = 5)]
@@ -47,23 +62,33 @@ pub struct EvalArgs {
 }
 
 pub fn run(a: &EvalArgs) -> Result<()> {
+    if let Some(EvalCommand::Grasp(g)) = &a.command {
+        return crate::eval_grasp::run(g);
+    }
+    let (Some(data), Some(split), Some(out)) = (&a.data, a.split, &a.out) else {
+        bail!("condex eval needs --data, --split and --out (or `condex eval grasp`)");
+    };
     let device = Device::Cpu;
-    let dataset = Dataset::open(&a.data)?;
-    let table = TrialTable::load(&dataset, &device).with_context(|| format!("loading {}", a.data.display()))?;
-    let split = match a.split {
+    let dataset = Dataset::open(data)?;
+    let table = TrialTable::load(&dataset, &device).with_context(|| format!("loading {}", data.display()))?;
+    let split = match split {
         EvalSplit::Ic => Split::Ic,
         EvalSplit::Cc => Split::Cc,
     };
+    let checkpoints = if a.checkpoint.is_empty() { crate::eval_grasp::shipped(&dataset.manifest.run.dataset) } else { a.checkpoint.clone() };
+    if checkpoints.is_empty() {
+        bail!("no checkpoints: none given with --checkpoint and none shipped as models/{}-*.safetensors", dataset.manifest.run.dataset);
+    }
     let mut objects: Vec<_> = table.objects.iter().filter(|o| o.split == split && o.len > a.max_context).collect();
     if a.objects > 0 {
         objects.truncate(a.objects);
     }
     if objects.is_empty() {
-        bail!("{} has no {} objects with more than {} trials", a.data.display(), split.name(), a.max_context);
+        bail!("{} has no {} objects with more than {} trials", data.display(), split.name(), a.max_context);
     }
     let ks: Vec<usize> = (0..=a.max_context).collect();
     let mut methods = Vec::new();
-    for path in &a.checkpoint {
+    for path in &checkpoints {
         let (model, meta) = Model::load(path, &device).with_context(|| format!("loading checkpoint {}", path.display()))?;
         let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
         let bar = ProgressBar::new(objects.len() as u64);
@@ -85,9 +110,9 @@ pub fn run(a: &EvalArgs) -> Result<()> {
             "error_rate": curve,
         }));
     }
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let report = json!({
-        "dataset": a.data.display().to_string(),
+        "dataset": data.display().to_string(),
         "split": split.name(),
         "objects": objects.len(),
         "draws_per_object_and_count": a.draws,
@@ -95,9 +120,9 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         "seed": a.seed,
         "methods": methods,
     });
-    let json_path = a.out.join(format!("error-vs-context-{}.json", split.name()));
+    let json_path = out.join(format!("error-vs-context-{}-{}.json", dataset.manifest.run.dataset, split.name()));
     std::fs::write(&json_path, serde_json::to_string_pretty(&report)?).with_context(|| format!("writing {}", json_path.display()))?;
-    let png_path = a.out.join(format!("error-vs-context-{}.png", split.name()));
+    let png_path = out.join(format!("error-vs-context-{}-{}.png", dataset.manifest.run.dataset, split.name()));
     let curves: Vec<(String, bool, Vec<f64>)> = report["methods"]
         .as_array()
         .expect("methods")
@@ -107,6 +132,19 @@ pub fn run(a: &EvalArgs) -> Result<()> {
             (m["name"].as_str().unwrap_or("").to_string(), m["method"] == Method::Dexnet.name(), curve)
         })
         .collect();
+    let md_path = out.join(format!("error-vs-context-{}-{}.md", dataset.manifest.run.dataset, split.name()));
+    let shown = [0usize, 1, 2, 5, 10, 15, 20];
+    let mut md = format!(
+        "Error rate (FP + FN) / (P + N) vs context trials, {} ({} objects, {} draws per object and count, seed {}):\n\n| method | {} |\n| --- |{}\n",
+        split.name().to_uppercase(), objects.len(), a.draws, a.seed,
+        shown.iter().filter(|&&k| k <= a.max_context).map(|k| k.to_string()).collect::<Vec<_>>().join(" | "),
+        " --- |".repeat(shown.iter().filter(|&&k| k <= a.max_context).count()),
+    );
+    for (name, _, curve) in &curves {
+        let cells: Vec<String> = shown.iter().filter_map(|&k| curve.get(k)).map(|e| format!("{e:.3}")).collect();
+        md.push_str(&format!("| {name} | {} |\n", cells.join(" | ")));
+    }
+    std::fs::write(&md_path, md).with_context(|| format!("writing {}", md_path.display()))?;
     crate::plot::error_vs_context(&format!("error rate vs context trials, {} ({} objects)", split.name().to_uppercase(), objects.len()), &curves, &png_path)?;
     println!("wrote {} and {}", json_path.display(), png_path.display());
     Ok(())

@@ -15,6 +15,7 @@ mod cell_config;
 mod collect;
 mod demo;
 mod eval;
+mod eval_grasp;
 mod nodes;
 mod plot;
 mod record;
@@ -49,9 +50,9 @@ enum Command {
         #[command(subcommand)]
         command: DatasetCommand,
     },
-    /// Train ConDex or DexNet on a collected dataset.
+    /// Train ConDex, DexNet or IGML on a collected dataset.
     Train(train::TrainArgs),
-    /// The paper's error rate vs number of context trials (JSON + PNG).
+    /// The paper's evaluation: error rate vs number of context trials; `eval grasp`: grasp accuracy in simulation (JSON + PNG).
     Eval(eval::EvalArgs),
     /// Benchmarks (one figure a line: name, value, unit; JSON beside).
     Bench {

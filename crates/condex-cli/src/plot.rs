@@ -189,3 +189,68 @@ pub fn error_vs_context(title: &str, curves: &[(String, bool, Vec<f64>)], path: 
     root.present().map_err(err(path))?;
     Ok(())
 }
+
+/// Grouped bars: for each group (a category, then "all"), one bar per policy. A policy named
+/// `random` is drawn as a dashed line across each group instead (the paper's figures).
+pub fn grasp_accuracy(title: &str, groups: &[String], policies: &[(String, Vec<f64>)], path: &Path) -> Result<()> {
+    register_font();
+    let root = BitMapBackend::new(path, (1100, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(err(path))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(14)
+        .x_label_area_size(20)
+        .y_label_area_size(55)
+        .build_cartesian_2d(0.0f64..groups.len() as f64, 0.0f64..1.4)
+        .map_err(err(path))?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .disable_x_axis()
+        .y_desc("grasp accuracy")
+        .draw()
+        .map_err(err(path))?;
+    let bars: Vec<&(String, Vec<f64>)> = policies.iter().filter(|p| p.0 != "random").collect();
+    let width = 0.8 / bars.len().max(1) as f64;
+    for (i, (name, values)) in bars.iter().enumerate() {
+        let color = Palette99::pick(i).to_rgba();
+        chart
+            .draw_series(values.iter().enumerate().map(|(g, &v)| {
+                let x0 = g as f64 + 0.1 + i as f64 * width;
+                Rectangle::new([(x0, 0.0), (x0 + width * 0.92, v)], color.filled())
+            }))
+            .map_err(err(path))?
+            .label(name.clone())
+            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 14, y + 5)], color.filled()));
+    }
+    if let Some((_, values)) = policies.iter().find(|p| p.0 == "random") {
+        let mut dashes = Vec::new();
+        for (g, &v) in values.iter().enumerate() {
+            let mut x = g as f64 + 0.05;
+            while x < g as f64 + 0.95 {
+                dashes.push(PathElement::new(vec![(x, v), ((x + 0.03).min(g as f64 + 0.95), v)], BLACK.stroke_width(2)));
+                x += 0.06;
+            }
+        }
+        chart
+            .draw_series(dashes)
+            .map_err(err(path))?
+            .label("random")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], BLACK.stroke_width(2)));
+    }
+    chart
+        .draw_series(groups.iter().enumerate().map(|(g, name)| {
+            Text::new(name.clone(), (g as f64 + 0.45, 1.05), ("sans-serif", 16).into_font())
+        }))
+        .map_err(err(path))?;
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(err(path))?;
+    root.present().map_err(err(path))?;
+    Ok(())
+}

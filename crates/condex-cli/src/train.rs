@@ -1,4 +1,4 @@
-//! `condex train`: trains ConDex or DexNet on a collected dataset, with a progress bar
+//! `condex train`: trains ConDex, DexNet or IGML on a collected dataset, with a progress bar
 //! (loss, validation error), early stopping, and the best checkpoint written to `--out`.
 
 use anyhow::{Context, Result};
@@ -13,7 +13,7 @@ pub struct TrainArgs {
     /// A collected dataset (`condex collect`).
     #[arg(long)]
     pub data: PathBuf,
-    /// condex or dexnet. (DexNet pretrained = dexnet on a homogeneous dataset.)
+    /// condex, dexnet or igml. (DexNet pretrained = dexnet on a homogeneous dataset.)
     #[arg(long)]
     pub method: Method,
     /// The checkpoint to write (safetensors).

@@ -2,7 +2,11 @@
 //! trial costs one encoder pass and a vector add (the running sum and count of r_i);
 //! scoring N candidates uses the current mean. The meta-parameters stay fixed. This is the
 //! API the grasp planner calls; `reset` starts a new object.
+//!
+//! The same state serves IGML: it keeps the trials' features (one trunk pass each) and adapts
+//! the head on them once per new trial, at the first score after it. DexNet ignores trials.
 
+use crate::igml::{HeadParams, adapt_head};
 use crate::net::{GraspNet, Method};
 use candle_core::{DType, Device, Result, Tensor};
 
@@ -10,17 +14,27 @@ use candle_core::{DType, Device, Result, Tensor};
 pub struct AdaptationState {
     sum: Tensor,
     count: usize,
+    /// IGML: the trials' features, pose features and labels, and the head adapted to them.
+    igml_trials: Vec<(Tensor, Tensor, u32)>,
+    igml_head: Option<HeadParams>,
 }
 
 impl AdaptationState {
     pub fn new(net: &GraspNet, device: &Device) -> Result<Self> {
-        Ok(Self { sum: Tensor::zeros(net.network.embedding_dim, DType::F32, device)?, count: 0 })
+        Ok(Self {
+            sum: Tensor::zeros(net.network.embedding_dim, DType::F32, device)?,
+            count: 0,
+            igml_trials: Vec::new(),
+            igml_head: None,
+        })
     }
 
     /// Forget every trial (a new object).
     pub fn reset(&mut self) -> Result<()> {
         self.sum = self.sum.zeros_like()?;
         self.count = 0;
+        self.igml_trials.clear();
+        self.igml_head = None;
         Ok(())
     }
 
@@ -35,7 +49,7 @@ impl AdaptationState {
 
     /// Adds several trials at once (same result as adding them one by one).
     pub fn add_trials(&mut self, net: &GraspNet, crops: &[f32], depth_m: &[f32], success: &[bool]) -> Result<()> {
-        if net.method != Method::Condex || depth_m.is_empty() {
+        if net.method == Method::Dexnet || depth_m.is_empty() {
             return Ok(());
         }
         let n = depth_m.len();
@@ -45,6 +59,14 @@ impl AdaptationState {
         let y: Vec<f32> = success.iter().map(|&s| s as u8 as f32).collect();
         let y = Tensor::from_slice(&y, (n, 1), &device)?;
         let (f, p) = net.features(&x, &z)?;
+        if net.method == Method::Igml {
+            for (i, &s) in success.iter().enumerate() {
+                self.igml_trials.push((f.narrow(0, i, 1)?.detach(), p.narrow(0, i, 1)?.detach(), s as u32));
+            }
+            self.igml_head = None;
+            self.count += n;
+            return Ok(());
+        }
         let r = net.encode(&f, &p, &y)?.expect("condex has an encoder");
         self.sum = (&self.sum + r.sum(0)?)?;
         self.count += n;
@@ -57,7 +79,7 @@ impl AdaptationState {
     }
 
     /// Success probability of each candidate: crops [N * 32 * 32] and depths [N].
-    pub fn score(&self, net: &GraspNet, crops: &[f32], depth_m: &[f32]) -> Result<Vec<f32>> {
+    pub fn score(&mut self, net: &GraspNet, crops: &[f32], depth_m: &[f32]) -> Result<Vec<f32>> {
         let n = depth_m.len();
         if n == 0 {
             return Ok(Vec::new());
@@ -66,6 +88,16 @@ impl AdaptationState {
         let x = Tensor::from_slice(crops, (n, 1, 32, 32), &device)?;
         let z = Tensor::from_slice(depth_m, (n, 1), &device)?;
         let (f, p) = net.features(&x, &z)?;
+        if net.method == Method::Igml && self.count > 0 {
+            if self.igml_head.is_none() {
+                let fc = Tensor::cat(&self.igml_trials.iter().map(|t| &t.0).collect::<Vec<_>>(), 0)?;
+                let pc = Tensor::cat(&self.igml_trials.iter().map(|t| &t.1).collect::<Vec<_>>(), 0)?;
+                let yc = Tensor::from_vec(self.igml_trials.iter().map(|t| t.2).collect::<Vec<_>>(), self.count, &device)?;
+                self.igml_head = Some(adapt_head(&net.head_params(), &fc, &pc, &yc, &net.igml)?);
+            }
+            let head = self.igml_head.as_ref().expect("adapted above");
+            return GraspNet::success_probability(&head.logits(&f, &p)?)?.to_vec1();
+        }
         let r = self.embedding()?.unsqueeze(0)?.broadcast_as((n, net.network.embedding_dim))?.contiguous()?;
         GraspNet::success_probability(&net.head(&f, &p, Some(&r))?)?.to_vec1()
     }

@@ -4,7 +4,7 @@
 //! a mismatch names the tensor and both shapes.
 
 use crate::ModelError;
-use crate::config::NetworkConfig;
+use crate::config::{IgmlConfig, NetworkConfig};
 use crate::net::{GraspNet, Method, Normalization};
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{VarBuilder, VarMap};
@@ -21,6 +21,9 @@ pub struct CheckpointMeta {
     pub method: Method,
     pub network: NetworkConfig,
     pub normalization: Normalization,
+    /// IGML's inner loop (IGML checkpoints only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub igml: Option<IgmlConfig>,
     /// Free-form training record: dataset, steps, seed, validation error.
     pub training: serde_json::Value,
 }
@@ -52,6 +55,7 @@ impl Model {
             method: self.net.method,
             network: self.net.network.clone(),
             normalization: self.net.normalization,
+            igml: (self.net.method == Method::Igml).then(|| self.net.igml.clone()),
             training,
         };
         let data = self.vars.data().lock().expect("var map lock");
@@ -78,7 +82,10 @@ impl Model {
         if meta.format != CHECKPOINT_FORMAT {
             return Err(ck(format!("format `{}`, this build reads `{CHECKPOINT_FORMAT}`", meta.format)));
         }
-        let model = Self::new(meta.method, &meta.network, meta.normalization, 0, device)?;
+        let mut model = Self::new(meta.method, &meta.network, meta.normalization, 0, device)?;
+        if meta.method == Method::Igml {
+            model.net.igml = meta.igml.clone().ok_or_else(|| ck("an igml checkpoint without its `igml` inner-loop settings".into()))?;
+        }
         let file = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| ck(e.to_string()))?;
         let data = model.vars.data().lock().expect("var map lock");
         let mut names: Vec<&String> = data.keys().collect();

@@ -34,11 +34,30 @@ pub struct TrainingConfig {
     pub seed: u64,
 }
 
+/// IGML's inner loop: plain SGD on the context trials' cross-entropy, over the head.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct IgmlConfig {
+    /// Inner-loop learning rate.
+    pub inner_lr: f64,
+    /// Gradient steps per adaptation (the same at meta-training and at test time).
+    pub inner_steps: usize,
+}
+
+impl Default for IgmlConfig {
+    fn default() -> Self {
+        Self { inner_lr: 0.1, inner_steps: 5 }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ModelConfig {
     pub network: NetworkConfig,
     pub training: TrainingConfig,
+    /// Used by `--method igml` only; the defaults when the section is absent.
+    #[serde(default)]
+    pub igml: IgmlConfig,
 }
 
 impl Default for ModelConfig {
@@ -98,6 +117,13 @@ impl ModelConfig {
                 return Err(err(field, "must be at least 1".into()));
             }
         }
+        let g = &self.igml;
+        if !(g.inner_lr.is_finite() && g.inner_lr > 0.0 && g.inner_lr <= 10.0) {
+            return Err(err("igml.inner_lr", format!("{} must be in (0, 10]", g.inner_lr)));
+        }
+        if g.inner_steps == 0 || g.inner_steps > 100 {
+            return Err(err("igml.inner_steps", format!("{} must be in 1..=100", g.inner_steps)));
+        }
         Ok(())
     }
 }
@@ -118,5 +144,7 @@ mod tests {
         assert!(e.to_string().contains("m.toml") && e.to_string().contains("network.fc3"), "{e}");
         let e = ModelConfig::from_toml_str(&LIGHT_TOML.replace("[training]", "[training]\nmomentum = 0.9"), Path::new("m.toml")).unwrap_err();
         assert!(e.to_string().contains("momentum"), "{e}");
+        let e = ModelConfig::from_toml_str(&LIGHT_TOML.replace("inner_steps = 5", "inner_steps = 0"), Path::new("m.toml")).unwrap_err();
+        assert!(e.to_string().contains("igml.inner_steps"), "{e}");
     }
 }

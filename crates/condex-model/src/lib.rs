@@ -1,6 +1,6 @@
 //! The networks in candle: DexNet-2.0's GQ-CNN (with the LRN candle lacks), ConDex (the
-//! GQ-CNN with a Conditional Neural Process encoder), the online adaptation state the grasp
-//! planner calls, checkpoints (safetensors with config and normalization inside), and
+//! GQ-CNN with a Conditional Neural Process encoder), the IGML baseline (first-order MAML),
+//! the online adaptation state the grasp planner calls, checkpoints (safetensors with config and normalization inside), and
 //! training with the error-rate measure of the paper's evaluation.
 
 pub mod adapt;
@@ -8,13 +8,14 @@ pub mod checkpoint;
 pub mod config;
 pub mod conv;
 pub mod data;
+pub mod igml;
 pub mod lrn;
 pub mod net;
 pub mod train;
 
 pub use adapt::AdaptationState;
 pub use checkpoint::{CheckpointMeta, Model};
-pub use config::{ModelConfig, NetworkConfig, TrainingConfig};
+pub use config::{IgmlConfig, ModelConfig, NetworkConfig, TrainingConfig};
 pub use data::{ObjectSpan, TrialTable};
 pub use net::{GraspNet, Method, Normalization};
 

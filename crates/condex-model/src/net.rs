@@ -13,7 +13,8 @@
 //! computed once when its outcome arrives. The trunk learns from both losses; and sharing
 //! halves the parameters, which matters for the CPU model.
 
-use crate::config::NetworkConfig;
+use crate::config::{IgmlConfig, NetworkConfig};
+use crate::igml::HeadParams;
 use crate::lrn::lrn;
 use candle_core::{D, DType, Module, Result, Tensor};
 use crate::conv::conv2d_same;
@@ -28,6 +29,9 @@ pub enum Method {
     Condex,
     /// GQ-CNN alone (DexNet 2.0); trained on heterogeneous or homogeneous data.
     Dexnet,
+    /// GQ-CNN meta-trained with first-order MAML; adapts its head to an object's trials by
+    /// a few gradient steps (`crate::igml`).
+    Igml,
 }
 
 impl std::str::FromStr for Method {
@@ -36,7 +40,8 @@ impl std::str::FromStr for Method {
         match s {
             "condex" => Ok(Method::Condex),
             "dexnet" => Ok(Method::Dexnet),
-            other => Err(format!("unknown method `{other}`: use condex or dexnet")),
+            "igml" => Ok(Method::Igml),
+            other => Err(format!("unknown method `{other}`: use condex, dexnet or igml")),
         }
     }
 }
@@ -46,7 +51,13 @@ impl Method {
         match self {
             Method::Condex => "condex",
             Method::Dexnet => "dexnet",
+            Method::Igml => "igml",
         }
+    }
+
+    /// Whether the method's scores depend on an object's context trials.
+    pub fn uses_context(self) -> bool {
+        matches!(self, Method::Condex | Method::Igml)
     }
 }
 
@@ -148,6 +159,8 @@ pub struct GraspNet {
     pub method: Method,
     pub network: NetworkConfig,
     pub normalization: Normalization,
+    /// IGML's inner loop (used only by `Method::Igml`; stored in its checkpoints).
+    pub igml: IgmlConfig,
     trunk: Trunk,
     encoder: Option<Encoder>,
     fc4: Linear,
@@ -161,6 +174,7 @@ impl GraspNet {
             method,
             network: network.clone(),
             normalization,
+            igml: IgmlConfig::default(),
             trunk: Trunk::new(network, vb.clone())?,
             encoder: (method == Method::Condex).then(|| Encoder::new(network, vb.clone())).transpose()?,
             fc4: linear(network.fc3 + network.pose_fc + extra, network.fc4, vb.pp("fc4"))?,
@@ -187,9 +201,20 @@ impl GraspNet {
                 let zeros = Tensor::zeros((f.dim(0)?, self.network.embedding_dim), DType::F32, f.device())?;
                 Tensor::cat(&[f, p, &zeros], 1)?
             }
-            (Method::Dexnet, _) => Tensor::cat(&[f, p], 1)?,
+            (Method::Dexnet | Method::Igml, _) => Tensor::cat(&[f, p], 1)?,
         };
         self.fc5.forward(&self.fc4.forward(&input)?.relu()?)
+    }
+
+    /// The head's weights (fc4, fc5) as they are: the meta-parameters IGML adapts from.
+    /// Gradients reach the network's variables through them.
+    pub fn head_params(&self) -> HeadParams {
+        HeadParams {
+            w4: self.fc4.weight().clone(),
+            b4: self.fc4.bias().expect("fc4 has a bias").clone(),
+            w5: self.fc5.weight().clone(),
+            b5: self.fc5.bias().expect("fc5 has a bias").clone(),
+        }
     }
 
     /// Success probabilities [N] from logits [N, 2].

@@ -2,7 +2,8 @@
 //!
 //! ConDex meta-training follows the paper. Each step samples `batch_objects` training
 //! objects, draws K in 0..=max_context, splits each object's trials at random into K context
-//! and the rest as targets, and minimizes the cross-entropy over the targets. DexNet trains on
+//! and the rest as targets, and minimizes the cross-entropy over the targets. IGML samples the
+//! same episodes and meta-trains by first-order MAML (`crate::igml`). DexNet trains on
 //! random batches of single trials. Both use AdamW, evaluate the validation error every
 //! `eval_every` steps, keep the best checkpoint, and stop early after `patience` evaluations
 //! without improvement. A NaN loss stops training with an error; the last good checkpoint
@@ -11,6 +12,7 @@
 use crate::checkpoint::Model;
 use crate::config::ModelConfig;
 use crate::data::{ObjectSpan, TrialTable};
+use crate::igml;
 use crate::net::{GraspNet, Method};
 use crate::ModelError;
 use candle_core::{DType, Device, Tensor};
@@ -114,7 +116,8 @@ pub fn error_curve<R: Rng + ?Sized>(
         let labels = &table.labels[o.start..o.start + o.len];
         let y = Tensor::from_vec(labels.iter().map(|&l| l as f32).collect::<Vec<_>>(), (o.len, 1), device)?;
         let r_all = net.encode(&f, &p, &y)?;
-        // DexNet's scores do not depend on the split: score every trial once.
+        // DexNet's scores do not depend on the split: score every trial once (IGML's too,
+        // before any adaptation).
         let dexnet_prob: Option<Vec<f32>> = match r_all {
             None => Some(GraspNet::success_probability(&net.head(&f, &p, None)?)?.to_vec1()?),
             Some(_) => None,
@@ -128,6 +131,16 @@ pub fn error_curve<R: Rng + ?Sized>(
                 order.shuffle(rng);
                 let (ctx, tgt) = order.split_at(k);
                 let prob: Vec<f32> = match (&r_all, &dexnet_prob) {
+                    (_, Some(all)) if net.method == Method::Igml => {
+                        if k == 0 {
+                            tgt.iter().map(|&t| all[t as usize]).collect()
+                        } else {
+                            let (ci, ti) = (row_tensor(ctx, device)?, row_tensor(tgt, device)?);
+                            let yc: Vec<u32> = ctx.iter().map(|&c| labels[c as usize] as u32).collect();
+                            let head = igml::adapt_head(&net.head_params(), &f.index_select(&ci, 0)?, &p.index_select(&ci, 0)?, &Tensor::from_vec(yc, k, device)?, &net.igml)?;
+                            GraspNet::success_probability(&head.logits(&f.index_select(&ti, 0)?, &p.index_select(&ti, 0)?)?)?.to_vec1()?
+                        }
+                    }
                     (_, Some(all)) => tgt.iter().map(|&t| all[t as usize]).collect(),
                     (Some(r_all), None) => {
                         let tgt_idx = row_tensor(tgt, device)?;
@@ -157,7 +170,7 @@ fn validation_error(net: &GraspNet, table: &TrialTable, val: &[&ObjectSpan], see
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x0a11_da7e);
     match net.method {
         Method::Dexnet => error_rate(net, table, val, 0, 1, &mut rng),
-        Method::Condex => {
+        Method::Condex | Method::Igml => {
             let ks = [0, 5, 10];
             let mut sum = 0.0;
             for k in ks {
@@ -165,6 +178,79 @@ fn validation_error(net: &GraspNet, table: &TrialTable, val: &[&ObjectSpan], see
             }
             Ok(sum / ks.len() as f64)
         }
+    }
+}
+
+/// A NaN or infinite loss stops training; the last good checkpoint stays as it was.
+fn check_loss(loss: f32, step: usize, best_step: usize, out: &Path) -> Result<(), ModelError> {
+    if loss.is_finite() {
+        return Ok(());
+    }
+    Err(ModelError::Training(format!(
+        "the loss became {loss} at step {step}; stopped. The last good checkpoint (step {best_step}) is unchanged at {}; try a lower training.learning_rate",
+        out.display()
+    )))
+}
+
+/// One meta-training batch: `objects` objects with `tt` trials each, every object's rows
+/// shuffled, the first `k` of each its context and the rest its targets. `f` and `p` are the
+/// features of all rows, object by object.
+struct Episode {
+    objects: usize,
+    tt: usize,
+    k: usize,
+    labels: Vec<u32>,
+    f: Tensor,
+    p: Tensor,
+}
+
+impl Episode {
+    fn sample(net: &GraspNet, table: &TrialTable, episodic: &[&ObjectSpan], batch_objects: usize, max_context: usize, rng: &mut ChaCha8Rng) -> Result<Self, ModelError> {
+        let b = batch_objects.min(episodic.len());
+        let tt = episodic[0].len;
+        let k = rng.random_range(0..=max_context.min(tt - 1));
+        let mut idx: Vec<u32> = Vec::with_capacity(b * tt);
+        for o in episodic.sample(rng, b) {
+            let mut rows: Vec<u32> = (o.start as u32..(o.start + o.len) as u32).collect();
+            rows.shuffle(rng);
+            idx.extend_from_slice(&rows);
+        }
+        let ids = row_tensor(&idx, table.crops.device())?;
+        let (f, p) = net.features(&table.crops.index_select(&ids, 0)?, &table.depth_m.index_select(&ids, 0)?)?;
+        let labels = idx.iter().map(|&r| table.labels[r as usize] as u32).collect();
+        Ok(Self { objects: b, tt, k, labels, f, p })
+    }
+
+    /// Rows [objects * k, D] of the context trials of a per-row tensor [objects * tt, D].
+    fn context(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let d = x.dim(1)?;
+        x.reshape((self.objects, self.tt, d))?.narrow(1, 0, self.k)?.reshape((self.objects * self.k, d))
+    }
+
+    /// Rows [objects * (tt - k), D] of the targets.
+    fn target(&self, x: &Tensor) -> candle_core::Result<Tensor> {
+        let (d, m) = (x.dim(1)?, self.tt - self.k);
+        x.reshape((self.objects, self.tt, d))?.narrow(1, self.k, m)?.reshape((self.objects * m, d))
+    }
+
+    fn pick(&self, context: bool) -> Vec<u32> {
+        let range = if context { 0..self.k } else { self.k..self.tt };
+        (0..self.objects).flat_map(|i| range.clone().map(move |j| i * self.tt + j)).map(|r| self.labels[r]).collect()
+    }
+
+    fn context_labels(&self, device: &Device) -> candle_core::Result<Tensor> {
+        let y = self.pick(true);
+        Tensor::from_vec(y, self.objects * self.k, device)
+    }
+
+    fn context_labels_f32(&self, device: &Device) -> candle_core::Result<Tensor> {
+        let y: Vec<f32> = self.pick(true).into_iter().map(|v| v as f32).collect();
+        Tensor::from_vec(y, (self.objects * self.k, 1), device)
+    }
+
+    fn target_labels(&self, device: &Device) -> candle_core::Result<Tensor> {
+        let y = self.pick(false);
+        Tensor::from_vec(y, self.objects * (self.tt - self.k), device)
     }
 }
 
@@ -190,7 +276,9 @@ pub fn train(
         Some((m, step)) => (m, step),
         None => {
             let norm = table.normalization(&train_objects);
-            (Model::new(method, &config.network, norm, t.seed, &device)?, 0)
+            let mut model = Model::new(method, &config.network, norm, t.seed, &device)?;
+            model.net.igml = config.igml.clone();
+            (model, 0)
         }
     };
     if model.net.method != method {
@@ -215,40 +303,58 @@ pub fn train(
         step += 1;
         let loss = match method {
             Method::Condex => {
-                let b = t.batch_objects.min(episodic.len());
-                let tt = episode_len;
-                let k = rng.random_range(0..=t.max_context.min(tt - 1));
-                let mut idx: Vec<u32> = Vec::with_capacity(b * tt);
-                for o in episodic.sample(&mut rng, b) {
-                    let mut rows: Vec<u32> = (o.start as u32..(o.start + o.len) as u32).collect();
-                    rows.shuffle(&mut rng);
-                    idx.extend_from_slice(&rows);
-                }
-                let ids = row_tensor(&idx, &device)?;
-                let (f, p) = model.net.features(&table.crops.index_select(&ids, 0)?, &table.depth_m.index_select(&ids, 0)?)?;
-                let labels: Vec<u32> = idx.iter().map(|&r| table.labels[r as usize] as u32).collect();
-                let fd = f.dim(1)?;
-                let pd = p.dim(1)?;
-                let f = f.reshape((b, tt, fd))?;
-                let p = p.reshape((b, tt, pd))?;
+                let e = Episode::sample(&model.net, table, &episodic, t.batch_objects, t.max_context, &mut rng)?;
+                let (b, k, m, dim) = (e.objects, e.k, e.tt - e.k, config.network.embedding_dim);
                 let r = if k > 0 {
-                    let yc: Vec<f32> = (0..b).flat_map(|i| (0..k).map(move |j| (i, j))).map(|(i, j)| labels[i * tt + j] as f32).collect();
-                    let yc = Tensor::from_vec(yc, (b * k, 1), &device)?;
-                    let fc = f.narrow(1, 0, k)?.reshape((b * k, fd))?;
-                    let pc = p.narrow(1, 0, k)?.reshape((b * k, pd))?;
-                    let ri = model.net.encode(&fc, &pc, &yc)?.expect("condex encodes");
-                    ri.reshape((b, k, config.network.embedding_dim))?.mean(1)?
+                    let ri = model.net.encode(&e.context(&e.f)?, &e.context(&e.p)?, &e.context_labels_f32(&device)?)?.expect("condex encodes");
+                    ri.reshape((b, k, dim))?.mean(1)?
                 } else {
-                    Tensor::zeros((b, config.network.embedding_dim), DType::F32, &device)?
+                    Tensor::zeros((b, dim), DType::F32, &device)?
                 };
-                let m = tt - k;
-                let ft = f.narrow(1, k, m)?.reshape((b * m, fd))?;
-                let pt = p.narrow(1, k, m)?.reshape((b * m, pd))?;
-                let rt = r.unsqueeze(1)?.broadcast_as((b, m, config.network.embedding_dim))?.reshape((b * m, config.network.embedding_dim))?;
-                let yt: Vec<u32> = (0..b).flat_map(|i| (k..tt).map(move |j| (i, j))).map(|(i, j)| labels[i * tt + j]).collect();
-                let yt = Tensor::from_vec(yt, b * m, &device)?;
-                let logits = model.net.head(&ft, &pt, Some(&rt))?;
-                candle_nn::loss::cross_entropy(&logits, &yt)?
+                let rt = r.unsqueeze(1)?.broadcast_as((b, m, dim))?.reshape((b * m, dim))?;
+                let logits = model.net.head(&e.target(&e.f)?, &e.target(&e.p)?, Some(&rt))?;
+                candle_nn::loss::cross_entropy(&logits, &e.target_labels(&device)?)?
+            }
+            Method::Igml => {
+                // First-order MAML: each object's head is adapted on its context (features
+                // detached); the target loss's gradients with respect to the adapted heads are
+                // summed onto the meta-head, and the trunk gets the target loss's own gradient.
+                let e = Episode::sample(&model.net, table, &episodic, t.batch_objects, t.max_context, &mut rng)?;
+                let theta = model.net.head_params();
+                let start = theta.detached();
+                let (fc, pc) = (e.context(&e.f)?, e.context(&e.p)?);
+                let (ft, pt) = (e.target(&e.f)?, e.target(&e.p)?);
+                let yc = e.context_labels(&device)?;
+                let (k, m) = (e.k, e.tt - e.k);
+                let mut fast = Vec::with_capacity(e.objects);
+                let mut logits = Vec::with_capacity(e.objects);
+                for i in 0..e.objects {
+                    let adapted = if k > 0 {
+                        igml::adapt_head(&start, &fc.narrow(0, i * k, k)?, &pc.narrow(0, i * k, k)?, &yc.narrow(0, i * k, k)?, &model.net.igml)?
+                    } else {
+                        start.clone()
+                    };
+                    let vars = adapted.to_vars()?;
+                    logits.push(igml::HeadParams::from_vars(&vars).logits(&ft.narrow(0, i * m, m)?, &pt.narrow(0, i * m, m)?)?);
+                    fast.push(vars);
+                }
+                let loss = candle_nn::loss::cross_entropy(&Tensor::cat(&logits, 0)?, &e.target_labels(&device)?)?;
+                let loss_value: f32 = loss.to_scalar()?;
+                check_loss(loss_value, step, best_step, out)?;
+                let mut grads = loss.backward()?;
+                for (j, meta) in theta.tensors().into_iter().enumerate() {
+                    let mut sum: Option<Tensor> = None;
+                    for vars in &fast {
+                        if let Some(g) = grads.remove(vars[j].as_tensor()) {
+                            sum = Some(match sum { Some(s) => (s + g)?, None => g });
+                        }
+                    }
+                    if let Some(g) = sum {
+                        grads.insert(meta, g);
+                    }
+                }
+                opt.step(&grads)?;
+                loss
             }
             Method::Dexnet => {
                 let idx: Vec<u32> = (0..t.batch_samples).map(|_| train_rows[rng.random_range(0..train_rows.len())]).collect();
@@ -260,13 +366,10 @@ pub fn train(
             }
         };
         let loss_value: f32 = loss.to_scalar()?;
-        if !loss_value.is_finite() {
-            return Err(ModelError::Training(format!(
-                "the loss became {loss_value} at step {step}; stopped. The last good checkpoint (step {best_step}) is unchanged at {}; try a lower training.learning_rate",
-                out.display()
-            )));
+        if method != Method::Igml {
+            check_loss(loss_value, step, best_step, out)?;
+            opt.backward_step(&loss)?;
         }
-        opt.backward_step(&loss)?;
         let mut val_error = None;
         if step % t.eval_every == 0 || step == t.max_steps {
             let e = validation_error(&model.net, table, &val_objects, t.seed)?;

@@ -178,3 +178,47 @@ fn condex_uses_context_where_dexnet_cannot() {
     assert!((cc[0] - c0).abs() < 1e-12, "{cc:?} vs {c0}");
     assert!(cc[2] < cc[0] - 0.15, "{cc:?}");
 }
+
+/// IGML adapts its head to the context by gradient steps: on the same hidden-flag objects it
+/// must learn which kind it faces from 10 trials, and its checkpoint keeps the inner loop.
+#[test]
+fn igml_adapts_to_context_by_gradient_steps() {
+    let table = synthetic(64, 7);
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = ModelConfig { network: tiny(), ..ModelConfig::default() };
+    cfg.training.max_steps = 100;
+    cfg.training.eval_every = 50;
+    cfg.training.patience = 100;
+    cfg.training.batch_objects = 8;
+    cfg.training.max_context = 10;
+    cfg.training.learning_rate = 0.003;
+    cfg.igml.inner_lr = 0.5;
+    let path = dir.path().join("igml.safetensors");
+    train(&table, Method::Igml, &cfg, &path, None, serde_json::Value::Null, &mut |_| {}).unwrap();
+    let (m, meta) = Model::load(&path, &Device::Cpu).unwrap();
+    assert_eq!(meta.method, Method::Igml);
+    assert_eq!(meta.igml.as_ref(), Some(&cfg.igml));
+    assert_eq!(m.net.igml, cfg.igml);
+    let held_out = synthetic(40, 99);
+    let objects: Vec<&ObjectSpan> = held_out.objects.iter().collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let curve = error_curve(&m.net, &held_out, &objects, &[0, 10], 4, &mut rng, &mut |_| {}).unwrap();
+    eprintln!("igml K=0 {:.3}, K=10 {:.3}", curve[0], curve[1]);
+    assert!(curve[0] > 0.35, "without context IGML cannot know the flag: {curve:?}");
+    assert!(curve[1] < curve[0] - 0.1, "context helps IGML: {curve:?}");
+
+    // The planner's state gives the same scores as the evaluation's adaptation path, and
+    // forgets the object on reset.
+    let rows: Vec<usize> = (0..10).collect();
+    let mut state = AdaptationState::new(&m.net, &Device::Cpu).unwrap();
+    let crops: Vec<f32> = (10..20).flat_map(|r| held_out.crop(r).to_vec()).collect();
+    let depths = vec![0.6; 10];
+    let before = state.score(&m.net, &crops, &depths).unwrap();
+    for &r in &rows {
+        state.add_trial(&m.net, held_out.crop(r), held_out.depth(r), held_out.labels[r] == 1).unwrap();
+    }
+    let after = state.score(&m.net, &crops, &depths).unwrap();
+    assert_ne!(before, after, "the trials changed the scores");
+    state.reset().unwrap();
+    assert_eq!(state.score(&m.net, &crops, &depths).unwrap(), before);
+}

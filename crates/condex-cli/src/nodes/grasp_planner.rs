@@ -143,10 +143,10 @@ impl Planner {
         Ok(())
     }
 
-    /// The executed grasp's result: context for ConDex, an excluded region for DexNet.
+    /// The executed grasp's result: context for ConDex and IGML, an excluded region for DexNet.
     pub fn add_outcome(&mut self, crop: &[f32], depth_m: f32, success: bool, grasp_in_base: &Isometry3<f64>) -> Result<()> {
         match self.model.net.method {
-            Method::Condex => self.adaptation.add_trial(&self.model.net, crop, depth_m, success)?,
+            Method::Condex | Method::Igml => self.adaptation.add_trial(&self.model.net, crop, depth_m, success)?,
             Method::Dexnet => {
                 if !success {
                     self.failed_in_base.push(Point3::from(grasp_in_base.translation.vector));
@@ -309,11 +309,13 @@ impl PlannerSetup {
         let method = match cfg.planner.as_str() {
             "condex" => Method::Condex,
             "dexnet" => Method::Dexnet,
-            other => bail!("field `grasp_planner.planner`: {other:?} is not condex or dexnet"),
+            "igml" => Method::Igml,
+            other => bail!("field `grasp_planner.planner`: {other:?} is not condex, dexnet or igml"),
         };
         let path = match method {
             Method::Condex => &cfg.condex_checkpoint,
             Method::Dexnet => &cfg.dexnet_checkpoint,
+            Method::Igml => &cfg.igml_checkpoint,
         };
         let model = load_model(path, method)?;
         let camera = CameraCalibration::load(&config.calibration.camera)
@@ -554,6 +556,7 @@ mod tests {
         let path = repo(match method {
             Method::Condex => "models/letters-condex.safetensors",
             Method::Dexnet => "models/letters-dexnet.safetensors",
+            Method::Igml => "models/letters-igml.safetensors",
         });
         let model = load_model(&path, method).unwrap();
         let camera = CameraCalibration::load(&repo("calibration/sim_camera.toml")).unwrap();
@@ -600,7 +603,7 @@ mod tests {
     }
 
     #[test]
-    fn a_failure_changes_condex_s_next_choice_and_dexnet_moves_away() {
+    fn a_failure_changes_condex_s_and_igml_s_next_choice_and_dexnet_moves_away() {
         let (image, base_from_camera) = frame();
         let mut p = planner(Method::Condex);
         let first = p.plan(&image, &base_from_camera).unwrap().unwrap();
@@ -613,6 +616,14 @@ mod tests {
         let flat: Vec<f32> = failed.crop.to_vec();
         let after = p.adaptation.score(&p.model.net, &flat, &[failed.grasp.depth_m as f32]).unwrap()[0];
         assert!(after < failed.quality, "the failed grasp scores {after} after failing, {} before", failed.quality);
+
+        // IGML adapts its head on the failure: the failed grasp is worth less than before too.
+        let mut g = planner(Method::Igml);
+        let first = g.plan(&image, &base_from_camera).unwrap().unwrap();
+        let failed = first[0].clone();
+        g.add_outcome(&failed.crop, failed.grasp.depth_m as f32, false, &failed.grasp_in_base).unwrap();
+        let after = g.adaptation.score(&g.model.net, &failed.crop, &[failed.grasp.depth_m as f32]).unwrap()[0];
+        assert!(after < failed.quality, "IGML: the failed grasp scores {after} after failing, {} before", failed.quality);
 
         let mut d = planner(Method::Dexnet);
         let first = d.plan(&image, &base_from_camera).unwrap().unwrap();

@@ -1,0 +1,322 @@
+//! `condex eval grasp`: the paper's grasp accuracy in the physics simulator. Each object is
+//! grasped `--grasps` times; before every grasp it is placed anew (random yaw and offset),
+//! rendered from a random camera height with sensor noise, and `--candidates` antipodal
+//! candidates are sampled and cropped. Every policy sees the same scene and candidates and
+//! executes one of them in the physics trial:
+//! - **ConDex (accumulated)**: the highest-scoring candidate; the executed trial's outcome is
+//!   added to its context before the next grasp (the paper's accumulated collection).
+//! - **ConDex (random context)**: the highest-scoring candidate; its context is the trials the
+//!   random policy executed on the same object so far (randomly collected context, as many as
+//!   the accumulated variant has).
+//! - **IGML**: the highest-scoring candidate after adapting on its own executed trials.
+//! - **DexNet**, **DexNet (pretrained)**: the highest-scoring candidate; no context.
+//! - **random**: a uniformly random candidate (the plots' dashed line).
+//!
+//! Grasp accuracy = successful grasps / grasps. Everything random is drawn from the seed, the
+//! object and the grasp number, so results do not depend on threads or on which policies run.
+
+use anyhow::{Context, Result, bail};
+use candle_core::Device;
+use condex_dataset::Split;
+use condex_grasp::{grasp_crop, sample_antipodal};
+use condex_model::{AdaptationState, Method, Model};
+use condex_sim::collect::{Collector, finger_footprint};
+use condex_sim::objects::ObjectSet;
+use condex_sim::seeds::{derive_seed, rng_for};
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::RngExt;
+use rand::seq::SliceRandom;
+use rayon::prelude::*;
+use serde_json::json;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum GraspSplit {
+    Ic,
+    Cc,
+    /// IC and CC objects together (the Bottles figure: every shape).
+    Test,
+}
+
+#[derive(clap::Args)]
+pub struct GraspEvalArgs {
+    /// An object set (`condex objects generate`).
+    #[arg(long)]
+    pub objects: PathBuf,
+    #[arg(long)]
+    pub split: GraspSplit,
+    /// Where the JSON and the plot go.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Checkpoints (default: the shipped ones for the object set's dataset under models/).
+    /// A ConDex checkpoint runs twice: with accumulated and with random context.
+    #[arg(long, num_args = 1..)]
+    pub checkpoint: Vec<PathBuf>,
+    /// Objects evaluated, taken in turn from each category of the split (seeded order).
+    #[arg(long = "count", default_value_t = 50)]
+    pub count: usize,
+    /// Grasps per object (the paper: 30).
+    #[arg(long, default_value_t = 30)]
+    pub grasps: usize,
+    /// Antipodal candidates sampled per grasp (the cell's default: 100).
+    #[arg(long, default_value_t = 100)]
+    pub candidates: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Simulation config (default: the embedded config/sim.toml).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+}
+
+/// How a policy uses context.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum ContextSource {
+    None,
+    /// Its own executed trials.
+    Accumulated,
+    /// The random policy's trials on the same object.
+    Random,
+}
+
+struct PolicySpec {
+    name: String,
+    /// Index into the loaded models; `None` = random grasping.
+    model: Option<usize>,
+    context: ContextSource,
+}
+
+/// Default checkpoints of a dataset: those of `models/<dataset>-*.safetensors` that exist.
+pub fn shipped(dataset: &str) -> Vec<PathBuf> {
+    ["condex", "igml", "dexnet", "dexnet-pretrained"]
+        .iter()
+        .map(|m| PathBuf::from(format!("models/{dataset}-{m}.safetensors")))
+        .filter(|p| p.exists())
+        .collect()
+}
+
+pub fn run(a: &GraspEvalArgs) -> Result<()> {
+    if a.grasps == 0 || a.count == 0 || a.candidates == 0 {
+        bail!("--count, --grasps and --candidates must be at least 1");
+    }
+    let config = crate::load_config(a.config.as_deref())?;
+    let calibration = crate::load_calibration(None)?;
+    let set = ObjectSet::load(&a.objects)?;
+    let dataset = set.manifest.dataset.name().to_string();
+    let paths = if a.checkpoint.is_empty() { shipped(&dataset) } else { a.checkpoint.clone() };
+    if paths.is_empty() {
+        bail!("no checkpoints: none given with --checkpoint and none shipped as models/{dataset}-*.safetensors");
+    }
+    let device = Device::Cpu;
+    let mut models = Vec::new();
+    let mut specs = Vec::new();
+    for path in &paths {
+        let (model, _) = Model::load(path, &device).with_context(|| format!("loading checkpoint {}", path.display()))?;
+        let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
+        let i = models.len();
+        match model.net.method {
+            Method::Condex => {
+                specs.push(PolicySpec { name: format!("{stem} (accumulated)"), model: Some(i), context: ContextSource::Accumulated });
+                specs.push(PolicySpec { name: format!("{stem} (random context)"), model: Some(i), context: ContextSource::Random });
+            }
+            Method::Igml => specs.push(PolicySpec { name: stem, model: Some(i), context: ContextSource::Accumulated }),
+            Method::Dexnet => specs.push(PolicySpec { name: stem, model: Some(i), context: ContextSource::None }),
+        }
+        models.push(model);
+    }
+    specs.push(PolicySpec { name: "random".into(), model: None, context: ContextSource::None });
+
+    let wanted = |s: Split| match a.split {
+        GraspSplit::Ic => s == Split::Ic,
+        GraspSplit::Cc => s == Split::Cc,
+        GraspSplit::Test => s != Split::Train,
+    };
+    // Round-robin over categories, each category's objects in a seeded order.
+    let mut by_category: BTreeMap<String, Vec<usize>> = BTreeMap::new();
+    for (i, (o, split)) in set.objects.iter().enumerate() {
+        if wanted(*split) {
+            by_category.entry(o.category.clone()).or_default().push(i);
+        }
+    }
+    if by_category.is_empty() {
+        bail!("{} has no objects in the {:?} split", a.objects.display(), a.split);
+    }
+    for (c, list) in by_category.iter_mut() {
+        list.shuffle(&mut rng_for(a.seed, &["eval-grasp", c]));
+    }
+    let mut chosen = Vec::new();
+    for round in 0.. {
+        let before = chosen.len();
+        for list in by_category.values() {
+            if chosen.len() < a.count
+                && let Some(&i) = list.get(round)
+            {
+                chosen.push(i);
+            }
+        }
+        if chosen.len() == a.count || chosen.len() == before {
+            break;
+        }
+    }
+
+    let bar = ProgressBar::new(chosen.len() as u64);
+    bar.set_style(ProgressStyle::with_template("{spinner} grasp eval [{bar:40}] {pos}/{len} objects eta {eta}").expect("template").progress_chars("=> "));
+    let mut sim_config = config.clone();
+    sim_config.sampler.max_candidates = a.candidates;
+    let intrinsics = calibration.intrinsics;
+    let fingers = finger_footprint(&sim_config);
+    let random_index = specs.len() - 1;
+    // outcomes[object][policy][grasp]
+    let outcomes: Vec<Result<Vec<Vec<bool>>>> = chosen
+        .par_iter()
+        .map_init(
+            || Collector::new(&sim_config, intrinsics),
+            |collector, &index| -> Result<Vec<Vec<bool>>> {
+                let (object, _) = &set.objects[index];
+                let mut states: Vec<Option<AdaptationState>> = specs
+                    .iter()
+                    .map(|s| s.model.map(|m| AdaptationState::new(&models[m].net, &device)).transpose())
+                    .collect::<candle_core::Result<_>>()?;
+                let mut results = vec![Vec::with_capacity(a.grasps); specs.len()];
+                for g in 0..a.grasps {
+                    let placed = Collector::seeded(object, derive_seed(a.seed, &["eval-grasp", &index.to_string(), &g.to_string()]));
+                    let scene = collector.scene(&placed, &Collector::placement(&placed));
+                    let mut rng = rng_for(placed.seed, &["grasps"]);
+                    let candidates = sample_antipodal(&scene.depth, &intrinsics, &sim_config.sampler, Some(&fingers), &mut rng);
+                    if candidates.is_empty() {
+                        // No grasp to execute counts as a failure for every policy alike.
+                        for r in results.iter_mut() {
+                            r.push(false);
+                        }
+                        continue;
+                    }
+                    let crops: Vec<[f32; 1024]> = candidates.iter().map(|c| grasp_crop(&scene.depth, c)).collect();
+                    let flat: Vec<f32> = crops.iter().flat_map(|c| c.iter().copied()).collect();
+                    let depths: Vec<f32> = candidates.iter().map(|c| c.depth_m as f32).collect();
+                    let random_pick = rng.random_range(0..candidates.len());
+                    // The random policy first: its trial is the random-context policies' context.
+                    let mut picks = vec![random_pick; specs.len()];
+                    for (p, spec) in specs.iter().enumerate() {
+                        if let (Some(m), Some(state)) = (spec.model, states[p].as_mut()) {
+                            let scores = state.score(&models[m].net, &flat, &depths)?;
+                            picks[p] = scores
+                                .iter()
+                                .enumerate()
+                                .max_by(|x, y| x.1.total_cmp(y.1).then(y.0.cmp(&x.0)))
+                                .map(|(i, _)| i)
+                                .expect("candidates are not empty");
+                        }
+                    }
+                    // Policies that pick the same candidate share its (deterministic) trial.
+                    let mut done: BTreeMap<usize, bool> = BTreeMap::new();
+                    for (p, spec) in specs.iter().enumerate() {
+                        let pick = picks[p];
+                        let success = *done.entry(pick).or_insert_with(|| {
+                            let world = candidates[pick].to_world(&intrinsics, &scene.world_from_camera);
+                            collector.simulator().run_trial(&scene.settled, &world).success()
+                        });
+                        results[p].push(success);
+                        if spec.context == ContextSource::Accumulated
+                            && let (Some(m), Some(state)) = (spec.model, states[p].as_mut())
+                        {
+                            state.add_trial(&models[m].net, &crops[pick], depths[pick], success)?;
+                        }
+                    }
+                    let random_success = results[random_index][g];
+                    for (p, spec) in specs.iter().enumerate() {
+                        if spec.context == ContextSource::Random
+                            && let (Some(m), Some(state)) = (spec.model, states[p].as_mut())
+                        {
+                            state.add_trial(&models[m].net, &crops[random_pick], depths[random_pick], random_success)?;
+                        }
+                    }
+                }
+                bar.inc(1);
+                Ok(results)
+            },
+        )
+        .collect();
+    bar.finish_and_clear();
+    let outcomes: Vec<Vec<Vec<bool>>> = outcomes.into_iter().collect::<Result<_>>()?;
+
+    let categories: Vec<String> = {
+        let mut c: Vec<String> = chosen.iter().map(|&i| set.objects[i].0.category.clone()).collect();
+        c.sort();
+        c.dedup();
+        c
+    };
+    let mut policies = Vec::new();
+    for (p, spec) in specs.iter().enumerate() {
+        let mut per_category = serde_json::Map::new();
+        for c in &categories {
+            let (s, n) = tally(chosen.iter().zip(&outcomes).filter(|(i, _)| &set.objects[**i].0.category == c).map(|(_, o)| &o[p]));
+            per_category.insert(c.clone(), json!({ "accuracy": s as f64 / n.max(1) as f64, "grasps": n }));
+        }
+        let (s, n) = tally(outcomes.iter().map(|o| &o[p]));
+        let per_grasp: Vec<f64> =
+            (0..a.grasps).map(|g| outcomes.iter().filter(|o| o[p][g]).count() as f64 / outcomes.len() as f64).collect();
+        let accuracy = s as f64 / n.max(1) as f64;
+        println!("{}: grasp accuracy {accuracy:.3} ({s} of {n})", spec.name);
+        policies.push(json!({
+            "name": spec.name,
+            "checkpoint": spec.model.map(|m| paths[m].display().to_string()),
+            "method": spec.model.map(|m| models[m].net.method.name()).unwrap_or("random"),
+            "context": format!("{:?}", spec.context).to_lowercase(),
+            "accuracy": accuracy,
+            "successes": s,
+            "grasps": n,
+            "per_category": per_category,
+            "success_rate_by_grasp_number": per_grasp,
+        }));
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let split = format!("{:?}", a.split).to_lowercase();
+    let report = json!({
+        "objects_dir": a.objects.display().to_string(),
+        "dataset": dataset,
+        "split": split,
+        "objects": chosen.iter().map(|&i| set.objects[i].0.name.clone()).collect::<Vec<_>>(),
+        "grasps_per_object": a.grasps,
+        "candidates": a.candidates,
+        "seed": a.seed,
+        "policies": policies,
+    });
+    let stem = format!("grasp-accuracy-{dataset}-{split}");
+    let json_path = a.out.join(format!("{stem}.json"));
+    std::fs::write(&json_path, serde_json::to_string_pretty(&report)?).with_context(|| format!("writing {}", json_path.display()))?;
+    let png_path = a.out.join(format!("{stem}.png"));
+    let bars: Vec<(String, Vec<f64>)> = report["policies"]
+        .as_array()
+        .expect("policies")
+        .iter()
+        .map(|p| {
+            let mut v: Vec<f64> = categories.iter().map(|c| p["per_category"][c]["accuracy"].as_f64().unwrap_or(0.0)).collect();
+            v.push(p["accuracy"].as_f64().unwrap_or(0.0));
+            (p["name"].as_str().unwrap_or("").to_string(), v)
+        })
+        .collect();
+    let md_path = a.out.join(format!("{stem}.md"));
+    let mut md = format!(
+        "Grasp accuracy in simulation, {dataset} {} ({} objects x {} grasps, {} candidates a grasp, seed {}):\n\n| policy | {} | all |\n| --- |{} --- |\n",
+        split.to_uppercase(), chosen.len(), a.grasps, a.candidates, a.seed, categories.join(" | "), " --- |".repeat(categories.len()),
+    );
+    for (name, values) in &bars {
+        md.push_str(&format!("| {name} | {} |\n", values.iter().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(" | ")));
+    }
+    std::fs::write(&md_path, md).with_context(|| format!("writing {}", md_path.display()))?;
+    let mut groups = categories.clone();
+    groups.push("all".into());
+    crate::plot::grasp_accuracy(
+        &format!("grasp accuracy, {dataset} {} ({} objects x {} grasps)", split.to_uppercase(), chosen.len(), a.grasps),
+        &groups,
+        &bars,
+        &png_path,
+    )?;
+    println!("wrote {} and {}", json_path.display(), png_path.display());
+    Ok(())
+}
+
+/// (successes, grasps) over some outcome lists.
+fn tally<'a>(lists: impl Iterator<Item = &'a Vec<bool>>) -> (usize, usize) {
+    lists.fold((0, 0), |(s, n), l| (s + l.iter().filter(|&&x| x).count(), n + l.len()))
+}

@@ -1,0 +1,95 @@
+//! The paper's evaluation through the real `condex` binary, on a few objects with the shipped
+//! checkpoints: the error rate vs context count for every method, and the grasp accuracy in
+//! the physics simulator (every policy, the same scenes, deterministic), and clear errors.
+
+mod common;
+use common::{condex, text};
+use serde_json::Value;
+use std::path::Path;
+
+const CHECKPOINTS: [&str; 4] = [
+    "models/letters-condex.safetensors",
+    "models/letters-igml.safetensors",
+    "models/letters-dexnet.safetensors",
+    "models/letters-dexnet-pretrained.safetensors",
+];
+
+fn run_ok(args: &[&str]) -> String {
+    let out = condex(args);
+    assert!(out.status.success(), "condex {args:?}: {}", text(&out));
+    text(&out)
+}
+
+fn read_json(path: &Path) -> Value {
+    serde_json::from_slice(&std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
+}
+
+#[test]
+fn grasp_accuracy_runs_every_policy_on_the_same_scenes_deterministically() {
+    let dir = tempfile::tempdir().unwrap();
+    let objects = dir.path().join("objects");
+    run_ok(&["objects", "generate", "--dataset", "letters", "--instances-per-category", "2", "--out", objects.to_str().unwrap()]);
+    let eval = |out: &Path| {
+        let mut args = vec!["eval", "grasp", "--objects", objects.to_str().unwrap(), "--split", "cc", "--count", "2", "--grasps", "3", "--out", out.to_str().unwrap(), "--checkpoint"];
+        args.extend(CHECKPOINTS);
+        run_ok(&args)
+    };
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let printed = eval(&a);
+    assert!(printed.contains("grasp accuracy"), "{printed}");
+    eval(&b);
+    let json = a.join("grasp-accuracy-letters-cc.json");
+    assert_eq!(std::fs::read(&json).unwrap(), std::fs::read(b.join("grasp-accuracy-letters-cc.json")).unwrap(), "the same seed gives the same result");
+    assert!(a.join("grasp-accuracy-letters-cc.png").metadata().unwrap().len() > 1000, "the plot");
+    let report = read_json(&json);
+    let policies = report["policies"].as_array().unwrap();
+    let names: Vec<&str> = policies.iter().map(|p| p["name"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        ["letters-condex (accumulated)", "letters-condex (random context)", "letters-igml", "letters-dexnet", "letters-dexnet-pretrained", "random"]
+    );
+    // One object of each CC category, taken in turn.
+    assert_eq!(report["objects"].as_array().unwrap().len(), 2);
+    for p in policies {
+        assert_eq!(p["grasps"], 6, "{p}");
+        let acc = p["accuracy"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&acc), "{p}");
+        assert_eq!(p["success_rate_by_grasp_number"].as_array().unwrap().len(), 3);
+        let per_category = p["per_category"].as_object().unwrap();
+        assert_eq!(per_category.keys().collect::<Vec<_>>(), ["G", "S"]);
+        let successes: f64 = per_category.values().map(|c| c["accuracy"].as_f64().unwrap() * c["grasps"].as_f64().unwrap()).sum();
+        assert!((successes - p["successes"].as_f64().unwrap()).abs() < 1e-9, "{p}");
+    }
+
+    // Bad input names what is wrong.
+    let out = condex(&["eval", "grasp", "--objects", objects.to_str().unwrap(), "--split", "cc", "--out", a.to_str().unwrap(), "--checkpoint", "models/no-such.safetensors"]);
+    assert!(!out.status.success() && text(&out).contains("models/no-such.safetensors"), "{}", text(&out));
+    let out = condex(&["eval", "grasp", "--objects", dir.path().join("nothing").to_str().unwrap(), "--split", "cc", "--out", a.to_str().unwrap()]);
+    assert!(!out.status.success() && text(&out).contains("objects.json"), "{}", text(&out));
+}
+
+#[test]
+fn error_rate_vs_context_for_every_method() {
+    let dir = tempfile::tempdir().unwrap();
+    let objects = dir.path().join("objects");
+    let data = dir.path().join("trials");
+    run_ok(&["objects", "generate", "--dataset", "letters", "--instances-per-category", "2", "--out", objects.to_str().unwrap()]);
+    run_ok(&["collect", "--objects", objects.to_str().unwrap(), "--out", data.to_str().unwrap()]);
+    let out = dir.path().join("eval");
+    let mut args = vec!["eval", "--data", data.to_str().unwrap(), "--split", "cc", "--out", out.to_str().unwrap(), "--draws", "2", "--checkpoint"];
+    args.extend(CHECKPOINTS);
+    run_ok(&args);
+    let report = read_json(&out.join("error-vs-context-letters-cc.json"));
+    let methods = report["methods"].as_array().unwrap();
+    assert_eq!(methods.iter().map(|m| m["method"].as_str().unwrap()).collect::<Vec<_>>(), ["condex", "igml", "dexnet", "dexnet"]);
+    for m in methods {
+        let curve = m["error_rate"].as_array().unwrap();
+        assert_eq!(curve.len(), 21, "context counts 0..=20");
+        assert!(curve.iter().all(|e| (0.0..=1.0).contains(&e.as_f64().unwrap())), "{m}");
+    }
+    assert!(out.join("error-vs-context-letters-cc.png").exists());
+
+    // Neither form of the command without its inputs.
+    let out = condex(&["eval", "--split", "cc"]);
+    assert!(!out.status.success() && text(&out).contains("--data"), "{}", text(&out));
+}
