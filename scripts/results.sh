@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Regenerates the paper's evaluation of the shipped checkpoints (models/) into docs/results/:
 # error rate vs context count (Letters CC and IC, Bottles CC and IC), grasp accuracy in the
-# physics simulator (Letters CC and IC: 50 objects x 30 grasps; Bottles: every test shape),
+# physics simulator (Letters: 50 IC and CC objects x 30 grasps; Bottles: every test shape),
 # each as JSON, a Markdown table and a PNG. The datasets are made first when data/ lacks them
 # (seed 0, as the checkpoints were trained). About an hour on 2 cores, release build.
 #
@@ -26,7 +26,7 @@ dataset bottles --dataset bottles
 for split in cc ic; do
   $B eval --data data/letters-trials --split "$split" --out "$OUT"
   $B eval --data data/bottles-trials --split "$split" --out "$OUT"
-  $B eval grasp --objects data/letters-objects --split "$split" --count "$COUNT" --out "$OUT"
 done
+$B eval grasp --objects data/letters-objects --split test --count "$COUNT" --out "$OUT"
 $B eval grasp --objects data/bottles-objects --split test --count 40 --out "$OUT"
 echo "tables: $OUT/*.md"

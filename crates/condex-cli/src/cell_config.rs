@@ -115,6 +115,8 @@ pub struct GraspPlannerConfig {
     pub planner: String,
     pub condex_checkpoint: std::path::PathBuf,
     pub dexnet_checkpoint: std::path::PathBuf,
+    /// Absent in configs (and recordings) from before IGML: the shipped checkpoint.
+    #[serde(default = "default_igml_checkpoint")]
     pub igml_checkpoint: std::path::PathBuf,
     pub num_candidates: usize,
     pub policy: String,
@@ -280,6 +282,10 @@ impl CellConfig {
         let [r, p, yaw] = self.robot.world_from_base_rpy_rad;
         Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(r, p, yaw))
     }
+}
+
+fn default_igml_checkpoint() -> std::path::PathBuf {
+    "models/letters-igml.safetensors".into()
 }
 
 #[cfg(test)]

@@ -135,8 +135,8 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     let md_path = out.join(format!("error-vs-context-{}-{}.md", dataset.manifest.run.dataset, split.name()));
     let shown = [0usize, 1, 2, 5, 10, 15, 20];
     let mut md = format!(
-        "Error rate (FP + FN) / (P + N) vs context trials, {} ({} objects, {} draws per object and count, seed {}):\n\n| method | {} |\n| --- |{}\n",
-        split.name().to_uppercase(), objects.len(), a.draws, a.seed,
+        "Error rate (FP + FN) / (P + N) vs context trials, {} {} ({} objects, {} draws per object and count, seed {}):\n\n| method | {} |\n| --- |{}\n",
+        dataset.manifest.run.dataset, split.name().to_uppercase(), objects.len(), a.draws, a.seed,
         shown.iter().filter(|&&k| k <= a.max_context).map(|k| k.to_string()).collect::<Vec<_>>().join(" | "),
         " --- |".repeat(shown.iter().filter(|&&k| k <= a.max_context).count()),
     );
@@ -145,7 +145,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         md.push_str(&format!("| {name} | {} |\n", cells.join(" | ")));
     }
     std::fs::write(&md_path, md).with_context(|| format!("writing {}", md_path.display()))?;
-    crate::plot::error_vs_context(&format!("error rate vs context trials, {} ({} objects)", split.name().to_uppercase(), objects.len()), &curves, &png_path)?;
+    crate::plot::error_vs_context(&format!("error rate vs context trials, {} {} ({} objects)", dataset.manifest.run.dataset, split.name().to_uppercase(), objects.len()), &curves, &png_path)?;
     println!("wrote {} and {}", json_path.display(), png_path.display());
     Ok(())
 }

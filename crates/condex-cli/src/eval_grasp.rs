@@ -35,7 +35,8 @@ use std::path::PathBuf;
 pub enum GraspSplit {
     Ic,
     Cc,
-    /// IC and CC objects together (the Bottles figure: every shape).
+    /// IC and CC objects together (the paper's 50 objects "from intra- and cross-categories";
+    /// the Bottles figure's every shape); IC and CC also get a figure each.
     Test,
 }
 
@@ -113,6 +114,9 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
     for path in &paths {
         let (model, _) = Model::load(path, &device).with_context(|| format!("loading checkpoint {}", path.display()))?;
         let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
+        if paths.iter().filter(|p| p.file_stem() == path.file_stem()).count() > 1 {
+            bail!("two checkpoints are named {stem}: the results are told apart by file name");
+        }
         let i = models.len();
         match model.net.method {
             Method::Condex => {
@@ -131,32 +135,9 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
         GraspSplit::Cc => s == Split::Cc,
         GraspSplit::Test => s != Split::Train,
     };
-    // Round-robin over categories, each category's objects in a seeded order.
-    let mut by_category: BTreeMap<String, Vec<usize>> = BTreeMap::new();
-    for (i, (o, split)) in set.objects.iter().enumerate() {
-        if wanted(*split) {
-            by_category.entry(o.category.clone()).or_default().push(i);
-        }
-    }
-    if by_category.is_empty() {
+    let chosen = choose_objects(&set, |s| wanted(s), a.count, a.seed);
+    if chosen.is_empty() {
         bail!("{} has no objects in the {:?} split", a.objects.display(), a.split);
-    }
-    for (c, list) in by_category.iter_mut() {
-        list.shuffle(&mut rng_for(a.seed, &["eval-grasp", c]));
-    }
-    let mut chosen = Vec::new();
-    for round in 0.. {
-        let before = chosen.len();
-        for list in by_category.values() {
-            if chosen.len() < a.count
-                && let Some(&i) = list.get(round)
-            {
-                chosen.push(i);
-            }
-        }
-        if chosen.len() == a.count || chosen.len() == before {
-            break;
-        }
     }
 
     let bar = ProgressBar::new(chosen.len() as u64);
@@ -199,6 +180,9 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
                     for (p, spec) in specs.iter().enumerate() {
                         if let (Some(m), Some(state)) = (spec.model, states[p].as_mut()) {
                             let scores = state.score(&models[m].net, &flat, &depths)?;
+                            if let Some(bad) = scores.iter().find(|q| !q.is_finite()) {
+                                bail!("{} scored a candidate {bad} on object {} grasp {g}: the checkpoint {} gives non-finite scores", spec.name, object.name, paths[m].display());
+                            }
                             picks[p] = scores
                                 .iter()
                                 .enumerate()
@@ -245,12 +229,20 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
         c.dedup();
         c
     };
+    // With both IC and CC objects, each also gets its own figure.
+    let splits: Vec<Split> = [Split::Ic, Split::Cc].into_iter().filter(|sp| chosen.iter().any(|&i| set.objects[i].1 == *sp)).collect();
+    let splits: Vec<Split> = if splits.len() > 1 { splits } else { Vec::new() };
     let mut policies = Vec::new();
     for (p, spec) in specs.iter().enumerate() {
         let mut per_category = serde_json::Map::new();
         for c in &categories {
             let (s, n) = tally(chosen.iter().zip(&outcomes).filter(|(i, _)| &set.objects[**i].0.category == c).map(|(_, o)| &o[p]));
             per_category.insert(c.clone(), json!({ "accuracy": s as f64 / n.max(1) as f64, "grasps": n }));
+        }
+        let mut per_split = serde_json::Map::new();
+        for sp in &splits {
+            let (s, n) = tally(chosen.iter().zip(&outcomes).filter(|(i, _)| set.objects[**i].1 == *sp).map(|(_, o)| &o[p]));
+            per_split.insert(sp.name().to_string(), json!({ "accuracy": s as f64 / n.max(1) as f64, "grasps": n }));
         }
         let (s, n) = tally(outcomes.iter().map(|o| &o[p]));
         let per_grasp: Vec<f64> =
@@ -266,6 +258,7 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
             "successes": s,
             "grasps": n,
             "per_category": per_category,
+            "per_split": per_split,
             "success_rate_by_grasp_number": per_grasp,
         }));
     }
@@ -291,6 +284,7 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
         .iter()
         .map(|p| {
             let mut v: Vec<f64> = categories.iter().map(|c| p["per_category"][c]["accuracy"].as_f64().unwrap_or(0.0)).collect();
+            v.extend(splits.iter().map(|sp| p["per_split"][sp.name()]["accuracy"].as_f64().unwrap_or(0.0)));
             v.push(p["accuracy"].as_f64().unwrap_or(0.0));
             (p["name"].as_str().unwrap_or("").to_string(), v)
         })
@@ -298,13 +292,16 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
     let md_path = a.out.join(format!("{stem}.md"));
     let mut md = format!(
         "Grasp accuracy in simulation, {dataset} {} ({} objects x {} grasps, {} candidates a grasp, seed {}):\n\n| policy | {} | all |\n| --- |{} --- |\n",
-        split.to_uppercase(), chosen.len(), a.grasps, a.candidates, a.seed, categories.join(" | "), " --- |".repeat(categories.len()),
+        split.to_uppercase(), chosen.len(), a.grasps, a.candidates, a.seed,
+        categories.iter().cloned().chain(splits.iter().map(|sp| format!("all {}", sp.name().to_uppercase()))).collect::<Vec<_>>().join(" | "),
+        " --- |".repeat(categories.len() + splits.len()),
     );
     for (name, values) in &bars {
         md.push_str(&format!("| {name} | {} |\n", values.iter().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(" | ")));
     }
     std::fs::write(&md_path, md).with_context(|| format!("writing {}", md_path.display()))?;
     let mut groups = categories.clone();
+    groups.extend(splits.iter().map(|sp| format!("all {}", sp.name().to_uppercase())));
     groups.push("all".into());
     crate::plot::grasp_accuracy(
         &format!("grasp accuracy, {dataset} {} ({} objects x {} grasps)", split.to_uppercase(), chosen.len(), a.grasps),
@@ -314,6 +311,30 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
     )?;
     println!("wrote {} and {}", json_path.display(), png_path.display());
     Ok(())
+}
+
+/// Up to `count` objects of the wanted splits, balanced: the splits take turns, and within a
+/// split its categories take turns, each category's objects in a seeded order. (The Letters
+/// IC+CC set of 50 is then 25 IC objects, 3-4 of each of the 8 IC letters, and 25 CC
+/// objects, 12-13 each of S and G.)
+fn choose_objects(set: &ObjectSet, wanted: impl Fn(Split) -> bool, count: usize, seed: u64) -> Vec<usize> {
+    let mut by_split: BTreeMap<&'static str, BTreeMap<String, Vec<usize>>> = BTreeMap::new();
+    for (i, (o, split)) in set.objects.iter().enumerate() {
+        if wanted(*split) {
+            by_split.entry(split.name()).or_default().entry(o.category.clone()).or_default().push(i);
+        }
+    }
+    // Each split's sequence: its categories in turn.
+    let mut sequences: Vec<Vec<usize>> = Vec::new();
+    for categories in by_split.values_mut() {
+        for (c, list) in categories.iter_mut() {
+            list.shuffle(&mut rng_for(seed, &["eval-grasp", c]));
+        }
+        let longest = categories.values().map(|l| l.len()).max().unwrap_or(0);
+        sequences.push((0..longest).flat_map(|r| categories.values().filter_map(move |l| l.get(r).copied())).collect());
+    }
+    let longest = sequences.iter().map(|q| q.len()).max().unwrap_or(0);
+    (0..longest).flat_map(|r| sequences.iter().filter_map(move |q| q.get(r).copied())).take(count).collect()
 }
 
 /// (successes, grasps) over some outcome lists.

@@ -49,10 +49,13 @@ impl AdaptationState {
 
     /// Adds several trials at once (same result as adding them one by one).
     pub fn add_trials(&mut self, net: &GraspNet, crops: &[f32], depth_m: &[f32], success: &[bool]) -> Result<()> {
-        if net.method == Method::Dexnet || depth_m.is_empty() {
+        let n = depth_m.len();
+        if success.len() != n || crops.len() != n * 1024 {
+            candle_core::bail!("add_trials: {} crops of 32x32 values, {} depths and {} outcomes must agree", crops.len() as f64 / 1024.0, n, success.len());
+        }
+        if net.method == Method::Dexnet || n == 0 {
             return Ok(());
         }
-        let n = depth_m.len();
         let device = self.sum.device().clone();
         let x = Tensor::from_slice(crops, (n, 1, 32, 32), &device)?;
         let z = Tensor::from_slice(depth_m, (n, 1), &device)?;
@@ -92,7 +95,7 @@ impl AdaptationState {
             if self.igml_head.is_none() {
                 let fc = Tensor::cat(&self.igml_trials.iter().map(|t| &t.0).collect::<Vec<_>>(), 0)?;
                 let pc = Tensor::cat(&self.igml_trials.iter().map(|t| &t.1).collect::<Vec<_>>(), 0)?;
-                let yc = Tensor::from_vec(self.igml_trials.iter().map(|t| t.2).collect::<Vec<_>>(), self.count, &device)?;
+                let yc = Tensor::from_vec(self.igml_trials.iter().map(|t| t.2).collect::<Vec<_>>(), self.igml_trials.len(), &device)?;
                 self.igml_head = Some(adapt_head(&net.head_params(), &fc, &pc, &yc, &net.igml)?);
             }
             let head = self.igml_head.as_ref().expect("adapted above");

@@ -84,7 +84,9 @@ impl Model {
         }
         let mut model = Self::new(meta.method, &meta.network, meta.normalization, 0, device)?;
         if meta.method == Method::Igml {
-            model.net.igml = meta.igml.clone().ok_or_else(|| ck("an igml checkpoint without its `igml` inner-loop settings".into()))?;
+            let igml = meta.igml.clone().ok_or_else(|| ck("an igml checkpoint without its `igml` inner-loop settings".into()))?;
+            igml.validate().map_err(|(field, message)| ck(format!("metadata field `igml.{field}`: {message}")))?;
+            model.net.igml = igml;
         }
         let file = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| ck(e.to_string()))?;
         let data = model.vars.data().lock().expect("var map lock");

@@ -44,6 +44,19 @@ pub struct IgmlConfig {
     pub inner_steps: usize,
 }
 
+impl IgmlConfig {
+    /// The first bad field and why.
+    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+        if !(self.inner_lr.is_finite() && self.inner_lr > 0.0 && self.inner_lr <= 10.0) {
+            return Err(("inner_lr", format!("{} must be in (0, 10]", self.inner_lr)));
+        }
+        if self.inner_steps == 0 || self.inner_steps > 100 {
+            return Err(("inner_steps", format!("{} must be in 1..=100", self.inner_steps)));
+        }
+        Ok(())
+    }
+}
+
 impl Default for IgmlConfig {
     fn default() -> Self {
         Self { inner_lr: 0.1, inner_steps: 5 }
@@ -117,14 +130,7 @@ impl ModelConfig {
                 return Err(err(field, "must be at least 1".into()));
             }
         }
-        let g = &self.igml;
-        if !(g.inner_lr.is_finite() && g.inner_lr > 0.0 && g.inner_lr <= 10.0) {
-            return Err(err("igml.inner_lr", format!("{} must be in (0, 10]", g.inner_lr)));
-        }
-        if g.inner_steps == 0 || g.inner_steps > 100 {
-            return Err(err("igml.inner_steps", format!("{} must be in 1..=100", g.inner_steps)));
-        }
-        Ok(())
+        self.igml.validate().map_err(|(field, message)| err(&format!("igml.{field}"), message))
     }
 }
 

@@ -285,6 +285,11 @@ pub fn train(
         return Err(ModelError::Training(format!(
             "the checkpoint to resume holds a {} network, not {}", model.net.method.name(), method.name())));
     }
+    if method == Method::Igml && model.net.igml != config.igml {
+        return Err(ModelError::Training(format!(
+            "the checkpoint to resume was meta-trained with {:?}, the config says {:?}: the inner loop cannot change mid-training",
+            model.net.igml, config.igml)));
+    }
     let mut opt = AdamW::new(
         model.vars.all_vars(),
         ParamsAdamW { lr: t.learning_rate, weight_decay: t.weight_decay, ..Default::default() },

@@ -207,8 +207,7 @@ fn igml_adapts_to_context_by_gradient_steps() {
     assert!(curve[0] > 0.35, "without context IGML cannot know the flag: {curve:?}");
     assert!(curve[1] < curve[0] - 0.1, "context helps IGML: {curve:?}");
 
-    // The planner's state gives the same scores as the evaluation's adaptation path, and
-    // forgets the object on reset.
+    // The planner's state: trials change its scores, and a reset forgets the object.
     let rows: Vec<usize> = (0..10).collect();
     let mut state = AdaptationState::new(&m.net, &Device::Cpu).unwrap();
     let crops: Vec<f32> = (10..20).flat_map(|r| held_out.crop(r).to_vec()).collect();
