@@ -216,6 +216,9 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
                     }
                 }
                 bar.inc(1);
+                if bar.is_hidden() {
+                    tracing::info!("grasp eval: {} of {} objects done ({})", bar.position(), chosen.len(), object.name);
+                }
                 Ok(results)
             },
         )
