@@ -262,6 +262,7 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
             "grasps": n,
             "per_category": per_category,
             "per_split": per_split,
+            "successes_per_object": outcomes.iter().map(|o| o[p].iter().filter(|&&x| x).count()).collect::<Vec<_>>(),
             "success_rate_by_grasp_number": per_grasp,
         }));
     }

@@ -136,12 +136,8 @@ fn a_nan_loss_stops_training_and_keeps_the_last_checkpoint() {
     assert_eq!(std::fs::read(&out).unwrap(), b"previous good checkpoint");
 }
 
-/// Half the objects invert the rule: without context no model beats ~50% error; ConDex with
-/// context learns which kind of object it faces.
-#[test]
-fn condex_uses_context_where_dexnet_cannot() {
-    let table = synthetic(64, 7);
-    let dir = tempfile::tempdir().unwrap();
+/// The tiny network's schedule for the hidden-flag objects: 100 steps of 8 objects.
+fn hidden_flag_training() -> ModelConfig {
     let mut cfg = ModelConfig { network: tiny(), ..ModelConfig::default() };
     cfg.training.max_steps = 100;
     cfg.training.eval_every = 50;
@@ -150,6 +146,16 @@ fn condex_uses_context_where_dexnet_cannot() {
     cfg.training.batch_samples = 128;
     cfg.training.max_context = 10;
     cfg.training.learning_rate = 0.003;
+    cfg
+}
+
+/// Half the objects invert the rule: without context no model beats ~50% error; ConDex with
+/// context learns which kind of object it faces.
+#[test]
+fn condex_uses_context_where_dexnet_cannot() {
+    let table = synthetic(64, 7);
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = hidden_flag_training();
     let condex = dir.path().join("condex.safetensors");
     let dexnet = dir.path().join("dexnet.safetensors");
     train(&table, Method::Condex, &cfg, &condex, None, serde_json::Value::Null, &mut |_| {}).unwrap();
@@ -185,13 +191,7 @@ fn condex_uses_context_where_dexnet_cannot() {
 fn igml_adapts_to_context_by_gradient_steps() {
     let table = synthetic(64, 7);
     let dir = tempfile::tempdir().unwrap();
-    let mut cfg = ModelConfig { network: tiny(), ..ModelConfig::default() };
-    cfg.training.max_steps = 100;
-    cfg.training.eval_every = 50;
-    cfg.training.patience = 100;
-    cfg.training.batch_objects = 8;
-    cfg.training.max_context = 10;
-    cfg.training.learning_rate = 0.003;
+    let mut cfg = hidden_flag_training();
     cfg.igml.inner_lr = 0.5;
     let path = dir.path().join("igml.safetensors");
     train(&table, Method::Igml, &cfg, &path, None, serde_json::Value::Null, &mut |_| {}).unwrap();
