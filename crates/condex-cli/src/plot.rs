@@ -201,7 +201,7 @@ pub fn grasp_accuracy(title: &str, groups: &[String], policies: &[(String, Vec<f
         .margin(14)
         .x_label_area_size(20)
         .y_label_area_size(55)
-        .build_cartesian_2d(0.0f64..groups.len() as f64, 0.0f64..1.4)
+        .build_cartesian_2d(0.0f64..groups.len() as f64, 0.0f64..1.5)
         .map_err(err(path))?;
     chart
         .configure_mesh()
@@ -240,7 +240,7 @@ pub fn grasp_accuracy(title: &str, groups: &[String], policies: &[(String, Vec<f
     }
     chart
         .draw_series(groups.iter().enumerate().map(|(g, name)| {
-            Text::new(name.clone(), (g as f64 + 0.45, 1.05), ("sans-serif", 16).into_font())
+            Text::new(name.clone(), (g as f64 + 0.4, 1.03), ("sans-serif", 16).into_font())
         }))
         .map_err(err(path))?;
     chart
