@@ -306,7 +306,9 @@ pub fn train(
     let mut stopped_early = false;
     while step < t.max_steps {
         step += 1;
-        let loss = match method {
+        // Each method's loss; IGML also gives its adapted heads, whose gradients go to the
+        // meta-head (first-order MAML).
+        let (loss, igml_heads) = match method {
             Method::Condex => {
                 let e = Episode::sample(&model.net, table, &episodic, t.batch_objects, t.max_context, &mut rng)?;
                 let (b, k, m, dim) = (e.objects, e.k, e.tt - e.k, config.network.embedding_dim);
@@ -318,7 +320,7 @@ pub fn train(
                 };
                 let rt = r.unsqueeze(1)?.broadcast_as((b, m, dim))?.reshape((b * m, dim))?;
                 let logits = model.net.head(&e.target(&e.f)?, &e.target(&e.p)?, Some(&rt))?;
-                candle_nn::loss::cross_entropy(&logits, &e.target_labels(&device)?)?
+                (candle_nn::loss::cross_entropy(&logits, &e.target_labels(&device)?)?, None)
             }
             Method::Igml => {
                 // First-order MAML: each object's head is adapted on its context (features
@@ -343,23 +345,7 @@ pub fn train(
                     logits.push(igml::HeadParams::from_vars(&vars).logits(&ft.narrow(0, i * m, m)?, &pt.narrow(0, i * m, m)?)?);
                     fast.push(vars);
                 }
-                let loss = candle_nn::loss::cross_entropy(&Tensor::cat(&logits, 0)?, &e.target_labels(&device)?)?;
-                let loss_value: f32 = loss.to_scalar()?;
-                check_loss(loss_value, step, best_step, out)?;
-                let mut grads = loss.backward()?;
-                for (j, meta) in theta.tensors().into_iter().enumerate() {
-                    let mut sum: Option<Tensor> = None;
-                    for vars in &fast {
-                        if let Some(g) = grads.remove(vars[j].as_tensor()) {
-                            sum = Some(match sum { Some(s) => (s + g)?, None => g });
-                        }
-                    }
-                    if let Some(g) = sum {
-                        grads.insert(meta, g);
-                    }
-                }
-                opt.step(&grads)?;
-                loss
+                (candle_nn::loss::cross_entropy(&Tensor::cat(&logits, 0)?, &e.target_labels(&device)?)?, Some((theta, fast)))
             }
             Method::Dexnet => {
                 let idx: Vec<u32> = (0..t.batch_samples).map(|_| train_rows[rng.random_range(0..train_rows.len())]).collect();
@@ -367,14 +353,27 @@ pub fn train(
                 let (f, p) = model.net.features(&table.crops.index_select(&ids, 0)?, &table.depth_m.index_select(&ids, 0)?)?;
                 let y: Vec<u32> = idx.iter().map(|&r| table.labels[r as usize] as u32).collect();
                 let logits = model.net.head(&f, &p, None)?;
-                candle_nn::loss::cross_entropy(&logits, &Tensor::from_vec(y, idx.len(), &device)?)?
+                (candle_nn::loss::cross_entropy(&logits, &Tensor::from_vec(y, idx.len(), &device)?)?, None)
             }
         };
         let loss_value: f32 = loss.to_scalar()?;
-        if method != Method::Igml {
-            check_loss(loss_value, step, best_step, out)?;
-            opt.backward_step(&loss)?;
+        check_loss(loss_value, step, best_step, out)?;
+        let mut grads = loss.backward()?;
+        if let Some((theta, fast)) = igml_heads {
+            // Each object's adapted-head gradient, summed onto the meta-head.
+            for (j, meta) in theta.tensors().into_iter().enumerate() {
+                let mut sum: Option<Tensor> = None;
+                for vars in &fast {
+                    if let Some(g) = grads.remove(vars[j].as_tensor()) {
+                        sum = Some(match sum { Some(s) => (s + g)?, None => g });
+                    }
+                }
+                if let Some(g) = sum {
+                    grads.insert(meta, g);
+                }
+            }
         }
+        opt.step(&grads)?;
         let mut val_error = None;
         if step % t.eval_every == 0 || step == t.max_steps {
             let e = validation_error(&model.net, table, &val_objects, t.seed)?;
