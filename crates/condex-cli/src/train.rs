@@ -4,6 +4,7 @@
 use anyhow::{Context, Result};
 use candle_core::Device;
 use condex_dataset::Dataset;
+use condex_model::train::Start;
 use condex_model::{Method, Model, ModelConfig, TrialTable};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -25,6 +26,11 @@ pub struct TrainArgs {
     /// Continue from the checkpoint at --out (weights and step; the optimizer restarts).
     #[arg(long)]
     pub resume: bool,
+    /// Start from a trained checkpoint's weights (e.g. ConDex from DexNet): every tensor of the
+    /// same name is copied, ConDex's extra fc4 inputs start at zero, and the checkpoint's input
+    /// normalization is kept. The step count and optimizer start afresh.
+    #[arg(long, conflicts_with = "resume")]
+    pub init: Option<PathBuf>,
     /// Override training.max_steps.
     #[arg(long)]
     pub max_steps: Option<usize>,
@@ -38,13 +44,17 @@ pub fn run(a: &TrainArgs) -> Result<()> {
     let device = Device::Cpu;
     let dataset = Dataset::open(&a.data)?;
     let table = TrialTable::load(&dataset, &device).with_context(|| format!("loading {}", a.data.display()))?;
-    let init = if a.resume {
+    let start = if a.resume {
         let (model, meta) = Model::load(&a.out, &device)?;
         let step = meta.training["step"].as_u64().unwrap_or(0) as usize;
         tracing::info!("resuming {} from step {step}", a.out.display());
-        Some((model, step))
+        Start::Resume { model, step }
+    } else if let Some(init) = &a.init {
+        let (model, _) = Model::load(init, &device)?;
+        tracing::info!("warm start from {} ({})", init.display(), model.net.method.name());
+        Start::WarmStart { model, from: init.display().to_string() }
     } else {
-        None
+        Start::Fresh
     };
     if let Some(parent) = a.out.parent() {
         std::fs::create_dir_all(parent).ok();
@@ -62,7 +72,7 @@ pub fn run(a: &TrainArgs) -> Result<()> {
         "homogeneous": dataset.manifest.run.homogeneous,
         "rows": dataset.manifest.total_rows,
     });
-    let report = condex_model::train::train(&table, a.method, &config, &a.out, init, note, &mut |p| {
+    let report = condex_model::train::train(&table, a.method, &config, &a.out, start, note, &mut |p| {
         bar.set_position(p.step as u64);
         if let Some(v) = p.val_error {
             last_val = v;

@@ -113,6 +113,43 @@ impl Model {
     }
 }
 
+impl Model {
+    /// Copies `src`'s weights into this network wherever a tensor of the same name exists
+    /// (a warm start: ConDex or IGML from a trained DexNet), and takes `src`'s input
+    /// normalization, which those weights were trained with. Shapes must match, except
+    /// `fc4.weight` of a ConDex network, whose extra input columns (the task embedding r)
+    /// start at zero: with no context, the warm-started ConDex scores exactly as `src` does.
+    /// Tensors `src` lacks (the encoder) keep their fresh initialization. Returns the names
+    /// copied.
+    pub fn warm_start_from(&mut self, src: &Model) -> Result<Vec<String>, ModelError> {
+        let shape_error = |name: &str, from: &[usize], to: &[usize]| {
+            ModelError::Training(format!("warm start: tensor `{name}` has shape {from:?} in the source checkpoint, this network expects {to:?}"))
+        };
+        let src_data = src.vars.data().lock().expect("var map lock");
+        let data = self.vars.data().lock().expect("var map lock");
+        let mut names: Vec<&String> = data.keys().collect();
+        names.sort();
+        let mut copied = Vec::new();
+        for name in names {
+            let Some(from) = src_data.get(name) else { continue };
+            let var = &data[name];
+            let (from_dims, to_dims) = (from.dims(), var.dims());
+            if from_dims == to_dims {
+                var.set(from.as_tensor())?;
+            } else if name == "fc4.weight" && self.net.method == Method::Condex && from_dims.len() == 2 && from_dims[0] == to_dims[0] && from_dims[1] < to_dims[1] {
+                let zeros = Tensor::zeros((to_dims[0], to_dims[1] - from_dims[1]), DType::F32, var.device())?;
+                var.set(&Tensor::cat(&[from.as_tensor(), &zeros], 1)?)?;
+            } else {
+                return Err(shape_error(name, from_dims, to_dims));
+            }
+            copied.push(name.clone());
+        }
+        drop(data);
+        self.net.normalization = src.net.normalization;
+        Ok(copied)
+    }
+}
+
 /// Re-initializes every variable from `seed` (uniform +-1/sqrt(fan_in), biases zero), so
 /// training runs repeat bit for bit.
 fn deterministic_init(vars: &VarMap, seed: u64) -> Result<(), ModelError> {

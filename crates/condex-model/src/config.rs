@@ -32,6 +32,37 @@ pub struct TrainingConfig {
     pub eval_every: usize,
     pub patience: usize,
     pub seed: u64,
+    /// How the learning rate moves over `max_steps` (default: constant).
+    #[serde(default)]
+    pub lr_schedule: LrSchedule,
+    /// The rate a `cosine` schedule ends at (default 0).
+    #[serde(default)]
+    pub min_learning_rate: f64,
+}
+
+/// The learning-rate schedule.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LrSchedule {
+    /// `learning_rate` throughout.
+    #[default]
+    Constant,
+    /// Half a cosine from `learning_rate` at step 0 to `min_learning_rate` at `max_steps`.
+    Cosine,
+}
+
+impl TrainingConfig {
+    /// The learning rate of step `step` (1-based) of `max_steps`.
+    pub fn learning_rate_at(&self, step: usize) -> f64 {
+        match self.lr_schedule {
+            LrSchedule::Constant => self.learning_rate,
+            LrSchedule::Cosine => {
+                let progress = (step.saturating_sub(1) as f64 / self.max_steps.max(1) as f64).min(1.0);
+                let (hi, lo) = (self.learning_rate, self.min_learning_rate);
+                lo + 0.5 * (hi - lo) * (1.0 + (std::f64::consts::PI * progress).cos())
+            }
+        }
+    }
 }
 
 /// IGML's inner loop: plain SGD on the context trials' cross-entropy, over the head.
@@ -116,6 +147,9 @@ impl ModelConfig {
         if !(t.learning_rate.is_finite() && t.learning_rate > 0.0 && t.learning_rate < 1.0) {
             return Err(err("training.learning_rate", format!("{} must be in (0, 1)", t.learning_rate)));
         }
+        if !(t.min_learning_rate.is_finite() && t.min_learning_rate >= 0.0 && t.min_learning_rate <= t.learning_rate) {
+            return Err(err("training.min_learning_rate", format!("{} must be in [0, training.learning_rate]", t.min_learning_rate)));
+        }
         if !(t.weight_decay.is_finite() && t.weight_decay >= 0.0) {
             return Err(err("training.weight_decay", "must be >= 0".into()));
         }
@@ -152,5 +186,25 @@ mod tests {
         assert!(e.to_string().contains("momentum"), "{e}");
         let e = ModelConfig::from_toml_str(&LIGHT_TOML.replace("inner_steps = 5", "inner_steps = 0"), Path::new("m.toml")).unwrap_err();
         assert!(e.to_string().contains("igml.inner_steps"), "{e}");
+        let e = ModelConfig::from_toml_str(&LIGHT_TOML.replace("lr_schedule = \"cosine\"", "lr_schedule = \"step\""), Path::new("m.toml")).unwrap_err();
+        assert!(e.to_string().contains("lr_schedule") || e.to_string().contains("step"), "{e}");
+        let e = ModelConfig::from_toml_str(&LIGHT_TOML.replace("min_learning_rate = 0.00001", "min_learning_rate = 0.5"), Path::new("m.toml")).unwrap_err();
+        assert!(e.to_string().contains("training.min_learning_rate"), "{e}");
+    }
+
+    #[test]
+    fn cosine_schedule_runs_from_the_rate_to_the_floor() {
+        let mut t = ModelConfig::default().training;
+        t.lr_schedule = LrSchedule::Cosine;
+        t.learning_rate = 1e-3;
+        t.min_learning_rate = 1e-5;
+        t.max_steps = 1000;
+        assert!((t.learning_rate_at(1) - 1e-3).abs() < 1e-12);
+        assert!((t.learning_rate_at(501) - 0.5 * (1e-3 + 1e-5)).abs() < 1e-9);
+        assert!(t.learning_rate_at(1000) > 1e-5 && t.learning_rate_at(1000) < 1.1e-5);
+        assert!((1..1000).all(|s| t.learning_rate_at(s + 1) <= t.learning_rate_at(s)));
+        assert_eq!(t.learning_rate_at(5000), 1e-5);
+        t.lr_schedule = LrSchedule::Constant;
+        assert_eq!(t.learning_rate_at(900), 1e-3);
     }
 }

@@ -254,15 +254,25 @@ impl Episode {
     }
 }
 
-/// Trains `method` on `table`, writing the best checkpoint to `out`. `init` continues from
-/// a loaded model (resume); otherwise the network starts fresh with the normalization of the
-/// training objects.
+/// Where training starts.
+pub enum Start {
+    /// A fresh network with the normalization of the training objects.
+    Fresh,
+    /// Continue a checkpoint of the same method from its step (the optimizer restarts).
+    Resume { model: Model, step: usize },
+    /// A fresh network whose matching weights and normalization come from a trained
+    /// checkpoint (`Model::warm_start_from`), e.g. ConDex from DexNet; `from` names it in the
+    /// new checkpoint's training record.
+    WarmStart { model: Model, from: String },
+}
+
+/// Trains `method` on `table` from `start`, writing the best checkpoint to `out`.
 pub fn train(
     table: &TrialTable,
     method: Method,
     config: &ModelConfig,
     out: &Path,
-    init: Option<(Model, usize)>,
+    start: Start,
     dataset_note: serde_json::Value,
     on_progress: &mut dyn FnMut(Progress),
 ) -> Result<TrainReport, ModelError> {
@@ -272,12 +282,19 @@ pub fn train(
     if train_objects.is_empty() {
         return Err(ModelError::Training("the dataset has no training-split objects with trials".into()));
     }
-    let (model, start_step) = match init {
-        Some((m, step)) => (m, step),
-        None => {
-            let norm = table.normalization(&train_objects);
-            let mut model = Model::new(method, &config.network, norm, t.seed, &device)?;
-            model.net.igml = config.igml.clone();
+    let fresh = |norm| -> Result<Model, ModelError> {
+        let mut model = Model::new(method, &config.network, norm, t.seed, &device)?;
+        model.net.igml = config.igml.clone();
+        Ok(model)
+    };
+    let mut warm_start = serde_json::Value::Null;
+    let (model, start_step) = match start {
+        Start::Resume { model, step } => (model, step),
+        Start::Fresh => (fresh(table.normalization(&train_objects))?, 0),
+        Start::WarmStart { model: src, from } => {
+            let mut model = fresh(src.net.normalization)?;
+            let copied = model.warm_start_from(&src)?;
+            warm_start = serde_json::json!({ "from": from, "method": src.net.method, "tensors": copied });
             (model, 0)
         }
     };
@@ -306,6 +323,7 @@ pub fn train(
     let mut stopped_early = false;
     while step < t.max_steps {
         step += 1;
+        opt.set_learning_rate(t.learning_rate_at(step));
         // Each method's loss; IGML also gives its adapted heads, whose gradients go to the
         // meta-head (first-order MAML).
         let (loss, igml_heads) = match method {
@@ -385,7 +403,7 @@ pub fn train(
                 model.save(out, serde_json::json!({
                     "dataset": dataset_note, "step": step, "seed": t.seed, "val_error": e,
                     "train_objects": train_objects.len(), "val_objects": val_objects.len(),
-                    "config": config,
+                    "config": config, "warm_start": warm_start,
                 }))?;
             } else {
                 stale += 1;

@@ -4,7 +4,7 @@
 use candle_core::Device;
 use condex_dataset::Split;
 use condex_model::config::{FULL_TOML, ModelConfig};
-use condex_model::train::{error_curve, error_rate, split_validation, train};
+use condex_model::train::{error_curve, error_rate, split_validation, train, Start};
 use condex_model::{AdaptationState, Method, Model, NetworkConfig, Normalization, ObjectSpan, TrialTable};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -118,6 +118,37 @@ fn checkpoints_round_trip_and_mismatches_name_the_tensor() {
     assert!(e.contains("m.safetensors"), "{e}");
 }
 
+/// A ConDex warm-started from a DexNet scores exactly as the DexNet does without context (the
+/// task embedding's fc4 inputs start at zero), takes its normalization, and moves once it has
+/// trials; a source of another width is an error naming the tensor and both shapes.
+#[test]
+fn a_warm_started_condex_scores_as_its_dexnet_without_context() {
+    let other_norm = Normalization { im_mean: 0.5, im_std: 0.03, pose_mean: 0.55, pose_std: 0.01 };
+    let dexnet = Model::new(Method::Dexnet, &tiny(), other_norm, 5, &Device::Cpu).unwrap();
+    let mut condex = Model::new(Method::Condex, &tiny(), norm(), 6, &Device::Cpu).unwrap();
+    let copied = condex.warm_start_from(&dexnet).unwrap();
+    assert!(copied.contains(&"fc4.weight".to_string()) && copied.contains(&"conv1_2.weight".to_string()), "{copied:?}");
+    assert!(!copied.iter().any(|n| n.starts_with("enc")), "the encoder keeps its fresh weights: {copied:?}");
+    assert_eq!(condex.net.normalization, other_norm);
+    let table = synthetic(1, 8);
+    let crops: Vec<f32> = (0..8).flat_map(|r| table.crop(r).to_vec()).collect();
+    let depths = vec![0.6; 8];
+    let d = AdaptationState::new(&dexnet.net, &Device::Cpu).unwrap().score(&dexnet.net, &crops, &depths).unwrap();
+    let mut state = AdaptationState::new(&condex.net, &Device::Cpu).unwrap();
+    let c = state.score(&condex.net, &crops, &depths).unwrap();
+    for (x, y) in d.iter().zip(&c) {
+        assert!((x - y).abs() < 1e-6, "{d:?} vs {c:?}");
+    }
+    // The encoder is fresh, so with context its r is nonzero; the r inputs of fc4 are zero,
+    // so the scores only move once training has moved them: here they still equal DexNet's.
+    state.add_trial(&condex.net, table.crop(0), table.depth(0), true).unwrap();
+    assert!(state.embedding().unwrap().to_vec1::<f32>().unwrap().iter().any(|&v| v != 0.0));
+
+    let wider = NetworkConfig { fc3: 48, ..tiny() };
+    let e = Model::new(Method::Condex, &wider, norm(), 6, &Device::Cpu).unwrap().warm_start_from(&dexnet).unwrap_err().to_string();
+    assert!(e.contains("`fc3.bias`") && e.contains("[32]") && e.contains("[48]"), "{e}");
+}
+
 #[test]
 fn a_nan_loss_stops_training_and_keeps_the_last_checkpoint() {
     let dir = tempfile::tempdir().unwrap();
@@ -129,7 +160,7 @@ fn a_nan_loss_stops_training_and_keeps_the_last_checkpoint() {
     let mut model = Model::new(Method::Dexnet, &tiny(), norm(), 0, &Device::Cpu).unwrap();
     let nan = candle_core::Tensor::full(f32::NAN, (2, 32), &Device::Cpu).unwrap();
     model.vars.set_one("fc5.weight", &nan).unwrap();
-    let e = train(&table, Method::Dexnet, &cfg, &out, Some((model, 0)), serde_json::Value::Null, &mut |_| {})
+    let e = train(&table, Method::Dexnet, &cfg, &out, Start::Resume { model, step: 0 }, serde_json::Value::Null, &mut |_| {})
         .unwrap_err()
         .to_string();
     assert!(e.contains("NaN") && e.contains("step 1") && e.contains("unchanged"), "{e}");
@@ -158,8 +189,8 @@ fn condex_uses_context_where_dexnet_cannot() {
     let cfg = hidden_flag_training();
     let condex = dir.path().join("condex.safetensors");
     let dexnet = dir.path().join("dexnet.safetensors");
-    train(&table, Method::Condex, &cfg, &condex, None, serde_json::Value::Null, &mut |_| {}).unwrap();
-    train(&table, Method::Dexnet, &cfg, &dexnet, None, serde_json::Value::Null, &mut |_| {}).unwrap();
+    train(&table, Method::Condex, &cfg, &condex, Start::Fresh, serde_json::Value::Null, &mut |_| {}).unwrap();
+    train(&table, Method::Dexnet, &cfg, &dexnet, Start::Fresh, serde_json::Value::Null, &mut |_| {}).unwrap();
     let (c, _) = Model::load(&condex, &Device::Cpu).unwrap();
     let (d, _) = Model::load(&dexnet, &Device::Cpu).unwrap();
     let held_out = synthetic(40, 99);
@@ -194,7 +225,7 @@ fn igml_adapts_to_context_by_gradient_steps() {
     let mut cfg = hidden_flag_training();
     cfg.igml.inner_lr = 0.5;
     let path = dir.path().join("igml.safetensors");
-    train(&table, Method::Igml, &cfg, &path, None, serde_json::Value::Null, &mut |_| {}).unwrap();
+    train(&table, Method::Igml, &cfg, &path, Start::Fresh, serde_json::Value::Null, &mut |_| {}).unwrap();
     let (m, meta) = Model::load(&path, &Device::Cpu).unwrap();
     assert_eq!(meta.method, Method::Igml);
     assert_eq!(meta.igml.as_ref(), Some(&cfg.igml));
