@@ -23,6 +23,9 @@ pub struct BenchModelArgs {
     pub reps: usize,
     #[arg(long, default_value = "logs/bench-model.json")]
     pub out: PathBuf,
+    /// Which networks: full, light, or both.
+    #[arg(long, default_value = "both", value_parser = ["full", "light", "both"])]
+    pub network: String,
 }
 
 fn norm() -> Normalization {
@@ -53,6 +56,9 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
     let threads = rayon::current_num_threads();
     let mut results = Vec::new();
     for (name, text) in [("full", condex_model::config::FULL_TOML), ("light", condex_model::config::LIGHT_TOML)] {
+        if a.network != "both" && a.network != name {
+            continue;
+        }
         let cfg = ModelConfig::from_toml_str(text, std::path::Path::new(name))?;
         // Inference, batch 400.
         let dexnet = Model::new(Method::Dexnet, &cfg.network, norm(), 0, &device)?;

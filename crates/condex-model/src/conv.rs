@@ -8,7 +8,7 @@
 //! kernel zeroing them. These kernels never hold more than one image's columns per thread.
 //! The backward recomputes columns rather than storing them.
 
-use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Layout, Result, Shape, Tensor};
 use gemm::Parallelism;
 use rayon::prelude::*;
 
@@ -71,6 +71,37 @@ impl Geometry {
                                 *v = if ix >= 0 && ix < w as isize { src[base + ix as usize] } else { 0.0 };
                             }
                         }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Output rows `y0..y0 + rows` of one image -> transposed columns [C * k * k, rows * W]:
+    /// each row is the image shifted by one kernel offset, so it is a few long copies rather
+    /// than many k-float ones (the forward pass's layout).
+    fn im2col_t_rows(&self, src: &[f32], y0: usize, rows: usize, cols: &mut [f32]) {
+        let Geometry { c, h, w, k } = *self;
+        let (p, span) = (k / 2, rows * w);
+        for ci in 0..c {
+            for ky in 0..k {
+                for kx in 0..k {
+                    let dst = &mut cols[((ci * k + ky) * k + kx) * span..((ci * k + ky) * k + kx + 1) * span];
+                    // Output x in ox_lo..ox_hi reads input x = ox + kx - p inside the image.
+                    let ox_lo = p.saturating_sub(kx);
+                    let ox_hi = (w + p).saturating_sub(kx).min(w);
+                    for oy in y0..y0 + rows {
+                        let d = &mut dst[(oy - y0) * w..(oy - y0 + 1) * w];
+                        let iy = oy as isize + ky as isize - p as isize;
+                        if iy < 0 || iy >= h as isize || ox_lo >= ox_hi {
+                            d.fill(0.0);
+                            continue;
+                        }
+                        let base = (ci * h + iy as usize) * w;
+                        d[..ox_lo].fill(0.0);
+                        d[ox_hi..].fill(0.0);
+                        let ix_lo = ox_lo + kx - p;
+                        d[ox_lo..ox_hi].copy_from_slice(&src[base + ix_lo..base + ix_lo + (ox_hi - ox_lo)]);
                     }
                 }
             }
@@ -141,26 +172,28 @@ fn matmul(
     }
 }
 
-/// x [N, C, H, W] (*) weight [O, C, k, k] -> [N, O, H, W].
-struct Conv {
+/// relu(x [N, C, H, W] (*) weight [O, C, k, k] + bias [O]) -> [N, O, H, W], fused: the bias
+/// starts each output band, and the ReLU runs on it while it is in cache.
+struct ConvRelu {
     k: usize,
 }
 
-impl CustomOp2 for Conv {
+impl CustomOp3 for ConvRelu {
     fn name(&self) -> &'static str {
-        "condex-conv2d-same"
+        "condex-conv2d-same-relu"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, s3: &CpuStorage, l3: &Layout) -> Result<(CpuStorage, Shape)> {
         let (n, c, h, w) = l1.shape().dims4()?;
         let o = l2.shape().dims4()?.0;
         let x = contiguous_f32(s1, l1, self.name())?;
         let wt = contiguous_f32(s2, l2, self.name())?;
+        let bias = contiguous_f32(s3, l3, self.name())?;
         let g = Geometry { c, h, w, k: self.k };
         let (hw, row) = (g.hw(), g.row());
         let mut out = vec![0f32; n * o * hw];
         // Columns for a band of output rows at a time: a whole image's (1.6 MB for conv1_2)
-        // spills out of L2, a band's stays in it. y [O, HW] = W [O, row] * cols^T.
+        // spills out of L2, a band's stays in it. y [O, band] = W [O, row] * cols [row, band].
         let band = (FORWARD_BAND_FLOATS / (w * row)).clamp(1, h);
         out.par_chunks_mut(o * hw).enumerate().for_each_init(
             || vec![0f32; band * w * row],
@@ -169,9 +202,18 @@ impl CustomOp2 for Conv {
                 let mut y0 = 0;
                 while y0 < h {
                     let rows = band.min(h - y0);
-                    let cols = &mut cols[..rows * w * row];
-                    g.im2col_rows(img, y0, rows, cols);
-                    matmul((o, rows * w, row), &mut y[y0 * w..], (hw, 1), false, wt, (row, 1), cols, (1, row));
+                    let span = rows * w;
+                    let cols = &mut cols[..row * span];
+                    g.im2col_t_rows(img, y0, rows, cols);
+                    for (oc, &bv) in bias.iter().enumerate() {
+                        y[oc * hw + y0 * w..oc * hw + y0 * w + span].fill(bv);
+                    }
+                    matmul((o, span, row), &mut y[y0 * w..], (hw, 1), true, wt, (row, 1), cols, (span, 1));
+                    for oc in 0..o {
+                        for v in &mut y[oc * hw + y0 * w..oc * hw + y0 * w + span] {
+                            *v = v.max(0.0);
+                        }
+                    }
                     y0 += rows;
                 }
             },
@@ -179,12 +221,14 @@ impl CustomOp2 for Conv {
         Ok((CpuStorage::F32(out), Shape::from((n, o, h, w))))
     }
 
-    fn bwd(&self, x: &Tensor, weight: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>)> {
-        let grad = grad.contiguous()?;
+    fn bwd(&self, x: &Tensor, weight: &Tensor, _bias: &Tensor, res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        // Through the ReLU: the gradient flows where the output is positive.
+        let grad = (grad * res.gt(0f32)?.to_dtype(DType::F32)?)?.contiguous()?;
         let (_, c, h, w) = x.dims4()?;
         let dx = grad.apply_op2_no_bwd(&weight.contiguous()?, &ConvGradInput { g: Geometry { c, h, w, k: self.k } })?;
         let dw = x.contiguous()?.apply_op2_no_bwd(&grad, &ConvGradWeight { k: self.k })?;
-        Ok((Some(dx), Some(dw)))
+        let db = grad.sum(3)?.sum(2)?.sum(0)?;
+        Ok((Some(dx), Some(dw), Some(db)))
     }
 }
 
@@ -259,15 +303,15 @@ impl CustomOp2 for ConvGradWeight {
     }
 }
 
-/// A SAME-padded, stride-1 convolution: x [N, C, H, W], weight [O, C, k, k] (odd k),
-/// bias [O] -> [N, O, H, W].
-pub fn conv2d_same(x: &Tensor, weight: &Tensor, bias: &Tensor) -> Result<Tensor> {
+/// A SAME-padded, stride-1 convolution followed by a ReLU: x [N, C, H, W], weight
+/// [O, C, k, k] (odd k), bias [O] -> relu(conv + bias) [N, O, H, W].
+pub fn conv2d_same_relu(x: &Tensor, weight: &Tensor, bias: &Tensor) -> Result<Tensor> {
     let (_, c, _, _) = x.dims4()?;
     let (o, wc, k, k2) = weight.dims4()?;
-    if wc != c || k != k2 || k % 2 == 0 {
-        candle_core::bail!("conv2d_same: input has {c} channels, kernel is {:?}", weight.dims());
+    if wc != c || k != k2 || k % 2 == 0 || bias.dims() != [o] {
+        candle_core::bail!("conv2d_same_relu: input has {c} channels, kernel is {:?}, bias {:?}", weight.dims(), bias.dims());
     }
-    x.contiguous()?.apply_op2(&weight.contiguous()?, Conv { k })?.broadcast_add(&bias.reshape((1, o, 1, 1))?)
+    x.contiguous()?.apply_op3(&weight.contiguous()?, &bias.contiguous()?, ConvRelu { k })
 }
 
 #[cfg(test)]
@@ -282,12 +326,13 @@ mod tests {
     #[test]
     fn matches_candles_conv2d_and_its_gradients() {
         let dev = Device::Cpu;
-        for (n, c, o, k, hw) in [(2, 1, 3, 7, 8), (3, 3, 4, 5, 6), (5, 4, 2, 3, 5)] {
+        // The last case has several forward bands per image, the final one short (32 rows in 5s).
+        for (n, c, o, k, hw) in [(2, 1, 3, 7, 8), (3, 3, 4, 5, 6), (5, 4, 2, 3, 5), (2, 16, 8, 5, 32)] {
             let x = Var::from_vec(data(n * c * hw * hw, 1), (n, c, hw, hw), &dev).unwrap();
             let wt = Var::from_vec(data(o * c * k * k, 2), (o, c, k, k), &dev).unwrap();
             let b = Var::from_vec(data(o, 3), o, &dev).unwrap();
-            let ours = conv2d_same(&x, &wt, &b).unwrap();
-            let theirs = x.conv2d(&wt, k / 2, 1, 1, 1).unwrap().broadcast_add(&b.reshape((1, o, 1, 1)).unwrap()).unwrap();
+            let ours = conv2d_same_relu(&x, &wt, &b).unwrap();
+            let theirs = x.conv2d(&wt, k / 2, 1, 1, 1).unwrap().broadcast_add(&b.reshape((1, o, 1, 1)).unwrap()).unwrap().relu().unwrap();
             let diff = (&ours - &theirs).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
             assert!(diff < 1e-4, "forward differs by {diff}");
             let g1 = ours.sqr().unwrap().sum_all().unwrap().backward().unwrap();

@@ -17,7 +17,7 @@ use crate::config::{IgmlConfig, NetworkConfig};
 use crate::igml::HeadParams;
 use crate::lrn::lrn;
 use candle_core::{D, DType, Module, Result, Tensor};
-use crate::conv::conv2d_same;
+use crate::conv::conv2d_same_relu;
 use candle_nn::{Linear, VarBuilder, linear};
 use serde::{Deserialize, Serialize};
 
@@ -91,8 +91,9 @@ impl Conv {
     fn new(in_c: usize, out_c: usize, k: usize, vb: VarBuilder) -> Result<Self> {
         Ok(Self { weight: vb.get((out_c, in_c, k, k), "weight")?, bias: vb.get(out_c, "bias")? })
     }
+    /// relu(conv(x) + bias), fused.
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        conv2d_same(x, &self.weight, &self.bias)
+        conv2d_same_relu(x, &self.weight, &self.bias)
     }
 }
 
@@ -122,10 +123,10 @@ impl Trunk {
     /// Normalized crops [N, 1, 32, 32] and depths [N, 1] -> ([N, fc3], [N, pose_fc]).
     pub fn forward(&self, x: &Tensor, z: &Tensor) -> Result<(Tensor, Tensor)> {
         let (r, a, b, k) = LRN;
-        let h = self.conv1_1.forward(x)?.relu()?;
-        let h = lrn(&self.conv1_2.forward(&h)?.relu()?, r, a, b, k)?.max_pool2d(2)?;
-        let h = self.conv2_1.forward(&h)?.relu()?;
-        let h = lrn(&self.conv2_2.forward(&h)?.relu()?, r, a, b, k)?.max_pool2d(2)?;
+        let h = self.conv1_1.forward(x)?;
+        let h = lrn(&self.conv1_2.forward(&h)?, r, a, b, k)?.max_pool2d(2)?;
+        let h = self.conv2_1.forward(&h)?;
+        let h = lrn(&self.conv2_2.forward(&h)?, r, a, b, k)?.max_pool2d(2)?;
         let h = self.fc3.forward(&h.flatten_from(1)?)?.relu()?;
         let p = self.pc1.forward(z)?.relu()?;
         Ok((h, p))
