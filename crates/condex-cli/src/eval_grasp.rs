@@ -16,7 +16,7 @@
 //! object and the grasp number, so results do not depend on threads or on which policies run.
 
 use anyhow::{Context, Result, bail};
-use candle_core::Device;
+use candle_core::{Device, Tensor};
 use condex_dataset::Split;
 use condex_grasp::{grasp_crop, sample_antipodal};
 use condex_model::{AdaptationState, Method, Model};
@@ -177,9 +177,25 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
                     let random_pick = rng.random_range(0..candidates.len());
                     // The random policy first: its trial is the random-context policies' context.
                     let mut picks = vec![random_pick; specs.len()];
+                    // One trunk pass per network for every policy that uses it (ConDex's two
+                    // context sources share one); executed trials reuse their rows.
+                    let mut features: BTreeMap<usize, (Tensor, Tensor)> = BTreeMap::new();
+                    for m in specs.iter().filter_map(|s| s.model) {
+                        if let std::collections::btree_map::Entry::Vacant(v) = features.entry(m) {
+                            let n = depths.len();
+                            let x = Tensor::from_slice(&flat, (n, 1, 32, 32), &device)?;
+                            let z = Tensor::from_slice(&depths, (n, 1), &device)?;
+                            v.insert(models[m].net.features(&x, &z)?);
+                        }
+                    }
+                    let row = |m: usize, i: usize| -> candle_core::Result<(Tensor, Tensor)> {
+                        let (f, p) = &features[&m];
+                        Ok((f.narrow(0, i, 1)?, p.narrow(0, i, 1)?))
+                    };
                     for (p, spec) in specs.iter().enumerate() {
                         if let (Some(m), Some(state)) = (spec.model, states[p].as_mut()) {
-                            let scores = state.score(&models[m].net, &flat, &depths)?;
+                            let (f, pose) = &features[&m];
+                            let scores = state.score_features(&models[m].net, f, pose)?;
                             if let Some(bad) = scores.iter().find(|q| !q.is_finite()) {
                                 bail!("{} scored a candidate {bad} on object {} grasp {g}: the checkpoint {} gives non-finite scores", spec.name, object.name, paths[m].display());
                             }
@@ -203,7 +219,8 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
                         if spec.context == ContextSource::Accumulated
                             && let (Some(m), Some(state)) = (spec.model, states[p].as_mut())
                         {
-                            state.add_trial(&models[m].net, &crops[pick], depths[pick], success)?;
+                            let (f, pose) = row(m, pick)?;
+                            state.add_features(&models[m].net, &f, &pose, &[success])?;
                         }
                     }
                     let random_success = results[random_index][g];
@@ -211,7 +228,8 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
                         if spec.context == ContextSource::Random
                             && let (Some(m), Some(state)) = (spec.model, states[p].as_mut())
                         {
-                            state.add_trial(&models[m].net, &crops[random_pick], depths[random_pick], random_success)?;
+                            let (f, pose) = row(m, random_pick)?;
+                            state.add_features(&models[m].net, &f, &pose, &[random_success])?;
                         }
                     }
                 }

@@ -56,12 +56,21 @@ impl AdaptationState {
         if net.method == Method::Dexnet || n == 0 {
             return Ok(());
         }
-        let device = self.sum.device().clone();
-        let x = Tensor::from_slice(crops, (n, 1, 32, 32), &device)?;
-        let z = Tensor::from_slice(depth_m, (n, 1), &device)?;
-        let y: Vec<f32> = success.iter().map(|&s| s as u8 as f32).collect();
-        let y = Tensor::from_slice(&y, (n, 1), &device)?;
+        let (x, z) = self.inputs(crops, depth_m)?;
         let (f, p) = net.features(&x, &z)?;
+        self.add_features(net, &f, &p, success)
+    }
+
+    /// Adds trials by their trunk features ([`GraspNet::features`] of their crops and depths),
+    /// for a caller that has them already (scoring computed them).
+    pub fn add_features(&mut self, net: &GraspNet, f: &Tensor, p: &Tensor, success: &[bool]) -> Result<()> {
+        let n = success.len();
+        if f.dim(0)? != n || p.dim(0)? != n {
+            candle_core::bail!("add_features: {} feature rows, {} pose rows and {n} outcomes must agree", f.dim(0)?, p.dim(0)?);
+        }
+        if net.method == Method::Dexnet || n == 0 {
+            return Ok(());
+        }
         if net.method == Method::Igml {
             for (i, &s) in success.iter().enumerate() {
                 self.igml_trials.push((f.narrow(0, i, 1)?.detach(), p.narrow(0, i, 1)?.detach(), s as u32));
@@ -70,10 +79,17 @@ impl AdaptationState {
             self.count += n;
             return Ok(());
         }
-        let r = net.encode(&f, &p, &y)?.expect("condex has an encoder");
+        let y: Vec<f32> = success.iter().map(|&s| s as u8 as f32).collect();
+        let y = Tensor::from_slice(&y, (n, 1), f.device())?;
+        let r = net.encode(f, p, &y)?.expect("condex has an encoder");
         self.sum = (&self.sum + r.sum(0)?)?;
         self.count += n;
         Ok(())
+    }
+
+    fn inputs(&self, crops: &[f32], depth_m: &[f32]) -> Result<(Tensor, Tensor)> {
+        let (n, device) = (depth_m.len(), self.sum.device());
+        Ok((Tensor::from_slice(crops, (n, 1, 32, 32), device)?, Tensor::from_slice(depth_m, (n, 1), device)?))
     }
 
     /// The task embedding r (zeros before any trial).
@@ -87,21 +103,30 @@ impl AdaptationState {
         if n == 0 {
             return Ok(Vec::new());
         }
-        let device = self.sum.device().clone();
-        let x = Tensor::from_slice(crops, (n, 1, 32, 32), &device)?;
-        let z = Tensor::from_slice(depth_m, (n, 1), &device)?;
+        let (x, z) = self.inputs(crops, depth_m)?;
         let (f, p) = net.features(&x, &z)?;
+        self.score_features(net, &f, &p)
+    }
+
+    /// Success probability of candidates given their trunk features ([`GraspNet::features`]):
+    /// several policies of one network can share one trunk pass.
+    pub fn score_features(&mut self, net: &GraspNet, f: &Tensor, p: &Tensor) -> Result<Vec<f32>> {
+        let n = f.dim(0)?;
+        if n == 0 {
+            return Ok(Vec::new());
+        }
         if net.method == Method::Igml && self.count > 0 {
             if self.igml_head.is_none() {
+                let device = self.sum.device();
                 let fc = Tensor::cat(&self.igml_trials.iter().map(|t| &t.0).collect::<Vec<_>>(), 0)?;
                 let pc = Tensor::cat(&self.igml_trials.iter().map(|t| &t.1).collect::<Vec<_>>(), 0)?;
-                let yc = Tensor::from_vec(self.igml_trials.iter().map(|t| t.2).collect::<Vec<_>>(), self.igml_trials.len(), &device)?;
+                let yc = Tensor::from_vec(self.igml_trials.iter().map(|t| t.2).collect::<Vec<_>>(), self.igml_trials.len(), device)?;
                 self.igml_head = Some(adapt_head(&net.head_params(), &fc, &pc, &yc, &net.igml)?);
             }
             let head = self.igml_head.as_ref().expect("adapted above");
-            return GraspNet::success_probability(&head.logits(&f, &p)?)?.to_vec1();
+            return GraspNet::success_probability(&head.logits(f, p)?)?.to_vec1();
         }
         let r = self.embedding()?.unsqueeze(0)?.broadcast_as((n, net.network.embedding_dim))?.contiguous()?;
-        GraspNet::success_probability(&net.head(&f, &p, Some(&r))?)?.to_vec1()
+        GraspNet::success_probability(&net.head(f, p, Some(&r))?)?.to_vec1()
     }
 }
