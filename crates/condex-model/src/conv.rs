@@ -1,12 +1,16 @@
-//! The GQ-CNN's convolutions: SAME-padded, stride 1, as fused CPU kernels (candle CustomOps)
-//! that run im2col one image at a time into a reused buffer and call a GEMM.
+//! The GQ-CNN's convolutions: SAME-padded, stride 1, followed by ReLU, as fused CPU kernels
+//! (candle CustomOps). Each builds im2col columns for a band of output rows of one image at a
+//! time into a reused buffer and calls a GEMM on it.
 //!
 //! Why: candle 0.11's CPU conv2d backward goes through conv_transpose2d, about 10x its
 //! forward. A first im2col-op version fixed that, but it materialized the whole batch's
 //! columns (786 MB per step for the light network's conv1_2 at 480 crops). That is above
 //! glibc's mmap threshold, so every step mapped fresh pages, and 35% of the time went into the
-//! kernel zeroing them. These kernels never hold more than one image's columns per thread.
-//! The backward recomputes columns rather than storing them.
+//! kernel zeroing them. These kernels never hold more than one band's columns per thread, in
+//! the transposed layout (one row per kernel offset: long copies, not k-float ones), and add
+//! the bias and apply the ReLU while the band is in cache. The input gradient is the forward
+//! kernel on the gradient with the flipped kernel; the weight gradient reuses the columns'
+//! layout band by band. The backward recomputes columns rather than storing them.
 
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Layout, Result, Shape, Tensor};
 use gemm::Parallelism;
@@ -39,44 +43,6 @@ impl Geometry {
         self.h * self.w
     }
 
-    /// One image [C, H, W] -> columns [H * W, C * k * k] (zero padding k / 2).
-    fn im2col(&self, src: &[f32], cols: &mut [f32]) {
-        self.im2col_rows(src, 0, self.h, cols);
-    }
-
-    /// Output rows `y0..y0 + rows` of one image -> columns [rows * W, C * k * k].
-    fn im2col_rows(&self, src: &[f32], y0: usize, rows: usize, cols: &mut [f32]) {
-        let Geometry { c, h, w, k } = *self;
-        let (p, row) = (k / 2, self.row());
-        for oy in y0..y0 + rows {
-            for ox in 0..w {
-                let at = (oy - y0) * w + ox;
-                let dst = &mut cols[at * row..(at + 1) * row];
-                for ci in 0..c {
-                    for ky in 0..k {
-                        let iy = oy as isize + ky as isize - p as isize;
-                        let d = &mut dst[(ci * k + ky) * k..(ci * k + ky + 1) * k];
-                        if iy < 0 || iy >= h as isize {
-                            d.fill(0.0);
-                            continue;
-                        }
-                        let base = (ci * h + iy as usize) * w;
-                        let x0 = ox as isize - p as isize;
-                        if x0 >= 0 && x0 as usize + k <= w {
-                            // The whole kernel row lies inside the image: one copy.
-                            d.copy_from_slice(&src[base + x0 as usize..base + x0 as usize + k]);
-                        } else {
-                            for (kx, v) in d.iter_mut().enumerate() {
-                                let ix = x0 + kx as isize;
-                                *v = if ix >= 0 && ix < w as isize { src[base + ix as usize] } else { 0.0 };
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    }
-
     /// Output rows `y0..y0 + rows` of one image -> transposed columns [C * k * k, rows * W]:
     /// each row is the image shifted by one kernel offset, so it is a few long copies rather
     /// than many k-float ones (the forward pass's layout).
@@ -102,40 +68,6 @@ impl Geometry {
                         d[ox_hi..].fill(0.0);
                         let ix_lo = ox_lo + kx - p;
                         d[ox_lo..ox_hi].copy_from_slice(&src[base + ix_lo..base + ix_lo + (ox_hi - ox_lo)]);
-                    }
-                }
-            }
-        }
-    }
-
-    /// The adjoint of `im2col`: adds columns back into one image [C, H, W].
-    fn col2im(&self, cols: &[f32], dst: &mut [f32]) {
-        let Geometry { c, h, w, k } = *self;
-        let (p, row) = (k / 2, self.row());
-        for oy in 0..h {
-            for ox in 0..w {
-                let g = &cols[(oy * w + ox) * row..(oy * w + ox + 1) * row];
-                for ci in 0..c {
-                    for ky in 0..k {
-                        let iy = oy as isize + ky as isize - p as isize;
-                        if iy < 0 || iy >= h as isize {
-                            continue;
-                        }
-                        let base = (ci * h + iy as usize) * w;
-                        let x0 = ox as isize - p as isize;
-                        let gk = &g[(ci * k + ky) * k..(ci * k + ky + 1) * k];
-                        if x0 >= 0 && x0 as usize + k <= w {
-                            for (d, v) in dst[base + x0 as usize..base + x0 as usize + k].iter_mut().zip(gk) {
-                                *d += v;
-                            }
-                        } else {
-                            for (kx, v) in gk.iter().enumerate() {
-                                let ix = x0 + kx as isize;
-                                if ix >= 0 && ix < w as isize {
-                                    dst[base + ix as usize] += v;
-                                }
-                            }
-                        }
                     }
                 }
             }
@@ -172,8 +104,49 @@ fn matmul(
     }
 }
 
-/// relu(x [N, C, H, W] (*) weight [O, C, k, k] + bias [O]) -> [N, O, H, W], fused: the bias
-/// starts each output band, and the ReLU runs on it while it is in cache.
+/// The forward pass over a batch: y [N, O, H, W] = x (*) weight [O, C, k, k] (+ bias [O])
+/// (then ReLU). Columns are built for a band of output rows at a time: a whole image's
+/// (1.6 MB for conv1_2) spills out of L2, a band's stays in it. y [O, band] = W [O, row] *
+/// cols [row, band]; the bias starts each band and the ReLU runs on it while it is in cache.
+fn conv_forward(x: &[f32], (n, c, h, w): (usize, usize, usize, usize), wt: &[f32], o: usize, k: usize, bias: Option<&[f32]>, relu: bool) -> Vec<f32> {
+    let g = Geometry { c, h, w, k };
+    let (hw, row) = (g.hw(), g.row());
+    let mut out = vec![0f32; n * o * hw];
+    if out.is_empty() {
+        return out;
+    }
+    let band = (FORWARD_BAND_FLOATS / (w * row)).clamp(1, h);
+    out.par_chunks_mut(o * hw).enumerate().for_each_init(
+        || vec![0f32; band * w * row],
+        |cols, (b, y)| {
+            let img = &x[b * c * hw..(b + 1) * c * hw];
+            let mut y0 = 0;
+            while y0 < h {
+                let rows = band.min(h - y0);
+                let span = rows * w;
+                let cols = &mut cols[..row * span];
+                g.im2col_t_rows(img, y0, rows, cols);
+                if let Some(bias) = bias {
+                    for (oc, &bv) in bias.iter().enumerate() {
+                        y[oc * hw + y0 * w..oc * hw + y0 * w + span].fill(bv);
+                    }
+                }
+                matmul((o, span, row), &mut y[y0 * w..], (hw, 1), bias.is_some(), wt, (row, 1), cols, (span, 1));
+                if relu {
+                    for oc in 0..o {
+                        for v in &mut y[oc * hw + y0 * w..oc * hw + y0 * w + span] {
+                            *v = v.max(0.0);
+                        }
+                    }
+                }
+                y0 += rows;
+            }
+        },
+    );
+    out
+}
+
+/// relu(x [N, C, H, W] (*) weight [O, C, k, k] + bias [O]) -> [N, O, H, W], fused.
 struct ConvRelu {
     k: usize,
 }
@@ -184,57 +157,30 @@ impl CustomOp3 for ConvRelu {
     }
 
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, s3: &CpuStorage, l3: &Layout) -> Result<(CpuStorage, Shape)> {
-        let (n, c, h, w) = l1.shape().dims4()?;
+        let dims = l1.shape().dims4()?;
         let o = l2.shape().dims4()?.0;
         let x = contiguous_f32(s1, l1, self.name())?;
         let wt = contiguous_f32(s2, l2, self.name())?;
         let bias = contiguous_f32(s3, l3, self.name())?;
-        let g = Geometry { c, h, w, k: self.k };
-        let (hw, row) = (g.hw(), g.row());
-        let mut out = vec![0f32; n * o * hw];
-        // Columns for a band of output rows at a time: a whole image's (1.6 MB for conv1_2)
-        // spills out of L2, a band's stays in it. y [O, band] = W [O, row] * cols [row, band].
-        let band = (FORWARD_BAND_FLOATS / (w * row)).clamp(1, h);
-        out.par_chunks_mut(o * hw).enumerate().for_each_init(
-            || vec![0f32; band * w * row],
-            |cols, (b, y)| {
-                let img = &x[b * c * hw..(b + 1) * c * hw];
-                let mut y0 = 0;
-                while y0 < h {
-                    let rows = band.min(h - y0);
-                    let span = rows * w;
-                    let cols = &mut cols[..row * span];
-                    g.im2col_t_rows(img, y0, rows, cols);
-                    for (oc, &bv) in bias.iter().enumerate() {
-                        y[oc * hw + y0 * w..oc * hw + y0 * w + span].fill(bv);
-                    }
-                    matmul((o, span, row), &mut y[y0 * w..], (hw, 1), true, wt, (row, 1), cols, (span, 1));
-                    for oc in 0..o {
-                        for v in &mut y[oc * hw + y0 * w..oc * hw + y0 * w + span] {
-                            *v = v.max(0.0);
-                        }
-                    }
-                    y0 += rows;
-                }
-            },
-        );
-        Ok((CpuStorage::F32(out), Shape::from((n, o, h, w))))
+        let out = conv_forward(x, dims, wt, o, self.k, Some(bias), true);
+        Ok((CpuStorage::F32(out), Shape::from((dims.0, o, dims.2, dims.3))))
     }
 
     fn bwd(&self, x: &Tensor, weight: &Tensor, _bias: &Tensor, res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         // Through the ReLU: the gradient flows where the output is positive.
         let grad = (grad * res.gt(0f32)?.to_dtype(DType::F32)?)?.contiguous()?;
-        let (_, c, h, w) = x.dims4()?;
-        let dx = grad.apply_op2_no_bwd(&weight.contiguous()?, &ConvGradInput { g: Geometry { c, h, w, k: self.k } })?;
+        let dx = grad.apply_op2_no_bwd(&weight.contiguous()?, &ConvGradInput { k: self.k })?;
         let dw = x.contiguous()?.apply_op2_no_bwd(&grad, &ConvGradWeight { k: self.k })?;
         let db = grad.sum(3)?.sum(2)?.sum(0)?;
         Ok((Some(dx), Some(dw), Some(db)))
     }
 }
 
-/// grad [N, O, H, W], weight [O, C, k, k] -> dx [N, C, H, W].
+/// grad [N, O, H, W], weight [O, C, k, k] -> dx [N, C, H, W]. For a SAME, stride-1
+/// convolution with odd k this is itself a SAME convolution of the gradient, with the kernel
+/// transposed (O <-> C) and flipped in both axes, so it runs on the forward kernel.
 struct ConvGradInput {
-    g: Geometry,
+    k: usize,
 }
 
 impl CustomOp2 for ConvGradInput {
@@ -243,25 +189,32 @@ impl CustomOp2 for ConvGradInput {
     }
 
     fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
-        let (n, o, _, _) = l1.shape().dims4()?;
+        let (n, o, h, w) = l1.shape().dims4()?;
+        let c = l2.shape().dims4()?.1;
+        let k = self.k;
         let grad = contiguous_f32(s1, l1, self.name())?;
         let wt = contiguous_f32(s2, l2, self.name())?;
-        let g = self.g;
-        let (hw, row) = (g.hw(), g.row());
-        let mut out = vec![0f32; n * g.c * hw];
-        out.par_chunks_mut(g.c * hw).enumerate().for_each_init(
-            || vec![0f32; hw * row],
-            |cols, (b, dx)| {
-                // dcols [HW, row] = grad_b^T [HW, O] * W [O, row]
-                matmul((hw, row, o), cols, (row, 1), false, &grad[b * o * hw..(b + 1) * o * hw], (1, hw), wt, (row, 1));
-                g.col2im(cols, dx);
-            },
-        );
-        Ok((CpuStorage::F32(out), Shape::from((n, g.c, g.h, g.w))))
+        // flipped [C, O, k, k][ci, oc, ky, kx] = weight [O, C, k, k][oc, ci, k-1-ky, k-1-kx]
+        let mut flipped = vec![0f32; wt.len()];
+        for oc in 0..o {
+            for ci in 0..c {
+                for ky in 0..k {
+                    for kx in 0..k {
+                        flipped[((ci * o + oc) * k + ky) * k + kx] = wt[((oc * c + ci) * k + (k - 1 - ky)) * k + (k - 1 - kx)];
+                    }
+                }
+            }
+        }
+        let out = conv_forward(grad, (n, o, h, w), &flipped, c, k, None, false);
+        Ok((CpuStorage::F32(out), Shape::from((n, c, h, w))))
     }
 }
 
-/// x [N, C, H, W], grad [N, O, H, W] -> dW [O, C, k, k].
+/// Column floats per band of the weight gradient (1 MB): long enough GEMMs, within L2.
+const GRAD_WEIGHT_BAND_FLOATS: usize = 256 * 1024;
+
+/// x [N, C, H, W], grad [N, O, H, W] -> dW [O, C, k, k], band by band: dW [O, row] +=
+/// grad_band [O, band] * cols_band^T, with the transposed columns of the forward pass.
 struct ConvGradWeight {
     k: usize,
 }
@@ -278,17 +231,26 @@ impl CustomOp2 for ConvGradWeight {
         let grad = contiguous_f32(s2, l2, self.name())?;
         let g = Geometry { c, h, w, k: self.k };
         let (hw, row) = (g.hw(), g.row());
+        let band = (GRAD_WEIGHT_BAND_FLOATS / (w * row)).clamp(1, h);
         let threads = rayon::current_num_threads().max(1);
         let per = n.div_ceil(threads);
         let partials: Vec<Vec<f32>> = (0..threads)
             .into_par_iter()
             .map(|t| {
                 let mut dw = vec![0f32; o * row];
-                let mut cols = vec![0f32; hw * row];
+                let mut cols = vec![0f32; band * w * row];
                 for b in t * per..((t + 1) * per).min(n) {
-                    g.im2col(&x[b * c * hw..(b + 1) * c * hw], &mut cols);
-                    // dW [O, row] += grad_b [O, HW] * cols [HW, row]
-                    matmul((o, row, hw), &mut dw, (row, 1), true, &grad[b * o * hw..(b + 1) * o * hw], (hw, 1), &cols, (row, 1));
+                    let (img, gb) = (&x[b * c * hw..(b + 1) * c * hw], &grad[b * o * hw..(b + 1) * o * hw]);
+                    let mut y0 = 0;
+                    while y0 < h {
+                        let rows = band.min(h - y0);
+                        let span = rows * w;
+                        let cols = &mut cols[..row * span];
+                        g.im2col_t_rows(img, y0, rows, cols);
+                        // dW [O, row] += grad [O, span] (row stride HW) * cols^T [span, row]
+                        matmul((o, row, span), &mut dw, (row, 1), true, &gb[y0 * w..], (hw, 1), cols, (1, span));
+                        y0 += rows;
+                    }
                 }
                 dw
             })
