@@ -5,8 +5,9 @@
 //! - the planner's call: 400 candidates scored against 20 context trials (ConDex), and adding
 //!   one trial to the context, as latencies (p50/p99).
 //!
-//! `benches/gqcnn_pytorch.py` builds the same layers in PyTorch for the side-by-side figure
-//! (`python3 benches/gqcnn_pytorch.py --threads N`); run both in one session.
+//! After each network, `benches/gqcnn_pytorch.py` runs the same layers in PyTorch at the same
+//! thread count (`--python`, default `python3`) and the ratios are printed; without torch
+//! those lines say so and the candle figures stand alone.
 
 use anyhow::Result;
 use candle_core::{Device, Tensor};
@@ -23,6 +24,10 @@ pub struct BenchModelArgs {
     pub reps: usize,
     #[arg(long, default_value = "logs/bench-model.json")]
     pub out: PathBuf,
+    /// The Python whose PyTorch runs the same layers side by side
+    /// (`benches/gqcnn_pytorch.py`); without torch the PyTorch lines say so and are skipped.
+    #[arg(long, default_value = "python3")]
+    pub python: String,
     /// Which networks: full, light, or both.
     #[arg(long, default_value = "both", value_parser = ["full", "light", "both"])]
     pub network: String,
@@ -46,6 +51,34 @@ fn inputs(n: usize, device: &Device) -> Result<(Tensor, Tensor)> {
     let x = (Tensor::randn(0f32, 1.0, (n, 1, 32, 32), device)? * 0.01)?.affine(1.0, 0.6)?;
     let z = (Tensor::randn(0f32, 1.0, (n, 1), device)? * 0.01)?.affine(1.0, 0.58)?;
     Ok((x, z))
+}
+
+/// The reference script, embedded so the bench runs from any directory.
+const PYTORCH_SCRIPT: &str = include_str!("../../../benches/gqcnn_pytorch.py");
+
+/// Runs `benches/gqcnn_pytorch.py` for `network`: (torch version, grasps/s, samples/s), or why not.
+fn pytorch(python: &str, network: &condex_model::NetworkConfig, threads: usize, reps: usize) -> std::result::Result<(String, f64, f64), String> {
+    let out = std::process::Command::new(python)
+        .args(["-c", PYTORCH_SCRIPT, "--threads", &threads.to_string(), "--reps", &reps.to_string()])
+        .args(["--filters", &network.conv_filters.to_string(), "--fc3", &network.fc3.to_string(), "--fc4", &network.fc4.to_string()])
+        .output()
+        .map_err(|e| format!("cannot start `{python}`: {e}; pass --python PATH of a Python with torch"))?;
+    let text = String::from_utf8_lossy(&out.stdout);
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        let last = err.lines().last().unwrap_or("").trim().to_string();
+        return Err(format!("`{python}` failed: {last}; install torch (pip install torch) or pass --python"));
+    }
+    let figure = |key: &str| -> Option<f64> {
+        let line = text.lines().find(|l| l.contains(key))?;
+        let before = line[..line.find(key)?].trim_end();
+        before.rsplit(' ').next()?.parse().ok()
+    };
+    let version = text.split_whitespace().nth(1).unwrap_or("?").to_string();
+    match (figure("grasps/s"), figure("samples/s")) {
+        (Some(i), Some(t)) => Ok((version, i, t)),
+        _ => Err(format!("unexpected output from the PyTorch script: {text}")),
+    }
 }
 
 pub fn run(a: &BenchModelArgs) -> Result<()> {
@@ -154,6 +187,17 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             r["igml_adapt_on_20_and_score_400_ms"]["p50"].as_f64().unwrap_or(0.0),
             r["igml_adapt_on_20_and_score_400_ms"]["p99"].as_f64().unwrap_or(0.0)
         );
+        let mut r = r;
+        // PyTorch on the same layers and thread count, right after candle.
+        match pytorch(&a.python, &cfg.network, threads, a.reps) {
+            Ok((version, inf, train)) => {
+                println!("pytorch {version} {name} ({threads} threads): inference {inf:.0} grasps/s (batch 400)");
+                println!("pytorch {name}: training {train:.0} samples/s (batch 64)");
+                println!("candle / pytorch {name}: inference {:.2}x, training {:.2}x", inference / inf, training / train);
+                r["pytorch"] = json!({ "version": version, "inference_grasps_per_s_batch_400": inf, "training_samples_per_s_batch_64": train });
+            }
+            Err(why) => println!("pytorch {name}: not run ({why})"),
+        }
         results.push(r);
     }
     let report = json!({ "framework": "candle 0.11", "results": results, "machine": crate::bench::machine_note() });
