@@ -185,7 +185,9 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
                             let n = depths.len();
                             let x = Tensor::from_slice(&flat, (n, 1, 32, 32), &device)?;
                             let z = Tensor::from_slice(&depths, (n, 1), &device)?;
-                            v.insert(models[m].net.features(&x, &z)?);
+                            // Detached: no autograd graph of the batch stays alive.
+                            let (f, p) = models[m].net.features(&x, &z)?;
+                            v.insert((f.detach(), p.detach()));
                         }
                     }
                     let row = |m: usize, i: usize| -> candle_core::Result<(Tensor, Tensor)> {

@@ -72,8 +72,9 @@ impl AdaptationState {
             return Ok(());
         }
         if net.method == Method::Igml {
+            // Copies of the rows: a row of a caller's batch would keep the whole batch alive.
             for (i, &s) in success.iter().enumerate() {
-                self.igml_trials.push((f.narrow(0, i, 1)?.detach(), p.narrow(0, i, 1)?.detach(), s as u32));
+                self.igml_trials.push((f.narrow(0, i, 1)?.detach().copy()?, p.narrow(0, i, 1)?.detach().copy()?, s as u32));
             }
             self.igml_head = None;
             self.count += n;
@@ -82,7 +83,9 @@ impl AdaptationState {
         let y: Vec<f32> = success.iter().map(|&s| s as u8 as f32).collect();
         let y = Tensor::from_slice(&y, (n, 1), f.device())?;
         let r = net.encode(f, p, &y)?.expect("condex has an encoder");
-        self.sum = (&self.sum + r.sum(0)?)?;
+        // Detached: the network's weights are variables, so r carries the autograd graph of
+        // the features it came from (for a row of a scored batch, the whole batch's).
+        self.sum = (&self.sum + r.sum(0)?)?.detach();
         self.count += n;
         Ok(())
     }

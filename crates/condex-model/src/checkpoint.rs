@@ -127,20 +127,27 @@ impl Model {
         };
         let src_data = src.vars.data().lock().expect("var map lock");
         let data = self.vars.data().lock().expect("var map lock");
-        let mut names: Vec<&String> = data.keys().collect();
+        let mut names: Vec<&String> = data.keys().filter(|n| src_data.contains_key(*n)).collect();
         names.sort();
+        // Every shape is checked before anything is copied: an error leaves the network as it was.
+        let padded = |name: &str, from: &[usize], to: &[usize]| {
+            name == "fc4.weight" && self.net.method == Method::Condex && from.len() == 2 && to.len() == 2 && from[0] == to[0] && from[1] < to[1]
+        };
+        for name in &names {
+            let (from, to) = (src_data[*name].dims(), data[*name].dims());
+            if from != to && !padded(name, from, to) {
+                return Err(shape_error(name, from, to));
+            }
+        }
         let mut copied = Vec::new();
         for name in names {
-            let Some(from) = src_data.get(name) else { continue };
-            let var = &data[name];
+            let (from, var) = (&src_data[name], &data[name]);
             let (from_dims, to_dims) = (from.dims(), var.dims());
             if from_dims == to_dims {
                 var.set(from.as_tensor())?;
-            } else if name == "fc4.weight" && self.net.method == Method::Condex && from_dims.len() == 2 && from_dims[0] == to_dims[0] && from_dims[1] < to_dims[1] {
+            } else {
                 let zeros = Tensor::zeros((to_dims[0], to_dims[1] - from_dims[1]), DType::F32, var.device())?;
                 var.set(&Tensor::cat(&[from.as_tensor(), &zeros], 1)?)?;
-            } else {
-                return Err(shape_error(name, from_dims, to_dims));
             }
             copied.push(name.clone());
         }

@@ -47,7 +47,8 @@ pub enum LrSchedule {
     /// `learning_rate` throughout.
     #[default]
     Constant,
-    /// Half a cosine from `learning_rate` at step 0 to `min_learning_rate` at `max_steps`.
+    /// Half a cosine from `learning_rate` at the first step towards `min_learning_rate`:
+    /// step s of M is at phase (s - 1) / M, so the last step's rate is just above the floor.
     Cosine,
 }
 

@@ -145,8 +145,13 @@ fn a_warm_started_condex_scores_as_its_dexnet_without_context() {
     assert!(state.embedding().unwrap().to_vec1::<f32>().unwrap().iter().any(|&v| v != 0.0));
 
     let wider = NetworkConfig { fc3: 48, ..tiny() };
-    let e = Model::new(Method::Condex, &wider, norm(), 6, &Device::Cpu).unwrap().warm_start_from(&dexnet).unwrap_err().to_string();
+    let mut other = Model::new(Method::Condex, &wider, norm(), 6, &Device::Cpu).unwrap();
+    let conv = |m: &Model| m.vars.data().lock().unwrap()["conv1_1.weight"].as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let before = conv(&other);
+    let e = other.warm_start_from(&dexnet).unwrap_err().to_string();
     assert!(e.contains("`fc3.bias`") && e.contains("[32]") && e.contains("[48]"), "{e}");
+    assert_eq!(conv(&other), before, "a failed warm start copies nothing");
+    assert_eq!(other.net.normalization, norm());
 }
 
 #[test]
