@@ -286,6 +286,32 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
             "success_rate_by_grasp_number": per_grasp,
         }));
     }
+    // Every policy against the first DexNet, paired by object (same objects, same scenes):
+    // objects differ far more than grasps do, so this is the honest standard error.
+    let reference = specs.iter().position(|s| s.model.is_some_and(|m| models[m].net.method == Method::Dexnet) && s.context == ContextSource::None);
+    let per_object = |p: usize| -> Vec<usize> { outcomes.iter().map(|o| o[p].iter().filter(|&&x| x).count()).collect() };
+    let mut paired_rows = Vec::new();
+    if let Some(r) = reference {
+        let base = per_object(r);
+        for (p, spec) in specs.iter().enumerate() {
+            if p == r {
+                continue;
+            }
+            let d = Paired::of(&per_object(p), &base, a.grasps);
+            policies[p]["paired_vs_reference"] = json!({
+                "reference": specs[r].name,
+                "mean_difference": d.mean,
+                "standard_error": d.standard_error,
+                "objects_better": d.better,
+                "objects_level": d.level,
+                "objects_worse": d.worse,
+            });
+            paired_rows.push(format!(
+                "| {} | {:+.1} | {:.1} | {} / {} / {} |\n",
+                spec.name, 100.0 * d.mean, 100.0 * d.standard_error, d.better, d.level, d.worse
+            ));
+        }
+    }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let split = format!("{:?}", a.split).to_lowercase();
     let report = json!({
@@ -322,6 +348,14 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
     );
     for (name, values) in &bars {
         md.push_str(&format!("| {name} | {} |\n", values.iter().map(|v| format!("{v:.3}")).collect::<Vec<_>>().join(" | ")));
+    }
+    if let Some(r) = reference {
+        md.push_str(&format!(
+            "\nPaired by object against {} (accuracy difference and its standard error over the {} objects, in points):\n\n| policy | difference | standard error | objects better / level / worse |\n| --- | --- | --- | --- |\n",
+            specs[r].name,
+            chosen.len()
+        ));
+        md.extend(paired_rows);
     }
     std::fs::write(&md_path, md).with_context(|| format!("writing {}", md_path.display()))?;
     let mut groups = categories.clone();
@@ -361,7 +395,52 @@ fn choose_objects(set: &ObjectSet, wanted: impl Fn(Split) -> bool, count: usize,
     (0..longest).flat_map(|r| sequences.iter().filter_map(move |q| q.get(r).copied())).take(count).collect()
 }
 
+/// A policy's accuracy against a reference's, object by object.
+#[derive(Debug, PartialEq)]
+struct Paired {
+    /// Mean over objects of (successes - reference successes) / grasps.
+    mean: f64,
+    /// Standard error of that mean (sample standard deviation / sqrt(objects)); 0 for one object.
+    standard_error: f64,
+    better: usize,
+    level: usize,
+    worse: usize,
+}
+
+impl Paired {
+    fn of(successes: &[usize], reference: &[usize], grasps: usize) -> Paired {
+        let d: Vec<f64> = successes.iter().zip(reference).map(|(&s, &r)| (s as f64 - r as f64) / grasps as f64).collect();
+        let n = d.len() as f64;
+        let mean = d.iter().sum::<f64>() / n.max(1.0);
+        let variance = if d.len() > 1 { d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+        let count = |f: fn(f64) -> bool| d.iter().filter(|&&x| f(x)).count();
+        Paired {
+            mean,
+            standard_error: (variance / n.max(1.0)).sqrt(),
+            better: count(|x| x > 0.0),
+            level: count(|x| x == 0.0),
+            worse: count(|x| x < 0.0),
+        }
+    }
+}
+
 /// (successes, grasps) over some outcome lists.
 fn tally<'a>(lists: impl Iterator<Item = &'a Vec<bool>>) -> (usize, usize) {
     lists.fold((0, 0), |(s, n), l| (s + l.iter().filter(|&&x| x).count(), n + l.len()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Paired;
+
+    #[test]
+    fn paired_difference_and_its_standard_error() {
+        // Differences of 3, 0, -3 and 6 grasps in 30: +0.1, 0, -0.1, +0.2.
+        let d = Paired::of(&[23, 20, 17, 26], &[20, 20, 20, 20], 30);
+        assert!((d.mean - 0.05).abs() < 1e-12, "{d:?}");
+        // Sample variance of (0.05, -0.05, -0.15, 0.15): 0.05 / 3; SE = sqrt(0.05 / 3 / 4).
+        assert!((d.standard_error - (0.05f64 / 12.0).sqrt()).abs() < 1e-12, "{d:?}");
+        assert_eq!((d.better, d.level, d.worse), (2, 1, 1));
+        assert_eq!(Paired::of(&[5], &[3], 10), Paired { mean: 0.2, standard_error: 0.0, better: 1, level: 0, worse: 0 });
+    }
 }
