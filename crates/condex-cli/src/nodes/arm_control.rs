@@ -30,6 +30,10 @@ use condex_msgs::{ArmMode, ArmState, EStop, GraspCommand, GraspOutcome, GripperC
 const TRACKING_LIMIT_RAD: f64 = 0.05;
 /// Cycles of commands a reading is compared with.
 const HISTORY: usize = 256;
+/// How far the arm may lag the motion it follows when a chunk continuing it arrives, in jump
+/// limits (20 ms at the velocity limit each): a cycle the machine runs late is clamped to the
+/// limits and caught up on later, and this VM has shown 25 ms stalls.
+const CATCH_UP: f64 = 3.0;
 
 /// What one cycle decided.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -119,13 +123,28 @@ impl ArmController {
         let dt = chunk.dt_ns.max(1) as u64;
         let i = ((now_ns.saturating_sub(chunk.t0_ns) + dt / 2) / dt).min(chunk.count as u64 - 1) as usize;
         let last = self.enforcer.last().q;
-        if let Some(j) = (0..7).find(|&j| (chunk.q[i][j] - last[j]).abs() > self.jump_limit[j]) {
+        // A chunk that continues the motion being followed must agree with it; the arm may lag
+        // that motion (a late cycle's step is clamped to the limits), by up to CATCH_UP of the
+        // jump limit. Any other chunk must start where the arm is.
+        let t_i = chunk.t0_ns + i as u64 * dt;
+        let (reference, what, allowed_lag) = match self.followed_sample(chunk.grasp_id, t_i) {
+            Some(followed) => {
+                let lag = (0..7).find(|&j| (chunk.q[i][j] - last[j]).abs() > CATCH_UP * self.jump_limit[j]);
+                match lag {
+                    Some(j) => (last, "the arm, which lags its motion too far", Some(j)),
+                    None => (followed, "the motion it continues", None),
+                }
+            }
+            None => (last, "the arm's position", None),
+        };
+        let jump = allowed_lag.or_else(|| (0..7).find(|&j| (chunk.q[i][j] - reference[j]).abs() > self.jump_limit[j]));
+        if let Some(j) = jump {
             if !self.rejecting_jumps {
                 tracing::warn!(
                     grasp_id = chunk.grasp_id,
-                    "rejected setpoints: joint {} would jump {:.3} rad from the arm's position (a stale or foreign motion)",
+                    "rejected setpoints: joint {} would jump {:.3} rad from {what} (a stale or foreign motion)",
                     j + 1,
-                    chunk.q[i][j] - last[j]
+                    chunk.q[i][j] - reference[j]
                 );
             }
             self.rejecting_jumps = true;
@@ -135,6 +154,19 @@ impl ArmController {
         self.rejecting_jumps = false;
         self.previous_chunk = self.chunk.replace(*chunk);
         self.chunk_received_ns = now_ns;
+    }
+
+    /// The sample at `t_ns` of the motion being followed, if a held chunk of grasp `grasp_id`
+    /// covers that time.
+    fn followed_sample(&self, grasp_id: u64, t_ns: u64) -> Option<Joints> {
+        if !matches!(self.mode, ArmMode::Moving) {
+            return None;
+        }
+        [self.chunk.as_ref(), self.previous_chunk.as_ref()].into_iter().flatten().filter(|c| c.grasp_id == grasp_id).find_map(|c| {
+            let dt = c.dt_ns.max(1) as u64;
+            let k = (t_ns + dt / 2).checked_sub(c.t0_ns)? / dt;
+            (k < c.count as u64).then(|| c.q[k as usize])
+        })
     }
 
     /// An e-stop message: engage, or release (which also resets a fault once at rest).
@@ -732,6 +764,60 @@ mod tests {
         c.on_measured(&off);
         assert!(!c.commanding(), "tracking error");
         assert_eq!(c.mode(), ArmMode::Faulted);
+    }
+
+    #[test]
+    fn a_stalled_loop_catches_up_with_its_motion_and_a_foreign_continuation_is_rejected() {
+        let (robot, mut c, home) = setup();
+        // Joint 1 at 80 % of its velocity limit, reached with a gentle start.
+        let v = 0.8 * robot.limits().velocity[0];
+        let q = move |k: usize| {
+            let t = k as f64 * 1e-3;
+            let mut q = home;
+            q[0] += if t < 0.5 { v * t * t } else { v * (t - 0.25) };
+            q
+        };
+        let mut t = 0u64;
+        let send = |c: &mut ArmController, t: u64| {
+            let k = (t / MS) as usize;
+            c.on_setpoints(&chunk(t, |i| q(k + i), 60, false, Phase::Approach), t);
+        };
+        while t < 700 * MS {
+            if t % (10 * MS) == 0 {
+                send(&mut c, t);
+            }
+            c.cycle(t);
+            t += MS;
+        }
+        // The node stalls for 40 ms. It then takes the newest chunk, 40 ms ahead of the arm's
+        // last command, and its next step is clamped to the limits: the arm is behind.
+        t += 40 * MS;
+        send(&mut c, t);
+        assert_eq!(c.setpoints_ignored, 0, "a chunk continuing the motion is not a jump");
+        c.cycle(t);
+        let behind = q((t / MS) as usize)[0] - c.enforcer.last().q[0];
+        assert!(behind > c.jump_limit[0], "the arm lags by {behind} rad");
+        t += 10 * MS;
+        send(&mut c, t);
+        assert_eq!(c.setpoints_ignored, 0, "nor is the next, with the arm still behind");
+        c.cycle(t);
+        while t < 1500 * MS {
+            t += MS;
+            if t % (10 * MS) == 0 {
+                send(&mut c, t);
+            }
+            assert_eq!(c.cycle(t).mode, ArmMode::Moving);
+        }
+        let k = (t / MS) as usize;
+        assert!((c.enforcer.last().q[0] - q(k)[0]).abs() < 1e-6, "caught up");
+        assert_eq!(c.setpoints_ignored, 0);
+        // Same grasp, but another path: rejected.
+        let mut other = chunk(t, |i| q(k + i), 60, false, Phase::Approach);
+        for s in other.q.iter_mut().take(60) {
+            s[3] += 0.2;
+        }
+        c.on_setpoints(&other, t);
+        assert_eq!(c.setpoints_ignored, 1);
     }
 
     #[test]
