@@ -51,6 +51,10 @@ pub struct CycleOutput {
 pub struct ArmController {
     enforcer: LimitEnforcer,
     setpoint_timeout_ns: u64,
+    /// This loop's own stalls: a chunk's age counts only the time the loop ran.
+    clock: StallClock,
+    /// `clock.stalled_ns` when the chunk was received.
+    stalled_at_chunk_ns: u64,
     mode: ArmMode,
     chunk: Option<JointSetpoints>,
     /// The chunk before `chunk`: a late cycle (catching up) may still be inside it while the
@@ -87,6 +91,8 @@ impl ArmController {
         Ok(Self {
             enforcer: LimitEnforcer::new(robot.limits(), dt_s, 0.01, measured_q)?,
             setpoint_timeout_ns: setpoint_timeout_ms * 1_000_000,
+            clock: StallClock::new(dt_s),
+            stalled_at_chunk_ns: 0,
             mode: ArmMode::Idle,
             chunk: None,
             previous_chunk: None,
@@ -116,6 +122,7 @@ impl ArmController {
 
     /// A new (validated) chunk of setpoints.
     pub fn on_setpoints(&mut self, chunk: &JointSetpoints, now_ns: u64) {
+        self.clock.observe(now_ns);
         if matches!(self.mode, ArmMode::Stopping | ArmMode::Faulted | ArmMode::EStopped) {
             self.setpoints_ignored += 1;
             return;
@@ -154,6 +161,7 @@ impl ArmController {
         self.rejecting_jumps = false;
         self.previous_chunk = self.chunk.replace(*chunk);
         self.chunk_received_ns = now_ns;
+        self.stalled_at_chunk_ns = self.clock.stalled_ns;
     }
 
     /// The sample at `t_ns` of the motion being followed, if a held chunk of grasp `grasp_id`
@@ -260,8 +268,17 @@ impl ArmController {
         self.enforcer.stop_step()
     }
 
+    /// How long the loop has run since the current chunk came: the time since, less the loop's
+    /// own stalls. When the whole machine stalls (a VM's vCPU descheduled for 100 ms), the
+    /// producer had no chance to send; a producer that stops while this loop runs is still
+    /// caught after the timeout, and no chunk is followed past its end either way.
+    fn chunk_age_ns(&self, now_ns: u64) -> u64 {
+        now_ns.saturating_sub(self.chunk_received_ns).saturating_sub(self.clock.stalled_ns - self.stalled_at_chunk_ns)
+    }
+
     /// One control cycle at `now_ns`.
     pub fn cycle(&mut self, now_ns: u64) -> CycleOutput {
+        self.clock.observe(now_ns);
         let previous_phase = self.phase;
         let previous_grasp = self.grasp_id;
         let q = match self.mode {
@@ -306,7 +323,7 @@ impl ArmController {
         };
         let dt = chunk.dt_ns as u64;
         let count = chunk.count as usize;
-        let stale = now_ns.saturating_sub(self.chunk_received_ns) > self.setpoint_timeout_ns;
+        let stale = self.chunk_age_ns(now_ns) > self.setpoint_timeout_ns;
         let future = now_ns + dt / 2 < chunk.t0_ns;
         if future && !stale {
             // Due in the future: hold until it starts.
@@ -325,7 +342,7 @@ impl ArmController {
             tracing::warn!(
                 grasp_id = chunk.grasp_id,
                 "setpoints stopped while moving ({} ms since the last chunk): controlled stop",
-                now_ns.saturating_sub(self.chunk_received_ns) / 1_000_000
+                self.chunk_age_ns(now_ns) / 1_000_000
             );
             self.enter(ArmMode::Stopping);
             return self.brake();
@@ -361,6 +378,32 @@ impl ArmController {
             self.non_finite_commands += 1;
         }
         e.q
+    }
+}
+
+/// The time a periodic loop did not run: every gap between observed times beyond one period.
+#[derive(Clone, Copy, Debug)]
+pub struct StallClock {
+    period_ns: u64,
+    last_ns: Option<u64>,
+    /// Total stalled time since start, ns.
+    pub stalled_ns: u64,
+}
+
+impl StallClock {
+    pub fn new(period_s: f64) -> Self {
+        Self { period_ns: (period_s * 1e9) as u64, last_ns: None, stalled_ns: 0 }
+    }
+
+    /// The loop runs at `now_ns` (the same time again, or an earlier one, is no new gap).
+    pub fn observe(&mut self, now_ns: u64) {
+        if let Some(last) = self.last_ns {
+            if now_ns <= last {
+                return;
+            }
+            self.stalled_ns += (now_ns - last).saturating_sub(self.period_ns);
+        }
+        self.last_ns = Some(now_ns);
     }
 }
 
@@ -432,6 +475,9 @@ pub fn run(ctx: NodeContext) -> Result<()> {
     crate::nodes::realtime(cfg.realtime_priority);
     let mut ticker = Ticker::skipping(dt_s, cfg.spin_us);
     let mut last_reading_ns = first.stamp_ns;
+    // The hardware's silence counts only while this loop runs (see `chunk_age_ns`).
+    let mut clock = StallClock::new(dt_s);
+    let mut stalled_at_reading_ns = 0;
     let mut previous_mode = ArmMode::Idle;
     let hardware_timeout_ns = cfg.hardware_timeout_ms * 1_000_000;
     tracing::info!("ready: controlling the arm from q = {:?}", first.q);
@@ -439,6 +485,7 @@ pub fn run(ctx: NodeContext) -> Result<()> {
     let mut cycle = 0u64;
     loop {
         let (deadline_ns, _late) = ticker.wait();
+        clock.observe(deadline_ns);
         cycle += 1;
         if cycle % 16 == 0 && ctx.bus.termination_requested() {
             break;
@@ -449,10 +496,11 @@ pub fn run(ctx: NodeContext) -> Result<()> {
         if let Some(m) = measured {
             if m.stamp_ns != last_reading_ns {
                 last_reading_ns = m.stamp_ns;
+                stalled_at_reading_ns = clock.stalled_ns;
                 controller.on_measured(&m.q);
             }
         }
-        if now_ns().saturating_sub(last_reading_ns) > hardware_timeout_ns {
+        if now_ns().saturating_sub(last_reading_ns).saturating_sub(clock.stalled_ns - stalled_at_reading_ns) > hardware_timeout_ns {
             controller.on_hardware_silent();
         }
         while let Some(e) = estop.receive()? {
@@ -818,6 +866,54 @@ mod tests {
         }
         c.on_setpoints(&other, t);
         assert_eq!(c.setpoints_ignored, 1);
+    }
+
+    #[test]
+    fn a_stall_of_the_whole_loop_is_not_the_producers_silence() {
+        let (_, mut c, home) = setup(); // setpoint timeout 20 ms
+        let v = 0.2e-3; // 0.2 rad/s on joint 1, within every limit after the first ms
+        let q = move |k: usize| {
+            let mut q = home;
+            q[0] += v * k as f64;
+            q
+        };
+        let send = |c: &mut ArmController, t: u64| {
+            let k = (t / MS) as usize;
+            c.on_setpoints(&chunk(t, |i| q(k + i), 110, false, Phase::Approach), t);
+        };
+        let mut t = 0;
+        while t < 100 * MS {
+            if t % (5 * MS) == 0 {
+                send(&mut c, t);
+            }
+            c.cycle(t);
+            t += MS;
+        }
+        // The loop itself does not run for 60 ms (nor does anything else): the chunk still
+        // covers the time, and the producer was not given its 20 ms.
+        t += 60 * MS;
+        assert_eq!(c.cycle(t).mode, ArmMode::Moving);
+        t += MS;
+        send(&mut c, t);
+        assert_eq!(c.cycle(t).mode, ArmMode::Moving);
+        // Now the producer stops while the loop runs: a controlled stop after 20 ms of it.
+        let stop_from = t;
+        while c.mode() == ArmMode::Moving {
+            t += MS;
+            c.cycle(t);
+            assert!(t - stop_from < 30 * MS, "the producer's silence is caught");
+        }
+        assert!(t - stop_from > 19 * MS);
+        assert_eq!(c.mode(), ArmMode::Stopping);
+    }
+
+    #[test]
+    fn stall_clock_counts_gaps_beyond_one_period() {
+        let mut k = StallClock::new(0.001);
+        for t in [0, 1, 2, 2, 7, 8, 6, 20] {
+            k.observe(t * MS);
+        }
+        assert_eq!(k.stalled_ns, 4 * MS + 11 * MS);
     }
 
     #[test]
