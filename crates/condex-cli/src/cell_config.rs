@@ -138,6 +138,7 @@ pub struct TrajectoryConfig {
     pub start_delay_ms: u64,
     pub grasp_force_n: f64,
     pub gripper_speed_m_s: f64,
+    pub realtime_priority: i32,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -260,6 +261,7 @@ impl CellConfig {
         range("trajectory.start_delay_ms", t.start_delay_ms as f64, 1.0, 1000.0)?;
         range("trajectory.grasp_force_n", t.grasp_force_n, 1.0, a.max_gripper_force_n)?;
         range("trajectory.gripper_speed_m_s", t.gripper_speed_m_s, 0.001, 0.2)?;
+        range("trajectory.realtime_priority", t.realtime_priority as f64, 0.0, 99.0)?;
         let s = &self.sim_hw;
         range("sim_hw.rate_hz", s.rate_hz, 100.0, 4000.0)?;
         range("sim_hw.spin_us", s.spin_us as f64, 0.0, 1000.0)?;

@@ -81,6 +81,15 @@ pub fn try_realtime_priority(priority: i32) -> Result<(), String> {
     if rc == 0 { Ok(()) } else { Err(std::io::Error::last_os_error().to_string()) }
 }
 
+/// Puts the calling thread back on normal (SCHED_OTHER) scheduling, e.g. a worker spawned by
+/// a real-time thread, which inherits its policy.
+pub fn normal_priority() -> Result<(), String> {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: sched_setscheduler on the calling thread (pid 0) with a valid param.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+    if rc == 0 { Ok(()) } else { Err(std::io::Error::last_os_error().to_string()) }
+}
+
 /// Sleeps until `deadline_ns` on CLOCK_MONOTONIC (absolute, so no drift).
 pub fn sleep_until(deadline_ns: u64) {
     let ts = libc::timespec { tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t, tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long };

@@ -57,6 +57,9 @@ pub fn run(ctx: NodeContext) -> Result<()> {
     let mut active: Option<Active> = None;
     let mut planning: Option<Planning> = None;
     let mut started_resets: Option<u64> = None;
+    // The stream feeds a 1 kHz controller: it runs above the planner's and the camera's threads
+    // (below the control loops), or a busy moment starves it past the chunk's end.
+    crate::nodes::realtime(t.realtime_priority);
     tracing::info!("ready");
     println!("condex node trajectory ready");
     loop {
@@ -228,6 +231,10 @@ impl Planning {
         let (tx, rx) = std::sync::mpsc::channel();
         let (robot, motion, grasp_in_base) = (robot.clone(), motion.clone(), command.grasp_in_base.to_isometry());
         std::thread::Builder::new().name("plan".into()).spawn(move || {
+            // Planning (30-70 ms of IK) must not run at the streaming thread's real-time priority.
+            if let Err(e) = condex_hw::rt::normal_priority() {
+                tracing::warn!("planning thread kept the streaming thread's priority: {e}");
+            }
             let began = std::time::Instant::now();
             let result = plan_grasp(&robot, &start, &grasp_in_base, &motion).map(|p| (p, began.elapsed().as_secs_f64() * 1e3)).map_err(|e| e.to_string());
             let _ = tx.send(result);
