@@ -75,18 +75,19 @@ impl Ticker {
 /// (e.g. without CAP_SYS_NICE or an rtprio limit) with the OS's reason; the loop then runs
 /// at normal priority and is more exposed to other load.
 pub fn try_realtime_priority(priority: i32) -> Result<(), String> {
-    let param = libc::sched_param { sched_priority: priority };
-    // SAFETY: sched_setscheduler on the calling thread (pid 0) with a valid param.
-    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
-    if rc == 0 { Ok(()) } else { Err(std::io::Error::last_os_error().to_string()) }
+    set_scheduler(libc::SCHED_FIFO, priority)
 }
 
 /// Puts the calling thread back on normal (SCHED_OTHER) scheduling, e.g. a worker spawned by
 /// a real-time thread, which inherits its policy.
 pub fn normal_priority() -> Result<(), String> {
-    let param = libc::sched_param { sched_priority: 0 };
+    set_scheduler(libc::SCHED_OTHER, 0)
+}
+
+fn set_scheduler(policy: libc::c_int, priority: i32) -> Result<(), String> {
+    let param = libc::sched_param { sched_priority: priority };
     // SAFETY: sched_setscheduler on the calling thread (pid 0) with a valid param.
-    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
+    let rc = unsafe { libc::sched_setscheduler(0, policy, &param) };
     if rc == 0 { Ok(()) } else { Err(std::io::Error::last_os_error().to_string()) }
 }
 

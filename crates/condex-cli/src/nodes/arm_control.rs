@@ -134,7 +134,7 @@ impl ArmController {
         // that motion (a late cycle's step is clamped to the limits), by up to CATCH_UP of the
         // jump limit. Any other chunk must start where the arm is.
         let t_i = chunk.t0_ns + i as u64 * dt;
-        let (reference, what, allowed_lag) = match self.followed_sample(chunk.grasp_id, t_i) {
+        let (reference, what, too_far) = match self.followed_sample(chunk.grasp_id, t_i) {
             Some(followed) => {
                 let lag = (0..7).find(|&j| (chunk.q[i][j] - last[j]).abs() > CATCH_UP * self.jump_limit[j]);
                 match lag {
@@ -144,7 +144,7 @@ impl ArmController {
             }
             None => (last, "the arm's position", None),
         };
-        let jump = allowed_lag.or_else(|| (0..7).find(|&j| (chunk.q[i][j] - reference[j]).abs() > self.jump_limit[j]));
+        let jump = too_far.or_else(|| (0..7).find(|&j| (chunk.q[i][j] - reference[j]).abs() > self.jump_limit[j]));
         if let Some(j) = jump {
             if !self.rejecting_jumps {
                 tracing::warn!(
