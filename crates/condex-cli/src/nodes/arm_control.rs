@@ -133,7 +133,7 @@ impl ArmController {
         // A chunk that continues the motion being followed must agree with it; the arm may lag
         // that motion (a late cycle's step is clamped to the limits), by up to CATCH_UP of the
         // jump limit. Any other chunk must start where the arm is.
-        let t_i = chunk.t0_ns + i as u64 * dt;
+        let t_i = chunk.t0_ns.saturating_add(i as u64 * dt);
         let (reference, what, too_far) = match self.followed_sample(chunk.grasp_id, t_i) {
             Some(followed) => {
                 let lag = (0..7).find(|&j| (chunk.q[i][j] - last[j]).abs() > CATCH_UP * self.jump_limit[j]);
@@ -172,7 +172,7 @@ impl ArmController {
         }
         [self.chunk.as_ref(), self.previous_chunk.as_ref()].into_iter().flatten().filter(|c| c.grasp_id == grasp_id).find_map(|c| {
             let dt = c.dt_ns.max(1) as u64;
-            let k = (t_ns + dt / 2).checked_sub(c.t0_ns)? / dt;
+            let k = t_ns.saturating_add(dt / 2).checked_sub(c.t0_ns)? / dt;
             (k < c.count as u64).then(|| c.q[k as usize])
         })
     }
@@ -312,7 +312,7 @@ impl ArmController {
     fn follow(&mut self, now_ns: u64) -> Joints {
         let hold = self.enforcer.last().q;
         let starts_later = |c: &JointSetpoints| now_ns + c.dt_ns as u64 / 2 < c.t0_ns;
-        let covers = |c: &JointSetpoints| !starts_later(c) && now_ns < c.t0_ns + c.count as u64 * c.dt_ns as u64;
+        let covers = |c: &JointSetpoints| !starts_later(c) && now_ns < c.t0_ns.saturating_add(c.count as u64 * c.dt_ns as u64);
         let chunk = match (&self.chunk, &self.previous_chunk) {
             (None, _) => {
                 self.mode = ArmMode::Idle;
@@ -484,8 +484,9 @@ pub fn run(ctx: NodeContext) -> Result<()> {
     println!("condex node arm-control ready");
     let mut cycle = 0u64;
     loop {
-        let (deadline_ns, _late) = ticker.wait();
-        clock.observe(deadline_ns);
+        let (deadline_ns, late_ns) = ticker.wait();
+        // The time this cycle really runs: a missed deadline's stall is credited now.
+        clock.observe(deadline_ns + late_ns);
         cycle += 1;
         if cycle % 16 == 0 && ctx.bus.termination_requested() {
             break;
@@ -500,7 +501,10 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                 controller.on_measured(&m.q);
             }
         }
-        if now_ns().saturating_sub(last_reading_ns).saturating_sub(clock.stalled_ns - stalled_at_reading_ns) > hardware_timeout_ns {
+        // Credited stalls stretch the timeout to at most 3x in wall time: a loop that is slow by
+        // itself must not hide a dead driver for long.
+        let silent_ns = now_ns().saturating_sub(last_reading_ns);
+        if silent_ns.saturating_sub(clock.stalled_ns - stalled_at_reading_ns) > hardware_timeout_ns || silent_ns > 3 * hardware_timeout_ns {
             controller.on_hardware_silent();
         }
         while let Some(e) = estop.receive()? {
@@ -905,6 +909,17 @@ mod tests {
         }
         assert!(t - stop_from > 19 * MS);
         assert_eq!(c.mode(), ArmMode::Stopping);
+    }
+
+    #[test]
+    fn a_chunk_stamped_at_the_end_of_time_is_not_a_panic() {
+        let (_, mut c, home) = setup();
+        for t in 0..5 {
+            c.on_setpoints(&chunk(t * MS, |_| home, 30, false, Phase::Approach), t * MS);
+            assert_eq!(c.cycle(t * MS).mode, ArmMode::Moving);
+        }
+        c.on_setpoints(&chunk(u64::MAX - 5, |_| home, 30, false, Phase::Approach), 5 * MS);
+        c.cycle(5 * MS);
     }
 
     #[test]
