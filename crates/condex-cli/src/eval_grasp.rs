@@ -255,6 +255,8 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
     // With both IC and CC objects, each also gets its own figure.
     let splits: Vec<Split> = [Split::Ic, Split::Cc].into_iter().filter(|sp| chosen.iter().any(|&i| set.objects[i].1 == *sp)).collect();
     let splits: Vec<Split> = if splits.len() > 1 { splits } else { Vec::new() };
+    // Successes of policy p on each object, in object order.
+    let per_object = |p: usize| -> Vec<usize> { outcomes.iter().map(|o| o[p].iter().filter(|&&x| x).count()).collect() };
     let mut policies = Vec::new();
     for (p, spec) in specs.iter().enumerate() {
         let mut per_category = serde_json::Map::new();
@@ -282,14 +284,13 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
             "grasps": n,
             "per_category": per_category,
             "per_split": per_split,
-            "successes_per_object": outcomes.iter().map(|o| o[p].iter().filter(|&&x| x).count()).collect::<Vec<_>>(),
+            "successes_per_object": per_object(p),
             "success_rate_by_grasp_number": per_grasp,
         }));
     }
     // Every policy against the first DexNet, paired by object (same objects, same scenes):
     // objects differ far more than grasps do, so this is the honest standard error.
     let reference = specs.iter().position(|s| s.model.is_some_and(|m| models[m].net.method == Method::Dexnet) && s.context == ContextSource::None);
-    let per_object = |p: usize| -> Vec<usize> { outcomes.iter().map(|o| o[p].iter().filter(|&&x| x).count()).collect() };
     let mut paired_rows = Vec::new();
     if let Some(r) = reference {
         let base = per_object(r);
