@@ -10,7 +10,10 @@
 //! the transposed layout (one row per kernel offset: long copies, not k-float ones), and add
 //! the bias and apply the ReLU while the band is in cache. The input gradient is the forward
 //! kernel on the gradient with the flipped kernel; the weight gradient reuses the columns'
-//! layout band by band. The backward recomputes columns rather than storing them.
+//! layout band by band. The backward recomputes columns rather than storing them. Columns
+//! are copied from a zero-padded copy of each image, so every column row is whole W-float
+//! copies of a width fixed at compile time (32, 16 or 8 for this network): clipped copies of
+//! runtime lengths had made im2col, memmove and memset a fifth of a training step.
 
 use candle_core::{CpuStorage, CustomOp2, CustomOp3, DType, Layout, Result, Shape, Tensor};
 use gemm::Parallelism;
@@ -43,31 +46,58 @@ impl Geometry {
         self.h * self.w
     }
 
-    /// Output rows `y0..y0 + rows` of one image -> transposed columns [C * k * k, rows * W]:
-    /// each row is the image shifted by one kernel offset, so it is a few long copies rather
-    /// than many k-float ones (the forward pass's layout).
-    fn im2col_t_rows(&self, src: &[f32], y0: usize, rows: usize, cols: &mut [f32]) {
+    /// The image zero-padded by k / 2 on every side, into `padded` [C, H + 2p, W + 2p]: every
+    /// column row is then whole W-float copies, with no bounds to clip and nothing to zero.
+    /// A buffer of this geometry's size is reused as it is: only its interior is ever written,
+    /// so its border is still zero (each buffer serves one convolution call).
+    fn pad(&self, src: &[f32], padded: &mut Vec<f32>) {
         let Geometry { c, h, w, k } = *self;
-        let (p, span) = (k / 2, rows * w);
+        let (p, pw) = (k / 2, w + 2 * (k / 2));
+        let ph = h + 2 * p;
+        if padded.len() != c * ph * pw {
+            padded.clear();
+            padded.resize(c * ph * pw, 0.0);
+        }
+        for ci in 0..c {
+            for y in 0..h {
+                let dst = (ci * ph + y + p) * pw + p;
+                padded[dst..dst + w].copy_from_slice(&src[(ci * h + y) * w..(ci * h + y + 1) * w]);
+            }
+        }
+    }
+
+    /// Output rows `y0..y0 + rows` of one image, from its padded copy ([`Geometry::pad`]) ->
+    /// transposed columns [C * k * k, rows * W]: each row is the image shifted by one kernel
+    /// offset (the forward pass's layout).
+    fn im2col_t_rows(&self, padded: &[f32], y0: usize, rows: usize, cols: &mut [f32]) {
+        match self.w {
+            // The network's widths: fixed-size copies compile to a few vector moves, where a
+            // copy of a runtime length is a call to memmove for 32 floats.
+            32 => self.im2col_t_rows_w::<32>(padded, y0, rows, cols),
+            16 => self.im2col_t_rows_w::<16>(padded, y0, rows, cols),
+            8 => self.im2col_t_rows_w::<8>(padded, y0, rows, cols),
+            _ => self.im2col_t_rows_w::<0>(padded, y0, rows, cols),
+        }
+    }
+
+    /// [`Geometry::im2col_t_rows`] for images W floats wide (W = self.w), or of any width
+    /// when W is 0.
+    fn im2col_t_rows_w<const W: usize>(&self, padded: &[f32], y0: usize, rows: usize, cols: &mut [f32]) {
+        let Geometry { c, h, w, k } = *self;
+        let (pw, ph) = (w + 2 * (k / 2), h + 2 * (k / 2));
+        let span = rows * w;
         for ci in 0..c {
             for ky in 0..k {
                 for kx in 0..k {
                     let dst = &mut cols[((ci * k + ky) * k + kx) * span..((ci * k + ky) * k + kx + 1) * span];
-                    // Output x in ox_lo..ox_hi reads input x = ox + kx - p inside the image.
-                    let ox_lo = p.saturating_sub(kx);
-                    let ox_hi = (w + p).saturating_sub(kx).min(w);
-                    for oy in y0..y0 + rows {
-                        let d = &mut dst[(oy - y0) * w..(oy - y0 + 1) * w];
-                        let iy = oy as isize + ky as isize - p as isize;
-                        if iy < 0 || iy >= h as isize || ox_lo >= ox_hi {
-                            d.fill(0.0);
-                            continue;
+                    for (r, d) in dst.chunks_exact_mut(w).enumerate() {
+                        let src = &padded[(ci * ph + y0 + r + ky) * pw + kx..][..w];
+                        if W == 0 {
+                            d.copy_from_slice(src);
+                        } else {
+                            let d: &mut [f32; W] = d.try_into().expect("rows of W floats");
+                            *d = *<&[f32; W]>::try_from(src).expect("rows of W floats");
                         }
-                        let base = (ci * h + iy as usize) * w;
-                        d[..ox_lo].fill(0.0);
-                        d[ox_hi..].fill(0.0);
-                        let ix_lo = ox_lo + kx - p;
-                        d[ox_lo..ox_hi].copy_from_slice(&src[base + ix_lo..base + ix_lo + (ox_hi - ox_lo)]);
                     }
                 }
             }
@@ -117,15 +147,15 @@ fn conv_forward(x: &[f32], (n, c, h, w): (usize, usize, usize, usize), wt: &[f32
     }
     let band = (FORWARD_BAND_FLOATS / (w * row)).clamp(1, h);
     out.par_chunks_mut(o * hw).enumerate().for_each_init(
-        || vec![0f32; band * w * row],
-        |cols, (b, y)| {
-            let img = &x[b * c * hw..(b + 1) * c * hw];
+        || (vec![0f32; band * w * row], Vec::new()),
+        |(cols, padded), (b, y)| {
+            g.pad(&x[b * c * hw..(b + 1) * c * hw], padded);
             let mut y0 = 0;
             while y0 < h {
                 let rows = band.min(h - y0);
                 let span = rows * w;
                 let cols = &mut cols[..row * span];
-                g.im2col_t_rows(img, y0, rows, cols);
+                g.im2col_t_rows(padded, y0, rows, cols);
                 if let Some(bias) = bias {
                     for (oc, &bv) in bias.iter().enumerate() {
                         y[oc * hw + y0 * w..oc * hw + y0 * w + span].fill(bv);
@@ -239,14 +269,16 @@ impl CustomOp2 for ConvGradWeight {
             .map(|t| {
                 let mut dw = vec![0f32; o * row];
                 let mut cols = vec![0f32; band * w * row];
+                let mut padded = Vec::new();
                 for b in t * per..((t + 1) * per).min(n) {
-                    let (img, gb) = (&x[b * c * hw..(b + 1) * c * hw], &grad[b * o * hw..(b + 1) * o * hw]);
+                    g.pad(&x[b * c * hw..(b + 1) * c * hw], &mut padded);
+                    let gb = &grad[b * o * hw..(b + 1) * o * hw];
                     let mut y0 = 0;
                     while y0 < h {
                         let rows = band.min(h - y0);
                         let span = rows * w;
                         let cols = &mut cols[..row * span];
-                        g.im2col_t_rows(img, y0, rows, cols);
+                        g.im2col_t_rows(&padded, y0, rows, cols);
                         // dW [O, row] += grad [O, span] (row stride HW) * cols^T [span, row]
                         matmul((o, row, span), &mut dw, (row, 1), true, &gb[y0 * w..], (hw, 1), cols, (1, span));
                         y0 += rows;
@@ -289,7 +321,8 @@ mod tests {
     fn matches_candles_conv2d_and_its_gradients() {
         let dev = Device::Cpu;
         // The last case has several forward bands per image, the final one short (32 rows in 5s).
-        for (n, c, o, k, hw) in [(2, 1, 3, 7, 8), (3, 3, 4, 5, 6), (5, 4, 2, 3, 5), (2, 16, 8, 5, 32)] {
+        // (1, 2, 40, 3, 6): more output channels than a band has pixels.
+        for (n, c, o, k, hw) in [(2, 1, 3, 7, 8), (3, 3, 4, 5, 6), (5, 4, 2, 3, 5), (2, 16, 8, 5, 32), (1, 2, 40, 3, 6)] {
             let x = Var::from_vec(data(n * c * hw * hw, 1), (n, c, hw, hw), &dev).unwrap();
             let wt = Var::from_vec(data(o * c * k * k, 2), (o, c, k, k), &dev).unwrap();
             let b = Var::from_vec(data(o, 3), o, &dev).unwrap();
