@@ -27,6 +27,6 @@ for split in cc ic; do
   $B eval --data data/letters-trials --split "$split" --out "$OUT"
   $B eval --data data/bottles-trials --split "$split" --out "$OUT"
 done
-$B eval grasp --objects data/letters-objects --split test --count "$COUNT" --out "$OUT"
-$B eval grasp --objects data/bottles-objects --split test --count 40 --out "$OUT"
+$B eval grasp --objects data/letters-objects --split test --count "$COUNT" --oracle --out "$OUT"
+$B eval grasp --objects data/bottles-objects --split test --count 40 --oracle --out "$OUT"
 echo "tables: $OUT/*.md"

@@ -11,6 +11,9 @@
 //! - **IGML**: the highest-scoring candidate after adapting on its own executed trials.
 //! - **DexNet**, **DexNet (pretrained)**: the highest-scoring candidate; no context.
 //! - **random**: a uniformly random candidate (the plots' dashed line).
+//! - **oracle** (`--oracle`): succeeds when any of the grasp's candidates does in the physics
+//!   trial; the ceiling of every policy that chooses among these candidates, so the room a
+//!   learned policy has above DexNet is oracle minus DexNet.
 //!
 //! Grasp accuracy = successful grasps / grasps. Everything random is drawn from the seed, the
 //! object and the grasp number, so results do not depend on threads or on which policies run.
@@ -68,6 +71,10 @@ pub struct GraspEvalArgs {
     /// Simulation config (default: the embedded config/sim.toml).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// Also run the oracle: each grasp succeeds if any candidate does (up to `--candidates`
+    /// physics trials a grasp; it stops at the first success).
+    #[arg(long)]
+    pub oracle: bool,
 }
 
 /// How a policy uses context.
@@ -82,9 +89,11 @@ enum ContextSource {
 
 struct PolicySpec {
     name: String,
-    /// Index into the loaded models; `None` = random grasping.
+    /// Index into the loaded models; `None` = random grasping or the oracle.
     model: Option<usize>,
     context: ContextSource,
+    /// Tries every candidate (succeeds if any does) instead of choosing one.
+    oracle: bool,
 }
 
 /// Default checkpoints of a dataset: those of `models/<dataset>-*.safetensors` that exist.
@@ -120,22 +129,26 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
         let i = models.len();
         match model.net.method {
             Method::Condex => {
-                specs.push(PolicySpec { name: format!("{stem} (accumulated)"), model: Some(i), context: ContextSource::Accumulated });
-                specs.push(PolicySpec { name: format!("{stem} (random context)"), model: Some(i), context: ContextSource::Random });
+                specs.push(PolicySpec { name: format!("{stem} (accumulated)"), model: Some(i), context: ContextSource::Accumulated, oracle: false });
+                specs.push(PolicySpec { name: format!("{stem} (random context)"), model: Some(i), context: ContextSource::Random, oracle: false });
             }
-            Method::Igml => specs.push(PolicySpec { name: stem, model: Some(i), context: ContextSource::Accumulated }),
-            Method::Dexnet => specs.push(PolicySpec { name: stem, model: Some(i), context: ContextSource::None }),
+            Method::Igml => specs.push(PolicySpec { name: stem, model: Some(i), context: ContextSource::Accumulated, oracle: false }),
+            Method::Dexnet => specs.push(PolicySpec { name: stem, model: Some(i), context: ContextSource::None, oracle: false }),
         }
         models.push(model);
     }
-    specs.push(PolicySpec { name: "random".into(), model: None, context: ContextSource::None });
+    if a.oracle {
+        specs.push(PolicySpec { name: "oracle".into(), model: None, context: ContextSource::None, oracle: true });
+    }
+    // Random last: its trial is the random-context policies' context.
+    specs.push(PolicySpec { name: "random".into(), model: None, context: ContextSource::None, oracle: false });
 
     let wanted = |s: Split| match a.split {
         GraspSplit::Ic => s == Split::Ic,
         GraspSplit::Cc => s == Split::Cc,
         GraspSplit::Test => s != Split::Train,
     };
-    let chosen = choose_objects(&set, |s| wanted(s), a.count, a.seed);
+    let chosen = choose_objects(&set, wanted, a.count, a.seed);
     if chosen.is_empty() {
         bail!("{} has no objects in the {:?} split", a.objects.display(), a.split);
     }
@@ -211,12 +224,22 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
                     }
                     // Policies that pick the same candidate share its (deterministic) trial.
                     let mut done: BTreeMap<usize, bool> = BTreeMap::new();
-                    for (p, spec) in specs.iter().enumerate() {
-                        let pick = picks[p];
-                        let success = *done.entry(pick).or_insert_with(|| {
-                            let world = candidates[pick].to_world(&intrinsics, &scene.world_from_camera);
+                    let mut trial = |i: usize, done: &mut BTreeMap<usize, bool>| -> bool {
+                        *done.entry(i).or_insert_with(|| {
+                            let world = candidates[i].to_world(&intrinsics, &scene.world_from_camera);
                             collector.simulator().run_trial(&scene.settled, &world).success()
-                        });
+                        })
+                    };
+                    for (p, spec) in specs.iter().enumerate() {
+                        if spec.oracle {
+                            // The trials run so far first (free), then the rest in order.
+                            let known = done.values().any(|&s| s);
+                            let success = known || (0..candidates.len()).any(|i| trial(i, &mut done));
+                            results[p].push(success);
+                            continue;
+                        }
+                        let pick = picks[p];
+                        let success = trial(pick, &mut done);
                         results[p].push(success);
                         if spec.context == ContextSource::Accumulated
                             && let (Some(m), Some(state)) = (spec.model, states[p].as_mut())
@@ -273,11 +296,12 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
         let per_grasp: Vec<f64> =
             (0..a.grasps).map(|g| outcomes.iter().filter(|o| o[p][g]).count() as f64 / outcomes.len() as f64).collect();
         let accuracy = s as f64 / n.max(1) as f64;
-        println!("{}: grasp accuracy {accuracy:.3} ({s} of {n})", spec.name);
+        let (after_s, after_n) = after_failure(outcomes.iter().map(|o| &o[p]));
+        println!("{}: grasp accuracy {accuracy:.3} ({s} of {n}); after a failure {after_s} of {after_n}", spec.name);
         policies.push(json!({
             "name": spec.name,
             "checkpoint": spec.model.map(|m| paths[m].display().to_string()),
-            "method": spec.model.map(|m| models[m].net.method.name()).unwrap_or("random"),
+            "method": spec.model.map(|m| models[m].net.method.name()).unwrap_or(if spec.oracle { "oracle" } else { "random" }),
             "context": format!("{:?}", spec.context).to_lowercase(),
             "accuracy": accuracy,
             "successes": s,
@@ -285,6 +309,9 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
             "per_category": per_category,
             "per_split": per_split,
             "successes_per_object": per_object(p),
+            // The next grasp on the same object after a failed one (placed anew): whether
+            // the policy learns from a failure shows here first.
+            "after_a_failure": { "successes": after_s, "grasps": after_n, "accuracy": after_s as f64 / after_n.max(1) as f64 },
             "success_rate_by_grasp_number": per_grasp,
         }));
     }
@@ -358,6 +385,15 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
         ));
         md.extend(paired_rows);
     }
+    md.push_str("\nThe grasp after a failed one on the same object (placed anew), against all grasps:\n\n| policy | after a failure | all grasps |\n| --- | --- | --- |\n");
+    for p in report["policies"].as_array().expect("policies") {
+        let after = &p["after_a_failure"];
+        let cell = match after["grasps"].as_u64().unwrap_or(0) {
+            0 => "no failure".to_string(),
+            n => format!("{:.3} ({} of {n})", after["accuracy"].as_f64().unwrap_or(0.0), after["successes"]),
+        };
+        md.push_str(&format!("| {} | {cell} | {:.3} |\n", p["name"].as_str().unwrap_or(""), p["accuracy"].as_f64().unwrap_or(0.0)));
+    }
     std::fs::write(&md_path, md).with_context(|| format!("writing {}", md_path.display()))?;
     let mut groups = categories.clone();
     groups.extend(splits.iter().map(|sp| format!("all {}", sp.name().to_uppercase())));
@@ -425,6 +461,14 @@ impl Paired {
     }
 }
 
+/// (successes, grasps) of the grasps that follow a failed grasp on the same object.
+fn after_failure<'a>(lists: impl Iterator<Item = &'a Vec<bool>>) -> (usize, usize) {
+    lists.fold((0, 0), |(s, n), l| {
+        let next: Vec<bool> = l.windows(2).filter(|w| !w[0]).map(|w| w[1]).collect();
+        (s + next.iter().filter(|&&x| x).count(), n + next.len())
+    })
+}
+
 /// (successes, grasps) over some outcome lists.
 fn tally<'a>(lists: impl Iterator<Item = &'a Vec<bool>>) -> (usize, usize) {
     lists.fold((0, 0), |(s, n), l| (s + l.iter().filter(|&&x| x).count(), n + l.len()))
@@ -432,7 +476,17 @@ fn tally<'a>(lists: impl Iterator<Item = &'a Vec<bool>>) -> (usize, usize) {
 
 #[cfg(test)]
 mod tests {
-    use super::Paired;
+    use super::{Paired, after_failure};
+
+    #[test]
+    fn after_a_failure_counts_the_grasp_after_each_failure_on_the_same_object() {
+        // Object 1: F S F F S -> after failures: S, F, S. Object 2: S F (last grasp failed,
+        // nothing follows it). The lists are never joined across objects.
+        let a = vec![false, true, false, false, true];
+        let b = vec![true, false];
+        assert_eq!(after_failure([&a, &b].into_iter()), (2, 3));
+        assert_eq!(after_failure([&vec![true, true]].into_iter()), (0, 0));
+    }
 
     #[test]
     fn paired_difference_and_its_standard_error() {
