@@ -163,8 +163,15 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             }
         }
         igml_score.remove(0);
+        // The arithmetic behind the latencies: multiply-adds a candidate, and the rate reached.
+        let dexnet_flops = 2.0 * cfg.network.forward_macs_per_grasp(false) as f64;
+        let condex_flops = 2.0 * cfg.network.forward_macs_per_grasp(true) as f64;
+        let score_p50_s = median(&mut score.clone()) / 1e3;
         let r = json!({
             "network": name,
+            "forward_mflop_per_grasp": { "dexnet": dexnet_flops / 1e6, "condex": condex_flops / 1e6 },
+            "inference_gflop_per_s": inference * dexnet_flops / 1e9,
+            "score_400_gflop_per_s_at_p50": 400.0 * condex_flops / score_p50_s / 1e9,
             "parameters": dexnet.parameter_count(),
             "threads": threads,
             "inference_grasps_per_s_batch_400": inference,
@@ -175,6 +182,13 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
         });
         println!("candle {name} ({} parameters, {threads} threads): inference {inference:.0} grasps/s (batch 400)", dexnet.parameter_count());
         println!("candle {name}: training {training:.0} samples/s (batch 64)");
+        println!(
+            "candle {name}: {:.1} MFLOP a grasp forward (ConDex {:.1}); inference runs at {:.0} GFLOP/s, the 400-candidate score at {:.0} GFLOP/s",
+            dexnet_flops / 1e6,
+            condex_flops / 1e6,
+            r["inference_gflop_per_s"].as_f64().unwrap_or(0.0),
+            r["score_400_gflop_per_s_at_p50"].as_f64().unwrap_or(0.0)
+        );
         println!(
             "candle {name}: score 400 candidates with 20 contexts p50 {:.1} ms, p99 {:.1} ms; add one trial p50 {:.2} ms, p99 {:.2} ms",
             r["score_400_with_20_contexts_ms"]["p50"].as_f64().unwrap_or(0.0),

@@ -20,6 +20,21 @@ pub struct NetworkConfig {
     pub encoder_hidden: usize,
 }
 
+impl NetworkConfig {
+    /// Multiply-adds of one candidate's forward pass through the GQ-CNN (trunk, pose stream,
+    /// fc4, fc5), with ConDex's task embedding at fc4 when `with_embedding`: the work a score
+    /// costs, so a latency can be read as an arithmetic rate.
+    pub fn forward_macs_per_grasp(&self, with_embedding: bool) -> u64 {
+        let f = self.conv_filters as u64;
+        let conv = |pixels: u64, in_c: u64, k: u64| pixels * in_c * k * k * f;
+        let trunk = conv(32 * 32, 1, 7) + conv(32 * 32, f, 5) + conv(16 * 16, f, 3) + conv(16 * 16, f, 3);
+        let fc3 = 8 * 8 * f * self.fc3 as u64;
+        let extra = if with_embedding { self.embedding_dim as u64 } else { 0 };
+        let fc4 = (self.fc3 + self.pose_fc) as u64 + extra;
+        trunk + fc3 + self.pose_fc as u64 + fc4 * self.fc4 as u64 + 2 * self.fc4 as u64
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainingConfig {
@@ -177,6 +192,30 @@ mod tests {
     fn shipped_configs_parse() {
         ModelConfig::default();
         ModelConfig::from_toml_str(FULL_TOML, Path::new("full.toml")).unwrap();
+    }
+
+    #[test]
+    fn the_constant_rate_config_differs_from_light_only_in_its_schedule() {
+        let constant = ModelConfig::from_toml_str(include_str!("../../../config/model/light-constant.toml"), Path::new("light-constant.toml")).unwrap();
+        let light = ModelConfig::default();
+        assert_eq!(constant.network, light.network);
+        assert_eq!(constant.training.lr_schedule, LrSchedule::Constant);
+        assert_eq!(constant.training.learning_rate, light.training.learning_rate);
+        assert_eq!(constant.training.batch_samples, light.training.batch_samples);
+    }
+
+    #[test]
+    fn forward_work_per_grasp_counts_every_layer() {
+        let light = ModelConfig::default().network;
+        // conv1_1 1024*49*16 + conv1_2 1024*400*16 + conv2_1, conv2_2 256*144*16 each,
+        // fc3 1024*128, pose 16, fc4 (128+16)*128, fc5 128*2.
+        assert_eq!(light.forward_macs_per_grasp(false), 802_816 + 6_553_600 + 2 * 589_824 + 131_072 + 16 + 18_432 + 256);
+        // ConDex: the 64-wide task embedding enters fc4.
+        assert_eq!(light.forward_macs_per_grasp(true) - light.forward_macs_per_grasp(false), 64 * 128);
+        // Paper width: about 132 M multiply-adds, four fifths of them in conv1_2.
+        let full = ModelConfig::from_toml_str(FULL_TOML, Path::new("full.toml")).unwrap().network;
+        let macs = full.forward_macs_per_grasp(false);
+        assert!((131_000_000..134_000_000).contains(&macs), "{macs}");
     }
 
     #[test]
