@@ -463,10 +463,7 @@ impl Paired {
 
 /// (successes, grasps) of the grasps that follow a failed grasp on the same object.
 fn after_failure<'a>(lists: impl Iterator<Item = &'a Vec<bool>>) -> (usize, usize) {
-    lists.fold((0, 0), |(s, n), l| {
-        let next: Vec<bool> = l.windows(2).filter(|w| !w[0]).map(|w| w[1]).collect();
-        (s + next.iter().filter(|&&x| x).count(), n + next.len())
-    })
+    lists.flat_map(|l| l.windows(2)).filter(|w| !w[0]).fold((0, 0), |(s, n), w| (s + w[1] as usize, n + 1))
 }
 
 /// (successes, grasps) over some outcome lists.

@@ -46,14 +46,18 @@ impl Geometry {
         self.h * self.w
     }
 
+    /// Rows and columns of an image padded by k / 2 on every side.
+    fn padded_hw(&self) -> (usize, usize) {
+        (self.h + 2 * (self.k / 2), self.w + 2 * (self.k / 2))
+    }
+
     /// The image zero-padded by k / 2 on every side, into `padded` [C, H + 2p, W + 2p]: every
     /// column row is then whole W-float copies, with no bounds to clip and nothing to zero.
     /// A buffer of this geometry's size is reused as it is: only its interior is ever written,
     /// so its border is still zero (each buffer serves one convolution call).
     fn pad(&self, src: &[f32], padded: &mut Vec<f32>) {
         let Geometry { c, h, w, k } = *self;
-        let (p, pw) = (k / 2, w + 2 * (k / 2));
-        let ph = h + 2 * p;
+        let (p, (ph, pw)) = (k / 2, self.padded_hw());
         if padded.len() != c * ph * pw {
             padded.clear();
             padded.resize(c * ph * pw, 0.0);
@@ -83,8 +87,8 @@ impl Geometry {
     /// [`Geometry::im2col_t_rows`] for images W floats wide (W = self.w), or of any width
     /// when W is 0.
     fn im2col_t_rows_w<const W: usize>(&self, padded: &[f32], y0: usize, rows: usize, cols: &mut [f32]) {
-        let Geometry { c, h, w, k } = *self;
-        let (pw, ph) = (w + 2 * (k / 2), h + 2 * (k / 2));
+        let Geometry { c, w, k, .. } = *self;
+        let (ph, pw) = self.padded_hw();
         let span = rows * w;
         for ci in 0..c {
             for ky in 0..k {
@@ -321,7 +325,8 @@ mod tests {
     fn matches_candles_conv2d_and_its_gradients() {
         let dev = Device::Cpu;
         // The last case has several forward bands per image, the final one short (32 rows in 5s).
-        // (1, 2, 40, 3, 6): more output channels than a band has pixels.
+        // (1, 2, 40, 3, 6): many output channels on a small image of a width with no
+        // fixed-width copy (6).
         for (n, c, o, k, hw) in [(2, 1, 3, 7, 8), (3, 3, 4, 5, 6), (5, 4, 2, 3, 5), (2, 16, 8, 5, 32), (1, 2, 40, 3, 6)] {
             let x = Var::from_vec(data(n * c * hw * hw, 1), (n, c, hw, hw), &dev).unwrap();
             let wt = Var::from_vec(data(o * c * k * k, 2), (o, c, k, k), &dev).unwrap();
