@@ -2,7 +2,8 @@
 //! planning, in process, on the sim camera's frames of the cell's objects (cross-category
 //! Letters on the table): ingest (raw u16 to meters, inpainting), segmentation, sampling,
 //! cropping and scoring, for each policy. Figures are p50/p99 over frames and repetitions;
-//! JSON beside. The live cell's figure (real processes, with the 1 kHz loops competing for
+//! JSON beside. Each policy runs with f32 scoring and, where the CPU has AMX, with the bf16
+//! AMX trunk (`grasp_planner.inference = "auto"`, the default). The live cell's figure (real processes, with the 1 kHz loops competing for
 //! the cores) is the `frame to command` line of `condex cell up`'s summary.
 
 use crate::cell::quantile;
@@ -63,7 +64,17 @@ pub fn run(a: &BenchCellArgs) -> Result<()> {
     let c = &config.camera_ingest;
     let mut report = serde_json::Map::new();
     println!("{} frames of {} objects, {} plans each, {} planner", frames.len(), a.objects, a.reps, g.planner);
+    // Each policy scored in f32 and, where the CPU has AMX, on the bf16 AMX trunk, side by side.
+    let mut runs = Vec::new();
     for (name, policy, candidates) in policies {
+        runs.push((format!("{name} f32"), policy, candidates, "f32"));
+        if condex_model::amx::available() {
+            runs.push((format!("{name} amx-bf16"), policy, candidates, "auto"));
+        }
+    }
+    for (name, policy, candidates, inference) in runs {
+        let mut config = config.clone();
+        config.grasp_planner.inference = inference.into();
         let setup = PlannerSetup::load(&config)?;
         let base_from_camera = setup.mount.base_from_camera(&robot.fk(&robot.home()));
         let mut planner = Planner::new(setup.model, &setup.camera, &sim, policy, candidates.max(1), g.seed)?;
@@ -98,7 +109,7 @@ pub fn run(a: &BenchCellArgs) -> Result<()> {
         let mean_scored = scored.iter().sum::<f64>() / scored.len().max(1) as f64;
         println!("{name} candidates scored: {mean_scored:.0} per frame");
         entry.insert("scored_per_frame".into(), json!(mean_scored));
-        report.insert(name.into(), serde_json::Value::Object(entry));
+        report.insert(name, serde_json::Value::Object(entry));
     }
     report.insert("machine".into(), crate::bench::machine_note());
     report.insert("planner".into(), json!(g.planner));

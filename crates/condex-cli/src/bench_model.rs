@@ -81,6 +81,26 @@ fn pytorch(python: &str, network: &condex_model::NetworkConfig, threads: usize, 
     }
 }
 
+/// The planner's calls on ConDex: adding 20 trials one by one (ms each), then scoring 400
+/// candidates against them `reps` times (ms each, after one warm-up), and the last scores.
+fn planner_calls(net: &GraspNet, (crops, depths): (&[f32], &[f32]), (cand, cand_z): (&[f32], &[f32]), reps: usize) -> Result<(Vec<f64>, Vec<f64>, Vec<f32>)> {
+    let mut state = AdaptationState::new(net, &Device::Cpu)?;
+    let mut add = Vec::new();
+    for i in 0..20 {
+        let s = Instant::now();
+        state.add_trial(net, &crops[i * 1024..(i + 1) * 1024], depths[i], i % 3 == 0)?;
+        add.push(s.elapsed().as_secs_f64() * 1e3);
+    }
+    let (mut score, mut last) = (Vec::new(), Vec::new());
+    for _ in 0..reps + 1 {
+        let s = Instant::now();
+        last = state.score(net, cand, cand_z)?;
+        score.push(s.elapsed().as_secs_f64() * 1e3);
+    }
+    score.remove(0);
+    Ok((add, score, last))
+}
+
 pub fn run(a: &BenchModelArgs) -> Result<()> {
     if cfg!(debug_assertions) {
         eprintln!("warning: built without --release; these figures are not representative");
@@ -122,28 +142,14 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
         t.remove(0);
         let training = 64.0 / median(&mut t);
         // The planner's calls, ConDex.
-        let condex = Model::new(Method::Condex, &cfg.network, norm(), 0, &device)?;
+        let mut condex = Model::new(Method::Condex, &cfg.network, norm(), 0, &device)?;
         let (cx, cz) = inputs(20, &device)?;
         let crops: Vec<f32> = cx.flatten_all()?.to_vec1()?;
         let depths: Vec<f32> = cz.flatten_all()?.to_vec1()?;
-        let mut state = AdaptationState::new(&condex.net, &device)?;
-        let mut add = Vec::new();
-        for i in 0..20 {
-            let s = Instant::now();
-            state.add_trial(&condex.net, &crops[i * 1024..(i + 1) * 1024], depths[i], i % 3 == 0)?;
-            add.push(s.elapsed().as_secs_f64() * 1e3);
-        }
         let (sx, sz) = inputs(400, &device)?;
         let cand: Vec<f32> = sx.flatten_all()?.to_vec1()?;
         let cand_z: Vec<f32> = sz.flatten_all()?.to_vec1()?;
-        let mut score = Vec::new();
-        for _ in 0..a.reps + 1 {
-            let s = Instant::now();
-            let q = state.score(&condex.net, &cand, &cand_z)?;
-            std::hint::black_box(q);
-            score.push(s.elapsed().as_secs_f64() * 1e3);
-        }
-        score.remove(0);
+        let (mut add, mut score, f32_scores) = planner_calls(&condex.net, (&crops, &depths), (&cand, &cand_z), a.reps)?;
         // IGML: after each new trial, the first score adapts the head (inner loop on every
         // trial so far), then scores; measured with 20 trials in the context.
         let igml = Model::new(Method::Igml, &cfg.network, norm(), 0, &device)?;
@@ -202,6 +208,39 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             r["igml_adapt_on_20_and_score_400_ms"]["p99"].as_f64().unwrap_or(0.0)
         );
         let mut r = r;
+        // The same calls on the bf16 AMX trunk (the planner's default where the CPU has it).
+        if condex.net.enable_amx_inference()? {
+            let mut dexnet = dexnet;
+            dexnet.net.enable_amx_inference()?;
+            let mut t = Vec::new();
+            for _ in 0..a.reps + 1 {
+                let s = Instant::now();
+                let (f, p) = dexnet.net.inference_features(&cand, &cand_z, &device)?;
+                let q = GraspNet::success_probability(&dexnet.net.head(&f, &p, None)?)?;
+                let _: Vec<f32> = q.to_vec1()?;
+                t.push(s.elapsed().as_secs_f64());
+            }
+            t.remove(0);
+            let amx_inference = 400.0 / median(&mut t);
+            let (mut amx_add, mut amx_score, amx_scores) = planner_calls(&condex.net, (&crops, &depths), (&cand, &cand_z), a.reps)?;
+            let max_diff = f32_scores.iter().zip(&amx_scores).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+            println!("candle {name}, bf16 AMX trunk: inference {amx_inference:.0} grasps/s (batch 400), {:.0} GFLOP/s", amx_inference * dexnet_flops / 1e9);
+            println!(
+                "candle {name}, bf16 AMX trunk: score 400 candidates with 20 contexts p50 {:.1} ms, p99 {:.1} ms; add one trial p50 {:.2} ms, p99 {:.2} ms; largest probability difference from f32 {max_diff:.4}",
+                median(&mut amx_score.clone()),
+                p99(&mut amx_score.clone()),
+                median(&mut amx_add.clone()),
+                p99(&mut amx_add.clone())
+            );
+            r["amx_bf16"] = json!({
+                "inference_grasps_per_s_batch_400": amx_inference,
+                "score_400_with_20_contexts_ms": { "p50": median(&mut amx_score.clone()), "p99": p99(&mut amx_score) },
+                "add_one_trial_ms": { "p50": median(&mut amx_add.clone()), "p99": p99(&mut amx_add) },
+                "largest_probability_difference_from_f32": max_diff,
+            });
+        } else {
+            println!("candle {name}, bf16 AMX trunk: not run (this CPU has no AMX, or the widths do not fit its tiles)");
+        }
         // PyTorch on the same layers and thread count, right after candle.
         match pytorch(&a.python, &cfg.network, threads, a.reps) {
             Ok((version, inf, train)) => {

@@ -118,6 +118,10 @@ pub struct GraspPlannerConfig {
     /// Absent in configs (and recordings) from before IGML: the shipped checkpoint.
     #[serde(default = "default_igml_checkpoint")]
     pub igml_checkpoint: std::path::PathBuf,
+    /// "auto" (the bf16 AMX trunk where the CPU has AMX) or "f32". Absent in configs from
+    /// before it: "auto".
+    #[serde(default = "default_inference")]
+    pub inference: String,
     pub num_candidates: usize,
     pub policy: String,
     pub cem_seeds: usize,
@@ -241,6 +245,9 @@ impl CellConfig {
         if !["condex", "dexnet", "igml"].contains(&g.planner.as_str()) {
             bail!("field `grasp_planner.planner`: {:?} is not \"condex\", \"dexnet\" or \"igml\"", g.planner);
         }
+        if !matches!(g.inference.as_str(), "auto" | "f32") {
+            bail!("field `grasp_planner.inference`: {:?} is not \"auto\" or \"f32\"", g.inference);
+        }
         range("grasp_planner.num_candidates", g.num_candidates as f64, 1.0, 5000.0)?;
         if g.policy != "rank" && g.policy != "cem" {
             bail!("field `grasp_planner.policy`: {:?} is not \"rank\" or \"cem\"", g.policy);
@@ -288,6 +295,10 @@ impl CellConfig {
 
 fn default_igml_checkpoint() -> std::path::PathBuf {
     "models/letters-igml.safetensors".into()
+}
+
+fn default_inference() -> String {
+    "auto".into()
 }
 
 #[cfg(test)]

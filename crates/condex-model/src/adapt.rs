@@ -56,8 +56,7 @@ impl AdaptationState {
         if net.method == Method::Dexnet || n == 0 {
             return Ok(());
         }
-        let (x, z) = self.inputs(crops, depth_m)?;
-        let (f, p) = net.features(&x, &z)?;
+        let (f, p) = net.inference_features(crops, depth_m, self.sum.device())?;
         self.add_features(net, &f, &p, success)
     }
 
@@ -90,11 +89,6 @@ impl AdaptationState {
         Ok(())
     }
 
-    fn inputs(&self, crops: &[f32], depth_m: &[f32]) -> Result<(Tensor, Tensor)> {
-        let (n, device) = (depth_m.len(), self.sum.device());
-        Ok((Tensor::from_slice(crops, (n, 1, 32, 32), device)?, Tensor::from_slice(depth_m, (n, 1), device)?))
-    }
-
     /// The task embedding r (zeros before any trial).
     pub fn embedding(&self) -> Result<Tensor> {
         if self.count == 0 { Ok(self.sum.clone()) } else { self.sum.affine(1.0 / self.count as f64, 0.0) }
@@ -106,8 +100,7 @@ impl AdaptationState {
         if n == 0 {
             return Ok(Vec::new());
         }
-        let (x, z) = self.inputs(crops, depth_m)?;
-        let (f, p) = net.features(&x, &z)?;
+        let (f, p) = net.inference_features(crops, depth_m, self.sum.device())?;
         self.score_features(net, &f, &p)
     }
 

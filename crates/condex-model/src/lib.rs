@@ -4,6 +4,8 @@
 //! training with the error-rate measure of the paper's evaluation.
 
 pub mod adapt;
+pub mod amx;
+pub mod amx_trunk;
 pub mod checkpoint;
 pub mod config;
 pub mod conv;

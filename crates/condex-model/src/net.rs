@@ -13,6 +13,7 @@
 //! computed once when its outcome arrives. The trunk learns from both losses; and sharing
 //! halves the parameters, which matters for the CPU model.
 
+use crate::amx_trunk::{AmxTrunk, TrunkWeights};
 use crate::config::{IgmlConfig, NetworkConfig};
 use crate::igml::HeadParams;
 use crate::lrn::lrn;
@@ -166,6 +167,8 @@ pub struct GraspNet {
     encoder: Option<Encoder>,
     fc4: Linear,
     fc5: Linear,
+    /// A bf16 snapshot of the trunk for scoring ([`GraspNet::enable_amx_inference`]).
+    amx: Option<AmxTrunk>,
 }
 
 impl GraspNet {
@@ -180,7 +183,39 @@ impl GraspNet {
             encoder: (method == Method::Condex).then(|| Encoder::new(network, vb.clone())).transpose()?,
             fc4: linear(network.fc3 + network.pose_fc + extra, network.fc4, vb.pp("fc4"))?,
             fc5: linear(network.fc4, 2, vb.pp("fc5"))?,
+            amx: None,
         })
+    }
+
+    /// From now on, [`GraspNet::inference_features`] runs the trunk in bf16 on AMX tiles
+    /// (`crate::amx_trunk`), on a snapshot of the weights as they are now: call it after
+    /// loading a checkpoint, never during training. Returns whether it took: false where
+    /// the CPU has no AMX or the widths do not fit its tiles; the f32 trunk then serves.
+    pub fn enable_amx_inference(&mut self) -> Result<bool> {
+        let (r, a, b, k) = LRN;
+        let t = &self.trunk;
+        let weights = TrunkWeights {
+            convs: [&t.conv1_1, &t.conv1_2, &t.conv2_1, &t.conv2_2].map(|c| (&c.weight, &c.bias)),
+            fc3: &t.fc3,
+            pc1: &t.pc1,
+        };
+        self.amx = AmxTrunk::new(&weights, self.normalization, (r, a as f32, b as f32, k as f32))?;
+        Ok(self.amx.is_some())
+    }
+
+    /// Whether scoring runs on the bf16 AMX trunk.
+    pub fn amx_inference(&self) -> bool {
+        self.amx.is_some()
+    }
+
+    /// [`GraspNet::features`] of raw crops [N * 32 * 32] (meters) and depths [N], for
+    /// scoring: on the AMX trunk where it is enabled, else the f32 trunk. No gradients.
+    pub fn inference_features(&self, crops: &[f32], depth_m: &[f32], device: &candle_core::Device) -> Result<(Tensor, Tensor)> {
+        let n = depth_m.len();
+        match &self.amx {
+            Some(amx) if device.is_cpu() => amx.features(crops, depth_m),
+            _ => self.features(&Tensor::from_slice(crops, (n, 1, 32, 32), device)?, &Tensor::from_slice(depth_m, (n, 1), device)?),
+        }
     }
 
     /// Image and pose features of raw crops [N, 1, 32, 32] (meters) and depths [N, 1].

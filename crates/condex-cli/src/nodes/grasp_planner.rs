@@ -317,7 +317,11 @@ impl PlannerSetup {
             Method::Dexnet => &cfg.dexnet_checkpoint,
             Method::Igml => &cfg.igml_checkpoint,
         };
-        let model = load_model(path, method)?;
+        let mut model = load_model(path, method)?;
+        let amx = cfg.inference == "auto" && model.net.enable_amx_inference().with_context(|| format!("preparing {} for AMX scoring", path.display()))?;
+        if cfg.inference == "auto" && !amx {
+            tracing::info!("{}: no AMX on this CPU (or widths its tiles do not fit): scoring in f32", path.display());
+        }
         let camera = CameraCalibration::load(&config.calibration.camera)
             .with_context(|| format!("the camera calibration (field `calibration.camera` = {})", config.calibration.camera.display()))?;
         let hand_eye = HandEyeFile::load(&config.calibration.hand_eye)
@@ -391,6 +395,7 @@ pub fn run(ctx: NodeContext) -> Result<()> {
     let method = setup.method;
     let sim = condex_sim::SimConfig::default();
     let policy = Policy::from_config(&cfg);
+    let precision = if setup.model.net.amx_inference() { "bf16 on AMX tiles" } else { "f32" };
     let mut planner = Planner::new(setup.model, &setup.camera, &sim, policy, cfg.num_candidates, cfg.seed)?;
 
     let frames = ctx.bus.subscriber::<DepthFrame>(&ctx.topics.depth)?;
@@ -408,7 +413,7 @@ pub fn run(ctx: NodeContext) -> Result<()> {
     let mut state = State::WaitIdle { idle_since: None };
     let mut last_no_grasp = None::<String>;
     let mut last_arm = None::<ArmState>;
-    tracing::info!("ready: {} planner, {:?}, {} candidates per frame, up to {} attempts per object", method.name(), policy, cfg.num_candidates, cfg.max_attempts);
+    tracing::info!("ready: {} planner, {:?}, {} candidates per frame scored in {precision}, up to {} attempts per object", method.name(), policy, cfg.num_candidates, cfg.max_attempts);
     println!("condex node grasp-planner ready");
     loop {
         match waitset.wait_and_process_once(|_| CallbackProgression::Continue) {

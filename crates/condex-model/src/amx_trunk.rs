@@ -1,0 +1,424 @@
+//! The GQ-CNN's conv trunk for inference on AMX tiles: bf16 inputs and weights, f32
+//! accumulation, one image at a time through all four convolutions, both LRNs and both
+//! max-pools while it stays in L1/L2. Scoring is what the grasp planner waits for; training
+//! keeps the f32 kernels of [`crate::conv`].
+//!
+//! **Layout.** Activations are NHWC, zero-padded, bf16. For output pixel x of row y and
+//! kernel row ky, the (kx, channel) values the convolution needs are contiguous in memory:
+//! padded[y + ky][x .. x + k][0 .. C]. So a tile of 16 output pixels' inputs is one
+//! `tileloadd` of 64 bytes a row, `2 C` bytes apart: the im2col is the load's stride, no
+//! columns are ever written. A kernel row is cut into chunks of 32 bf16 (the tile's K); the
+//! weights are packed once per chunk as 32x16 tiles, zero where a chunk runs past the
+//! kernel. conv1_1 (C = 1) reads 32 pixels a chunk and uses 7 of them; it is 9% of the
+//! multiply-adds. Each 16x16 f32 result tile is stored straight into the NHWC output.
+//!
+//! **Precision.** Inputs and weights rounded to bf16 (8 significant bits), products summed in
+//! f32. Against the f32 trunk, success probabilities differ by about 1e-3 (the tests and
+//! `condex bench model` measure it); the rank order of candidates is what the planner uses.
+
+use crate::amx::{self, TileConfig, bf16};
+use crate::net::Normalization;
+use candle_core::{Device, Module, Result, Tensor};
+use candle_nn::Linear;
+use rayon::prelude::*;
+
+/// TensorFlow's LRN parameters: (radius, alpha, beta, bias).
+type Lrn = (usize, f32, f32, f32);
+
+/// One SAME convolution (stride 1, odd k) + bias + ReLU, weights packed as bf16 tiles.
+struct ConvLayer {
+    c: usize,
+    o: usize,
+    k: usize,
+    h: usize,
+    w: usize,
+    /// Chunks of 32 bf16 per kernel row (k * c values, rounded up).
+    chunks: usize,
+    /// Padded input rows and columns.
+    ph: usize,
+    pw: usize,
+    /// [ky][chunk][o / 16][16 pairs][16 outputs][2] bf16.
+    packed: Vec<u16>,
+    bias: Vec<f32>,
+}
+
+impl ConvLayer {
+    /// weight [O, C, k, k] (f32, row-major), bias [O], on images h x w.
+    fn new(weight: &[f32], bias: &[f32], (o, c, k): (usize, usize, usize), (h, w): (usize, usize)) -> Self {
+        let chunks = (k * c).div_ceil(32);
+        let p = k / 2;
+        let ph = h + 2 * p;
+        // The last pixel's chunks read chunks * 32 values from its first one.
+        let pw = (w + 2 * p).max(w - 1 + (chunks * 32).div_ceil(c));
+        let nb = o / 16;
+        let mut packed = vec![0u16; k * chunks * nb * 512];
+        for ky in 0..k {
+            for j in 0..chunks {
+                for t in 0..nb {
+                    for e in 0..32 {
+                        let q = j * 32 + e;
+                        let (kx, ci) = (q / c, q % c);
+                        if kx >= k {
+                            continue;
+                        }
+                        for n in 0..16 {
+                            let oc = t * 16 + n;
+                            let v = weight[((oc * c + ci) * k + ky) * k + kx];
+                            packed[(((ky * chunks + j) * nb + t) * 16 + e / 2) * 32 + n * 2 + e % 2] = bf16(v);
+                        }
+                    }
+                }
+            }
+        }
+        Self { c, o, k, h, w, chunks, ph, pw, packed, bias: bias.to_vec() }
+    }
+
+    fn padded_len(&self) -> usize {
+        self.ph * self.pw * self.c
+    }
+
+    /// Index in the padded input of interior pixel (y, x), channel 0.
+    fn interior(&self, y: usize, x: usize) -> usize {
+        let p = self.k / 2;
+        ((y + p) * self.pw + x + p) * self.c
+    }
+
+    /// acc [h * w][o] := conv(input) (no bias), on tiles.
+    ///
+    /// # Safety
+    /// AMX available and this thread's tiles configured with [`TileConfig::all_full`].
+    unsafe fn run(&self, input: &[u16], acc: &mut [f32]) {
+        assert_eq!(input.len(), self.padded_len());
+        assert!(acc.len() >= self.h * self.w * self.o);
+        // Highest value a tile load touches: row 15 of the last block's last chunk.
+        let last = ((self.h - 1 + self.k - 1) * self.pw + self.w - 1) * self.c + self.chunks * 32;
+        assert!(last <= input.len(), "the padded width covers every chunk");
+        let blocks = self.h * self.w / 16;
+        let nb = self.o / 16;
+        // SAFETY (for the closures below): every A row lies inside `input` (checked above),
+        // B tiles inside `packed`, C tiles inside `acc` (blocks * 16 rows of o floats).
+        let a_ptr = |m: usize, ky: usize, j: usize| -> *const u8 {
+            let (y, x0) = (m * 16 / self.w, m * 16 % self.w);
+            unsafe { input.as_ptr().add(((y + ky) * self.pw + x0) * self.c + j * 32).cast() }
+        };
+        let b_ptr = |ky: usize, j: usize, t: usize| -> *const u8 { unsafe { self.packed.as_ptr().add(((ky * self.chunks + j) * nb + t) * 512).cast() } };
+        let acc = acc.as_mut_ptr();
+        let c_ptr = |m: usize, t: usize| -> *mut u8 { unsafe { acc.add(m * 16 * self.o + t * 16).cast() } };
+        let (a_stride, c_stride) = (self.c * 2, self.o * 4);
+        unsafe {
+            match nb {
+                // Four pixel blocks against one tile of outputs: B loaded once, used 4 times.
+                1 => {
+                    for m in (0..blocks).step_by(4) {
+                        amx::zero::<0>();
+                        amx::zero::<1>();
+                        amx::zero::<2>();
+                        amx::zero::<3>();
+                        for ky in 0..self.k {
+                            for j in 0..self.chunks {
+                                amx::load::<5>(b_ptr(ky, j, 0), 64);
+                                amx::load::<4>(a_ptr(m, ky, j), a_stride);
+                                amx::dot_bf16::<0, 4, 5>();
+                                amx::load::<6>(a_ptr(m + 1, ky, j), a_stride);
+                                amx::dot_bf16::<1, 6, 5>();
+                                amx::load::<4>(a_ptr(m + 2, ky, j), a_stride);
+                                amx::dot_bf16::<2, 4, 5>();
+                                amx::load::<6>(a_ptr(m + 3, ky, j), a_stride);
+                                amx::dot_bf16::<3, 6, 5>();
+                            }
+                        }
+                        amx::store::<0>(c_ptr(m, 0), c_stride);
+                        amx::store::<1>(c_ptr(m + 1, 0), c_stride);
+                        amx::store::<2>(c_ptr(m + 2, 0), c_stride);
+                        amx::store::<3>(c_ptr(m + 3, 0), c_stride);
+                    }
+                }
+                // Two pixel blocks against two output tiles.
+                2 => {
+                    for m in (0..blocks).step_by(2) {
+                        amx::zero::<0>();
+                        amx::zero::<1>();
+                        amx::zero::<2>();
+                        amx::zero::<3>();
+                        for ky in 0..self.k {
+                            for j in 0..self.chunks {
+                                amx::load::<5>(b_ptr(ky, j, 0), 64);
+                                amx::load::<7>(b_ptr(ky, j, 1), 64);
+                                amx::load::<4>(a_ptr(m, ky, j), a_stride);
+                                amx::dot_bf16::<0, 4, 5>();
+                                amx::dot_bf16::<1, 4, 7>();
+                                amx::load::<6>(a_ptr(m + 1, ky, j), a_stride);
+                                amx::dot_bf16::<2, 6, 5>();
+                                amx::dot_bf16::<3, 6, 7>();
+                            }
+                        }
+                        amx::store::<0>(c_ptr(m, 0), c_stride);
+                        amx::store::<1>(c_ptr(m, 1), c_stride);
+                        amx::store::<2>(c_ptr(m + 1, 0), c_stride);
+                        amx::store::<3>(c_ptr(m + 1, 1), c_stride);
+                    }
+                }
+                // One pixel block against four output tiles at a time (64 outputs).
+                _ => {
+                    for m in 0..blocks {
+                        for t in (0..nb).step_by(4) {
+                            amx::zero::<0>();
+                            amx::zero::<1>();
+                            amx::zero::<2>();
+                            amx::zero::<3>();
+                            for ky in 0..self.k {
+                                for j in 0..self.chunks {
+                                    amx::load::<4>(a_ptr(m, ky, j), a_stride);
+                                    amx::load::<5>(b_ptr(ky, j, t), 64);
+                                    amx::load::<6>(b_ptr(ky, j, t + 1), 64);
+                                    amx::load::<7>(b_ptr(ky, j, t + 2), 64);
+                                    amx::dot_bf16::<0, 4, 5>();
+                                    amx::dot_bf16::<1, 4, 6>();
+                                    amx::dot_bf16::<2, 4, 7>();
+                                    amx::load::<5>(b_ptr(ky, j, t + 3), 64);
+                                    amx::dot_bf16::<3, 4, 5>();
+                                }
+                            }
+                            amx::store::<0>(c_ptr(m, t), c_stride);
+                            amx::store::<1>(c_ptr(m, t + 1), c_stride);
+                            amx::store::<2>(c_ptr(m, t + 2), c_stride);
+                            amx::store::<3>(c_ptr(m, t + 3), c_stride);
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Whether the tile kernels handle this shape: outputs in whole tiles (16, 32 or a
+    /// multiple of 64), rows in whole 16-pixel blocks, blocks in whole groups.
+    fn supported((o, _c, k): (usize, usize, usize), (h, w): (usize, usize)) -> bool {
+        let group = match o / 16 {
+            1 => 4,
+            2 => 2,
+            _ => 1,
+        };
+        k % 2 == 1 && (o == 16 || o == 32 || (o > 0 && o % 64 == 0 && o <= 256)) && w % 16 == 0 && (h * w / 16) % group == 0
+    }
+}
+
+/// Per-thread buffers: each layer's padded input (borders stay zero) and the f32 result.
+struct Buffers {
+    inputs: [Vec<u16>; 4],
+    acc: Vec<f32>,
+}
+
+/// The bf16 trunk: normalized crop -> the flattened features fc3 reads, then fc3 and the
+/// pose stream (f32, candle).
+pub struct AmxTrunk {
+    layers: [ConvLayer; 4],
+    normalization: Normalization,
+    lrn: Lrn,
+    /// fc3 with its input columns reordered from the f32 trunk's CHW flattening to HWC.
+    fc3: Linear,
+    pc1: Linear,
+}
+
+/// The weights [`AmxTrunk::new`] takes, as the f32 trunk holds them.
+pub struct TrunkWeights<'a> {
+    pub convs: [(&'a Tensor, &'a Tensor); 4],
+    pub fc3: &'a Linear,
+    pub pc1: &'a Linear,
+}
+
+impl AmxTrunk {
+    /// A snapshot of the trunk's weights; `None` where AMX is not available or the widths
+    /// do not fit the tiles (the f32 trunk then serves).
+    pub fn new(weights: &TrunkWeights, normalization: Normalization, lrn: Lrn) -> Result<Option<Self>> {
+        if !amx::available() || lrn.0 != 2 || lrn.2 != 0.75 {
+            return Ok(None);
+        }
+        let sizes = [(32, 32), (32, 32), (16, 16), (16, 16)];
+        let mut layers = Vec::new();
+        for ((weight, b), hw) in weights.convs.iter().zip(sizes) {
+            let (o, c, k, _) = weight.dims4()?;
+            if !ConvLayer::supported((o, c, k), hw) {
+                return Ok(None);
+            }
+            let wv: Vec<f32> = weight.flatten_all()?.to_vec1()?;
+            let bv: Vec<f32> = b.to_vec1()?;
+            layers.push(ConvLayer::new(&wv, &bv, (o, c, k), hw));
+        }
+        let layers: [ConvLayer; 4] = layers.try_into().map_err(|_| candle_core::Error::Msg("four conv layers".into()))?;
+        let f = layers[3].o;
+        // fc3 weight [fc3, f * 64] with columns c * 64 + y * 8 + x -> (y * 8 + x) * f + c.
+        let w3 = weights.fc3.weight();
+        let (out, inp) = w3.dims2()?;
+        if inp != f * 64 {
+            candle_core::bail!("fc3 reads {inp} features, the trunk gives {}", f * 64);
+        }
+        let w3v: Vec<f32> = w3.flatten_all()?.to_vec1()?;
+        let mut perm = vec![0f32; w3v.len()];
+        for row in 0..out {
+            for c in 0..f {
+                for yx in 0..64 {
+                    perm[row * inp + yx * f + c] = w3v[row * inp + c * 64 + yx];
+                }
+            }
+        }
+        let fc3 = Linear::new(Tensor::from_vec(perm, (out, inp), &Device::Cpu)?, weights.fc3.bias().cloned());
+        let pc1 = Linear::new(weights.pc1.weight().detach(), weights.pc1.bias().map(|b| b.detach()));
+        Ok(Some(Self { layers, normalization, lrn, fc3, pc1 }))
+    }
+
+    fn buffers(&self) -> Buffers {
+        Buffers { inputs: std::array::from_fn(|i| vec![0u16; self.layers[i].padded_len()]), acc: vec![0f32; 32 * 32 * self.layers.iter().map(|l| l.o).max().unwrap_or(0)] }
+    }
+
+    /// Raw crops [N * 32 * 32] (meters) and depths [N] -> (image features [N, fc3], pose
+    /// features [N, pose_fc]), as [`crate::GraspNet::features`] gives them.
+    pub fn features(&self, crops: &[f32], depth_m: &[f32]) -> Result<(Tensor, Tensor)> {
+        let n = depth_m.len();
+        if crops.len() != n * 1024 {
+            candle_core::bail!("amx trunk: {} crop values for {n} depths (32x32 each)", crops.len());
+        }
+        let f = self.layers[3].o;
+        let mut flat = vec![0f32; n * f * 64];
+        flat.par_chunks_mut(f * 64).zip(crops.par_chunks(1024)).for_each_init(
+            || self.buffers(),
+            |bufs, (out, crop)| {
+                // SAFETY: `new` returned Some only where `amx::available()`; the tiles are
+                // configured for this thread right here and released after the image.
+                unsafe {
+                    TileConfig::all_full().load();
+                    self.image(crop, bufs, out);
+                    amx::release();
+                }
+            },
+        );
+        let x = Tensor::from_vec(flat, (n, f * 64), &Device::Cpu)?;
+        let h = self.fc3.forward(&x)?.relu()?;
+        let nz = &self.normalization;
+        let z: Vec<f32> = depth_m.iter().map(|d| (d - nz.pose_mean) / nz.pose_std).collect();
+        let p = self.pc1.forward(&Tensor::from_vec(z, (n, 1), &Device::Cpu)?)?.relu()?;
+        Ok((h, p))
+    }
+
+    /// One crop through the four convolutions -> out [8][8][f] (HWC).
+    ///
+    /// # Safety
+    /// AMX available and this thread's tiles configured.
+    unsafe fn image(&self, crop: &[f32], bufs: &mut Buffers, out: &mut [f32]) {
+        let [l0, l1, l2, l3] = &self.layers;
+        let Buffers { inputs: [i0, i1, i2, i3], acc } = bufs;
+        let nz = &self.normalization;
+        let (scale, shift) = (1.0 / nz.im_std, -nz.im_mean / nz.im_std);
+        for y in 0..32 {
+            let dst = l0.interior(y, 0);
+            for (d, &v) in i0[dst..dst + 32].iter_mut().zip(&crop[y * 32..(y + 1) * 32]) {
+                *d = bf16(v * scale + shift);
+            }
+        }
+        unsafe {
+            l0.run(i0, acc);
+            activate(acc, l0, None, Sink::Next(l1, i1));
+            l1.run(i1, acc);
+            activate(acc, l1, Some(self.lrn), Sink::Next(l2, i2));
+            l2.run(i2, acc);
+            activate(acc, l2, None, Sink::Next(l3, i3));
+            l3.run(i3, acc);
+            activate(acc, l3, Some(self.lrn), Sink::Features(out));
+        }
+    }
+}
+
+/// Where each activated pixel's channels go: the next layer's padded bf16 input, or the
+/// flattened f32 features (HWC) fc3 reads.
+enum Sink<'a> {
+    Next(&'a ConvLayer, &'a mut [u16]),
+    Features(&'a mut [f32]),
+}
+
+/// relu(acc + bias) [h * w][o], then where `lrn` is given LRN across each pixel's channels
+/// and a 2x2 max-pool, into `sink`. AVX-512, 16 channels a vector; the LRN's neighbours
+/// across vectors come from `valignd` on the next and previous vectors.
+///
+/// # Safety
+/// AVX-512F available (implied by AMX); `o` a multiple of 16, at most 256, LRN radius 2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn activate(acc: &mut [f32], l: &ConvLayer, lrn: Option<Lrn>, mut sink: Sink) {
+    use std::arch::x86_64::*;
+    let (o, nt) = (l.o, l.o / 16);
+    debug_assert!(o % 16 == 0 && nt <= 16);
+    assert!(acc.len() >= l.h * l.w * o);
+    let ptr = acc.as_mut_ptr();
+    unsafe {
+        let zero = _mm512_setzero_ps();
+        for px in 0..l.h * l.w {
+            let mut v = [zero; 16];
+            for t in 0..nt {
+                let b = _mm512_loadu_ps(l.bias.as_ptr().add(16 * t));
+                v[t] = _mm512_max_ps(_mm512_add_ps(_mm512_loadu_ps(ptr.add(px * o + 16 * t)), b), zero);
+            }
+            if let Some((radius, alpha, beta, bias)) = lrn {
+                debug_assert!(radius == 2 && beta == 0.75);
+                let mut sq = [zero; 16];
+                for t in 0..nt {
+                    sq[t] = _mm512_mul_ps(v[t], v[t]);
+                }
+                let (alpha, bias) = (_mm512_set1_ps(alpha), _mm512_set1_ps(bias));
+                for t in 0..nt {
+                    let (cur, prev, next) = (_mm512_castps_si512(sq[t]), _mm512_castps_si512(if t > 0 { sq[t - 1] } else { zero }), _mm512_castps_si512(if t + 1 < nt { sq[t + 1] } else { zero }));
+                    // Channel c gets c - 1, c - 2 (from prev at the start) and c + 1, c + 2.
+                    let down1 = _mm512_castsi512_ps(_mm512_alignr_epi32::<15>(cur, prev));
+                    let down2 = _mm512_castsi512_ps(_mm512_alignr_epi32::<14>(cur, prev));
+                    let up1 = _mm512_castsi512_ps(_mm512_alignr_epi32::<1>(next, cur));
+                    let up2 = _mm512_castsi512_ps(_mm512_alignr_epi32::<2>(next, cur));
+                    let sum = _mm512_add_ps(_mm512_add_ps(sq[t], _mm512_add_ps(down1, down2)), _mm512_add_ps(up1, up2));
+                    let s = _mm512_fmadd_ps(alpha, sum, bias);
+                    let r = _mm512_sqrt_ps(s);
+                    // x * s^-0.75 = x / (sqrt(s) * sqrt(sqrt(s))), as the f32 LRN computes it.
+                    v[t] = _mm512_div_ps(v[t], _mm512_mul_ps(r, _mm512_sqrt_ps(r)));
+                }
+            }
+            if lrn.is_some() {
+                for t in 0..nt {
+                    _mm512_storeu_ps(ptr.add(px * o + 16 * t), v[t]);
+                }
+            } else if let Sink::Next(next, dst) = &mut sink {
+                let at = next.interior(px / l.w, px % l.w);
+                for t in 0..nt {
+                    store_bf16(dst[at + 16 * t..][..16].as_mut_ptr(), v[t]);
+                }
+            } else {
+                unreachable!("features come from the pooled layer");
+            }
+        }
+        if lrn.is_none() {
+            return;
+        }
+        let at = |y: usize, x: usize, t: usize| ptr.add((y * l.w + x) * o + 16 * t);
+        for y in 0..l.h / 2 {
+            for x in 0..l.w / 2 {
+                for t in 0..nt {
+                    let m = _mm512_max_ps(
+                        _mm512_max_ps(_mm512_loadu_ps(at(2 * y, 2 * x, t)), _mm512_loadu_ps(at(2 * y, 2 * x + 1, t))),
+                        _mm512_max_ps(_mm512_loadu_ps(at(2 * y + 1, 2 * x, t)), _mm512_loadu_ps(at(2 * y + 1, 2 * x + 1, t))),
+                    );
+                    match &mut sink {
+                        Sink::Next(next, dst) => store_bf16(dst[next.interior(y, x) + 16 * t..][..16].as_mut_ptr(), m),
+                        Sink::Features(out) => _mm512_storeu_ps(out[(y * (l.w / 2) + x) * o + 16 * t..][..16].as_mut_ptr(), m),
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// 16 f32 -> 16 bf16 at `dst`, rounding to nearest even as [`bf16`] does.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn store_bf16(dst: *mut u16, v: std::arch::x86_64::__m512) {
+    use std::arch::x86_64::*;
+    let bits = _mm512_castps_si512(v);
+    let lsb = _mm512_and_si512(_mm512_srli_epi32::<16>(bits), _mm512_set1_epi32(1));
+    let rounded = _mm512_srli_epi32::<16>(_mm512_add_epi32(_mm512_add_epi32(bits, _mm512_set1_epi32(0x7fff)), lsb));
+    unsafe { _mm256_storeu_si256(dst.cast(), _mm512_cvtepi32_epi16(rounded)) };
+}

@@ -1,0 +1,77 @@
+//! The bf16 AMX trunk against the f32 trunk: the same features and success probabilities
+//! within bf16's precision, and the same choice of candidate, for the shipped checkpoint and
+//! for every tile arrangement (16, 32 and 64 filters).
+
+use candle_core::Device;
+use condex_model::{AdaptationState, Method, Model, NetworkConfig, Normalization, amx};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::Path;
+
+/// Depth crops like the planner's: a table plane at 0.70 m with a raised block (a letter's
+/// stroke) of random width, height and position, and 1 mm sensor noise.
+fn crops(n: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (mut crops, mut depths) = (Vec::new(), Vec::new());
+    for _ in 0..n {
+        let (x0, x1) = (rng.random_range(2..14), rng.random_range(18..30));
+        let (y0, y1) = (rng.random_range(0..10), rng.random_range(22..32));
+        let top = rng.random_range(0.62..0.68f32);
+        for y in 0..32 {
+            for x in 0..32 {
+                let d = if (x0..x1).contains(&x) && (y0..y1).contains(&y) { top } else { 0.70 };
+                crops.push(d + rng.random_range(-0.001..0.001f32));
+            }
+        }
+        depths.push(top + rng.random_range(0.0..0.02f32));
+    }
+    (crops, depths)
+}
+
+fn compare(mut model: Model, label: &str) {
+    let (crops, depths) = crops(96, 7);
+    let mut state = AdaptationState::new(&model.net, &Device::Cpu).unwrap();
+    let f32_scores = state.score(&model.net, &crops, &depths).unwrap();
+    let (f32_f, _) = model.net.inference_features(&crops, &depths, &Device::Cpu).unwrap();
+    assert!(model.net.enable_amx_inference().unwrap(), "{label}: AMX is available, so the trunk must take");
+    let (bf16_f, _) = model.net.inference_features(&crops, &depths, &Device::Cpu).unwrap();
+    let bf16_scores = state.score(&model.net, &crops, &depths).unwrap();
+    let (a, b) = (f32_f.flatten_all().unwrap().to_vec1::<f32>().unwrap(), bf16_f.flatten_all().unwrap().to_vec1::<f32>().unwrap());
+    let scale = a.iter().fold(0f32, |m, v| m.max(v.abs()));
+    let worst = a.iter().zip(&b).fold(0f32, |m, (x, y)| m.max((x - y).abs()));
+    assert!(scale > 0.0, "{label}: features are not all zero");
+    assert!(worst <= 0.03 * scale, "{label}: feature error {worst} against a largest feature of {scale}");
+    let diff: Vec<f32> = f32_scores.iter().zip(&bf16_scores).map(|(x, y)| (x - y).abs()).collect();
+    let max = diff.iter().cloned().fold(0f32, f32::max);
+    let mean = diff.iter().sum::<f32>() / diff.len() as f32;
+    assert!(max < 0.02 && mean < 0.005, "{label}: probabilities differ by {mean} on average, {max} at most");
+    // The candidate bf16 chooses is within the scores' difference of f32's best.
+    let best = |s: &[f32]| (0..s.len()).max_by(|&i, &j| s[i].total_cmp(&s[j])).unwrap();
+    let chosen = best(&bf16_scores);
+    assert!(f32_scores[best(&f32_scores)] - f32_scores[chosen] <= 2.0 * max, "{label}: bf16 chose a clearly worse candidate");
+}
+
+#[test]
+fn the_amx_trunk_scores_as_the_f32_trunk_does() {
+    if !amx::available() {
+        eprintln!("AMX not available on this machine: the bf16 trunk is not tested here (the f32 trunk serves)");
+        return;
+    }
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/letters-condex.safetensors");
+    let (model, _) = Model::load(&shipped, &Device::Cpu).unwrap();
+    compare(model, "shipped Letters ConDex");
+    let norm = Normalization { im_mean: 0.68, im_std: 0.02, pose_mean: 0.66, pose_std: 0.015 };
+    for filters in [32, 64] {
+        let cfg = NetworkConfig { conv_filters: filters, fc3: 64, pose_fc: 16, fc4: 64, embedding_dim: 16, encoder_hidden: 32 };
+        compare(Model::new(Method::Dexnet, &cfg, norm, 3, &Device::Cpu).unwrap(), &format!("{filters} filters"));
+    }
+}
+
+#[test]
+fn widths_the_tiles_do_not_fit_keep_the_f32_trunk() {
+    let norm = Normalization { im_mean: 0.68, im_std: 0.02, pose_mean: 0.66, pose_std: 0.015 };
+    let cfg = NetworkConfig { conv_filters: 4, fc3: 32, pose_fc: 4, fc4: 32, embedding_dim: 16, encoder_hidden: 32 };
+    let mut m = Model::new(Method::Condex, &cfg, norm, 1, &Device::Cpu).unwrap();
+    assert!(!m.net.enable_amx_inference().unwrap());
+    assert!(!m.net.amx_inference());
+}
