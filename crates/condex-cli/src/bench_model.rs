@@ -81,6 +81,26 @@ fn pytorch(python: &str, network: &condex_model::NetworkConfig, threads: usize, 
     }
 }
 
+/// DexNet training samples/s at a batch of 64 (forward, backward, AdamW step), median of
+/// `reps` steps after one warm-up.
+fn training_rate(model: &Model, reps: usize) -> Result<f64> {
+    let device = Device::Cpu;
+    let (x, z) = inputs(64, &device)?;
+    let y = Tensor::from_vec((0..64u32).map(|i| i % 2).collect::<Vec<_>>(), 64, &device)?;
+    let mut opt = AdamW::new(model.vars.all_vars(), ParamsAdamW { lr: 1e-4, ..Default::default() })?;
+    let mut t = Vec::new();
+    for _ in 0..reps + 1 {
+        let s = Instant::now();
+        let (f, p) = model.net.features(&x, &z)?;
+        let loss = candle_nn::loss::cross_entropy(&model.net.head(&f, &p, None)?, &y)?;
+        opt.backward_step(&loss)?;
+        let _: f32 = loss.to_scalar()?;
+        t.push(s.elapsed().as_secs_f64());
+    }
+    t.remove(0);
+    Ok(64.0 / median(&mut t))
+}
+
 /// The planner's calls on ConDex: adding 20 trials one by one (ms each), then scoring 400
 /// candidates against them `reps` times (ms each, after one warm-up), and the last scores.
 fn planner_calls(net: &GraspNet, (crops, depths): (&[f32], &[f32]), (cand, cand_z): (&[f32], &[f32]), reps: usize) -> Result<(Vec<f64>, Vec<f64>, Vec<f32>)> {
@@ -126,21 +146,11 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
         }
         t.remove(0);
         let inference = 400.0 / median(&mut t);
-        // Training, batch 64.
-        let (x, z) = inputs(64, &device)?;
-        let y = Tensor::from_vec((0..64u32).map(|i| i % 2).collect::<Vec<_>>(), 64, &device)?;
-        let mut opt = AdamW::new(dexnet.vars.all_vars(), ParamsAdamW { lr: 1e-4, ..Default::default() })?;
-        let mut t = Vec::new();
-        for _ in 0..a.reps + 1 {
-            let s = Instant::now();
-            let (f, p) = dexnet.net.features(&x, &z)?;
-            let loss = candle_nn::loss::cross_entropy(&dexnet.net.head(&f, &p, None)?, &y)?;
-            opt.backward_step(&loss)?;
-            let _: f32 = loss.to_scalar()?;
-            t.push(s.elapsed().as_secs_f64());
-        }
-        t.remove(0);
-        let training = 64.0 / median(&mut t);
+        // Training, batch 64: f32, then mixed precision on AMX tiles where the CPU has them.
+        let mut dexnet = dexnet;
+        let training = training_rate(&dexnet, a.reps)?;
+        let training_bf16 = if dexnet.net.set_bf16_training(true) { Some(training_rate(&dexnet, a.reps)?) } else { None };
+        dexnet.net.set_bf16_training(false);
         // The planner's calls, ConDex.
         let mut condex = Model::new(Method::Condex, &cfg.network, norm(), 0, &device)?;
         let (cx, cz) = inputs(20, &device)?;
@@ -182,12 +192,17 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             "threads": threads,
             "inference_grasps_per_s_batch_400": inference,
             "training_samples_per_s_batch_64": training,
+            "training_bf16_amx_samples_per_s_batch_64": training_bf16,
             "score_400_with_20_contexts_ms": { "p50": median(&mut score.clone()), "p99": p99(&mut score) },
             "add_one_trial_ms": { "p50": median(&mut add.clone()), "p99": p99(&mut add) },
             "igml_adapt_on_20_and_score_400_ms": { "p50": median(&mut igml_score.clone()), "p99": p99(&mut igml_score) },
         });
         println!("candle {name} ({} parameters, {threads} threads): inference {inference:.0} grasps/s (batch 400)", dexnet.parameter_count());
         println!("candle {name}: training {training:.0} samples/s (batch 64)");
+        match training_bf16 {
+            Some(rate) => println!("candle {name}, bf16 AMX convolutions (mixed precision): training {rate:.0} samples/s (batch 64)"),
+            None => println!("candle {name}, bf16 AMX convolutions: not run (this CPU has no AMX)"),
+        }
         println!(
             "candle {name}: {:.1} MFLOP a grasp forward (ConDex {:.1}); inference runs at {:.0} GFLOP/s, the 400-candidate score at {:.0} GFLOP/s",
             dexnet_flops / 1e6,
@@ -210,7 +225,6 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
         let mut r = r;
         // The same calls on the bf16 AMX trunk (the planner's default where the CPU has it).
         if condex.net.enable_amx_inference()? {
-            let mut dexnet = dexnet;
             dexnet.net.enable_amx_inference()?;
             let mut t = Vec::new();
             for _ in 0..a.reps + 1 {
@@ -247,6 +261,9 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
                 println!("pytorch {version} {name} ({threads} threads): inference {inf:.0} grasps/s (batch 400)");
                 println!("pytorch {name}: training {train:.0} samples/s (batch 64)");
                 println!("candle / pytorch {name}: inference {:.2}x, training {:.2}x", inference / inf, training / train);
+                if let Some(rate) = training_bf16 {
+                    println!("candle bf16 AMX / pytorch f32 {name}: training {:.2}x", rate / train);
+                }
                 r["pytorch"] = json!({ "version": version, "inference_grasps_per_s_batch_400": inf, "training_samples_per_s_batch_64": train });
             }
             Err(why) => println!("pytorch {name}: not run ({why})"),

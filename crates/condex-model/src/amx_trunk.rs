@@ -422,3 +422,197 @@ unsafe fn store_bf16(dst: *mut u16, v: std::arch::x86_64::__m512) {
     let rounded = _mm512_srli_epi32::<16>(_mm512_add_epi32(_mm512_add_epi32(bits, _mm512_set1_epi32(0x7fff)), lsb));
     unsafe { _mm256_storeu_si256(dst.cast(), _mm512_cvtepi32_epi16(rounded)) };
 }
+
+/// A SAME convolution of an NCHW f32 batch on AMX tiles (bf16 inputs and weights, f32 sums):
+/// y [N, O, H, W] = x [N, C, H, W] (*) weight [O, C, k, k] (+ bias) (then ReLU), what
+/// `crate::conv`'s f32 forward computes, to bf16 precision. Mixed-precision training runs its
+/// forward pass and input gradient on this. `None` where AMX is not available or the shape
+/// does not fit the tiles (the caller's f32 kernel then serves).
+pub(crate) fn conv_nchw(x: &[f32], (n, c, h, w): (usize, usize, usize, usize), weight: &[f32], o: usize, k: usize, bias: Option<&[f32]>, relu: bool) -> Option<Vec<f32>> {
+    if !amx::available() || !ConvLayer::supported((o, c, k), (h, w)) {
+        return None;
+    }
+    let zeros = vec![0f32; o];
+    let layer = ConvLayer::new(weight, bias.unwrap_or(&zeros), (o, c, k), (h, w));
+    let hw = h * w;
+    let mut out = vec![0f32; n * o * hw];
+    out.par_chunks_mut(o * hw).zip(x.par_chunks(c * hw)).for_each_init(
+        || (vec![0u16; layer.padded_len()], vec![0f32; hw * o]),
+        |(padded, acc), (y, xb)| {
+            for ci in 0..c {
+                for row in 0..h {
+                    for (col, &v) in xb[(ci * h + row) * w..][..w].iter().enumerate() {
+                        padded[layer.interior(row, col) + ci] = bf16(v);
+                    }
+                }
+            }
+            // SAFETY: AMX is available (checked above); the tiles are configured here, for
+            // this thread, and released after the image.
+            unsafe {
+                TileConfig::all_full().load();
+                layer.run(padded, acc);
+                amx::release();
+            }
+            for (oc, (yo, b)) in y.chunks_exact_mut(hw).zip(&layer.bias).enumerate() {
+                for (px, v) in yo.iter_mut().enumerate() {
+                    let s = acc[px * o + oc] + b;
+                    *v = if relu { s.max(0.0) } else { s };
+                }
+            }
+        },
+    );
+    Some(out)
+}
+
+/// The weight gradient of a SAME convolution on AMX tiles: dW [O, C, k, k] = sum over
+/// images and pixels of grad [N, O, H, W] x shifted x [N, C, H, W], bf16 inputs, f32 sums.
+/// Computed transposed, dW^T [(c / 16, ky, kx, c % 16), O]: a tile of 16 channels' rows,
+/// each 32 pixels of one image row shifted by (ky, kx), is a single strided load from the
+/// padded bf16 image (no columns are built), and the gradient is packed once per image as
+/// the tiles' second operand. `None` where AMX is not available or the shape does not fit:
+/// channels in sixteens, rows of 32k pixels, 16 or 64k outputs.
+pub(crate) fn conv_grad_weight_nchw(x: &[f32], (n, c, h, w): (usize, usize, usize, usize), grad: &[f32], o: usize, k: usize) -> Option<Vec<f32>> {
+    if !amx::available() || c % 16 != 0 || w % 32 != 0 || !(o == 16 || o % 64 == 0) || k % 2 == 0 {
+        return None;
+    }
+    let p = k / 2;
+    let (ph, pw, hw) = (h + 2 * p, w + 2 * p, h * w);
+    let (groups, ot, chunks) = (c / 16, o / 16, hw / 32);
+    let rtiles = groups * k * k;
+    let threads = rayon::current_num_threads().max(1);
+    let per = n.div_ceil(threads);
+    let partials: Vec<Vec<f32>> = (0..threads)
+        .into_par_iter()
+        .map(|t| {
+            let mut dwt = vec![0f32; rtiles * 16 * o];
+            let mut padded = vec![0u16; c * ph * pw];
+            let mut packed = vec![0u16; chunks * ot * 512];
+            for b in t * per..((t + 1) * per).min(n) {
+                let (xb, gb) = (&x[b * c * hw..(b + 1) * c * hw], &grad[b * o * hw..(b + 1) * o * hw]);
+                for ci in 0..c {
+                    for row in 0..h {
+                        let dst = (ci * ph + row + p) * pw + p;
+                        for (d, &v) in padded[dst..dst + w].iter_mut().zip(&xb[(ci * h + row) * w..][..w]) {
+                            *d = bf16(v);
+                        }
+                    }
+                }
+                // packed [chunk][o tile][16 pixel pairs][16 outputs][2]
+                for oc in 0..o {
+                    let (tile, col) = (oc / 16, oc % 16);
+                    for (px, &v) in gb[oc * hw..(oc + 1) * hw].iter().enumerate() {
+                        let (chunk, q) = (px / 32, px % 32);
+                        packed[((chunk * ot + tile) * 16 + q / 2) * 32 + col * 2 + q % 2] = bf16(v);
+                    }
+                }
+                // SAFETY: AMX is available (checked above), the tiles are configured here for
+                // this thread; every pointer below stays inside its buffer: A rows start at
+                // most at (c - 1, h - 1 + 2p, kx + x0) and read 32 values, within pw.
+                unsafe {
+                    TileConfig::all_full().load();
+                    grad_weight_image(&padded, &packed, &mut dwt, (ph, pw, w), (groups, k, ot, chunks));
+                    amx::release();
+                }
+            }
+            dwt
+        })
+        .collect();
+    let mut dw = vec![0f32; o * c * k * k];
+    for part in partials {
+        for g in 0..groups {
+            for ky in 0..k {
+                for kx in 0..k {
+                    let rt = (g * k + ky) * k + kx;
+                    for ci in 0..16 {
+                        for oc in 0..o {
+                            dw[((oc * c + g * 16 + ci) * k + ky) * k + kx] += part[(rt * 16 + ci) * o + oc];
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Some(dw)
+}
+
+/// One image's contribution to dW^T ([`conv_grad_weight_nchw`]): accumulator tiles loaded
+/// from `dwt`, every pixel chunk added, stored back.
+///
+/// # Safety
+/// AMX available, this thread's tiles configured; the buffers sized as the caller makes them.
+unsafe fn grad_weight_image(padded: &[u16], packed: &[u16], dwt: &mut [f32], (ph, pw, w): (usize, usize, usize), (groups, k, ot, chunks): (usize, usize, usize, usize)) {
+    let o = ot * 16;
+    let rtiles = groups * k * k;
+    let (a_stride, c_stride) = (ph * pw * 2, o * 4);
+    let dwt = dwt.as_mut_ptr();
+    // A: channels g*16.., image row y + ky, columns x0 + kx .. + 32 of the padded image.
+    let a_ptr = |rt: usize, chunk: usize| -> *const u8 {
+        let (g, ky, kx) = (rt / (k * k), rt / k % k, rt % k);
+        let (y, x0) = (chunk * 32 / w, chunk * 32 % w);
+        unsafe { padded.as_ptr().add((g * 16 * ph + y + ky) * pw + x0 + kx).cast() }
+    };
+    let b_ptr = |chunk: usize, t: usize| -> *const u8 { unsafe { packed.as_ptr().add((chunk * ot + t) * 512).cast() } };
+    let c_ptr = |rt: usize, t: usize| -> *mut u8 { unsafe { dwt.add(rt * 16 * o + t * 16).cast() } };
+    unsafe {
+        if ot >= 4 {
+            // One tile of rows against four output tiles: A loaded once, used 4 times.
+            for rt in 0..rtiles {
+                for t in (0..ot).step_by(4) {
+                    amx::load::<0>(c_ptr(rt, t), c_stride);
+                    amx::load::<1>(c_ptr(rt, t + 1), c_stride);
+                    amx::load::<2>(c_ptr(rt, t + 2), c_stride);
+                    amx::load::<3>(c_ptr(rt, t + 3), c_stride);
+                    for chunk in 0..chunks {
+                        amx::load::<4>(a_ptr(rt, chunk), a_stride);
+                        amx::load::<5>(b_ptr(chunk, t), 64);
+                        amx::load::<6>(b_ptr(chunk, t + 1), 64);
+                        amx::load::<7>(b_ptr(chunk, t + 2), 64);
+                        amx::dot_bf16::<0, 4, 5>();
+                        amx::dot_bf16::<1, 4, 6>();
+                        amx::dot_bf16::<2, 4, 7>();
+                        amx::load::<5>(b_ptr(chunk, t + 3), 64);
+                        amx::dot_bf16::<3, 4, 5>();
+                    }
+                    amx::store::<0>(c_ptr(rt, t), c_stride);
+                    amx::store::<1>(c_ptr(rt, t + 1), c_stride);
+                    amx::store::<2>(c_ptr(rt, t + 2), c_stride);
+                    amx::store::<3>(c_ptr(rt, t + 3), c_stride);
+                }
+            }
+        } else {
+            // 16 outputs: four tiles of rows against the one output tile, B used 4 times.
+            let mut rt = 0;
+            while rt + 4 <= rtiles {
+                amx::load::<0>(c_ptr(rt, 0), c_stride);
+                amx::load::<1>(c_ptr(rt + 1, 0), c_stride);
+                amx::load::<2>(c_ptr(rt + 2, 0), c_stride);
+                amx::load::<3>(c_ptr(rt + 3, 0), c_stride);
+                for chunk in 0..chunks {
+                    amx::load::<5>(b_ptr(chunk, 0), 64);
+                    amx::load::<4>(a_ptr(rt, chunk), a_stride);
+                    amx::dot_bf16::<0, 4, 5>();
+                    amx::load::<6>(a_ptr(rt + 1, chunk), a_stride);
+                    amx::dot_bf16::<1, 6, 5>();
+                    amx::load::<4>(a_ptr(rt + 2, chunk), a_stride);
+                    amx::dot_bf16::<2, 4, 5>();
+                    amx::load::<6>(a_ptr(rt + 3, chunk), a_stride);
+                    amx::dot_bf16::<3, 6, 5>();
+                }
+                amx::store::<0>(c_ptr(rt, 0), c_stride);
+                amx::store::<1>(c_ptr(rt + 1, 0), c_stride);
+                amx::store::<2>(c_ptr(rt + 2, 0), c_stride);
+                amx::store::<3>(c_ptr(rt + 3, 0), c_stride);
+                rt += 4;
+            }
+            for rt in rt..rtiles {
+                amx::load::<0>(c_ptr(rt, 0), c_stride);
+                for chunk in 0..chunks {
+                    amx::load::<5>(b_ptr(chunk, 0), 64);
+                    amx::load::<4>(a_ptr(rt, chunk), a_stride);
+                    amx::dot_bf16::<0, 4, 5>();
+                }
+                amx::store::<0>(c_ptr(rt, 0), c_stride);
+            }
+        }
+    }
+}

@@ -53,6 +53,22 @@ pub struct TrainingConfig {
     /// The rate a `cosine` schedule ends at (default 0).
     #[serde(default)]
     pub min_learning_rate: f64,
+    /// The convolutions' arithmetic (default f32).
+    #[serde(default)]
+    pub precision: Precision,
+}
+
+/// The convolutions' arithmetic in training.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// f32 throughout.
+    #[default]
+    F32,
+    /// Mixed precision where the CPU has AMX: forward passes and input gradients of the
+    /// convolutions with bf16 inputs and weights on AMX tiles (f32 sums); weight gradients,
+    /// the optimizer and everything else f32. Elsewhere the same as f32.
+    Bf16,
 }
 
 /// The learning-rate schedule.

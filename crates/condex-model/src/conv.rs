@@ -180,9 +180,12 @@ fn conv_forward(x: &[f32], (n, c, h, w): (usize, usize, usize, usize), wt: &[f32
     out
 }
 
-/// relu(x [N, C, H, W] (*) weight [O, C, k, k] + bias [O]) -> [N, O, H, W], fused.
+/// relu(x [N, C, H, W] (*) weight [O, C, k, k] + bias [O]) -> [N, O, H, W], fused. With
+/// `bf16`, the forward pass and the input gradient run on AMX tiles where the CPU has them
+/// (`crate::amx_trunk::conv_nchw`); the weight gradient stays f32.
 struct ConvRelu {
     k: usize,
+    bf16: bool,
 }
 
 impl CustomOp3 for ConvRelu {
@@ -196,15 +199,19 @@ impl CustomOp3 for ConvRelu {
         let x = contiguous_f32(s1, l1, self.name())?;
         let wt = contiguous_f32(s2, l2, self.name())?;
         let bias = contiguous_f32(s3, l3, self.name())?;
-        let out = conv_forward(x, dims, wt, o, self.k, Some(bias), true);
+        let out = match self.bf16 {
+            true => crate::amx_trunk::conv_nchw(x, dims, wt, o, self.k, Some(bias), true),
+            false => None,
+        };
+        let out = out.unwrap_or_else(|| conv_forward(x, dims, wt, o, self.k, Some(bias), true));
         Ok((CpuStorage::F32(out), Shape::from((dims.0, o, dims.2, dims.3))))
     }
 
     fn bwd(&self, x: &Tensor, weight: &Tensor, _bias: &Tensor, res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         // Through the ReLU: the gradient flows where the output is positive.
         let grad = (grad * res.gt(0f32)?.to_dtype(DType::F32)?)?.contiguous()?;
-        let dx = grad.apply_op2_no_bwd(&weight.contiguous()?, &ConvGradInput { k: self.k })?;
-        let dw = x.contiguous()?.apply_op2_no_bwd(&grad, &ConvGradWeight { k: self.k })?;
+        let dx = grad.apply_op2_no_bwd(&weight.contiguous()?, &ConvGradInput { k: self.k, bf16: self.bf16 })?;
+        let dw = x.contiguous()?.apply_op2_no_bwd(&grad, &ConvGradWeight { k: self.k, bf16: self.bf16 })?;
         let db = grad.sum(3)?.sum(2)?.sum(0)?;
         Ok((Some(dx), Some(dw), Some(db)))
     }
@@ -215,6 +222,7 @@ impl CustomOp3 for ConvRelu {
 /// transposed (O <-> C) and flipped in both axes, so it runs on the forward kernel.
 struct ConvGradInput {
     k: usize,
+    bf16: bool,
 }
 
 impl CustomOp2 for ConvGradInput {
@@ -239,7 +247,11 @@ impl CustomOp2 for ConvGradInput {
                 }
             }
         }
-        let out = conv_forward(grad, (n, o, h, w), &flipped, c, k, None, false);
+        let out = match self.bf16 {
+            true => crate::amx_trunk::conv_nchw(grad, (n, o, h, w), &flipped, c, k, None, false),
+            false => None,
+        };
+        let out = out.unwrap_or_else(|| conv_forward(grad, (n, o, h, w), &flipped, c, k, None, false));
         Ok((CpuStorage::F32(out), Shape::from((n, c, h, w))))
     }
 }
@@ -251,6 +263,8 @@ const GRAD_WEIGHT_BAND_FLOATS: usize = 256 * 1024;
 /// grad_band [O, band] * cols_band^T, with the transposed columns of the forward pass.
 struct ConvGradWeight {
     k: usize,
+    /// On AMX tiles where the shape fits (`crate::amx_trunk::conv_grad_weight_nchw`).
+    bf16: bool,
 }
 
 impl CustomOp2 for ConvGradWeight {
@@ -263,6 +277,11 @@ impl CustomOp2 for ConvGradWeight {
         let o = l2.shape().dims4()?.1;
         let x = contiguous_f32(s1, l1, self.name())?;
         let grad = contiguous_f32(s2, l2, self.name())?;
+        if self.bf16 {
+            if let Some(dw) = crate::amx_trunk::conv_grad_weight_nchw(x, (n, c, h, w), grad, o, self.k) {
+                return Ok((CpuStorage::F32(dw), Shape::from((o, c, self.k, self.k))));
+            }
+        }
         let g = Geometry { c, h, w, k: self.k };
         let (hw, row) = (g.hw(), g.row());
         let band = (GRAD_WEIGHT_BAND_FLOATS / (w * row)).clamp(1, h);
@@ -302,14 +321,15 @@ impl CustomOp2 for ConvGradWeight {
 }
 
 /// A SAME-padded, stride-1 convolution followed by a ReLU: x [N, C, H, W], weight
-/// [O, C, k, k] (odd k), bias [O] -> relu(conv + bias) [N, O, H, W].
-pub fn conv2d_same_relu(x: &Tensor, weight: &Tensor, bias: &Tensor) -> Result<Tensor> {
+/// [O, C, k, k] (odd k), bias [O] -> relu(conv + bias) [N, O, H, W]. `bf16`: mixed
+/// precision on AMX tiles where the CPU has them (see [`ConvRelu`]).
+pub fn conv2d_same_relu(x: &Tensor, weight: &Tensor, bias: &Tensor, bf16: bool) -> Result<Tensor> {
     let (_, c, _, _) = x.dims4()?;
     let (o, wc, k, k2) = weight.dims4()?;
     if wc != c || k != k2 || k % 2 == 0 || bias.dims() != [o] {
         candle_core::bail!("conv2d_same_relu: input has {c} channels, kernel is {:?}, bias {:?}", weight.dims(), bias.dims());
     }
-    x.contiguous()?.apply_op3(&weight.contiguous()?, &bias.contiguous()?, ConvRelu { k })
+    x.contiguous()?.apply_op3(&weight.contiguous()?, &bias.contiguous()?, ConvRelu { k, bf16 })
 }
 
 #[cfg(test)]
@@ -331,7 +351,7 @@ mod tests {
             let x = Var::from_vec(data(n * c * hw * hw, 1), (n, c, hw, hw), &dev).unwrap();
             let wt = Var::from_vec(data(o * c * k * k, 2), (o, c, k, k), &dev).unwrap();
             let b = Var::from_vec(data(o, 3), o, &dev).unwrap();
-            let ours = conv2d_same_relu(&x, &wt, &b).unwrap();
+            let ours = conv2d_same_relu(&x, &wt, &b, false).unwrap();
             let theirs = x.conv2d(&wt, k / 2, 1, 1, 1).unwrap().broadcast_add(&b.reshape((1, o, 1, 1)).unwrap()).unwrap().relu().unwrap();
             let diff = (&ours - &theirs).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
             assert!(diff < 1e-4, "forward differs by {diff}");
@@ -342,6 +362,38 @@ mod tests {
                 let d = (a - bb).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
                 let scale = bb.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap().max(1.0);
                 assert!(d / scale < 1e-4, "{name} gradient differs by {d} (scale {scale}) for c={c} o={o} k={k}");
+            }
+        }
+    }
+
+    /// Mixed precision: the forward pass and input gradient on AMX tiles, to bf16's precision
+    /// (8 significant bits in, f32 sums), for the network's shapes (the tiles take 16, 32 or
+    /// 64k output channels on rows of 16k pixels; conv1_1's input gradient, 1 channel, stays
+    /// f32).
+    #[test]
+    fn bf16_tiles_match_the_f32_kernels_to_bf16_precision() {
+        if !crate::amx::available() {
+            eprintln!("AMX not available on this machine: the bf16 convolution is not tested here");
+            return;
+        }
+        let dev = Device::Cpu;
+        for (n, c, o, k, hw) in [(3, 1, 16, 7, 32), (2, 16, 16, 5, 32), (2, 32, 32, 3, 16), (2, 64, 64, 3, 16), (3, 64, 64, 5, 32)] {
+            let x = Var::from_vec(data(n * c * hw * hw, 1), (n, c, hw, hw), &dev).unwrap();
+            let wt = Var::from_vec(data(o * c * k * k, 2).iter().map(|v| v * 0.1).collect(), (o, c, k, k), &dev).unwrap();
+            let b = Var::from_vec(data(o, 3), o, &dev).unwrap();
+            let exact = conv2d_same_relu(&x, &wt, &b, false).unwrap();
+            let mixed = conv2d_same_relu(&x, &wt, &b, true).unwrap();
+            let rel = |a: &Tensor, e: &Tensor| {
+                let d = (a - e).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+                d / e.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap().max(1e-6)
+            };
+            let r = rel(&mixed, &exact);
+            assert!(r < 1e-2 && r > 0.0, "forward: relative difference {r} for c={c} o={o} k={k} (0 would mean f32 ran)");
+            let g1 = exact.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+            let g2 = mixed.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+            for (name, v) in [("x", x.as_tensor()), ("weight", wt.as_tensor()), ("bias", b.as_tensor())] {
+                let r = rel(g2.get(v).unwrap(), g1.get(v).unwrap());
+                assert!(r < 2e-2, "{name} gradient: relative difference {r} for c={c} o={o} k={k}");
             }
         }
     }

@@ -17,7 +17,7 @@ pub mod train;
 
 pub use adapt::AdaptationState;
 pub use checkpoint::{CheckpointMeta, Model};
-pub use config::{IgmlConfig, LrSchedule, ModelConfig, NetworkConfig, TrainingConfig};
+pub use config::{IgmlConfig, LrSchedule, ModelConfig, NetworkConfig, Precision, TrainingConfig};
 pub use data::{ObjectSpan, TrialTable};
 pub use net::{GraspNet, Method, Normalization};
 

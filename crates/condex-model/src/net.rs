@@ -86,15 +86,17 @@ const LRN: (usize, f64, f64, f64) = (2, 2e-5, 0.75, 1.0);
 struct Conv {
     weight: Tensor,
     bias: Tensor,
+    /// Mixed precision on AMX tiles ([`GraspNet::set_bf16_training`]).
+    bf16: bool,
 }
 
 impl Conv {
     fn new(in_c: usize, out_c: usize, k: usize, vb: VarBuilder) -> Result<Self> {
-        Ok(Self { weight: vb.get((out_c, in_c, k, k), "weight")?, bias: vb.get(out_c, "bias")? })
+        Ok(Self { weight: vb.get((out_c, in_c, k, k), "weight")?, bias: vb.get(out_c, "bias")?, bf16: false })
     }
     /// relu(conv(x) + bias), fused.
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        conv2d_same_relu(x, &self.weight, &self.bias)
+        conv2d_same_relu(x, &self.weight, &self.bias, self.bf16)
     }
 }
 
@@ -201,6 +203,17 @@ impl GraspNet {
         };
         self.amx = AmxTrunk::new(&weights, self.normalization, (r, a as f32, b as f32, k as f32))?;
         Ok(self.amx.is_some())
+    }
+
+    /// Mixed-precision convolutions for training: forward passes and input gradients with bf16
+    /// inputs and weights on AMX tiles (f32 sums), weight gradients and everything else f32.
+    /// Returns whether it takes effect (false where the CPU has no AMX: f32 throughout).
+    pub fn set_bf16_training(&mut self, on: bool) -> bool {
+        let t = &mut self.trunk;
+        for c in [&mut t.conv1_1, &mut t.conv1_2, &mut t.conv2_1, &mut t.conv2_2] {
+            c.bf16 = on;
+        }
+        on && crate::amx::available()
     }
 
     /// Whether scoring runs on the bf16 AMX trunk.

@@ -288,7 +288,7 @@ pub fn train(
         Ok(model)
     };
     let mut warm_start = serde_json::Value::Null;
-    let (model, start_step) = match start {
+    let (mut model, start_step) = match start {
         Start::Resume { model, step } => (model, step),
         Start::Fresh => (fresh(table.normalization(&train_objects))?, 0),
         Start::WarmStart { model: src, from } => {
@@ -306,6 +306,10 @@ pub fn train(
         return Err(ModelError::Training(format!(
             "the checkpoint to resume was meta-trained with {:?}, the config says {:?}: the inner loop cannot change mid-training",
             model.net.igml, config.igml)));
+    }
+    let bf16 = model.net.set_bf16_training(t.precision == crate::config::Precision::Bf16);
+    if t.precision == crate::config::Precision::Bf16 && !bf16 {
+        tracing::warn!("training.precision = \"bf16\", but this CPU has no AMX: training in f32");
     }
     let mut opt = AdamW::new(
         model.vars.all_vars(),
