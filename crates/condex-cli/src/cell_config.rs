@@ -317,6 +317,9 @@ mod tests {
         std::fs::write(&p, DEFAULT_CELL_TOML.replace("setpoint_timeout_ms = 100", "setpoint_timeout_ms = 0")).unwrap();
         let e = format!("{:#}", CellConfig::load(Some(&p)).unwrap_err());
         assert!(e.contains("arm_control.setpoint_timeout_ms") && e.contains("cell.toml"), "{e}");
+        std::fs::write(&p, DEFAULT_CELL_TOML.replace("inference = \"auto\"", "inference = \"bf8\"")).unwrap();
+        let e = format!("{:#}", CellConfig::load(Some(&p)).unwrap_err());
+        assert!(e.contains("grasp_planner.inference"), "{e}");
         std::fs::write(&p, DEFAULT_CELL_TOML.replace("[sim_hw]", "[sim_hw]\nbogus = 1")).unwrap();
         let e = format!("{:#}", CellConfig::load(Some(&p)).unwrap_err());
         assert!(e.contains("bogus"), "{e}");
