@@ -1,7 +1,7 @@
 //! Intel AMX (Advanced Matrix Extensions) tiles for bf16 matrix products, by inline assembly
 //! (Rust's AMX intrinsics are unstable). Eight tile registers of 16 rows x 64 bytes;
 //! `tdpbf16ps` adds a 16x32 bf16 tile times a 32x16 bf16 tile (pairs of rows interleaved,
-//! "VNNI" layout) into a 16x16 f32 tile: 16 K multiply-adds in one instruction. This machine's
+//! "VNNI" layout) into a 16x16 f32 tile: 8192 multiply-adds (K = 32) in one instruction. This machine's
 //! cores reach about 2.6 TFLOP/s with it, ten times the AVX-512 f32 GEMM.
 //!
 //! [`available`] checks the CPU (AMX-TILE, AMX-BF16, AVX-512) and asks Linux for permission to
@@ -36,6 +36,10 @@ fn detect() -> bool {
     // SAFETY: arch_prctl with these arguments only changes this process's permitted xsave
     // features; a kernel without AMX support answers with an error.
     let rc = unsafe { libc::syscall(libc::SYS_arch_prctl, ARCH_REQ_XCOMP_PERM, XFEATURE_XTILEDATA) };
+    if rc != 0 {
+        // ENOSPC: some thread's alternate signal stack is too small for the tile state.
+        tracing::info!("AMX present but Linux refused the tile state ({}): computing in f32", std::io::Error::last_os_error());
+    }
     rc == 0
 }
 
@@ -43,6 +47,7 @@ fn detect() -> bool {
 fn detect() -> bool {
     false
 }
+// Off x86_64 the wrappers below compile to nothing; `available()` is false, so they never run.
 
 /// The tile configuration every kernel here uses: palette 1, all eight tiles 16 rows of 64
 /// bytes (16 f32 or 32 bf16 a row).
@@ -69,6 +74,7 @@ impl TileConfig {
     /// [`available`] must have returned true.
     #[inline]
     pub unsafe fn load(&self) {
+        #[cfg(target_arch = "x86_64")]
         unsafe { std::arch::asm!("ldtilecfg [{}]", in(reg) self.0.as_ptr(), options(nostack, readonly)) };
     }
 }
@@ -79,6 +85,7 @@ impl TileConfig {
 /// [`available`] must have returned true.
 #[inline]
 pub unsafe fn release() {
+    #[cfg(target_arch = "x86_64")]
     unsafe { std::arch::asm!("tilerelease", options(nostack, nomem)) };
 }
 
@@ -88,6 +95,7 @@ pub unsafe fn release() {
 /// Tiles configured ([`TileConfig::load`]).
 #[inline(always)]
 pub unsafe fn zero<const T: u8>() {
+    #[cfg(target_arch = "x86_64")]
     unsafe { std::arch::asm!("tilezero tmm{t}", t = const T, options(nostack, nomem)) };
 }
 
@@ -97,6 +105,7 @@ pub unsafe fn zero<const T: u8>() {
 /// Tiles configured; the 16 rows lie in readable memory.
 #[inline(always)]
 pub unsafe fn load<const T: u8>(ptr: *const u8, stride: usize) {
+    #[cfg(target_arch = "x86_64")]
     unsafe { std::arch::asm!("tileloadd tmm{t}, [{p} + {s} * 1]", t = const T, p = in(reg) ptr, s = in(reg) stride, options(nostack, readonly)) };
 }
 
@@ -106,6 +115,7 @@ pub unsafe fn load<const T: u8>(ptr: *const u8, stride: usize) {
 /// Tiles configured; the 16 rows lie in writable memory nothing else uses meanwhile.
 #[inline(always)]
 pub unsafe fn store<const T: u8>(ptr: *mut u8, stride: usize) {
+    #[cfg(target_arch = "x86_64")]
     unsafe { std::arch::asm!("tilestored [{p} + {s} * 1], tmm{t}", t = const T, p = in(reg) ptr, s = in(reg) stride, options(nostack)) };
 }
 
@@ -115,6 +125,7 @@ pub unsafe fn store<const T: u8>(ptr: *mut u8, stride: usize) {
 /// Tiles configured.
 #[inline(always)]
 pub unsafe fn dot_bf16<const C: u8, const A: u8, const B: u8>() {
+    #[cfg(target_arch = "x86_64")]
     unsafe { std::arch::asm!("tdpbf16ps tmm{c}, tmm{a}, tmm{b}", c = const C, a = const A, b = const B, options(nostack, nomem)) };
 }
 
@@ -122,7 +133,7 @@ pub unsafe fn dot_bf16<const C: u8, const A: u8, const B: u8>() {
 #[inline(always)]
 pub fn bf16(v: f32) -> u16 {
     let b = v.to_bits();
-    ((b + 0x7fff + ((b >> 16) & 1)) >> 16) as u16
+    (b.wrapping_add(0x7fff + ((b >> 16) & 1)) >> 16) as u16
 }
 
 /// bf16 -> f32 (exact).

@@ -1,7 +1,10 @@
 //! The GQ-CNN's conv trunk for inference on AMX tiles: bf16 inputs and weights, f32
 //! accumulation, one image at a time through all four convolutions, both LRNs and both
-//! max-pools while it stays in L1/L2. Scoring is what the grasp planner waits for; training
-//! keeps the f32 kernels of [`crate::conv`].
+//! max-pools while it stays in L1/L2. Scoring is what the grasp planner waits for. The same
+//! tile convolution serves mixed-precision training ([`conv_nchw`]: forward passes and input
+//! gradients), with a weight-gradient kernel for the layers whose rows are 32 pixels and
+//! channels a multiple of 16 ([`conv_grad_weight_nchw`]: conv1_2); the other weight
+//! gradients stay in the f32 kernels of [`crate::conv`].
 //!
 //! **Layout.** Activations are NHWC, zero-padded, bf16. For output pixel x of row y and
 //! kernel row ky, the (kx, channel) values the convolution needs are contiguous in memory:
@@ -11,6 +14,10 @@
 //! weights are packed once per chunk as 32x16 tiles, zero where a chunk runs past the
 //! kernel. conv1_1 (C = 1) reads 32 pixels a chunk and uses 7 of them; it is 9% of the
 //! multiply-adds. Each 16x16 f32 result tile is stored straight into the NHWC output.
+//!
+//! **Inputs must be finite.** Chunk lanes past the kernel (zero weights) still read real
+//! pixels, and 0 x NaN is NaN, so a NaN would spread beyond its receptive field. Frames
+//! with NaN or inf are rejected at ingest, before any crop is made.
 //!
 //! **Precision.** Inputs and weights rounded to bf16 (8 significant bits), products summed in
 //! f32. Against the f32 trunk, success probabilities differ by about 1e-3 (the tests and
@@ -43,8 +50,13 @@ struct ConvLayer {
 }
 
 impl ConvLayer {
-    /// weight [O, C, k, k] (f32, row-major), bias [O], on images h x w.
+    /// weight [O, C, k, k] (f32, row-major), bias [O], on images h x w. Panics on a shape
+    /// [`ConvLayer::supported`] refuses or on buffers of the wrong length: the tile loads'
+    /// bounds rest on both.
     fn new(weight: &[f32], bias: &[f32], (o, c, k): (usize, usize, usize), (h, w): (usize, usize)) -> Self {
+        assert!(c > 0 && Self::supported((o, c, k), (h, w)), "conv {o}x{c}x{k}x{k} on {h}x{w} does not fit the tiles");
+        assert_eq!(weight.len(), o * c * k * k, "weight [O, C, k, k]");
+        assert_eq!(bias.len(), o, "bias [O]");
         let chunks = (k * c).div_ceil(32);
         let p = k / 2;
         let ph = h + 2 * p;
@@ -96,7 +108,8 @@ impl ConvLayer {
         let blocks = self.h * self.w / 16;
         let nb = self.o / 16;
         // SAFETY (for the closures below): every A row lies inside `input` (checked above),
-        // B tiles inside `packed`, C tiles inside `acc` (blocks * 16 rows of o floats).
+        // B tiles inside `packed`, C tiles inside `acc` (blocks * 16 rows of o floats); the
+        // groups of blocks are whole because `new` accepted only `supported` shapes.
         let a_ptr = |m: usize, ky: usize, j: usize| -> *const u8 {
             let (y, x0) = (m * 16 / self.w, m * 16 % self.w);
             unsafe { input.as_ptr().add(((y + ky) * self.pw + x0) * self.c + j * 32).cast() }
@@ -191,8 +204,12 @@ impl ConvLayer {
     }
 
     /// Whether the tile kernels handle this shape: outputs in whole tiles (16, 32 or a
-    /// multiple of 64), rows in whole 16-pixel blocks, blocks in whole groups.
-    fn supported((o, _c, k): (usize, usize, usize), (h, w): (usize, usize)) -> bool {
+    /// multiple of 64, at most 256: [`activate`] holds a pixel's channels in 16 vectors),
+    /// rows in whole 16-pixel blocks, blocks in whole groups, a non-empty image.
+    fn supported((o, c, k): (usize, usize, usize), (h, w): (usize, usize)) -> bool {
+        if c == 0 || h == 0 || w == 0 {
+            return false;
+        }
         let group = match o / 16 {
             1 => 4,
             2 => 2,
@@ -245,6 +262,9 @@ impl AmxTrunk {
             layers.push(ConvLayer::new(&wv, &bv, (o, c, k), hw));
         }
         let layers: [ConvLayer; 4] = layers.try_into().map_err(|_| candle_core::Error::Msg("four conv layers".into()))?;
+        if layers[0].c != 1 || layers.windows(2).any(|p| p[1].c != p[0].o) {
+            candle_core::bail!("amx trunk: the conv layers do not chain from one input channel");
+        }
         let f = layers[3].o;
         // fc3 weight [fc3, f * 64] with columns c * 64 + y * 8 + x -> (y * 8 + x) * f + c.
         let w3 = weights.fc3.weight();
@@ -261,8 +281,9 @@ impl AmxTrunk {
                 }
             }
         }
-        let fc3 = Linear::new(Tensor::from_vec(perm, (out, inp), &Device::Cpu)?, weights.fc3.bias().cloned());
-        let pc1 = Linear::new(weights.pc1.weight().detach(), weights.pc1.bias().map(|b| b.detach()));
+        // Copies: a `Var`'s storage is updated in place by the optimizer.
+        let fc3 = Linear::new(Tensor::from_vec(perm, (out, inp), &Device::Cpu)?, weights.fc3.bias().map(|b| b.detach().copy()).transpose()?);
+        let pc1 = Linear::new(weights.pc1.weight().detach().copy()?, weights.pc1.bias().map(|b| b.detach().copy()).transpose()?);
         Ok(Some(Self { layers, normalization, lrn, fc3, pc1 }))
     }
 
@@ -411,6 +432,11 @@ unsafe fn activate(acc: &mut [f32], l: &ConvLayer, lrn: Option<Lrn>, mut sink: S
     }
 }
 
+#[cfg(not(target_arch = "x86_64"))]
+unsafe fn activate(_: &mut [f32], _: &ConvLayer, _: Option<Lrn>, _: Sink) {
+    unreachable!("AMX kernels run on x86_64 only (`amx::available()` is false elsewhere)")
+}
+
 /// 16 f32 -> 16 bf16 at `dst`, rounding to nearest even as [`bf16`] does.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
@@ -429,7 +455,7 @@ unsafe fn store_bf16(dst: *mut u16, v: std::arch::x86_64::__m512) {
 /// forward pass and input gradient on this. `None` where AMX is not available or the shape
 /// does not fit the tiles (the caller's f32 kernel then serves).
 pub(crate) fn conv_nchw(x: &[f32], (n, c, h, w): (usize, usize, usize, usize), weight: &[f32], o: usize, k: usize, bias: Option<&[f32]>, relu: bool) -> Option<Vec<f32>> {
-    if !amx::available() || !ConvLayer::supported((o, c, k), (h, w)) {
+    if !amx::available() || !ConvLayer::supported((o, c, k), (h, w)) || x.len() != n * c * h * w || weight.len() != o * c * k * k {
         return None;
     }
     let zeros = vec![0f32; o];
@@ -472,7 +498,7 @@ pub(crate) fn conv_nchw(x: &[f32], (n, c, h, w): (usize, usize, usize, usize), w
 /// the tiles' second operand. `None` where AMX is not available or the shape does not fit:
 /// channels in sixteens, rows of 32k pixels, 16 or 64k outputs.
 pub(crate) fn conv_grad_weight_nchw(x: &[f32], (n, c, h, w): (usize, usize, usize, usize), grad: &[f32], o: usize, k: usize) -> Option<Vec<f32>> {
-    if !amx::available() || c % 16 != 0 || w % 32 != 0 || !(o == 16 || o % 64 == 0) || k % 2 == 0 {
+    if !amx::available() || c == 0 || h == 0 || w == 0 || c % 16 != 0 || w % 32 != 0 || !(o == 16 || (o > 0 && o % 64 == 0)) || k % 2 == 0 {
         return None;
     }
     let p = k / 2;
@@ -612,6 +638,53 @@ unsafe fn grad_weight_image(padded: &[u16], packed: &[u16], dwt: &mut [f32], (ph
                     amx::dot_bf16::<0, 4, 5>();
                 }
                 amx::store::<0>(c_ptr(rt, 0), c_stride);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The AVX-512 activation (bias, ReLU, LRN across vectors, 2x2 max-pool) against the
+    /// formula, with an alpha large enough that a wrong neighbour would show (DexNet's 2e-5
+    /// barely moves the values).
+    #[test]
+    fn activation_matches_the_lrn_formula_across_channel_vectors() {
+        if !amx::available() {
+            eprintln!("AMX not available on this machine: the AVX-512 activation is not tested here");
+            return;
+        }
+        let (h, w, k, c) = (16, 16, 3, 16);
+        let lrn: Lrn = (2, 0.1, 0.75, 1.0);
+        for o in [16, 32, 64] {
+            let bias: Vec<f32> = (0..o).map(|i| (i % 5) as f32 * 0.1 - 0.2).collect();
+            let layer = ConvLayer::new(&vec![0.0; o * c * k * k], &bias, (o, c, k), (h, w));
+            let mut acc: Vec<f32> = (0..h * w * o).map(|i| ((i * 7919 % 1000) as f32 / 250.0) - 1.5).collect();
+            // The formula, pixel by pixel (HWC).
+            let mut want = vec![0f32; h * w * o];
+            for px in 0..h * w {
+                let v: Vec<f32> = (0..o).map(|ch| (acc[px * o + ch] + bias[ch]).max(0.0)).collect();
+                for ch in 0..o {
+                    let s: f32 = (ch.saturating_sub(2)..=(ch + 2).min(o - 1)).map(|j| v[j] * v[j]).sum();
+                    want[px * o + ch] = v[ch] / (1.0 + 0.1 * s).powf(0.75);
+                }
+            }
+            let mut pooled = vec![0f32; h / 2 * w / 2 * o];
+            for y in 0..h / 2 {
+                for x in 0..w / 2 {
+                    for ch in 0..o {
+                        let at = |dy: usize, dx: usize| want[((2 * y + dy) * w + 2 * x + dx) * o + ch];
+                        pooled[(y * w / 2 + x) * o + ch] = at(0, 0).max(at(0, 1)).max(at(1, 0)).max(at(1, 1));
+                    }
+                }
+            }
+            let mut got = vec![0f32; pooled.len()];
+            // SAFETY: AMX (and so AVX-512) is available; o is 16, 32 or 64.
+            unsafe { activate(&mut acc, &layer, Some(lrn), Sink::Features(&mut got)) };
+            for (i, (g, e)) in got.iter().zip(&pooled).enumerate() {
+                assert!((g - e).abs() <= 1e-5 * e.abs().max(1.0), "o = {o}, value {i}: {g} against {e}");
             }
         }
     }

@@ -66,8 +66,9 @@ pub enum Precision {
     #[default]
     F32,
     /// Mixed precision where the CPU has AMX: forward passes and input gradients of the
-    /// convolutions with bf16 inputs and weights on AMX tiles (f32 sums); weight gradients,
-    /// the optimizer and everything else f32. Elsewhere the same as f32.
+    /// convolutions, and conv1_2's weight gradient, with bf16 inputs and weights on AMX
+    /// tiles (f32 sums); the other weight gradients, the optimizer, the weights and
+    /// everything else f32. Elsewhere the same as f32.
     Bf16,
 }
 

@@ -182,7 +182,8 @@ fn conv_forward(x: &[f32], (n, c, h, w): (usize, usize, usize, usize), wt: &[f32
 
 /// relu(x [N, C, H, W] (*) weight [O, C, k, k] + bias [O]) -> [N, O, H, W], fused. With
 /// `bf16`, the forward pass and the input gradient run on AMX tiles where the CPU has them
-/// (`crate::amx_trunk::conv_nchw`); the weight gradient stays f32.
+/// (`crate::amx_trunk::conv_nchw`), and the weight gradient too where its shape fits
+/// (`conv_grad_weight_nchw`: conv1_2); the rest stays f32.
 struct ConvRelu {
     k: usize,
     bf16: bool,
@@ -394,6 +395,11 @@ mod tests {
             for (name, v) in [("x", x.as_tensor()), ("weight", wt.as_tensor()), ("bias", b.as_tensor())] {
                 let r = rel(g2.get(v).unwrap(), g1.get(v).unwrap());
                 assert!(r < 2e-2, "{name} gradient: relative difference {r} for c={c} o={o} k={k}");
+                // Where the tiles take the weight gradient (channels in sixteens, rows of 32
+                // pixels), it must not be the f32 kernel's.
+                if name == "weight" && c % 16 == 0 && hw % 32 == 0 {
+                    assert!(r > 0.0, "the weight gradient for c={c} o={o} k={k} came from the f32 kernel");
+                }
             }
         }
     }

@@ -205,8 +205,9 @@ impl GraspNet {
         Ok(self.amx.is_some())
     }
 
-    /// Mixed-precision convolutions for training: forward passes and input gradients with bf16
-    /// inputs and weights on AMX tiles (f32 sums), weight gradients and everything else f32.
+    /// Mixed-precision convolutions for training: forward passes, input gradients and
+    /// conv1_2's weight gradient with bf16 inputs and weights on AMX tiles (f32 sums); the
+    /// other weight gradients and everything else f32.
     /// Returns whether it takes effect (false where the CPU has no AMX: f32 throughout).
     pub fn set_bf16_training(&mut self, on: bool) -> bool {
         let t = &mut self.trunk;
