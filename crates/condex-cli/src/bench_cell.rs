@@ -3,7 +3,7 @@
 //! Letters on the table): ingest (raw u16 to meters, inpainting), segmentation, sampling,
 //! cropping and scoring, for each policy. Figures are p50/p99 over frames and repetitions;
 //! JSON beside. Each policy runs with f32 scoring and, where the CPU has AMX, with the bf16
-//! AMX trunk (`grasp_planner.inference = "auto"`, the default). The live cell's figure (real processes, with the 1 kHz loops competing for
+//! AMX trunk (`grasp_planner.inference = "bf16"`; "auto", the default, picks it where the CPU has AMX). The live cell's figure (real processes, with the 1 kHz loops competing for
 //! the cores) is the `frame to command` line of `condex cell up`'s summary.
 
 use crate::cell::quantile;
@@ -69,7 +69,7 @@ pub fn run(a: &BenchCellArgs) -> Result<()> {
     for (name, policy, candidates) in policies {
         runs.push((format!("{name} f32"), policy, candidates, "f32"));
         if condex_model::amx::available() {
-            runs.push((format!("{name} amx-bf16"), policy, candidates, "auto"));
+            runs.push((format!("{name} amx-bf16"), policy, candidates, "bf16"));
         }
     }
     for (name, policy, candidates, inference) in runs {

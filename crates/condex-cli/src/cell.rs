@@ -333,6 +333,11 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
     let run_id = a.run_id.clone().unwrap_or_else(|| format!("{}-{}", utc_stamp(), config.grasp_planner.planner));
     let run_dir = config.launcher.logs_dir.join(&run_id);
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating the run's log folder {}", run_dir.display()))?;
+    // The effective config names the arithmetic "auto" resolves to on this machine, so the
+    // recording replays with the scores it was made with, or says why it cannot.
+    if config.grasp_planner.inference == "auto" {
+        config.grasp_planner.inference = if condex_model::amx::available() { "bf16" } else { "f32" }.into();
+    }
     let config_path = run_dir.join("cell.toml");
     std::fs::write(&config_path, toml::to_string(&config)?).with_context(|| format!("writing {}", config_path.display()))?;
     let ns = config.bus.namespace.clone();

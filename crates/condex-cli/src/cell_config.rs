@@ -118,8 +118,9 @@ pub struct GraspPlannerConfig {
     /// Absent in configs (and recordings) from before IGML: the shipped checkpoint.
     #[serde(default = "default_igml_checkpoint")]
     pub igml_checkpoint: std::path::PathBuf,
-    /// "auto" (the bf16 AMX trunk where the CPU has AMX) or "f32". Absent in configs from
-    /// before it: "auto".
+    /// "auto" (the bf16 AMX trunk where the CPU has AMX, else f32), "bf16" (AMX required:
+    /// what `cell up` records when "auto" found it) or "f32". Absent in configs and
+    /// recordings from before it: "f32", the arithmetic they were made with.
     #[serde(default = "default_inference")]
     pub inference: String,
     pub num_candidates: usize,
@@ -245,8 +246,8 @@ impl CellConfig {
         if !["condex", "dexnet", "igml"].contains(&g.planner.as_str()) {
             bail!("field `grasp_planner.planner`: {:?} is not \"condex\", \"dexnet\" or \"igml\"", g.planner);
         }
-        if !matches!(g.inference.as_str(), "auto" | "f32") {
-            bail!("field `grasp_planner.inference`: {:?} is not \"auto\" or \"f32\"", g.inference);
+        if !matches!(g.inference.as_str(), "auto" | "bf16" | "f32") {
+            bail!("field `grasp_planner.inference`: {:?} is not \"auto\", \"bf16\" or \"f32\"", g.inference);
         }
         range("grasp_planner.num_candidates", g.num_candidates as f64, 1.0, 5000.0)?;
         if g.policy != "rank" && g.policy != "cem" {
@@ -298,7 +299,7 @@ fn default_igml_checkpoint() -> std::path::PathBuf {
 }
 
 fn default_inference() -> String {
-    "auto".into()
+    "f32".into()
 }
 
 #[cfg(test)]

@@ -318,7 +318,13 @@ impl PlannerSetup {
             Method::Igml => &cfg.igml_checkpoint,
         };
         let mut model = load_model(path, method)?;
-        let amx = cfg.inference == "auto" && model.net.enable_amx_inference().with_context(|| format!("preparing {} for AMX scoring", path.display()))?;
+        let amx = cfg.inference != "f32" && model.net.enable_amx_inference().with_context(|| format!("preparing {} for AMX scoring", path.display()))?;
+        if cfg.inference == "bf16" && !amx {
+            bail!(
+                "field `grasp_planner.inference` = \"bf16\": this CPU has no AMX tiles (or {}'s widths do not fit them); use \"auto\" or \"f32\" (a recording made on AMX replays here only with --config and inference = \"f32\", and its commands will then differ)",
+                path.display()
+            );
+        }
         if cfg.inference == "auto" && !amx {
             tracing::info!("{}: no AMX on this CPU (or widths its tiles do not fit): scoring in f32", path.display());
         }
