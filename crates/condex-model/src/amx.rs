@@ -129,6 +129,50 @@ pub unsafe fn dot_bf16<const C: u8, const A: u8, const B: u8>() {
     unsafe { std::arch::asm!("tdpbf16ps tmm{c}, tmm{a}, tmm{b}", c = const C, a = const A, b = const B, options(nostack, nomem)) };
 }
 
+/// tmm0..tmm3, the four accumulator tiles every kernel here uses, := 0.
+///
+/// # Safety
+/// Tiles configured.
+#[inline(always)]
+pub unsafe fn zero_accumulators() {
+    unsafe {
+        zero::<0>();
+        zero::<1>();
+        zero::<2>();
+        zero::<3>();
+    }
+}
+
+/// tmm0..tmm3 := the 16x16 f32 tiles at `at[0..4]` (their home in memory, which
+/// [`store_accumulators`] writes back), rows `stride` bytes apart.
+///
+/// # Safety
+/// Tiles configured; each tile's 16 rows of 64 bytes lie in readable memory.
+#[inline(always)]
+pub unsafe fn load_accumulators(at: [*mut u8; 4], stride: usize) {
+    unsafe {
+        load::<0>(at[0], stride);
+        load::<1>(at[1], stride);
+        load::<2>(at[2], stride);
+        load::<3>(at[3], stride);
+    }
+}
+
+/// The 16x16 f32 tiles at `at[0..4]`, rows `stride` bytes apart, := tmm0..tmm3.
+///
+/// # Safety
+/// Tiles configured; each tile's 16 rows of 64 bytes lie in writable memory nothing else
+/// uses meanwhile.
+#[inline(always)]
+pub unsafe fn store_accumulators(at: [*mut u8; 4], stride: usize) {
+    unsafe {
+        store::<0>(at[0], stride);
+        store::<1>(at[1], stride);
+        store::<2>(at[2], stride);
+        store::<3>(at[3], stride);
+    }
+}
+
 /// f32 -> bf16, rounding to nearest even (finite inputs).
 #[inline(always)]
 pub fn bf16(v: f32) -> u16 {

@@ -123,10 +123,7 @@ impl ConvLayer {
                 // Four pixel blocks against one tile of outputs: B loaded once, used 4 times.
                 1 => {
                     for m in (0..blocks).step_by(4) {
-                        amx::zero::<0>();
-                        amx::zero::<1>();
-                        amx::zero::<2>();
-                        amx::zero::<3>();
+                        amx::zero_accumulators();
                         for ky in 0..self.k {
                             for j in 0..self.chunks {
                                 amx::load::<5>(b_ptr(ky, j, 0), 64);
@@ -140,19 +137,13 @@ impl ConvLayer {
                                 amx::dot_bf16::<3, 6, 5>();
                             }
                         }
-                        amx::store::<0>(c_ptr(m, 0), c_stride);
-                        amx::store::<1>(c_ptr(m + 1, 0), c_stride);
-                        amx::store::<2>(c_ptr(m + 2, 0), c_stride);
-                        amx::store::<3>(c_ptr(m + 3, 0), c_stride);
+                        amx::store_accumulators([c_ptr(m, 0), c_ptr(m + 1, 0), c_ptr(m + 2, 0), c_ptr(m + 3, 0)], c_stride);
                     }
                 }
                 // Two pixel blocks against two output tiles.
                 2 => {
                     for m in (0..blocks).step_by(2) {
-                        amx::zero::<0>();
-                        amx::zero::<1>();
-                        amx::zero::<2>();
-                        amx::zero::<3>();
+                        amx::zero_accumulators();
                         for ky in 0..self.k {
                             for j in 0..self.chunks {
                                 amx::load::<5>(b_ptr(ky, j, 0), 64);
@@ -165,20 +156,14 @@ impl ConvLayer {
                                 amx::dot_bf16::<3, 6, 7>();
                             }
                         }
-                        amx::store::<0>(c_ptr(m, 0), c_stride);
-                        amx::store::<1>(c_ptr(m, 1), c_stride);
-                        amx::store::<2>(c_ptr(m + 1, 0), c_stride);
-                        amx::store::<3>(c_ptr(m + 1, 1), c_stride);
+                        amx::store_accumulators([c_ptr(m, 0), c_ptr(m, 1), c_ptr(m + 1, 0), c_ptr(m + 1, 1)], c_stride);
                     }
                 }
                 // One pixel block against four output tiles at a time (64 outputs).
                 _ => {
                     for m in 0..blocks {
                         for t in (0..nb).step_by(4) {
-                            amx::zero::<0>();
-                            amx::zero::<1>();
-                            amx::zero::<2>();
-                            amx::zero::<3>();
+                            amx::zero_accumulators();
                             for ky in 0..self.k {
                                 for j in 0..self.chunks {
                                     amx::load::<4>(a_ptr(m, ky, j), a_stride);
@@ -192,10 +177,7 @@ impl ConvLayer {
                                     amx::dot_bf16::<3, 4, 5>();
                                 }
                             }
-                            amx::store::<0>(c_ptr(m, t), c_stride);
-                            amx::store::<1>(c_ptr(m, t + 1), c_stride);
-                            amx::store::<2>(c_ptr(m, t + 2), c_stride);
-                            amx::store::<3>(c_ptr(m, t + 3), c_stride);
+                            amx::store_accumulators([c_ptr(m, t), c_ptr(m, t + 1), c_ptr(m, t + 2), c_ptr(m, t + 3)], c_stride);
                         }
                     }
                 }
@@ -584,10 +566,7 @@ unsafe fn grad_weight_image(padded: &[u16], packed: &[u16], dwt: &mut [f32], (ph
             // One tile of rows against four output tiles: A loaded once, used 4 times.
             for rt in 0..rtiles {
                 for t in (0..ot).step_by(4) {
-                    amx::load::<0>(c_ptr(rt, t), c_stride);
-                    amx::load::<1>(c_ptr(rt, t + 1), c_stride);
-                    amx::load::<2>(c_ptr(rt, t + 2), c_stride);
-                    amx::load::<3>(c_ptr(rt, t + 3), c_stride);
+                    amx::load_accumulators([c_ptr(rt, t), c_ptr(rt, t + 1), c_ptr(rt, t + 2), c_ptr(rt, t + 3)], c_stride);
                     for chunk in 0..chunks {
                         amx::load::<4>(a_ptr(rt, chunk), a_stride);
                         amx::load::<5>(b_ptr(chunk, t), 64);
@@ -599,20 +578,14 @@ unsafe fn grad_weight_image(padded: &[u16], packed: &[u16], dwt: &mut [f32], (ph
                         amx::load::<5>(b_ptr(chunk, t + 3), 64);
                         amx::dot_bf16::<3, 4, 5>();
                     }
-                    amx::store::<0>(c_ptr(rt, t), c_stride);
-                    amx::store::<1>(c_ptr(rt, t + 1), c_stride);
-                    amx::store::<2>(c_ptr(rt, t + 2), c_stride);
-                    amx::store::<3>(c_ptr(rt, t + 3), c_stride);
+                    amx::store_accumulators([c_ptr(rt, t), c_ptr(rt, t + 1), c_ptr(rt, t + 2), c_ptr(rt, t + 3)], c_stride);
                 }
             }
         } else {
             // 16 outputs: four tiles of rows against the one output tile, B used 4 times.
             let mut rt = 0;
             while rt + 4 <= rtiles {
-                amx::load::<0>(c_ptr(rt, 0), c_stride);
-                amx::load::<1>(c_ptr(rt + 1, 0), c_stride);
-                amx::load::<2>(c_ptr(rt + 2, 0), c_stride);
-                amx::load::<3>(c_ptr(rt + 3, 0), c_stride);
+                amx::load_accumulators([c_ptr(rt, 0), c_ptr(rt + 1, 0), c_ptr(rt + 2, 0), c_ptr(rt + 3, 0)], c_stride);
                 for chunk in 0..chunks {
                     amx::load::<5>(b_ptr(chunk, 0), 64);
                     amx::load::<4>(a_ptr(rt, chunk), a_stride);
@@ -624,10 +597,7 @@ unsafe fn grad_weight_image(padded: &[u16], packed: &[u16], dwt: &mut [f32], (ph
                     amx::load::<6>(a_ptr(rt + 3, chunk), a_stride);
                     amx::dot_bf16::<3, 6, 5>();
                 }
-                amx::store::<0>(c_ptr(rt, 0), c_stride);
-                amx::store::<1>(c_ptr(rt + 1, 0), c_stride);
-                amx::store::<2>(c_ptr(rt + 2, 0), c_stride);
-                amx::store::<3>(c_ptr(rt + 3, 0), c_stride);
+                amx::store_accumulators([c_ptr(rt, 0), c_ptr(rt + 1, 0), c_ptr(rt + 2, 0), c_ptr(rt + 3, 0)], c_stride);
                 rt += 4;
             }
             for rt in rt..rtiles {
