@@ -134,7 +134,7 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
         }
         let cfg = ModelConfig::from_toml_str(text, std::path::Path::new(name))?;
         // Inference, batch 400.
-        let dexnet = Model::new(Method::Dexnet, &cfg.network, norm(), 0, &device)?;
+        let mut dexnet = Model::new(Method::Dexnet, &cfg.network, norm(), 0, &device)?;
         let (x, z) = inputs(400, &device)?;
         let mut t = Vec::new();
         for _ in 0..a.reps + 1 {
@@ -147,7 +147,6 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
         t.remove(0);
         let inference = 400.0 / median(&mut t);
         // Training, batch 64: f32, then mixed precision on AMX tiles where the CPU has them.
-        let mut dexnet = dexnet;
         let training = training_rate(&dexnet, a.reps)?;
         let training_bf16 = if dexnet.net.set_bf16_training(true) { Some(training_rate(&dexnet, a.reps)?) } else { None };
         dexnet.net.set_bf16_training(false);
