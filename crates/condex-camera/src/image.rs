@@ -35,9 +35,10 @@ impl DepthImage {
 
     /// Bilinear interpolation at a sub-pixel position (pixel centers at integers), clamped at
     /// the border.
+    #[inline]
     pub fn sample_bilinear(&self, x: f64, y: f64) -> f32 {
-        let x0 = x.floor();
-        let y0 = y.floor();
+        let x0 = floor_f64(x);
+        let y0 = floor_f64(y);
         let (fx, fy) = ((x - x0) as f32, (y - y0) as f32);
         let (x0, y0) = (x0 as i64, y0 as i64);
         let d00 = self.get_clamped(x0, y0);
@@ -64,9 +65,60 @@ impl DepthImage {
     }
 }
 
+/// 2^52: every f64 of at least this magnitude is an integer.
+const INTEGRAL_ABOVE: f64 = 4_503_599_627_370_496.0;
+
+/// `x.floor()`, bit for bit (signed zeros and NaN included), without a libm call: the baseline
+/// x86-64 target has no rounding instruction, and std's call was a fifth of the grasp crop's
+/// time (9 bilinear taps per crop pixel).
+#[inline]
+pub fn floor_f64(x: f64) -> f64 {
+    if x.abs() < INTEGRAL_ABOVE {
+        let t = x as i64 as f64; // toward zero
+        if t > x { t - 1.0 } else { t.copysign(x) }
+    } else {
+        x.floor()
+    }
+}
+
+/// `x.round() as i64` (half away from zero, saturating, NaN to 0), without a libm call; for
+/// pixel lookups.
+#[inline]
+pub fn round_i64(x: f64) -> i64 {
+    let t = x as i64; // toward zero, saturating
+    let fraction = x - t as f64;
+    if fraction >= 0.5 {
+        t.saturating_add(1)
+    } else if fraction <= -0.5 {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn inline_floor_and_round_match_std_bit_for_bit() {
+        let mut values = vec![0.0, -0.0, 0.5, -0.5, 1.5, -1.5, 2.5, -2.5, 0.49999999999999994, -0.49999999999999994,
+            1e-300, -1e-300, 4503599627370495.5, -4503599627370495.5, INTEGRAL_ABOVE, -INTEGRAL_ABOVE, 9.3e18, -9.3e18,
+            f64::MAX, f64::MIN, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, f64::MIN_POSITIVE];
+        let mut state = 0x9e3779b97f4a7c15u64;
+        for _ in 0..200_000 {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            let unit = (state >> 11) as f64 / (1u64 << 53) as f64;
+            values.push((unit - 0.5) * 2000.0); // pixel coordinates, in and around an image
+            values.push(f64::from_bits(state)); // any bit pattern
+        }
+        for x in values {
+            assert!(floor_f64(x).to_bits() == x.floor().to_bits(), "floor({x:e}): {} vs {}", floor_f64(x), x.floor());
+            assert_eq!(round_i64(x), x.round() as i64, "round({x:e})");
+        }
+    }
 
     #[test]
     fn bilinear_hits_pixels_and_interpolates_between() {

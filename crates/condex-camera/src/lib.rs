@@ -14,7 +14,7 @@ pub mod hand_eye;
 pub mod ingest;
 
 pub use calibration::{CalibrationError, CameraCalibration, PoseToml, Provenance};
-pub use image::DepthImage;
+pub use image::{DepthImage, floor_f64, round_i64};
 pub use noise::DepthNoise;
 
 use nalgebra::{Point2, Point3};

@@ -4,7 +4,7 @@
 //! friction cone and whose distance fits the gripper, then a sampled gripper depth.
 
 use crate::ImageGrasp;
-use condex_camera::{CameraIntrinsics, DepthImage};
+use condex_camera::{CameraIntrinsics, DepthImage, round_i64};
 use rand::seq::SliceRandom;
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
@@ -99,7 +99,7 @@ impl FingerFootprint {
                 while b <= half_w + 1e-9 {
                     let x = grasp.center_px[0] + sign * a * c - b * s;
                     let y = grasp.center_px[1] + sign * a * s + b * c;
-                    let d = image.get_clamped(x.round() as i64, y.round() as i64) as f64;
+                    let d = image.get_clamped(round_i64(x), round_i64(y)) as f64;
                     if d > 0.0 && d < grasp.depth_m {
                         return false;
                     }
@@ -145,7 +145,7 @@ pub fn sample_antipodal<R: Rng + ?Sized>(
             }
             let (nx, ny) = (gx / g, gy / g); // outward: toward the deeper side
             // Keep only the near side of the step: the contact lies on the object.
-            let outside = image.get_clamped((u as f64 + 1.5 * nx).round() as i64, (v as f64 + 1.5 * ny).round() as i64);
+            let outside = image.get_clamped(round_i64(u as f64 + 1.5 * nx), round_i64(v as f64 + 1.5 * ny));
             if outside > 0.0 && outside <= d {
                 continue;
             }
@@ -159,27 +159,11 @@ pub fn sample_antipodal<R: Rng + ?Sized>(
     edges.truncate(config.max_edge_pixels);
 
     let cos_cone = config.friction_coef.atan().cos();
-    let mut pairs = Vec::new();
-    for i in 0..edges.len() {
-        let a = &edges[i];
-        let depth_a = image.get_clamped(a.u as i64, a.v as i64) as f64;
-        let meters_per_px = depth_a / intrinsics.fx;
-        for b in &edges[i + 1..] {
-            let (dx, dy) = (b.u - a.u, b.v - a.v);
-            let dist_px = (dx * dx + dy * dy).sqrt();
-            let width_m = dist_px * meters_per_px;
-            if width_m < config.min_width_m || width_m > config.max_width_m {
-                continue;
-            }
-            let (vx, vy) = (dx / dist_px, dy / dist_px);
-            // Jaw at a pushes along +v against outward normal n_a ~ -v; at b, n_b ~ +v.
-            if -(a.nx * vx + a.ny * vy) >= cos_cone && (b.nx * vx + b.ny * vy) >= cos_cone {
-                pairs.push((a.u, a.v, b.u, b.v));
-            }
-        }
-    }
+    let mut pairs = antipodal_pairs(image, intrinsics, config, &edges, cos_cone);
     pairs.shuffle(rng);
 
+    // sqrt(e2) < d implies e2 < d * d (rounded) * (1 + 2^-52); the margin keeps every duplicate.
+    let duplicate_within_sq = config.min_grasp_distance_px * config.min_grasp_distance_px * (1.0 + 1e-9);
     let mut out: Vec<ImageGrasp> = Vec::new();
     for (ua, va, ub, vb) in pairs {
         if out.len() >= config.max_candidates {
@@ -188,7 +172,9 @@ pub fn sample_antipodal<R: Rng + ?Sized>(
         let center = [(ua + ub) / 2.0, (va + vb) / 2.0];
         if out.iter().any(|g| {
             let (ex, ey) = (g.center_px[0] - center[0], g.center_px[1] - center[1]);
-            (ex * ex + ey * ey).sqrt() < config.min_grasp_distance_px
+            let e2 = ex * ex + ey * ey;
+            // The square root only where the squares cannot rule a duplicate out.
+            e2 <= duplicate_within_sq && e2.sqrt() < config.min_grasp_distance_px
         }) {
             continue;
         }
@@ -200,13 +186,13 @@ pub fn sample_antipodal<R: Rng + ?Sized>(
         let top = (0..=steps)
             .map(|k| {
                 let t = k as f64 / steps as f64;
-                image.get_clamped((ua + t * dx).round() as i64, (va + t * dy).round() as i64)
+                image.get_clamped(round_i64(ua + t * dx), round_i64(va + t * dy))
             })
             .filter(|d| *d > 0.0)
             .fold(f32::INFINITY, f32::min) as f64;
         let background = [(ua - 4.0 * vx, va - 4.0 * vy), (ub + 4.0 * vx, vb + 4.0 * vy)]
             .iter()
-            .map(|&(x, y)| image.get_clamped(x.round() as i64, y.round() as i64))
+            .map(|&(x, y)| image.get_clamped(round_i64(x), round_i64(y)))
             .filter(|d| *d > 0.0)
             .fold(f32::NEG_INFINITY, f32::max) as f64;
         if !top.is_finite() || !background.is_finite() {
@@ -233,11 +219,195 @@ pub fn sample_antipodal<R: Rng + ?Sized>(
     out
 }
 
+/// The pairs `(a, b)` of edge pixels, `a` before `b` in `edges`, that fit the gripper and lie in
+/// each other's friction cone, in the order of the plain double loop over `edges`.
+///
+/// That loop is O(E^2): 2000 edge pixels are 2M pairs, of which about 3% pass, and it was most
+/// of the planner's sampling time (8-28 ms a frame). Here each `a` first tests its partners in
+/// blocks with a conservative f32 test, squared and free of branches so that it vectorizes; only
+/// the survivors get the exact f64 test. The slack (1e-4 relative) is far above f32's rounding,
+/// so no pair the exact test keeps is ruled out, and the result is the same pairs, bit for bit.
+fn antipodal_pairs(
+    image: &DepthImage,
+    intrinsics: &CameraIntrinsics,
+    config: &AntipodalConfig,
+    edges: &[Edge],
+    cos_cone: f64,
+) -> Vec<(f64, f64, f64, f64)> {
+    const BLOCK: usize = 64;
+    const SLACK: f32 = 1e-4;
+    let us: Vec<f32> = edges.iter().map(|e| e.u as f32).collect(); // integer pixels: exact
+    let vs: Vec<f32> = edges.iter().map(|e| e.v as f32).collect();
+    let nxs: Vec<f32> = edges.iter().map(|e| e.nx as f32).collect();
+    let nys: Vec<f32> = edges.iter().map(|e| e.ny as f32).collect();
+    // The squared cone test needs the f32 dot products' error (about 1e-7 |d|) small against
+    // cos_cone |d|; with a friction coefficient above 100 it is skipped (the exact test still runs).
+    let cone_sq = if cos_cone > 0.01 { (cos_cone * cos_cone) as f32 * (1.0 - SLACK) } else { 0.0 };
+    let mut pairs = Vec::new();
+    let mut pass = [false; BLOCK];
+    for (i, a) in edges.iter().enumerate() {
+        let depth_a = image.get_clamped(a.u as i64, a.v as i64) as f64;
+        let meters_per_px = depth_a / intrinsics.fx;
+        let min_sq = ((config.min_width_m / meters_per_px).powi(2) as f32) * (1.0 - SLACK);
+        let max_sq = ((config.max_width_m / meters_per_px).powi(2) as f32) * (1.0 + SLACK);
+        let (ua, va, nxa, nya) = (us[i], vs[i], nxs[i], nys[i]);
+        let mut start = i + 1;
+        while start < edges.len() {
+            let end = (start + BLOCK).min(edges.len());
+            let block = &mut pass[..end - start];
+            for (k, keep) in block.iter_mut().enumerate() {
+                let j = start + k;
+                let (dx, dy) = (us[j] - ua, vs[j] - va);
+                let d2 = dx * dx + dy * dy;
+                let along_a = nxa * dx + nya * dy; // a's outward normal points away from b
+                let along_b = nxs[j] * dx + nys[j] * dy; // b's toward the far side
+                // Written as "not ruled out", so that a NaN anywhere leaves the decision to the exact test.
+                let ruled_out = (d2 < min_sq)
+                    | (d2 > max_sq)
+                    | (along_a > 0.0)
+                    | (along_b < 0.0)
+                    | (along_a * along_a < cone_sq * d2)
+                    | (along_b * along_b < cone_sq * d2);
+                *keep = !ruled_out;
+            }
+            for (k, _) in block.iter().enumerate().filter(|(_, keep)| **keep) {
+                let b = &edges[start + k];
+                let (dx, dy) = (b.u - a.u, b.v - a.v);
+                let dist_px = (dx * dx + dy * dy).sqrt();
+                let width_m = dist_px * meters_per_px;
+                if width_m < config.min_width_m || width_m > config.max_width_m {
+                    continue;
+                }
+                let (vx, vy) = (dx / dist_px, dy / dist_px);
+                // Jaw at a pushes along +v against outward normal n_a ~ -v; at b, n_b ~ +v.
+                if -(a.nx * vx + a.ny * vy) >= cos_cone && (b.nx * vx + b.ny * vy) >= cos_cone {
+                    pairs.push((a.u, a.v, b.u, b.v));
+                }
+            }
+            start = end;
+        }
+    }
+    pairs
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
+
+    /// The sampler as it was before `antipodal_pairs` and the inline rounding (session 9), with
+    /// std's rounding: the fast one must return exactly its candidates.
+    fn reference_sample_antipodal<R: Rng + ?Sized>(
+        image: &DepthImage,
+        intrinsics: &CameraIntrinsics,
+        config: &AntipodalConfig,
+        fingers: Option<&FingerFootprint>,
+        rng: &mut R,
+    ) -> Vec<ImageGrasp> {
+        let (w, h) = (image.width as i64, image.height as i64);
+        let mut edges = Vec::new();
+        for v in 1..h - 1 {
+            for u in 1..w - 1 {
+                let d = image.get_clamped(u, v);
+                if d <= 0.0 {
+                    continue;
+                }
+                let gx = (image.get_clamped(u + 1, v) - image.get_clamped(u - 1, v)) as f64 / 2.0;
+                let gy = (image.get_clamped(u, v + 1) - image.get_clamped(u, v - 1)) as f64 / 2.0;
+                let g = (gx * gx + gy * gy).sqrt();
+                if g <= config.depth_grad_thresh_m {
+                    continue;
+                }
+                let (nx, ny) = (gx / g, gy / g); // outward: toward the deeper side
+                // Keep only the near side of the step: the contact lies on the object.
+                let outside = image.get_clamped((u as f64 + 1.5 * nx).round() as i64, (v as f64 + 1.5 * ny).round() as i64);
+                if outside > 0.0 && outside <= d {
+                    continue;
+                }
+                edges.push(Edge { u: u as f64, v: v as f64, nx, ny });
+            }
+        }
+        if edges.len() < 2 {
+            return Vec::new();
+        }
+        edges.shuffle(rng);
+        edges.truncate(config.max_edge_pixels);
+
+        let cos_cone = config.friction_coef.atan().cos();
+        let mut pairs = Vec::new();
+        for i in 0..edges.len() {
+            let a = &edges[i];
+            let depth_a = image.get_clamped(a.u as i64, a.v as i64) as f64;
+            let meters_per_px = depth_a / intrinsics.fx;
+            for b in &edges[i + 1..] {
+                let (dx, dy) = (b.u - a.u, b.v - a.v);
+                let dist_px = (dx * dx + dy * dy).sqrt();
+                let width_m = dist_px * meters_per_px;
+                if width_m < config.min_width_m || width_m > config.max_width_m {
+                    continue;
+                }
+                let (vx, vy) = (dx / dist_px, dy / dist_px);
+                // Jaw at a pushes along +v against outward normal n_a ~ -v; at b, n_b ~ +v.
+                if -(a.nx * vx + a.ny * vy) >= cos_cone && (b.nx * vx + b.ny * vy) >= cos_cone {
+                    pairs.push((a.u, a.v, b.u, b.v));
+                }
+            }
+        }
+        pairs.shuffle(rng);
+
+        let mut out: Vec<ImageGrasp> = Vec::new();
+        for (ua, va, ub, vb) in pairs {
+            if out.len() >= config.max_candidates {
+                break;
+            }
+            let center = [(ua + ub) / 2.0, (va + vb) / 2.0];
+            if out.iter().any(|g| {
+                let (ex, ey) = (g.center_px[0] - center[0], g.center_px[1] - center[1]);
+                (ex * ex + ey * ey).sqrt() < config.min_grasp_distance_px
+            }) {
+                continue;
+            }
+            let (dx, dy) = (ub - ua, vb - va);
+            let dist_px = (dx * dx + dy * dy).sqrt();
+            let (vx, vy) = (dx / dist_px, dy / dist_px);
+            // Nearest surface between the contacts, and the background just outside them.
+            let steps = dist_px.ceil().max(1.0) as usize;
+            let top = (0..=steps)
+                .map(|k| {
+                    let t = k as f64 / steps as f64;
+                    image.get_clamped((ua + t * dx).round() as i64, (va + t * dy).round() as i64)
+                })
+                .filter(|d| *d > 0.0)
+                .fold(f32::INFINITY, f32::min) as f64;
+            let background = [(ua - 4.0 * vx, va - 4.0 * vy), (ub + 4.0 * vx, vb + 4.0 * vy)]
+                .iter()
+                .map(|&(x, y)| image.get_clamped(x.round() as i64, y.round() as i64))
+                .filter(|d| *d > 0.0)
+                .fold(f32::NEG_INFINITY, f32::max) as f64;
+            if !top.is_finite() || !background.is_finite() {
+                continue;
+            }
+            let height = background - top;
+            let lo = top + (config.depth_fraction[0] * height).max(config.min_depth_offset_m);
+            let mut hi = (top + config.depth_fraction[1] * height).min(background - config.tip_clearance_m);
+            if let Some(f) = fingers {
+                hi = hi.min(top + f.length_m - config.tip_clearance_m); // the palm stays above the top
+            }
+            if hi <= lo {
+                continue;
+            }
+            let depth_m = rng.random_range(lo..hi);
+            // The contacts are the object's silhouette, seen at its top: measure the width there.
+            let width_m = dist_px * top / intrinsics.fx;
+            let grasp = ImageGrasp { center_px: center, angle_rad: vy.atan2(vx), width_m, depth_m };
+            if fingers.is_some_and(|f| !f.is_free(image, intrinsics, &grasp)) {
+                continue;
+            }
+            out.push(grasp);
+        }
+        out
+    }
 
     pub(crate) fn config() -> AntipodalConfig {
         AntipodalConfig {
@@ -265,6 +435,54 @@ pub(crate) mod tests {
             }
         }
         (img, k)
+    }
+
+    /// A table at 0.6 m with sensor-like noise, a few missing pixels, and boxes and disks of
+    /// random size and height: the fast sampler's candidates are the reference's, exactly, for
+    /// any seed, friction, edge budget and duplicate distance, with and without fingers.
+    #[test]
+    fn fast_sampler_returns_exactly_the_reference_candidates() {
+        let k = CameraIntrinsics::realsense_640x480();
+        let fingers = FingerFootprint { thickness_m: 0.01, width_m: 0.02, clearance_m: 0.005, length_m: 0.045, max_opening_m: 0.085 };
+        let mut total = 0;
+        for seed in 0..24u64 {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let (w, h) = (rng.random_range(120..260u32), rng.random_range(120..260u32));
+            let mut img = DepthImage::filled(w, h, 0.6);
+            for _ in 0..rng.random_range(1..5) {
+                let (cu, cv) = (rng.random_range(0.0..w as f64), rng.random_range(0.0..h as f64));
+                let (ru, rv) = (rng.random_range(5.0..50.0), rng.random_range(5.0..50.0));
+                let top = 0.6 - rng.random_range(0.005..0.06f32);
+                let disk = rng.random_bool(0.5);
+                for v in 0..h {
+                    for u in 0..w {
+                        let (x, y) = ((u as f64 - cu) / ru, (v as f64 - cv) / rv);
+                        let inside = if disk { x * x + y * y <= 1.0 } else { x.abs() <= 1.0 && y.abs() <= 1.0 };
+                        let d = &mut img.depth_m[(v * w + u) as usize];
+                        if inside && top < *d {
+                            *d = top;
+                        }
+                    }
+                }
+            }
+            for d in img.depth_m.iter_mut() {
+                *d += rng.random_range(-0.0005..0.0005f32);
+                if rng.random_bool(0.002) {
+                    *d = 0.0;
+                }
+            }
+            let mut c = config();
+            c.friction_coef = rng.random_range(0.2..1.5);
+            c.max_edge_pixels = rng.random_range(50..3000);
+            c.max_candidates = rng.random_range(1..300);
+            c.min_grasp_distance_px = if seed % 5 == 0 { 0.0 } else { rng.random_range(0.5..6.0) };
+            let with_fingers = (seed % 2 == 0).then_some(&fingers);
+            let fast = sample_antipodal(&img, &k, &c, with_fingers, &mut ChaCha8Rng::seed_from_u64(seed + 100));
+            let reference = reference_sample_antipodal(&img, &k, &c, with_fingers, &mut ChaCha8Rng::seed_from_u64(seed + 100));
+            assert_eq!(fast, reference, "scene {seed}");
+            total += fast.len();
+        }
+        assert!(total > 500, "the scenes have candidates to compare ({total})");
     }
 
     #[test]
