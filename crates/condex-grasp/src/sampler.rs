@@ -90,20 +90,26 @@ impl FingerFootprint {
         let opening = (grasp.width_m + 2.0 * self.clearance_m).min(self.max_opening_m);
         let (s, c) = grasp.angle_rad.sin_cos();
         let half_w = self.width_m / 2.0 / m_per_px;
+        let inner = opening / 2.0 / m_per_px;
+        let outer = inner + self.thickness_m / m_per_px;
+        // Pixel (a, b) of a finger (a along the closing axis, b across it) is at
+        // center + sign a (c, s) + b (-s, c). The b terms are the same for every row of both
+        // fingers: computed once, the positions are the same floats as term by term.
+        let mut across = Vec::with_capacity(half_w.clamp(0.0, 1e4) as usize * 2 + 2);
+        let mut b = -half_w;
+        while b <= half_w + 1e-9 {
+            across.push((b * s, b * c));
+            b += 1.0;
+        }
         for sign in [-1.0, 1.0] {
-            let inner = opening / 2.0 / m_per_px;
-            let outer = inner + self.thickness_m / m_per_px;
             let mut a = inner;
             while a <= outer + 1e-9 {
-                let mut b = -half_w;
-                while b <= half_w + 1e-9 {
-                    let x = grasp.center_px[0] + sign * a * c - b * s;
-                    let y = grasp.center_px[1] + sign * a * s + b * c;
-                    let d = image.get_clamped(round_i64(x), round_i64(y)) as f64;
+                let (x_row, y_row) = (grasp.center_px[0] + sign * a * c, grasp.center_px[1] + sign * a * s);
+                for &(b_s, b_c) in &across {
+                    let d = image.get_clamped(round_i64(x_row - b_s), round_i64(y_row + b_c)) as f64;
                     if d > 0.0 && d < grasp.depth_m {
                         return false;
                     }
-                    b += 1.0;
                 }
                 a += 1.0;
             }
@@ -296,6 +302,33 @@ pub(crate) mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
+    /// The finger check as it was before the shared across-terms (session 9), with std's rounding.
+    fn reference_is_free(f: &FingerFootprint, image: &DepthImage, intrinsics: &CameraIntrinsics, grasp: &ImageGrasp) -> bool {
+        let m_per_px = grasp.depth_m / intrinsics.fx;
+        let opening = (grasp.width_m + 2.0 * f.clearance_m).min(f.max_opening_m);
+        let (s, c) = grasp.angle_rad.sin_cos();
+        let half_w = f.width_m / 2.0 / m_per_px;
+        for sign in [-1.0, 1.0] {
+            let inner = opening / 2.0 / m_per_px;
+            let outer = inner + f.thickness_m / m_per_px;
+            let mut a = inner;
+            while a <= outer + 1e-9 {
+                let mut b = -half_w;
+                while b <= half_w + 1e-9 {
+                    let x = grasp.center_px[0] + sign * a * c - b * s;
+                    let y = grasp.center_px[1] + sign * a * s + b * c;
+                    let d = image.get_clamped(x.round() as i64, y.round() as i64) as f64;
+                    if d > 0.0 && d < grasp.depth_m {
+                        return false;
+                    }
+                    b += 1.0;
+                }
+                a += 1.0;
+            }
+        }
+        true
+    }
+
     /// The sampler as it was before `antipodal_pairs` and the inline rounding (session 9), with
     /// std's rounding: the fast one must return exactly its candidates.
     fn reference_sample_antipodal<R: Rng + ?Sized>(
@@ -401,7 +434,7 @@ pub(crate) mod tests {
             // The contacts are the object's silhouette, seen at its top: measure the width there.
             let width_m = dist_px * top / intrinsics.fx;
             let grasp = ImageGrasp { center_px: center, angle_rad: vy.atan2(vx), width_m, depth_m };
-            if fingers.is_some_and(|f| !f.is_free(image, intrinsics, &grasp)) {
+            if fingers.is_some_and(|f| !reference_is_free(f, image, intrinsics, &grasp)) {
                 continue;
             }
             out.push(grasp);
@@ -444,7 +477,7 @@ pub(crate) mod tests {
     fn fast_sampler_returns_exactly_the_reference_candidates() {
         let k = CameraIntrinsics::realsense_640x480();
         let fingers = FingerFootprint { thickness_m: 0.01, width_m: 0.02, clearance_m: 0.005, length_m: 0.045, max_opening_m: 0.085 };
-        let mut total = 0;
+        let (mut total, mut free_count) = (0, 0);
         for seed in 0..24u64 {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             let (w, h) = (rng.random_range(120..260u32), rng.random_range(120..260u32));
@@ -481,8 +514,21 @@ pub(crate) mod tests {
             let reference = reference_sample_antipodal(&img, &k, &c, with_fingers, &mut ChaCha8Rng::seed_from_u64(seed + 100));
             assert_eq!(fast, reference, "scene {seed}");
             total += fast.len();
+            // Any grasp (CEM draws them off the candidates), the borders included.
+            for _ in 0..200 {
+                let g = ImageGrasp {
+                    center_px: [rng.random_range(-20.0..w as f64 + 20.0), rng.random_range(-20.0..h as f64 + 20.0)],
+                    angle_rad: rng.random_range(-7.0..7.0),
+                    width_m: rng.random_range(0.0..0.09),
+                    depth_m: rng.random_range(0.52..0.62),
+                };
+                let free = fingers.is_free(&img, &k, &g);
+                assert_eq!(free, reference_is_free(&fingers, &img, &k, &g), "{g:?} in scene {seed}");
+                free_count += usize::from(free);
+            }
         }
         assert!(total > 500, "the scenes have candidates to compare ({total})");
+        assert!(free_count > 200 && free_count < 4600, "both answers of the finger check are compared ({free_count} of 4800 free)");
     }
 
     #[test]

@@ -102,8 +102,8 @@ impl SimHardware {
                 }
             }
         }
-        for i in 0..7 {
-            self.dq[i] = (self.q[i] - previous[i]) / self.dt_s;
+        for ((dq, q), q_before) in self.dq.iter_mut().zip(&self.q).zip(&previous) {
+            *dq = (q - q_before) / self.dt_s;
         }
         let world_from_tcp = self.world_from_tcp();
         self.world.step(&world_from_tcp);

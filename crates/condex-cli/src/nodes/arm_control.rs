@@ -236,7 +236,9 @@ impl ArmController {
 
     /// A pending release resets once the arm is at rest and where its last command was.
     fn try_reset(&mut self) {
-        if !self.release_pending || self.estop || !(self.enforcer.is_at_rest() || !self.commanding) {
+        // At rest, or not commanding at all (nothing to bring to rest).
+        let settled = self.enforcer.is_at_rest() || !self.commanding;
+        if !self.release_pending || self.estop || !settled {
             return;
         }
         let Some(measured) = self.measured_q else {
