@@ -77,7 +77,7 @@ impl Drop for Launcher {
 
 fn alive(pid: u32) -> bool {
     // Zombies (exited, not yet reaped) count as gone.
-    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| !s.split_whitespace().nth(2).is_some_and(|state| state == "Z"))
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| s.split_whitespace().nth(2).is_none_or(|state| state != "Z"))
 }
 
 /// The test's view of the cell's bus.

@@ -190,9 +190,9 @@ fn killing_trajectory_mid_motion_stops_the_arm_within_limits_and_a_restart_recov
             if let [a, b, c] = &window[..] {
                 // Over three consecutive 1 ms cycles the commands' acceleration stays within
                 // the limit, braking included.
-                for j in 0..7 {
+                for (j, limit) in a_max.iter().enumerate() {
                     let acc = (c.q_commanded[j] - 2.0 * b.q_commanded[j] + a.q_commanded[j]) / 1e-6;
-                    assert!(acc.abs() <= a_max[j] * (1.0 + 1e-6) + 1e-6, "joint {} accelerated at {acc} rad/s^2 in {mode:?}", j + 1);
+                    assert!(acc.abs() <= limit * (1.0 + 1e-6) + 1e-6, "joint {} accelerated at {acc} rad/s^2 in {mode:?}", j + 1);
                 }
             }
             if mode == ArmMode::Faulted {

@@ -345,6 +345,7 @@ enum Sink<'a> {
 /// AVX-512F available (implied by AMX); `o` a multiple of 16, at most 256, LRN radius 2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
+#[allow(clippy::needless_range_loop)] // `t` indexes the vectors, their neighbours and memory alike
 unsafe fn activate(acc: &mut [f32], l: &ConvLayer, lrn: Option<Lrn>, mut sink: Sink) {
     use std::arch::x86_64::*;
     let (o, nt) = (l.o, l.o / 16);
@@ -480,7 +481,7 @@ pub(crate) fn conv_nchw(x: &[f32], (n, c, h, w): (usize, usize, usize, usize), w
 /// the tiles' second operand. `None` where AMX is not available or the shape does not fit:
 /// channels in sixteens, rows of 32k pixels, 16 or 64k outputs.
 pub(crate) fn conv_grad_weight_nchw(x: &[f32], (n, c, h, w): (usize, usize, usize, usize), grad: &[f32], o: usize, k: usize) -> Option<Vec<f32>> {
-    if !amx::available() || c == 0 || h == 0 || w == 0 || c % 16 != 0 || w % 32 != 0 || !(o == 16 || (o > 0 && o % 64 == 0)) || k % 2 == 0 {
+    if !amx::available() || c == 0 || h == 0 || w == 0 || c % 16 != 0 || w % 32 != 0 || !(o == 16 || (o > 0 && o.is_multiple_of(64))) || k.is_multiple_of(2) {
         return None;
     }
     let p = k / 2;

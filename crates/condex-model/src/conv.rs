@@ -278,10 +278,10 @@ impl CustomOp2 for ConvGradWeight {
         let o = l2.shape().dims4()?.1;
         let x = contiguous_f32(s1, l1, self.name())?;
         let grad = contiguous_f32(s2, l2, self.name())?;
-        if self.bf16 {
-            if let Some(dw) = crate::amx_trunk::conv_grad_weight_nchw(x, (n, c, h, w), grad, o, self.k) {
-                return Ok((CpuStorage::F32(dw), Shape::from((o, c, self.k, self.k))));
-            }
+        if self.bf16
+            && let Some(dw) = crate::amx_trunk::conv_grad_weight_nchw(x, (n, c, h, w), grad, o, self.k)
+        {
+            return Ok((CpuStorage::F32(dw), Shape::from((o, c, self.k, self.k))));
         }
         let g = Geometry { c, h, w, k: self.k };
         let (hw, row) = (g.hw(), g.row());

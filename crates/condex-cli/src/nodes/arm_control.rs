@@ -490,18 +490,18 @@ pub fn run(ctx: NodeContext) -> Result<()> {
         // The time this cycle really runs: a missed deadline's stall is credited now.
         clock.observe(deadline_ns + late_ns);
         cycle += 1;
-        if cycle % 16 == 0 && ctx.bus.termination_requested() {
+        if cycle.is_multiple_of(16) && ctx.bus.termination_requested() {
             break;
         }
         // Readings are stamped on receipt (this host's clock), so a peer's clock cannot hide
         // its silence.
         let measured = Arm::read(&mut hw)?;
-        if let Some(m) = measured {
-            if m.stamp_ns != last_reading_ns {
-                last_reading_ns = m.stamp_ns;
-                stalled_at_reading_ns = clock.stalled_ns;
-                controller.on_measured(&m.q);
-            }
+        if let Some(m) = measured
+            && m.stamp_ns != last_reading_ns
+        {
+            last_reading_ns = m.stamp_ns;
+            stalled_at_reading_ns = clock.stalled_ns;
+            controller.on_measured(&m.q);
         }
         // Credited stalls stretch the timeout to at most 3x in wall time: a loop that is slow by
         // itself must not hide a dead driver for long.
@@ -531,19 +531,20 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                 controller.setpoints_ignored += 1;
             }
         }
-        if out.mode == ArmMode::EStopped && (previous_mode != ArmMode::EStopped || cycle % 100 == 0) {
+        if out.mode == ArmMode::EStopped && (previous_mode != ArmMode::EStopped || cycle.is_multiple_of(100)) {
             Gripper::command(&mut hw, &GripperSetpoint::Stop)?;
         }
         previous_mode = out.mode;
         // Telemetry below: a failed send is logged and counted, never a reason to leave the loop.
         let gripper = Gripper::read(&mut hw)?;
         if let Some(g) = gripper {
-            if let Err(e) = gripper_state.send_with(|m| {
+            let sent = gripper_state.send_with(|m| {
                 m.width_m = g.width_m;
                 m.force_n = g.force_n;
                 m.moving = g.moving as u8;
                 m.object_detected = g.object_detected as u8;
-            }) {
+            });
+            if let Err(e) = sent {
                 tracing::warn!("{e}");
             }
         }
@@ -730,7 +731,7 @@ mod tests {
             let wild = |k: usize| {
                 let mut q = base;
                 for (j, v) in q.iter_mut().enumerate() {
-                    *v += if (k + j + t as usize / 7) % 2 == 0 { 0.04 } else { -0.04 };
+                    *v += if (k + j + t as usize / 7).is_multiple_of(2) { 0.04 } else { -0.04 };
                 }
                 q
             };
@@ -837,7 +838,7 @@ mod tests {
             c.on_setpoints(&chunk(t, |i| q(k + i), 60, false, Phase::Approach), t);
         };
         while t < 700 * MS {
-            if t % (10 * MS) == 0 {
+            if t.is_multiple_of(10 * MS) {
                 send(&mut c, t);
             }
             c.cycle(t);
@@ -857,7 +858,7 @@ mod tests {
         c.cycle(t);
         while t < 1500 * MS {
             t += MS;
-            if t % (10 * MS) == 0 {
+            if t.is_multiple_of(10 * MS) {
                 send(&mut c, t);
             }
             assert_eq!(c.cycle(t).mode, ArmMode::Moving);

@@ -109,7 +109,7 @@ impl Planner {
     pub fn new(model: Model, calibration: &CameraCalibration, sim: &condex_sim::SimConfig, policy: Policy, candidates: usize, seed: u64) -> Result<Self> {
         let adaptation = AdaptationState::new(&model.net, &Device::Cpu)?;
         let robot = Robot::panda();
-        let mut sampler = sim.sampler.clone();
+        let mut sampler = sim.sampler;
         sampler.max_candidates = candidates;
         Ok(Self {
             model,
@@ -173,7 +173,7 @@ impl Planner {
             Policy::Rank => self.sampler.max_candidates,
             Policy::Cem { seeds, .. } => seeds,
         };
-        let mut config = self.sampler.clone();
+        let mut config = self.sampler;
         config.max_candidates = seeds;
         let t = Instant::now();
         let grasps = sample_antipodal_in_roi(image, &self.intrinsics, &roi, &config, Some(&self.fingers), &mut self.rng);

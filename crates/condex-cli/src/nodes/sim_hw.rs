@@ -68,7 +68,7 @@ pub fn run(ctx: NodeContext) -> Result<()> {
         let (scene, stop) = (scene.clone(), stop.clone());
         let (namespace, topic, rate) = (ctx.config.bus.namespace.clone(), ctx.topics.raw_depth.clone(), cfg.camera_rate_hz);
         let calibration = condex_camera::CameraCalibration::sim_default();
-        let noise = sim_config.camera.noise.clone();
+        let noise = sim_config.camera.noise;
         std::thread::Builder::new().name("camera".into()).spawn(move || -> Result<()> {
             let bus = Bus::open("sim-hw-camera", &namespace)?;
             let mut frames = bus.publisher::<RawDepthFrame>(&topic, "camera_depth_optical_frame")?;
@@ -95,7 +95,7 @@ pub fn run(ctx: NodeContext) -> Result<()> {
         loop {
             let (deadline_ns, _) = ticker.wait();
             cycle += 1;
-            if cycle % 16 == 0 && ctx.bus.termination_requested() {
+            if cycle.is_multiple_of(16) && ctx.bus.termination_requested() {
                 return Ok(());
             }
             let command = commands.latest()?;
@@ -138,14 +138,14 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                 placement = Collector::placement(&object);
                 hw.set_object(&object, &placement);
                 tracing::info!("object {} on the table", object.name);
-            } else if settled && cycle % 33 == 0 && out_of_place(hw.world().world_from_object(), &placement) {
+            } else if settled && cycle.is_multiple_of(33) && out_of_place(hw.world().world_from_object(), &placement) {
                 // A failed grasp can carry the object off on a finger or push it away from
                 // the camera: the planner would see an empty table and the cell would stall.
                 // What a lab technician does: put it back where it was placed.
                 tracing::warn!("the object is out of place (carried off or pushed away) with the arm at rest: putting it back");
                 hw.set_object(&object, &placement);
             }
-            if cycle % 33 == 0 {
+            if cycle.is_multiple_of(33) {
                 if hw.world().object_off_table() {
                     tracing::warn!("the object left the table: putting it back");
                     hw.set_object(&object, &placement);

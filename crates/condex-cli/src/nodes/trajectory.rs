@@ -106,32 +106,32 @@ pub fn run(ctx: NodeContext) -> Result<()> {
         }
         // A finished plan becomes the motion; one that finished too late for its start (a
         // moving arm has passed that state already) is planned again with more lead time.
-        if let Some(p) = &planning {
-            if let Some(result) = p.poll() {
-                let p = planning.take().expect("planning");
-                let now = now_ns();
-                match result {
-                    Ok((plan, planning_ms)) => {
-                        let on_time = active.is_none() || now + 1_000_000 <= p.start_ns;
-                        if on_time {
-                            let t0_ns = if active.is_none() { now + 2_000_000 } else { p.start_ns };
-                            tracing::info!(
-                                grasp_id = p.command.grasp_id,
-                                "planned the grasp in {planning_ms:.1} ms: {:.2} s of motion{}",
-                                plan.duration_s(),
-                                if active.is_some() { " (replanned from the current motion)" } else { "" }
-                            );
-                            active = Some(activate(&plan, active.as_ref(), p.command.grasp_id, p.command.width_m, t0_ns, dt_ns, now));
-                            started_resets = latest_state.map(|s| s.resets);
-                        } else if p.lead_ns < 2_000_000_000 {
-                            let state = latest_state.unwrap_or(p.state);
-                            planning = Some(Planning::spawn(&robot, &motion, active.as_ref(), &state, p.command, now, p.lead_ns * 3)?);
-                        } else {
-                            tracing::warn!(grasp_id = p.command.grasp_id, "refusing the grasp: planning keeps taking longer than the lead time");
-                        }
+        if let Some(p) = &planning
+            && let Some(result) = p.poll()
+        {
+            let p = planning.take().expect("planning");
+            let now = now_ns();
+            match result {
+                Ok((plan, planning_ms)) => {
+                    let on_time = active.is_none() || now + 1_000_000 <= p.start_ns;
+                    if on_time {
+                        let t0_ns = if active.is_none() { now + 2_000_000 } else { p.start_ns };
+                        tracing::info!(
+                            grasp_id = p.command.grasp_id,
+                            "planned the grasp in {planning_ms:.1} ms: {:.2} s of motion{}",
+                            plan.duration_s(),
+                            if active.is_some() { " (replanned from the current motion)" } else { "" }
+                        );
+                        active = Some(activate(&plan, active.as_ref(), p.command.grasp_id, p.command.width_m, t0_ns, dt_ns, now));
+                        started_resets = latest_state.map(|s| s.resets);
+                    } else if p.lead_ns < 2_000_000_000 {
+                        let state = latest_state.unwrap_or(p.state);
+                        planning = Some(Planning::spawn(&robot, &motion, active.as_ref(), &state, p.command, now, p.lead_ns * 3)?);
+                    } else {
+                        tracing::warn!(grasp_id = p.command.grasp_id, "refusing the grasp: planning keeps taking longer than the lead time");
                     }
-                    Err(e) => tracing::warn!(grasp_id = p.command.grasp_id, "refusing the grasp: {e}"),
                 }
+                Err(e) => tracing::warn!(grasp_id = p.command.grasp_id, "refusing the grasp: {e}"),
             }
         }
         let Some(a) = &mut active else { continue };
