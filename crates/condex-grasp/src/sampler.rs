@@ -246,9 +246,10 @@ fn antipodal_pairs(
     let vs: Vec<f32> = edges.iter().map(|e| e.v as f32).collect();
     let nxs: Vec<f32> = edges.iter().map(|e| e.nx as f32).collect();
     let nys: Vec<f32> = edges.iter().map(|e| e.ny as f32).collect();
-    // The squared cone test needs the f32 dot products' error (about 1e-7 |d|) small against
-    // cos_cone |d|; with a friction coefficient above 100 it is skipped (the exact test still runs).
-    let cone_sq = if cos_cone > 0.01 { (cos_cone * cos_cone) as f32 * (1.0 - SLACK) } else { 0.0 };
+    // The cone test needs the f32 dot products' error (about 1e-7 |d|) small against
+    // cos_cone |d|; with a friction coefficient above 100 it is left to the exact test.
+    let cone_checked = cos_cone > 0.01;
+    let cone_sq = (cos_cone * cos_cone) as f32 * (1.0 - SLACK);
     let mut pairs = Vec::new();
     let mut pass = [false; BLOCK];
     for (i, a) in edges.iter().enumerate() {
@@ -268,12 +269,11 @@ fn antipodal_pairs(
                 let along_a = nxa * dx + nya * dy; // a's outward normal points away from b
                 let along_b = nxs[j] * dx + nys[j] * dy; // b's toward the far side
                 // Written as "not ruled out", so that a NaN anywhere leaves the decision to the exact test.
-                let ruled_out = (d2 < min_sq)
-                    | (d2 > max_sq)
-                    | (along_a > 0.0)
+                let outside_cone = (along_a > 0.0)
                     | (along_b < 0.0)
                     | (along_a * along_a < cone_sq * d2)
                     | (along_b * along_b < cone_sq * d2);
+                let ruled_out = (d2 < min_sq) | (d2 > max_sq) | (cone_checked & outside_cone);
                 *keep = !ruled_out;
             }
             for (k, _) in block.iter().enumerate().filter(|(_, keep)| **keep) {
@@ -505,7 +505,7 @@ pub(crate) mod tests {
                 }
             }
             let mut c = config();
-            c.friction_coef = rng.random_range(0.2..1.5);
+            c.friction_coef = if seed == 7 { 1e9 } else { rng.random_range(0.2..1.5) }; // 1e9: a cone of nearly 90 degrees
             c.max_edge_pixels = rng.random_range(50..3000);
             c.max_candidates = rng.random_range(1..300);
             c.min_grasp_distance_px = if seed % 5 == 0 { 0.0 } else { rng.random_range(0.5..6.0) };
