@@ -98,7 +98,14 @@ pub struct ArmControlConfig {
     pub setpoint_timeout_ms: u64,
     pub hardware_timeout_ms: u64,
     pub min_grasp_width_m: f64,
+    /// Absent in configs (and recordings) from before the check: off.
+    #[serde(default = "rotation_check_off")]
+    pub max_in_hand_rotation_deg: f64,
     pub max_gripper_force_n: f64,
+}
+
+fn rotation_check_off() -> f64 {
+    180.0
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -237,6 +244,7 @@ impl CellConfig {
         range("arm_control.setpoint_timeout_ms", a.setpoint_timeout_ms as f64, 2.0, 500.0)?;
         range("arm_control.hardware_timeout_ms", a.hardware_timeout_ms as f64, 2.0, 5000.0)?;
         range("arm_control.min_grasp_width_m", a.min_grasp_width_m, 0.0, 0.05)?;
+        range("arm_control.max_in_hand_rotation_deg", a.max_in_hand_rotation_deg, 0.0, 180.0)?;
         range("arm_control.max_gripper_force_n", a.max_gripper_force_n, 1.0, 70.0)?;
         let c = &self.camera_ingest;
         range("camera_ingest.min_depth_m", c.min_depth_m as f64, 0.0, 10.0)?;

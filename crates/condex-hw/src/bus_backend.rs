@@ -54,6 +54,7 @@ impl Gripper for BusArm {
                 force_n: s.force_n,
                 moving: s.moving == 1,
                 object_detected: s.object_detected == 1,
+                in_hand_rotation_rad: (s.rotation_sensed == 1).then_some(s.in_hand_rotation_rad as f64),
                 stamp_ns: s.header.stamp_ns,
             });
         }

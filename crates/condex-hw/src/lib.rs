@@ -36,6 +36,9 @@ pub struct GripperReading {
     pub force_n: f64,
     pub moving: bool,
     pub object_detected: bool,
+    /// The most the held object has turned in the hand since the fingers stopped on it, rad;
+    /// `None` from a gripper that cannot sense it.
+    pub in_hand_rotation_rad: Option<f64>,
     pub stamp_ns: u64,
 }
 

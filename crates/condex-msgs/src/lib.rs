@@ -376,7 +376,17 @@ pub struct GripperState {
     pub moving: u8,
     /// 1 when a grasp stopped on an object (the fingers did not close fully).
     pub object_detected: u8,
-    pub _pad: [u8; 6],
+    /// 1 when the gripper senses how far a held object turns in the hand (the simulated one
+    /// does; a real hand needs tactile pads or a wrist camera); `in_hand_rotation_rad` is 0
+    /// otherwise. Absent in recordings from before it: 0.
+    #[serde(default)]
+    pub rotation_sensed: u8,
+    #[serde(skip)]
+    pub _pad: u8,
+    /// The most the held object has turned relative to the hand since the fingers stopped on
+    /// it, rad (0 when nothing is held).
+    #[serde(default)]
+    pub in_hand_rotation_rad: f32,
 }
 
 /// A grasp to execute, from the planner (no history: a restarted trajectory node must never
@@ -570,6 +580,11 @@ message!(GripperState, 6, 1, |s| {
     finite1("GripperState", "force_n", s.force_n)?;
     bool_byte("GripperState", "moving", s.moving)?;
     bool_byte("GripperState", "object_detected", s.object_detected)?;
+    bool_byte("GripperState", "rotation_sensed", s.rotation_sensed)?;
+    let r = s.in_hand_rotation_rad;
+    if !(r.is_finite() && (0.0..=std::f32::consts::PI).contains(&r)) {
+        return Err(bad("GripperState", "in_hand_rotation_rad", format!("{r} is not an angle in [0, pi] rad")));
+    }
 });
 message!(GraspCommand, 7, |s| {
     s.grasp_in_base.validate("GraspCommand", "grasp_in_base")?;

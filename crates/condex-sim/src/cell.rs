@@ -9,7 +9,7 @@
 
 use crate::config::SimConfig;
 use crate::object::ObjectModel;
-use crate::physics::{part_shape, to_iso, to_pose, vec3, WorldState, TABLE_HALF_M};
+use crate::physics::{ContactRecycling, TABLE_HALF_M, WorldState, integration_parameters, part_shape, to_iso, to_pose, vec3};
 use crate::render::Mesh;
 use nalgebra::{Isometry3, Matrix3, Rotation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
@@ -33,6 +33,10 @@ pub struct FingerReading {
     pub moving: bool,
     /// A grasp stopped on something: the fingers stalled before closing.
     pub object_detected: bool,
+    /// The most the held object has turned relative to the hand since the fingers stopped on
+    /// it, rad (0 when nothing is held): what the grasp trial compares with
+    /// `trial.max_tilt_deg`. A real hand senses it with tactile pads or a wrist camera.
+    pub in_hand_rotation_rad: f64,
 }
 
 struct CellObject {
@@ -55,6 +59,9 @@ pub struct CellWorld {
     finger_setpoint_m: f64,
     stalled_steps: u32,
     world_from_tcp: Isometry3<f64>,
+    /// The object's orientation in the palm frame when the fingers stopped on it.
+    palm_from_object_at_hold: Option<UnitQuaternion<f64>>,
+    in_hand_rotation_rad: f64,
 }
 
 /// TCP frame -> the trial's grasp frame (x = closing axis, z = up).
@@ -66,13 +73,7 @@ fn tcp_from_grasp() -> Isometry3<f64> {
 impl CellWorld {
     /// A world with the table and an open gripper at `world_from_tcp`, no object yet.
     pub fn new(config: &SimConfig, dt_s: f64, world_from_tcp: &Isometry3<f64>) -> Self {
-        let mut params = IntegrationParameters {
-            dt: dt_s as f32,
-            num_solver_iterations: config.physics.solver_iterations,
-            friction_model: FrictionModel::Coulomb,
-            ..IntegrationParameters::default()
-        };
-        params.contact_softness.natural_frequency = config.physics.contact_natural_frequency_hz as f32;
+        let params = integration_parameters(config, dt_s, ContactRecycling::Off);
         let mut state = WorldState::new();
         let table = state.bodies.insert(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.025)));
         state.colliders.insert_with_parent(
@@ -132,6 +133,8 @@ impl CellWorld {
             finger_setpoint_m: open_m,
             stalled_steps: 0,
             world_from_tcp: *world_from_tcp,
+            palm_from_object_at_hold: None,
+            in_hand_rotation_rad: 0.0,
         }
     }
 
@@ -160,6 +163,8 @@ impl CellWorld {
     }
 
     pub fn remove_object(&mut self) {
+        self.palm_from_object_at_hold = None;
+        self.in_hand_rotation_rad = 0.0;
         if let Some(o) = self.object.take() {
             let s = &mut self.state;
             s.bodies.remove(o.body, &mut s.islands, &mut s.colliders, &mut s.impulse_joints, &mut s.multibody_joints, &mut SoftBodySet::default(), true);
@@ -192,6 +197,8 @@ impl CellWorld {
     pub fn set_finger_target(&mut self, target: FingerTarget) {
         if target != self.target {
             self.stalled_steps = 0;
+            self.palm_from_object_at_hold = None;
+            self.in_hand_rotation_rad = 0.0;
         }
         self.target = target;
     }
@@ -222,7 +229,31 @@ impl CellWorld {
             FingerTarget::Grasp { force_n, .. } if stalled && width_m > 0.002 => (force_n, true),
             _ => (0.0, false),
         };
-        FingerReading { width_m, force_n, moving: speed > 0.003 && !stalled, object_detected }
+        let in_hand_rotation_rad = if object_detected { self.in_hand_rotation_rad } else { 0.0 };
+        FingerReading { width_m, force_n, moving: speed > 0.003 && !stalled, object_detected, in_hand_rotation_rad }
+    }
+
+    /// Follows the held object's orientation in the hand: the reference is taken when a grasp
+    /// first detects the object, and the largest turn since is kept until the fingers get
+    /// another target.
+    fn track_in_hand_rotation(&mut self) {
+        let holding = matches!(self.target, FingerTarget::Grasp { .. }) && self.fingers().object_detected;
+        let palm_from_object = match (&self.object, holding) {
+            (Some(o), true) => {
+                let palm = to_iso(self.state.bodies[self.palm].position()).rotation;
+                palm.inverse() * to_iso(self.state.bodies[o.body].position()).rotation
+            }
+            _ => {
+                if !matches!(self.target, FingerTarget::Grasp { .. }) {
+                    self.palm_from_object_at_hold = None;
+                    self.in_hand_rotation_rad = 0.0;
+                }
+                return;
+            }
+        };
+        let at_hold = *self.palm_from_object_at_hold.get_or_insert(palm_from_object);
+        let turned = (palm_from_object * at_hold.inverse()).angle();
+        self.in_hand_rotation_rad = self.in_hand_rotation_rad.max(turned);
     }
 
     /// One physics step with the palm moved to `world_from_tcp`.
@@ -275,6 +306,7 @@ impl CellWorld {
         } else {
             self.stalled_steps = 0;
         }
+        self.track_in_hand_rotation();
     }
 }
 
@@ -326,6 +358,8 @@ mod tests {
         }
         let z = world.world_from_object().unwrap().translation.z;
         assert!(z > 0.09, "the cube was lifted to z = {z}");
+        let held = world.fingers();
+        assert!(held.in_hand_rotation_rad < 2f64.to_radians(), "a cube held at its center stays put: {held:?}");
         // Open: it falls back onto the table.
         world.set_finger_target(FingerTarget::Move { width_m: 0.08, speed_m_s: 0.1 });
         for _ in 0..1500 {
@@ -334,6 +368,69 @@ mod tests {
         let z = world.world_from_object().unwrap().translation.z;
         assert!(z < 0.01, "the cube fell back: z = {z}");
         assert!(!world.object_off_table());
+    }
+
+    #[test]
+    fn an_approach_beside_the_object_does_not_move_it() {
+        // The open fingers come down 2-10 mm beside a cube (never touching it) at the
+        // approach's speeds, with a smooth start and stop.
+        let config = SimConfig::default();
+        for (gap_m, speed_m_s) in [(0.002, 0.1), (0.005, 0.1), (0.005, 0.3), (0.010, 0.1)] {
+            let mut world = CellWorld::new(&config, 0.001, &down_at(0.0, 0.0, 0.1));
+            // Closing axis = world y: the inner face of one finger is at y = 0.04.
+            let y = config.gripper.max_opening_m / 2.0 - gap_m - 0.015;
+            world.set_object(&cube(0.03), &Isometry3::translation(0.0, y, 0.0));
+            let start = world.world_from_object().unwrap();
+            let (z0, z1) = (0.1, 0.01);
+            let steps = ((z0 - z1) / speed_m_s * 1000.0) as usize;
+            for k in 0..=steps {
+                let s = k as f64 / steps as f64;
+                world.step(&down_at(0.0, 0.0, z0 - (z0 - z1) * s * s * (3.0 - 2.0 * s)));
+            }
+            for _ in 0..200 {
+                world.step(&down_at(0.0, 0.0, z1));
+            }
+            let moved_m = (world.world_from_object().unwrap().translation.vector - start.translation.vector).norm();
+            assert!(moved_m < 1e-4, "a {gap_m} m gap at {speed_m_s} m/s moved the cube {:.2} mm", moved_m * 1e3);
+        }
+    }
+
+    #[test]
+    fn a_bar_held_far_from_its_heavy_end_turns_in_the_hand() {
+        // A 10 cm bar: a heavy (tungsten-like) cube at one end, light wood elsewhere, slippery.
+        let config = SimConfig::default();
+        let h = 0.0125;
+        let part = |x: f64, density_kg_m3: f64| Part {
+            name: format!("c{x}"),
+            shape: PartShape::Box { half_extents_m: [h, h, h] },
+            object_from_part: Isometry3::translation(x, 0.0, h),
+            density_kg_m3,
+            friction: 0.15,
+        };
+        let mut bar = cube(0.025);
+        bar.parts = vec![part(-0.0375, 300.0), part(-0.0125, 300.0), part(0.0125, 300.0), part(0.0375, 19000.0)];
+        // Grasped across the light end's cube (closing along world y).
+        let mut world = CellWorld::new(&config, 0.001, &down_at(-0.0375, 0.0, 0.2));
+        world.set_object(&bar, &Isometry3::identity());
+        for k in 0..=300 {
+            world.step(&down_at(-0.0375, 0.0, 0.2 - (0.2 - 0.0125) * k as f64 / 300.0));
+        }
+        world.set_finger_target(FingerTarget::Grasp { speed_m_s: 0.1, force_n: 40.0 });
+        for _ in 0..400 {
+            world.step(&down_at(-0.0375, 0.0, 0.0125));
+        }
+        assert!(world.fingers().object_detected, "{:?} {:?}", world.fingers(), world.world_from_object());
+        assert!(world.fingers().in_hand_rotation_rad < 2f64.to_radians(), "{:?}", world.fingers());
+        for k in 0..=1000 {
+            world.step(&down_at(-0.0375, 0.0, 0.0125 + 0.1 * k as f64 / 1000.0));
+        }
+        let held = world.fingers();
+        assert!(held.object_detected, "still held: {held:?}");
+        assert!(held.in_hand_rotation_rad > 20f64.to_radians(), "the heavy end swung down: {held:?}");
+        // Opening the hand ends the hold.
+        world.set_finger_target(FingerTarget::Move { width_m: 0.08, speed_m_s: 0.1 });
+        world.step(&down_at(-0.0375, 0.0, 0.1125));
+        assert_eq!(world.fingers().in_hand_rotation_rad, 0.0);
     }
 
     #[test]

@@ -145,6 +145,36 @@ impl WorldState {
     }
 }
 
+/// Whether rapier may carry a contact pair's points over from the previous step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum ContactRecycling {
+    /// rapier's default. The grasp trial keeps it: its gripper appears at the grasp and only
+    /// closes, lifts and shakes, and the collected datasets were labeled with it.
+    On,
+    /// Every contact point recomputed every step. The live cell needs it: when a finger slides
+    /// down past the object during the approach, recycled points (kept up to 5 cm) act on an
+    /// object the finger never touches; measured in the cell, a finger passing 5 mm beside a
+    /// cube pushed it 1-2 mm, and on Letters objects up to 19 mm.
+    Off,
+}
+
+/// The rapier settings of every world here: `physics.*` of the config at step `dt_s`.
+pub(crate) fn integration_parameters(config: &SimConfig, dt_s: f64, recycling: ContactRecycling) -> IntegrationParameters {
+    let mut params = IntegrationParameters {
+        dt: dt_s as f32,
+        num_solver_iterations: config.physics.solver_iterations,
+        friction_model: FrictionModel::Coulomb,
+        contact_recycling: recycling == ContactRecycling::On,
+        ..IntegrationParameters::default()
+    };
+    // rapier's soft contacts have a stiffness proportional to the effective mass
+    // (k = m w^2): at the default 30 Hz a 15 g cube squeezed by two 12 N fingers behaves
+    // like a 500 N/m spring and the fingers pass through it. Grasping needs near-rigid
+    // contacts; see `physics.contact_natural_frequency_hz`.
+    params.contact_softness.natural_frequency = config.physics.contact_natural_frequency_hz as f32;
+    params
+}
+
 /// An object at rest on the table, ready for any number of trials.
 #[derive(Clone)]
 pub struct SettledObject {
@@ -169,17 +199,7 @@ pub(crate) const TABLE_HALF_M: f32 = 0.5;
 
 impl GraspSimulator {
     pub fn new(config: &SimConfig) -> Self {
-        let mut params = IntegrationParameters {
-            dt: config.dt_s() as f32,
-            num_solver_iterations: config.physics.solver_iterations,
-            friction_model: FrictionModel::Coulomb,
-            ..IntegrationParameters::default()
-        };
-        // rapier's soft contacts have a stiffness proportional to the effective mass
-        // (k = m w^2): at the default 30 Hz a 15 g cube squeezed by two 12 N fingers behaves
-        // like a 500 N/m spring and the fingers pass through it. Grasping needs near-rigid
-        // contacts; see `physics.contact_natural_frequency_hz`.
-        params.contact_softness.natural_frequency = config.physics.contact_natural_frequency_hz as f32;
+        let params = integration_parameters(config, config.dt_s(), ContactRecycling::On);
         Self { config: config.clone(), params, pipeline: PhysicsPipeline::new() }
     }
 

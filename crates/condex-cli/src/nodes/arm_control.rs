@@ -13,16 +13,18 @@
 //! - Setpoints arriving while stopping, faulted or e-stopped are ignored (counted).
 //! - Hardware silent for `hardware_timeout_ms`: `Faulted`.
 //!
-//! After a grasp's lift phase it decides the outcome from the gripper (the fingers stopped on
-//! something at least `min_grasp_width_m` wide) and publishes the `GraspOutcome` with the
-//! crop and gripper depth of the matching `GraspCommand`: the planner's new context trial.
+//! After a grasp's lift phase it decides the outcome from the gripper ([`grasp_held`]: the
+//! fingers stopped on something at least `min_grasp_width_m` wide that has not turned more
+//! than `max_in_hand_rotation_deg` in the hand, the grasp trial's label) and publishes the
+//! `GraspOutcome` with the crop and gripper depth of the matching `GraspCommand`: the
+//! planner's new context trial.
 
 use super::{Housekeeping, NodeContext};
 use crate::cell_config::ArmControlConfig;
 use anyhow::{Context, Result};
 use condex_hw::bus_backend::{BusArm, gripper_setpoint};
 use condex_hw::rt::Ticker;
-use condex_hw::{Arm, Gripper, GripperSetpoint};
+use condex_hw::{Arm, Gripper, GripperReading, GripperSetpoint};
 use condex_motion::{Joints, LimitEnforcer, Robot};
 use condex_msgs::{ArmMode, ArmState, EStop, GraspCommand, GraspOutcome, GripperCommand, GripperState, JointSetpoints, Phase, Pose, now_ns};
 
@@ -426,6 +428,13 @@ impl RecentCommands {
     }
 }
 
+/// Whether the lifted object is held the way the models' training label counts a success:
+/// the fingers stopped on something at least `min_width_m` wide, and it has not turned more
+/// than `max_rotation_rad` in the hand (checked only where the gripper senses rotation).
+pub fn grasp_held(g: &GripperReading, min_width_m: f64, max_rotation_rad: f64) -> bool {
+    g.object_detected && g.width_m >= min_width_m && g.in_hand_rotation_rad.is_none_or(|r| r <= max_rotation_rad)
+}
+
 fn clamp_gripper(s: GripperSetpoint, max_force_n: f64, clamped: &mut u64) -> GripperSetpoint {
     let mut c = |v: f64, lo: f64, hi: f64| {
         let r = v.clamp(lo, hi);
@@ -456,6 +465,8 @@ pub fn run(ctx: NodeContext) -> Result<()> {
     let mut gripper_state = ctx.bus.publisher::<GripperState>(&ctx.topics.gripper_state, "panda_hand")?;
     let mut outcomes = ctx.bus.publisher::<GraspOutcome>(&ctx.topics.grasp_outcome, "panda_link0")?;
     let mut housekeeping = Housekeeping::new(&ctx)?;
+    let max_rotation_rad = cfg.max_in_hand_rotation_deg.to_radians();
+    let mut warned_no_rotation = false;
 
     // Wait for the hardware's first joint state: the controller starts where the arm is.
     let started = now_ns();
@@ -543,13 +554,19 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                 m.force_n = g.force_n;
                 m.moving = g.moving as u8;
                 m.object_detected = g.object_detected as u8;
+                m.rotation_sensed = g.in_hand_rotation_rad.is_some() as u8;
+                m.in_hand_rotation_rad = g.in_hand_rotation_rad.unwrap_or(0.0) as f32;
             });
             if let Err(e) = sent {
                 tracing::warn!("{e}");
             }
         }
         if let Some(grasp_id) = out.lift_done {
-            let success = gripper.is_some_and(|g| g.object_detected && g.width_m >= cfg.min_grasp_width_m);
+            let success = gripper.is_some_and(|g| grasp_held(&g, cfg.min_grasp_width_m, max_rotation_rad));
+            if gripper.is_some_and(|g| g.in_hand_rotation_rad.is_none()) && !warned_no_rotation {
+                warned_no_rotation = true;
+                tracing::warn!("the gripper does not sense in-hand rotation: outcomes are judged by the finger width alone (arm_control.max_in_hand_rotation_deg is not checked)");
+            }
             let command = recent.get(grasp_id).copied();
             tracing::info!(grasp_id, success, "grasp outcome after the lift (gripper {:?})", gripper);
             let sent = outcomes.send_with(|m| {
@@ -942,6 +959,24 @@ mod tests {
         c.on_setpoints(&chunk(0, |_| far, 10, true, Phase::Home), 0);
         assert_eq!(c.setpoints_ignored, 1);
         assert_eq!(c.cycle(MS).q, home);
+    }
+
+    #[test]
+    fn a_held_object_that_turned_in_the_hand_is_a_failure() {
+        let g = |width_m: f64, object_detected: bool, rotation: Option<f64>| GripperReading {
+            width_m,
+            force_n: 40.0,
+            moving: false,
+            object_detected,
+            in_hand_rotation_rad: rotation,
+            stamp_ns: 0,
+        };
+        let max = 20f64.to_radians();
+        assert!(grasp_held(&g(0.03, true, Some(0.1)), 0.002, max));
+        assert!(!grasp_held(&g(0.03, true, Some(0.5)), 0.002, max), "turned 29 degrees");
+        assert!(!grasp_held(&g(0.03, false, Some(0.0)), 0.002, max), "nothing between the fingers");
+        assert!(!grasp_held(&g(0.001, true, Some(0.0)), 0.002, max), "closed to 1 mm");
+        assert!(grasp_held(&g(0.03, true, None), 0.002, max), "a gripper without the sensor: the width decides");
     }
 
     #[test]

@@ -89,7 +89,7 @@ pub fn run(ctx: NodeContext) -> Result<()> {
     tracing::info!("ready");
     println!("condex node sim-hw ready");
     let mut cycle = 0u64;
-    let (mut swap_pending, mut still_cycles) = (false, 0u32);
+    let (mut swap_pending, mut still_cycles, mut failed_since_placed) = (false, 0u32, false);
     let home = robot.home();
     let result = (|| -> Result<()> {
         loop {
@@ -114,6 +114,8 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                 m.force_n = g.force_n;
                 m.moving = g.moving as u8;
                 m.object_detected = g.object_detected as u8;
+                m.rotation_sensed = 1;
+                m.in_hand_rotation_rad = g.in_hand_rotation_rad as f32;
             })?;
             while let Some(o) = outcomes.receive()? {
                 // A success (the object is in the hand) or the last failed attempt: the next
@@ -123,6 +125,7 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                     swap_pending = true;
                     still_cycles = 0;
                 }
+                failed_since_placed |= o.success == 0;
             }
             let (q, dq) = hw.joints();
             still_cycles = if dq.iter().all(|v| v.abs() < 1e-3) { still_cycles + 1 } else { 0 };
@@ -137,6 +140,7 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                 object = configured_object(&cfg, &sim_config, object_index)?;
                 placement = Collector::placement(&object);
                 hw.set_object(&object, &placement);
+                failed_since_placed = false;
                 tracing::info!("object {} on the table", object.name);
             } else if settled && cycle.is_multiple_of(33) && out_of_place(hw.world().world_from_object(), &placement) {
                 // A failed grasp can carry the object off on a finger or push it away from
@@ -147,7 +151,16 @@ pub fn run(ctx: NodeContext) -> Result<()> {
             }
             if cycle.is_multiple_of(33) {
                 if hw.world().object_off_table() {
-                    tracing::warn!("the object left the table: putting it back");
+                    if swap_pending {
+                        // The normal end of a success: the arm placed the object beside the table.
+                        tracing::info!("the grasped object was placed off the table: back on its placement until the next object takes it");
+                    } else if failed_since_placed {
+                        // A failed grasp that still lifted it (it turned in the hand) places it too.
+                        tracing::info!("the object of a failed grasp was placed or dropped off the table: putting it back");
+                    } else {
+                        tracing::warn!("the object left the table: putting it back");
+                    }
+                    failed_since_placed = false;
                     hw.set_object(&object, &placement);
                 }
                 *scene.lock().expect("scene lock") = hw.world().object_mesh_in_world();
