@@ -321,6 +321,21 @@ mod tests {
     use foxglove::Decode;
 
     #[test]
+    fn a_gripper_state_recorded_before_the_rotation_sensor_reads_as_not_sensed() {
+        let old = br#"{"header":{"seq":7,"stamp_ns":1,"frame_id":"panda_hand"},"width_m":0.031,"force_n":40.0,"moving":0,"object_detected":1,"_pad":[0,0,0,0,0,0]}"#;
+        let s: condex_msgs::GripperState = decode_json(old).unwrap();
+        assert_eq!((s.width_m, s.object_detected, s.rotation_sensed, s.in_hand_rotation_rad), (0.031, 1, 0, 0.0));
+        let mut now = s;
+        now.rotation_sensed = 1;
+        now.in_hand_rotation_rad = 0.4;
+        let back: condex_msgs::GripperState = decode_json(&serde_json::to_vec(&now).unwrap()).unwrap();
+        assert_eq!(back, now);
+        now.in_hand_rotation_rad = -1.0;
+        let e = decode_json::<condex_msgs::GripperState>(&serde_json::to_vec(&now).unwrap()).unwrap_err();
+        assert!(e.contains("in_hand_rotation_rad"), "{e}");
+    }
+
+    #[test]
     fn a_raw_frame_is_a_16uc1_image_with_its_exact_pixels() {
         let mut f = condex_msgs::boxed_zeroed::<RawDepthFrame>();
         f.width = 4;

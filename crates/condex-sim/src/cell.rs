@@ -235,22 +235,13 @@ impl CellWorld {
 
     /// Follows the held object's orientation in the hand: the reference is taken when a grasp
     /// first detects the object, and the largest turn since is kept until the fingers get
-    /// another target.
+    /// another target (`set_finger_target` forgets both).
     fn track_in_hand_rotation(&mut self) {
-        let holding = matches!(self.target, FingerTarget::Grasp { .. }) && self.fingers().object_detected;
-        let palm_from_object = match (&self.object, holding) {
-            (Some(o), true) => {
-                let palm = to_iso(self.state.bodies[self.palm].position()).rotation;
-                palm.inverse() * to_iso(self.state.bodies[o.body].position()).rotation
-            }
-            _ => {
-                if !matches!(self.target, FingerTarget::Grasp { .. }) {
-                    self.palm_from_object_at_hold = None;
-                    self.in_hand_rotation_rad = 0.0;
-                }
-                return;
-            }
+        let Some(o) = self.object.as_ref().filter(|_| self.fingers().object_detected) else {
+            return;
         };
+        let palm = to_iso(self.state.bodies[self.palm].position()).rotation;
+        let palm_from_object = palm.inverse() * to_iso(self.state.bodies[o.body].position()).rotation;
         let at_hold = *self.palm_from_object_at_hold.get_or_insert(palm_from_object);
         let turned = (palm_from_object * at_hold.inverse()).angle();
         self.in_hand_rotation_rad = self.in_hand_rotation_rad.max(turned);
