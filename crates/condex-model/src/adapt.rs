@@ -1,6 +1,7 @@
 //! Online adaptation: the task embedding of one object, updated trial by trial. Adding a
 //! trial costs one encoder pass and a vector add (the running sum and count of r_i);
-//! scoring N candidates uses the current mean. The meta-parameters stay fixed. This is the
+//! scoring N candidates uses the current mean (and, for a ConDex with attention, each
+//! candidate's read of the kept trials' keys and r_i). The meta-parameters stay fixed. This is the
 //! API the grasp planner calls; `reset` starts a new object.
 //!
 //! The same state serves IGML: it keeps the trials' features (one trunk pass each) and adapts
@@ -14,6 +15,10 @@ use candle_core::{DType, Device, Result, Tensor};
 pub struct AdaptationState {
     sum: Tensor,
     count: usize,
+    /// ConDex with attention: the trials' keys [1, d] and r_i [1, R], in order, and their
+    /// concatenation once a score needs it.
+    attended: Vec<(Tensor, Tensor)>,
+    attended_cat: Option<(Tensor, Tensor)>,
     /// IGML: the trials' features, pose features and labels, and the head adapted to them.
     igml_trials: Vec<(Tensor, Tensor, u32)>,
     igml_head: Option<HeadParams>,
@@ -24,6 +29,8 @@ impl AdaptationState {
         Ok(Self {
             sum: Tensor::zeros(net.network.embedding_dim, DType::F32, device)?,
             count: 0,
+            attended: Vec::new(),
+            attended_cat: None,
             igml_trials: Vec::new(),
             igml_head: None,
         })
@@ -33,6 +40,8 @@ impl AdaptationState {
     pub fn reset(&mut self) -> Result<()> {
         self.sum = self.sum.zeros_like()?;
         self.count = 0;
+        self.attended.clear();
+        self.attended_cat = None;
         self.igml_trials.clear();
         self.igml_head = None;
         Ok(())
@@ -86,6 +95,12 @@ impl AdaptationState {
         // the features it came from (for a row of a scored batch, the whole batch's).
         self.sum = (&self.sum + r.sum(0)?)?.detach();
         self.count += n;
+        if let Some(keys) = net.attention_keys(f, p)? {
+            for i in 0..n {
+                self.attended.push((keys.narrow(0, i, 1)?.detach().copy()?, r.narrow(0, i, 1)?.detach().copy()?));
+            }
+            self.attended_cat = None;
+        }
         Ok(())
     }
 
@@ -122,7 +137,13 @@ impl AdaptationState {
             let head = self.igml_head.as_ref().expect("adapted above");
             return GraspNet::success_probability(&head.logits(f, p)?)?.to_vec1();
         }
-        let r = self.embedding()?.unsqueeze(0)?.broadcast_as((n, net.network.embedding_dim))?.contiguous()?;
+        if self.attended_cat.is_none() && !self.attended.is_empty() {
+            let keys = Tensor::cat(&self.attended.iter().map(|t| &t.0).collect::<Vec<_>>(), 0)?.unsqueeze(0)?;
+            let values = Tensor::cat(&self.attended.iter().map(|t| &t.1).collect::<Vec<_>>(), 0)?.unsqueeze(0)?;
+            self.attended_cat = Some((keys, values));
+        }
+        let trials = self.attended_cat.as_ref().map(|(k, v)| (k, v));
+        let r = net.context_rows(f, p, 1, n, &self.embedding()?.unsqueeze(0)?, trials)?;
         GraspNet::success_probability(&net.head(f, p, Some(&r))?)?.to_vec1()
     }
 }

@@ -18,6 +18,11 @@ pub struct NetworkConfig {
     pub fc4: usize,
     pub embedding_dim: usize,
     pub encoder_hidden: usize,
+    /// ConDex: width of the decoder's attention over the context trials (0: none, the
+    /// paper's CNP, whose decoder sees only the mean r). With it, each candidate also reads
+    /// an attention-weighted r of the trials that look like it (`net.rs`).
+    #[serde(default)]
+    pub attention_dim: usize,
 }
 
 impl NetworkConfig {
@@ -29,7 +34,7 @@ impl NetworkConfig {
         let conv = |pixels: u64, in_c: u64, k: u64| pixels * in_c * k * k * f;
         let trunk = conv(32 * 32, 1, 7) + conv(32 * 32, f, 5) + conv(16 * 16, f, 3) + conv(16 * 16, f, 3);
         let fc3 = 8 * 8 * f * self.fc3 as u64;
-        let extra = if with_embedding { self.embedding_dim as u64 } else { 0 };
+        let extra = if with_embedding { (self.embedding_dim * (1 + (self.attention_dim > 0) as usize)) as u64 } else { 0 };
         let fc4 = (self.fc3 + self.pose_fc) as u64 + extra;
         trunk + fc3 + self.pose_fc as u64 + fc4 * self.fc4 as u64 + 2 * self.fc4 as u64
     }
@@ -56,6 +61,13 @@ pub struct TrainingConfig {
     /// The convolutions' arithmetic (default f32).
     #[serde(default)]
     pub precision: Precision,
+    /// ConDex: the loss also covers the context trials themselves, as in the Conditional
+    /// Neural Process paper (Garnelo et al. 2018: the targets include the context points).
+    /// Without it the decoder never sees a target that is one of its context trials, and a
+    /// failed grasp in the context leaves that very grasp ranked where it was (default false:
+    /// the targets are the object's other trials).
+    #[serde(default)]
+    pub targets_include_context: bool,
 }
 
 /// The convolutions' arithmetic in training.
@@ -175,6 +187,9 @@ impl ModelConfig {
             if v == 0 || v > 8192 {
                 return Err(err(field, format!("{v} must be in 1..=8192")));
             }
+        }
+        if n.attention_dim > 8192 {
+            return Err(err("network.attention_dim", format!("{} must be in 0..=8192 (0: no attention)", n.attention_dim)));
         }
         let t = &self.training;
         if !(t.learning_rate.is_finite() && t.learning_rate > 0.0 && t.learning_rate < 1.0) {

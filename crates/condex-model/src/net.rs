@@ -8,6 +8,12 @@
 //! the r_i is the task embedding r (any K, including 0, where r = 0). The decoder is the
 //! GQ-CNN head with r concatenated at fc4.
 //!
+//! Optionally (`network.attention_dim` > 0, not in the paper) the decoder also reads an
+//! attention-weighted r_i of the trials that look like the candidate (an attentive neural
+//! process, Kim et al. 2019, with a distance kernel and a null slot; see [`Attention`]). The
+//! mean is blind to which trial failed: `condex eval regrasp` measured the paper's ConDex
+//! choosing the very grasp that had just failed, in the same scene, 23 times in 31.
+//!
 //! **The encoder and decoder share the conv trunk and fc3.** Each trial's image features are
 //! computed once, whether it serves as context or target; in the cell, a trial's r_i is
 //! computed once when its outcome arrives. The trunk learns from both losses; and sharing
@@ -158,6 +164,26 @@ impl Encoder {
     }
 }
 
+/// The decoder's attention over the context trials (`network.attention_dim` > 0). The trunk
+/// and pose features of the candidate and of each trial are projected by one learned map
+/// W, and the trial's weight is a softmax over minus the squared distance |W f - W f_i|^2:
+/// the grasps that look like the candidate (the very same grasp most of all) are the ones it
+/// reads, and what it reads is their r_i. A null slot with a learned logit and value 0 lets
+/// it read nothing where no trial is alike: without it a softmax over one trial always reads
+/// that trial, and one failed grasp would tell every candidate the same, as the mean does.
+struct Attention {
+    project: Linear,
+    null_logit: Tensor,
+    dim: usize,
+}
+
+impl Attention {
+    fn new(cfg: &NetworkConfig, vb: VarBuilder) -> Result<Self> {
+        let d = cfg.attention_dim;
+        Ok(Self { project: linear(cfg.fc3 + cfg.pose_fc, d, vb.pp("att_project"))?, null_logit: vb.get(1, "att_null_logit")?, dim: d })
+    }
+}
+
 /// A GQ-CNN, with the ConDex encoder when `method` is ConDex.
 pub struct GraspNet {
     pub method: Method,
@@ -167,6 +193,7 @@ pub struct GraspNet {
     pub igml: IgmlConfig,
     trunk: Trunk,
     encoder: Option<Encoder>,
+    attention: Option<Attention>,
     fc4: Linear,
     fc5: Linear,
     /// A bf16 snapshot of the trunk for scoring ([`GraspNet::enable_amx_inference`]).
@@ -175,14 +202,16 @@ pub struct GraspNet {
 
 impl GraspNet {
     pub fn new(method: Method, network: &NetworkConfig, normalization: Normalization, vb: VarBuilder) -> Result<Self> {
-        let extra = if method == Method::Condex { network.embedding_dim } else { 0 };
+        let condex = method == Method::Condex;
+        let extra = if condex { network.embedding_dim * (1 + (network.attention_dim > 0) as usize) } else { 0 };
         Ok(Self {
             method,
             network: network.clone(),
             normalization,
             igml: IgmlConfig::default(),
             trunk: Trunk::new(network, vb.clone())?,
-            encoder: (method == Method::Condex).then(|| Encoder::new(network, vb.clone())).transpose()?,
+            encoder: condex.then(|| Encoder::new(network, vb.clone())).transpose()?,
+            attention: (condex && network.attention_dim > 0).then(|| Attention::new(network, vb.clone())).transpose()?,
             fc4: linear(network.fc3 + network.pose_fc + extra, network.fc4, vb.pp("fc4"))?,
             fc5: linear(network.fc4, 2, vb.pp("fc5"))?,
             amx: None,
@@ -243,12 +272,52 @@ impl GraspNet {
         self.encoder.as_ref().map(|e| e.forward(f, p, y)).transpose()
     }
 
-    /// Logits [N, 2] from features and, for ConDex, the task embedding per row [N, R].
+    /// Columns of the decoder's context input ([`GraspNet::context_rows`]): r, and with
+    /// attention each candidate's attended r.
+    pub fn context_width(&self) -> usize {
+        self.network.embedding_dim * (1 + self.attention.is_some() as usize)
+    }
+
+    /// Attention keys [N, attention_dim] of context trials from their features; `None`
+    /// where the network has no attention.
+    pub fn attention_keys(&self, f: &Tensor, p: &Tensor) -> Result<Option<Tensor>> {
+        self.attention.as_ref().map(|a| a.project.forward(&Tensor::cat(&[f, p], 1)?)).transpose()
+    }
+
+    /// The decoder's context input [b * m, context_width] for `m` targets (features `ft`,
+    /// `pt`, object by object) of each of `b` objects: each object's mean r [b, R] and, with
+    /// attention, each target's attention-weighted read of its object's trials, given as
+    /// their keys [b, k, attention_dim] and r_i [b, k, R] (`None` or k = 0: no trial).
+    pub fn context_rows(&self, ft: &Tensor, pt: &Tensor, b: usize, m: usize, mean_r: &Tensor, trials: Option<(&Tensor, &Tensor)>) -> Result<Tensor> {
+        let dim = self.network.embedding_dim;
+        let rows = mean_r.unsqueeze(1)?.broadcast_as((b, m, dim))?.reshape((b * m, dim))?;
+        let Some(att) = &self.attention else { return Ok(rows) };
+        let read = match trials {
+            Some((keys, values)) if keys.dim(1)? > 0 => {
+                let k = keys.dim(1)?;
+                let q = att.project.forward(&Tensor::cat(&[ft, pt], 1)?)?.reshape((b, m, att.dim))?;
+                // -|q - k_i|^2 = 2 q.k_i - |q|^2 - |k_i|^2, [b, m, k]
+                let qk = q.matmul(&keys.transpose(1, 2)?.contiguous()?)?;
+                let qq = q.sqr()?.sum_keepdim(2)?; // [b, m, 1]
+                let kk = keys.sqr()?.sum_keepdim(2)?.transpose(1, 2)?; // [b, 1, k]
+                let logits = qk.affine(2.0, 0.0)?.broadcast_sub(&qq)?.broadcast_sub(&kk)?;
+                let null = att.null_logit.reshape((1, 1, 1))?.broadcast_as((b, m, 1))?;
+                let weights = candle_nn::ops::softmax(&Tensor::cat(&[&null, &logits], 2)?, D::Minus1)?; // [b, m, k + 1]
+                // The null slot reads 0: drop its weight instead of multiplying a zero row.
+                weights.narrow(2, 1, k)?.contiguous()?.matmul(&values.contiguous()?)?.reshape((b * m, dim))?
+            }
+            _ => Tensor::zeros((b * m, dim), DType::F32, ft.device())?,
+        };
+        Tensor::cat(&[&rows, &read], 1)
+    }
+
+    /// Logits [N, 2] from features and, for ConDex, the context input per row
+    /// [N, context_width] ([`GraspNet::context_rows`]; `None`: no context).
     pub fn head(&self, f: &Tensor, p: &Tensor, r: Option<&Tensor>) -> Result<Tensor> {
         let input = match (self.method, r) {
             (Method::Condex, Some(r)) => Tensor::cat(&[f, p, r], 1)?,
             (Method::Condex, None) => {
-                let zeros = Tensor::zeros((f.dim(0)?, self.network.embedding_dim), DType::F32, f.device())?;
+                let zeros = Tensor::zeros((f.dim(0)?, self.context_width()), DType::F32, f.device())?;
                 Tensor::cat(&[f, p, &zeros], 1)?
             }
             (Method::Dexnet | Method::Igml, _) => Tensor::cat(&[f, p], 1)?,

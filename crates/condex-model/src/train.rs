@@ -116,6 +116,7 @@ pub fn error_curve<R: Rng + ?Sized>(
         let labels = &table.labels[o.start..o.start + o.len];
         let y = Tensor::from_vec(labels.iter().map(|&l| l as f32).collect::<Vec<_>>(), (o.len, 1), device)?;
         let r_all = net.encode(&f, &p, &y)?;
+        let keys_all = net.attention_keys(&f, &p)?;
         // DexNet's scores do not depend on the split: score every trial once (IGML's too,
         // before any adaptation).
         let dexnet_prob: Option<Vec<f32>> = match r_all {
@@ -144,12 +145,19 @@ pub fn error_curve<R: Rng + ?Sized>(
                     (_, Some(all)) => tgt.iter().map(|&t| all[t as usize]).collect(),
                     (Some(r_all), None) => {
                         let tgt_idx = row_tensor(tgt, device)?;
+                        let (ft, pt) = (f.index_select(&tgt_idx, 0)?, p.index_select(&tgt_idx, 0)?);
                         let r = if k > 0 {
-                            Some(r_all.index_select(&row_tensor(ctx, device)?, 0)?.mean_keepdim(0)?.broadcast_as((tgt.len(), net.network.embedding_dim))?.contiguous()?)
+                            let ci = row_tensor(ctx, device)?;
+                            let ri = r_all.index_select(&ci, 0)?.unsqueeze(0)?;
+                            let keys = match &keys_all {
+                                Some(keys) => Some(keys.index_select(&ci, 0)?.unsqueeze(0)?),
+                                None => None,
+                            };
+                            Some(net.context_rows(&ft, &pt, 1, tgt.len(), &ri.mean(1)?, keys.as_ref().map(|keys| (keys, &ri)))?)
                         } else {
                             None
                         };
-                        let logits = net.head(&f.index_select(&tgt_idx, 0)?, &p.index_select(&tgt_idx, 0)?, r.as_ref())?;
+                        let logits = net.head(&ft, &pt, r.as_ref())?;
                         GraspNet::success_probability(&logits)?.to_vec1()?
                     }
                     (None, None) => unreachable!("DexNet scores are computed above"),
@@ -248,6 +256,11 @@ impl Episode {
         Tensor::from_vec(y, (self.objects * self.k, 1), device)
     }
 
+    /// Labels of every row, context and targets, object by object.
+    fn all_labels(&self, device: &Device) -> candle_core::Result<Tensor> {
+        Tensor::from_vec(self.labels.clone(), self.objects * self.tt, device)
+    }
+
     fn target_labels(&self, device: &Device) -> candle_core::Result<Tensor> {
         let y = self.pick(false);
         Tensor::from_vec(y, self.objects * (self.tt - self.k), device)
@@ -333,16 +346,24 @@ pub fn train(
         let (loss, igml_heads) = match method {
             Method::Condex => {
                 let e = Episode::sample(&model.net, table, &episodic, t.batch_objects, t.max_context, &mut rng)?;
-                let (b, k, m, dim) = (e.objects, e.k, e.tt - e.k, config.network.embedding_dim);
-                let r = if k > 0 {
-                    let ri = model.net.encode(&e.context(&e.f)?, &e.context(&e.p)?, &e.context_labels_f32(&device)?)?.expect("condex encodes");
-                    ri.reshape((b, k, dim))?.mean(1)?
+                let (b, k, dim) = (e.objects, e.k, config.network.embedding_dim);
+                let (fc, pc) = (e.context(&e.f)?, e.context(&e.p)?);
+                let (r, trials) = if k > 0 {
+                    let ri = model.net.encode(&fc, &pc, &e.context_labels_f32(&device)?)?.expect("condex encodes").reshape((b, k, dim))?;
+                    let keys = model.net.attention_keys(&fc, &pc)?.map(|keys| keys.reshape((b, k, ()))).transpose()?;
+                    (ri.mean(1)?, keys.map(|keys| (keys, ri)))
                 } else {
-                    Tensor::zeros((b, dim), DType::F32, &device)?
+                    (Tensor::zeros((b, dim), DType::F32, &device)?, None)
                 };
-                let rt = r.unsqueeze(1)?.broadcast_as((b, m, dim))?.reshape((b * m, dim))?;
-                let logits = model.net.head(&e.target(&e.f)?, &e.target(&e.p)?, Some(&rt))?;
-                (candle_nn::loss::cross_entropy(&logits, &e.target_labels(&device)?)?, None)
+                // The targets: the object's other trials, or all of its trials (context too).
+                let (f, p, y, m) = if t.targets_include_context {
+                    (e.f.clone(), e.p.clone(), e.all_labels(&device)?, e.tt)
+                } else {
+                    (e.target(&e.f)?, e.target(&e.p)?, e.target_labels(&device)?, e.tt - e.k)
+                };
+                let rt = model.net.context_rows(&f, &p, b, m, &r, trials.as_ref().map(|(keys, ri)| (keys, ri)))?;
+                let logits = model.net.head(&f, &p, Some(&rt))?;
+                (candle_nn::loss::cross_entropy(&logits, &y)?, None)
             }
             Method::Igml => {
                 // First-order MAML: each object's head is adapted on its context (features

@@ -62,7 +62,7 @@ fn the_amx_trunk_scores_as_the_f32_trunk_does() {
     compare(model, "shipped Letters ConDex");
     let norm = Normalization { im_mean: 0.68, im_std: 0.02, pose_mean: 0.66, pose_std: 0.015 };
     for filters in [32, 64] {
-        let cfg = NetworkConfig { conv_filters: filters, fc3: 64, pose_fc: 16, fc4: 64, embedding_dim: 16, encoder_hidden: 32 };
+        let cfg = NetworkConfig { conv_filters: filters, fc3: 64, pose_fc: 16, fc4: 64, embedding_dim: 16, encoder_hidden: 32, attention_dim: 0 };
         compare(Model::new(Method::Dexnet, &cfg, norm, 3, &Device::Cpu).unwrap(), &format!("{filters} filters"));
     }
 }
@@ -70,7 +70,7 @@ fn the_amx_trunk_scores_as_the_f32_trunk_does() {
 #[test]
 fn widths_the_tiles_do_not_fit_keep_the_f32_trunk() {
     let norm = Normalization { im_mean: 0.68, im_std: 0.02, pose_mean: 0.66, pose_std: 0.015 };
-    let cfg = NetworkConfig { conv_filters: 4, fc3: 32, pose_fc: 4, fc4: 32, embedding_dim: 16, encoder_hidden: 32 };
+    let cfg = NetworkConfig { conv_filters: 4, fc3: 32, pose_fc: 4, fc4: 32, embedding_dim: 16, encoder_hidden: 32, attention_dim: 0 };
     let mut m = Model::new(Method::Condex, &cfg, norm, 1, &Device::Cpu).unwrap();
     assert!(!m.net.enable_amx_inference().unwrap());
     assert!(!m.net.amx_inference());

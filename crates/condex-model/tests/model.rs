@@ -15,7 +15,7 @@ fn norm() -> Normalization {
 }
 
 fn tiny() -> NetworkConfig {
-    NetworkConfig { conv_filters: 4, fc3: 32, pose_fc: 4, fc4: 32, embedding_dim: 16, encoder_hidden: 32 }
+    NetworkConfig { conv_filters: 4, fc3: 32, pose_fc: 4, fc4: 32, embedding_dim: 16, encoder_hidden: 32, attention_dim: 0 }
 }
 
 /// Objects of 20 trials. A trial's crop shows a step at horizontal offset s in [-1, 1]; its
@@ -256,4 +256,74 @@ fn igml_adapts_to_context_by_gradient_steps() {
     assert_ne!(before, after, "the trials changed the scores");
     state.reset().unwrap();
     assert_eq!(state.score(&m.net, &crops, &depths).unwrap(), before);
+}
+
+/// Objects of 20 trials with distinct crops (a corner at a random position) and depths, each
+/// trial's label a coin flip: nothing but having seen that very trial predicts it.
+fn coin_flips(objects: usize, seed: u64) -> TrialTable {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (mut crops, mut depth, mut labels, mut spans) = (vec![], vec![], vec![], vec![]);
+    for o in 0..objects {
+        let start = labels.len();
+        for _ in 0..20 {
+            let (er, ec) = (rng.random_range(4..28usize), rng.random_range(4..28usize));
+            for r in 0..32 {
+                for c in 0..32 {
+                    crops.push(if r < er && c < ec { 0.58 } else { 0.62 });
+                }
+            }
+            depth.push(rng.random_range(0.58..0.62));
+            labels.push(rng.random_bool(0.5) as u8);
+        }
+        spans.push(ObjectSpan { index: o as u32, category: "coin".into(), split: Split::Train, start, len: 20 });
+    }
+    TrialTable::from_parts(crops, depth, labels, spans, &Device::Cpu).unwrap()
+}
+
+/// The mean r of a few trials cannot say which of them failed; the decoder's attention
+/// (`network.attention_dim`) can. Trained with the context among the targets, as the CNP
+/// paper does, an attentive ConDex recalls the outcome of a grasp it has in its context
+/// and still knows nothing of the others; the paper's mean-only ConDex recalls far less.
+#[test]
+fn the_attentive_decoder_recalls_the_trials_in_its_context() {
+    let table = coin_flips(64, 11);
+    let held_out = coin_flips(30, 12);
+    let dir = tempfile::tempdir().unwrap();
+    let mut recall = Vec::new();
+    for attention_dim in [0, 16] {
+        let mut cfg = hidden_flag_training();
+        cfg.network.attention_dim = attention_dim;
+        cfg.training.max_context = 6;
+        cfg.training.max_steps = 150;
+        // The validation error scores unseen trials only (coin flips here): one evaluation at
+        // the end, so the checkpoint is the trained network, not a lucky early one.
+        cfg.training.eval_every = 150;
+        cfg.training.targets_include_context = true;
+        let path = dir.path().join(format!("condex-{attention_dim}.safetensors"));
+        train(&table, Method::Condex, &cfg, &path, Start::Fresh, serde_json::Value::Null, &mut |_| {}).unwrap();
+        let (m, meta) = Model::load(&path, &Device::Cpu).unwrap();
+        assert_eq!(meta.network.attention_dim, attention_dim, "the checkpoint keeps the attention width");
+        let (mut hits, mut tries, mut others) = (0, 0, Vec::new());
+        for o in &held_out.objects {
+            let rows: Vec<usize> = (o.start..o.start + o.len).collect();
+            let crops: Vec<f32> = rows.iter().flat_map(|&r| held_out.crop(r).to_vec()).collect();
+            let depths: Vec<f32> = rows.iter().map(|&r| held_out.depth(r)).collect();
+            let mut state = AdaptationState::new(&m.net, &Device::Cpu).unwrap();
+            for &r in &rows[..4] {
+                state.add_trial(&m.net, held_out.crop(r), held_out.depth(r), held_out.labels[r] == 1).unwrap();
+            }
+            let scores = state.score(&m.net, &crops, &depths).unwrap();
+            for (i, &r) in rows[..4].iter().enumerate() {
+                hits += ((scores[i] >= 0.5) == (held_out.labels[r] == 1)) as usize;
+                tries += 1;
+            }
+            others.extend(rows[4..].iter().map(|&r| ((scores[r - o.start] >= 0.5) == (held_out.labels[r] == 1)) as usize as f64));
+        }
+        let unseen = others.iter().sum::<f64>() / others.len() as f64;
+        eprintln!("attention {attention_dim}: recalls {hits} of {tries} context outcomes; unseen trials right {unseen:.2}");
+        assert!((0.35..0.65).contains(&unseen), "an unseen coin flip cannot be predicted: {unseen}");
+        recall.push(hits as f64 / tries as f64);
+    }
+    assert!(recall[1] > 0.85, "the attentive decoder recalls its context: {recall:?}");
+    assert!(recall[1] > recall[0] + 0.1, "and far better than the mean r: {recall:?}");
 }
