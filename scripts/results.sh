@@ -2,7 +2,8 @@
 # Regenerates the paper's evaluation of the shipped checkpoints (models/) into docs/results/:
 # error rate vs context count (Letters CC and IC, Bottles CC and IC), grasp accuracy in the
 # physics simulator (Letters: 50 IC and CC objects x 30 grasps; Bottles: every test shape),
-# each as JSON, a Markdown table and a PNG. The datasets are made first when data/ lacks them
+# regrasping in the same scene (Letters CC: 50 objects x 4 scenes), each as JSON, a Markdown
+# table and a PNG. The datasets are made first when data/ lacks them
 # (seed 0, as the checkpoints were trained). About an hour on 2 cores, release build.
 #
 #   bash scripts/results.sh            # everything
@@ -29,4 +30,5 @@ for split in cc ic; do
 done
 $B eval grasp --objects data/letters-objects --split test --count "$COUNT" --oracle --out "$OUT"
 $B eval grasp --objects data/bottles-objects --split test --count 40 --oracle --out "$OUT"
+$B eval regrasp --objects data/letters-objects --split cc --out "$OUT"
 echo "tables: $OUT/*.md"

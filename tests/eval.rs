@@ -93,3 +93,62 @@ fn error_rate_vs_context_for_every_method() {
     let out = condex(&["eval", "--split", "cc"]);
     assert!(!out.status.success() && text(&out).contains("--data"), "{}", text(&out));
 }
+
+#[test]
+fn regrasp_eval_compares_condex_and_dexnet_in_the_same_scenes_deterministically() {
+    let dir = tempfile::tempdir().unwrap();
+    let objects = dir.path().join("objects");
+    run_ok(&["objects", "generate", "--dataset", "letters", "--instances-per-category", "2", "--out", objects.to_str().unwrap()]);
+    let eval = |out: &Path| {
+        let args = ["eval", "regrasp", "--objects", objects.to_str().unwrap(), "--count", "2", "--scenes", "3", "--candidates", "40", "--out", out.to_str().unwrap()];
+        run_ok(&args)
+    };
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    let printed = eval(&a);
+    assert!(printed.contains("within 3 attempts"), "{printed}");
+    eval(&b);
+    let json = a.join("regrasp-letters-cc.json");
+    assert_eq!(std::fs::read(&json).unwrap(), std::fs::read(b.join("regrasp-letters-cc.json")).unwrap(), "the same seed gives the same result");
+    assert!(a.join("regrasp-letters-cc.png").metadata().unwrap().len() > 1000, "the plot");
+    assert!(a.join("regrasp-letters-cc.md").exists());
+    let report = read_json(&json);
+    let checkpoints = report["checkpoints"].as_array().unwrap();
+    assert_eq!(checkpoints.len(), 3, "the shipped ConDex checkpoints and DexNet: {checkpoints:?}");
+    let planners = report["planners"].as_array().unwrap();
+    let names: Vec<&str> = planners.iter().map(|p| p["name"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        [
+            "letters-condex",
+            "letters-condex-attentive",
+            "letters-dexnet (regrasps away from its failures)",
+            "letters-condex, regrasps away from its failures too (diagnostic)",
+            "letters-condex-attentive, regrasps away from its failures too (diagnostic)",
+        ]
+    );
+    for p in planners {
+        let attempts = p["attempts"].as_array().unwrap();
+        assert_eq!(attempts.len(), 3, "{p}");
+        // Every scene has a first attempt; a later one only follows a failure.
+        let tries: Vec<u64> = attempts.iter().map(|t| t["tries"].as_u64().unwrap()).collect();
+        let successes: Vec<u64> = attempts.iter().map(|t| t["successes"].as_u64().unwrap()).collect();
+        assert_eq!(tries[0], p["scenes"].as_u64().unwrap(), "{p}");
+        assert!(tries[1] <= tries[0] - successes[0] && tries[2] <= tries[1] - successes[1], "{p}");
+        assert_eq!(p["within_attempts"].as_u64().unwrap(), successes.iter().sum::<u64>(), "{p}");
+    }
+    // After a failure the attentive ConDex (the cell's default) never chooses the failed
+    // grasp again; here it fails first in 2 of the 6 scenes (deterministic).
+    let attentive = &planners[1]["after_first_failure"];
+    assert!(attentive["scenes"].as_u64().unwrap() > 0, "{attentive}");
+    assert_eq!(attentive["second_choice_repeats_failure"], 0, "{attentive}");
+    // A ConDex and its diagnostic (the same network with DexNet's rule) choose the same first grasp.
+    assert_eq!(planners[0]["attempts"][0], planners[3]["attempts"][0]);
+    assert_eq!(planners[1]["attempts"][0], planners[4]["attempts"][0]);
+
+    // A checkpoint of another method is an error that says what is wanted.
+    let out = condex(&[
+        "eval", "regrasp", "--objects", objects.to_str().unwrap(), "--out", a.to_str().unwrap(), "--checkpoint",
+        "models/letters-dexnet.safetensors", "models/letters-igml.safetensors",
+    ]);
+    assert!(!out.status.success() && text(&out).contains("ConDex checkpoints with one DexNet"), "{}", text(&out));
+}

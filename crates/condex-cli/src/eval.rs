@@ -2,7 +2,8 @@
 //! threshold 0.5, for context counts 0..=20 on the IC or CC objects of a collected dataset,
 //! for each checkpoint given. Writes `error-vs-context-<dataset>-<split>.json`, `.md` and `.png` into `--out`.
 //!
-//! `condex eval grasp` (`eval_grasp.rs`) is the grasp accuracy in simulation.
+//! `condex eval grasp` (`eval_grasp.rs`) is the grasp accuracy in simulation; `condex eval
+//! regrasp` (`eval_regrasp.rs`) what one failed grasp teaches ConDex and DexNet.
 //!
 //! Every method is measured on the same objects and the same random context draws (one seed);
 //! DexNet ignores the context, so its curve is flat by construction.
@@ -27,6 +28,9 @@ pub enum EvalCommand {
     /// Grasp accuracy in the physics simulator: every policy grasps the same objects in the
     /// same scenes (JSON + PNG).
     Grasp(crate::eval_grasp::GraspEvalArgs),
+    /// What one failed grasp teaches each planner: ConDex and DexNet regrasp in the same
+    /// scene, every candidate's outcome known (JSON + Markdown + PNG).
+    Regrasp(crate::eval_regrasp::RegraspEvalArgs),
 }
 
 /// `condex eval --data DIR --split ic|cc --out DIR`: the error rate vs context count;
@@ -62,8 +66,10 @@ pub struct EvalArgs {
 }
 
 pub fn run(a: &EvalArgs) -> Result<()> {
-    if let Some(EvalCommand::Grasp(g)) = &a.command {
-        return crate::eval_grasp::run(g);
+    match &a.command {
+        Some(EvalCommand::Grasp(g)) => return crate::eval_grasp::run(g),
+        Some(EvalCommand::Regrasp(r)) => return crate::eval_regrasp::run(r),
+        None => {}
     }
     let (Some(data), Some(split), Some(out)) = (&a.data, a.split, &a.out) else {
         bail!("condex eval needs --data, --split and --out (or `condex eval grasp`)");

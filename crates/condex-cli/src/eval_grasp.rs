@@ -98,7 +98,7 @@ struct PolicySpec {
 
 /// Default checkpoints of a dataset: those of `models/<dataset>-*.safetensors` that exist.
 pub fn shipped(dataset: &str) -> Vec<PathBuf> {
-    ["condex", "igml", "dexnet", "dexnet-pretrained"]
+    ["condex", "condex-attentive", "igml", "dexnet", "dexnet-pretrained"]
         .iter()
         .map(|m| PathBuf::from(format!("models/{dataset}-{m}.safetensors")))
         .filter(|p| p.exists())
@@ -412,7 +412,7 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
 /// split its categories take turns, each category's objects in a seeded order. (The Letters
 /// IC+CC set of 50 is then 25 IC objects, 3-4 of each of the 8 IC letters, and 25 CC
 /// objects, 12-13 each of S and G.)
-fn choose_objects(set: &ObjectSet, wanted: impl Fn(Split) -> bool, count: usize, seed: u64) -> Vec<usize> {
+pub(crate) fn choose_objects(set: &ObjectSet, wanted: impl Fn(Split) -> bool, count: usize, seed: u64) -> Vec<usize> {
     let mut by_split: BTreeMap<&'static str, BTreeMap<String, Vec<usize>>> = BTreeMap::new();
     for (i, (o, split)) in set.objects.iter().enumerate() {
         if wanted(*split) {
@@ -434,18 +434,18 @@ fn choose_objects(set: &ObjectSet, wanted: impl Fn(Split) -> bool, count: usize,
 
 /// A policy's accuracy against a reference's, object by object.
 #[derive(Debug, PartialEq)]
-struct Paired {
+pub(crate) struct Paired {
     /// Mean over objects of (successes - reference successes) / grasps.
-    mean: f64,
+    pub mean: f64,
     /// Standard error of that mean (sample standard deviation / sqrt(objects)); 0 for one object.
-    standard_error: f64,
-    better: usize,
-    level: usize,
-    worse: usize,
+    pub standard_error: f64,
+    pub better: usize,
+    pub level: usize,
+    pub worse: usize,
 }
 
 impl Paired {
-    fn of(successes: &[usize], reference: &[usize], grasps: usize) -> Paired {
+    pub(crate) fn of(successes: &[usize], reference: &[usize], grasps: usize) -> Paired {
         let d: Vec<f64> = successes.iter().zip(reference).map(|(&s, &r)| (s as f64 - r as f64) / grasps as f64).collect();
         let n = d.len() as f64;
         let mean = d.iter().sum::<f64>() / n.max(1.0);

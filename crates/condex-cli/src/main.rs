@@ -16,6 +16,7 @@ mod collect;
 mod demo;
 mod eval;
 mod eval_grasp;
+mod eval_regrasp;
 mod nodes;
 mod plot;
 mod record;
