@@ -417,7 +417,7 @@ fn bad_config_and_missing_files_are_named_before_any_node_starts() {
         ("num_candidates = 100", "num_candidates = 0", "grasp_planner.num_candidates"),
         ("policy = \"rank\"", "policy = \"best\"", "grasp_planner.policy"),
         ("max_restarts = 5", "max_restarts = 5\nbogus_field = 1", "bogus_field"),
-        ("models/letters-condex.safetensors", "models/no-such.safetensors", "models/no-such.safetensors"),
+        ("models/letters-condex-attentive.safetensors", "models/no-such.safetensors", "models/no-such.safetensors"),
         ("calibration/sim_hand_eye.toml", "calibration/no-such.toml", "calibration.hand_eye"),
         ("grasp-planner = \"always\"", "grasp-planner = \"sometimes\"", "sometimes"),
         ("\"heartbeat\", \"estop\"]", "\"heartbeat\", \"estops\"]", "recorder.topics"),

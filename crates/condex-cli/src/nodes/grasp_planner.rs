@@ -6,7 +6,8 @@
 //! publishes a `GraspCommand`.
 //!
 //! Each `GraspOutcome` is added to the object's context in O(1) (one encoder pass and a
-//! running mean), so after a failure the next grasp is chosen with what the failure taught.
+//! running mean; for an attentive ConDex also the trial's attention key), so after a failure
+//! the next grasp is chosen with what the failure taught.
 //! After a success, or `max_attempts` failures, the next object starts with an empty context.
 //! DexNet has no context: after a failure it takes its best candidate at least
 //! `dexnet_exclusion_m` away from every failed grasp of the object, so the comparison is fair.
@@ -564,12 +565,18 @@ mod tests {
     }
 
     fn planner(method: Method) -> Planner {
-        let path = repo(match method {
-            Method::Condex => "models/letters-condex.safetensors",
-            Method::Dexnet => "models/letters-dexnet.safetensors",
-            Method::Igml => "models/letters-igml.safetensors",
-        });
-        let model = load_model(&path, method).unwrap();
+        planner_of(
+            match method {
+                Method::Condex => "models/letters-condex.safetensors",
+                Method::Dexnet => "models/letters-dexnet.safetensors",
+                Method::Igml => "models/letters-igml.safetensors",
+            },
+            method,
+        )
+    }
+
+    fn planner_of(checkpoint: &str, method: Method) -> Planner {
+        let model = load_model(&repo(checkpoint), method).unwrap();
         let camera = CameraCalibration::load(&repo("calibration/sim_camera.toml")).unwrap();
         Planner::new(model, &camera, &condex_sim::SimConfig::default(), Policy::Rank, 100, 0).unwrap()
     }
@@ -643,6 +650,29 @@ mod tests {
         let second = d.plan(&image, &base_from_camera).unwrap().unwrap();
         let gap = (second[0].grasp_in_base.translation.vector - failed.grasp_in_base.translation.vector).norm();
         assert!(gap >= d.dexnet_exclusion_m, "DexNet's regrasp is {gap} m from its failed grasp");
+    }
+
+    /// In the same frame, with the same candidates, the cell's default ConDex (attentive)
+    /// does not choose again the grasp that has just failed. (The paper's ConDex, whose mean
+    /// r cannot say which trial failed, often does: `condex eval regrasp`; printed here.)
+    #[test]
+    fn after_a_failure_the_attentive_condex_does_not_retry_the_same_grasp() {
+        let (image, base_from_camera) = frame();
+        for (checkpoint, must_move) in [("models/letters-condex-attentive.safetensors", true), ("models/letters-condex.safetensors", false)] {
+            let mut p = planner_of(checkpoint, Method::Condex);
+            p.seed_for_grasp(1);
+            let failed = p.plan(&image, &base_from_camera).unwrap().unwrap().remove(0);
+            p.add_outcome(&failed.crop, failed.grasp.depth_m as f32, false, &failed.grasp_in_base).unwrap();
+            p.seed_for_grasp(1);
+            let second = p.plan(&image, &base_from_camera).unwrap().unwrap().remove(0);
+            let gap_m = (second.grasp_in_base.translation.vector - failed.grasp_in_base.translation.vector).norm();
+            let turn_deg = (second.grasp.angle_rad - failed.grasp.angle_rad).to_degrees();
+            let same = gap_m < 1e-3 && turn_deg.abs() < 1.0;
+            eprintln!("{checkpoint}: regrasp {:.1} mm and {turn_deg:.1} deg from the failed grasp (quality {:.3}, the failed one {:.3} before)", gap_m * 1e3, second.quality, failed.quality);
+            if must_move {
+                assert!(!same, "{checkpoint} chose the failed grasp again");
+            }
+        }
     }
 
     #[test]
