@@ -10,7 +10,7 @@
 //!
 //! Optionally (`network.attention_dim` > 0, not in the paper) the decoder also reads an
 //! attention-weighted r_i of the trials that look like the candidate (an attentive neural
-//! process, Kim et al. 2019, with a distance kernel and a null slot; see [`Attention`]). The
+//! process, Kim et al. 2019, with a distance kernel and a null slot; see `Attention`). The
 //! mean is blind to which trial failed: `condex eval regrasp` measured the paper's ConDex
 //! choosing the very grasp that had just failed, in the same scene, 23 times in 31.
 //!
