@@ -319,6 +319,8 @@ impl PlannerSetup {
             Method::Igml => &cfg.igml_checkpoint,
         };
         let mut model = load_model(path, method)?;
+        let attention = if model.net.network.attention_dim > 0 { ", with attention over its context" } else { "" };
+        tracing::info!("checkpoint {} ({}{attention})", path.display(), method.name());
         let amx = cfg.inference != "f32" && model.net.enable_amx_inference().with_context(|| format!("preparing {} for AMX scoring", path.display()))?;
         if cfg.inference == "bf16" && !amx {
             bail!(
