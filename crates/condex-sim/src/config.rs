@@ -68,6 +68,15 @@ pub struct GripperConfig {
     pub approach_clearance_m: f64,
 }
 
+impl GripperConfig {
+    /// The fingers' opening for the approach to a grasp of `grasp_width_m`: the width plus
+    /// `approach_clearance_m` on each side, at most `max_opening_m`. The grasp trial, the
+    /// sampler's finger footprint and the cell's trajectory all open this wide.
+    pub fn approach_opening_m(&self, grasp_width_m: f64) -> f64 {
+        (grasp_width_m + 2.0 * self.approach_clearance_m).min(self.max_opening_m)
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrialConfig {

@@ -278,7 +278,7 @@ impl GraspSimulator {
             nalgebra::Matrix3::from_columns(&[x_axis, y_axis, Vector3::z()]),
         ));
         let world_from_grasp = Isometry3::from_parts(grasp.center_in_world.coords.into(), rotation);
-        let opening = (grasp.width_m + 2.0 * g.approach_clearance_m).min(g.max_opening_m);
+        let opening = g.approach_opening_m(grasp.width_m);
         let half_t = g.finger_thickness_m / 2.0;
         let finger_offset = |sign: f64, z: f64| Isometry3::translation(sign * (opening / 2.0 + half_t), 0.0, z);
         let palm_z = g.finger_length_m + g.palm_extents_m[2] / 2.0;

@@ -43,6 +43,9 @@ pub fn run(ctx: NodeContext) -> Result<()> {
     let t = ctx.config.trajectory.clone();
     let robot = Robot::panda();
     let motion = GraspMotionConfig::default();
+    // The hand the planner's sampler and the grasp trials assume (the Franka Hand's fingers):
+    // it opens as wide for the approach as the trials that trained the model did.
+    let hand = condex_sim::SimConfig::default().gripper;
     let commands = ctx.bus.subscriber::<GraspCommand>(&ctx.topics.grasp_command)?;
     let arm_state = ctx.bus.subscriber::<ArmState>(&ctx.topics.arm_state)?;
     let mut setpoints = ctx.bus.publisher::<JointSetpoints>(&ctx.topics.setpoints, "panda_link0")?;
@@ -172,9 +175,9 @@ pub fn run(ctx: NodeContext) -> Result<()> {
         let phase = a.samples[i_now].0;
         if a.last_phase != Some(phase) {
             let setpoint = match phase {
-                Phase::ToPregrasp => Some(GripperSetpoint::Move { width_m: (a.width_m + 0.02).min(0.08), speed_m_s: t.gripper_speed_m_s }),
+                Phase::ToPregrasp => Some(GripperSetpoint::Move { width_m: hand.approach_opening_m(a.width_m), speed_m_s: t.gripper_speed_m_s }),
                 Phase::Close => Some(GripperSetpoint::Grasp { width_m: 0.0, speed_m_s: t.gripper_speed_m_s, force_n: t.grasp_force_n }),
-                Phase::Open => Some(GripperSetpoint::Move { width_m: 0.08, speed_m_s: t.gripper_speed_m_s }),
+                Phase::Open => Some(GripperSetpoint::Move { width_m: hand.max_opening_m, speed_m_s: t.gripper_speed_m_s }),
                 _ => None,
             };
             if let Some(s) = setpoint {
