@@ -103,6 +103,17 @@ fn a_killed_collection_resumes_to_the_same_bytes() {
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(killed.join("stats.json")).unwrap()).unwrap();
     assert_eq!(json["trials"], 200);
     assert_eq!(json["sensitivity_objects"], 4);
+    // What one trial says about the object's other grasps, by distance: every ordered pair of
+    // an object's trials once, after a failure or after a success.
+    assert!(s.contains("outcome locality (") && s.contains("from a failed grasp: 0-1 cm "), "{s}");
+    let pairs: u64 = json["locality"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|l| ["after_failure", "after_success"].map(|k| l[k].as_array().unwrap().iter().map(|b| b["pairs"].as_u64().unwrap()).sum::<u64>()))
+        .sum();
+    assert_eq!(json["objects_with_fewer_trials"], 0);
+    assert_eq!(pairs, 200 * 9, "20 objects of 10 trials: 10 x 9 ordered pairs each");
 
     // Resuming into the same directory with other parameters is refused.
     let mut other = args(&killed);

@@ -1,9 +1,10 @@
 //! `condex dataset stats`: the paper's statistics of a collected dataset, one figure a line,
 //! as JSON, and as a PNG (per-category histograms of per-object positive rates, and the
-//! physics sensitivity).
+//! physics sensitivity); and what one trial says about an object's other grasps by distance
+//! (`condex_dataset::OutcomeLocality`): the most a planner can learn from one failure.
 
 use anyhow::Result;
-use condex_dataset::{Dataset, DatasetStats, compute_stats};
+use condex_dataset::{Dataset, DatasetStats, LocalityBin, OutcomeLocality, compute_stats, outcome_locality};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
@@ -37,11 +38,43 @@ pub fn run(a: &StatsArgs) -> Result<DatasetStats> {
             c.category, c.split.name(), c.positive_rate, c.trials, c.objects
         );
     }
+    let locality = outcome_locality(&dataset.rows()?, &dataset.manifest.objects);
+    for l in &locality {
+        print_locality(l);
+    }
+    #[derive(serde::Serialize)]
+    struct Report<'a> {
+        #[serde(flatten)]
+        stats: &'a DatasetStats,
+        locality: &'a [OutcomeLocality],
+    }
     let json_path = a.json.clone().unwrap_or_else(|| a.dir.join("stats.json"));
-    std::fs::write(&json_path, serde_json::to_string_pretty(&stats)? + "\n")
+    std::fs::write(&json_path, serde_json::to_string_pretty(&Report { stats: &stats, locality: &locality })? + "\n")
         .map_err(|e| anyhow::anyhow!("writing {}: {e}", json_path.display()))?;
     let plot_path = a.plot.clone().unwrap_or_else(|| a.dir.join("stats.png"));
     crate::plot::dataset_stats(&stats, &plot_path)?;
     println!("wrote {} and {}", json_path.display(), plot_path.display());
     Ok(stats)
+}
+
+fn print_locality(l: &OutcomeLocality) {
+    let range = |b: &LocalityBin| match b.to_m {
+        Some(to) => format!("{:.0}-{:.0} cm", b.from_m * 100.0, to * 100.0),
+        None => format!("over {:.0} cm", b.from_m * 100.0),
+    };
+    let line = |what: &str, bins: &[LocalityBin], unit: &str| {
+        let cells: Vec<String> = bins
+            .iter()
+            .map(|b| format!("{} {:.3} ({:+.3}, {} {unit})", range(b), b.positive_rate, b.excess, b.pairs))
+            .collect();
+        println!("  {what}: {}", cells.join("; "));
+    };
+    println!(
+        "outcome locality ({}, {} objects): positive rate of an object's other grasps by distance, and in brackets that minus the object's rate",
+        l.split.name(),
+        l.objects
+    );
+    line("from a failed grasp", &l.after_failure, "pairs");
+    line("from a successful grasp", &l.after_success, "pairs");
+    line("every grasp, from the object's mean grasp center", &l.from_center, "grasps");
 }

@@ -15,7 +15,7 @@ mod shard;
 mod stats;
 
 pub use shard::{GRASP_FIELDS, ObjectRecord, SHARD_FORMAT, Sensitivity, ShardData, TrialRow, read_shard, write_shard};
-pub use stats::{CategoryStats, DatasetStats, compute_stats};
+pub use stats::{CategoryStats, DatasetStats, LOCALITY_BINS_M, LocalityBin, OutcomeLocality, compute_stats, outcome_locality};
 
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
