@@ -2,7 +2,7 @@
 # Regenerates the paper's evaluation of the shipped checkpoints (models/) into docs/results/:
 # error rate vs context count (Letters CC and IC, Bottles CC and IC), grasp accuracy in the
 # physics simulator (Letters: 50 IC and CC objects x 30 grasps; Bottles: every test shape),
-# regrasping in the same scene (Letters CC: 50 objects x 4 scenes), each as JSON, a Markdown
+# regrasping in the same scene (Letters and Bottles CC: 50 objects x 4 scenes), each as JSON, a Markdown
 # table and a PNG. The datasets are made first when data/ lacks them
 # (seed 0, as the checkpoints were trained). About an hour on 2 cores, release build.
 #
@@ -31,4 +31,5 @@ done
 $B eval grasp --objects data/letters-objects --split test --count "$COUNT" --oracle --out "$OUT"
 $B eval grasp --objects data/bottles-objects --split test --count 40 --oracle --out "$OUT"
 $B eval regrasp --objects data/letters-objects --split cc --out "$OUT"
+$B eval regrasp --objects data/bottles-objects --split cc --out "$OUT"
 echo "tables: $OUT/*.md"
