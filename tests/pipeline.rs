@@ -110,7 +110,7 @@ fn a_killed_collection_resumes_to_the_same_bytes() {
         .as_array()
         .unwrap()
         .iter()
-        .flat_map(|l| ["after_failure", "after_success"].map(|k| l[k].as_array().unwrap().iter().map(|b| b["pairs"].as_u64().unwrap()).sum::<u64>()))
+        .flat_map(|l| ["after_failure", "after_success"].map(|k| l[k].as_array().unwrap().iter().map(|b| b["count"].as_u64().unwrap()).sum::<u64>()))
         .sum();
     assert_eq!(json["objects_with_fewer_trials"], 0);
     assert_eq!(pairs, 200 * 9, "20 objects of 10 trials: 10 x 9 ordered pairs each");

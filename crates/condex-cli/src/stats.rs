@@ -65,7 +65,7 @@ fn print_locality(l: &OutcomeLocality) {
     let line = |what: &str, bins: &[LocalityBin], unit: &str| {
         let cells: Vec<String> = bins
             .iter()
-            .map(|b| format!("{} {:.3} ({:+.3}, {} {unit})", range(b), b.positive_rate, b.excess, b.pairs))
+            .map(|b| format!("{} {:.3} ({:+.3}, {} {unit})", range(b), b.positive_rate, b.excess, b.count))
             .collect();
         println!("  {what}: {}", cells.join("; "));
     };

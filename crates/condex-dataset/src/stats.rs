@@ -100,7 +100,7 @@ pub struct LocalityBin {
     pub from_m: f64,
     pub to_m: Option<f64>,
     /// Pairs counted (for `from_center`: grasps).
-    pub pairs: u64,
+    pub count: u64,
     /// Positive rate of the grasps in the bin.
     pub positive_rate: f64,
     /// The same minus their objects' positive rates (over the pairs): what being at this
@@ -128,7 +128,7 @@ pub struct OutcomeLocality {
 
 #[derive(Default)]
 struct BinSums {
-    pairs: u64,
+    count: u64,
     positives: f64,
     excess: f64,
 }
@@ -141,11 +141,11 @@ fn finish(sums: Vec<BinSums>) -> Vec<LocalityBin> {
     sums.into_iter()
         .enumerate()
         .map(|(k, s)| {
-            let n = s.pairs.max(1) as f64;
+            let n = s.count.max(1) as f64;
             LocalityBin {
                 from_m: if k == 0 { 0.0 } else { LOCALITY_BINS_M[k - 1] },
                 to_m: LOCALITY_BINS_M.get(k).copied(),
-                pairs: s.pairs,
+                count: s.count,
                 positive_rate: s.positives / n,
                 excess: s.excess / n,
             }
@@ -174,7 +174,7 @@ pub fn outcome_locality(rows: &[TrialRow], objects: &[ObjectRecord]) -> Vec<Outc
         let [after_failure, after_success, from_center] = &mut entry.1;
         let add = |sums: &mut Vec<BinSums>, d_m: f64, label: f64| {
             let s = &mut sums[bin_of(d_m)];
-            s.pairs += 1;
+            s.count += 1;
             s.positives += label;
             s.excess += label - rate;
         };
@@ -232,15 +232,15 @@ mod tests {
         assert_eq!((l[0].split, l[0].objects), (Split::Cc, 1));
         // Within 1 cm of each failure: exactly one success each.
         let near = &l[0].after_failure[0];
-        assert_eq!((near.pairs, near.positive_rate, near.excess), (2, 1.0, 0.5));
+        assert_eq!((near.count, near.positive_rate, near.excess), (2, 1.0, 0.5));
         // Beyond 6 cm of each failure: one success, one failure.
         let far = &l[0].after_failure[4];
-        assert_eq!((far.pairs, far.positive_rate, far.excess, far.to_m), (4, 0.5, 0.0, None));
+        assert_eq!((far.count, far.positive_rate, far.excess, far.to_m), (4, 0.5, 0.0, None));
         let near = &l[0].after_success[0];
-        assert_eq!((near.pairs, near.positive_rate, near.excess), (2, 0.0, -0.5));
+        assert_eq!((near.count, near.positive_rate, near.excess), (2, 0.0, -0.5));
         // Every grasp lies about 5 cm from the mean center (0.0525): the 4-6 cm bin.
-        assert_eq!(l[0].from_center[3].pairs, 4);
-        let total: u64 = l[0].after_failure.iter().chain(&l[0].after_success).map(|b| b.pairs).sum();
+        assert_eq!(l[0].from_center[3].count, 4);
+        let total: u64 = l[0].after_failure.iter().chain(&l[0].after_success).map(|b| b.count).sum();
         assert_eq!(total, 12, "every ordered pair once");
     }
 
