@@ -1,7 +1,7 @@
 //! The collected grasp-trial dataset on disk: safetensors shards of (crop x, gripper depth
 //! z, label y, object, grasp pose) rows plus a JSON manifest; the resumable writer used by
 //! `condex collect`, the reader used by training and `condex dataset stats`, the train/IC/CC
-//! splits, and the statistics the paper reports.
+//! splits, and the statistics the paper reports (and the outcome locality, `stats.rs`).
 //!
 //! Layout of a dataset directory:
 //! ```text
