@@ -154,7 +154,9 @@ fn finish(sums: Vec<BinSums>) -> Vec<LocalityBin> {
 }
 
 /// [`OutcomeLocality`] of each split present in `rows` (rows are stored object by object;
-/// `objects` are the manifest's records). Uses the grasp centers' world x and y.
+/// `objects` are the manifest's records). Uses the grasp centers' world x and y. Rows of an
+/// object `objects` does not list are left out; rows read through [`crate::Dataset`] have
+/// none (the shard reader rejects a row whose object its shard does not list).
 pub fn outcome_locality(rows: &[TrialRow], objects: &[ObjectRecord]) -> Vec<OutcomeLocality> {
     use crate::shard::GRASP_FIELDS;
     let col = |name: &str| GRASP_FIELDS.iter().position(|f| *f == name).expect("a grasp field");
