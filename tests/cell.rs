@@ -279,7 +279,19 @@ fn killed_planner_and_ingest_restart_and_the_arm_never_moves_without_a_command()
     let recorder_pid = obs.pids["recorder"];
     // SAFETY: as above.
     unsafe { libc::kill(recorder_pid as i32, libc::SIGKILL) };
-    common::try_wait_for(Duration::from_secs(30), || (!obs.moving()).then_some(())).unwrap_or_else(|| fail("the arm does not come to rest", &cell));
+    // At rest: no motion phase and no measured velocity for 100 ms on end. One still sample is
+    // not rest: sim-hw measures the velocity of each of its own steps, and the last command of
+    // a motion can land a step after arm-control has reported the motion over (seen in CI:
+    // 0.0015 rad/s one sample after a still one).
+    let mut still_since: Option<Instant> = None;
+    common::try_wait_for(Duration::from_secs(30), || {
+        if obs.moving() {
+            still_since = None;
+            return None;
+        }
+        (still_since.get_or_insert_with(Instant::now).elapsed() >= Duration::from_millis(100)).then_some(())
+    })
+    .unwrap_or_else(|| fail("the arm does not come to rest", &cell));
     let next = common::try_wait_for(Duration::from_secs(120), || {
         if let Some(c) = obs.next_command() {
             return Some(c);
