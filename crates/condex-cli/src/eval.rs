@@ -31,6 +31,17 @@ pub enum EvalCommand {
     /// What one failed grasp teaches each planner: ConDex and DexNet regrasp in the same
     /// scene, every candidate's outcome known (JSON + Markdown + PNG).
     Regrasp(crate::eval_regrasp::RegraspEvalArgs),
+    /// Every target trial's label and predictions beside the hidden physics its grasp met
+    /// (mass, center of mass, the friction under each finger), as CSV for
+    /// `scripts/ceiling.py`.
+    Ceiling(crate::eval_ceiling::CeilingArgs),
+}
+
+pub(crate) fn split_of(split: EvalSplit) -> Split {
+    match split {
+        EvalSplit::Ic => Split::Ic,
+        EvalSplit::Cc => Split::Cc,
+    }
 }
 
 /// `condex eval --data DIR --split ic|cc --out DIR`: the error rate vs context count;
@@ -69,6 +80,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     match &a.command {
         Some(EvalCommand::Grasp(g)) => return crate::eval_grasp::run(g),
         Some(EvalCommand::Regrasp(r)) => return crate::eval_regrasp::run(r),
+        Some(EvalCommand::Ceiling(c)) => return crate::eval_ceiling::run(c),
         None => {}
     }
     let (Some(data), Some(split), Some(out)) = (&a.data, a.split, &a.out) else {
@@ -77,10 +89,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     let device = Device::Cpu;
     let dataset = Dataset::open(data)?;
     let table = TrialTable::load(&dataset, &device).with_context(|| format!("loading {}", data.display()))?;
-    let split = match split {
-        EvalSplit::Ic => Split::Ic,
-        EvalSplit::Cc => Split::Cc,
-    };
+    let split = split_of(split);
     let checkpoints = if a.checkpoint.is_empty() { crate::eval_grasp::shipped(&dataset.manifest.run.dataset) } else { a.checkpoint.clone() };
     if checkpoints.is_empty() {
         bail!("no checkpoints: none given with --checkpoint and none shipped as models/{}-*.safetensors", dataset.manifest.run.dataset);

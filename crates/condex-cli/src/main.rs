@@ -15,6 +15,7 @@ mod cell_config;
 mod collect;
 mod demo;
 mod eval;
+mod eval_ceiling;
 mod eval_grasp;
 mod eval_regrasp;
 mod nodes;

@@ -102,7 +102,6 @@ pub fn error_curve<R: Rng + ?Sized>(
     rng: &mut R,
     on_object: &mut dyn FnMut(usize),
 ) -> Result<Vec<f64>, ModelError> {
-    let device = table.crops.device();
     let k_max = ks.iter().copied().max().unwrap_or(0);
     let mut errors = vec![0usize; ks.len()];
     let mut totals = vec![0usize; ks.len()];
@@ -111,18 +110,7 @@ pub fn error_curve<R: Rng + ?Sized>(
         if o.len <= k_max {
             continue;
         }
-        let rows: Vec<u32> = (o.start as u32..(o.start + o.len) as u32).collect();
-        let (f, p) = features_of(net, table, &rows)?;
-        let labels = &table.labels[o.start..o.start + o.len];
-        let y = Tensor::from_vec(labels.iter().map(|&l| l as f32).collect::<Vec<_>>(), (o.len, 1), device)?;
-        let r_all = net.encode(&f, &p, &y)?;
-        let keys_all = net.attention_keys(&f, &p)?;
-        // DexNet's scores do not depend on the split: score every trial once (IGML's too,
-        // before any adaptation).
-        let dexnet_prob: Option<Vec<f32>> = match r_all {
-            None => Some(GraspNet::success_probability(&net.head(&f, &p, None)?)?.to_vec1()?),
-            Some(_) => None,
-        };
+        let scorer = ObjectScorer::new(net, table, o)?;
         for (ki, &k) in ks.iter().enumerate() {
             // The same draws for every method (DexNet's are cheap: its scores are computed once),
             // so all methods see the same context/target splits for one seed.
@@ -131,45 +119,79 @@ pub fn error_curve<R: Rng + ?Sized>(
                 let mut order: Vec<u32> = (0..o.len as u32).collect();
                 order.shuffle(rng);
                 let (ctx, tgt) = order.split_at(k);
-                let prob: Vec<f32> = match (&r_all, &dexnet_prob) {
-                    (_, Some(all)) if net.method == Method::Igml => {
-                        if k == 0 {
-                            tgt.iter().map(|&t| all[t as usize]).collect()
-                        } else {
-                            let (ci, ti) = (row_tensor(ctx, device)?, row_tensor(tgt, device)?);
-                            let yc: Vec<u32> = ctx.iter().map(|&c| labels[c as usize] as u32).collect();
-                            let head = igml::adapt_head(&net.head_params(), &f.index_select(&ci, 0)?, &p.index_select(&ci, 0)?, &Tensor::from_vec(yc, k, device)?, &net.igml)?;
-                            GraspNet::success_probability(&head.logits(&f.index_select(&ti, 0)?, &p.index_select(&ti, 0)?)?)?.to_vec1()?
-                        }
-                    }
-                    (_, Some(all)) => tgt.iter().map(|&t| all[t as usize]).collect(),
-                    (Some(r_all), None) => {
-                        let tgt_idx = row_tensor(tgt, device)?;
-                        let (ft, pt) = (f.index_select(&tgt_idx, 0)?, p.index_select(&tgt_idx, 0)?);
-                        let r = if k > 0 {
-                            let ci = row_tensor(ctx, device)?;
-                            let ri = r_all.index_select(&ci, 0)?.unsqueeze(0)?;
-                            let keys = match &keys_all {
-                                Some(keys) => Some(keys.index_select(&ci, 0)?.unsqueeze(0)?),
-                                None => None,
-                            };
-                            Some(net.context_rows(&ft, &pt, 1, tgt.len(), &ri.mean(1)?, keys.as_ref().map(|keys| (keys, &ri)))?)
-                        } else {
-                            None
-                        };
-                        let logits = net.head(&ft, &pt, r.as_ref())?;
-                        GraspNet::success_probability(&logits)?.to_vec1()?
-                    }
-                    (None, None) => unreachable!("DexNet scores are computed above"),
-                };
+                let prob = scorer.probabilities(ctx, tgt)?;
                 for (q, &t) in prob.iter().zip(tgt) {
-                    errors[ki] += ((*q >= 0.5) != (labels[t as usize] == 1)) as usize;
+                    errors[ki] += ((*q >= 0.5) != (scorer.labels[t as usize] == 1)) as usize;
                     totals[ki] += 1;
                 }
             }
         }
     }
     Ok(errors.iter().zip(&totals).map(|(&e, &t)| if t == 0 { f64::NAN } else { e as f64 / t as f64 }).collect())
+}
+
+/// One object's trials, their features computed once, scored by one network against any
+/// split into context and target trials (indices into the object's trials).
+pub struct ObjectScorer<'a> {
+    net: &'a GraspNet,
+    /// The object's labels, in its trial order.
+    pub labels: &'a [u8],
+    f: Tensor,
+    p: Tensor,
+    r_all: Option<Tensor>,
+    keys_all: Option<Tensor>,
+    /// DexNet's scores, and IGML's before adaptation: they do not depend on the split.
+    context_free: Option<Vec<f32>>,
+}
+
+impl<'a> ObjectScorer<'a> {
+    pub fn new(net: &'a GraspNet, table: &'a TrialTable, o: &ObjectSpan) -> Result<Self, ModelError> {
+        let device = table.crops.device();
+        let rows: Vec<u32> = (o.start as u32..(o.start + o.len) as u32).collect();
+        let (f, p) = features_of(net, table, &rows)?;
+        let labels = &table.labels[o.start..o.start + o.len];
+        let y = Tensor::from_vec(labels.iter().map(|&l| l as f32).collect::<Vec<_>>(), (o.len, 1), device)?;
+        let r_all = net.encode(&f, &p, &y)?;
+        let keys_all = net.attention_keys(&f, &p)?;
+        let context_free = match r_all {
+            None => Some(GraspNet::success_probability(&net.head(&f, &p, None)?)?.to_vec1()?),
+            Some(_) => None,
+        };
+        Ok(Self { net, labels, f, p, r_all, keys_all, context_free })
+    }
+
+    /// Success probabilities of the `tgt` trials with the `ctx` trials as context.
+    pub fn probabilities(&self, ctx: &[u32], tgt: &[u32]) -> Result<Vec<f32>, ModelError> {
+        let (net, f, p) = (self.net, &self.f, &self.p);
+        let device = f.device();
+        let k = ctx.len();
+        Ok(match (&self.r_all, &self.context_free) {
+            (_, Some(_)) if net.method == Method::Igml && k > 0 => {
+                let (ci, ti) = (row_tensor(ctx, device)?, row_tensor(tgt, device)?);
+                let yc: Vec<u32> = ctx.iter().map(|&c| self.labels[c as usize] as u32).collect();
+                let head = igml::adapt_head(&net.head_params(), &f.index_select(&ci, 0)?, &p.index_select(&ci, 0)?, &Tensor::from_vec(yc, k, device)?, &net.igml)?;
+                GraspNet::success_probability(&head.logits(&f.index_select(&ti, 0)?, &p.index_select(&ti, 0)?)?)?.to_vec1()?
+            }
+            (_, Some(all)) => tgt.iter().map(|&t| all[t as usize]).collect(),
+            (Some(r_all), None) => {
+                let tgt_idx = row_tensor(tgt, device)?;
+                let (ft, pt) = (f.index_select(&tgt_idx, 0)?, p.index_select(&tgt_idx, 0)?);
+                let r = if k > 0 {
+                    let ci = row_tensor(ctx, device)?;
+                    let ri = r_all.index_select(&ci, 0)?.unsqueeze(0)?;
+                    let keys = match &self.keys_all {
+                        Some(keys) => Some(keys.index_select(&ci, 0)?.unsqueeze(0)?),
+                        None => None,
+                    };
+                    Some(net.context_rows(&ft, &pt, 1, tgt.len(), &ri.mean(1)?, keys.as_ref().map(|keys| (keys, &ri)))?)
+                } else {
+                    None
+                };
+                GraspNet::success_probability(&net.head(&ft, &pt, r.as_ref())?)?.to_vec1()?
+            }
+            (None, None) => unreachable!("a network without an encoder scores without context"),
+        })
+    }
 }
 
 /// The validation figure early stopping watches: mean error over K in {0, 5, 10} (ConDex)

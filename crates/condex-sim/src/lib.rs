@@ -6,6 +6,7 @@ pub mod bottles;
 pub mod cell;
 pub mod collect;
 pub mod config;
+pub mod hidden;
 pub mod letters;
 pub mod mjcf;
 pub mod object;
