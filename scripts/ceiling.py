@@ -116,7 +116,18 @@ def cv_error(cols, names, rows, folds=5, seed=0):
         clf = HistGradientBoostingClassifier(max_iter=300, learning_rate=0.05, random_state=seed)
         clf.fit(x[fit], y[fit])
         oof[score] = clf.predict_proba(x[score])[:, 1]
-    return float(np.mean((oof >= 0.5) != y))
+    return float(np.mean((oof >= 0.5) != y)), within_object_auc(oof, y, groups)
+
+
+def within_object_auc(score, y, groups):
+    """Mean over objects (with both outcomes among the rows) of the ROC AUC of `score` among
+    the object's own trials: how well it ranks one object's grasps, which is all a policy
+    choosing among one scene's candidates uses. A shift of every score of an object (how hard
+    the object is) leaves it unchanged."""
+    from sklearn.metrics import roc_auc_score
+
+    aucs = [roc_auc_score(y[groups == o], score[groups == o]) for o in np.unique(groups) if 0 < y[groups == o].sum() < (groups == o).sum()]
+    return float(np.mean(aucs))
 
 
 def main():
@@ -144,6 +155,7 @@ def main():
     print(f"center of mass, mean error: estimated from the context {est_error_m * 100:.2f} cm, the mean grasp center {mean_error_m * 100:.2f} cm")
     for net in nets:
         raw = float(np.mean((cols[net][targets] >= 0.5) != y))
+        raw_auc = within_object_auc(cols[net][targets], y, cols["object"][targets].astype(int))
         sets = {
             "refitted": [net],
             "+ context rate": [net, "context_rate"],
@@ -153,12 +165,13 @@ def main():
             "+ parts under the fingers": [net, "width_m"] + PHYSICS_CONTACT,
             "+ every hidden column": [net, "width_m", "object_rate_others"] + PHYSICS_COM + PHYSICS_CONTACT,
         }
-        errors = {"at 0.5": raw}
+        errors, aucs = {"at 0.5": raw}, {"at 0.5": raw_auc}
         for name, names in sets.items():
-            errors[name] = cv_error(cols, names, targets)
-            print(f"{net} {name}: {errors[name]:.3f}", flush=True)
+            errors[name], aucs[name] = cv_error(cols, names, targets)
+            print(f"{net} {name}: error {errors[name]:.3f}, within-object AUC {aucs[name]:.3f}", flush=True)
         report["networks"][net[2:]] = errors
-    report["hidden physics alone"] = cv_error(cols, ["width_m", "object_rate_others"] + PHYSICS_COM + PHYSICS_CONTACT, targets)
+        report.setdefault("within_object_auc", {})[net[2:]] = aucs
+    report["hidden physics alone"], report["hidden physics alone, within-object AUC"] = cv_error(cols, ["width_m", "object_rate_others"] + PHYSICS_COM + PHYSICS_CONTACT, targets)
     print(f"hidden physics alone: {report['hidden physics alone']:.3f}")
     if a.out:
         stem = os.path.splitext(os.path.basename(a.csv))[0] + "-fit"
@@ -174,10 +187,13 @@ def main():
         ]
         for net, errors in report["networks"].items():
             lines.append(f"| {net} | " + " | ".join(f"{v:.3f}" for v in errors.values()) + " |")
+        lines += ["", "Within-object ROC AUC (the mean over objects of how well the score ranks the object's own trials):", "", "| network | " + " | ".join(first) + " |", "| --- |" + " --- |" * len(first)]
+        for net, aucs in report["within_object_auc"].items():
+            lines.append(f"| {net} | " + " | ".join(f"{v:.3f}" for v in aucs.values()) + " |")
         ce = report["center_of_mass_error_m"]
         lines += [
             "",
-            f"The hidden columns alone (no network): {report['hidden physics alone']:.3f}. The center of mass estimated from the context is off by {ce['estimated_from_context'] * 100:.2f} cm on average; the mean of the object's grasp centers by {ce['mean_grasp_center'] * 100:.2f} cm.",
+            f"The hidden columns alone (no network): {report['hidden physics alone']:.3f} (within-object AUC {report['hidden physics alone, within-object AUC']:.3f}). The center of mass estimated from the context is off by {ce['estimated_from_context'] * 100:.2f} cm on average; the mean of the object's grasp centers by {ce['mean_grasp_center'] * 100:.2f} cm.",
             "",
         ]
         rerun = os.path.splitext(a.csv)[0] + ".json"  # `condex eval ceiling`'s summary
