@@ -3,7 +3,7 @@
 # error rate vs context count (Letters CC and IC, Bottles CC and IC), grasp accuracy in the
 # physics simulator (Letters: 50 IC and CC objects x 30 grasps; Bottles: every test shape),
 # regrasping in the same scene (Letters and Bottles CC: 50 objects x 4 scenes), each as JSON, a Markdown
-# table and a PNG, and the hidden-physics ceiling of Letters CC (CSV, JSON, Markdown). The datasets are made first when data/ lacks them
+# table and a PNG, and the hidden-physics ceiling of Letters and Bottles CC (CSV, JSON, Markdown). The datasets are made first when data/ lacks them
 # (seed 0, as the checkpoints were trained). About an hour on 2 cores, release build.
 #
 #   bash scripts/results.sh            # everything
@@ -34,7 +34,9 @@ $B eval regrasp --objects data/letters-objects --split cc --out "$OUT"
 $B eval regrasp --objects data/bottles-objects --split cc --out "$OUT"
 # What the outcome depends on that no network sees: the CSV (and its re-run summary), then the
 # fits (numpy and scikit-learn: python3 -m venv /tmp/skvenv && /tmp/skvenv/bin/pip install numpy scikit-learn).
-$B eval ceiling --data data/letters-trials --objects data/letters-objects --split cc --out "$OUT"
 PY=${CEILING_PYTHON:-/tmp/skvenv/bin/python}
-if [ -x "$PY" ]; then "$PY" scripts/ceiling.py "$OUT/ceiling-letters-cc.csv" --out "$OUT"; else echo "skipping scripts/ceiling.py: no $PY (CEILING_PYTHON=...)"; fi
+for d in letters bottles; do
+  $B eval ceiling --data "data/$d-trials" --objects "data/$d-objects" --split cc --out "$OUT"
+  if [ -x "$PY" ]; then "$PY" scripts/ceiling.py "$OUT/ceiling-$d-cc.csv" --out "$OUT"; else echo "skipping scripts/ceiling.py: no $PY (CEILING_PYTHON=...)"; fi
+done
 echo "tables: $OUT/*.md"
