@@ -90,56 +90,76 @@ fn error_rate_vs_context_for_every_method() {
     assert!(out.join("error-vs-context-letters-cc.png").exists());
 
     // The same trials beside the hidden physics each grasp met (`eval ceiling`).
-    let ceiling = dir.path().join("ceiling");
-    let args = [
-        "eval", "ceiling", "--data", data.to_str().unwrap(), "--objects", objects.to_str().unwrap(), "--split", "cc", "--out", ceiling.to_str().unwrap(),
-        "--context", "5", "--verify-every", "1", "--perturb-m", "0.002", "--checkpoint", CHECKPOINTS[0], CHECKPOINTS[2],
-    ];
-    let printed = run_ok(&args);
-    assert!(printed.contains("reproduced their recorded outcome") && printed.contains("grasp center moved 2.0 mm"), "{printed}");
-    let csv = std::fs::read_to_string(ceiling.join("ceiling-letters-cc.csv")).unwrap();
-    let mut lines = csv.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("no column {name} in {header:?}"));
-    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
-    let summary = read_json(&ceiling.join("ceiling-letters-cc.json"));
+    let ceiling = |seed: &str| {
+        let out = dir.path().join(format!("ceiling-{seed}"));
+        let args = [
+            "eval", "ceiling", "--data", data.to_str().unwrap(), "--objects", objects.to_str().unwrap(), "--split", "cc", "--out", out.to_str().unwrap(),
+            "--context", "5", "--verify-every", "1", "--perturb-m", "0.002", "--seed", seed, "--checkpoint", CHECKPOINTS[0], CHECKPOINTS[2],
+        ];
+        let printed = run_ok(&args);
+        assert!(printed.contains("reproduced their recorded outcome") && printed.contains("grasp center moved 2.000 mm"), "{printed}");
+        let csv = std::fs::read_to_string(out.join("ceiling-letters-cc.csv")).unwrap();
+        let mut lines = csv.lines();
+        let header: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
+        let rows: Vec<Vec<String>> = lines.map(|l| l.split(',').map(String::from).collect()).collect();
+        (header, rows, read_json(&out.join("ceiling-letters-cc.json")))
+    };
+    let (header, rows, summary) = ceiling("0");
+    let col = |name: &str| header.iter().position(|h| h == name).unwrap_or_else(|| panic!("no column {name} in {header:?}"));
     let objects_n = summary["objects"].as_u64().unwrap() as usize;
     assert_eq!(objects_n, 4, "two S and two G: {summary}");
-    assert_eq!(summary["rerun"]["trials"], 4);
-    assert!(summary["rerun"]["reproduced"].as_u64().unwrap() >= 3, "{summary}");
-    assert_eq!(summary["moved_grasps"][0]["trials"], 4 * 30, "every trial of the re-run objects, moved: {summary}");
-    assert_eq!(rows.len() % objects_n, 0);
-    let per_object = rows.len() / objects_n;
-    for object_rows in rows.chunks(per_object) {
+    assert_eq!(rows.len(), 4 * 30, "a row per trial");
+    // Every trial re-run unmoved, and moved 2 mm.
+    assert_eq!(summary["rerun"]["trials"], 4 * 30, "{summary}");
+    assert_eq!(summary["moved_grasps"][0]["trials"], 4 * 30, "{summary}");
+    let manifest = read_json(&objects.join("objects.json"));
+    for object_rows in rows.chunks(30) {
         let labels: Vec<u32> = object_rows.iter().map(|r| r[col("label")].parse().unwrap()).collect();
         let positives: u32 = labels.iter().sum();
-        let mut context = 0;
-        for (r, &label) in object_rows.iter().zip(&labels) {
+        let index: usize = object_rows[0][col("object")].parse().unwrap();
+        let mass_kg = manifest["objects"][index]["total_mass_kg"].as_f64().unwrap();
+        for (i, (r, &label)) in object_rows.iter().zip(&labels).enumerate() {
             assert_eq!(r.len(), header.len());
+            // The 5 context rows come first and carry no prediction; the others one per checkpoint.
             let is_context = r[col("context")] == "1";
-            context += is_context as usize;
-            // Context rows carry no prediction; the others one per checkpoint, a probability.
+            assert_eq!(is_context, i < 5, "row {i} of object {index}");
             for p in ["p_letters_condex", "p_letters_dexnet"] {
-                let v = r[col(p)];
+                let v = &r[col(p)];
                 assert!(if is_context { v.is_empty() } else { (0.0..=1.0).contains(&v.parse::<f64>().unwrap()) }, "{p} = {v:?}");
             }
             let others: f64 = r[col("object_rate_others")].parse().unwrap();
-            assert!((others - (positives - label) as f64 / (per_object - 1) as f64).abs() < 1e-3);
-            // Each finger lands on or next to a part whose friction the config's range holds.
+            assert!((others - (positives - label) as f64 / 29.0).abs() < 1e-3);
+            // The settled object's mass is the object file's; each finger lands on or next to a
+            // part whose friction the config's range holds.
+            let m: f64 = r[col("mass_kg")].parse().unwrap();
+            assert!((m - mass_kg).abs() < 2e-5 + 1e-3 * mass_kg, "{m} kg against objects.json's {mass_kg} kg");
             for f in ["friction_1", "friction_2"] {
                 assert!((0.05..=1.5).contains(&r[col(f)].parse::<f64>().unwrap()), "{f} in {r:?}");
             }
             for d in ["contact_distance_1_m", "contact_distance_2_m"] {
                 assert!(r[col(d)].parse::<f64>().unwrap() < 0.01, "{d} in {r:?}");
             }
-            assert!(r[col("mass_kg")].parse::<f64>().unwrap() > 0.0);
         }
-        assert_eq!(context, 5);
     }
+    // Another seed draws other contexts, but DexNet ignores the context: its prediction for each
+    // (object, trial) is the same, which it is only if every prediction sits on its own row.
+    let (_, rows_1, _) = ceiling("1");
+    let key = |r: &Vec<String>| (r[col("object")].clone(), r[col("trial")].clone());
+    let dexnet_0: std::collections::HashMap<_, _> = rows.iter().filter(|r| r[col("context")] == "0").map(|r| (key(r), r[col("p_letters_dexnet")].clone())).collect();
+    let mut compared = 0;
+    for r in rows_1.iter().filter(|r| r[col("context")] == "0") {
+        if let Some(p) = dexnet_0.get(&key(r)) {
+            assert_eq!(p, &r[col("p_letters_dexnet")], "trial {:?}", key(r));
+            compared += 1;
+        }
+    }
+    assert!(compared > 0 && compared < 4 * 25, "the two seeds' contexts differ: {compared} target trials in common");
+    let out = condex(&["eval", "ceiling", "--data", data.to_str().unwrap(), "--objects", objects.to_str().unwrap(), "--split", "cc", "--out", dir.path().to_str().unwrap(), "--context", "0"]);
+    assert!(!out.status.success() && text(&out).contains("--context must be at least 1"), "{}", text(&out));
     // Another object set than the trials were collected on is named, not silently used.
     let others = dir.path().join("other-objects");
     run_ok(&["objects", "generate", "--dataset", "letters", "--instances-per-category", "2", "--seed", "3", "--out", others.to_str().unwrap()]);
-    let out = condex(&["eval", "ceiling", "--data", data.to_str().unwrap(), "--objects", others.to_str().unwrap(), "--split", "cc", "--out", ceiling.to_str().unwrap()]);
+    let out = condex(&["eval", "ceiling", "--data", data.to_str().unwrap(), "--objects", others.to_str().unwrap(), "--split", "cc", "--out", dir.path().to_str().unwrap()]);
     assert!(!out.status.success() && text(&out).contains("another object set") && text(&out).contains("other-objects"), "{}", text(&out));
 
     // Neither form of the command without its inputs.

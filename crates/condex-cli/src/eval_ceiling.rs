@@ -50,14 +50,16 @@ pub struct CeilingArgs {
     /// Context trials drawn per object; the other trials are the rows.
     #[arg(long, default_value_t = 10)]
     pub context: usize,
-    /// Re-run the first trial of every N-th object in the physics trial to check the scene is
+    /// Re-run every trial of every N-th object in the physics trial to check the scene is
     /// rebuilt as it was collected (0: no check).
     #[arg(long, default_value_t = 10)]
     pub verify_every: usize,
     /// On those objects, re-run every trial with its grasp center moved this far in a random
     /// horizontal direction, and count the outcomes that change (how finely a grasp must be
     /// known to know its outcome); comma-separated distances in meters.
-    #[arg(long, value_delimiter = ',', default_values_t = [0.001, 0.003])]
+    /// The default's first distance, 1 micrometer, is the control: how often an outcome turns
+    /// on nothing a sensor could tell apart.
+    #[arg(long, value_delimiter = ',', default_values_t = [0.000001, 0.001, 0.003])]
     pub perturb_m: Vec<f64>,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -67,6 +69,9 @@ pub struct CeilingArgs {
 }
 
 pub fn run(a: &CeilingArgs) -> Result<()> {
+    if a.context == 0 {
+        bail!("--context must be at least 1: the context's success rate and the center-of-mass estimate come from it");
+    }
     let dataset = Dataset::open(&a.data)?;
     let run = &dataset.manifest.run;
     let set = ObjectSet::load(&a.objects)?;
@@ -90,6 +95,9 @@ pub fn run(a: &CeilingArgs) -> Result<()> {
     let rows = dataset.rows()?;
     let table = TrialTable::load(&dataset, &device).with_context(|| format!("loading {}", a.data.display()))?;
     let checkpoints = if a.checkpoint.is_empty() { crate::eval_grasp::shipped(&run.dataset) } else { a.checkpoint.clone() };
+    if checkpoints.is_empty() {
+        bail!("no checkpoints: none given with --checkpoint and none shipped as models/{}-*.safetensors", run.dataset);
+    }
     let mut models = Vec::new();
     let mut names = Vec::new();
     for path in &checkpoints {
@@ -138,11 +146,11 @@ pub fn run(a: &CeilingArgs) -> Result<()> {
             })
             .collect();
         if a.verify_every > 0 && n % a.verify_every == 0 {
-            verified += 1;
-            reproduced += (sim.run_trial(&settled, &grasps[0]).success() == (object_rows[0].label == 1)) as usize;
             let mut rng = rng_for(a.seed, &["ceiling", "perturb", &o.index.to_string()]);
-            for g in &grasps {
+            for (g, row) in grasps.iter().zip(object_rows) {
                 let unmoved = sim.run_trial(&settled, g).success();
+                verified += 1;
+                reproduced += (unmoved == (row.label == 1)) as usize;
                 for (d, counts) in a.perturb_m.iter().zip(&mut perturbed) {
                     let heading = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
                     let moved = WorldGrasp { center_in_world: g.center_in_world + Vector3::new(heading.cos(), heading.sin(), 0.0) * *d, ..*g };
@@ -201,11 +209,11 @@ pub fn run(a: &CeilingArgs) -> Result<()> {
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let path = a.out.join(format!("ceiling-{}-{}.csv", run.dataset, split.name()));
     std::fs::write(&path, csv).with_context(|| format!("writing {}", path.display()))?;
-    println!("re-ran {verified} trials: {reproduced} reproduced their recorded outcome");
+    println!("re-ran {verified} trials (every trial of every {}th object): {reproduced} reproduced their recorded outcome", a.verify_every);
     let mut moves = Vec::new();
     for (d, (n, flips)) in a.perturb_m.iter().zip(&perturbed) {
         if *n > 0 {
-            println!("grasp center moved {:.1} mm: {flips} of {n} trials changed outcome ({:.3})", d * 1000.0, *flips as f64 / *n as f64);
+            println!("grasp center moved {:.3} mm: {flips} of {n} trials changed outcome ({:.3})", d * 1000.0, *flips as f64 / *n as f64);
             moves.push(serde_json::json!({"moved_m": d, "trials": n, "changed": flips}));
         }
     }

@@ -138,5 +138,17 @@ mod tests {
         assert_eq!((g.contacts[0].friction, g.contacts[1].friction), (0.2, 1.2));
         assert!(g.contacts.iter().all(|c| c.distance_m < 1e-3), "{g:?}");
         assert!((g.com_along_m - 0.008).abs() < 1e-3, "{g:?}");
+
+        // The same bar turned 90 degrees and moved (its heavy cube now at +y), grasped at the
+        // joint along the diagonal: the lever splits evenly across and along, and each
+        // finger, 4.1 mm off its cube's corner, still finds the nearer cube.
+        let placed = Isometry3::from_parts(Translation3::new(0.1, 0.05, 0.0), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2));
+        let settled = sim.settle(&object, &placed);
+        let diagonal = WorldGrasp { center_in_world: Point3::new(0.1, 0.05, 0.01), axis_in_world: Unit::new_normalize(Vector3::new(1.0, 1.0, 0.0)), width_m: 0.04 };
+        let g = grasp_physics(&object, &settled, &diagonal);
+        let half = 0.008 / std::f64::consts::SQRT_2;
+        assert!((g.com_across_m - half).abs() < 1e-3 && (g.com_along_m - half).abs() < 1e-3, "{g:?}");
+        assert_eq!((g.contacts[0].part, g.contacts[1].part), (0, 1), "{g:?}");
+        assert!(g.contacts.iter().all(|c| (c.distance_m - 0.0041).abs() < 1e-3), "{g:?}");
     }
 }
