@@ -93,7 +93,7 @@ pub fn run(a: &CeilingArgs) -> Result<()> {
     let split = crate::eval::split_of(a.split);
     let device = Device::Cpu;
     let rows = dataset.rows()?;
-    let table = TrialTable::load(&dataset, &device).with_context(|| format!("loading {}", a.data.display()))?;
+    let table = TrialTable::from_rows(&dataset, &rows, &device).with_context(|| format!("loading {}", a.data.display()))?;
     let checkpoints = if a.checkpoint.is_empty() { crate::eval_grasp::shipped(&run.dataset) } else { a.checkpoint.clone() };
     if checkpoints.is_empty() {
         bail!("no checkpoints: none given with --checkpoint and none shipped as models/{}-*.safetensors", run.dataset);

@@ -30,7 +30,12 @@ pub struct TrialTable {
 
 impl TrialTable {
     pub fn load(dataset: &Dataset, device: &Device) -> Result<Self, ModelError> {
-        let rows = dataset.rows()?;
+        Self::from_rows(dataset, &dataset.rows()?, device)
+    }
+
+    /// The table of `rows`, read from `dataset` (for a caller that needs the rows' other
+    /// fields as well).
+    pub fn from_rows(dataset: &Dataset, rows: &[condex_dataset::TrialRow], device: &Device) -> Result<Self, ModelError> {
         let n = rows.len();
         let mut crops = Vec::with_capacity(n * 1024);
         let mut depth = Vec::with_capacity(n);
