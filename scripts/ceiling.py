@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""How much of the grasp networks' error hidden physics would remove (writes <csv stem>-fit.json and .md).
+"""How much of the grasp networks' error hidden physics would remove (writes <csv stem>-fit.json, .md and .png).
 
 Reads the CSV of `condex eval ceiling` (a row per trial: the label, each network's success
 probability given the object's context draw, the hidden physics the grasp met) and fits
@@ -14,7 +14,7 @@ level.
 The center of mass estimated from the context is also fitted out of fold: the likelihood
 (success on the grasp's lever) and the prior's spread come from the other folds' objects.
 
-    python3 -m venv /tmp/skvenv && /tmp/skvenv/bin/pip install numpy scikit-learn
+    python3 -m venv /tmp/skvenv && /tmp/skvenv/bin/pip install numpy scikit-learn matplotlib
     /tmp/skvenv/bin/python scripts/ceiling.py docs/results/ceiling-letters-cc.csv --out docs/results
 """
 
@@ -23,6 +23,7 @@ import csv
 import json
 import os
 import sys
+import textwrap
 
 try:
     import numpy as np
@@ -280,6 +281,39 @@ def write(a, report):
     with open(os.path.join(a.out, f"{stem}.md"), "w") as f:
         f.write("\n".join(lines))
     print(f"wrote {os.path.join(a.out, stem)}.json and .md")
+    plot(report, os.path.join(a.out, f"{stem}.png"), os.path.basename(a.csv))
+
+
+def plot(report, path, title):
+    """Error and within-object AUC per network and column set, as grouped bars."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print(f"no plot: matplotlib is not installed (pip install matplotlib) for {path}")
+        return
+    nets = list(report["error"])
+    names = list(report["error"][nets[0]])
+    fig, axes = plt.subplots(2, 1, figsize=(12, 8), sharex=True)
+    width = 0.8 / len(nets)
+    for ax, key, label in [(axes[0], "error", "error rate at 0.5"), (axes[1], "within_object_auc", "within-object ROC AUC")]:
+        for i, net in enumerate(nets):
+            values = [report[key][net][n] for n in names]
+            ax.bar(np.arange(len(names)) + (i - (len(nets) - 1) / 2) * width, values, width, label=net)
+        ax.set_ylabel(label)
+        lo = min(min(report[key][n].values()) for n in nets)
+        hi = max(max(report[key][n].values()) for n in nets)
+        ax.set_ylim(lo - 0.03, hi + 0.02)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(fontsize=8, ncol=len(nets))
+    axes[0].set_title(f"what hidden knowledge would be worth to each network ({title}, {report['rows']} target trials)")
+    axes[1].set_xticks(np.arange(len(names)))
+    axes[1].set_xticklabels([textwrap.fill(n, 16) for n in names], fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":

@@ -33,7 +33,7 @@ $B eval grasp --objects data/bottles-objects --split test --count 40 --oracle --
 $B eval regrasp --objects data/letters-objects --split cc --out "$OUT"
 $B eval regrasp --objects data/bottles-objects --split cc --out "$OUT"
 # What the outcome depends on that no network sees: the CSV (and its re-run summary), then the
-# fits (numpy and scikit-learn: python3 -m venv /tmp/skvenv && /tmp/skvenv/bin/pip install numpy scikit-learn).
+# fits (numpy, scikit-learn, matplotlib: python3 -m venv /tmp/skvenv && /tmp/skvenv/bin/pip install numpy scikit-learn matplotlib).
 PY=${CEILING_PYTHON:-/tmp/skvenv/bin/python}
 for d in letters bottles; do
   $B eval ceiling --data "data/$d-trials" --objects "data/$d-objects" --split cc --out "$OUT"
