@@ -72,6 +72,9 @@ pub fn run(a: &CeilingArgs) -> Result<()> {
     if a.context == 0 {
         bail!("--context must be at least 1: the context's success rate and the center-of-mass estimate come from it");
     }
+    if let Some(bad) = a.perturb_m.iter().find(|d| !(d.is_finite() && **d > 0.0 && **d < 0.05)) {
+        bail!("--perturb-m: {bad} is not a distance in meters between 0 and 0.05");
+    }
     let dataset = Dataset::open(&a.data)?;
     let run = &dataset.manifest.run;
     let set = ObjectSet::load(&a.objects)?;
@@ -117,9 +120,6 @@ pub fn run(a: &CeilingArgs) -> Result<()> {
         write!(csv, ",p_{n}").expect("a String");
     }
     csv.push_str(",center_x_m,center_y_m,axis_yaw_rad,com_x_m,com_y_m,width_m,mass_kg,com_across_m,com_along_m,com_above_m,friction_1,friction_2,density_1,density_2,contact_distance_1_m,contact_distance_2_m,contact_parts_in_context\n");
-    if let Some(bad) = a.perturb_m.iter().find(|d| !(d.is_finite() && **d > 0.0 && **d < 0.05)) {
-        bail!("--perturb-m: {bad} is not a distance in meters between 0 and 0.05");
-    }
     let (mut verified, mut reproduced) = (0usize, 0usize);
     // Per distance: trials re-run, and how many changed outcome against the unmoved re-run.
     let mut perturbed = vec![(0usize, 0usize); a.perturb_m.len()];
