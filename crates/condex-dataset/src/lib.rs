@@ -1,7 +1,8 @@
 //! The collected grasp-trial dataset on disk: safetensors shards of (crop x, gripper depth
 //! z, label y, object, grasp pose) rows plus a JSON manifest; the resumable writer used by
 //! `condex collect`, the reader used by training and `condex dataset stats`, the train/IC/CC
-//! splits, and the statistics the paper reports (and the outcome locality, `stats.rs`).
+//! splits, the statistics the paper reports (and the outcome locality, `stats.rs`), and the
+//! deterministic seeding every random stream of the project derives from (`seeds`).
 //!
 //! Layout of a dataset directory:
 //! ```text
@@ -11,6 +12,7 @@
 //! ```
 //! This crate has no physics in it, so training can read datasets without linking rapier.
 
+pub mod seeds;
 mod shard;
 mod stats;
 
@@ -73,10 +75,7 @@ pub(crate) fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> DatasetError
 /// so a killed process never leaves a half-written file under the final name.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), DatasetError> {
     use std::io::Write;
-    let tmp = path.with_extension(format!(
-        "{}.tmp",
-        path.extension().and_then(|e| e.to_str()).unwrap_or("")
-    ));
+    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
     let mut f = std::fs::File::create(&tmp).map_err(io_err(&tmp))?;
     f.write_all(bytes).map_err(io_err(&tmp))?;
     f.sync_all().map_err(io_err(&tmp))?;
@@ -161,10 +160,8 @@ impl DatasetWriter {
         let run_path = dir.join("run.json");
         if run_path.exists() {
             let text = std::fs::read_to_string(&run_path).map_err(io_err(&run_path))?;
-            let old: RunInfo = serde_json::from_str(&text).map_err(|e| DatasetError::Corrupt {
-                path: run_path.clone(),
-                message: e.to_string(),
-            })?;
+            let old: RunInfo =
+                serde_json::from_str(&text).map_err(|e| DatasetError::Corrupt { path: run_path.clone(), message: e.to_string() })?;
             if old != run {
                 let (a, b) = (serde_json::to_value(&old).unwrap(), serde_json::to_value(&run).unwrap());
                 let field = a
@@ -233,12 +230,7 @@ impl DatasetWriter {
             let file = shard_file_name(k);
             let data = read_shard(&self.dir.join(&file))?;
             let range = self.shard_objects(k);
-            shards.push(ShardEntry {
-                file,
-                first_object: range.start,
-                objects: range.len() as u32,
-                rows: data.rows.len() as u32,
-            });
+            shards.push(ShardEntry { file, first_object: range.start, objects: range.len() as u32, rows: data.rows.len() as u32 });
             total_rows += data.rows.len() as u64;
             objects.extend(data.objects);
         }
@@ -265,8 +257,8 @@ impl Dataset {
             },
             _ => DatasetError::Io { path: path.clone(), source },
         })?;
-        let manifest: Manifest = serde_json::from_str(&text)
-            .map_err(|e| DatasetError::Corrupt { path: path.clone(), message: e.to_string() })?;
+        let manifest: Manifest =
+            serde_json::from_str(&text).map_err(|e| DatasetError::Corrupt { path: path.clone(), message: e.to_string() })?;
         if manifest.format != MANIFEST_FORMAT {
             return Err(DatasetError::Mismatch {
                 path,
@@ -286,7 +278,10 @@ impl Dataset {
                 path,
                 message: format!(
                     "holds {} rows of {} objects, the manifest says {} rows of {}",
-                    data.rows.len(), data.objects.len(), entry.rows, entry.objects
+                    data.rows.len(),
+                    data.objects.len(),
+                    entry.rows,
+                    entry.objects
                 ),
             });
         }

@@ -15,10 +15,8 @@ pub const SHARD_FORMAT: &str = "condex-shard/1";
 const CROP: usize = 32;
 
 /// Columns of the `grasp` tensor.
-pub const GRASP_FIELDS: [&str; 8] = [
-    "center_u_px", "center_v_px", "angle_rad", "width_m",
-    "center_x_m", "center_y_m", "center_z_m", "axis_yaw_rad",
-];
+pub const GRASP_FIELDS: [&str; 8] =
+    ["center_u_px", "center_v_px", "angle_rad", "width_m", "center_x_m", "center_y_m", "center_z_m", "axis_yaw_rad"];
 
 /// One grasp trial.
 #[derive(Clone, Debug, PartialEq)]
@@ -77,10 +75,7 @@ pub fn write_shard(path: &Path, data: &ShardData) -> Result<(), DatasetError> {
     let n = data.rows.len();
     let crop: Vec<f32> = data.rows.iter().flat_map(|r| r.crop.iter().copied()).collect();
     if crop.len() != n * CROP * CROP {
-        return Err(DatasetError::Mismatch {
-            path: path.to_owned(),
-            message: format!("a row's crop is not {CROP}x{CROP}"),
-        });
+        return Err(DatasetError::Mismatch { path: path.to_owned(), message: format!("a row's crop is not {CROP}x{CROP}") });
     }
     let depth: Vec<f32> = data.rows.iter().map(|r| r.depth_m).collect();
     let label: Vec<u8> = data.rows.iter().map(|r| r.label).collect();
@@ -97,16 +92,12 @@ pub fn write_shard(path: &Path, data: &ShardData) -> Result<(), DatasetError> {
     ];
     let views: Vec<(&str, TensorView)> = buffers
         .iter()
-        .map(|(name, dtype, shape, bytes)| {
-            (*name, TensorView::new(*dtype, shape.clone(), bytes).expect("consistent tensor"))
-        })
+        .map(|(name, dtype, shape, bytes)| (*name, TensorView::new(*dtype, shape.clone(), bytes).expect("consistent tensor")))
         .collect();
     let meta = ShardMeta { format: SHARD_FORMAT.into(), objects: data.objects.clone() };
     let info = HashMap::from([("condex".to_string(), serde_json::to_string(&meta).expect("meta serializes"))]);
-    let bytes = safetensors::serialize(views, Some(info)).map_err(|e| DatasetError::Corrupt {
-        path: path.to_owned(),
-        message: e.to_string(),
-    })?;
+    let bytes =
+        safetensors::serialize(views, Some(info)).map_err(|e| DatasetError::Corrupt { path: path.to_owned(), message: e.to_string() })?;
     write_atomic(path, &bytes)
 }
 
@@ -118,11 +109,8 @@ fn corrupt(path: &Path, message: impl Into<String>) -> DatasetError {
 pub fn read_shard(path: &Path) -> Result<ShardData, DatasetError> {
     let bytes = std::fs::read(path).map_err(io_err(path))?;
     let (_, metadata) = SafeTensors::read_metadata(&bytes).map_err(|e| corrupt(path, e.to_string()))?;
-    let meta_text = metadata
-        .metadata()
-        .as_ref()
-        .and_then(|m| m.get("condex"))
-        .ok_or_else(|| corrupt(path, "the header has no `condex` metadata"))?;
+    let meta_text =
+        metadata.metadata().as_ref().and_then(|m| m.get("condex")).ok_or_else(|| corrupt(path, "the header has no `condex` metadata"))?;
     let meta: ShardMeta = serde_json::from_str(meta_text).map_err(|e| corrupt(path, format!("metadata: {e}")))?;
     if meta.format != SHARD_FORMAT {
         return Err(corrupt(path, format!("shard format `{}`, this build reads `{SHARD_FORMAT}`", meta.format)));
@@ -131,8 +119,7 @@ pub fn read_shard(path: &Path) -> Result<ShardData, DatasetError> {
     let get = |name: &str, dtype: Dtype, tail: &[usize]| -> Result<TensorView, DatasetError> {
         let t = st.tensor(name).map_err(|_| corrupt(path, format!("missing tensor `{name}`")))?;
         if t.dtype() != dtype || t.shape().len() != tail.len() + 1 || &t.shape()[1..] != tail {
-            return Err(corrupt(path, format!(
-                "tensor `{name}` is {:?} {:?}, expected {dtype:?} [N, {tail:?}]", t.dtype(), t.shape())));
+            return Err(corrupt(path, format!("tensor `{name}` is {:?} {:?}, expected {dtype:?} [N, {tail:?}]", t.dtype(), t.shape())));
         }
         Ok(t)
     };
@@ -148,9 +135,7 @@ pub fn read_shard(path: &Path) -> Result<ShardData, DatasetError> {
     if tensors.iter().any(|t| t.shape()[0] != n) {
         return Err(corrupt(path, "tensors disagree on the number of rows"));
     }
-    let f32s = |t: &TensorView| -> Vec<f32> {
-        t.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
-    };
+    let f32s = |t: &TensorView| -> Vec<f32> { t.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect() };
     let crops = f32s(&crop);
     let depth = f32s(&tensors[0]);
     let label = tensors[1].data();

@@ -40,16 +40,10 @@ pub fn grasp_crop(image: &DepthImage, grasp: &ImageGrasp) -> DepthCrop {
     // Every tap lies within half the window's diagonal (68 px) of the center: away from the
     // borders, no tap needs clamping.
     let reach = half * std::f64::consts::SQRT_2 + 2.0;
-    let interior = cx - reach >= 0.0
-        && cy - reach >= 0.0
-        && cx + reach + 1.0 < image.width as f64
-        && cy + reach + 1.0 < image.height as f64;
+    let interior =
+        cx - reach >= 0.0 && cy - reach >= 0.0 && cx + reach + 1.0 < image.width as f64 && cy + reach + 1.0 < image.height as f64;
     let offsets = Offsets { x_of_gx, y_of_gx, s_gy, c_gy };
-    if interior {
-        offsets.crop(|x, y| bilinear_interior(image, x, y))
-    } else {
-        offsets.crop(|x, y| bilinear(image, x, y))
-    }
+    if interior { offsets.crop(|x, y| bilinear_interior(image, x, y)) } else { offsets.crop(|x, y| bilinear(image, x, y)) }
 }
 
 /// The per-offset terms of the source positions (see `grasp_crop`).
@@ -190,7 +184,9 @@ mod tests {
         }
         assert!(interior > 50 && interior < 250, "both paths are compared ({interior} of 300 inside)");
         // Integral and half-integral centers, axis-aligned: fractions of exactly zero.
-        for g in [[240.0, 180.0], [240.5, 180.5], [0.0, 0.0]].map(|c| ImageGrasp { center_px: c, angle_rad: 0.0, width_m: 0.02, depth_m: 0.58 }) {
+        for g in
+            [[240.0, 180.0], [240.5, 180.5], [0.0, 0.0]].map(|c| ImageGrasp { center_px: c, angle_rad: 0.0, width_m: 0.02, depth_m: 0.58 })
+        {
             assert_eq!(grasp_crop(&img, &g).map(f32::to_bits), reference_crop(&img, &g).map(f32::to_bits));
         }
     }

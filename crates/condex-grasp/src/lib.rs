@@ -1,4 +1,5 @@
-//! Top-down parallel-jaw grasps on depth images: the antipodal candidate sampler (after
+//! Top-down parallel-jaw grasps on depth images and the hand that executes them (its
+//! geometry, [`GripperConfig`]): the antipodal candidate sampler (after
 //! gqcnn's `image_grasp_sampler.py`), DexNet-2.0's 32x32 grasp-aligned depth crop, and the
 //! conversion of an image grasp to the 3D grasp the gripper executes.
 //!
@@ -6,10 +7,12 @@
 //! depth `depth_m`: the camera-frame depth at which the fingertips close (DexNet's z).
 
 mod crop;
+mod hand;
 mod sampler;
 pub mod segment;
 
 pub use crop::{CROP_SIZE, CROP_SOURCE_SIZE, DepthCrop, grasp_crop};
+pub use hand::GripperConfig;
 pub use sampler::{AntipodalConfig, FingerFootprint, sample_antipodal};
 
 use condex_camera::CameraIntrinsics;
@@ -42,11 +45,7 @@ impl ImageGrasp {
     /// The 3D grasp: the center deprojected at the gripper depth; the axis is the image axis
     /// deprojected at that depth (the camera looks down, so it is horizontal for a camera
     /// whose optical axis is vertical).
-    pub fn to_world(
-        &self,
-        intrinsics: &CameraIntrinsics,
-        world_from_camera: &Isometry3<f64>,
-    ) -> WorldGrasp {
+    pub fn to_world(&self, intrinsics: &CameraIntrinsics, world_from_camera: &Isometry3<f64>) -> WorldGrasp {
         let c = Point2::new(self.center_px[0], self.center_px[1]);
         let (s, co) = self.angle_rad.sin_cos();
         let center_in_camera = intrinsics.deproject(&c, self.depth_m);
@@ -54,11 +53,7 @@ impl ImageGrasp {
         let center_in_world = world_from_camera * center_in_camera;
         let mut axis = world_from_camera * (tip_in_camera - center_in_camera);
         axis.z = 0.0; // top-down grasps close horizontally
-        WorldGrasp {
-            center_in_world,
-            axis_in_world: Unit::new_normalize(axis),
-            width_m: self.width_m,
-        }
+        WorldGrasp { center_in_world, axis_in_world: Unit::new_normalize(axis), width_m: self.width_m }
     }
 }
 
@@ -81,21 +76,12 @@ impl WorldGrasp {
     }
 
     /// The image grasp that sees this world grasp; `None` if its center is behind the camera.
-    pub fn to_image(
-        &self,
-        intrinsics: &CameraIntrinsics,
-        world_from_camera: &Isometry3<f64>,
-    ) -> Option<ImageGrasp> {
+    pub fn to_image(&self, intrinsics: &CameraIntrinsics, world_from_camera: &Isometry3<f64>) -> Option<ImageGrasp> {
         let camera_from_world = world_from_camera.inverse();
         let c = camera_from_world * self.center_in_world;
         let tip = camera_from_world * (self.center_in_world + self.axis_in_world.into_inner() * 0.01);
         let (pc, pt) = (intrinsics.project(&c)?, intrinsics.project(&tip)?);
-        Some(ImageGrasp {
-            center_px: [pc.x, pc.y],
-            angle_rad: (pt.y - pc.y).atan2(pt.x - pc.x),
-            width_m: self.width_m,
-            depth_m: c.z,
-        })
+        Some(ImageGrasp { center_px: [pc.x, pc.y], angle_rad: (pt.y - pc.y).atan2(pt.x - pc.x), width_m: self.width_m, depth_m: c.z })
     }
 }
 
@@ -106,10 +92,7 @@ mod tests {
     use proptest::prelude::*;
 
     fn down(height: f64) -> Isometry3<f64> {
-        Isometry3::from_parts(
-            Translation3::new(0.0, 0.0, height),
-            UnitQuaternion::from_quaternion(Quaternion::new(0.0, 1.0, 0.0, 0.0)),
-        )
+        Isometry3::from_parts(Translation3::new(0.0, 0.0, height), UnitQuaternion::from_quaternion(Quaternion::new(0.0, 1.0, 0.0, 0.0)))
     }
 
     #[test]

@@ -269,10 +269,8 @@ fn antipodal_pairs(
                 let along_a = nxa * dx + nya * dy; // a's outward normal points away from b
                 let along_b = nxs[j] * dx + nys[j] * dy; // b's toward the far side
                 // Written as "not ruled out", so that a NaN anywhere leaves the decision to the exact test.
-                let outside_cone = (along_a > 0.0)
-                    | (along_b < 0.0)
-                    | (along_a * along_a < cone_sq * d2)
-                    | (along_b * along_b < cone_sq * d2);
+                let outside_cone =
+                    (along_a > 0.0) | (along_b < 0.0) | (along_a * along_a < cone_sq * d2) | (along_b * along_b < cone_sq * d2);
                 let ruled_out = (d2 < min_sq) | (d2 > max_sq) | (cone_checked & outside_cone);
                 *keep = !ruled_out;
             }
@@ -302,7 +300,8 @@ pub(crate) mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
-    /// The finger check as it was before the shared across-terms (session 9), with std's rounding.
+    /// The finger check as it was before the shared across-terms (before commit 3332733), with
+    /// std's rounding.
     fn reference_is_free(f: &FingerFootprint, image: &DepthImage, intrinsics: &CameraIntrinsics, grasp: &ImageGrasp) -> bool {
         let m_per_px = grasp.depth_m / intrinsics.fx;
         let opening = (grasp.width_m + 2.0 * f.clearance_m).min(f.max_opening_m);
@@ -329,7 +328,7 @@ pub(crate) mod tests {
         true
     }
 
-    /// The sampler as it was before `antipodal_pairs` and the inline rounding (session 9), with
+    /// The sampler as it was before `antipodal_pairs` and the inline rounding (commit 3332733), with
     /// std's rounding: the fast one must return exactly its candidates.
     fn reference_sample_antipodal<R: Rng + ?Sized>(
         image: &DepthImage,
@@ -572,8 +571,10 @@ pub(crate) mod tests {
             }
         }
         let crowded = sample_antipodal(&img, &k, &config(), Some(&fingers), &mut ChaCha8Rng::seed_from_u64(4));
-        assert!(crowded.iter().all(|g| g.center_px[0] > 340.0 || g.center_px[0] < 300.0),
-            "no grasp across the first bar survives: {crowded:?}");
+        assert!(
+            crowded.iter().all(|g| g.center_px[0] > 340.0 || g.center_px[0] < 300.0),
+            "no grasp across the first bar survives: {crowded:?}"
+        );
     }
 
     #[test]

@@ -106,7 +106,12 @@ pub fn fit_plane(points: &[Point3<f64>], toward: &Vector3<f64>) -> Option<Plane>
 /// Fits the table near `predicted` and finds the object standing on it. None when too few
 /// pixels are table-like (a camera not looking at the table, a wrong calibration) or no
 /// pixel stands above it (an empty table).
-pub fn segment_object(image: &DepthImage, intrinsics: &CameraIntrinsics, predicted: &Plane, config: &SegmentConfig) -> Option<Segmentation> {
+pub fn segment_object(
+    image: &DepthImage,
+    intrinsics: &CameraIntrinsics,
+    predicted: &Plane,
+    config: &SegmentConfig,
+) -> Option<Segmentation> {
     let stride = config.stride.max(1) as usize;
     let (w, h) = (image.width as usize, image.height as usize);
     let point = |u: usize, v: usize| {
@@ -178,7 +183,8 @@ pub fn sample_antipodal_in_roi<R: Rng + ?Sized>(
         let src = ((roi.v0 + v) * image.width + roi.u0) as usize;
         sub.depth_m[(v * rw) as usize..((v + 1) * rw) as usize].copy_from_slice(&image.depth_m[src..src + rw as usize]);
     }
-    let shifted = CameraIntrinsics { width: rw, height: rh, cx: intrinsics.cx - roi.u0 as f64, cy: intrinsics.cy - roi.v0 as f64, ..*intrinsics };
+    let shifted =
+        CameraIntrinsics { width: rw, height: rh, cx: intrinsics.cx - roi.u0 as f64, cy: intrinsics.cy - roi.v0 as f64, ..*intrinsics };
     let mut grasps = sample_antipodal(&sub, &shifted, config, fingers, rng);
     for g in &mut grasps {
         g.center_px[0] += roi.u0 as f64;

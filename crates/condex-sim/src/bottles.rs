@@ -39,9 +39,7 @@ impl Section {
 /// (section, length along the axis, name) from the base to the mouth, at scale 1, meters.
 fn segments(shape: &str) -> Option<Vec<(Section, f64, &'static str)>> {
     use Section::*;
-    let body3 = |s: Section, len: f64| {
-        vec![(s, len / 3.0, "body0"), (s, len / 3.0, "body1"), (s, len / 3.0, "body2")]
-    };
+    let body3 = |s: Section, len: f64| vec![(s, len / 3.0, "body0"), (s, len / 3.0, "body1"), (s, len / 3.0, "body2")];
     let mut v = match shape {
         "water" => body3(Cyl(0.03), 0.135),
         "wine" => body3(Cyl(0.03), 0.165),
@@ -77,13 +75,7 @@ fn segments(shape: &str) -> Option<Vec<(Section, f64, &'static str)>> {
 }
 
 /// One Bottles variant of `shape`, drawn from `rng` (seeded by the caller from `seed`).
-pub fn generate<R: Rng + ?Sized>(
-    shape: &str,
-    instance: u32,
-    seed: u64,
-    config: &BottlesConfig,
-    rng: &mut R,
-) -> Option<ObjectModel> {
+pub fn generate<R: Rng + ?Sized>(shape: &str, instance: u32, seed: u64, config: &BottlesConfig, rng: &mut R) -> Option<ObjectModel> {
     let segs = segments(shape)?;
     let scale = uniform(rng, config.scale);
     let fill = uniform(rng, config.fill_fraction);
@@ -108,18 +100,9 @@ pub fn generate<R: Rng + ?Sized>(
         let filled = ((level - a) / (b - a)).clamp(0.0, 1.0);
         let center = Translation3::new(start + len / 2.0, 0.0, axis_height);
         let (shape, rotation) = match section {
-            Section::Cyl(r) => (
-                PartShape::Cylinder { radius_m: r * scale, half_length_m: len / 2.0 },
-                z_to_x,
-            ),
-            Section::Capsule(r) => (
-                PartShape::Capsule { radius_m: r * scale, half_length_m: (len / 2.0 - r * scale).max(1e-4) },
-                z_to_x,
-            ),
-            Section::Box(hy, hz) => (
-                PartShape::Box { half_extents_m: [len / 2.0, hy * scale, hz * scale] },
-                UnitQuaternion::identity(),
-            ),
+            Section::Cyl(r) => (PartShape::Cylinder { radius_m: r * scale, half_length_m: len / 2.0 }, z_to_x),
+            Section::Capsule(r) => (PartShape::Capsule { radius_m: r * scale, half_length_m: (len / 2.0 - r * scale).max(1e-4) }, z_to_x),
+            Section::Box(hy, hz) => (PartShape::Box { half_extents_m: [len / 2.0, hy * scale, hz * scale] }, UnitQuaternion::identity()),
         };
         parts.push(Part {
             name: name.to_owned(),

@@ -9,7 +9,9 @@
 
 use crate::config::SimConfig;
 use crate::object::ObjectModel;
-use crate::physics::{ContactRecycling, TABLE_HALF_M, WorldState, integration_parameters, part_shape, to_iso, to_pose, vec3};
+use crate::physics::{
+    ContactRecycling, FingerDrive, Hand, TABLE_HALF_M, WorldState, build_hand, integration_parameters, part_shape, to_iso, to_pose,
+};
 use crate::render::Mesh;
 use nalgebra::{Isometry3, Matrix3, Rotation3, UnitQuaternion, Vector3};
 use rapier3d::prelude::*;
@@ -84,42 +86,9 @@ impl CellWorld {
             &mut state.bodies,
         );
         let g = &config.gripper;
-        let half_t = g.finger_thickness_m / 2.0;
-        let palm_z = g.finger_length_m + g.palm_extents_m[2] / 2.0;
-        let world_from_palm = world_from_tcp * tcp_from_grasp() * Isometry3::translation(0.0, 0.0, palm_z);
-        let palm = state.bodies.insert(RigidBodyBuilder::kinematic_position_based().pose(to_pose(&world_from_palm)));
-        state.colliders.insert_with_parent(
-            ColliderBuilder::cuboid((g.palm_extents_m[0] / 2.0) as f32, (g.palm_extents_m[1] / 2.0) as f32, (g.palm_extents_m[2] / 2.0) as f32),
-            palm,
-            &mut state.bodies,
-        );
-        let open_m = g.max_opening_m / 2.0 + half_t;
-        let finger_volume = g.finger_thickness_m * g.pad_width_m * g.finger_length_m;
-        let finger_center_z = g.finger_length_m / 2.0;
-        let mut fingers = [RigidBodyHandle::invalid(); 2];
-        let mut joints = [ImpulseJointHandle::invalid(); 2];
-        for (k, sign) in [-1.0f64, 1.0].into_iter().enumerate() {
-            let pose = world_from_tcp * tcp_from_grasp() * Isometry3::translation(sign * open_m, 0.0, finger_center_z);
-            let body = state.bodies.insert(RigidBodyBuilder::dynamic().pose(to_pose(&pose)).can_sleep(false));
-            state.colliders.insert_with_parent(
-                ColliderBuilder::cuboid(half_t as f32, (g.pad_width_m / 2.0) as f32, (g.finger_length_m / 2.0) as f32)
-                    .density((g.finger_mass_kg / finger_volume) as f32)
-                    .friction(g.finger_friction as f32)
-                    .friction_combine_rule(CoefficientCombineRule::Multiply),
-                body,
-                &mut state.bodies,
-            );
-            let joint = PrismaticJointBuilder::new(vec3(Vector3::x() * sign))
-                .local_anchor1(vec3(Vector3::new(0.0, 0.0, finger_center_z - palm_z)))
-                .local_anchor2(Vector::ZERO)
-                .limits([(half_t + 0.0005) as f32, open_m as f32])
-                .motor_model(MotorModel::ForceBased)
-                .motor_position(open_m as f32, 4000.0, 200.0)
-                .motor_max_force(g.max_force_n as f32)
-                .contacts_enabled(false);
-            joints[k] = state.impulse_joints.insert(palm, body, joint, true);
-            fingers[k] = body;
-        }
+        let open_m = g.max_opening_m / 2.0 + g.finger_thickness_m / 2.0;
+        let drive = FingerDrive::Hold { offset_m: open_m, max_force_n: g.max_force_n };
+        let Hand { palm, fingers, joints, .. } = build_hand(&mut state, g, &(world_from_tcp * tcp_from_grasp()), open_m, drive);
         Self {
             config: config.clone(),
             params,
@@ -146,11 +115,11 @@ impl CellWorld {
         let body = self.state.bodies.insert(RigidBodyBuilder::dynamic().pose(to_pose(&lifted)).can_sleep(true));
         for p in &model.parts {
             self.state.colliders.insert_with_parent(
-                    ColliderBuilder::new(part_shape(&p.shape))
-                        .position(to_pose(&p.object_from_part))
-                        .density(p.density_kg_m3 as f32)
-                        .friction(p.friction as f32)
-                        .friction_combine_rule(CoefficientCombineRule::Multiply),
+                ColliderBuilder::new(part_shape(&p.shape))
+                    .position(to_pose(&p.object_from_part))
+                    .density(p.density_kg_m3 as f32)
+                    .friction(p.friction as f32)
+                    .friction_combine_rule(CoefficientCombineRule::Multiply),
                 body,
                 &mut self.state.bodies,
             );
@@ -167,7 +136,15 @@ impl CellWorld {
         self.in_hand_rotation_rad = 0.0;
         if let Some(o) = self.object.take() {
             let s = &mut self.state;
-            s.bodies.remove(o.body, &mut s.islands, &mut s.colliders, &mut s.impulse_joints, &mut s.multibody_joints, &mut SoftBodySet::default(), true);
+            s.bodies.remove(
+                o.body,
+                &mut s.islands,
+                &mut s.colliders,
+                &mut s.impulse_joints,
+                &mut s.multibody_joints,
+                &mut SoftBodySet::default(),
+                true,
+            );
         }
     }
 
@@ -325,7 +302,10 @@ mod tests {
     }
 
     fn down_at(x: f64, y: f64, z: f64) -> Isometry3<f64> {
-        Isometry3::from_parts(nalgebra::Translation3::new(x, y, z), UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI))
+        Isometry3::from_parts(
+            nalgebra::Translation3::new(x, y, z),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
+        )
     }
 
     #[test]

@@ -10,7 +10,7 @@ use crate::physics::{GraspSimulator, SettledObject, TrialOutcome};
 use crate::render::{Mesh, render_depth};
 use crate::seeds::{rng_for, uniform};
 use condex_camera::{CameraCalibration, CameraIntrinsics, DepthImage};
-use condex_grasp::{DepthCrop, FingerFootprint, ImageGrasp, WorldGrasp, grasp_crop, sample_antipodal};
+use condex_grasp::{DepthCrop, ImageGrasp, WorldGrasp, grasp_crop, sample_antipodal};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::RngExt;
 use rand::seq::SliceRandom;
@@ -44,17 +44,6 @@ pub struct Scene {
     pub depth: DepthImage,
 }
 
-/// The gripper's open-finger footprint, for the sampler's image-space collision check.
-pub fn finger_footprint(config: &SimConfig) -> FingerFootprint {
-    FingerFootprint {
-        thickness_m: config.gripper.finger_thickness_m,
-        width_m: config.gripper.pad_width_m,
-        clearance_m: config.gripper.approach_clearance_m,
-        length_m: config.gripper.finger_length_m,
-        max_opening_m: config.gripper.max_opening_m,
-    }
-}
-
 /// Collects trials; one per worker thread (it owns a physics pipeline).
 pub struct Collector {
     sim: GraspSimulator,
@@ -85,10 +74,7 @@ impl Collector {
         let yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
         let dx = rng.random_range(-0.01..0.01);
         let dy = rng.random_range(-0.01..0.01);
-        Isometry3::from_parts(
-            Translation3::new(dx, dy, 0.0),
-            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
-        )
+        Isometry3::from_parts(Translation3::new(dx, dy, 0.0), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw))
     }
 
     /// Settles `object` at `world_from_object` and renders its depth image.
@@ -110,9 +96,8 @@ impl Collector {
         let world_from_object = Self::placement(object);
         let scene = self.scene(object, &world_from_object);
         let mut rng = rng_for(object.seed, &["grasps"]);
-        let fingers = finger_footprint(&config);
-        let mut candidates =
-            sample_antipodal(&scene.depth, &self.intrinsics, &config.sampler, Some(&fingers), &mut rng);
+        let fingers = config.gripper.footprint();
+        let mut candidates = sample_antipodal(&scene.depth, &self.intrinsics, &config.sampler, Some(&fingers), &mut rng);
         let count = candidates.len();
         candidates.shuffle(&mut rng);
         candidates.truncate(config.collection.trials_per_object as usize);

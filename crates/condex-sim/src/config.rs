@@ -4,7 +4,7 @@
 
 use crate::SimError;
 use condex_camera::DepthNoise;
-use condex_grasp::AntipodalConfig;
+pub use condex_grasp::{AntipodalConfig, GripperConfig};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -54,31 +54,6 @@ pub struct PhysicsConfig {
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct GripperConfig {
-    pub max_opening_m: f64,
-    pub max_force_n: f64,
-    pub grasp_force_n: f64,
-    pub close_speed_m_s: f64,
-    pub finger_length_m: f64,
-    pub pad_width_m: f64,
-    pub finger_thickness_m: f64,
-    pub finger_mass_kg: f64,
-    pub finger_friction: f64,
-    pub palm_extents_m: [f64; 3],
-    pub approach_clearance_m: f64,
-}
-
-impl GripperConfig {
-    /// The fingers' opening for the approach to a grasp of `grasp_width_m`: the width plus
-    /// `approach_clearance_m` on each side, at most `max_opening_m`. The grasp trial, the
-    /// sampler's finger footprint and the cell's trajectory all open this wide.
-    pub fn approach_opening_m(&self, grasp_width_m: f64) -> f64 {
-        (grasp_width_m + 2.0 * self.approach_clearance_m).min(self.max_opening_m)
-    }
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct TrialConfig {
     pub close_time_s: f64,
     pub lift_height_m: f64,
@@ -119,8 +94,7 @@ pub struct SimConfig {
 
 impl Default for SimConfig {
     fn default() -> Self {
-        Self::from_toml_str(DEFAULT_SIM_TOML, Path::new("<embedded config/sim.toml>"))
-            .expect("the embedded config/sim.toml is valid")
+        Self::from_toml_str(DEFAULT_SIM_TOML, Path::new("<embedded config/sim.toml>")).expect("the embedded config/sim.toml is valid")
     }
 }
 
@@ -150,8 +124,8 @@ impl Check<'_> {
 impl SimConfig {
     /// Parses and validates a config; `path` names the source in errors.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, SimError> {
-        let config: SimConfig = toml::from_str(text)
-            .map_err(|e| SimError::ConfigParse { path: path.to_owned(), message: e.to_string() })?;
+        let config: SimConfig =
+            toml::from_str(text).map_err(|e| SimError::ConfigParse { path: path.to_owned(), message: e.to_string() })?;
         config.validate(path)?;
         Ok(config)
     }
@@ -161,8 +135,7 @@ impl SimConfig {
         match path {
             None => Ok(Self::default()),
             Some(p) => {
-                let text = std::fs::read_to_string(p)
-                    .map_err(|source| SimError::Io { path: p.to_owned(), source })?;
+                let text = std::fs::read_to_string(p).map_err(|source| SimError::Io { path: p.to_owned(), source })?;
                 Self::from_toml_str(&text, p)
             }
         }
@@ -177,8 +150,7 @@ impl SimConfig {
         }
         for cat in &l.categories {
             if !crate::letters::CATEGORIES.contains(&cat.as_str()) {
-                return Err(c.err("letters.categories", format!(
-                    "unknown category `{cat}`; known: {:?}", crate::letters::CATEGORIES)));
+                return Err(c.err("letters.categories", format!("unknown category `{cat}`; known: {:?}", crate::letters::CATEGORIES)));
             }
         }
         for cat in &l.cross_category {
@@ -198,8 +170,7 @@ impl SimConfig {
         let b = &self.bottles;
         for shape in &b.cross_category {
             if !crate::bottles::SHAPES.contains(&shape.as_str()) {
-                return Err(c.err("bottles.cross_category", format!(
-                    "unknown shape `{shape}`; known: {:?}", crate::bottles::SHAPES)));
+                return Err(c.err("bottles.cross_category", format!("unknown shape `{shape}`; known: {:?}", crate::bottles::SHAPES)));
             }
         }
         if b.variants_per_shape == 0 {
@@ -242,8 +213,7 @@ impl SimConfig {
             c.positive("gripper.palm_extents_m", v)?;
         }
         if g.grasp_force_n > g.max_force_n {
-            return Err(c.err("gripper.grasp_force_n", format!(
-                "{} N exceeds gripper.max_force_n ({} N)", g.grasp_force_n, g.max_force_n)));
+            return Err(c.err("gripper.grasp_force_n", format!("{} N exceeds gripper.max_force_n ({} N)", g.grasp_force_n, g.max_force_n)));
         }
         if !(g.approach_clearance_m.is_finite() && g.approach_clearance_m >= 0.0) {
             return Err(c.err("gripper.approach_clearance_m", "must be >= 0"));
@@ -273,9 +243,10 @@ impl SimConfig {
         self.camera.noise.validate().map_err(|(f, m)| c.err(&format!("camera.noise.{f}"), m))?;
         self.sampler.validate().map_err(|(f, m)| c.err(&format!("sampler.{f}"), m))?;
         if self.sampler.max_width_m > g.max_opening_m {
-            return Err(c.err("sampler.max_width_m", format!(
-                "{} m exceeds the gripper stroke gripper.max_opening_m ({} m)",
-                self.sampler.max_width_m, g.max_opening_m)));
+            return Err(c.err(
+                "sampler.max_width_m",
+                format!("{} m exceeds the gripper stroke gripper.max_opening_m ({} m)", self.sampler.max_width_m, g.max_opening_m),
+            ));
         }
         if self.collection.trials_per_object == 0 {
             return Err(c.err("collection.trials_per_object", "must be at least 1"));

@@ -126,13 +126,15 @@ mod tests {
         let config = crate::SimConfig::default();
         let mut sim = crate::GraspSimulator::new(&config);
         let settled = sim.settle(&object, &Isometry3::from_parts(Translation3::new(0.0, 0.0, 0.0), UnitQuaternion::identity()));
-        let across_x = WorldGrasp { center_in_world: Point3::new(0.0, 0.0, 0.01), axis_in_world: Unit::new_normalize(Vector3::y()), width_m: 0.02 };
+        let across_x =
+            WorldGrasp { center_in_world: Point3::new(0.0, 0.0, 0.01), axis_in_world: Unit::new_normalize(Vector3::y()), width_m: 0.02 };
         let g = grasp_physics(&object, &settled, &across_x);
         assert!((g.mass_kg - 0.08).abs() < 1e-3, "{g:?}");
         // across = z x y = -x: the heavy right cube puts the center of mass at -0.008 across.
         assert!((g.com_across_m + 0.008).abs() < 1e-3, "{g:?}");
         assert!(g.com_along_m.abs() < 1e-3 && g.com_above_m.abs() < 1e-3, "{g:?}");
-        let along_x = WorldGrasp { center_in_world: Point3::new(0.0, 0.0, 0.01), axis_in_world: Unit::new_normalize(Vector3::x()), width_m: 0.04 };
+        let along_x =
+            WorldGrasp { center_in_world: Point3::new(0.0, 0.0, 0.01), axis_in_world: Unit::new_normalize(Vector3::x()), width_m: 0.04 };
         let g = grasp_physics(&object, &settled, &along_x);
         assert_eq!((g.contacts[0].part, g.contacts[1].part), (0, 1));
         assert_eq!((g.contacts[0].friction, g.contacts[1].friction), (0.2, 1.2));
@@ -142,9 +144,16 @@ mod tests {
         // The same bar turned 90 degrees and moved (its heavy cube now at +y), grasped at the
         // joint along the diagonal: the lever splits evenly across and along, and each
         // finger, 4.1 mm off its cube's corner, still finds the nearer cube.
-        let placed = Isometry3::from_parts(Translation3::new(0.1, 0.05, 0.0), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2));
+        let placed = Isometry3::from_parts(
+            Translation3::new(0.1, 0.05, 0.0),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
+        );
         let settled = sim.settle(&object, &placed);
-        let diagonal = WorldGrasp { center_in_world: Point3::new(0.1, 0.05, 0.01), axis_in_world: Unit::new_normalize(Vector3::new(1.0, 1.0, 0.0)), width_m: 0.04 };
+        let diagonal = WorldGrasp {
+            center_in_world: Point3::new(0.1, 0.05, 0.01),
+            axis_in_world: Unit::new_normalize(Vector3::new(1.0, 1.0, 0.0)),
+            width_m: 0.04,
+        };
         let g = grasp_physics(&object, &settled, &diagonal);
         let half = 0.008 / std::f64::consts::SQRT_2;
         assert!((g.com_across_m - half).abs() < 1e-3 && (g.com_along_m - half).abs() < 1e-3, "{g:?}");

@@ -100,13 +100,7 @@ pub fn category_cells<R: Rng + ?Sized>(category: &str, rng: &mut R) -> Option<Ce
 }
 
 /// One Letters instance, drawn from `rng` (seeded by the caller from `seed`).
-pub fn generate<R: Rng + ?Sized>(
-    category: &str,
-    instance: u32,
-    seed: u64,
-    config: &LettersConfig,
-    rng: &mut R,
-) -> Option<ObjectModel> {
+pub fn generate<R: Rng + ?Sized>(category: &str, instance: u32, seed: u64, config: &LettersConfig, rng: &mut R) -> Option<ObjectModel> {
     let cells = category_cells(category, rng)?;
     let pitch = uniform(rng, config.cell_pitch_m);
     let (min_x, max_x) = (cells.iter().map(|c| c.0).min()?, cells.iter().map(|c| c.0).max()?);
@@ -121,11 +115,7 @@ pub fn generate<R: Rng + ?Sized>(
             Part {
                 name: format!("cube{i:02}"),
                 shape: PartShape::Box { half_extents_m: [edge / 2.0; 3] },
-                object_from_part: Isometry3::translation(
-                    (x as f64 - mid_x) * pitch,
-                    (y as f64 - mid_y) * pitch,
-                    edge / 2.0,
-                ),
+                object_from_part: Isometry3::translation((x as f64 - mid_x) * pitch, (y as f64 - mid_y) * pitch, edge / 2.0),
                 density_kg_m3: log_uniform(rng, config.density_kg_m3),
                 friction: uniform(rng, config.friction),
             }
@@ -169,9 +159,7 @@ mod tests {
 
     #[test]
     fn g_is_the_most_intricate() {
-        let mean_cells = |cat: &str| {
-            (0..50).map(|k| category_cells(cat, &mut rng_for(k, &[cat])).unwrap().len()).sum::<usize>()
-        };
+        let mean_cells = |cat: &str| (0..50).map(|k| category_cells(cat, &mut rng_for(k, &[cat])).unwrap().len()).sum::<usize>();
         assert!(mean_cells("G") > mean_cells("I") * 2);
     }
 

@@ -88,8 +88,7 @@ pub fn read_mjcf(text: &str, path: &Path) -> Result<(String, Vec<Part>), SimErro
         };
         let pos = r.numbers(geom, "pos", 3, Some(&[0.0; 3]))?;
         let quat = r.numbers(geom, "quat", 4, Some(&[1.0, 0.0, 0.0, 0.0]))?;
-        let pose = pose_from_pos_wxyz(&pos, &quat)
-            .ok_or_else(|| r.err(geom, "quat", "the quaternion has zero length"))?;
+        let pose = pose_from_pos_wxyz(&pos, &quat).ok_or_else(|| r.err(geom, "quat", "the quaternion has zero length"))?;
         let density = match (geom.attribute("density"), geom.attribute("mass")) {
             (Some(_), _) => r.positive(geom, "density")?,
             (None, Some(_)) => r.positive(geom, "mass")? / shape.volume_m3(),

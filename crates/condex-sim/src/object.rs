@@ -58,9 +58,7 @@ impl PartShape {
         match *self {
             PartShape::Box { half_extents_m: [x, y, z] } => 8.0 * x * y * z,
             PartShape::Cylinder { radius_m: r, half_length_m: h } => PI * r * r * 2.0 * h,
-            PartShape::Capsule { radius_m: r, half_length_m: h } => {
-                PI * r * r * 2.0 * h + 4.0 / 3.0 * PI * r * r * r
-            }
+            PartShape::Capsule { radius_m: r, half_length_m: h } => PI * r * r * 2.0 * h + 4.0 / 3.0 * PI * r * r * r,
         }
     }
 
@@ -86,8 +84,7 @@ impl PartShape {
                 let axial = mc * r * r / 2.0 + ms * 2.0 * r * r / 5.0;
                 // Hemisphere about its own center of mass, shifted to the capsule center.
                 let hemi_com = h + 3.0 * r / 8.0;
-                let side = mc * (3.0 * r * r + l * l) / 12.0
-                    + ms * (83.0 / 320.0 * r * r + hemi_com * hemi_com);
+                let side = mc * (3.0 * r * r + l * l) / 12.0 + ms * (83.0 / 320.0 * r * r + hemi_com * hemi_com);
                 Matrix3::from_diagonal(&Vector3::new(side, side, axial))
             }
         }
@@ -98,8 +95,9 @@ impl PartShape {
         let ok = |v: f64| v.is_finite() && v > 0.0 && v < 10.0;
         let bad = match *self {
             PartShape::Box { half_extents_m } => !half_extents_m.iter().all(|&v| ok(v)),
-            PartShape::Cylinder { radius_m, half_length_m }
-            | PartShape::Capsule { radius_m, half_length_m } => !(ok(radius_m) && ok(half_length_m)),
+            PartShape::Cylinder { radius_m, half_length_m } | PartShape::Capsule { radius_m, half_length_m } => {
+                !(ok(radius_m) && ok(half_length_m))
+            }
         };
         if bad { Err(format!("sizes must be finite, positive and below 10 m: {self:?}")) } else { Ok(()) }
     }
@@ -151,11 +149,7 @@ pub struct MassProperties {
 impl ObjectModel {
     pub fn mass_properties(&self) -> MassProperties {
         let mass_kg: f64 = self.parts.iter().map(Part::mass_kg).sum();
-        let com = self
-            .parts
-            .iter()
-            .fold(Vector3::zeros(), |acc, p| acc + p.object_from_part.translation.vector * p.mass_kg())
-            / mass_kg;
+        let com = self.parts.iter().fold(Vector3::zeros(), |acc, p| acc + p.object_from_part.translation.vector * p.mass_kg()) / mass_kg;
         let mut inertia = Matrix3::zeros();
         for p in &self.parts {
             let m = p.mass_kg();
@@ -172,8 +166,7 @@ impl ObjectModel {
     pub fn homogenized(&self) -> ObjectModel {
         let volume: f64 = self.parts.iter().map(|p| p.shape.volume_m3()).sum();
         let mass: f64 = self.parts.iter().map(Part::mass_kg).sum();
-        let friction =
-            self.parts.iter().map(|p| p.friction * p.shape.volume_m3()).sum::<f64>() / volume;
+        let friction = self.parts.iter().map(|p| p.friction * p.shape.volume_m3()).sum::<f64>() / volume;
         let mut out = self.clone();
         for p in &mut out.parts {
             p.density_kg_m3 = mass / volume;

@@ -162,20 +162,10 @@ pub fn write_objects(
     }
     let (categories, cross_category) = match dataset {
         DatasetKind::Letters => (config.letters.categories.clone(), config.letters.cross_category.clone()),
-        DatasetKind::Bottles => (
-            bottles::SHAPES.iter().map(|s| s.to_string()).collect(),
-            config.bottles.cross_category.clone(),
-        ),
+        DatasetKind::Bottles => (bottles::SHAPES.iter().map(|s| s.to_string()).collect(), config.bottles.cross_category.clone()),
     };
-    let manifest = ObjectsManifest {
-        format: OBJECTS_FORMAT.into(),
-        dataset,
-        homogeneous,
-        seed,
-        categories,
-        cross_category,
-        objects: entries,
-    };
+    let manifest =
+        ObjectsManifest { format: OBJECTS_FORMAT.into(), dataset, homogeneous, seed, categories, cross_category, objects: entries };
     let path = dir.join(MANIFEST_FILE);
     let text = serde_json::to_string_pretty(&manifest).expect("manifest serializes") + "\n";
     std::fs::write(&path, text).map_err(io(&path))?;
@@ -203,13 +193,10 @@ impl ObjectSet {
             },
             _ => SimError::Io { path: path.clone(), source },
         })?;
-        let manifest: ObjectsManifest = serde_json::from_slice(&bytes)
-            .map_err(|e| SimError::Objects { path: path.clone(), message: e.to_string() })?;
+        let manifest: ObjectsManifest =
+            serde_json::from_slice(&bytes).map_err(|e| SimError::Objects { path: path.clone(), message: e.to_string() })?;
         if manifest.format != OBJECTS_FORMAT {
-            return Err(SimError::Objects {
-                path,
-                message: format!("format `{}`, this build reads `{OBJECTS_FORMAT}`", manifest.format),
-            });
+            return Err(SimError::Objects { path, message: format!("format `{}`, this build reads `{OBJECTS_FORMAT}`", manifest.format) });
         }
         let mut objects = Vec::with_capacity(manifest.objects.len());
         for e in &manifest.objects {
@@ -225,14 +212,8 @@ impl ObjectSet {
                     message: format!("names the object `{name}`, objects.json says `{}`", e.name),
                 });
             }
-            let object = ObjectModel {
-                name,
-                dataset: manifest.dataset,
-                category: e.category.clone(),
-                instance: e.instance,
-                seed: e.seed,
-                parts,
-            };
+            let object =
+                ObjectModel { name, dataset: manifest.dataset, category: e.category.clone(), instance: e.instance, seed: e.seed, parts };
             object.validate().map_err(|m| SimError::Objects { path: file.clone(), message: m })?;
             let mass = object.mass_properties().mass_kg;
             if (mass - e.total_mass_kg).abs() > 1e-6 * e.total_mass_kg.max(1e-9) {

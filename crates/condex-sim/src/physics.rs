@@ -49,8 +49,7 @@ pub(crate) fn part_shape(shape: &PartShape) -> SharedShape {
         PartShape::Box { half_extents_m: [x, y, z] } => SharedShape::cuboid(x as f32, y as f32, z as f32),
         PartShape::Cylinder { .. } | PartShape::Capsule { .. } => {
             let mesh = crate::render::Mesh::of_shape(shape);
-            let points: Vec<Vector> =
-                mesh.vertices.iter().map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32)).collect();
+            let points: Vec<Vector> = mesh.vertices.iter().map(|p| Vector::new(p.x as f32, p.y as f32, p.z as f32)).collect();
             SharedShape::convex_hull(&points).expect("a cylinder mesh has a 3D hull")
         }
     }
@@ -76,9 +75,7 @@ impl TrialResult {
         self as u8
     }
     pub fn from_code(code: u8) -> Option<Self> {
-        [Self::Success, Self::ApproachCollision, Self::Missed, Self::Dropped, Self::Tilted]
-            .get(code as usize)
-            .copied()
+        [Self::Success, Self::ApproachCollision, Self::Missed, Self::Dropped, Self::Tilted].get(code as usize).copied()
     }
 }
 
@@ -157,6 +154,77 @@ pub(crate) enum ContactRecycling {
     /// cube pushed it 1-2 mm, and on Letters objects up to 19 mm.
     Off,
 }
+/// How the finger joint motors are driven when the hand is built.
+#[derive(Clone, Copy, Debug)]
+pub(crate) enum FingerDrive {
+    /// Close at `speed_m_s` with at most `force_n` per finger (the grasp trial).
+    Close { speed_m_s: f64, force_n: f64 },
+    /// Hold each finger center `offset_m` from the grasp axis, with at most `max_force_n`
+    /// (the live cell, whose commands move the set point).
+    Hold { offset_m: f64, max_force_n: f64 },
+}
+
+/// The hand built into a world: a kinematic palm and two dynamic fingers on prismatic joints.
+pub(crate) struct Hand {
+    pub palm: RigidBodyHandle,
+    pub fingers: [RigidBodyHandle; 2],
+    pub finger_colliders: [ColliderHandle; 2],
+    pub joints: [ImpulseJointHandle; 2],
+}
+
+/// Builds the gripper `g` into `state`, the one hand of the grasp trials and the live cell.
+/// `world_from_grasp`: x = closing axis, z = up, origin at the fingertip center; each finger
+/// center starts `finger_offset_m` from it along the closing axis.
+pub(crate) fn build_hand(
+    state: &mut WorldState,
+    g: &crate::config::GripperConfig,
+    world_from_grasp: &Isometry3<f64>,
+    finger_offset_m: f64,
+    drive: FingerDrive,
+) -> Hand {
+    let half_t = g.finger_thickness_m / 2.0;
+    let palm_z = g.finger_length_m + g.palm_extents_m[2] / 2.0;
+    let world_from_palm = world_from_grasp * Isometry3::translation(0.0, 0.0, palm_z);
+    let palm = state.bodies.insert(RigidBodyBuilder::kinematic_position_based().pose(to_pose(&world_from_palm)));
+    state.colliders.insert_with_parent(
+        ColliderBuilder::cuboid((g.palm_extents_m[0] / 2.0) as f32, (g.palm_extents_m[1] / 2.0) as f32, (g.palm_extents_m[2] / 2.0) as f32),
+        palm,
+        &mut state.bodies,
+    );
+    let finger_volume = g.finger_thickness_m * g.pad_width_m * g.finger_length_m;
+    let finger_center_z = g.finger_length_m / 2.0;
+    let mut fingers = [RigidBodyHandle::invalid(); 2];
+    let mut finger_colliders = [ColliderHandle::invalid(); 2];
+    let mut joints = [ImpulseJointHandle::invalid(); 2];
+    for (k, sign) in [-1.0f64, 1.0].into_iter().enumerate() {
+        let pose = world_from_grasp * Isometry3::translation(sign * finger_offset_m, 0.0, finger_center_z);
+        let body = state.bodies.insert(RigidBodyBuilder::dynamic().pose(to_pose(&pose)).can_sleep(false).ccd_enabled(false));
+        finger_colliders[k] = state.colliders.insert_with_parent(
+            ColliderBuilder::cuboid(half_t as f32, (g.pad_width_m / 2.0) as f32, (g.finger_length_m / 2.0) as f32)
+                .density((g.finger_mass_kg / finger_volume) as f32)
+                .friction(g.finger_friction as f32)
+                .friction_combine_rule(CoefficientCombineRule::Multiply),
+            body,
+            &mut state.bodies,
+        );
+        // Joint coordinate = the finger center's distance from the grasp center, along the
+        // outward direction; the motor drives it with a capped force.
+        let joint = PrismaticJointBuilder::new(vec3(Vector3::x() * sign))
+            .local_anchor1(vec3(Vector3::new(0.0, 0.0, finger_center_z - palm_z)))
+            .local_anchor2(Vector::ZERO)
+            .limits([(half_t + 0.0005) as f32, (g.max_opening_m / 2.0 + half_t) as f32])
+            .motor_model(MotorModel::ForceBased);
+        let joint = match drive {
+            FingerDrive::Close { speed_m_s, force_n } => joint.motor_velocity(-(speed_m_s as f32), 200.0).motor_max_force(force_n as f32),
+            FingerDrive::Hold { offset_m, max_force_n } => {
+                joint.motor_position(offset_m as f32, 4000.0, 200.0).motor_max_force(max_force_n as f32)
+            }
+        };
+        joints[k] = state.impulse_joints.insert(palm, body, joint.contacts_enabled(false), true);
+        fingers[k] = body;
+    }
+    Hand { palm, fingers, finger_colliders, joints }
+}
 
 /// The rapier settings of every world here: `physics.*` of the config at step `dt_s`.
 pub(crate) fn integration_parameters(config: &SimConfig, dt_s: f64, recycling: ContactRecycling) -> IntegrationParameters {
@@ -220,9 +288,7 @@ impl GraspSimulator {
             &mut state.bodies,
         );
         let lifted = Isometry3::translation(0.0, 0.0, 0.0005) * world_from_object;
-        let handle = state.bodies.insert(
-            RigidBodyBuilder::dynamic().pose(to_pose(&lifted)).can_sleep(true),
-        );
+        let handle = state.bodies.insert(RigidBodyBuilder::dynamic().pose(to_pose(&lifted)).can_sleep(true));
         let object_colliders = object
             .parts
             .iter()
@@ -252,14 +318,7 @@ impl GraspSimulator {
             }
         }
         let world_from_object = to_iso(state.bodies[handle].position());
-        let mut settled = SettledObject {
-            state,
-            object: handle,
-            object_colliders,
-            table_collider,
-            world_from_object,
-            top_z_m: 0.0,
-        };
+        let mut settled = SettledObject { state, object: handle, object_colliders, table_collider, world_from_object, top_z_m: 0.0 };
         settled.top_z_m = settled.top_z();
         settled
     }
@@ -274,9 +333,12 @@ impl GraspSimulator {
         // Grasp frame: x = closing axis, z = up, origin at the fingertip center.
         let x_axis = grasp.axis_in_world.into_inner();
         let y_axis = Vector3::z().cross(&x_axis);
-        let rotation = UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(
-            nalgebra::Matrix3::from_columns(&[x_axis, y_axis, Vector3::z()]),
-        ));
+        let rotation =
+            UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
+                x_axis,
+                y_axis,
+                Vector3::z(),
+            ])));
         let world_from_grasp = Isometry3::from_parts(grasp.center_in_world.coords.into(), rotation);
         let opening = g.approach_opening_m(grasp.width_m);
         let half_t = g.finger_thickness_m / 2.0;
@@ -289,11 +351,7 @@ impl GraspSimulator {
         }
         let sweep_half = 0.5;
         let finger_sweep = SharedShape::cuboid(half_t as f32, (g.pad_width_m / 2.0) as f32, sweep_half as f32);
-        let palm_sweep = SharedShape::cuboid(
-            (g.palm_extents_m[0] / 2.0) as f32,
-            (g.palm_extents_m[1] / 2.0) as f32,
-            sweep_half as f32,
-        );
+        let palm_sweep = SharedShape::cuboid((g.palm_extents_m[0] / 2.0) as f32, (g.palm_extents_m[1] / 2.0) as f32, sweep_half as f32);
         let sweeps = [
             (finger_sweep.clone(), world_from_grasp * finger_offset(-1.0, sweep_half)),
             (finger_sweep, world_from_grasp * finger_offset(1.0, sweep_half)),
@@ -314,50 +372,9 @@ impl GraspSimulator {
 
         // 2. Place the open gripper.
         let mut state = settled.state.clone();
+        let drive = FingerDrive::Close { speed_m_s: g.close_speed_m_s, force_n: g.grasp_force_n };
         let palm_pose0 = world_from_grasp * Isometry3::translation(0.0, 0.0, palm_z);
-        let palm = state.bodies.insert(RigidBodyBuilder::kinematic_position_based().pose(to_pose(&palm_pose0)));
-        state.colliders.insert_with_parent(
-            ColliderBuilder::cuboid(
-                (g.palm_extents_m[0] / 2.0) as f32,
-                (g.palm_extents_m[1] / 2.0) as f32,
-                (g.palm_extents_m[2] / 2.0) as f32,
-            ),
-            palm,
-            &mut state.bodies,
-        );
-        let finger_volume = g.finger_thickness_m * g.pad_width_m * g.finger_length_m;
-        let finger_center_z = g.finger_length_m / 2.0;
-        let mut fingers = [RigidBodyHandle::invalid(); 2];
-        let mut finger_colliders = [ColliderHandle::invalid(); 2];
-        for (k, sign) in [-1.0f64, 1.0].into_iter().enumerate() {
-            let pose = world_from_grasp * finger_offset(sign, finger_center_z);
-            let body = state.bodies.insert(
-                RigidBodyBuilder::dynamic()
-                    .pose(to_pose(&pose))
-                    .can_sleep(false)
-                    .ccd_enabled(false),
-            );
-            finger_colliders[k] = state.colliders.insert_with_parent(
-                ColliderBuilder::cuboid(half_t as f32, (g.pad_width_m / 2.0) as f32, (g.finger_length_m / 2.0) as f32)
-                    .density((g.finger_mass_kg / finger_volume) as f32)
-                    .friction(g.finger_friction as f32)
-                    .friction_combine_rule(CoefficientCombineRule::Multiply),
-                body,
-                &mut state.bodies,
-            );
-            // Joint coordinate = the finger center's distance from the grasp center, along
-            // the outward direction; the motor drives it inward with a capped force.
-            let joint = PrismaticJointBuilder::new(vec3(Vector3::x() * sign))
-                .local_anchor1(vec3(Vector3::new(0.0, 0.0, finger_center_z - palm_z)))
-                .local_anchor2(Vector::ZERO)
-                .limits([(half_t + 0.0005) as f32, (g.max_opening_m / 2.0 + half_t) as f32])
-                .motor_model(MotorModel::ForceBased)
-                .motor_velocity(-(g.close_speed_m_s as f32), 200.0)
-                .motor_max_force(g.grasp_force_n as f32)
-                .contacts_enabled(false);
-            state.impulse_joints.insert(palm, body, joint, true);
-            fingers[k] = body;
-        }
+        let Hand { palm, fingers, finger_colliders, .. } = build_hand(&mut state, g, &world_from_grasp, opening / 2.0 + half_t, drive);
 
         let mut steps = 0u32;
         let gap = |state: &WorldState| -> f64 {
@@ -372,10 +389,7 @@ impl GraspSimulator {
         for k in 0..close_steps {
             state.step(&mut self.pipeline, &self.params);
             steps += 1;
-            let speed = fingers
-                .iter()
-                .map(|&f| state.bodies[f].linvel().dot(vec3(x_axis)).abs())
-                .fold(0.0f32, f32::max);
+            let speed = fingers.iter().map(|&f| state.bodies[f].linvel().dot(vec3(x_axis)).abs()).fold(0.0f32, f32::max);
             if k > 5 && speed < 0.003 {
                 still += 1;
                 if still >= 4 {
@@ -389,8 +403,7 @@ impl GraspSimulator {
         if closed_gap < 0.002 {
             return fail(TrialResult::Missed, closed_gap, steps);
         }
-        let palm_from_object0 = to_iso(state.bodies[palm].position()).inverse()
-            * to_iso(state.bodies[settled.object].position());
+        let palm_from_object0 = to_iso(state.bodies[palm].position()).inverse() * to_iso(state.bodies[settled.object].position());
         let rest_z = settled.world_from_object.translation.z;
 
         // 4-6. Lift, hold, shake; the palm follows a smooth kinematic path.
@@ -425,9 +438,7 @@ impl GraspSimulator {
         }
         let object_z = state.bodies[settled.object].position().translation.z as f64;
         let touching = |finger: ColliderHandle| {
-            settled.object_colliders.iter().any(|&c| {
-                state.narrow_phase.contact_pair(finger, c).is_some_and(|p| p.has_any_active_contact())
-            })
+            settled.object_colliders.iter().any(|&c| state.narrow_phase.contact_pair(finger, c).is_some_and(|p| p.has_any_active_contact()))
         };
         let held = touching(finger_colliders[0]) && touching(finger_colliders[1]);
         if !held || object_z - rest_z < 0.5 * t.lift_height_m {
@@ -440,10 +451,7 @@ impl GraspSimulator {
 impl SettledObject {
     /// The object's axis-aligned top at rest (max z over its colliders' bounding boxes).
     fn top_z(&self) -> f64 {
-        self.object_colliders
-            .iter()
-            .map(|&h| self.state.colliders[h].compute_aabb().maxs.z as f64)
-            .fold(0.0, f64::max)
+        self.object_colliders.iter().map(|&h| self.state.colliders[h].compute_aabb().maxs.z as f64).fold(0.0, f64::max)
     }
 
     /// The object's center of mass in the world, at rest.

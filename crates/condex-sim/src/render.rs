@@ -109,11 +109,7 @@ impl Mesh {
 }
 
 /// Renders the table (z = 0 plane, |x|, |y| <= TABLE_HALF_M) and `meshes` (world frame).
-pub fn render_depth(
-    intrinsics: &CameraIntrinsics,
-    world_from_camera: &Isometry3<f64>,
-    meshes: &[&Mesh],
-) -> DepthImage {
+pub fn render_depth(intrinsics: &CameraIntrinsics, world_from_camera: &Isometry3<f64>, meshes: &[&Mesh]) -> DepthImage {
     let (w, h) = (intrinsics.width as usize, intrinsics.height as usize);
     let mut img = DepthImage::filled(w as u32, h as u32, 0.0);
     // The table plane, per pixel: ray d = ((u-cx)/fx, (v-cy)/fy, 1) in the camera frame.
@@ -210,8 +206,7 @@ mod tests {
         let k = CameraIntrinsics::realsense_640x480();
         let pose = CameraCalibration::looking_down(0.6);
         // A 4 cm cube centered at (0.05, 0.02), top at z = 0.04.
-        let cube = Mesh::of_shape(&PartShape::Box { half_extents_m: [0.02; 3] })
-            .transformed(&Isometry3::translation(0.05, 0.02, 0.02));
+        let cube = Mesh::of_shape(&PartShape::Box { half_extents_m: [0.02; 3] }).transformed(&Isometry3::translation(0.05, 0.02, 0.02));
         let img = render_depth(&k, &pose, &[&cube]);
         let center = k.project(&(pose.inverse() * Point3::new(0.05, 0.02, 0.04))).unwrap();
         let d = img.get(center.x.round() as i64, center.y.round() as i64).unwrap();

@@ -31,11 +31,7 @@ pub fn write_urdf(name: &str, parts: &[Part]) -> String {
     let _ = writeln!(s, "<?xml version=\"1.0\"?>\n<robot name=\"{}\">", esc(name));
     for p in parts {
         let t = p.object_from_part.translation.vector;
-        let origin = format!(
-            "<origin xyz=\"{}\" rpy=\"{}\"/>",
-            nums(&[t.x, t.y, t.z]),
-            nums(&rpy_of(&p.object_from_part))
-        );
+        let origin = format!("<origin xyz=\"{}\" rpy=\"{}\"/>", nums(&[t.x, t.y, t.z]), nums(&rpy_of(&p.object_from_part)));
         let m = p.mass_kg();
         let i = crate::object::unit_inertia_of(&p.shape) * m;
         let _ = write!(
@@ -92,10 +88,7 @@ pub fn read_urdf(text: &str, path: &Path) -> Result<(String, Vec<Part>), SimErro
         let xyz = r.numbers(origin, "xyz", 3, Some(&[0.0; 3]))?;
         let rpy = r.numbers(origin, "rpy", 3, Some(&[0.0; 3]))?;
         let geometry = r.child(collision, "geometry")?;
-        let shape_node = geometry
-            .children()
-            .find(|c| c.is_element())
-            .ok_or_else(|| r.err(geometry, "geometry", "empty <geometry>"))?;
+        let shape_node = geometry.children().find(|c| c.is_element()).ok_or_else(|| r.err(geometry, "geometry", "empty <geometry>"))?;
         let shape = match shape_node.tag_name().name() {
             "box" => {
                 let s = r.numbers(shape_node, "size", 3, None)?;
@@ -104,14 +97,12 @@ pub fn read_urdf(text: &str, path: &Path) -> Result<(String, Vec<Part>), SimErro
                 }
                 PartShape::Box { half_extents_m: [s[0] / 2.0, s[1] / 2.0, s[2] / 2.0] }
             }
-            "cylinder" => PartShape::Cylinder {
-                radius_m: r.positive(shape_node, "radius")?,
-                half_length_m: r.positive(shape_node, "length")? / 2.0,
-            },
-            "capsule" => PartShape::Capsule {
-                radius_m: r.positive(shape_node, "radius")?,
-                half_length_m: r.positive(shape_node, "length")? / 2.0,
-            },
+            "cylinder" => {
+                PartShape::Cylinder { radius_m: r.positive(shape_node, "radius")?, half_length_m: r.positive(shape_node, "length")? / 2.0 }
+            }
+            "capsule" => {
+                PartShape::Capsule { radius_m: r.positive(shape_node, "radius")?, half_length_m: r.positive(shape_node, "length")? / 2.0 }
+            }
             other => {
                 return Err(r.err(shape_node, "geometry", format!("unsupported geometry <{other}>: use box, cylinder or capsule")));
             }

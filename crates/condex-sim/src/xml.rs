@@ -26,13 +26,7 @@ impl Reader<'_> {
             Some(name) => format!("<{} name=\"{name}\">", node.tag_name().name()),
             None => format!("<{}>", node.tag_name().name()),
         };
-        SimError::Xml {
-            path: self.path.to_owned(),
-            line: pos.row,
-            element,
-            field: field.to_owned(),
-            message: message.into(),
-        }
+        SimError::Xml { path: self.path.to_owned(), line: pos.row, element, field: field.to_owned(), message: message.into() }
     }
 
     pub fn parse<'t>(&self, text: &'t str) -> Result<roxmltree::Document<'t>, SimError> {
@@ -45,33 +39,18 @@ impl Reader<'_> {
         })
     }
 
-    pub fn child<'a, 'i>(
-        &self,
-        node: roxmltree::Node<'a, 'i>,
-        tag: &str,
-    ) -> Result<roxmltree::Node<'a, 'i>, SimError> {
-        node.children()
-            .find(|c| c.has_tag_name(tag))
-            .ok_or_else(|| self.err(node, tag, format!("missing child element <{tag}>")))
+    pub fn child<'a, 'i>(&self, node: roxmltree::Node<'a, 'i>, tag: &str) -> Result<roxmltree::Node<'a, 'i>, SimError> {
+        node.children().find(|c| c.has_tag_name(tag)).ok_or_else(|| self.err(node, tag, format!("missing child element <{tag}>")))
     }
 
     pub fn attr<'a>(&self, node: roxmltree::Node<'a, '_>, name: &str) -> Result<&'a str, SimError> {
-        node.attribute(name)
-            .ok_or_else(|| self.err(node, name, format!("missing attribute `{name}`")))
+        node.attribute(name).ok_or_else(|| self.err(node, name, format!("missing attribute `{name}`")))
     }
 
     /// Exactly `n` finite numbers from attribute `name`; `default` if it is absent.
-    pub fn numbers(
-        &self,
-        node: roxmltree::Node,
-        name: &str,
-        n: usize,
-        default: Option<&[f64]>,
-    ) -> Result<Vec<f64>, SimError> {
+    pub fn numbers(&self, node: roxmltree::Node, name: &str, n: usize, default: Option<&[f64]>) -> Result<Vec<f64>, SimError> {
         let Some(text) = node.attribute(name) else {
-            return default
-                .map(<[f64]>::to_vec)
-                .ok_or_else(|| self.err(node, name, format!("missing attribute `{name}`")));
+            return default.map(<[f64]>::to_vec).ok_or_else(|| self.err(node, name, format!("missing attribute `{name}`")));
         };
         let values: Result<Vec<f64>, _> = text.split_whitespace().map(str::parse::<f64>).collect();
         match values {
@@ -95,10 +74,7 @@ pub(crate) fn rpy_of(pose: &Isometry3<f64>) -> [f64; 3] {
 }
 
 pub(crate) fn pose_from_xyz_rpy(xyz: &[f64], rpy: &[f64]) -> Isometry3<f64> {
-    Isometry3::from_parts(
-        Translation3::new(xyz[0], xyz[1], xyz[2]),
-        UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
-    )
+    Isometry3::from_parts(Translation3::new(xyz[0], xyz[1], xyz[2]), UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]))
 }
 
 pub(crate) fn pose_from_pos_wxyz(pos: &[f64], wxyz: &[f64]) -> Option<Isometry3<f64>> {
@@ -107,8 +83,5 @@ pub(crate) fn pose_from_pos_wxyz(pos: &[f64], wxyz: &[f64]) -> Option<Isometry3<
     if n.is_nan() || n <= 1e-9 {
         return None;
     }
-    Some(Isometry3::from_parts(
-        Translation3::new(pos[0], pos[1], pos[2]),
-        UnitQuaternion::from_quaternion(q),
-    ))
+    Some(Isometry3::from_parts(Translation3::new(pos[0], pos[1], pos[2]), UnitQuaternion::from_quaternion(q)))
 }

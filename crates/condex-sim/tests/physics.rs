@@ -4,7 +4,7 @@
 
 use condex_camera::{CameraCalibration, CameraIntrinsics};
 use condex_grasp::{WorldGrasp, grasp_crop, sample_antipodal};
-use condex_sim::collect::{Collector, finger_footprint};
+use condex_sim::collect::Collector;
 use condex_sim::render::{Mesh, render_depth};
 use condex_sim::{DatasetKind, GraspSimulator, ObjectModel, Part, PartShape, SimConfig, TrialResult};
 use nalgebra::{Isometry3, Point3, Unit, Vector3};
@@ -90,7 +90,7 @@ fn collecting_an_object_twice_gives_the_same_trials() {
     }
 }
 
-/// The physics sensitivity check: on a sample of Letters objects, the same grasps on
+/// The physics sensitivity check: on a sample of Letters objects, the same grasps on
 /// the homogeneous twin (same shape and mass, mean friction) flip label at least 20% of the
 /// time.
 #[test]
@@ -130,7 +130,7 @@ fn crops_line_up_with_the_executed_grasp() {
     let mesh = Mesh::of_shape(&PartShape::Box { half_extents_m: half }).transformed(&world_from_box);
     let depth = render_depth(&k, &world_from_camera, &[&mesh]);
     let mut rng = condex_sim::seeds::rng_for(5, &[]);
-    let grasps = sample_antipodal(&depth, &k, &cfg.sampler, Some(&finger_footprint(&cfg)), &mut rng);
+    let grasps = sample_antipodal(&depth, &k, &cfg.sampler, Some(&cfg.gripper.footprint()), &mut rng);
     assert!(grasps.len() >= 20, "{} candidates", grasps.len());
     let mut checked_crops = 0;
     for g in &grasps {
