@@ -4,9 +4,9 @@
 //! zenoh peer, receives them. Latency: the frame's publish stamp (CLOCK_MONOTONIC, same host)
 //! to the zenoh callback, p50/p99/max; and how many arrived.
 
-use crate::cell::quantile;
 use anyhow::{Context, Result, bail};
 use condex_bus::{Bus, Topics};
+use condex_cell::launcher::quantile;
 use condex_msgs::{DepthFrame, now_ns};
 use serde_json::json;
 use std::path::PathBuf;
@@ -36,7 +36,9 @@ pub fn run(a: &BenchBridgeArgs) -> Result<()> {
     let config = dir.join("bench-bridge.toml");
     std::fs::write(
         &config,
-        format!("cell_id = \"{cell_id}\"\nmode = \"peer\"\nlisten = [\"{endpoint}\"]\nconnect = []\nmulticast_scouting = false\n[[out]]\ntopic = \"camera/depth\"\nmax_rate_hz = 30.0\n"),
+        format!(
+            "cell_id = \"{cell_id}\"\nmode = \"peer\"\nlisten = [\"{endpoint}\"]\nconnect = []\nmulticast_scouting = false\n[[out]]\ntopic = \"camera/depth\"\nmax_rate_hz = 30.0\n"
+        ),
     )?;
     let log_path = dir.join("bench-bridge.log");
     let log = std::fs::File::create(&log_path)?;
@@ -58,7 +60,9 @@ pub fn run(a: &BenchBridgeArgs) -> Result<()> {
             }
             std::thread::sleep(Duration::from_millis(20));
         }
-        let session = zenoh::open(crate::bench_ipc::zenoh_config(Some("tcp/127.0.0.1:0"), Some(&endpoint))?).wait().map_err(|e| anyhow::anyhow!("opening the zenoh peer: {e}"))?;
+        let session = zenoh::open(crate::ipc::zenoh_config(Some("tcp/127.0.0.1:0"), Some(&endpoint))?)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("opening the zenoh peer: {e}"))?;
         let latencies: Arc<Mutex<Vec<f64>>> = Arc::default();
         let sink = latencies.clone();
         // The publish stamp: header.stamp_ns of the wire payload (after the 16-byte wire
@@ -117,7 +121,9 @@ pub fn run(a: &BenchBridgeArgs) -> Result<()> {
         println!("bridge frame latency p99: {p99:.2} ms");
         println!("bridge frame latency max: {max:.2} ms");
         println!("bridge frames delivered: {} of {count}", v.len());
-        Ok(json!({ "frames_sent": count, "frames_delivered": v.len(), "p50_ms": p50, "p99_ms": p99, "max_ms": max, "frame_bytes": size_of::<DepthFrame>(), "machine": crate::bench::machine_note() }))
+        Ok(
+            json!({ "frames_sent": count, "frames_delivered": v.len(), "p50_ms": p50, "p99_ms": p99, "max_ms": max, "frame_bytes": size_of::<DepthFrame>(), "machine": crate::machine_note() }),
+        )
     })();
     // SAFETY: kill(2) on our own child.
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };

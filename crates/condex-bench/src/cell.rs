@@ -6,15 +6,17 @@
 //! AMX trunk (`grasp_planner.inference = "bf16"`; "auto", the default, picks it where the CPU has AMX). The live cell's figure (real processes, with the 1 kHz loops competing for
 //! the cores) is the `frame to command` line of `condex cell up`'s summary.
 
-use crate::cell::quantile;
-use crate::cell_config::CellConfig;
-use crate::nodes::grasp_planner::{Planner, PlannerSetup, Policy};
 use anyhow::Result;
 use condex_camera::DepthImage;
 use condex_camera::ingest::{inpaint, to_metric};
-use condex_hw::sim::{SimCamera, SimHardware};
+use condex_cell::CellConfig;
+use condex_cell::config::Inference;
+use condex_cell::launcher::quantile;
+use condex_cell::nodes::grasp_planner::PlannerSetup;
+use condex_hw_sim::{SimCamera, SimHardware};
 use condex_motion::Robot;
 use condex_msgs::RawDepthFrame;
+use condex_planner::{Planner, Policy};
 use condex_sim::SimConfig;
 use condex_sim::collect::Collector;
 use serde_json::json;
@@ -36,7 +38,6 @@ pub struct BenchCellArgs {
     pub out: PathBuf,
 }
 
-
 pub fn run(a: &BenchCellArgs) -> Result<()> {
     if cfg!(debug_assertions) {
         eprintln!("warning: built without --release; these figures are not representative");
@@ -49,7 +50,7 @@ pub fn run(a: &BenchCellArgs) -> Result<()> {
     let mut raw = condex_msgs::boxed_zeroed::<RawDepthFrame>();
     let mut frames = Vec::new();
     for i in 0..a.objects {
-        let object = crate::nodes::sim_hw::configured_object(&config.sim_hw, &sim, i)?;
+        let object = condex_cell::nodes::sim_hw::configured_object(&config.sim_hw, &sim, i)?;
         hw.set_object(&object, &Collector::placement(&object));
         let img = camera.render(hw.world().object_mesh_in_world().as_ref());
         SimCamera::write_raw(&img, &mut raw);
@@ -59,26 +60,31 @@ pub fn run(a: &BenchCellArgs) -> Result<()> {
     let policies = [
         ("rank-100", Policy::Rank, 100),
         ("rank-400", Policy::Rank, 400),
-        ("cem", Policy::Cem { seeds: g.cem_seeds, iterations: g.cem_iterations, elite_fraction: g.cem_elite_fraction, samples: g.cem_samples }, 0),
+        (
+            "cem",
+            Policy::Cem { seeds: g.cem_seeds, iterations: g.cem_iterations, elite_fraction: g.cem_elite_fraction, samples: g.cem_samples },
+            0,
+        ),
     ];
     let c = &config.camera_ingest;
     let mut report = serde_json::Map::new();
-    println!("{} frames of {} objects, {} plans each, {} planner", frames.len(), a.objects, a.reps, g.planner);
+    println!("{} frames of {} objects, {} plans each, {} planner", frames.len(), a.objects, a.reps, g.planner.name());
     // Each policy scored in f32 and, where the CPU has AMX, on the bf16 AMX trunk, side by side.
     let mut runs = Vec::new();
     for (name, policy, candidates) in policies {
-        runs.push((format!("{name} f32"), policy, candidates, "f32"));
+        runs.push((format!("{name} f32"), policy, candidates, Inference::F32));
         if condex_model::amx::available() {
-            runs.push((format!("{name} amx-bf16"), policy, candidates, "bf16"));
+            runs.push((format!("{name} amx-bf16"), policy, candidates, Inference::Bf16));
         }
     }
     for (name, policy, candidates, inference) in runs {
         let mut config = config.clone();
-        config.grasp_planner.inference = inference.into();
+        config.grasp_planner.inference = inference;
         let setup = PlannerSetup::load(&config)?;
         let base_from_camera = setup.mount.base_from_camera(&robot.fk(&robot.home()));
-        let mut planner = Planner::new(setup.model, &setup.camera, &sim, policy, candidates.max(1), g.seed)?;
-        let (mut total, mut ingest, mut segment, mut sample, mut crop, mut score, mut scored) = (vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
+        let mut planner = Planner::new(setup.model, &setup.camera, &sim.gripper, sim.sampler, policy, candidates.max(1), g.seed)?;
+        let (mut total, mut ingest, mut segment, mut sample, mut crop, mut score, mut scored) =
+            (vec![], vec![], vec![], vec![], vec![], vec![], vec![]);
         for pixels in &frames {
             for _ in 0..a.reps {
                 let t = Instant::now();
@@ -101,7 +107,9 @@ pub fn run(a: &BenchCellArgs) -> Result<()> {
             }
         }
         let mut entry = serde_json::Map::new();
-        for (stage, v) in [("total", &total), ("ingest", &ingest), ("segment", &segment), ("sample", &sample), ("crop", &crop), ("score", &score)] {
+        for (stage, v) in
+            [("total", &total), ("ingest", &ingest), ("segment", &segment), ("sample", &sample), ("crop", &crop), ("score", &score)]
+        {
             let (p50, p99) = (quantile(v, 0.5), quantile(v, 0.99));
             println!("{name} {stage}: p50 {p50:.1} ms, p99 {p99:.1} ms");
             entry.insert(stage.into(), json!({ "p50_ms": p50, "p99_ms": p99 }));
@@ -111,12 +119,13 @@ pub fn run(a: &BenchCellArgs) -> Result<()> {
         entry.insert("scored_per_frame".into(), json!(mean_scored));
         report.insert(name, serde_json::Value::Object(entry));
     }
-    report.insert("machine".into(), crate::bench::machine_note());
+    report.insert("machine".into(), crate::machine_note());
     report.insert("planner".into(), json!(g.planner));
     if let Some(parent) = a.out.parent() {
         std::fs::create_dir_all(parent).ok();
     }
-    std::fs::write(&a.out, serde_json::to_string_pretty(&report)? + "\n").map_err(|e| anyhow::anyhow!("writing {}: {e}", a.out.display()))?;
+    std::fs::write(&a.out, serde_json::to_string_pretty(&report)? + "\n")
+        .map_err(|e| anyhow::anyhow!("writing {}: {e}", a.out.display()))?;
     println!("wrote {}", a.out.display());
     Ok(())
 }

@@ -109,7 +109,9 @@ pub fn run(a: &BenchControlArgs) -> Result<()> {
         if let Some(e) = &rt_error {
             println!("  (SCHED_FIFO refused: {e}; ran at normal priority)");
         }
-        loops.push(json!({ "variant": name, "seconds": seconds, "spin_us": spin, "fifo_priority": prio, "fifo_error": rt_error, "lateness": j }));
+        loops.push(
+            json!({ "variant": name, "seconds": seconds, "spin_us": spin, "fifo_priority": prio, "fifo_error": rt_error, "lateness": j }),
+        );
     }
     if let Some(l) = &mut load {
         let _ = l.kill();
@@ -138,7 +140,11 @@ pub fn run(a: &BenchControlArgs) -> Result<()> {
         if !matches!(r, ruckig::Result::Working | ruckig::Result::Finished) {
             anyhow::bail!("ruckig failed: {r:?}");
         }
-        if output.new_calculation { calc.push(ns) } else { step.push(ns) }
+        if output.new_calculation {
+            calc.push(ns)
+        } else {
+            step.push(ns)
+        }
         output.pass_to_input(&mut input);
     }
     let pc = percentiles(&mut calc, &[50.0, 99.0]);
@@ -151,7 +157,7 @@ pub fn run(a: &BenchControlArgs) -> Result<()> {
             "new_target": { "p50_us": pc[0] as f64 / 1e3, "p99_us": pc[1] as f64 / 1e3, "n": calc.len() },
             "running": { "p50_us": ps[0] as f64 / 1e3, "p99_us": ps[1] as f64 / 1e3, "n": step.len() },
         },
-        "machine": crate::bench::machine_note(),
+        "machine": crate::machine_note(),
     });
     if let Some(parent) = a.out.parent() {
         std::fs::create_dir_all(parent).ok();

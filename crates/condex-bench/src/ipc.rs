@@ -85,19 +85,26 @@ pub fn run(a: &BenchIpcArgs) -> Result<()> {
                 let endpoint = match t {
                     Transport::Iceoryx2 => format!("bench-ipc-{}-{port}", std::process::id()),
                     Transport::Zenoh => format!("tcp/127.0.0.1:{port}"),
-                    Transport::Unix => std::env::temp_dir().join(format!("condex-bench-{}-{port}.sock", std::process::id())).display().to_string(),
+                    Transport::Unix => {
+                        std::env::temp_dir().join(format!("condex-bench-{}-{port}.sock", std::process::id())).display().to_string()
+                    }
                 };
                 let latencies = send(t, wake, size, a.count, &endpoint).with_context(|| format!("{t:?} {wake:?} {size} bytes"))?;
                 let s = summary(latencies);
                 println!(
                     "ipc {:?} {:?} {} bytes: p50 {:.1} us, p99 {:.1} us, max {:.1} us",
-                    t, wake, size, s["p50_us"].as_f64().unwrap_or(0.0), s["p99_us"].as_f64().unwrap_or(0.0), s["max_us"].as_f64().unwrap_or(0.0)
+                    t,
+                    wake,
+                    size,
+                    s["p50_us"].as_f64().unwrap_or(0.0),
+                    s["p99_us"].as_f64().unwrap_or(0.0),
+                    s["max_us"].as_f64().unwrap_or(0.0)
                 );
                 results.push(json!({ "transport": t, "wake": wake, "bytes": size, "latency": s }));
             }
         }
     }
-    let report = json!({ "count": a.count, "results": results, "machine": crate::bench::machine_note() });
+    let report = json!({ "count": a.count, "results": results, "machine": crate::machine_note() });
     if let Some(parent) = a.out.parent() {
         std::fs::create_dir_all(parent).ok();
     }

@@ -57,7 +57,12 @@ fn inputs(n: usize, device: &Device) -> Result<(Tensor, Tensor)> {
 const PYTORCH_SCRIPT: &str = include_str!("../../../benches/gqcnn_pytorch.py");
 
 /// Runs `benches/gqcnn_pytorch.py` for `network`: (torch version, grasps/s, samples/s), or why not.
-fn pytorch(python: &str, network: &condex_model::NetworkConfig, threads: usize, reps: usize) -> std::result::Result<(String, f64, f64), String> {
+fn pytorch(
+    python: &str,
+    network: &condex_model::NetworkConfig,
+    threads: usize,
+    reps: usize,
+) -> std::result::Result<(String, f64, f64), String> {
     let out = std::process::Command::new(python)
         .args(["-c", PYTORCH_SCRIPT, "--threads", &threads.to_string(), "--reps", &reps.to_string()])
         .args(["--filters", &network.conv_filters.to_string(), "--fc3", &network.fc3.to_string(), "--fc4", &network.fc4.to_string()])
@@ -103,7 +108,12 @@ fn training_rate(model: &Model, reps: usize) -> Result<f64> {
 
 /// The planner's calls on ConDex: adding 20 trials one by one (ms each), then scoring 400
 /// candidates against them `reps` times (ms each, after one warm-up), and the last scores.
-fn planner_calls(net: &GraspNet, (crops, depths): (&[f32], &[f32]), (cand, cand_z): (&[f32], &[f32]), reps: usize) -> Result<(Vec<f64>, Vec<f64>, Vec<f32>)> {
+fn planner_calls(
+    net: &GraspNet,
+    (crops, depths): (&[f32], &[f32]),
+    (cand, cand_z): (&[f32], &[f32]),
+    reps: usize,
+) -> Result<(Vec<f64>, Vec<f64>, Vec<f32>)> {
     let mut state = AdaptationState::new(net, &Device::Cpu)?;
     let mut add = Vec::new();
     for i in 0..20 {
@@ -196,7 +206,10 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             "add_one_trial_ms": { "p50": median(&mut add.clone()), "p99": p99(&mut add) },
             "igml_adapt_on_20_and_score_400_ms": { "p50": median(&mut igml_score.clone()), "p99": p99(&mut igml_score) },
         });
-        println!("candle {name} ({} parameters, {threads} threads): inference {inference:.0} grasps/s (batch 400)", dexnet.parameter_count());
+        println!(
+            "candle {name} ({} parameters, {threads} threads): inference {inference:.0} grasps/s (batch 400)",
+            dexnet.parameter_count()
+        );
         println!("candle {name}: training {training:.0} samples/s (batch 64)");
         match training_bf16 {
             Some(rate) => println!("candle {name}, bf16 AMX convolutions (mixed precision): training {rate:.0} samples/s (batch 64)"),
@@ -237,7 +250,10 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             let amx_inference = 400.0 / median(&mut t);
             let (mut amx_add, mut amx_score, amx_scores) = planner_calls(&condex.net, (&crops, &depths), (&cand, &cand_z), a.reps)?;
             let max_diff = f32_scores.iter().zip(&amx_scores).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
-            println!("candle {name}, bf16 AMX trunk: inference {amx_inference:.0} grasps/s (batch 400), {:.0} GFLOP/s", amx_inference * dexnet_flops / 1e9);
+            println!(
+                "candle {name}, bf16 AMX trunk: inference {amx_inference:.0} grasps/s (batch 400), {:.0} GFLOP/s",
+                amx_inference * dexnet_flops / 1e9
+            );
             println!(
                 "candle {name}, bf16 AMX trunk: score 400 candidates with 20 contexts p50 {:.1} ms, p99 {:.1} ms; add one trial p50 {:.2} ms, p99 {:.2} ms; largest probability difference from f32 {max_diff:.4}",
                 median(&mut amx_score.clone()),
@@ -263,13 +279,14 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
                 if let Some(rate) = training_bf16 {
                     println!("candle bf16 AMX / pytorch f32 {name}: training {:.2}x", rate / train);
                 }
-                r["pytorch"] = json!({ "version": version, "inference_grasps_per_s_batch_400": inf, "training_samples_per_s_batch_64": train });
+                r["pytorch"] =
+                    json!({ "version": version, "inference_grasps_per_s_batch_400": inf, "training_samples_per_s_batch_64": train });
             }
             Err(why) => println!("pytorch {name}: not run ({why})"),
         }
         results.push(r);
     }
-    let report = json!({ "framework": "candle 0.11", "results": results, "machine": crate::bench::machine_note() });
+    let report = json!({ "framework": "candle 0.11", "results": results, "machine": crate::machine_note() });
     if let Some(parent) = a.out.parent() {
         std::fs::create_dir_all(parent).ok();
     }

@@ -6,13 +6,16 @@
 //! ratio, the recorder's CPU share and the drops, counted twice: by the recorder, and as
 //! published minus recorded per topic.
 
-use crate::cell_config::CellConfig;
 use anyhow::{Context, Result, bail};
 use condex_bus::{Bus, Topics};
 use condex_camera::ingest::{inpaint, to_metric};
-use condex_hw::sim::{SimCamera, SimHardware};
+use condex_cell::CellConfig;
+use condex_hw_sim::{SimCamera, SimHardware};
 use condex_motion::Robot;
-use condex_msgs::{ArmState, DepthFrame, GraspCommand, GraspOutcome, GripperState, Heartbeat, JointCommand, JointSetpoints, JointState, Pose, RawDepthFrame};
+use condex_msgs::{
+    ArmState, DepthFrame, GraspCommand, GraspOutcome, GripperState, Heartbeat, JointCommand, JointSetpoints, JointState, Pose,
+    RawDepthFrame,
+};
 use condex_sim::SimConfig;
 use condex_sim::collect::Collector;
 use serde_json::json;
@@ -77,7 +80,7 @@ pub fn run(a: &BenchRecordArgs) -> Result<()> {
     let mut raw = condex_msgs::boxed_zeroed::<RawDepthFrame>();
     print!("rendering {} frames ", a.frames);
     for i in 0..a.frames.max(1) {
-        let object = crate::nodes::sim_hw::configured_object(&config.sim_hw, &sim, i / 2)?;
+        let object = condex_cell::nodes::sim_hw::configured_object(&config.sim_hw, &sim, i / 2)?;
         hw.set_object(&object, &Collector::placement(&object));
         let img = camera.render(hw.world().object_mesh_in_world().as_ref());
         SimCamera::write_raw(&img, &mut raw);
@@ -102,13 +105,15 @@ pub fn run(a: &BenchRecordArgs) -> Result<()> {
     std::fs::remove_file(&a.mcap).ok();
     let log_path = a.mcap.with_extension("log");
     let log = std::fs::File::create(&log_path).with_context(|| format!("creating {}", log_path.display()))?;
-    let mut child = KillOnDrop(std::process::Command::new(std::env::current_exe()?)
-        .args(["node", "recorder", "--namespace", &ns, "--record"])
-        .arg(&a.mcap)
-        .stdout(log.try_clone()?)
-        .stderr(log)
-        .spawn()
-        .context("starting the recorder node")?);
+    let mut child = KillOnDrop(
+        std::process::Command::new(std::env::current_exe()?)
+            .args(["node", "recorder", "--namespace", &ns, "--record"])
+            .arg(&a.mcap)
+            .stdout(log.try_clone()?)
+            .stderr(log)
+            .spawn()
+            .context("starting the recorder node")?,
+    );
     let pid = child.0.id();
     let start = Instant::now();
     while !std::fs::read_to_string(&log_path).unwrap_or_default().contains("condex node recorder ready") {
@@ -184,7 +189,7 @@ pub fn run(a: &BenchRecordArgs) -> Result<()> {
             raw_pub.send_with(|m| {
                 m.width = k.width;
                 m.height = k.height;
-                m.depth_unit_m = condex_hw::sim::SIM_DEPTH_UNIT_M;
+                m.depth_unit_m = condex_hw_sim::SIM_DEPTH_UNIT_M;
                 m.data[..n].copy_from_slice(&raws[i]);
             })?;
             depth_pub.send_with(|m| {
@@ -266,7 +271,7 @@ pub fn run(a: &BenchRecordArgs) -> Result<()> {
         "recorder_cpu_share": cpu_share,
         "dropped": dropped,
         "missing": missing,
-        "machine": crate::bench::machine_note(),
+        "machine": crate::machine_note(),
     });
     if let Some(parent) = a.out.parent() {
         std::fs::create_dir_all(parent).ok();

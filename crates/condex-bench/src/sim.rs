@@ -3,7 +3,7 @@
 //! 640x480 depth frame, antipodal sampling). One thread; one figure a line; JSON beside.
 
 use anyhow::Result;
-use condex_sim::collect::{Collector, finger_footprint};
+use condex_sim::collect::Collector;
 use condex_sim::render::{Mesh, render_depth};
 use condex_sim::{DatasetKind, objects};
 use serde_json::json;
@@ -33,8 +33,8 @@ pub fn run(a: &BenchSimArgs) -> Result<()> {
     if cfg!(debug_assertions) {
         eprintln!("warning: built without --release; these figures are not representative");
     }
-    let config = crate::load_config(a.config.as_deref())?;
-    let calibration = crate::load_calibration(None)?;
+    let config = condex_sim::SimConfig::load(a.config.as_deref())?;
+    let calibration = condex_camera::CameraCalibration::sim_default();
     let per_category = a.objects.div_ceil(config.letters.categories.len() as u32).max(1);
     let mut set = objects::generate(DatasetKind::Letters, false, Some(per_category), 7, &config);
     set.truncate(a.objects.max(1) as usize);
@@ -54,9 +54,8 @@ pub fn run(a: &BenchSimArgs) -> Result<()> {
         render_s.push(t.elapsed().as_secs_f64());
         let mut rng = condex_sim::seeds::rng_for(object.seed, &["bench"]);
         let t = Instant::now();
-        let candidates = condex_grasp::sample_antipodal(
-            &depth, &calibration.intrinsics, &config.sampler, Some(&finger_footprint(&config)), &mut rng,
-        );
+        let candidates =
+            condex_grasp::sample_antipodal(&depth, &calibration.intrinsics, &config.sampler, Some(&config.gripper.footprint()), &mut rng);
         sample_s.push(t.elapsed().as_secs_f64());
         for g in candidates.iter().take(config.collection.trials_per_object as usize) {
             let w = g.to_world(&calibration.intrinsics, &world_from_camera);
@@ -95,15 +94,7 @@ pub fn run(a: &BenchSimArgs) -> Result<()> {
     if let Some(parent) = a.out.parent() {
         std::fs::create_dir_all(parent).ok();
     }
-    std::fs::write(&a.out, serde_json::to_string_pretty(&out)? + "\n")
-        .map_err(|e| anyhow::anyhow!("writing {}: {e}", a.out.display()))?;
+    std::fs::write(&a.out, serde_json::to_string_pretty(&out)? + "\n").map_err(|e| anyhow::anyhow!("writing {}: {e}", a.out.display()))?;
     println!("wrote {}", a.out.display());
     Ok(())
-}
-
-/// What the figures were measured on (cores, load average), for the JSON beside them.
-pub fn machine_note() -> serde_json::Value {
-    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0);
-    let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
-    json!({ "cores": cores, "loadavg": load.split_whitespace().take(3).collect::<Vec<_>>().join(" ") })
 }

@@ -125,7 +125,8 @@ impl BridgeConfig {
         let (text, name) = match path {
             None => (DEFAULT_BRIDGE_TOML.to_string(), PathBuf::from("config/bridge.toml (embedded)")),
             Some(p) => (
-                std::fs::read_to_string(p).map_err(|e| BridgeError::Config { path: p.to_owned(), message: format!("cannot read it: {e}") })?,
+                std::fs::read_to_string(p)
+                    .map_err(|e| BridgeError::Config { path: p.to_owned(), message: format!("cannot read it: {e}") })?,
                 p.to_owned(),
             ),
         };
@@ -148,7 +149,10 @@ impl BridgeConfig {
         for (name, list) in [("listen", &self.listen), ("connect", &self.connect)] {
             for (i, e) in list.iter().enumerate() {
                 if !(e.starts_with("tcp/") || e.starts_with("tls/") || e.starts_with("quic/")) {
-                    return Err(field(&format!("{name}[{i}]"), format!("{e:?} is not a zenoh endpoint (tcp/HOST:PORT, tls/..., quic/...)")));
+                    return Err(field(
+                        &format!("{name}[{i}]"),
+                        format!("{e:?} is not a zenoh endpoint (tcp/HOST:PORT, tls/..., quic/...)"),
+                    ));
                 }
             }
         }
@@ -157,7 +161,13 @@ impl BridgeConfig {
         let telemetry = [t.depth.as_str(), t.arm_state.as_str(), t.gripper_state.as_str(), t.grasp_outcome.as_str(), t.heartbeat.as_str()];
         for (i, o) in self.out.iter().enumerate() {
             if topic_type(topics, &o.topic).is_none() {
-                return Err(field(&format!("out[{i}].topic"), format!("{:?} is not a topic the bridge forwards (camera/depth, grasp/*, arm/state, gripper/state, heartbeat, estop)", o.topic)));
+                return Err(field(
+                    &format!("out[{i}].topic"),
+                    format!(
+                        "{:?} is not a topic the bridge forwards (camera/depth, grasp/*, arm/state, gripper/state, heartbeat, estop)",
+                        o.topic
+                    ),
+                ));
             }
             if self.side == Side::Remote && !commands.contains(&o.topic.as_str()) {
                 return Err(field(&format!("out[{i}].topic"), format!("{:?}: a remote side sends only {commands:?} to the cell", o.topic)));
@@ -172,11 +182,17 @@ impl BridgeConfig {
                 // execute (a remote planner) or an e-stop. Never states, which the cell's own
                 // nodes own, and never hardware commands.
                 Side::Cell if !commands.contains(&it.topic.as_str()) => {
-                    return Err(field(&format!("into_cell[{i}].topic"), format!("{:?} may not come into the cell: only {:?} and {:?} may", it.topic, t.grasp_command, t.estop)));
+                    return Err(field(
+                        &format!("into_cell[{i}].topic"),
+                        format!("{:?} may not come into the cell: only {:?} and {:?} may", it.topic, t.grasp_command, t.estop),
+                    ));
                 }
                 // A remote planner's inputs; never a hardware command.
                 Side::Remote if !telemetry.contains(&it.topic.as_str()) => {
-                    return Err(field(&format!("into_cell[{i}].topic"), format!("{:?}: a remote side takes in only the cell's telemetry {telemetry:?}", it.topic)));
+                    return Err(field(
+                        &format!("into_cell[{i}].topic"),
+                        format!("{:?}: a remote side takes in only the cell's telemetry {telemetry:?}", it.topic),
+                    ));
                 }
                 _ => {}
             }
@@ -189,7 +205,10 @@ impl BridgeConfig {
         // robot PC lets nothing in unauthenticated).
         match &self.auth {
             None if !self.into_cell.is_empty() => {
-                return Err(field("auth", "topics coming in (`into_cell`) need zenoh authentication: give [auth] user, password and dictionary_file".into()));
+                return Err(field(
+                    "auth",
+                    "topics coming in (`into_cell`) need zenoh authentication: give [auth] user, password and dictionary_file".into(),
+                ));
             }
             Some(a) => {
                 if a.user.is_empty() || a.password.is_empty() {
@@ -197,11 +216,15 @@ impl BridgeConfig {
                 }
                 match &a.dictionary_file {
                     None if !self.into_cell.is_empty() => {
-                        return Err(field("auth.dictionary_file", "a bridge that takes topics in needs the allowed peers (`user:password` lines)".into()));
+                        return Err(field(
+                            "auth.dictionary_file",
+                            "a bridge that takes topics in needs the allowed peers (`user:password` lines)".into(),
+                        ));
                     }
                     None => {}
                     Some(d) => {
-                        let text = std::fs::read_to_string(d).map_err(|e| field("auth.dictionary_file", format!("cannot read {}: {e}", d.display())))?;
+                        let text = std::fs::read_to_string(d)
+                            .map_err(|e| field("auth.dictionary_file", format!("cannot read {}: {e}", d.display())))?;
                         if !text.lines().any(|l| l.split_once(':').is_some_and(|(u, p)| !u.is_empty() && !p.is_empty())) {
                             return Err(field("auth.dictionary_file", format!("{} has no `user:password` line", d.display())));
                         }
@@ -355,7 +378,12 @@ impl<T: Message> Forward for In<T> {
                 self.counts.dropped += 1;
                 if self.counts.dropped <= 5 || self.counts.dropped.is_power_of_two() {
                     let why = error.map_or_else(|| "no reason".to_string(), |e| e.to_string());
-                    tracing::warn!(topic = self.publisher.topic(), dropped = self.counts.dropped, "a zenoh payload on {} does not decode: {why}; dropped", sample.key_expr());
+                    tracing::warn!(
+                        topic = self.publisher.topic(),
+                        dropped = self.counts.dropped,
+                        "a zenoh payload on {} does not decode: {why}; dropped",
+                        sample.key_expr()
+                    );
                 }
             }
         }
@@ -380,10 +408,19 @@ impl Bridge {
         let mut forwards: Vec<Box<dyn Forward>> = Vec::new();
         for o in &config.out {
             let ty = topic_type(topics, &o.topic).expect("validated");
-            let publisher = session.declare_publisher(config.key(&o.topic)).wait().map_err(|e| BridgeError::Zenoh(format!("declaring {}: {e}", config.key(&o.topic))))?;
+            let publisher = session
+                .declare_publisher(config.key(&o.topic))
+                .wait()
+                .map_err(|e| BridgeError::Zenoh(format!("declaring {}: {e}", config.key(&o.topic))))?;
             macro_rules! out {
                 ($t:ty) => {
-                    Box::new(Out::<$t> { sub: bus.subscriber::<$t>(&o.topic)?, publisher, limit: RateLimit::new(o.max_rate_hz), pending: None, counts: Counts::default() })
+                    Box::new(Out::<$t> {
+                        sub: bus.subscriber::<$t>(&o.topic)?,
+                        publisher,
+                        limit: RateLimit::new(o.max_rate_hz),
+                        pending: None,
+                        counts: Counts::default(),
+                    })
                 };
             }
             forwards.push(match ty {
@@ -399,10 +436,17 @@ impl Bridge {
         }
         for t in &config.into_cell {
             let ty = topic_type(topics, &t.topic).expect("validated");
-            let subscriber = session.declare_subscriber(config.key(&t.topic)).wait().map_err(|e| BridgeError::Zenoh(format!("subscribing to {}: {e}", config.key(&t.topic))))?;
+            let subscriber = session
+                .declare_subscriber(config.key(&t.topic))
+                .wait()
+                .map_err(|e| BridgeError::Zenoh(format!("subscribing to {}: {e}", config.key(&t.topic))))?;
             macro_rules! inward {
                 ($t:ty) => {
-                    Box::new(In::<$t> { subscriber, publisher: bus.publisher::<$t>(&t.topic, frame_of(<$t>::NAME))?, counts: Counts::default() })
+                    Box::new(In::<$t> {
+                        subscriber,
+                        publisher: bus.publisher::<$t>(&t.topic, frame_of(<$t>::NAME))?,
+                        counts: Counts::default(),
+                    })
                 };
             }
             forwards.push(match ty {
@@ -488,7 +532,10 @@ mod tests {
         r.auth = Some(AuthConfig { user: "planner".into(), password: "pw".into(), dictionary_file: None });
         r.out = vec![OutTopic { topic: "grasp/command".into(), max_rate_hz: 100.0 }];
         r.into_cell = ["camera/depth", "arm/state", "grasp/outcome"].map(|t| InTopic { topic: t.into() }).to_vec();
-        assert!(r.validate(Path::new("r.toml"), &topics).unwrap_err().to_string().contains("auth.dictionary_file"), "telemetry in comes from authenticated peers only");
+        assert!(
+            r.validate(Path::new("r.toml"), &topics).unwrap_err().to_string().contains("auth.dictionary_file"),
+            "telemetry in comes from authenticated peers only"
+        );
         r.auth = Some(AuthConfig { user: "planner".into(), password: "pw".into(), dictionary_file: Some(dir.path().join("users.txt")) });
         r.validate(Path::new("r.toml"), &topics).unwrap();
         r.into_cell.push(InTopic { topic: "hw/joint_command".into() });

@@ -21,20 +21,24 @@ mod topics;
 pub use topics::{TopicError, Topics};
 
 use condex_msgs::Message;
+use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
-use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use std::time::Duration;
 
 pub type Sample<T> = iceoryx2::sample::Sample<ipc::Service, T, ()>;
 pub type WaitSet = iceoryx2::waitset::WaitSet<ipc::Service>;
+/// The event listener beside a topic (what a [`WaitSet`] waits on).
+pub type TopicListener = Listener<ipc::Service>;
 
 #[derive(Debug, thiserror::Error)]
 pub enum BusError {
     #[error("iceoryx2 node {node:?}: {what}")]
     Node { node: String, what: String },
-    #[error("topic {topic:?}: {what}. Check that every node runs the same condex build and config/topics.toml; a crashed node's leftovers are removed by the next node that starts")]
+    #[error(
+        "topic {topic:?}: {what}. Check that every node runs the same condex build and config/topics.toml; a crashed node's leftovers are removed by the next node that starts"
+    )]
     Topic { topic: String, what: String },
     #[error("topic {topic:?}: {what}")]
     Io { topic: String, what: String },
@@ -96,7 +100,10 @@ impl Bus {
             .map_err(|e| BusError::Topic { topic: topic.to_string(), what: format!("cannot open its event service: {e:?}") })
     }
 
-    fn pubsub<T: Message>(&self, topic: &str) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>, BusError> {
+    fn pubsub<T: Message>(
+        &self,
+        topic: &str,
+    ) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>, BusError> {
         // Frames are large and only the latest matters; small messages queue.
         let big = size_of::<T>() > 64 * 1024;
         self.node
@@ -138,7 +145,14 @@ impl Bus {
             .listener_builder()
             .create()
             .map_err(|e| BusError::Topic { topic: topic.to_string(), what: format!("cannot create a listener: {e:?}") })?;
-        Ok(Subscriber { subscriber, listener, _service: service, topic: topic.to_string(), received: Default::default(), rejected: Default::default() })
+        Ok(Subscriber {
+            subscriber,
+            listener,
+            _service: service,
+            topic: topic.to_string(),
+            received: Default::default(),
+            rejected: Default::default(),
+        })
     }
 
     /// A listener of `topic`'s events (every send wakes it), for a WaitSet that waits on a
@@ -190,11 +204,7 @@ impl Bus {
         let mut dead = Vec::new();
         let listed = Node::<ipc::Service>::list(self.node.config(), |state| {
             if let NodeState::Dead(view) = state {
-                let name = view
-                    .details()
-                    .as_ref()
-                    .map(|d| d.name().to_string())
-                    .unwrap_or_else(|| "<unnamed>".to_string());
+                let name = view.details().as_ref().map(|d| d.name().to_string()).unwrap_or_else(|| "<unnamed>".to_string());
                 dead.push((name, view));
             }
             CallbackProgression::Continue
@@ -374,8 +384,18 @@ mod tests {
         let bus = Bus::open("a", &ns).unwrap();
         let mut publisher = bus.publisher::<ArmState>("arm/state", "panda_link0").unwrap();
         let subscriber = bus.subscriber::<ArmState>("arm/state").unwrap();
-        publisher.send_with(|m| { m.tcp_in_base = Pose::IDENTITY; m.q[0] = f64::NAN; }).unwrap();
-        publisher.send_with(|m| { m.tcp_in_base = Pose::IDENTITY; m.q[0] = 0.1; }).unwrap();
+        publisher
+            .send_with(|m| {
+                m.tcp_in_base = Pose::IDENTITY;
+                m.q[0] = f64::NAN;
+            })
+            .unwrap();
+        publisher
+            .send_with(|m| {
+                m.tcp_in_base = Pose::IDENTITY;
+                m.q[0] = 0.1;
+            })
+            .unwrap();
         let s = subscriber.receive().unwrap().unwrap();
         assert_eq!(s.q[0], 0.1);
         assert_eq!(subscriber.counts(), (2, 1));

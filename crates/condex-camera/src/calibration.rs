@@ -114,26 +114,15 @@ impl CameraCalibration {
 
     /// A camera `height_m` above the world origin, optical axis along world -z.
     pub fn looking_down(height_m: f64) -> Isometry3<f64> {
-        Isometry3::from_parts(
-            Translation3::new(0.0, 0.0, height_m),
-            UnitQuaternion::from_quaternion(Quaternion::new(0.0, 1.0, 0.0, 0.0)),
-        )
+        Isometry3::from_parts(Translation3::new(0.0, 0.0, height_m), UnitQuaternion::from_quaternion(Quaternion::new(0.0, 1.0, 0.0, 0.0)))
     }
 
     /// Parses a calibration from TOML text; `path` names the source in errors.
     pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, CalibrationError> {
-        let raw: CalibrationToml = toml::from_str(text).map_err(|e| CalibrationError::Parse {
-            path: path.to_owned(),
-            message: e.to_string(),
-        })?;
-        let field = |field: &str, message: String| CalibrationError::Field {
-            path: path.to_owned(),
-            field: field.to_owned(),
-            message,
-        };
-        raw.intrinsics
-            .validate()
-            .map_err(|(f, m)| field(&format!("intrinsics.{f}"), m))?;
+        let raw: CalibrationToml =
+            toml::from_str(text).map_err(|e| CalibrationError::Parse { path: path.to_owned(), message: e.to_string() })?;
+        let field = |field: &str, message: String| CalibrationError::Field { path: path.to_owned(), field: field.to_owned(), message };
+        raw.intrinsics.validate().map_err(|(f, m)| field(&format!("intrinsics.{f}"), m))?;
         let t = raw.world_from_camera.translation_m;
         if t.iter().any(|x| !x.is_finite()) {
             return Err(field("world_from_camera.translation_m", "must be finite".into()));
@@ -149,18 +138,14 @@ impl CameraCalibration {
         }
         Ok(Self {
             intrinsics: raw.intrinsics,
-            world_from_camera: Isometry3::from_parts(
-                Translation3::new(t[0], t[1], t[2]),
-                UnitQuaternion::from_quaternion(q),
-            ),
+            world_from_camera: Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), UnitQuaternion::from_quaternion(q)),
             provenance: raw.provenance,
         })
     }
 
     /// Reads a calibration file.
     pub fn load(path: &Path) -> Result<Self, CalibrationError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| CalibrationError::Io { path: path.to_owned(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| CalibrationError::Io { path: path.to_owned(), source })?;
         Self::from_toml_str(&text, path)
     }
 
@@ -171,10 +156,7 @@ impl CameraCalibration {
         let raw = CalibrationToml {
             provenance: self.provenance.clone(),
             intrinsics: self.intrinsics,
-            world_from_camera: PoseToml {
-                translation_m: [t.x, t.y, t.z],
-                rotation_xyzw: [q.i, q.j, q.k, q.w],
-            },
+            world_from_camera: PoseToml { translation_m: [t.x, t.y, t.z], rotation_xyzw: [q.i, q.j, q.k, q.w] },
         };
         toml::to_string(&raw).expect("calibration serializes")
     }

@@ -166,13 +166,17 @@ pub struct HandEyeFile {
 impl PosesFile {
     /// Parses and checks the poses; errors name the file and the pair.
     pub fn parse(text: &str, path: &std::path::Path) -> Result<Vec<PosePair>, crate::CalibrationError> {
-        let raw: PosesFile = toml::from_str(text)
-            .map_err(|e| crate::CalibrationError::Parse { path: path.to_owned(), message: e.to_string() })?;
+        let raw: PosesFile =
+            toml::from_str(text).map_err(|e| crate::CalibrationError::Parse { path: path.to_owned(), message: e.to_string() })?;
         raw.pairs
             .iter()
             .enumerate()
             .map(|(i, p)| {
-                let field = |name: &str, message: String| crate::CalibrationError::Field { path: path.to_owned(), field: format!("pairs[{i}].{name}"), message };
+                let field = |name: &str, message: String| crate::CalibrationError::Field {
+                    path: path.to_owned(),
+                    field: format!("pairs[{i}].{name}"),
+                    message,
+                };
                 Ok(PosePair {
                     base_from_tcp: p.base_from_tcp.to_isometry().map_err(|m| field("base_from_tcp", m))?,
                     camera_from_target: p.camera_from_target.to_isometry().map_err(|m| field("camera_from_target", m))?,
@@ -204,14 +208,16 @@ impl HandEyeFile {
     /// Reads `calibration/hand_eye.toml`; errors name the file and the field.
     pub fn load(path: &std::path::Path) -> Result<Self, crate::CalibrationError> {
         let text = std::fs::read_to_string(path).map_err(|source| crate::CalibrationError::Io { path: path.to_owned(), source })?;
-        let file: HandEyeFile = toml::from_str(&text).map_err(|e| crate::CalibrationError::Parse { path: path.to_owned(), message: e.to_string() })?;
+        let file: HandEyeFile =
+            toml::from_str(&text).map_err(|e| crate::CalibrationError::Parse { path: path.to_owned(), message: e.to_string() })?;
         file.mount_transform(path)?;
         Ok(file)
     }
 
     /// The transform the mount calls for; an error when it is missing or not a rigid pose.
     pub fn mount_transform(&self, path: &std::path::Path) -> Result<CameraMount, crate::CalibrationError> {
-        let field = |name: &str, message: String| crate::CalibrationError::Field { path: path.to_owned(), field: name.to_string(), message };
+        let field =
+            |name: &str, message: String| crate::CalibrationError::Field { path: path.to_owned(), field: name.to_string(), message };
         let (name, pose) = match self.mount {
             Mount::EyeToHand => ("base_from_camera", self.base_from_camera),
             Mount::EyeInHand => ("tcp_from_camera", self.tcp_from_camera),
@@ -249,8 +255,16 @@ mod tests {
 
     fn random_pose(rng: &mut impl rand::Rng, spread_m: f64, spread_rad: f64) -> Isometry3<f64> {
         Isometry3::new(
-            Vector3::new(rng.random_range(-spread_m..spread_m), rng.random_range(-spread_m..spread_m), rng.random_range(-spread_m..spread_m)),
-            Vector3::new(rng.random_range(-spread_rad..spread_rad), rng.random_range(-spread_rad..spread_rad), rng.random_range(-spread_rad..spread_rad)),
+            Vector3::new(
+                rng.random_range(-spread_m..spread_m),
+                rng.random_range(-spread_m..spread_m),
+                rng.random_range(-spread_m..spread_m),
+            ),
+            Vector3::new(
+                rng.random_range(-spread_rad..spread_rad),
+                rng.random_range(-spread_rad..spread_rad),
+                rng.random_range(-spread_rad..spread_rad),
+            ),
         )
     }
 

@@ -102,9 +102,32 @@ mod tests {
 
     #[test]
     fn inline_floor_and_round_match_std_bit_for_bit() {
-        let mut values = vec![0.0, -0.0, 0.5, -0.5, 1.5, -1.5, 2.5, -2.5, 0.49999999999999994, -0.49999999999999994,
-            1e-300, -1e-300, 4503599627370495.5, -4503599627370495.5, INTEGRAL_ABOVE, -INTEGRAL_ABOVE, 9.3e18, -9.3e18,
-            f64::MAX, f64::MIN, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, f64::MIN_POSITIVE];
+        let mut values = vec![
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.5,
+            -1.5,
+            2.5,
+            -2.5,
+            0.49999999999999994,
+            -0.49999999999999994,
+            1e-300,
+            -1e-300,
+            4503599627370495.5,
+            -4503599627370495.5,
+            INTEGRAL_ABOVE,
+            -INTEGRAL_ABOVE,
+            9.3e18,
+            -9.3e18,
+            f64::MAX,
+            f64::MIN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            f64::MIN_POSITIVE,
+        ];
         let mut state = 0x9e3779b97f4a7c15u64;
         for _ in 0..200_000 {
             state ^= state << 13;

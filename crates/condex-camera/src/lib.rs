@@ -51,9 +51,7 @@ impl CameraIntrinsics {
                 return Err((name, format!("{value} must be a positive focal length in pixels")));
             }
         }
-        for (name, value, limit) in
-            [("cx", self.cx, self.width as f64), ("cy", self.cy, self.height as f64)]
-        {
+        for (name, value, limit) in [("cx", self.cx, self.width as f64), ("cy", self.cy, self.height as f64)] {
             if !(value.is_finite() && (0.0..limit).contains(&value)) {
                 return Err((name, format!("{value} lies outside the image (0..{limit})")));
             }
@@ -74,19 +72,12 @@ impl CameraIntrinsics {
 
     /// The camera-frame point seen at pixel `(u, v)` with depth `depth_m`.
     pub fn deproject(&self, pixel: &Point2<f64>, depth_m: f64) -> Point3<f64> {
-        Point3::new(
-            (pixel.x - self.cx) * depth_m / self.fx,
-            (pixel.y - self.cy) * depth_m / self.fy,
-            depth_m,
-        )
+        Point3::new((pixel.x - self.cx) * depth_m / self.fx, (pixel.y - self.cy) * depth_m / self.fy, depth_m)
     }
 
     /// Whether a (sub)pixel position lies inside the image.
     pub fn contains(&self, pixel: &Point2<f64>) -> bool {
-        pixel.x >= -0.5
-            && pixel.y >= -0.5
-            && pixel.x < self.width as f64 - 0.5
-            && pixel.y < self.height as f64 - 0.5
+        pixel.x >= -0.5 && pixel.y >= -0.5 && pixel.x < self.width as f64 - 0.5 && pixel.y < self.height as f64 - 0.5
     }
 }
 

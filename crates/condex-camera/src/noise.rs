@@ -41,8 +41,7 @@ impl DepthNoise {
     /// Applies the noise in place to every valid (non-zero) pixel.
     pub fn apply<R: Rng + ?Sized>(&self, image: &mut DepthImage, rng: &mut R) {
         if self.gamma_shape > 0.0 {
-            let gamma = Gamma::new(self.gamma_shape, 1.0 / self.gamma_shape)
-                .expect("validated gamma shape");
+            let gamma = Gamma::new(self.gamma_shape, 1.0 / self.gamma_shape).expect("validated gamma shape");
             let factor = gamma.sample(rng) as f32;
             for d in image.depth_m.iter_mut().filter(|d| **d > 0.0) {
                 *d *= factor;

@@ -1,16 +1,25 @@
-//! `config/cell.toml`: the settings of every node of the cell. Unknown fields and bad values
-//! are errors naming the field.
+//! `config/cell.toml`: the settings of every node of the cell, and the `[hardware]` section
+//! that picks the backend of each device. Unknown fields and bad values are errors naming
+//! the field.
 
+use crate::NodeName;
 use anyhow::{Context, Result, bail};
+use condex_control::ArmControlConfig;
+use condex_model::Method;
+use condex_sim::SimConfig;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 
 pub const DEFAULT_CELL_TOML: &str = include_str!("../../../config/cell.toml");
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CellConfig {
+    /// Absent in configs (and recordings) from before it: every device simulated.
+    #[serde(default)]
+    pub hardware: HardwareConfig,
     pub bus: BusConfig,
     pub launcher: LauncherConfig,
     pub recorder: RecorderConfig,
@@ -21,6 +30,67 @@ pub struct CellConfig {
     pub grasp_planner: GraspPlannerConfig,
     pub trajectory: TrajectoryConfig,
     pub sim_hw: SimHwConfig,
+}
+
+/// The arm's backend.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ArmBackend {
+    /// The simulated Panda of the `sim-hw` node (`condex-hw-sim`).
+    #[default]
+    Sim,
+}
+
+/// The gripper's backend.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GripperBackend {
+    /// The simulated parallel-jaw hand of the `sim-hw` node (`condex-hw-sim`).
+    #[default]
+    Sim,
+}
+
+/// The depth camera's backend.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CameraBackend {
+    /// The simulated depth camera of the `sim-hw` node (`condex-hw-sim`).
+    #[default]
+    Sim,
+}
+
+/// `[hardware]`: which backend drives each device. Only [`crate::hardware`] turns these into
+/// devices; nothing else in the cell names a backend.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HardwareConfig {
+    #[serde(default)]
+    pub arm: ArmBackend,
+    #[serde(default)]
+    pub gripper: GripperBackend,
+    #[serde(default)]
+    pub camera: CameraBackend,
+    /// The simulation config whose `[gripper]` is the hand's geometry (shared by the
+    /// simulator, the planner's sampler and the trajectory's openings: the hand that labeled
+    /// the training data) and whose world the simulated devices run. Absent: the embedded
+    /// `config/sim.toml`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sim_config: Option<PathBuf>,
+}
+
+impl HardwareConfig {
+    /// Whether any device is simulated, so the cell needs the `sim-hw` node.
+    pub fn needs_sim_hw(&self) -> bool {
+        self.arm == ArmBackend::Sim || self.gripper == GripperBackend::Sim || self.camera == CameraBackend::Sim
+    }
+
+    /// The simulation config (`sim_config`, or the embedded default).
+    pub fn load_sim_config(&self) -> Result<SimConfig> {
+        SimConfig::load(self.sim_config.as_deref()).with_context(|| match &self.sim_config {
+            Some(p) => format!("field `hardware.sim_config` = {}", p.display()),
+            None => "the embedded config/sim.toml".into(),
+        })
+    }
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -43,10 +113,10 @@ pub enum Restart {
 #[serde(deny_unknown_fields)]
 pub struct LauncherConfig {
     /// Node start order; each must say it is ready before the next starts.
-    pub order: Vec<String>,
+    pub order: Vec<NodeName>,
     pub ready_timeout_s: u64,
     /// Per node: `always` or `stop-cell`.
-    pub restart: std::collections::BTreeMap<String, Restart>,
+    pub restart: BTreeMap<NodeName, Restart>,
     pub max_restarts: u32,
     pub restart_delay_ms: u64,
     /// On Ctrl-C/SIGTERM: let a grasp in progress finish for up to this long, then e-stop
@@ -57,7 +127,7 @@ pub struct LauncherConfig {
     /// The cell is stopped when no grasp outcome arrives for this long (a stuck cell).
     pub stall_timeout_s: u64,
     /// Run logs go to `<logs_dir>/<run-id>/`.
-    pub logs_dir: std::path::PathBuf,
+    pub logs_dir: PathBuf,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -91,47 +161,59 @@ pub struct RobotConfig {
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct ArmControlConfig {
-    pub rate_hz: f64,
-    pub spin_us: u64,
-    pub realtime_priority: i32,
-    pub setpoint_timeout_ms: u64,
-    pub hardware_timeout_ms: u64,
-    pub min_grasp_width_m: f64,
-    /// Absent in configs (and recordings) from before the check: off.
-    #[serde(default = "rotation_check_off")]
-    pub max_in_hand_rotation_deg: f64,
-    pub max_gripper_force_n: f64,
-}
-
-fn rotation_check_off() -> f64 {
-    180.0
-}
-
-#[derive(Clone, Debug, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct CameraIngestConfig {
     pub min_depth_m: f32,
     pub max_depth_m: f32,
     pub max_hole_fraction: f64,
 }
 
+/// How a grasp is chosen among the candidates (`condex_planner::Policy`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PolicyKind {
+    /// Score `num_candidates` antipodal samples, take the best.
+    Rank,
+    /// gqcnn's cross-entropy method (`cem_*`).
+    Cem,
+}
+
+/// The arithmetic the planner scores in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Inference {
+    /// The bf16 AMX trunk where the CPU has AMX, else f32.
+    Auto,
+    /// The bf16 AMX trunk; an error on a CPU without AMX.
+    Bf16,
+    F32,
+}
+
+impl Inference {
+    pub fn name(self) -> &'static str {
+        match self {
+            Inference::Auto => "auto",
+            Inference::Bf16 => "bf16",
+            Inference::F32 => "f32",
+        }
+    }
+}
+
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GraspPlannerConfig {
-    pub planner: String,
+    pub planner: Method,
     pub condex_checkpoint: std::path::PathBuf,
     pub dexnet_checkpoint: std::path::PathBuf,
     /// Absent in configs (and recordings) from before IGML: the shipped checkpoint.
     #[serde(default = "default_igml_checkpoint")]
     pub igml_checkpoint: std::path::PathBuf,
-    /// "auto" (the bf16 AMX trunk where the CPU has AMX, else f32), "bf16" (AMX required:
-    /// what `cell up` records when "auto" found it) or "f32". Absent in configs and
-    /// recordings from before it: "f32", the arithmetic they were made with.
+    /// `auto` (the bf16 AMX trunk where the CPU has AMX, else f32), `bf16` (AMX required:
+    /// what `cell up` records when `auto` found it) or `f32`. Absent in configs and
+    /// recordings from before it: `f32`, the arithmetic they were made with.
     #[serde(default = "default_inference")]
-    pub inference: String,
+    pub inference: Inference,
     pub num_candidates: usize,
-    pub policy: String,
+    pub policy: PolicyKind,
     pub cem_seeds: usize,
     pub cem_iterations: usize,
     pub cem_elite_fraction: f64,
@@ -166,6 +248,27 @@ pub struct SimHwConfig {
     pub object_seed: u64,
 }
 
+/// The dotted name of the field whose value is at byte `offset` of a TOML text: its table's
+/// header, its key, and within an inline table the inner key (`launcher.restart.sim-hw`).
+fn field_at(text: &str, offset: usize) -> Option<String> {
+    let offset = offset.min(text.len());
+    let line_start = text[..offset].rfind('\n').map_or(0, |i| i + 1);
+    let before = &text[line_start..offset];
+    let (outer, rest) = before.split_once('=')?;
+    let mut path: Vec<String> = Vec::new();
+    if let Some(section) = text[..line_start].lines().rev().map(str::trim).find(|l| l.starts_with('[')) {
+        path.push(section.trim_matches(|c| c == '[' || c == ']').trim().to_string());
+    }
+    path.push(outer.trim().to_string());
+    if rest.contains('{') {
+        let inner = rest.rsplit(['{', ',']).next()?;
+        if let Some((key, _)) = inner.split_once('=') {
+            path.push(key.trim().to_string());
+        }
+    }
+    Some(path.join("."))
+}
+
 fn range(field: &str, value: f64, lo: f64, hi: f64) -> Result<()> {
     if !(value.is_finite() && value >= lo && value <= hi) {
         bail!("field `{field}`: {value} is not in [{lo}, {hi}]");
@@ -177,9 +280,15 @@ impl CellConfig {
     pub fn load(path: Option<&Path>) -> Result<Self> {
         let (text, name) = match path {
             None => (DEFAULT_CELL_TOML.to_string(), "config/cell.toml (embedded)".to_string()),
-            Some(p) => (std::fs::read_to_string(p).with_context(|| format!("reading the cell config {}", p.display()))?, p.display().to_string()),
+            Some(p) => {
+                (std::fs::read_to_string(p).with_context(|| format!("reading the cell config {}", p.display()))?, p.display().to_string())
+            }
         };
-        let config: CellConfig = toml::from_str(&text).with_context(|| format!("cell config {name}"))?;
+        let config: CellConfig = toml::from_str(&text).map_err(|e| {
+            let field = e.span().and_then(|span| field_at(&text, span.start));
+            let at = field.map(|f| format!(", field `{f}`")).unwrap_or_default();
+            anyhow::anyhow!("cell config {name}{at}: {e}")
+        })?;
         config.validate().with_context(|| format!("cell config {name}"))?;
         Ok(config)
     }
@@ -190,25 +299,23 @@ impl CellConfig {
             bail!("field `bus.namespace`: {ns:?} must be 1-64 letters, digits, '-' or '_'");
         }
         let l = &self.launcher;
-        let nodes = crate::nodes::NodeName::ALL.map(|n| n.as_str());
+        let nodes = NodeName::CELL.map(|n| n.as_str()).join(", ");
         for (i, n) in l.order.iter().enumerate() {
-            if !nodes.contains(&n.as_str()) {
-                bail!("field `launcher.order[{i}]`: {n:?} is not a node ({})", nodes.join(", "));
+            if !NodeName::CELL.contains(n) {
+                bail!("field `launcher.order[{i}]`: {:?} is not a node `cell up` starts ({nodes})", n.as_str());
             }
             if l.order[..i].contains(n) {
-                bail!("field `launcher.order[{i}]`: {n:?} is listed twice");
+                bail!("field `launcher.order[{i}]`: {:?} is listed twice", n.as_str());
             }
         }
-        if let Some(missing) = nodes.iter().find(|n| !l.order.iter().any(|o| o == *n)) {
-            bail!("field `launcher.order`: {missing:?} is missing (give every node: {})", nodes.join(", "));
+        if let Some(missing) = NodeName::CELL.iter().find(|n| !l.order.contains(n)) {
+            bail!("field `launcher.order`: {:?} is missing (give every node: {nodes})", missing.as_str());
         }
-        for n in l.restart.keys() {
-            if !nodes.contains(&n.as_str()) {
-                bail!("field `launcher.restart.{n}`: not a node ({})", nodes.join(", "));
-            }
+        if let Some(n) = l.restart.keys().find(|n| !NodeName::CELL.contains(n)) {
+            bail!("field `launcher.restart.{}`: not a node `cell up` starts ({nodes})", n.as_str());
         }
-        if let Some(missing) = nodes.iter().find(|n| !l.restart.contains_key(**n)) {
-            bail!("field `launcher.restart`: no policy for {missing:?} (always or stop-cell)");
+        if let Some(missing) = NodeName::CELL.iter().find(|n| !l.restart.contains_key(n)) {
+            bail!("field `launcher.restart`: no policy for {:?} (always or stop-cell)", missing.as_str());
         }
         range("launcher.ready_timeout_s", l.ready_timeout_s as f64, 1.0, 3600.0)?;
         range("launcher.max_restarts", l.max_restarts as f64, 0.0, 1000.0)?;
@@ -219,7 +326,10 @@ impl CellConfig {
         let r = &self.recorder;
         for (i, t) in r.topics.iter().enumerate() {
             if !crate::nodes::recorder::RECORDABLE.contains(&t.as_str()) {
-                bail!("field `recorder.topics[{i}]`: {t:?} is not a topic of config/topics.toml ({})", crate::nodes::recorder::RECORDABLE.join(", "));
+                bail!(
+                    "field `recorder.topics[{i}]`: {t:?} is not a topic of config/topics.toml ({})",
+                    crate::nodes::recorder::RECORDABLE.join(", ")
+                );
             }
             if r.topics[..i].contains(t) {
                 bail!("field `recorder.topics[{i}]`: {t:?} is listed twice");
@@ -251,16 +361,7 @@ impl CellConfig {
         range("camera_ingest.max_depth_m", c.max_depth_m as f64, c.min_depth_m as f64 + 0.01, 20.0)?;
         range("camera_ingest.max_hole_fraction", c.max_hole_fraction, 0.0, 1.0)?;
         let g = &self.grasp_planner;
-        if !["condex", "dexnet", "igml"].contains(&g.planner.as_str()) {
-            bail!("field `grasp_planner.planner`: {:?} is not \"condex\", \"dexnet\" or \"igml\"", g.planner);
-        }
-        if !matches!(g.inference.as_str(), "auto" | "bf16" | "f32") {
-            bail!("field `grasp_planner.inference`: {:?} is not \"auto\", \"bf16\" or \"f32\"", g.inference);
-        }
         range("grasp_planner.num_candidates", g.num_candidates as f64, 1.0, 5000.0)?;
-        if g.policy != "rank" && g.policy != "cem" {
-            bail!("field `grasp_planner.policy`: {:?} is not \"rank\" or \"cem\"", g.policy);
-        }
         range("grasp_planner.cem_seeds", g.cem_seeds as f64, 1.0, 5000.0)?;
         range("grasp_planner.cem_iterations", g.cem_iterations as f64, 0.0, 20.0)?;
         range("grasp_planner.cem_elite_fraction", g.cem_elite_fraction, 0.01, 1.0)?;
@@ -271,7 +372,11 @@ impl CellConfig {
         let t = &self.trajectory;
         range("trajectory.lookahead_ms", t.lookahead_ms as f64, 2.0, condex_msgs::SETPOINT_CHUNK as f64 - 4.0)?;
         if t.lookahead_ms <= a.setpoint_timeout_ms {
-            bail!("field `trajectory.lookahead_ms`: {} must exceed arm_control.setpoint_timeout_ms ({}), or a short stall of the stream runs the chunk out before the watchdog would", t.lookahead_ms, a.setpoint_timeout_ms);
+            bail!(
+                "field `trajectory.lookahead_ms`: {} must exceed arm_control.setpoint_timeout_ms ({}), or a short stall of the stream runs the chunk out before the watchdog would",
+                t.lookahead_ms,
+                a.setpoint_timeout_ms
+            );
         }
         range("trajectory.send_period_ms", t.send_period_ms as f64, 1.0, t.lookahead_ms as f64 / 2.0)?;
         range("trajectory.start_delay_ms", t.start_delay_ms as f64, 1.0, 1000.0)?;
@@ -284,7 +389,7 @@ impl CellConfig {
         range("sim_hw.realtime_priority", s.realtime_priority as f64, 0.0, 99.0)?;
         range("sim_hw.hold_after_ms", s.hold_after_ms as f64, 1.0, 1000.0)?;
         range("sim_hw.camera_rate_hz", s.camera_rate_hz, 0.1, 90.0)?;
-        let categories = condex_sim::SimConfig::default().letters.categories;
+        let categories = SimConfig::default().letters.categories;
         if s.object_categories.is_empty() {
             bail!("field `sim_hw.object_categories`: give at least one Letters category ({})", categories.join(", "));
         }
@@ -302,12 +407,12 @@ impl CellConfig {
     }
 }
 
-fn default_igml_checkpoint() -> std::path::PathBuf {
+fn default_igml_checkpoint() -> PathBuf {
     "models/letters-igml.safetensors".into()
 }
 
-fn default_inference() -> String {
-    "f32".into()
+fn default_inference() -> Inference {
+    Inference::F32
 }
 
 #[cfg(test)]
@@ -332,5 +437,34 @@ mod tests {
         std::fs::write(&p, DEFAULT_CELL_TOML.replace("[sim_hw]", "[sim_hw]\nbogus = 1")).unwrap();
         let e = format!("{:#}", CellConfig::load(Some(&p)).unwrap_err());
         assert!(e.contains("bogus"), "{e}");
+        std::fs::write(&p, DEFAULT_CELL_TOML.replace("policy = \"rank\"", "policy = \"best\"")).unwrap();
+        let e = format!("{:#}", CellConfig::load(Some(&p)).unwrap_err());
+        assert!(
+            e.contains("field `grasp_planner.policy`") && e.contains("best") && e.contains("cem"),
+            "an unknown policy is an error, not rank: {e}"
+        );
+        std::fs::write(&p, DEFAULT_CELL_TOML.replace("arm = \"sim\"", "arm = \"ur5\"")).unwrap();
+        let e = format!("{:#}", CellConfig::load(Some(&p)).unwrap_err());
+        assert!(e.contains("field `hardware.arm`") && e.contains("ur5") && e.contains("sim"), "{e}");
+        std::fs::write(&p, DEFAULT_CELL_TOML.replace("order = [\"recorder\",", "order = [\"recorder\", \"camera\",")).unwrap();
+        let e = format!("{:#}", CellConfig::load(Some(&p)).unwrap_err());
+        assert!(e.contains("field `launcher.order`") && e.contains("camera"), "{e}");
+        std::fs::write(&p, DEFAULT_CELL_TOML.replace("grasp-planner = \"always\"", "grasp-planner = \"sometimes\"")).unwrap();
+        let e = format!("{:#}", CellConfig::load(Some(&p)).unwrap_err());
+        assert!(e.contains("field `launcher.restart.grasp-planner`") && e.contains("stop-cell"), "{e}");
+    }
+
+    #[test]
+    fn a_config_without_a_hardware_section_is_all_simulated() {
+        let start = DEFAULT_CELL_TOML.find("[hardware]").unwrap();
+        let end = DEFAULT_CELL_TOML[start..].find("\n[bus]").unwrap() + start;
+        let old = format!("{}{}", &DEFAULT_CELL_TOML[..start], &DEFAULT_CELL_TOML[end..]);
+        let c: CellConfig = toml::from_str(&old).unwrap();
+        assert_eq!((c.hardware.arm, c.hardware.gripper, c.hardware.camera), (ArmBackend::Sim, GripperBackend::Sim, CameraBackend::Sim));
+        assert!(c.hardware.sim_config.is_none());
+        // The effective config written for a run reads back the same.
+        let back: CellConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back.launcher.order, c.launcher.order);
+        assert_eq!(back.launcher.restart, c.launcher.restart);
     }
 }

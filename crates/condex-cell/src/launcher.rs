@@ -1,27 +1,31 @@
-//! `condex cell up`: the robot cell as one command. It checks the config, the checkpoint and
-//! the calibrations before anything starts, then starts every node as a child process in the
-//! configured order (each once the previous said it is ready), supervises them (a restart
-//! policy per node), counts the grasps from the bus, and stops when the objects are done, on
-//! Ctrl-C/SIGTERM, or when something it cannot fix happens.
+//! `condex cell up`: the robot cell as one command, in four phases.
 //!
-//! A stop is orderly: the planner goes first (no new grasps), a grasp in progress may finish
-//! and the arm return home, else an e-stop brakes it to rest; then the other nodes stop in
-//! reverse start order. Children run in their own process group (a terminal's Ctrl-C reaches
-//! only the launcher, which orders the stop) and get SIGTERM if the launcher dies, even by
-//! kill -9.
+//! 1. [`preflight`]: the config with the command-line overrides, the topics, and everything a
+//!    node would refuse at start (the checkpoint, the calibrations, the bridge config) are
+//!    checked before anything starts; the run's folder and its effective config are written.
+//! 2. [`Cell::start`]: every node as a child process in `launcher.order`, each once the
+//!    previous one said on the bus that it is ready (its first heartbeat). `sim-hw` runs only
+//!    where the `[hardware]` section simulates a device.
+//! 3. [`Cell::supervise`]: the restart policy of each node, the grasps counted from the bus,
+//!    until the objects are done, Ctrl-C/SIGTERM, a fault, a stall, or a node the cell cannot
+//!    run without exits.
+//! 4. [`Cell::shutdown`]: the planner goes first (no new grasps), a grasp in progress may
+//!    finish and the arm return home, else an e-stop brakes it to rest; then the other nodes
+//!    stop in reverse start order; the summary is printed and written.
 //!
 //! Each run writes `<logs_dir>/<run-id>/`: one log per node, the effective `cell.toml`, and
 //! `summary.json` with the figures the summary prints.
 
-use crate::cell_config::{CellConfig, Restart};
+use crate::config::{CellConfig, Inference, LauncherConfig, Restart};
 use crate::nodes::NodeName;
+use crate::process::{NodeChild, Readiness, log_tail, spawn, stop_child};
 use anyhow::{Context, Result, bail};
-use condex_bus::{Bus, Topics};
+use condex_bus::{Bus, Publisher, Subscriber, Topics};
+use condex_model::Method;
 use condex_msgs::{ArmMode, ArmState, EStop, GraspCommand, GraspOutcome, Phase};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 #[derive(clap::Args)]
@@ -37,8 +41,8 @@ pub struct CellUpArgs {
     #[arg(long, default_value_t = 10)]
     pub objects: u32,
     /// Overrides grasp_planner.planner.
-    #[arg(long, value_parser = ["condex", "dexnet"])]
-    pub planner: Option<String>,
+    #[arg(long, value_parser = parse_method)]
+    pub planner: Option<Method>,
     /// Overrides bus.namespace.
     #[arg(long)]
     pub namespace: Option<String>,
@@ -112,7 +116,8 @@ impl Summary {
         for g in grasps {
             by_object.entry(g.object_id).or_default().push(g);
         }
-        let done: Vec<&Vec<&GraspRecord>> = by_object.values().filter(|a| a.iter().any(|g| g.success) || a.len() as u32 >= max_attempts).collect();
+        let done: Vec<&Vec<&GraspRecord>> =
+            by_object.values().filter(|a| a.iter().any(|g| g.success) || a.len() as u32 >= max_attempts).collect();
         let n = done.len().max(1) as f64;
         let succeeded_by = |k: u32| done.iter().filter(|a| a.iter().any(|g| g.success && g.attempt <= k)).count() as f64 / n;
         let mut success_by_attempt = Vec::new();
@@ -134,7 +139,8 @@ impl Summary {
                 let last = ids.iter().max()?;
                 let t = |id: &u64| grasps.iter().position(|g| g.grasp_id == *id).and_then(|i| outcome_times_s.get(i));
                 // Per object: from the outcome before its first grasp to its last outcome.
-                let start = grasps.iter().position(|g| g.grasp_id == *first).and_then(|i| i.checked_sub(1)).and_then(|i| outcome_times_s.get(i));
+                let start =
+                    grasps.iter().position(|g| g.grasp_id == *first).and_then(|i| i.checked_sub(1)).and_then(|i| outcome_times_s.get(i));
                 Some(t(last)? - start?)
             })
             .collect();
@@ -150,7 +156,11 @@ impl Summary {
             frame_to_command_ms_p99: quantile(&latencies, 0.99),
             execution_s_p50: quantile(&executions, 0.5),
             cycle_s_p50: quantile(&cycles, 0.5),
-            object_time_s_mean: if object_times.is_empty() { f64::NAN } else { object_times.iter().sum::<f64>() / object_times.len() as f64 },
+            object_time_s_mean: if object_times.is_empty() {
+                f64::NAN
+            } else {
+                object_times.iter().sum::<f64>() / object_times.len() as f64
+            },
         }
     }
 
@@ -166,7 +176,9 @@ impl Summary {
         }
         // A figure with no samples (one attempt has no cycle time; the first object, which has
         // no outcome before it, no time per object) prints as "-".
-        let fig = |name: &str, v: f64, decimals: usize, unit: &str| if v.is_finite() { format!("{name}: {v:.decimals$} {unit}") } else { format!("{name}: -") };
+        let fig = |name: &str, v: f64, decimals: usize, unit: &str| {
+            if v.is_finite() { format!("{name}: {v:.decimals$} {unit}") } else { format!("{name}: -") }
+        };
         out.extend([
             format!("success within 3 attempts: {:.2}", self.success_within_3),
             format!("mean attempts per object: {:.2}", self.mean_attempts),
@@ -180,12 +192,8 @@ impl Summary {
     }
 }
 
-/// A node's child process and its log.
-pub(crate) struct NodeChild {
-    pub name: NodeName,
-    pub child: Child,
-    pub log: PathBuf,
-    pub restarts: u32,
+fn parse_method(s: &str) -> Result<Method, String> {
+    s.parse()
 }
 
 /// The recording of the recorder's `start`-th run (0: the first): `cell.mcap`, then
@@ -198,113 +206,62 @@ fn recording_path(first: &Path, start: u32) -> PathBuf {
     first.with_file_name(format!("{stem}.{start}.mcap"))
 }
 
-/// The node's command-line arguments beyond the common ones.
-fn node_args(name: NodeName, recording: Option<&Path>, bridge: Option<&Path>, restarts: u32) -> Vec<std::ffi::OsString> {
-    match (name, recording, bridge) {
-        (NodeName::Recorder, Some(first), _) => vec!["--record".into(), recording_path(first, restarts).into()],
-        (NodeName::Bridge, _, Some(b)) => vec!["--bridge".into(), b.into()],
-        _ => Vec::new(),
-    }
+/// What preflight settled: the run as it will go.
+pub struct RunPlan {
+    pub config: CellConfig,
+    pub topics: Topics,
+    /// `--topics`, passed on to the nodes.
+    pub topics_path: Option<PathBuf>,
+    pub run_id: String,
+    pub run_dir: PathBuf,
+    /// The effective config every node reads.
+    pub config_path: PathBuf,
+    pub recording: Option<PathBuf>,
+    /// `--remote-planner`: the bridge config of the bridge that takes the planner's place.
+    pub bridge: Option<PathBuf>,
+    /// Objects to grasp; 0 = until Ctrl-C.
+    pub objects: u32,
 }
 
-pub(crate) fn spawn(name: NodeName, config: &Path, topics: Option<&Path>, namespace: &str, log: &Path, extra: &[std::ffi::OsString]) -> Result<Child> {
-    use std::os::unix::process::CommandExt;
-    let file = std::fs::OpenOptions::new().create(true).append(true).open(log).with_context(|| format!("opening {}", log.display()))?;
-    let exe = std::env::current_exe().context("finding the condex binary")?;
-    let mut cmd = Command::new(exe);
-    cmd.args(["node", name.as_str(), "--namespace", namespace, "--config"]).arg(config);
-    if let Some(t) = topics {
-        cmd.arg("--topics").arg(t);
+impl RunPlan {
+    /// The nodes to start, in order: `launcher.order`, less the recorder when not recording
+    /// and sim-hw when no device is simulated, with the bridge in the planner's place for a
+    /// remote planner.
+    pub fn nodes(&self) -> Vec<NodeName> {
+        let hw = &self.config.hardware;
+        self.config
+            .launcher
+            .order
+            .iter()
+            .filter(|&&n| match n {
+                NodeName::Recorder => self.recording.is_some(),
+                NodeName::SimHw => hw.needs_sim_hw(),
+                _ => true,
+            })
+            .map(|&n| if n == NodeName::GraspPlanner && self.bridge.is_some() { NodeName::Bridge } else { n })
+            .collect()
     }
-    cmd.args(extra);
-    if std::env::var_os("RUST_LOG").is_none() {
-        cmd.env("RUST_LOG", "info,zenoh=warn");
-    }
-    cmd.stdin(std::process::Stdio::null()).stdout(file.try_clone()?).stderr(file);
-    let parent = std::process::id() as i32;
-    // SAFETY: only async-signal-safe calls (setpgid, prctl, getppid) between fork and exec.
-    unsafe {
-        cmd.pre_exec(move || {
-            // Own process group: a terminal's Ctrl-C goes to the launcher only.
-            libc::setpgid(0, 0);
-            // SIGTERM when the launcher dies, however it dies.
-            libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
-            if libc::getppid() != parent {
-                return Err(std::io::Error::other("the launcher exited while starting the node"));
-            }
-            Ok(())
-        });
-    }
-    cmd.spawn().with_context(|| format!("starting node {}", name.as_str()))
-}
 
-pub(crate) fn log_tail(path: &Path, lines: usize) -> String {
-    let text = std::fs::read_to_string(path).unwrap_or_default();
-    let all: Vec<&str> = text.lines().collect();
-    all[all.len().saturating_sub(lines)..].join("\n")
-}
-
-/// Waits for the "condex node <name> ready" line after `offset` in its log.
-pub(crate) fn wait_ready(c: &mut NodeChild, offset: usize, timeout: Duration, bus: &Bus) -> Result<()> {
-    let marker = format!("condex node {} ready", c.name.as_str());
-    let start = Instant::now();
-    loop {
-        let text = std::fs::read(&c.log).unwrap_or_default();
-        if String::from_utf8_lossy(&text[offset.min(text.len())..]).contains(&marker) {
-            return Ok(());
+    /// The node's command-line arguments beyond the common ones.
+    fn node_args(&self, name: NodeName, restarts: u32) -> Vec<std::ffi::OsString> {
+        match (name, &self.recording, &self.bridge) {
+            (NodeName::Recorder, Some(first), _) => vec!["--record".into(), recording_path(first, restarts).into()],
+            (NodeName::Bridge, _, Some(b)) => vec!["--bridge".into(), b.into()],
+            _ => Vec::new(),
         }
-        if let Some(status) = c.child.try_wait()? {
-            bail!("node {} exited while starting ({status}); the end of its log ({}):\n{}", c.name.as_str(), c.log.display(), log_tail(&c.log, 15));
-        }
-        if start.elapsed() > timeout {
-            bail!("node {} did not get ready within {} s (launcher.ready_timeout_s); see {}", c.name.as_str(), timeout.as_secs(), c.log.display());
-        }
-        if bus.termination_requested() {
-            bail!("stopped while starting node {}", c.name.as_str());
-        }
-        std::thread::sleep(Duration::from_millis(20));
+    }
+
+    fn spawn(&self, name: NodeName, log: &Path, restarts: u32) -> Result<std::process::Child> {
+        spawn(name, &self.config_path, self.topics_path.as_deref(), &self.config.bus.namespace, log, &self.node_args(name, restarts))
     }
 }
 
-/// SIGTERM, then SIGKILL after `timeout`.
-pub(crate) fn stop_child(c: &mut NodeChild, timeout: Duration) {
-    if let Ok(Some(_)) = c.child.try_wait() {
-        return;
-    }
-    // SAFETY: kill(2) on our own child.
-    unsafe { libc::kill(c.child.id() as i32, libc::SIGTERM) };
-    let start = Instant::now();
-    while start.elapsed() < timeout {
-        if let Ok(Some(status)) = c.child.try_wait() {
-            tracing::info!("{} stopped ({status})", c.name.as_str());
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    tracing::warn!("{} did not stop within {} s of SIGTERM: killing it", c.name.as_str(), timeout.as_secs());
-    let _ = c.child.kill();
-    let _ = c.child.wait();
-}
-
-/// `YYYYMMDD-HHMMSS` in UTC.
-pub(crate) fn utc_stamp() -> String {
-    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0) as i64;
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    let (y, m, d) = crate::calibrate::civil_from_days(days);
-    format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem % 3600 / 60, rem % 60)
-}
-
-#[derive(Debug, PartialEq)]
-enum StopReason {
-    Done,
-    Signal,
-    Failed(String),
-}
-
-pub fn up(a: &CellUpArgs) -> Result<()> {
+/// Phase 1: the config, the overrides and every file a node would refuse, checked before any
+/// node runs; the run's folder and effective config written.
+pub fn preflight(a: &CellUpArgs) -> Result<RunPlan> {
     let mut config = CellConfig::load(a.config.as_deref())?;
-    if let Some(p) = &a.planner {
-        config.grasp_planner.planner = p.clone();
+    if let Some(p) = a.planner {
+        config.grasp_planner.planner = p;
     }
     if let Some(ns) = &a.namespace {
         config.bus.namespace = ns.clone();
@@ -314,34 +271,36 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
     }
     config.validate().context("the cell config with the command-line overrides")?;
     let topics = Topics::load(a.topics.as_deref())?;
-    // Everything a node would refuse at start, refused now, before any node runs.
+    config.hardware.load_sim_config()?;
     let bridge = match (&a.bridge, a.remote_planner) {
         (Some(path), true) => {
             let b = condex_bus::bridge::BridgeConfig::load(Some(path), &topics)?;
             if !b.into_cell.iter().any(|t| t.topic == topics.grasp_command) {
-                bail!("--remote-planner: the bridge config {} does not take {:?} in (add it to `into_cell`, with [auth])", path.display(), topics.grasp_command);
+                bail!(
+                    "--remote-planner: the bridge config {} does not take {:?} in (add it to `into_cell`, with [auth])",
+                    path.display(),
+                    topics.grasp_command
+                );
             }
             Some(path.clone())
         }
         (Some(_), false) => bail!("--bridge is for --remote-planner (a bridge for telemetry alone runs as `condex node bridge`)"),
         _ => {
-            let setup = crate::nodes::grasp_planner::PlannerSetup::load(&config)?;
-            drop(setup);
+            crate::nodes::grasp_planner::PlannerSetup::load(&config)?;
             None
         }
     };
-    let run_id = a.run_id.clone().unwrap_or_else(|| format!("{}-{}", utc_stamp(), config.grasp_planner.planner));
+    let run_id =
+        a.run_id.clone().unwrap_or_else(|| format!("{}-{}", condex_record::time::utc_stamp(), config.grasp_planner.planner.name()));
     let run_dir = config.launcher.logs_dir.join(&run_id);
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating the run's log folder {}", run_dir.display()))?;
     // The effective config names the arithmetic "auto" resolves to on this machine, so the
     // recording replays with the scores it was made with, or says why it cannot.
-    if config.grasp_planner.inference == "auto" {
-        config.grasp_planner.inference = if condex_model::amx::available() { "bf16" } else { "f32" }.into();
+    if config.grasp_planner.inference == Inference::Auto {
+        config.grasp_planner.inference = if condex_model::amx::available() { Inference::Bf16 } else { Inference::F32 };
     }
     let config_path = run_dir.join("cell.toml");
     std::fs::write(&config_path, toml::to_string(&config)?).with_context(|| format!("writing {}", config_path.display()))?;
-    let ns = config.bus.namespace.clone();
-    let l = config.launcher.clone();
     let recording = (!a.no_record).then(|| a.record.clone().unwrap_or_else(|| run_dir.join("cell.mcap")));
     if let Some(r) = recording.as_ref().filter(|r| r.exists()) {
         bail!("the recording {} exists: a recording is never overwritten; give another --record path or --run-id", r.display());
@@ -351,71 +310,102 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
     {
         std::fs::create_dir_all(dir).with_context(|| format!("creating the recording's folder {}", dir.display()))?;
     }
-    let max_attempts = config.grasp_planner.max_attempts;
-    println!("condex cell up: run {run_id}, {} planner, {} objects, logs in {}", config.grasp_planner.planner, if a.objects == 0 { "unlimited".to_string() } else { a.objects.to_string() }, run_dir.display());
+    Ok(RunPlan { config, topics, topics_path: a.topics.clone(), run_id, run_dir, config_path, recording, bridge, objects: a.objects })
+}
 
-    let bus = Bus::open("cell-up", &ns)?;
-    bus.reap_dead_peers();
-    let outcomes = bus.subscriber::<GraspOutcome>(&topics.grasp_outcome)?;
-    let commands = bus.subscriber::<GraspCommand>(&topics.grasp_command)?;
-    let arm = bus.subscriber::<ArmState>(&topics.arm_state)?;
-    let mut estop = bus.publisher::<EStop>(&topics.estop, "")?;
-    let started_ns = condex_msgs::now_ns();
-    let t0 = Instant::now();
+#[derive(Debug, PartialEq)]
+pub enum StopReason {
+    Done,
+    Signal,
+    Failed(String),
+}
 
-    let mut children: Vec<NodeChild> = Vec::new();
-    let mut failure = None;
-    for name in &l.order {
-        let mut name = NodeName::parse(name).expect("validated");
-        if name == NodeName::Recorder && recording.is_none() {
-            continue;
+/// The running cell: its nodes and what the launcher reads from the bus.
+pub struct Cell {
+    bus: Bus,
+    readiness: Readiness,
+    outcomes: Subscriber<GraspOutcome>,
+    commands: Subscriber<GraspCommand>,
+    arm: Subscriber<ArmState>,
+    estop: Publisher<EStop>,
+    started_ns: u64,
+    t0: Instant,
+    children: Vec<NodeChild>,
+    grasps: Vec<GraspRecord>,
+    outcome_times_s: Vec<f64>,
+}
+
+impl Cell {
+    /// Phase 2: the nodes in order, each once the previous is ready. A node that fails to
+    /// get ready is returned as the error beside the cell, whose started nodes the shutdown
+    /// stops.
+    pub fn start(plan: &RunPlan) -> Result<(Self, Option<anyhow::Error>)> {
+        let topics = &plan.topics;
+        let bus = Bus::open("cell-up", &plan.config.bus.namespace)?;
+        bus.reap_dead_peers();
+        let mut cell = Cell {
+            readiness: Readiness::open(&bus, topics)?,
+            outcomes: bus.subscriber::<GraspOutcome>(&topics.grasp_outcome)?,
+            commands: bus.subscriber::<GraspCommand>(&topics.grasp_command)?,
+            arm: bus.subscriber::<ArmState>(&topics.arm_state)?,
+            estop: bus.publisher::<EStop>(&topics.estop, "")?,
+            bus,
+            started_ns: condex_msgs::now_ns(),
+            t0: Instant::now(),
+            children: Vec::new(),
+            grasps: Vec::new(),
+            outcome_times_s: Vec::new(),
+        };
+        let ready_timeout = Duration::from_secs(plan.config.launcher.ready_timeout_s);
+        for name in plan.nodes() {
+            let log = plan.run_dir.join(format!("{}.log", name.as_str()));
+            let child = plan.spawn(name, &log, 0)?;
+            tracing::info!("started {} (pid {})", name.as_str(), child.id());
+            cell.children.push(NodeChild { name, child, log, restarts: 0 });
+            let c = cell.children.last_mut().expect("just pushed");
+            if let Err(e) = cell.readiness.wait(c, ready_timeout, &cell.bus) {
+                return Ok((cell, Some(e)));
+            }
+            println!("  {} ready", name.as_str());
         }
-        if name == NodeName::GraspPlanner && bridge.is_some() {
-            name = NodeName::Bridge;
-        }
-        let log = run_dir.join(format!("{}.log", name.as_str()));
-        let child = spawn(name, &config_path, a.topics.as_deref(), &ns, &log, &node_args(name, recording.as_deref(), bridge.as_deref(), 0))?;
-        tracing::info!("started {} (pid {})", name.as_str(), child.id());
-        children.push(NodeChild { name, child, log, restarts: 0 });
-        let c = children.last_mut().expect("just pushed");
-        if let Err(e) = wait_ready(c, 0, Duration::from_secs(l.ready_timeout_s), &bus) {
-            failure = Some(e);
-            break;
-        }
-        println!("  {} ready", name.as_str());
+        Ok((cell, None))
     }
 
-    let mut grasps: Vec<GraspRecord> = Vec::new();
-    let mut outcome_times_s: Vec<f64> = Vec::new();
-    let mut sent: BTreeMap<u64, (f64, Option<f64>)> = BTreeMap::new();
-    let mut last_progress = Instant::now();
-    let mut pending_restart: Vec<(usize, Instant)> = Vec::new();
-    let mut last_mode = None;
-    let mut last_reap = Instant::now();
-    let reason = if let Some(e) = failure {
-        StopReason::Failed(format!("{e:#}"))
-    } else {
+    fn done_objects(&self, max_attempts: u32) -> usize {
+        Summary::of(&self.grasps, &self.outcome_times_s, max_attempts).objects
+    }
+
+    /// Phase 3: until the objects are done, a signal, or something the launcher cannot fix.
+    pub fn supervise(&mut self, plan: &RunPlan) -> Result<StopReason> {
+        let l = &plan.config.launcher;
+        let max_attempts = plan.config.grasp_planner.max_attempts;
+        let mut sent: BTreeMap<u64, (f64, Option<f64>)> = BTreeMap::new();
+        let mut last_progress = Instant::now();
+        let mut pending_restart: Vec<(usize, Instant)> = Vec::new();
+        let mut last_mode = None;
+        let mut last_reap = Instant::now();
         println!("cell running (Ctrl-C stops it with the arm at rest)");
         loop {
             std::thread::sleep(Duration::from_millis(20));
-            if bus.termination_requested() {
-                break StopReason::Signal;
+            if self.bus.termination_requested() {
+                return Ok(StopReason::Signal);
             }
             if last_reap.elapsed() > Duration::from_secs(1) {
-                bus.reap_dead_peers();
+                self.bus.reap_dead_peers();
+                self.readiness.update()?;
                 last_reap = Instant::now();
             }
-            while let Some(c) = commands.receive()? {
+            while let Some(c) = self.commands.receive()? {
                 let latency = (c.frame_stamp_ns > 0).then(|| c.header.stamp_ns.saturating_sub(c.frame_stamp_ns) as f64 * 1e-6);
-                sent.insert(c.grasp_id, (t0.elapsed().as_secs_f64(), latency));
+                sent.insert(c.grasp_id, (self.t0.elapsed().as_secs_f64(), latency));
             }
-            while let Some(o) = outcomes.receive()? {
-                if o.header.stamp_ns < started_ns || o.object_id == 0 {
+            while let Some(o) = self.outcomes.receive()? {
+                if o.header.stamp_ns < self.started_ns || o.object_id == 0 {
                     continue; // the history of an earlier run, or a grasp nobody planned
                 }
-                let now_s = t0.elapsed().as_secs_f64();
+                let now_s = self.t0.elapsed().as_secs_f64();
                 let (at, latency) = sent.get(&o.grasp_id).copied().map_or((None, None), |(t, l)| (Some(t), l));
-                grasps.push(GraspRecord {
+                self.grasps.push(GraspRecord {
                     grasp_id: o.grasp_id,
                     object_id: o.object_id,
                     attempt: o.attempt,
@@ -423,131 +413,185 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
                     frame_to_command_ms: latency,
                     execution_s: at.map(|t| now_s - t),
                 });
-                outcome_times_s.push(now_s);
+                self.outcome_times_s.push(now_s);
                 last_progress = Instant::now();
-                let done = Summary::of(&grasps, &outcome_times_s, max_attempts).objects;
                 println!(
                     "  object {} attempt {}: {} ({} of {} objects done)",
                     o.object_id,
                     o.attempt,
                     if o.success == 1 { "success" } else { "failure" },
-                    done,
-                    if a.objects == 0 { "-".to_string() } else { a.objects.to_string() }
+                    self.done_objects(max_attempts),
+                    if plan.objects == 0 { "-".to_string() } else { plan.objects.to_string() }
                 );
             }
-            if a.objects > 0 && Summary::of(&grasps, &outcome_times_s, max_attempts).objects >= a.objects as usize {
-                break StopReason::Done;
+            if plan.objects > 0 && self.done_objects(max_attempts) >= plan.objects as usize {
+                return Ok(StopReason::Done);
             }
-            if let Some(s) = arm.latest()? {
+            if let Some(s) = self.arm.latest()? {
                 let mode = ArmMode::from_code(s.mode);
                 if mode != last_mode && mode == Some(ArmMode::Faulted) {
-                    break StopReason::Failed("arm-control faulted (its log says why); the cell stopped with the arm at rest: check the cell, then start it again".into());
+                    return Ok(StopReason::Failed("arm-control faulted (its log says why); the cell stopped with the arm at rest: check the cell, then start it again".into()));
                 }
                 last_mode = mode;
             }
             if last_progress.elapsed() > Duration::from_secs(l.stall_timeout_s) {
-                break StopReason::Failed(format!("no grasp outcome for {} s (launcher.stall_timeout_s): the cell is stuck; see the node logs in {}", l.stall_timeout_s, run_dir.display()));
+                return Ok(StopReason::Failed(format!(
+                    "no grasp outcome for {} s (launcher.stall_timeout_s): the cell is stuck; see the node logs in {}",
+                    l.stall_timeout_s,
+                    plan.run_dir.display()
+                )));
             }
-            // Supervision.
-            let mut stop = None;
-            for (i, c) in children.iter_mut().enumerate() {
-                if pending_restart.iter().any(|(j, _)| *j == i) {
-                    continue;
-                }
-                let Some(status) = c.child.try_wait()? else { continue };
-                // The bridge stands in for the planner, and restarts like it.
-                let policy = l.restart[if c.name == NodeName::Bridge { NodeName::GraspPlanner.as_str() } else { c.name.as_str() }];
-                match policy {
-                    Restart::Always if c.restarts < l.max_restarts => {
-                        tracing::warn!("{} exited ({status}); restarting it in {} ms ({} of {} restarts)", c.name.as_str(), l.restart_delay_ms, c.restarts + 1, l.max_restarts);
-                        println!("  {} exited ({status}): restarting", c.name.as_str());
-                        pending_restart.push((i, Instant::now() + Duration::from_millis(l.restart_delay_ms)));
-                    }
-                    Restart::Always => {
-                        stop = Some(format!("{} exited ({status}) after {} restarts (launcher.max_restarts); the end of its log:\n{}", c.name.as_str(), c.restarts, log_tail(&c.log, 15)));
-                    }
-                    Restart::StopCell => {
-                        stop = Some(format!("{} exited ({status}) and its restart policy is stop-cell; the end of its log:\n{}", c.name.as_str(), log_tail(&c.log, 15)));
-                    }
-                }
-            }
-            if let Some(why) = stop {
-                break StopReason::Failed(why);
+            if let Some(why) = self.exited(l, &mut pending_restart)? {
+                return Ok(StopReason::Failed(why));
             }
             let now = Instant::now();
             let due: Vec<usize> = pending_restart.iter().filter(|(_, t)| *t <= now).map(|(i, _)| *i).collect();
             pending_restart.retain(|(_, t)| *t > now);
             for i in due {
-                let c = &mut children[i];
-                let offset = std::fs::metadata(&c.log).map(|m| m.len() as usize).unwrap_or(0);
-                c.child = spawn(c.name, &config_path, a.topics.as_deref(), &ns, &c.log, &node_args(c.name, recording.as_deref(), bridge.as_deref(), c.restarts + 1))?;
-                c.restarts += 1;
-                tracing::info!("restarted {} (pid {})", c.name.as_str(), c.child.id());
-                if let Err(e) = wait_ready(c, offset, Duration::from_secs(l.ready_timeout_s), &bus) {
-                    tracing::error!("{e:#}");
-                }
+                self.restart(plan, i)?;
                 last_progress = Instant::now();
             }
         }
-    };
-
-    // The orderly stop.
-    println!("stopping the cell ({})", match &reason {
-        StopReason::Done => "the objects are done".to_string(),
-        StopReason::Signal => "signal".to_string(),
-        StopReason::Failed(_) => "error".to_string(),
-    });
-    let stop_timeout = Duration::from_secs(l.stop_timeout_s);
-    // No new grasps: the planner (or the bridge that brings a remote planner's) goes first.
-    if let Some(c) = children.iter_mut().find(|c| matches!(c.name, NodeName::GraspPlanner | NodeName::Bridge)) {
-        stop_child(c, stop_timeout);
-    }
-    let arm_alive = children.iter_mut().any(|c| c.name == NodeName::ArmControl && matches!(c.child.try_wait(), Ok(None)));
-    if arm_alive {
-        bring_to_rest(&arm, &mut estop, Duration::from_secs(l.finish_grasp_timeout_s))?;
-    }
-    for c in children.iter_mut().rev() {
-        stop_child(c, stop_timeout);
     }
 
-    let summary = Summary::of(&grasps, &outcome_times_s, max_attempts);
-    let recordings: Vec<PathBuf> = match (&recording, children.iter().find(|c| c.name == NodeName::Recorder)) {
-        (Some(first), Some(c)) => (0..=c.restarts).map(|i| recording_path(first, i)).collect(),
-        _ => Vec::new(),
-    };
-    let json = serde_json::json!({
-        "run_id": run_id,
-        "planner": config.grasp_planner.planner,
-        "policy": config.grasp_planner.policy,
-        "objects_requested": a.objects,
-        "summary": summary,
-        "grasps": grasps,
-        "restarts": children.iter().map(|c| (c.name.as_str(), c.restarts)).collect::<BTreeMap<_, _>>(),
-        "stop": format!("{reason:?}"),
-        "recordings": recordings,
-    });
-    let summary_path = run_dir.join("summary.json");
-    std::fs::write(&summary_path, serde_json::to_string_pretty(&json)?).with_context(|| format!("writing {}", summary_path.display()))?;
-    println!("summary ({} planner, {}):", config.grasp_planner.planner, summary_path.display());
-    for line in summary.lines() {
-        println!("{line}");
+    /// Applies each exited node's restart policy: schedules restarts, or says why the cell
+    /// must stop.
+    fn exited(&mut self, l: &LauncherConfig, pending_restart: &mut Vec<(usize, Instant)>) -> Result<Option<String>> {
+        for (i, c) in self.children.iter_mut().enumerate() {
+            if pending_restart.iter().any(|(j, _)| *j == i) {
+                continue;
+            }
+            let Some(status) = c.child.try_wait()? else { continue };
+            // The bridge stands in for the planner, and restarts like it.
+            let policy = l.restart[&if c.name == NodeName::Bridge { NodeName::GraspPlanner } else { c.name }];
+            match policy {
+                Restart::Always if c.restarts < l.max_restarts => {
+                    tracing::warn!(
+                        "{} exited ({status}); restarting it in {} ms ({} of {} restarts)",
+                        c.name.as_str(),
+                        l.restart_delay_ms,
+                        c.restarts + 1,
+                        l.max_restarts
+                    );
+                    println!("  {} exited ({status}): restarting", c.name.as_str());
+                    pending_restart.push((i, Instant::now() + Duration::from_millis(l.restart_delay_ms)));
+                }
+                Restart::Always => {
+                    return Ok(Some(format!(
+                        "{} exited ({status}) after {} restarts (launcher.max_restarts); the end of its log:\n{}",
+                        c.name.as_str(),
+                        c.restarts,
+                        log_tail(&c.log, 15)
+                    )));
+                }
+                Restart::StopCell => {
+                    return Ok(Some(format!(
+                        "{} exited ({status}) and its restart policy is stop-cell; the end of its log:\n{}",
+                        c.name.as_str(),
+                        log_tail(&c.log, 15)
+                    )));
+                }
+            }
+        }
+        Ok(None)
     }
-    for r in &recordings {
-        println!("recording: {} (`condex record info {}`; open it in Foxglove)", r.display(), r.display());
+
+    fn restart(&mut self, plan: &RunPlan, i: usize) -> Result<()> {
+        let c = &mut self.children[i];
+        c.child = plan.spawn(c.name, &c.log, c.restarts + 1)?;
+        c.restarts += 1;
+        tracing::info!("restarted {} (pid {})", c.name.as_str(), c.child.id());
+        if let Err(e) = self.readiness.wait(c, Duration::from_secs(plan.config.launcher.ready_timeout_s), &self.bus) {
+            tracing::error!("{e:#}");
+        }
+        Ok(())
     }
-    match reason {
-        StopReason::Failed(why) => bail!("the cell stopped: {why}"),
-        StopReason::Done | StopReason::Signal => Ok(()),
+
+    /// Phase 4: the orderly stop, then the summary (printed, and in `summary.json`).
+    pub fn shutdown(mut self, plan: &RunPlan, reason: StopReason) -> Result<()> {
+        let l = &plan.config.launcher;
+        println!(
+            "stopping the cell ({})",
+            match &reason {
+                StopReason::Done => "the objects are done",
+                StopReason::Signal => "signal",
+                StopReason::Failed(_) => "error",
+            }
+        );
+        let stop_timeout = Duration::from_secs(l.stop_timeout_s);
+        // No new grasps: the planner (or the bridge that brings a remote planner's) goes first.
+        if let Some(c) = self.children.iter_mut().find(|c| matches!(c.name, NodeName::GraspPlanner | NodeName::Bridge)) {
+            stop_child(c, stop_timeout);
+        }
+        let arm_alive = self.children.iter_mut().any(|c| c.name == NodeName::ArmControl && matches!(c.child.try_wait(), Ok(None)));
+        if arm_alive {
+            bring_to_rest(&self.arm, &mut self.estop, Duration::from_secs(l.finish_grasp_timeout_s))?;
+        }
+        for c in self.children.iter_mut().rev() {
+            stop_child(c, stop_timeout);
+        }
+
+        let max_attempts = plan.config.grasp_planner.max_attempts;
+        let summary = Summary::of(&self.grasps, &self.outcome_times_s, max_attempts);
+        let recordings: Vec<PathBuf> = match (&plan.recording, self.children.iter().find(|c| c.name == NodeName::Recorder)) {
+            (Some(first), Some(c)) => (0..=c.restarts).map(|i| recording_path(first, i)).collect(),
+            _ => Vec::new(),
+        };
+        let planner = plan.config.grasp_planner.planner.name();
+        let json = serde_json::json!({
+            "run_id": plan.run_id,
+            "planner": planner,
+            "policy": plan.config.grasp_planner.policy,
+            "objects_requested": plan.objects,
+            "summary": summary,
+            "grasps": self.grasps,
+            "restarts": self.children.iter().map(|c| (c.name.as_str(), c.restarts)).collect::<BTreeMap<_, _>>(),
+            "stop": format!("{reason:?}"),
+            "recordings": recordings,
+        });
+        let summary_path = plan.run_dir.join("summary.json");
+        std::fs::write(&summary_path, serde_json::to_string_pretty(&json)?)
+            .with_context(|| format!("writing {}", summary_path.display()))?;
+        println!("summary ({planner} planner, {}):", summary_path.display());
+        for line in summary.lines() {
+            println!("{line}");
+        }
+        for r in &recordings {
+            println!("recording: {} (`condex record info {}`; open it in Foxglove)", r.display(), r.display());
+        }
+        match reason {
+            StopReason::Failed(why) => bail!("the cell stopped: {why}"),
+            StopReason::Done | StopReason::Signal => Ok(()),
+        }
     }
 }
 
-pub(crate) fn resting(s: &ArmState) -> bool {
+/// `condex cell up`: preflight, start, supervise, shutdown.
+pub fn up(a: &CellUpArgs) -> Result<()> {
+    let plan = preflight(a)?;
+    println!(
+        "condex cell up: run {}, {} planner, {} objects, logs in {}",
+        plan.run_id,
+        plan.config.grasp_planner.planner.name(),
+        if a.objects == 0 { "unlimited".to_string() } else { a.objects.to_string() },
+        plan.run_dir.display()
+    );
+    let (mut cell, failed_start) = Cell::start(&plan)?;
+    let reason = match failed_start {
+        Some(e) => StopReason::Failed(format!("{e:#}")),
+        None => cell.supervise(&plan).unwrap_or_else(|e| StopReason::Failed(format!("{e:#}"))),
+    };
+    cell.shutdown(&plan, reason)
+}
+
+/// The arm at rest for the launcher: not braking, no motion phase, every joint still.
+pub fn resting(s: &ArmState) -> bool {
     s.mode != ArmMode::Stopping.code() && s.phase == Phase::None.code() && s.dq.iter().all(|v| v.abs() < 1e-3)
 }
 
 /// Lets a grasp in progress finish (the arm back home at rest) for up to `finish`; then an
 /// e-stop brakes it, and this waits for it to rest.
-fn bring_to_rest(arm: &condex_bus::Subscriber<ArmState>, estop: &mut condex_bus::Publisher<EStop>, finish: Duration) -> Result<()> {
+fn bring_to_rest(arm: &Subscriber<ArmState>, estop: &mut Publisher<EStop>, finish: Duration) -> Result<()> {
     let start = Instant::now();
     while start.elapsed() < finish {
         if arm.latest()?.is_some_and(|s| resting(&s)) {
@@ -585,7 +629,15 @@ mod tests {
     fn the_summary_counts_objects_attempts_and_rates() {
         // Object 1: first try. Object 2: fail, success. Object 3: three failures. Object 4:
         // one failure, still going (not counted).
-        let grasps = [g(1, 1, 1, true), g(2, 2, 1, false), g(3, 2, 2, true), g(4, 3, 1, false), g(5, 3, 2, false), g(6, 3, 3, false), g(7, 4, 1, false)];
+        let grasps = [
+            g(1, 1, 1, true),
+            g(2, 2, 1, false),
+            g(3, 2, 2, true),
+            g(4, 3, 1, false),
+            g(5, 3, 2, false),
+            g(6, 3, 3, false),
+            g(7, 4, 1, false),
+        ];
         let times = [10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0];
         let s = Summary::of(&grasps, &times, 3);
         assert_eq!(s.objects, 3);
@@ -599,12 +651,5 @@ mod tests {
         // 10 -> 30 (20 s), object 3: 30 -> 60 (30 s); object 1 has no outcome before it.
         assert!((s.object_time_s_mean - 25.0).abs() < 1e-12);
         assert_eq!(s.lines().iter().find(|l| l.starts_with("success within 3")).unwrap(), "success within 3 attempts: 0.67");
-    }
-
-    #[test]
-    fn utc_stamps_are_dates() {
-        let s = utc_stamp();
-        assert_eq!(s.len(), 15, "{s}");
-        assert!(s.starts_with("20"), "{s}");
     }
 }

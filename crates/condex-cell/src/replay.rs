@@ -19,10 +19,10 @@
 //! The planner draws its random candidates from a stream per grasp id, so a replay
 //! reproduces them however many frames the original run planned on without a grasp.
 
-use crate::cell::{NodeChild, log_tail, spawn, stop_child, utc_stamp, wait_ready};
-use crate::cell_config::CellConfig;
+use crate::config::CellConfig;
 use crate::nodes::NodeName;
 use crate::nodes::grasp_planner::resting;
+use crate::process::{NodeChild, Readiness, log_tail, spawn, stop_child};
 use anyhow::{Context, Result, bail};
 use condex_bus::{Bus, Topics};
 use condex_msgs::{ArmState, GraspCommand, GraspOutcome, GripperState, RawDepthFrame, now_ns};
@@ -79,9 +79,14 @@ fn first_pass(path: &Path, topics: &Topics) -> Result<Plan> {
                     c.condex_type(path)?;
                     seen.insert(c.topic.clone());
                 }
-                Event::Metadata { name, metadata } if name == crate::nodes::recorder::CELL_METADATA => plan.cell_toml = metadata.get("cell_toml").cloned(),
+                Event::Metadata { name, metadata } if name == crate::nodes::recorder::CELL_METADATA => {
+                    plan.cell_toml = metadata.get("cell_toml").cloned()
+                }
                 Event::Message { channel, data, .. } if channel.topic == topics.grasp_command => {
-                    plan.commands.push(encode::decode_json::<GraspCommand>(data).map_err(|w| anyhow::anyhow!("{}: a grasp command: {w}", path.display()))?);
+                    plan.commands.push(
+                        encode::decode_json::<GraspCommand>(data)
+                            .map_err(|w| anyhow::anyhow!("{}: a grasp command: {w}", path.display()))?,
+                    );
                 }
                 Event::Message { channel, header, .. } if channel.topic == topics.raw_depth => {
                     plan.frames += 1;
@@ -103,9 +108,20 @@ fn first_pass(path: &Path, topics: &Topics) -> Result<Plan> {
         return Err(e);
     }
     if let Err(d) = end {
-        bail!("{}: damaged at byte offset {}: {}; `condex record recover {}` saves what is readable, then replay that", path.display(), d.offset, d.what, path.display());
+        bail!(
+            "{}: damaged at byte offset {}: {}; `condex record recover {}` saves what is readable, then replay that",
+            path.display(),
+            d.offset,
+            d.what,
+            path.display()
+        );
     }
-    for (field, topic) in [("raw_depth", &topics.raw_depth), ("arm_state", &topics.arm_state), ("grasp_command", &topics.grasp_command), ("grasp_outcome", &topics.grasp_outcome)] {
+    for (field, topic) in [
+        ("raw_depth", &topics.raw_depth),
+        ("arm_state", &topics.arm_state),
+        ("grasp_command", &topics.grasp_command),
+        ("grasp_outcome", &topics.grasp_outcome),
+    ] {
         if !seen.contains(topic.as_str()) {
             bail!("{}: no {topic:?} channel; replay needs {field} recorded (recorder.topics)", path.display());
         }
@@ -150,7 +166,13 @@ fn difference(recorded: &GraspCommand, live: &GraspCommand) -> Option<String> {
         return Some(format!("{name}: recorded {r}, replayed {l}"));
     }
     if let Some(i) = (0..recorded.crop.len()).find(|&i| recorded.crop[i].to_bits() != live.crop[i].to_bits()) {
-        return Some(format!("crop[{i}] (row {}, column {}): recorded {:?}, replayed {:?}", i / 32, i % 32, recorded.crop[i], live.crop[i]));
+        return Some(format!(
+            "crop[{i}] (row {}, column {}): recorded {:?}, replayed {:?}",
+            i / 32,
+            i % 32,
+            recorded.crop[i],
+            live.crop[i]
+        ));
     }
     None
 }
@@ -178,16 +200,22 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
     let mut config = match (&a.config, &plan.cell_toml) {
         (Some(p), _) => CellConfig::load(Some(p))?,
         (None, Some(text)) => {
-            let c: CellConfig = toml::from_str(text).with_context(|| format!("{}: the recorded cell config (condex.cell metadata)", a.file.display()))?;
+            let c: CellConfig =
+                toml::from_str(text).with_context(|| format!("{}: the recorded cell config (condex.cell metadata)", a.file.display()))?;
             c.validate().with_context(|| format!("{}: the recorded cell config", a.file.display()))?;
             c
         }
-        (None, None) => bail!("{}: no recorded cell config (condex.cell metadata); give the one it ran with: --config FILE", a.file.display()),
+        (None, None) => {
+            bail!("{}: no recorded cell config (condex.cell metadata); give the one it ran with: --config FILE", a.file.display())
+        }
     };
     config.bus.namespace = a.namespace.clone().unwrap_or_else(|| format!("replay-{}", std::process::id()));
+    // The replay publishes the recorded raw frames where the simulated camera does: the
+    // ingest reads them from there, whatever camera made the recording.
+    config.hardware.camera = crate::config::CameraBackend::Sim;
     config.validate()?;
     let settle = Duration::from_millis(config.grasp_planner.settle_ms) + Duration::from_millis(100);
-    let run_id = a.run_id.clone().unwrap_or_else(|| format!("{}-replay", utc_stamp()));
+    let run_id = a.run_id.clone().unwrap_or_else(|| format!("{}-replay", condex_record::time::utc_stamp()));
     let run_dir = a.logs_dir.join(&run_id);
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
     let config_path = run_dir.join("cell.toml");
@@ -199,7 +227,7 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         plan.commands.len(),
         plan.frames,
         frame_stamps.len(),
-        config.grasp_planner.planner,
+        config.grasp_planner.planner.name(),
         a.speed,
         run_dir.display()
     );
@@ -209,7 +237,10 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
     // Never into a running cell: the replayed trajectory node would command its arm.
     let peers = bus.live_peers();
     if !peers.is_empty() {
-        bail!("namespace {ns:?} has running nodes ({}): a live cell? replay needs a namespace of its own (leave out --namespace)", peers.join(", "));
+        bail!(
+            "namespace {ns:?} has running nodes ({}): a live cell? replay needs a namespace of its own (leave out --namespace)",
+            peers.join(", ")
+        );
     }
     let mut raw_pub = bus.publisher::<RawDepthFrame>(&topics.raw_depth, "camera_depth_optical_frame")?;
     let mut arm_pub = bus.publisher::<ArmState>(&topics.arm_state, "panda_link0")?;
@@ -217,23 +248,45 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
     let mut outcome_pub = bus.publisher::<GraspOutcome>(&topics.grasp_outcome, "panda_link0")?;
     let live_commands = bus.subscriber::<GraspCommand>(&topics.grasp_command)?;
 
+    let mut readiness = Readiness::open(&bus, &topics)?;
     let mut children: Vec<NodeChild> = Vec::new();
     let started = (|| -> Result<()> {
         for name in [NodeName::CameraIngest, NodeName::Trajectory, NodeName::GraspPlanner] {
             let log = run_dir.join(format!("{}.log", name.as_str()));
             let child = spawn(name, &config_path, a.topics.as_deref(), &ns, &log, &[])?;
             children.push(NodeChild { name, child, log, restarts: 0 });
-            wait_ready(children.last_mut().expect("pushed"), 0, Duration::from_secs(config.launcher.ready_timeout_s), &bus)?;
+            readiness.wait(children.last_mut().expect("pushed"), Duration::from_secs(config.launcher.ready_timeout_s), &bus)?;
             println!("  {} ready", name.as_str());
         }
         Ok(())
     })();
-    let result = started.and_then(|()| replay(a, &bus, &topics, &plan, &frame_stamps, settle, &mut raw_pub, &mut arm_pub, &mut gripper_pub, &mut outcome_pub, &live_commands, &mut children));
+    let result = started.and_then(|()| {
+        replay(
+            a,
+            &bus,
+            &topics,
+            &plan,
+            &frame_stamps,
+            settle,
+            &mut raw_pub,
+            &mut arm_pub,
+            &mut gripper_pub,
+            &mut outcome_pub,
+            &live_commands,
+            &mut children,
+        )
+    });
     for c in children.iter_mut().rev() {
         stop_child(c, Duration::from_secs(config.launcher.stop_timeout_s));
     }
     let report = result?;
-    println!("replayed {} grasp commands: {} identical, {} different; {} frames sent", report.compared, report.identical, report.compared - report.identical, report.frames_sent);
+    println!(
+        "replayed {} grasp commands: {} identical, {} different; {} frames sent",
+        report.compared,
+        report.identical,
+        report.compared - report.identical,
+        report.frames_sent
+    );
     if let Some(first) = &report.first_difference {
         println!("first difference: {first}");
     }
@@ -293,7 +346,11 @@ fn replay(
             } else if topic == topics.gripper_state {
                 gripper_pub.send(&encode::decode_json::<GripperState>(data).map_err(bad)?)?;
             } else if topic == topics.raw_depth && frame_stamps.contains(&header.publish_time) {
-                let unit = channel.metadata.get(encode::META_DEPTH_UNIT).and_then(|v| v.parse::<f32>().ok()).ok_or_else(|| bad(format!("the channel has no {} metadata", encode::META_DEPTH_UNIT)))?;
+                let unit = channel
+                    .metadata
+                    .get(encode::META_DEPTH_UNIT)
+                    .and_then(|v| v.parse::<f32>().ok())
+                    .ok_or_else(|| bad(format!("the channel has no {} metadata", encode::META_DEPTH_UNIT)))?;
                 encode::decode_raw_depth(data, unit, header.sequence, header.publish_time, &mut raw).map_err(bad)?;
                 // The planner takes a frame only once the arm has rested for settle_ms.
                 let rested = rest_since.unwrap_or_else(Instant::now) + settle;
@@ -318,11 +375,17 @@ fn replay(
                     if let Some(c) = live.receive()? {
                         break *c;
                     }
-                    if let Some(c) = children.iter_mut().find_map(|c| c.child.try_wait().ok().flatten().map(|s| (c.name, s, c.log.clone()))) {
+                    if let Some(c) = children.iter_mut().find_map(|c| c.child.try_wait().ok().flatten().map(|s| (c.name, s, c.log.clone())))
+                    {
                         bail!("{} exited ({}) during the replay; the end of its log:\n{}", c.0.as_str(), c.1, log_tail(&c.2, 15));
                     }
                     if waited.elapsed() > Duration::from_secs(60) {
-                        bail!("the stack sent no grasp command within 60 s for recorded grasp {} (object {}, attempt {}); see the grasp-planner log", recorded.grasp_id, recorded.object_id, recorded.attempt);
+                        bail!(
+                            "the stack sent no grasp command within 60 s for recorded grasp {} (object {}, attempt {}); see the grasp-planner log",
+                            recorded.grasp_id,
+                            recorded.object_id,
+                            recorded.attempt
+                        );
                     }
                     if bus.termination_requested() {
                         return Ok(false);
@@ -332,14 +395,22 @@ fn replay(
                 wall0 += waited.elapsed();
                 report.compared += 1;
                 let on_frame = frame_window.take().is_some_and(|(lo, hi)| (lo..=hi).contains(&live_cmd.frame_stamp_ns));
-                let diff = if on_frame { difference(&recorded, &live_cmd) } else { Some(format!("planned on another frame than the replayed one (capture stamp {})", live_cmd.frame_stamp_ns)) };
+                let diff = if on_frame {
+                    difference(&recorded, &live_cmd)
+                } else {
+                    Some(format!("planned on another frame than the replayed one (capture stamp {})", live_cmd.frame_stamp_ns))
+                };
                 match diff {
                     None => {
                         report.identical += 1;
-                        println!("  grasp {} (object {}, attempt {}): identical (quality {:.3})", recorded.grasp_id, recorded.object_id, recorded.attempt, recorded.quality);
+                        println!(
+                            "  grasp {} (object {}, attempt {}): identical (quality {:.3})",
+                            recorded.grasp_id, recorded.object_id, recorded.attempt, recorded.quality
+                        );
                     }
                     Some(d) => {
-                        let text = format!("grasp {} (object {}, attempt {}): {d}", recorded.grasp_id, recorded.object_id, recorded.attempt);
+                        let text =
+                            format!("grasp {} (object {}, attempt {}): {d}", recorded.grasp_id, recorded.object_id, recorded.attempt);
                         println!("  {text}");
                         if a.check {
                             bail!("replay check failed at the first difference: {text}");
@@ -374,7 +445,10 @@ fn replay(
     // A command the stack sent beyond the recorded ones is a difference too.
     std::thread::sleep(Duration::from_millis(300));
     if let Some(extra) = live.receive()? {
-        let text = format!("the stack sent grasp {} (object {}, attempt {}) that the recording does not have", extra.grasp_id, extra.object_id, extra.attempt);
+        let text = format!(
+            "the stack sent grasp {} (object {}, attempt {}) that the recording does not have",
+            extra.grasp_id, extra.object_id, extra.attempt
+        );
         if a.check {
             bail!("replay check failed: {text}");
         }

@@ -40,12 +40,15 @@ pub struct CollectArgs {
 const OBJECTS_PER_SHARD: u32 = 16;
 
 pub fn run(a: &CollectArgs) -> Result<()> {
-    let mut config = crate::load_config(a.config.as_deref())?;
+    let mut config = condex_sim::SimConfig::load(a.config.as_deref())?;
     if a.trials_per_object == 0 {
         bail!("--trials-per-object must be at least 1");
     }
     config.collection.trials_per_object = a.trials_per_object;
-    let calibration = crate::load_calibration(a.calibration.as_deref())?;
+    let calibration = match a.calibration.as_deref() {
+        None => condex_camera::CameraCalibration::sim_default(),
+        Some(p) => condex_camera::CameraCalibration::load(p).context("loading the camera calibration")?,
+    };
     let set = ObjectSet::load(&a.objects)?;
     let config_text = toml::to_string(&config).context("serializing the config")?;
     let run_info = RunInfo {
@@ -67,7 +70,10 @@ pub fn run(a: &CollectArgs) -> Result<()> {
     if missing.len() < writer.shard_count() as usize {
         tracing::info!(
             "resuming {}: {} of {} shards already done, {} objects to go",
-            a.out.display(), writer.shard_count() as usize - missing.len(), writer.shard_count(), todo_objects
+            a.out.display(),
+            writer.shard_count() as usize - missing.len(),
+            writer.shard_count(),
+            todo_objects
         );
     }
     let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));

@@ -46,7 +46,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
     let stats = crate::stats::run(&crate::stats::StatsArgs { dir: trials.clone(), plot: None, json: None })?;
     println!("4/4 a look at one object");
     let picture = a.out.join("grasps.png");
-    crate::plot::object_grasps(&objects, 0, a.seed, &picture)?;
+    condex_eval::plot::object_grasps(&objects, 0, a.seed, &picture)?;
     println!("wrote {}", picture.display());
     println!(
         "demo done: positive rate {:.3}, physics sensitivity {:.3}; see {} and {}",

@@ -1,33 +1,22 @@
-//! `condex`: the one binary of the stack. Every user command (object generation, data
-//! collection, dataset statistics, training, benchmarks, the demo, recordings) is a subcommand, and each
-//! node of the robot cell runs as `condex node <name>`.
+//! `condex`: the one binary of the stack, argument parsing and dispatch. Every user command
+//! (object generation, data collection, dataset statistics, training, evaluations,
+//! benchmarks, the demo, calibration, recordings, the cell and replay) is a subcommand, and
+//! each node of the robot cell runs as `condex node <name>`. The work is done by the
+//! libraries: `condex-cell` (the cell, its nodes, replay), `condex-eval`, `condex-bench`,
+//! `condex-sim`, `condex-dataset`, `condex-model`, `condex-record`.
 
-mod bench;
-mod bench_bridge;
-mod bench_cell;
-mod bench_control;
-mod bench_ipc;
-mod bench_model;
-mod bench_record;
 mod calibrate;
-mod cell;
-mod cell_config;
 mod collect;
 mod demo;
-mod eval;
-mod eval_ceiling;
-mod eval_grasp;
-mod eval_regrasp;
-mod nodes;
-mod plot;
 mod record;
-mod replay;
 mod stats;
 mod train;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::{Parser, Subcommand};
-use condex_camera::CameraCalibration;
+use condex_bench as bench;
+use condex_cell::{launcher, nodes, replay};
+use condex_eval as eval;
 use condex_sim::{DatasetKind, SimConfig};
 use std::path::{Path, PathBuf};
 
@@ -122,7 +111,7 @@ enum DatasetCommand {
 enum CellCommand {
     /// Start the cell (the simulated one on the embedded defaults), grasp `--objects` objects
     /// with regrasping, stop with the arm at rest and print the summary.
-    Up(cell::CellUpArgs),
+    Up(launcher::CellUpArgs),
 }
 
 #[derive(Subcommand)]
@@ -143,20 +132,20 @@ enum CalibrateCommand {
 #[derive(Subcommand)]
 enum BenchCommand {
     /// Grasp trials per second per core, rendering and sampling times.
-    Sim(bench::BenchSimArgs),
+    Sim(bench::sim::BenchSimArgs),
     /// Process-to-process latency: iceoryx2 vs zenoh vs a Unix socket, 1 KB to 4 MB.
-    Ipc(bench_ipc::BenchIpcArgs),
+    Ipc(bench::ipc::BenchIpcArgs),
     /// 1 kHz loop lateness under load, and ruckig's update time.
-    Control(bench_control::BenchControlArgs),
+    Control(bench::control::BenchControlArgs),
     /// The GQ-CNN in candle: inference and training throughput, the planner's scoring call.
-    Model(bench_model::BenchModelArgs),
+    Model(bench::model::BenchModelArgs),
     /// The cell's frame -> grasp command latency (ingest, segmentation, sampling, scoring)
     /// per policy.
-    Cell(bench_cell::BenchCellArgs),
+    Cell(bench::cell::BenchCellArgs),
     /// Depth frames through the zenoh bridge to a loopback peer: latency p50/p99.
-    Bridge(bench_bridge::BenchBridgeArgs),
+    Bridge(bench::bridge::BenchBridgeArgs),
     /// The recorder under a cell's traffic: MB/s written, compression, CPU share, drops.
-    Record(bench_record::BenchRecordArgs),
+    Record(bench::record::BenchRecordArgs),
 }
 
 /// Keeps the network's large tensors (several MB per layer at a planner's batch) in the heap:
@@ -187,18 +176,18 @@ fn main() {
         Command::Objects { command: ObjectsCommand::Generate(a) } => generate(&a).map(|_| ()),
         Command::Collect(a) => collect::run(&a),
         Command::Dataset { command: DatasetCommand::Stats(a) } => stats::run(&a).map(|_| ()),
-        Command::Bench { command: BenchCommand::Sim(a) } => bench::run(&a),
-        Command::Bench { command: BenchCommand::Ipc(a) } => bench_ipc::run(&a),
-        Command::Bench { command: BenchCommand::Control(a) } => bench_control::run(&a),
-        Command::Bench { command: BenchCommand::Model(a) } => bench_model::run(&a),
-        Command::Bench { command: BenchCommand::Cell(a) } => bench_cell::run(&a),
-        Command::Bench { command: BenchCommand::Record(a) } => bench_record::run(&a),
-        Command::Bench { command: BenchCommand::Bridge(a) } => bench_bridge::run(&a),
+        Command::Bench { command: BenchCommand::Sim(a) } => bench::sim::run(&a),
+        Command::Bench { command: BenchCommand::Ipc(a) } => bench::ipc::run(&a),
+        Command::Bench { command: BenchCommand::Control(a) } => bench::control::run(&a),
+        Command::Bench { command: BenchCommand::Model(a) } => bench::model::run(&a),
+        Command::Bench { command: BenchCommand::Cell(a) } => bench::cell::run(&a),
+        Command::Bench { command: BenchCommand::Record(a) } => bench::record::run(&a),
+        Command::Bench { command: BenchCommand::Bridge(a) } => bench::bridge::run(&a),
         Command::Demo(a) => demo::run(&a),
         Command::Train(a) => train::run(&a),
         Command::Eval(a) => eval::run(&a),
         Command::Node(a) => nodes::run(&a),
-        Command::Cell { command: CellCommand::Up(a) } => cell::up(&a),
+        Command::Cell { command: CellCommand::Up(a) } => launcher::up(&a),
         Command::Calibrate { command: CalibrateCommand::HandEye(a) } => calibrate::hand_eye(&a),
         Command::Record { command: RecordCommand::Info(a) } => record::info(&a),
         Command::Replay(a) => replay::run(&a),
@@ -210,19 +199,8 @@ fn main() {
     }
 }
 
-pub(crate) fn load_config(path: Option<&Path>) -> Result<SimConfig> {
-    Ok(SimConfig::load(path)?)
-}
-
-pub(crate) fn load_calibration(path: Option<&Path>) -> Result<CameraCalibration> {
-    match path {
-        None => Ok(CameraCalibration::sim_default()),
-        Some(p) => CameraCalibration::load(p).with_context(|| "loading the camera calibration"),
-    }
-}
-
 fn generate(a: &GenerateArgs) -> Result<condex_sim::objects::ObjectsManifest> {
-    let config = load_config(a.config.as_deref())?;
+    let config = SimConfig::load(a.config.as_deref())?;
     if a.instances_per_category == Some(0) {
         anyhow::bail!("--instances-per-category must be at least 1");
     }
@@ -242,13 +220,7 @@ fn generate(a: &GenerateArgs) -> Result<condex_sim::objects::ObjectsManifest> {
     Ok(manifest)
 }
 
-pub(crate) fn generate_objects(
-    dataset: DatasetKind,
-    instances: Option<u32>,
-    seed: u64,
-    out: &Path,
-    config: Option<PathBuf>,
-) -> Result<()> {
+pub(crate) fn generate_objects(dataset: DatasetKind, instances: Option<u32>, seed: u64, out: &Path, config: Option<PathBuf>) -> Result<()> {
     generate(&GenerateArgs { dataset, homogeneous: false, instances_per_category: instances, seed, out: out.to_owned(), config })
         .map(|_| ())
 }

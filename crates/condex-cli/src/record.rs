@@ -19,13 +19,6 @@ pub struct RecoverArgs {
     pub out: Option<PathBuf>,
 }
 
-fn utc(ns: u64) -> String {
-    let secs = (ns / 1_000_000_000) as i64;
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    let (y, m, d) = crate::calibrate::civil_from_days(days);
-    format!("{y:04}-{m:02}-{d:02} {:02}:{:02}:{:02}.{:03} UTC", rem / 3600, rem % 3600 / 60, rem % 60, ns % 1_000_000_000 / 1_000_000)
-}
-
 pub fn info(a: &InfoArgs) -> Result<()> {
     let info = condex_record::info(&a.file)?;
     if a.json {
@@ -36,13 +29,16 @@ pub fn info(a: &InfoArgs) -> Result<()> {
     println!("profile: {} ({})", info.profile, info.library);
     println!("messages: {}", info.messages);
     if info.messages > 0 {
-        println!("start: {}", utc(info.start_ns));
-        println!("end: {}", utc(info.end_ns));
+        println!("start: {}", condex_record::time::utc_text(info.start_ns));
+        println!("end: {}", condex_record::time::utc_text(info.end_ns));
         println!("duration: {:.1} s", info.duration_s());
     }
     match info.dropped() {
         Some(0) => println!("dropped: 0"),
-        Some(n) => println!("dropped: {n} (per topic: {})", info.recorder.as_ref().and_then(|r| r.get("channels")).map(String::as_str).unwrap_or("?")),
+        Some(n) => println!(
+            "dropped: {n} (per topic: {})",
+            info.recorder.as_ref().and_then(|r| r.get("channels")).map(String::as_str).unwrap_or("?")
+        ),
         None => println!("dropped: unknown (no condex.recorder record: not written by the condex recorder, or recovered)"),
     }
     let width = info.topics.iter().map(|t| t.topic.len()).max().unwrap_or(5).max(5);

@@ -35,7 +35,11 @@ pub fn run(a: &StatsArgs) -> Result<DatasetStats> {
     for c in &stats.categories {
         println!(
             "category {} ({}): positive rate {:.3} over {} trials on {} objects",
-            c.category, c.split.name(), c.positive_rate, c.trials, c.objects
+            c.category,
+            c.split.name(),
+            c.positive_rate,
+            c.trials,
+            c.objects
         );
     }
     let locality = outcome_locality(&dataset.rows()?, &dataset.manifest.objects);
@@ -52,7 +56,7 @@ pub fn run(a: &StatsArgs) -> Result<DatasetStats> {
     std::fs::write(&json_path, serde_json::to_string_pretty(&Report { stats: &stats, locality: &locality })? + "\n")
         .map_err(|e| anyhow::anyhow!("writing {}: {e}", json_path.display()))?;
     let plot_path = a.plot.clone().unwrap_or_else(|| a.dir.join("stats.png"));
-    crate::plot::dataset_stats(&stats, &plot_path)?;
+    condex_eval::plot::dataset_stats(&stats, &plot_path)?;
     println!("wrote {} and {}", json_path.display(), plot_path.display());
     Ok(stats)
 }
@@ -63,10 +67,8 @@ fn print_locality(l: &OutcomeLocality) {
         None => format!("over {:.0} cm", b.from_m * 100.0),
     };
     let line = |what: &str, bins: &[LocalityBin], unit: &str| {
-        let cells: Vec<String> = bins
-            .iter()
-            .map(|b| format!("{} {:.3} ({:+.3}, {} {unit})", range(b), b.positive_rate, b.excess, b.count))
-            .collect();
+        let cells: Vec<String> =
+            bins.iter().map(|b| format!("{} {:.3} ({:+.3}, {} {unit})", range(b), b.positive_rate, b.excess, b.count)).collect();
         println!("  {what}: {}", cells.join("; "));
     };
     println!(

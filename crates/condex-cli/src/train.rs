@@ -85,8 +85,16 @@ pub fn run(a: &TrainArgs) -> Result<()> {
     bar.finish_and_clear();
     println!(
         "trained {} ({} parameters) for {} steps in {:.0} s on {} objects ({} validation): best validation error {:.4} at step {}{}; wrote {}",
-        report.method.name(), report.parameters, report.steps, report.seconds, report.train_objects, report.val_objects,
-        report.best_val_error, report.best_step, if report.stopped_early { " (stopped early)" } else { "" }, a.out.display()
+        report.method.name(),
+        report.parameters,
+        report.steps,
+        report.seconds,
+        report.train_objects,
+        report.val_objects,
+        report.best_val_error,
+        report.best_step,
+        if report.stopped_early { " (stopped early)" } else { "" },
+        a.out.display()
     );
     Ok(())
 }

@@ -8,7 +8,7 @@ mod common;
 use common::wait_for;
 use condex_bus::{Bus, Topics};
 use condex_msgs::{ArmState, GraspCommand, Pose, wire};
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::Duration;
 use zenoh::Wait;
 
@@ -57,7 +57,7 @@ fn telemetry_goes_out_and_only_authenticated_commands_come_in() {
     );
     std::fs::write(dir.join("bridge.toml"), config).unwrap();
     let log = std::fs::File::create(dir.join("bridge.log")).unwrap();
-    let mut node = Command::new(common::condex_bin())
+    let mut node = common::command()
         .args(["node", "bridge", "--namespace", &ns, "--bridge"])
         .arg(dir.join("bridge.toml"))
         .env("RUST_LOG", "info")
@@ -114,7 +114,9 @@ fn telemetry_goes_out_and_only_authenticated_commands_come_in() {
         commands.receive().unwrap().map(|c| c.grasp_id)
     });
     assert_eq!(got, 42, "only the valid command comes in");
-    wait_for("the bridge to log the undecodable payloads", Duration::from_secs(10), || log_text().contains("does not decode").then_some(()));
+    wait_for("the bridge to log the undecodable payloads", Duration::from_secs(10), || {
+        log_text().contains("does not decode").then_some(())
+    });
     assert!(log_text().contains("layout version"), "the version mismatch is named:\n{}", log_text());
 
     // SAFETY: kill(2) on our own child.

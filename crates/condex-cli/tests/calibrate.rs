@@ -24,7 +24,8 @@ fn hand_eye_writes_the_transform_with_residuals() {
             Vector3::new(std::f64::consts::PI + 0.3 * (a * 0.7).sin(), 0.25 * (a * 1.1).cos(), 0.5 * (a * 0.4).sin()),
         );
         let camera_from_target = base_from_camera.inverse() * base_from_tcp * tcp_from_target;
-        text += &format!("[[pairs]]\nbase_from_tcp = {}\ncamera_from_target = {}\n", pose_toml(&base_from_tcp), pose_toml(&camera_from_target));
+        text +=
+            &format!("[[pairs]]\nbase_from_tcp = {}\ncamera_from_target = {}\n", pose_toml(&base_from_tcp), pose_toml(&camera_from_target));
     }
     let poses = dir.path().join("poses.toml");
     std::fs::write(&poses, &text).unwrap();

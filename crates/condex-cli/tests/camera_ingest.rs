@@ -27,12 +27,27 @@ fn ingest_fills_holes_and_rejects_bad_frames() {
         for (i, d) in f.data.iter_mut().enumerate() {
             // A 0.6 m plane with a dropped-out block of pixels and a few out-of-range spikes.
             let (x, y) = (i % 640, i / 640);
-            *d = if (100..140).contains(&x) && (200..260).contains(&y) { 0 } else if i % 997 == 0 { 9000 } else { 600 };
+            *d = if (100..140).contains(&x) && (200..260).contains(&y) {
+                0
+            } else if i % 997 == 0 {
+                9000
+            } else {
+                600
+            };
         }
     };
     // Wrong size, then a NaN unit, then a good frame: only the good one comes out.
-    raw.send_with(|f| { good(f); f.width = 320; f.height = 240; }).unwrap();
-    raw.send_with(|f| { good(f); f.depth_unit_m = f32::NAN; }).unwrap();
+    raw.send_with(|f| {
+        good(f);
+        f.width = 320;
+        f.height = 240;
+    })
+    .unwrap();
+    raw.send_with(|f| {
+        good(f);
+        f.depth_unit_m = f32::NAN;
+    })
+    .unwrap();
     std::thread::sleep(Duration::from_millis(300));
     raw.send_with(good).unwrap();
     let frame = wait_for("a metric frame", Duration::from_secs(10), || depth.receive().unwrap().map(|f| f.pixels().to_vec()));

@@ -14,7 +14,7 @@ use condex_bus::{Bus, Topics};
 use condex_msgs::{ArmState, GraspCommand, GraspOutcome, Heartbeat, Phase};
 use std::collections::HashMap;
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -31,7 +31,7 @@ impl Launcher {
         let logs = common::test_log_dir(&format!("cell/{tag}"));
         let out = logs.join("cell-up.out");
         let file = std::fs::File::create(&out).unwrap();
-        let child = Command::new(common::condex_bin())
+        let child = common::command()
             .args(["cell", "up", "--namespace", ns, "--run-id", "run", "--logs-dir"])
             .arg(&logs)
             .args(extra)
@@ -187,7 +187,14 @@ fn cell_up_grasps_objects_with_regrasping_and_stops_at_rest() {
     .unwrap_or_else(|| panic!("cell up did not finish 2 objects in 400 s\n{}", cell.everything()));
     let out = cell.output();
     assert!(status.success(), "cell up failed\n{}", cell.everything());
-    for line in ["objects: 2", "success on the first attempt: ", "success within 3 attempts: ", "mean attempts per object: ", "frame to command p50: ", "cycle time per attempt p50: "] {
+    for line in [
+        "objects: 2",
+        "success on the first attempt: ",
+        "success within 3 attempts: ",
+        "mean attempts per object: ",
+        "frame to command p50: ",
+        "cycle time per attempt p50: ",
+    ] {
         assert!(out.contains(line), "the summary lacks {line:?}\n{out}");
     }
     assert!(out.contains("the arm is at rest"), "{out}");
@@ -199,19 +206,41 @@ fn cell_up_grasps_objects_with_regrasping_and_stops_at_rest() {
     let (rec_commands, rec_outcomes, counts) = recorded_grasps(&mcap);
     assert_eq!(rec_commands, commands.iter().map(|c| c.grasp_id).collect::<Vec<_>>());
     assert_eq!(rec_outcomes, outcomes.iter().map(|o| o.grasp_id).collect::<Vec<_>>());
-    for topic in ["camera/raw_depth", "camera/depth", "camera/depth/calibration", "arm/state", "arm/setpoints", "tf", "grasp/scene", "grasp/candidates"] {
+    for topic in [
+        "camera/raw_depth",
+        "camera/depth",
+        "camera/depth/calibration",
+        "arm/state",
+        "arm/setpoints",
+        "tf",
+        "grasp/scene",
+        "grasp/candidates",
+    ] {
         assert!(counts.get(topic).copied().unwrap_or(0) > 0, "nothing recorded on {topic}: {counts:?}");
     }
     let info = common::condex(&["record", "info", mcap.to_str().unwrap()]);
     let text = common::text(&info);
     assert!(info.status.success() && text.contains("camera/raw_depth") && text.contains("foxglove.RawImage"), "{text}");
-    assert!(text.contains("dropped: 0"), "the recorder dropped messages:\n{text}\n{}", std::fs::read_to_string(cell.run_dir.join("recorder.log")).unwrap_or_default());
+    assert!(
+        text.contains("dropped: 0"),
+        "the recorder dropped messages:\n{text}\n{}",
+        std::fs::read_to_string(cell.run_dir.join("recorder.log")).unwrap_or_default()
+    );
     // Hardware-in-the-loop replay of the recording: the real ingest, planner and trajectory
     // on the recorded frames, arm states and outcomes reproduce every command bit for bit...
     let replay_logs = common::test_log_dir("cell/up-replay");
     let replay = |extra: &[&str]| {
-        Command::new(common::condex_bin())
-            .args(["replay", mcap.to_str().unwrap(), "--check", "--speed", "4", "--namespace", &format!("it-replay-{}", std::process::id()), "--logs-dir"])
+        common::command()
+            .args([
+                "replay",
+                mcap.to_str().unwrap(),
+                "--check",
+                "--speed",
+                "4",
+                "--namespace",
+                &format!("it-replay-{}", std::process::id()),
+                "--logs-dir",
+            ])
             .arg(&replay_logs)
             .args(extra)
             .output()
@@ -223,7 +252,7 @@ fn cell_up_grasps_objects_with_regrasping_and_stops_at_rest() {
     assert!(r.status.success() && text.contains(&format!("replayed {n} grasp commands: {n} identical, 0 different")), "{text}");
     // ...and the check fails, naming the first difference, when the stack plans otherwise
     // (another planner seed).
-    let base = std::fs::read_to_string("config/cell.toml").unwrap();
+    let base = std::fs::read_to_string(common::repo("config/cell.toml")).unwrap();
     assert!(base.contains("\nseed = 0\n"));
     let other = replay_logs.join("seed7.toml");
     std::fs::write(&other, base.replacen("\nseed = 0\n", "\nseed = 7\n", 1)).unwrap();
@@ -265,13 +294,15 @@ fn killed_planner_and_ingest_restart_and_the_arm_never_moves_without_a_command()
     let fail = |what: &str, cell: &Launcher| -> ! { panic!("{what}\n{}", cell.everything()) };
 
     // A grasp in flight: kill -9 the planner.
-    let first = common::try_wait_for(Duration::from_secs(120), || obs.next_command()).unwrap_or_else(|| fail("no first grasp command", &cell));
+    let first =
+        common::try_wait_for(Duration::from_secs(120), || obs.next_command()).unwrap_or_else(|| fail("no first grasp command", &cell));
     let planner_pid = obs.pids["grasp-planner"];
     // SAFETY: kill(2) on a node of this test's cell.
     unsafe { libc::kill(planner_pid as i32, libc::SIGKILL) };
     // The grasp in flight is finished; then the arm rests until the restarted planner
     // commands the next grasp.
-    let outcome = common::try_wait_for(Duration::from_secs(60), || obs.next_outcome()).unwrap_or_else(|| fail("the grasp in flight has no outcome", &cell));
+    let outcome = common::try_wait_for(Duration::from_secs(60), || obs.next_outcome())
+        .unwrap_or_else(|| fail("the grasp in flight has no outcome", &cell));
     assert_eq!(outcome.grasp_id, first.grasp_id);
     // kill -9 the recorder too (the first command went to its file seconds ago): the launcher
     // starts a new one on cell.1.mcap, and the killed file is recovered below.
@@ -304,7 +335,8 @@ fn killed_planner_and_ingest_restart_and_the_arm_never_moves_without_a_command()
     obs.poll_heartbeats();
     assert_ne!(obs.pids["grasp-planner"], planner_pid, "a new planner process");
     // The restarted planner carries on from the outcome history.
-    let expected = if outcome.success == 1 || outcome.attempt >= 3 { (outcome.object_id + 1, 1) } else { (outcome.object_id, outcome.attempt + 1) };
+    let expected =
+        if outcome.success == 1 || outcome.attempt >= 3 { (outcome.object_id + 1, 1) } else { (outcome.object_id, outcome.attempt + 1) };
     assert_eq!((next.object_id, next.attempt), expected, "the restarted planner resumes where the cell was");
     assert!(next.grasp_id > first.grasp_id);
     // kill -9 the ingest while that grasp runs: the next grasp needs a frame taken after the
@@ -314,13 +346,16 @@ fn killed_planner_and_ingest_restart_and_the_arm_never_moves_without_a_command()
     // SAFETY: as above.
     unsafe { libc::kill(ingest_pid as i32, libc::SIGKILL) };
     let killed_ns = condex_msgs::now_ns();
-    let resumed = common::try_wait_for(Duration::from_secs(60), || obs.next_outcome()).unwrap_or_else(|| fail("no outcome after the planner's restart", &cell));
+    let resumed = common::try_wait_for(Duration::from_secs(60), || obs.next_outcome())
+        .unwrap_or_else(|| fail("no outcome after the planner's restart", &cell));
     assert_eq!(resumed.grasp_id, next.grasp_id);
-    let after = common::try_wait_for(Duration::from_secs(120), || obs.next_command()).unwrap_or_else(|| fail("no grasp command after the ingest's restart", &cell));
+    let after = common::try_wait_for(Duration::from_secs(120), || obs.next_command())
+        .unwrap_or_else(|| fail("no grasp command after the ingest's restart", &cell));
     obs.poll_heartbeats();
     assert_ne!(obs.pids["camera-ingest"], ingest_pid, "a new ingest process");
     assert!(after.frame_stamp_ns > killed_ns, "planned on a frame from after the kill");
-    common::try_wait_for(Duration::from_secs(60), || obs.next_outcome().filter(|o| o.grasp_id == after.grasp_id)).unwrap_or_else(|| fail("no outcome after the ingest's restart", &cell));
+    common::try_wait_for(Duration::from_secs(60), || obs.next_outcome().filter(|o| o.grasp_id == after.grasp_id))
+        .unwrap_or_else(|| fail("no outcome after the ingest's restart", &cell));
 
     // SIGTERM: the cell stops cleanly, the arm at rest, every node gone.
     // SAFETY: kill(2) on our own child.
@@ -345,12 +380,17 @@ fn killed_planner_and_ingest_restart_and_the_arm_never_moves_without_a_command()
     let (early, _, _) = recorded_grasps(&recovered);
     assert!(early.contains(&first.grasp_id), "the recovered file lacks the first command: {early:?}");
     let (late, late_outcomes, _) = recorded_grasps(&cell.run_dir.join("cell.1.mcap"));
-    assert!(late.contains(&after.grasp_id) && late_outcomes.contains(&after.grasp_id), "the second recording lacks the last grasp: {late:?}");
+    assert!(
+        late.contains(&after.grasp_id) && late_outcomes.contains(&after.grasp_id),
+        "the second recording lacks the last grasp: {late:?}"
+    );
 }
 
 /// A config file's text for a bridge on loopback `port`.
 fn bridge_toml(cell_id: &str, side: &str, listen: &str, connect: &str, body: &str) -> String {
-    format!("cell_id = \"{cell_id}\"\nside = \"{side}\"\nmode = \"peer\"\nlisten = [{listen}]\nconnect = [{connect}]\nmulticast_scouting = false\n{body}")
+    format!(
+        "cell_id = \"{cell_id}\"\nside = \"{side}\"\nmode = \"peer\"\nlisten = [{listen}]\nconnect = [{connect}]\nmulticast_scouting = false\n{body}"
+    )
 }
 
 #[test]
@@ -368,15 +408,41 @@ fn a_remote_planner_behind_the_bridge_runs_the_cell() {
         .iter()
         .map(|(t, hz)| format!("[[out]]\ntopic = \"{t}\"\nmax_rate_hz = {hz:?}\n"))
         .collect();
-    let cell_side = bridge_toml(&cell_id, "cell", &endpoint, "", &format!("{out}[[into_cell]]\ntopic = \"grasp/command\"\n[auth]\nuser = \"cell\"\npassword = \"cell-pw\"\ndictionary_file = {:?}\n", dir.join("users.txt")));
+    let cell_side = bridge_toml(
+        &cell_id,
+        "cell",
+        &endpoint,
+        "",
+        &format!(
+            "{out}[[into_cell]]\ntopic = \"grasp/command\"\n[auth]\nuser = \"cell\"\npassword = \"cell-pw\"\ndictionary_file = {:?}\n",
+            dir.join("users.txt")
+        ),
+    );
     std::fs::write(dir.join("cell-bridge.toml"), cell_side).unwrap();
     // The remote machine (another process tree on loopback): its own bus, the planner on it.
-    let inputs: String = ["camera/depth", "arm/state", "gripper/state", "grasp/outcome"].iter().map(|t| format!("[[into_cell]]\ntopic = \"{t}\"\n")).collect();
-    let remote_side = bridge_toml(&cell_id, "remote", "", &endpoint, &format!("{inputs}[[out]]\ntopic = \"grasp/command\"\nmax_rate_hz = 100.0\n[auth]\nuser = \"planner\"\npassword = \"planner-pw\"\ndictionary_file = {:?}\n", dir.join("cell-users.txt")));
+    let inputs: String = ["camera/depth", "arm/state", "gripper/state", "grasp/outcome"]
+        .iter()
+        .map(|t| format!("[[into_cell]]\ntopic = \"{t}\"\n"))
+        .collect();
+    let remote_side = bridge_toml(
+        &cell_id,
+        "remote",
+        "",
+        &endpoint,
+        &format!(
+            "{inputs}[[out]]\ntopic = \"grasp/command\"\nmax_rate_hz = 100.0\n[auth]\nuser = \"planner\"\npassword = \"planner-pw\"\ndictionary_file = {:?}\n",
+            dir.join("cell-users.txt")
+        ),
+    );
     std::fs::write(dir.join("remote-bridge.toml"), remote_side).unwrap();
     let remote_planner_seen = Observer::new(&ns_remote);
     let mut remote: Vec<common::NodeProcess> = Vec::new();
-    remote.push(common::NodeProcess::spawn_with("bridge", &ns_remote, &dir, &["--bridge", dir.join("remote-bridge.toml").to_str().unwrap()]));
+    remote.push(common::NodeProcess::spawn_with(
+        "bridge",
+        &ns_remote,
+        &dir,
+        &["--bridge", dir.join("remote-bridge.toml").to_str().unwrap()],
+    ));
     remote.push(common::NodeProcess::spawn("grasp-planner", &ns_remote, &dir));
     let obs = Observer::new(&ns_cell);
     let bridge = dir.join("cell-bridge.toml");
@@ -388,7 +454,13 @@ fn a_remote_planner_behind_the_bridge_runs_the_cell() {
         }
         cell.child.try_wait().unwrap()
     })
-    .unwrap_or_else(|| panic!("cell up with a remote planner did not finish an object in 300 s\n{}\n--- remote ---\n{}", cell.everything(), remote.iter().map(|n| n.log_text()).collect::<Vec<_>>().join("\n")));
+    .unwrap_or_else(|| {
+        panic!(
+            "cell up with a remote planner did not finish an object in 300 s\n{}\n--- remote ---\n{}",
+            cell.everything(),
+            remote.iter().map(|n| n.log_text()).collect::<Vec<_>>().join("\n")
+        )
+    });
     assert!(status.success(), "{}", cell.everything());
     let out = cell.output();
     assert!(out.contains("objects: 1") && out.contains("bridge ready"), "{out}");
@@ -398,7 +470,11 @@ fn a_remote_planner_behind_the_bridge_runs_the_cell() {
     assert!(!commands.is_empty());
     let remote_commands: Vec<GraspCommand> = std::iter::from_fn(|| remote_planner_seen.next_command()).collect();
     for c in &commands {
-        assert!(remote_commands.iter().any(|r| r.grasp_id == c.grasp_id && r.grasp_in_base == c.grasp_in_base && r.crop == c.crop), "grasp {} did not come from the remote planner", c.grasp_id);
+        assert!(
+            remote_commands.iter().any(|r| r.grasp_id == c.grasp_id && r.grasp_in_base == c.grasp_in_base && r.crop == c.crop),
+            "grasp {} did not come from the remote planner",
+            c.grasp_id
+        );
         assert_eq!(c.header.frame_id.as_str(), "panda_link0");
     }
     for n in &mut remote {
@@ -416,15 +492,15 @@ fn killing_the_launcher_stops_every_node() {
     cell.child.kill().unwrap();
     cell.child.wait().unwrap();
     let pids: Vec<(String, u32)> = obs.pids.iter().map(|(n, p)| (n.clone(), *p)).collect();
-    common::try_wait_for(Duration::from_secs(30), || pids.iter().all(|(_, p)| !alive(*p)).then_some(()))
-        .unwrap_or_else(|| panic!("nodes still running 30 s after the launcher died: {:?}", pids.iter().filter(|(_, p)| alive(*p)).collect::<Vec<_>>()));
+    common::try_wait_for(Duration::from_secs(30), || pids.iter().all(|(_, p)| !alive(*p)).then_some(())).unwrap_or_else(|| {
+        panic!("nodes still running 30 s after the launcher died: {:?}", pids.iter().filter(|(_, p)| alive(*p)).collect::<Vec<_>>())
+    });
 }
 
 #[test]
 fn bad_config_and_missing_files_are_named_before_any_node_starts() {
     let dir = common::test_log_dir("cell/bad-config");
-    let bin = common::condex_bin();
-    let base = std::fs::read_to_string("config/cell.toml").unwrap();
+    let base = std::fs::read_to_string(common::repo("config/cell.toml")).unwrap();
     let cases = [
         ("num_candidates = 100", "num_candidates = 0", "grasp_planner.num_candidates"),
         ("policy = \"rank\"", "policy = \"best\"", "grasp_planner.policy"),
@@ -439,7 +515,7 @@ fn bad_config_and_missing_files_are_named_before_any_node_starts() {
         let path = dir.join(format!("bad{i}.toml"));
         std::fs::write(&path, base.replacen(from, to, 1)).unwrap();
         let started = Instant::now();
-        let out = Command::new(&bin)
+        let out = common::command()
             .args(["cell", "up", "--namespace", &format!("it-bad-{}", std::process::id()), "--logs-dir"])
             .arg(dir.join("runs"))
             .arg("--config")

@@ -65,16 +65,18 @@ impl Observer {
     }
 
     fn send_grasp(&self, grasp_id: u64, grasp_in_base: &Isometry3<f64>, width_m: f64) {
-        self.grasps.borrow_mut().send_with(|m| {
-            m.grasp_id = grasp_id;
-            m.object_id = 1;
-            m.attempt = 1;
-            m.quality = 1.0;
-            m.grasp_in_base = Pose::from_isometry(grasp_in_base);
-            m.width_m = width_m;
-            m.depth_m = 0.58;
-        })
-        .unwrap();
+        self.grasps
+            .borrow_mut()
+            .send_with(|m| {
+                m.grasp_id = grasp_id;
+                m.object_id = 1;
+                m.attempt = 1;
+                m.quality = 1.0;
+                m.grasp_in_base = Pose::from_isometry(grasp_in_base);
+                m.width_m = width_m;
+                m.depth_m = 0.58;
+            })
+            .unwrap();
     }
 }
 
@@ -214,7 +216,8 @@ fn killing_trajectory_mid_motion_stops_the_arm_within_limits_and_a_restart_recov
     wait_ready(&obs);
     let outcomes = obs.bus.subscriber::<GraspOutcome>(&obs.topics.grasp_outcome).unwrap();
     obs.send_grasp(2, &grasp_in_base, width);
-    let outcome = wait_or_logs("the grasp outcome after the restart", Duration::from_secs(60), &nodes, || outcomes.receive().unwrap().map(|o| *o));
+    let outcome =
+        wait_or_logs("the grasp outcome after the restart", Duration::from_secs(60), &nodes, || outcomes.receive().unwrap().map(|o| *o));
     assert_eq!(outcome.grasp_id, 2, "{}", logs_of(&nodes));
     assert!(logs_of(&nodes).contains("setpoints stopped while moving"));
 }
@@ -244,7 +247,8 @@ fn killing_arm_control_leaves_the_sim_arm_holding_and_a_restart_recovers() {
     wait_ready(&obs);
     let outcomes = obs.bus.subscriber::<GraspOutcome>(&obs.topics.grasp_outcome).unwrap();
     obs.send_grasp(2, &grasp_in_base, width);
-    let outcome = wait_or_logs("the grasp outcome after the restart", Duration::from_secs(60), &nodes, || outcomes.receive().unwrap().map(|o| *o));
+    let outcome =
+        wait_or_logs("the grasp outcome after the restart", Duration::from_secs(60), &nodes, || outcomes.receive().unwrap().map(|o| *o));
     assert_eq!(outcome.grasp_id, 2, "{}", logs_of(&nodes));
     assert!(logs_of(&nodes).contains("died without cleaning up"), "a node noticed the dead peer:\n{}", logs_of(&nodes));
 }

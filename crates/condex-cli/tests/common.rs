@@ -1,34 +1,36 @@
-//! Helpers for the integration tests: the real `condex` binary, built once per test run in
-//! the same profile as the tests.
+//! Helpers for the integration tests: the real `condex` binary (the one cargo built for
+//! these tests), run from the repository's root so the embedded configs' relative paths
+//! (`models/`, `calibration/`) resolve.
 
 #![allow(dead_code)]
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-use std::sync::OnceLock;
 
-/// Path of the `condex` binary (built on first use).
+/// Path of the `condex` binary.
 pub fn condex_bin() -> PathBuf {
-    static BIN: OnceLock<PathBuf> = OnceLock::new();
-    BIN.get_or_init(|| {
-        // target/<profile>/deps/<test> -> target/<profile>
-        let exe = std::env::current_exe().expect("test executable path");
-        let profile_dir = exe.parent().and_then(|d| d.parent()).expect("target/<profile>").to_owned();
-        let profile = profile_dir.file_name().and_then(|n| n.to_str()).unwrap_or("debug").to_owned();
-        let mut cmd = Command::new(env!("CARGO"));
-        cmd.args(["build", "--quiet", "-p", "condex-cli", "--bin", "condex"]);
-        if profile != "debug" {
-            cmd.args(["--profile", if profile == "release" { "release" } else { &profile }]);
-        }
-        let status = cmd.status().expect("running cargo build");
-        assert!(status.success(), "building the condex binary failed");
-        profile_dir.join("condex")
-    })
-    .clone()
+    PathBuf::from(env!("CARGO_BIN_EXE_condex"))
+}
+
+/// The repository's root.
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().expect("the repository root")
+}
+
+/// A path in the repository.
+pub fn repo(path: &str) -> PathBuf {
+    repo_root().join(path)
+}
+
+/// `condex` as a command, run from the repository's root.
+pub fn command() -> Command {
+    let mut c = Command::new(condex_bin());
+    c.current_dir(repo_root());
+    c
 }
 
 pub fn condex(args: &[&str]) -> Output {
-    Command::new(condex_bin()).args(args).env("RUST_LOG", "warn").output().expect("running condex")
+    command().args(args).env("RUST_LOG", "warn").output().expect("running condex")
 }
 
 pub fn text(out: &Output) -> String {
@@ -53,7 +55,7 @@ impl NodeProcess {
         std::fs::create_dir_all(log_dir).expect("log dir");
         let log = log_dir.join(format!("{name}.log"));
         let file = std::fs::OpenOptions::new().create(true).append(true).open(&log).expect("log file");
-        let child = Command::new(condex_bin())
+        let child = command()
             .args(["node", name, "--namespace", namespace])
             .args(extra)
             .env("RUST_LOG", "info")

@@ -30,7 +30,21 @@ fn grasp_accuracy_runs_every_policy_on_the_same_scenes_deterministically() {
     let objects = dir.path().join("objects");
     run_ok(&["objects", "generate", "--dataset", "letters", "--instances-per-category", "2", "--out", objects.to_str().unwrap()]);
     let eval = |out: &Path| {
-        let mut args = vec!["eval", "grasp", "--objects", objects.to_str().unwrap(), "--split", "cc", "--count", "2", "--grasps", "3", "--out", out.to_str().unwrap(), "--checkpoint"];
+        let mut args = vec![
+            "eval",
+            "grasp",
+            "--objects",
+            objects.to_str().unwrap(),
+            "--split",
+            "cc",
+            "--count",
+            "2",
+            "--grasps",
+            "3",
+            "--out",
+            out.to_str().unwrap(),
+            "--checkpoint",
+        ];
         args.extend(CHECKPOINTS);
         run_ok(&args)
     };
@@ -39,14 +53,25 @@ fn grasp_accuracy_runs_every_policy_on_the_same_scenes_deterministically() {
     assert!(printed.contains("grasp accuracy"), "{printed}");
     eval(&b);
     let json = a.join("grasp-accuracy-letters-cc.json");
-    assert_eq!(std::fs::read(&json).unwrap(), std::fs::read(b.join("grasp-accuracy-letters-cc.json")).unwrap(), "the same seed gives the same result");
+    assert_eq!(
+        std::fs::read(&json).unwrap(),
+        std::fs::read(b.join("grasp-accuracy-letters-cc.json")).unwrap(),
+        "the same seed gives the same result"
+    );
     assert!(a.join("grasp-accuracy-letters-cc.png").metadata().unwrap().len() > 1000, "the plot");
     let report = read_json(&json);
     let policies = report["policies"].as_array().unwrap();
     let names: Vec<&str> = policies.iter().map(|p| p["name"].as_str().unwrap()).collect();
     assert_eq!(
         names,
-        ["letters-condex (accumulated)", "letters-condex (random context)", "letters-igml", "letters-dexnet", "letters-dexnet-pretrained", "random"]
+        [
+            "letters-condex (accumulated)",
+            "letters-condex (random context)",
+            "letters-igml",
+            "letters-dexnet",
+            "letters-dexnet-pretrained",
+            "random"
+        ]
     );
     // One object of each CC category, taken in turn.
     assert_eq!(report["objects"].as_array().unwrap().len(), 2);
@@ -62,9 +87,29 @@ fn grasp_accuracy_runs_every_policy_on_the_same_scenes_deterministically() {
     }
 
     // Bad input names what is wrong.
-    let out = condex(&["eval", "grasp", "--objects", objects.to_str().unwrap(), "--split", "cc", "--out", a.to_str().unwrap(), "--checkpoint", "models/no-such.safetensors"]);
+    let out = condex(&[
+        "eval",
+        "grasp",
+        "--objects",
+        objects.to_str().unwrap(),
+        "--split",
+        "cc",
+        "--out",
+        a.to_str().unwrap(),
+        "--checkpoint",
+        "models/no-such.safetensors",
+    ]);
     assert!(!out.status.success() && text(&out).contains("models/no-such.safetensors"), "{}", text(&out));
-    let out = condex(&["eval", "grasp", "--objects", dir.path().join("nothing").to_str().unwrap(), "--split", "cc", "--out", a.to_str().unwrap()]);
+    let out = condex(&[
+        "eval",
+        "grasp",
+        "--objects",
+        dir.path().join("nothing").to_str().unwrap(),
+        "--split",
+        "cc",
+        "--out",
+        a.to_str().unwrap(),
+    ]);
     assert!(!out.status.success() && text(&out).contains("objects.json"), "{}", text(&out));
 }
 
@@ -76,7 +121,8 @@ fn error_rate_vs_context_for_every_method() {
     run_ok(&["objects", "generate", "--dataset", "letters", "--instances-per-category", "2", "--out", objects.to_str().unwrap()]);
     run_ok(&["collect", "--objects", objects.to_str().unwrap(), "--out", data.to_str().unwrap()]);
     let out = dir.path().join("eval");
-    let mut args = vec!["eval", "--data", data.to_str().unwrap(), "--split", "cc", "--out", out.to_str().unwrap(), "--draws", "2", "--checkpoint"];
+    let mut args =
+        vec!["eval", "--data", data.to_str().unwrap(), "--split", "cc", "--out", out.to_str().unwrap(), "--draws", "2", "--checkpoint"];
     args.extend(CHECKPOINTS);
     run_ok(&args);
     let report = read_json(&out.join("error-vs-context-letters-cc.json"));
@@ -93,8 +139,27 @@ fn error_rate_vs_context_for_every_method() {
     let ceiling = |seed: &str| {
         let out = dir.path().join(format!("ceiling-{seed}"));
         let args = [
-            "eval", "ceiling", "--data", data.to_str().unwrap(), "--objects", objects.to_str().unwrap(), "--split", "cc", "--out", out.to_str().unwrap(),
-            "--context", "5", "--verify-every", "1", "--perturb-m", "0.002", "--seed", seed, "--checkpoint", CHECKPOINTS[0], CHECKPOINTS[2],
+            "eval",
+            "ceiling",
+            "--data",
+            data.to_str().unwrap(),
+            "--objects",
+            objects.to_str().unwrap(),
+            "--split",
+            "cc",
+            "--out",
+            out.to_str().unwrap(),
+            "--context",
+            "5",
+            "--verify-every",
+            "1",
+            "--perturb-m",
+            "0.002",
+            "--seed",
+            seed,
+            "--checkpoint",
+            CHECKPOINTS[0],
+            CHECKPOINTS[2],
         ];
         let printed = run_ok(&args);
         assert!(printed.contains("reproduced their recorded outcome") && printed.contains("grasp center moved 2.000 mm"), "{printed}");
@@ -145,7 +210,8 @@ fn error_rate_vs_context_for_every_method() {
     // (object, trial) is the same, which it is only if every prediction sits on its own row.
     let (_, rows_1, _) = ceiling("1");
     let key = |r: &Vec<String>| (r[col("object")].clone(), r[col("trial")].clone());
-    let dexnet_0: std::collections::HashMap<_, _> = rows.iter().filter(|r| r[col("context")] == "0").map(|r| (key(r), r[col("p_letters_dexnet")].clone())).collect();
+    let dexnet_0: std::collections::HashMap<_, _> =
+        rows.iter().filter(|r| r[col("context")] == "0").map(|r| (key(r), r[col("p_letters_dexnet")].clone())).collect();
     let mut compared = 0;
     for r in rows_1.iter().filter(|r| r[col("context")] == "0") {
         if let Some(p) = dexnet_0.get(&key(r)) {
@@ -154,12 +220,47 @@ fn error_rate_vs_context_for_every_method() {
         }
     }
     assert!(compared > 0 && compared < 4 * 25, "the two seeds' contexts differ: {compared} target trials in common");
-    let out = condex(&["eval", "ceiling", "--data", data.to_str().unwrap(), "--objects", objects.to_str().unwrap(), "--split", "cc", "--out", dir.path().to_str().unwrap(), "--context", "0"]);
+    let out = condex(&[
+        "eval",
+        "ceiling",
+        "--data",
+        data.to_str().unwrap(),
+        "--objects",
+        objects.to_str().unwrap(),
+        "--split",
+        "cc",
+        "--out",
+        dir.path().to_str().unwrap(),
+        "--context",
+        "0",
+    ]);
     assert!(!out.status.success() && text(&out).contains("--context must be at least 1"), "{}", text(&out));
     // Another object set than the trials were collected on is named, not silently used.
     let others = dir.path().join("other-objects");
-    run_ok(&["objects", "generate", "--dataset", "letters", "--instances-per-category", "2", "--seed", "3", "--out", others.to_str().unwrap()]);
-    let out = condex(&["eval", "ceiling", "--data", data.to_str().unwrap(), "--objects", others.to_str().unwrap(), "--split", "cc", "--out", dir.path().to_str().unwrap()]);
+    run_ok(&[
+        "objects",
+        "generate",
+        "--dataset",
+        "letters",
+        "--instances-per-category",
+        "2",
+        "--seed",
+        "3",
+        "--out",
+        others.to_str().unwrap(),
+    ]);
+    let out = condex(&[
+        "eval",
+        "ceiling",
+        "--data",
+        data.to_str().unwrap(),
+        "--objects",
+        others.to_str().unwrap(),
+        "--split",
+        "cc",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
     assert!(!out.status.success() && text(&out).contains("another object set") && text(&out).contains("other-objects"), "{}", text(&out));
 
     // Neither form of the command without its inputs.
@@ -173,7 +274,20 @@ fn regrasp_eval_compares_condex_and_dexnet_in_the_same_scenes_deterministically(
     let objects = dir.path().join("objects");
     run_ok(&["objects", "generate", "--dataset", "letters", "--instances-per-category", "2", "--out", objects.to_str().unwrap()]);
     let eval = |out: &Path| {
-        let args = ["eval", "regrasp", "--objects", objects.to_str().unwrap(), "--count", "2", "--scenes", "3", "--candidates", "40", "--out", out.to_str().unwrap()];
+        let args = [
+            "eval",
+            "regrasp",
+            "--objects",
+            objects.to_str().unwrap(),
+            "--count",
+            "2",
+            "--scenes",
+            "3",
+            "--candidates",
+            "40",
+            "--out",
+            out.to_str().unwrap(),
+        ];
         run_ok(&args)
     };
     let (a, b) = (dir.path().join("a"), dir.path().join("b"));
@@ -181,7 +295,11 @@ fn regrasp_eval_compares_condex_and_dexnet_in_the_same_scenes_deterministically(
     assert!(printed.contains("within 3 attempts"), "{printed}");
     eval(&b);
     let json = a.join("regrasp-letters-cc.json");
-    assert_eq!(std::fs::read(&json).unwrap(), std::fs::read(b.join("regrasp-letters-cc.json")).unwrap(), "the same seed gives the same result");
+    assert_eq!(
+        std::fs::read(&json).unwrap(),
+        std::fs::read(b.join("regrasp-letters-cc.json")).unwrap(),
+        "the same seed gives the same result"
+    );
     assert!(a.join("regrasp-letters-cc.png").metadata().unwrap().len() > 1000, "the plot");
     assert!(a.join("regrasp-letters-cc.md").exists());
     let report = read_json(&json);
@@ -220,8 +338,15 @@ fn regrasp_eval_compares_condex_and_dexnet_in_the_same_scenes_deterministically(
 
     // A checkpoint of another method is an error that says what is wanted.
     let out = condex(&[
-        "eval", "regrasp", "--objects", objects.to_str().unwrap(), "--out", a.to_str().unwrap(), "--checkpoint",
-        "models/letters-dexnet.safetensors", "models/letters-igml.safetensors",
+        "eval",
+        "regrasp",
+        "--objects",
+        objects.to_str().unwrap(),
+        "--out",
+        a.to_str().unwrap(),
+        "--checkpoint",
+        "models/letters-dexnet.safetensors",
+        "models/letters-igml.safetensors",
     ]);
     assert!(!out.status.success() && text(&out).contains("ConDex checkpoints with one DexNet"), "{}", text(&out));
 }

@@ -3,15 +3,22 @@
 //! damaged shards are redone, and bad input is a clear error with a non-zero exit.
 
 mod common;
-use common::{condex, condex_bin, text};
+use common::{condex, text};
 use std::path::Path;
-use std::process::Command;
 use std::time::{Duration, Instant};
 
 fn generate(dir: &Path, dataset: &str, per_category: u32, seed: u64) {
     let out = condex(&[
-        "objects", "generate", "--dataset", dataset, "--instances-per-category", &per_category.to_string(),
-        "--seed", &seed.to_string(), "--out", dir.to_str().unwrap(),
+        "objects",
+        "generate",
+        "--dataset",
+        dataset,
+        "--instances-per-category",
+        &per_category.to_string(),
+        "--seed",
+        &seed.to_string(),
+        "--out",
+        dir.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", text(&out));
 }
@@ -54,16 +61,24 @@ fn a_killed_collection_resumes_to_the_same_bytes() {
     let (whole, killed) = (tmp.path().join("whole"), tmp.path().join("killed"));
     let args = |out: &Path| {
         vec![
-            "collect".to_string(), "--objects".into(), objects.display().to_string(), "--out".into(),
-            out.display().to_string(), "--jobs".into(), "1".into(), "--trials-per-object".into(), "10".into(),
-            "--sensitivity-every".into(), "5".into(),
+            "collect".to_string(),
+            "--objects".into(),
+            objects.display().to_string(),
+            "--out".into(),
+            out.display().to_string(),
+            "--jobs".into(),
+            "1".into(),
+            "--trials-per-object".into(),
+            "10".into(),
+            "--sensitivity-every".into(),
+            "5".into(),
         ]
     };
-    let out = Command::new(condex_bin()).args(args(&whole)).output().unwrap();
+    let out = common::command().args(args(&whole)).output().unwrap();
     assert!(out.status.success(), "{}", text(&out));
 
     // Kill -9 once the first shard is on disk, then resume.
-    let mut child = Command::new(condex_bin()).args(args(&killed)).spawn().unwrap();
+    let mut child = common::command().args(args(&killed)).spawn().unwrap();
     let first = killed.join("shards/shard-00000.safetensors");
     let deadline = Instant::now() + Duration::from_secs(120);
     while !first.exists() && Instant::now() < deadline {
@@ -76,11 +91,10 @@ fn a_killed_collection_resumes_to_the_same_bytes() {
     child.wait().unwrap();
     assert!(first.exists(), "the first shard was written before the kill");
     assert!(!killed.join("manifest.json").exists() || shards(&killed).len() == 2);
-    let resumed = Command::new(condex_bin()).args(args(&killed)).env("RUST_LOG", "info").output().unwrap();
+    let resumed = common::command().args(args(&killed)).env("RUST_LOG", "info").output().unwrap();
     assert!(resumed.status.success(), "{}", text(&resumed));
     assert_eq!(shards(&whole), shards(&killed), "resumed collection differs from an uninterrupted one");
-    let manifest: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(killed.join("manifest.json")).unwrap()).unwrap();
+    let manifest: serde_json::Value = serde_json::from_slice(&std::fs::read(killed.join("manifest.json")).unwrap()).unwrap();
     let indices: Vec<u64> = manifest["objects"].as_array().unwrap().iter().map(|o| o["index"].as_u64().unwrap()).collect();
     assert_eq!(indices, (0..20).collect::<Vec<_>>(), "every object once, nothing duplicated or lost");
     assert_eq!(manifest["total_rows"], 200);
@@ -89,7 +103,7 @@ fn a_killed_collection_resumes_to_the_same_bytes() {
     let second = killed.join("shards/shard-00001.safetensors");
     let good = std::fs::read(&second).unwrap();
     std::fs::write(&second, &good[..good.len() / 3]).unwrap();
-    let again = Command::new(condex_bin()).args(args(&killed)).output().unwrap();
+    let again = common::command().args(args(&killed)).output().unwrap();
     assert!(again.status.success(), "{}", text(&again));
     assert_eq!(std::fs::read(&second).unwrap(), good);
 
@@ -110,7 +124,9 @@ fn a_killed_collection_resumes_to_the_same_bytes() {
         .as_array()
         .unwrap()
         .iter()
-        .flat_map(|l| ["after_failure", "after_success"].map(|k| l[k].as_array().unwrap().iter().map(|b| b["count"].as_u64().unwrap()).sum::<u64>()))
+        .flat_map(|l| {
+            ["after_failure", "after_success"].map(|k| l[k].as_array().unwrap().iter().map(|b| b["count"].as_u64().unwrap()).sum::<u64>())
+        })
         .sum();
     assert_eq!(json["objects_with_fewer_trials"], 0);
     assert_eq!(pairs, 200 * 9, "20 objects of 10 trials: 10 x 9 ordered pairs each");
@@ -118,7 +134,7 @@ fn a_killed_collection_resumes_to_the_same_bytes() {
     // Resuming into the same directory with other parameters is refused.
     let mut other = args(&killed);
     other[8] = "12".into();
-    let refused = Command::new(condex_bin()).args(&other).output().unwrap();
+    let refused = common::command().args(&other).output().unwrap();
     assert!(!refused.status.success());
     assert!(text(&refused).contains("trials_per_object"), "{}", text(&refused));
 }
@@ -129,9 +145,8 @@ fn bad_inputs_are_clear_errors() {
     let objects = tmp.path().join("objects");
     generate(&objects, "letters", 1, 1);
     let out_dir = tmp.path().join("trials");
-    let collect = |objects: &Path| {
-        condex(&["collect", "--objects", objects.to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "--jobs", "1"])
-    };
+    let collect =
+        |objects: &Path| condex(&["collect", "--objects", objects.to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "--jobs", "1"]);
     // A damaged URDF: the file, element and field are named.
     let urdf = objects.join("L/letters-L-0000.urdf");
     let good = std::fs::read_to_string(&urdf).unwrap();
@@ -149,20 +164,50 @@ fn bad_inputs_are_clear_errors() {
 
     // A config with a bad value or an unknown field names it.
     let cfg = tmp.path().join("sim.toml");
-    let base = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("config/sim.toml")).unwrap();
+    let base = std::fs::read_to_string(common::repo("config/sim.toml")).unwrap();
     std::fs::write(&cfg, base.replace("rate_hz = 240.0", "rate_hz = -1.0")).unwrap();
-    let out = condex(&["objects", "generate", "--dataset", "letters", "--out", tmp.path().join("x").to_str().unwrap(), "--config", cfg.to_str().unwrap()]);
+    let out = condex(&[
+        "objects",
+        "generate",
+        "--dataset",
+        "letters",
+        "--out",
+        tmp.path().join("x").to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
     assert!(!out.status.success());
     assert!(text(&out).contains("sim.toml") && text(&out).contains("physics.rate_hz"), "{}", text(&out));
     std::fs::write(&cfg, base.replace("[gripper]", "[gripper]\nfinger_colour = \"red\"")).unwrap();
-    let out = condex(&["objects", "generate", "--dataset", "letters", "--out", tmp.path().join("x").to_str().unwrap(), "--config", cfg.to_str().unwrap()]);
+    let out = condex(&[
+        "objects",
+        "generate",
+        "--dataset",
+        "letters",
+        "--out",
+        tmp.path().join("x").to_str().unwrap(),
+        "--config",
+        cfg.to_str().unwrap(),
+    ]);
     assert!(!out.status.success());
     assert!(text(&out).contains("finger_colour"), "{}", text(&out));
 
     // A bad calibration file names the field.
     let cal = tmp.path().join("camera.toml");
-    std::fs::write(&cal, std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("calibration/sim_camera.toml")).unwrap().replace("fx = 615.0", "fx = -615.0")).unwrap();
-    let out = condex(&["collect", "--objects", objects.to_str().unwrap(), "--out", out_dir.to_str().unwrap(), "--calibration", cal.to_str().unwrap()]);
+    std::fs::write(
+        &cal,
+        std::fs::read_to_string(common::repo("calibration/sim_camera.toml")).unwrap().replace("fx = 615.0", "fx = -615.0"),
+    )
+    .unwrap();
+    let out = condex(&[
+        "collect",
+        "--objects",
+        objects.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--calibration",
+        cal.to_str().unwrap(),
+    ]);
     assert!(!out.status.success());
     assert!(text(&out).contains("camera.toml") && text(&out).contains("intrinsics.fx"), "{}", text(&out));
 

@@ -15,6 +15,7 @@
 
 use anyhow::{Context, Result, bail};
 use candle_core::Device;
+use condex_dataset::seeds::rng_for;
 use condex_dataset::{Dataset, GRASP_FIELDS, fnv_hex};
 use condex_grasp::WorldGrasp;
 use condex_model::train::ObjectScorer;
@@ -23,7 +24,6 @@ use condex_sim::GraspSimulator;
 use condex_sim::collect::Collector;
 use condex_sim::hidden::grasp_physics;
 use condex_sim::objects::ObjectSet;
-use condex_sim::seeds::rng_for;
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::{Point3, Unit, Vector3};
 use rand::RngExt;
@@ -40,7 +40,7 @@ pub struct CeilingArgs {
     #[arg(long)]
     pub objects: PathBuf,
     #[arg(long, value_enum)]
-    pub split: crate::eval::EvalSplit,
+    pub split: crate::error_curve::EvalSplit,
     /// Where `ceiling-<dataset>-<split>.csv` goes.
     #[arg(long)]
     pub out: PathBuf,
@@ -81,23 +81,29 @@ pub fn run(a: &CeilingArgs) -> Result<()> {
     if fnv_hex(&set.manifest_bytes) != run.objects_manifest_hash {
         bail!(
             "{} was collected on another object set than {} (objects manifest hash {} against {}): pass the --objects it was collected on ({})",
-            a.data.display(), a.objects.display(), run.objects_manifest_hash, fnv_hex(&set.manifest_bytes), run.objects_dir
+            a.data.display(),
+            a.objects.display(),
+            run.objects_manifest_hash,
+            fnv_hex(&set.manifest_bytes),
+            run.objects_dir
         );
     }
-    let mut config = crate::load_config(a.config.as_deref())?;
+    let mut config = condex_sim::SimConfig::load(a.config.as_deref())?;
     config.collection.trials_per_object = run.trials_per_object;
     let config_hash = fnv_hex(toml::to_string(&config).context("serializing the config")?.as_bytes());
     if config_hash != run.sim_config_hash {
         bail!(
             "{} was collected with another simulation config (hash {} against {} here): pass the --config it was collected with",
-            a.data.display(), run.sim_config_hash, config_hash
+            a.data.display(),
+            run.sim_config_hash,
+            config_hash
         );
     }
-    let split = crate::eval::split_of(a.split);
+    let split = crate::error_curve::split_of(a.split);
     let device = Device::Cpu;
     let rows = dataset.rows()?;
     let table = TrialTable::from_rows(&dataset, &rows, &device).with_context(|| format!("loading {}", a.data.display()))?;
-    let checkpoints = if a.checkpoint.is_empty() { crate::eval_grasp::shipped(&run.dataset) } else { a.checkpoint.clone() };
+    let checkpoints = if a.checkpoint.is_empty() { crate::grasp::shipped(&run.dataset) } else { a.checkpoint.clone() };
     if checkpoints.is_empty() {
         bail!("no checkpoints: none given with --checkpoint and none shipped as models/{}-*.safetensors", run.dataset);
     }
@@ -124,7 +130,9 @@ pub fn run(a: &CeilingArgs) -> Result<()> {
     // Per distance: trials re-run, and how many changed outcome against the unmoved re-run.
     let mut perturbed = vec![(0usize, 0usize); a.perturb_m.len()];
     let bar = ProgressBar::new(objects.len() as u64);
-    bar.set_style(ProgressStyle::with_template("{spinner} ceiling [{bar:40}] {pos}/{len} objects eta {eta}").expect("template").progress_chars("=> "));
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} ceiling [{bar:40}] {pos}/{len} objects eta {eta}").expect("template").progress_chars("=> "),
+    );
     for (n, o) in objects.iter().enumerate() {
         bar.set_position(n as u64);
         let (object, _) = set
@@ -153,7 +161,8 @@ pub fn run(a: &CeilingArgs) -> Result<()> {
                 reproduced += (unmoved == (row.label == 1)) as usize;
                 for (d, counts) in a.perturb_m.iter().zip(&mut perturbed) {
                     let heading = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
-                    let moved = WorldGrasp { center_in_world: g.center_in_world + Vector3::new(heading.cos(), heading.sin(), 0.0) * *d, ..*g };
+                    let moved =
+                        WorldGrasp { center_in_world: g.center_in_world + Vector3::new(heading.cos(), heading.sin(), 0.0) * *d, ..*g };
                     counts.0 += 1;
                     counts.1 += (sim.run_trial(&settled, &moved).success() != unmoved) as usize;
                 }
@@ -163,13 +172,12 @@ pub fn run(a: &CeilingArgs) -> Result<()> {
         let mut order: Vec<u32> = (0..o.len as u32).collect();
         order.shuffle(&mut rng_for(a.seed, &["ceiling", &o.index.to_string()]));
         let (ctx, tgt) = order.split_at(a.context);
-        let probabilities = models
-            .iter()
-            .map(|m| ObjectScorer::new(&m.net, &table, o)?.probabilities(ctx, tgt))
-            .collect::<Result<Vec<_>, _>>()?;
+        let probabilities =
+            models.iter().map(|m| ObjectScorer::new(&m.net, &table, o)?.probabilities(ctx, tgt)).collect::<Result<Vec<_>, _>>()?;
         let labels = &table.labels[o.start..o.start + o.len];
         let positives: usize = labels.iter().map(|&l| l as usize).sum();
-        let context_rate = if ctx.is_empty() { f64::NAN } else { ctx.iter().map(|&c| labels[c as usize] as f64).sum::<f64>() / ctx.len() as f64 };
+        let context_rate =
+            if ctx.is_empty() { f64::NAN } else { ctx.iter().map(|&c| labels[c as usize] as f64).sum::<f64>() / ctx.len() as f64 };
         let context_parts: Vec<usize> = ctx.iter().flat_map(|&c| physics[c as usize].contacts.map(|p| p.part)).collect();
         // Context rows first (their predictions empty: they are the context), then targets.
         let com = settled.center_of_mass_in_world();
@@ -177,7 +185,8 @@ pub fn run(a: &CeilingArgs) -> Result<()> {
             let (t, h, g) = (t as usize, &physics[t as usize], &grasps[t as usize]);
             let is_context = j < a.context;
             let others = (positives - labels[t] as usize) as f64 / (o.len - 1) as f64;
-            write!(csv, "{},{},{},{},{},{:.4},{:.4}", o.index, o.category, t, is_context as u8, labels[t], context_rate, others).expect("a String");
+            write!(csv, "{},{},{},{},{},{:.4},{:.4}", o.index, o.category, t, is_context as u8, labels[t], context_rate, others)
+                .expect("a String");
             for p in &probabilities {
                 if is_context {
                     csv.push(',');
@@ -191,8 +200,22 @@ pub fn run(a: &CeilingArgs) -> Result<()> {
             writeln!(
                 csv,
                 ",{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.4},{:.4},{:.1},{:.1},{:.5},{:.5},{seen}",
-                g.center_in_world.x, g.center_in_world.y, yaw, com.x, com.y,
-                g.width_m, h.mass_kg, h.com_across_m, h.com_along_m, h.com_above_m, c1.friction, c2.friction, c1.density_kg_m3, c2.density_kg_m3, c1.distance_m, c2.distance_m
+                g.center_in_world.x,
+                g.center_in_world.y,
+                yaw,
+                com.x,
+                com.y,
+                g.width_m,
+                h.mass_kg,
+                h.com_across_m,
+                h.com_along_m,
+                h.com_above_m,
+                c1.friction,
+                c2.friction,
+                c1.density_kg_m3,
+                c2.density_kg_m3,
+                c1.distance_m,
+                c2.distance_m
             )
             .expect("a String");
         }

@@ -2,8 +2,8 @@
 //! threshold 0.5, for context counts 0..=20 on the IC or CC objects of a collected dataset,
 //! for each checkpoint given. Writes `error-vs-context-<dataset>-<split>.json`, `.md` and `.png` into `--out`.
 //!
-//! `condex eval grasp` (`eval_grasp.rs`) is the grasp accuracy in simulation; `condex eval
-//! regrasp` (`eval_regrasp.rs`) what one failed grasp teaches ConDex and DexNet.
+//! `condex eval grasp` ([`crate::grasp`]) is the grasp accuracy in simulation; `condex eval
+//! regrasp` ([`crate::regrasp`]) what one failed grasp teaches ConDex and DexNet.
 //!
 //! Every method is measured on the same objects and the same random context draws (one seed);
 //! DexNet ignores the context, so its curve is flat by construction.
@@ -27,14 +27,14 @@ pub enum EvalSplit {
 pub enum EvalCommand {
     /// Grasp accuracy in the physics simulator: every policy grasps the same objects in the
     /// same scenes (JSON + PNG).
-    Grasp(crate::eval_grasp::GraspEvalArgs),
+    Grasp(crate::grasp::GraspEvalArgs),
     /// What one failed grasp teaches each planner: ConDex and DexNet regrasp in the same
     /// scene, every candidate's outcome known (JSON + Markdown + PNG).
-    Regrasp(crate::eval_regrasp::RegraspEvalArgs),
+    Regrasp(crate::regrasp::RegraspEvalArgs),
     /// Every target trial's label and predictions beside the hidden physics its grasp met
     /// (mass, center of mass, the friction under each finger), as CSV for
     /// `scripts/ceiling.py`.
-    Ceiling(crate::eval_ceiling::CeilingArgs),
+    Ceiling(crate::ceiling::CeilingArgs),
 }
 
 pub(crate) fn split_of(split: EvalSplit) -> Split {
@@ -78,9 +78,9 @@ pub struct EvalArgs {
 
 pub fn run(a: &EvalArgs) -> Result<()> {
     match &a.command {
-        Some(EvalCommand::Grasp(g)) => return crate::eval_grasp::run(g),
-        Some(EvalCommand::Regrasp(r)) => return crate::eval_regrasp::run(r),
-        Some(EvalCommand::Ceiling(c)) => return crate::eval_ceiling::run(c),
+        Some(EvalCommand::Grasp(g)) => return crate::grasp::run(g),
+        Some(EvalCommand::Regrasp(r)) => return crate::regrasp::run(r),
+        Some(EvalCommand::Ceiling(c)) => return crate::ceiling::run(c),
         None => {}
     }
     let (Some(data), Some(split), Some(out)) = (&a.data, a.split, &a.out) else {
@@ -90,7 +90,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     let dataset = Dataset::open(data)?;
     let table = TrialTable::load(&dataset, &device).with_context(|| format!("loading {}", data.display()))?;
     let split = split_of(split);
-    let checkpoints = if a.checkpoint.is_empty() { crate::eval_grasp::shipped(&dataset.manifest.run.dataset) } else { a.checkpoint.clone() };
+    let checkpoints = if a.checkpoint.is_empty() { crate::grasp::shipped(&dataset.manifest.run.dataset) } else { a.checkpoint.clone() };
     if checkpoints.is_empty() {
         bail!("no checkpoints: none given with --checkpoint and none shipped as models/{}-*.safetensors", dataset.manifest.run.dataset);
     }
@@ -107,10 +107,15 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         let (model, meta) = Model::load(path, &device).with_context(|| format!("loading checkpoint {}", path.display()))?;
         let name = path.file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
         let bar = ProgressBar::new(objects.len() as u64);
-        bar.set_style(ProgressStyle::with_template("{spinner} eval {msg} [{bar:40}] {pos}/{len} objects eta {eta}").expect("template").progress_chars("=> "));
+        bar.set_style(
+            ProgressStyle::with_template("{spinner} eval {msg} [{bar:40}] {pos}/{len} objects eta {eta}")
+                .expect("template")
+                .progress_chars("=> "),
+        );
         bar.set_message(name.clone());
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
-        let curve = condex_model::train::error_curve(&model.net, &table, &objects, &ks, a.draws, &mut rng, &mut |n| bar.set_position(n as u64))?;
+        let curve =
+            condex_model::train::error_curve(&model.net, &table, &objects, &ks, a.draws, &mut rng, &mut |n| bar.set_position(n as u64))?;
         bar.finish_and_clear();
         println!(
             "{name} ({}): error at 0 / 5 / 10 / 20 contexts: {}",
@@ -151,7 +156,11 @@ pub fn run(a: &EvalArgs) -> Result<()> {
     let shown = [0usize, 1, 2, 5, 10, 15, 20];
     let mut md = format!(
         "Error rate (FP + FN) / (P + N) vs context trials, {} {} ({} objects, {} draws per object and count, seed {}):\n\n| method | {} |\n| --- |{}\n",
-        dataset.manifest.run.dataset, split.name().to_uppercase(), objects.len(), a.draws, a.seed,
+        dataset.manifest.run.dataset,
+        split.name().to_uppercase(),
+        objects.len(),
+        a.draws,
+        a.seed,
         shown.iter().filter(|&&k| k <= a.max_context).map(|k| k.to_string()).collect::<Vec<_>>().join(" | "),
         " --- |".repeat(shown.iter().filter(|&&k| k <= a.max_context).count()),
     );
@@ -160,7 +169,16 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         md.push_str(&format!("| {name} | {} |\n", cells.join(" | ")));
     }
     std::fs::write(&md_path, md).with_context(|| format!("writing {}", md_path.display()))?;
-    crate::plot::error_vs_context(&format!("error rate vs context trials, {} {} ({} objects)", dataset.manifest.run.dataset, split.name().to_uppercase(), objects.len()), &curves, &png_path)?;
+    crate::plot::error_vs_context(
+        &format!(
+            "error rate vs context trials, {} {} ({} objects)",
+            dataset.manifest.run.dataset,
+            split.name().to_uppercase(),
+            objects.len()
+        ),
+        &curves,
+        &png_path,
+    )?;
     println!("wrote {} and {}", json_path.display(), png_path.display());
     Ok(())
 }

@@ -21,11 +21,11 @@
 use anyhow::{Context, Result, bail};
 use candle_core::{Device, Tensor};
 use condex_dataset::Split;
+use condex_dataset::seeds::{derive_seed, rng_for};
 use condex_grasp::{grasp_crop, sample_antipodal};
 use condex_model::{AdaptationState, Method, Model};
-use condex_sim::collect::{Collector, finger_footprint};
+use condex_sim::collect::Collector;
 use condex_sim::objects::ObjectSet;
-use condex_sim::seeds::{derive_seed, rng_for};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::RngExt;
 use rand::seq::SliceRandom;
@@ -109,8 +109,8 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
     if a.grasps == 0 || a.count == 0 || a.candidates == 0 {
         bail!("--count, --grasps and --candidates must be at least 1");
     }
-    let config = crate::load_config(a.config.as_deref())?;
-    let calibration = crate::load_calibration(None)?;
+    let config = condex_sim::SimConfig::load(a.config.as_deref())?;
+    let calibration = condex_camera::CameraCalibration::sim_default();
     let set = ObjectSet::load(&a.objects)?;
     let dataset = set.manifest.dataset.name().to_string();
     let paths = if a.checkpoint.is_empty() { shipped(&dataset) } else { a.checkpoint.clone() };
@@ -129,8 +129,18 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
         let i = models.len();
         match model.net.method {
             Method::Condex => {
-                specs.push(PolicySpec { name: format!("{stem} (accumulated)"), model: Some(i), context: ContextSource::Accumulated, oracle: false });
-                specs.push(PolicySpec { name: format!("{stem} (random context)"), model: Some(i), context: ContextSource::Random, oracle: false });
+                specs.push(PolicySpec {
+                    name: format!("{stem} (accumulated)"),
+                    model: Some(i),
+                    context: ContextSource::Accumulated,
+                    oracle: false,
+                });
+                specs.push(PolicySpec {
+                    name: format!("{stem} (random context)"),
+                    model: Some(i),
+                    context: ContextSource::Random,
+                    oracle: false,
+                });
             }
             Method::Igml => specs.push(PolicySpec { name: stem, model: Some(i), context: ContextSource::Accumulated, oracle: false }),
             Method::Dexnet => specs.push(PolicySpec { name: stem, model: Some(i), context: ContextSource::None, oracle: false }),
@@ -154,11 +164,15 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
     }
 
     let bar = ProgressBar::new(chosen.len() as u64);
-    bar.set_style(ProgressStyle::with_template("{spinner} grasp eval [{bar:40}] {pos}/{len} objects eta {eta}").expect("template").progress_chars("=> "));
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} grasp eval [{bar:40}] {pos}/{len} objects eta {eta}")
+            .expect("template")
+            .progress_chars("=> "),
+    );
     let mut sim_config = config.clone();
     sim_config.sampler.max_candidates = a.candidates;
     let intrinsics = calibration.intrinsics;
-    let fingers = finger_footprint(&sim_config);
+    let fingers = sim_config.gripper.footprint();
     let random_index = specs.len() - 1;
     // outcomes[object][policy][grasp]
     let outcomes: Vec<Result<Vec<Vec<bool>>>> = chosen
@@ -212,7 +226,12 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
                             let (f, pose) = &features[&m];
                             let scores = state.score_features(&models[m].net, f, pose)?;
                             if let Some(bad) = scores.iter().find(|q| !q.is_finite()) {
-                                bail!("{} scored a candidate {bad} on object {} grasp {g}: the checkpoint {} gives non-finite scores", spec.name, object.name, paths[m].display());
+                                bail!(
+                                    "{} scored a candidate {bad} on object {} grasp {g}: the checkpoint {} gives non-finite scores",
+                                    spec.name,
+                                    object.name,
+                                    paths[m].display()
+                                );
                             }
                             picks[p] = scores
                                 .iter()
@@ -317,7 +336,8 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
     }
     // Every policy against the first DexNet, paired by object (same objects, same scenes):
     // objects differ far more than grasps do, so this is the honest standard error.
-    let reference = specs.iter().position(|s| s.model.is_some_and(|m| models[m].net.method == Method::Dexnet) && s.context == ContextSource::None);
+    let reference =
+        specs.iter().position(|s| s.model.is_some_and(|m| models[m].net.method == Method::Dexnet) && s.context == ContextSource::None);
     let mut paired_rows = Vec::new();
     if let Some(r) = reference {
         let base = per_object(r);
@@ -336,7 +356,12 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
             });
             paired_rows.push(format!(
                 "| {} | {:+.1} | {:.1} | {} / {} / {} |\n",
-                spec.name, 100.0 * d.mean, 100.0 * d.standard_error, d.better, d.level, d.worse
+                spec.name,
+                100.0 * d.mean,
+                100.0 * d.standard_error,
+                d.better,
+                d.level,
+                d.worse
             ));
         }
     }
@@ -370,8 +395,17 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
     let md_path = a.out.join(format!("{stem}.md"));
     let mut md = format!(
         "Grasp accuracy in simulation, {dataset} {} ({} objects x {} grasps, {} candidates a grasp, seed {}):\n\n| policy | {} | all |\n| --- |{} --- |\n",
-        split.to_uppercase(), chosen.len(), a.grasps, a.candidates, a.seed,
-        categories.iter().cloned().chain(splits.iter().map(|sp| format!("all {}", sp.name().to_uppercase()))).collect::<Vec<_>>().join(" | "),
+        split.to_uppercase(),
+        chosen.len(),
+        a.grasps,
+        a.candidates,
+        a.seed,
+        categories
+            .iter()
+            .cloned()
+            .chain(splits.iter().map(|sp| format!("all {}", sp.name().to_uppercase())))
+            .collect::<Vec<_>>()
+            .join(" | "),
         " --- |".repeat(categories.len() + splits.len()),
     );
     for (name, values) in &bars {

@@ -50,8 +50,7 @@ pub fn dataset_stats(stats: &DatasetStats, path: &Path) -> Result<()> {
         let n = c.object_positive_rates.len().max(1) as f64;
         let color = Palette99::pick(k).to_rgba();
         let style = if c.split == Split::Cc { color.stroke_width(3) } else { color.stroke_width(2) };
-        let points: Vec<(f64, f64)> =
-            bins.iter().enumerate().map(|(i, &b)| ((i as f64 + 0.5) / BINS as f64, b as f64 / n)).collect();
+        let points: Vec<(f64, f64)> = bins.iter().enumerate().map(|(i, &b)| ((i as f64 + 0.5) / BINS as f64, b as f64 / n)).collect();
         chart
             .draw_series(LineSeries::new(points, style))
             .map_err(err(path))?
@@ -95,9 +94,11 @@ pub fn dataset_stats(stats: &DatasetStats, path: &Path) -> Result<()> {
         }))
         .map_err(err(path))?;
     chart
-        .draw_series(bars.iter().enumerate().map(|(i, (_, v))| {
-            Text::new(format!("{v:.3}"), (SegmentValue::CenterOf(i), v + 0.03), ("sans-serif", 16))
-        }))
+        .draw_series(
+            bars.iter()
+                .enumerate()
+                .map(|(i, (_, v))| Text::new(format!("{v:.3}"), (SegmentValue::CenterOf(i), v + 0.03), ("sans-serif", 16))),
+        )
         .map_err(err(path))?;
     root.present().map_err(err(path))?;
     Ok(())
@@ -203,13 +204,7 @@ pub fn grasp_accuracy(title: &str, groups: &[String], policies: &[(String, Vec<f
         .y_label_area_size(55)
         .build_cartesian_2d(0.0f64..groups.len() as f64, 0.0f64..1.5)
         .map_err(err(path))?;
-    chart
-        .configure_mesh()
-        .disable_x_mesh()
-        .disable_x_axis()
-        .y_desc("grasp accuracy")
-        .draw()
-        .map_err(err(path))?;
+    chart.configure_mesh().disable_x_mesh().disable_x_axis().y_desc("grasp accuracy").draw().map_err(err(path))?;
     let bars: Vec<&(String, Vec<f64>)> = policies.iter().filter(|p| p.0 != "random").collect();
     let width = 0.8 / bars.len().max(1) as f64;
     for (i, (name, values)) in bars.iter().enumerate() {
@@ -239,9 +234,9 @@ pub fn grasp_accuracy(title: &str, groups: &[String], policies: &[(String, Vec<f
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 14, y)], BLACK.stroke_width(2)));
     }
     chart
-        .draw_series(groups.iter().enumerate().map(|(g, name)| {
-            Text::new(name.clone(), (g as f64 + 0.4, 1.03), ("sans-serif", 16).into_font())
-        }))
+        .draw_series(
+            groups.iter().enumerate().map(|(g, name)| Text::new(name.clone(), (g as f64 + 0.4, 1.03), ("sans-serif", 16).into_font())),
+        )
         .map_err(err(path))?;
     chart
         .configure_series_labels()

@@ -11,15 +11,15 @@
 //! the same attempts with the object moved by the failure and every process in the loop; this
 //! is the planner's decision alone, repeatable bit for bit.
 
-use crate::eval_grasp::{Paired, choose_objects};
+use crate::grasp::{Paired, choose_objects};
 use anyhow::{Context, Result, bail};
 use candle_core::{Device, Tensor};
 use condex_dataset::Split;
+use condex_dataset::seeds::{derive_seed, rng_for};
 use condex_grasp::{grasp_crop, sample_antipodal};
 use condex_model::{AdaptationState, Method, Model};
-use condex_sim::collect::{Collector, finger_footprint};
+use condex_sim::collect::Collector;
 use condex_sim::objects::ObjectSet;
-use condex_sim::seeds::{derive_seed, rng_for};
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Point3;
 use rayon::prelude::*;
@@ -31,8 +31,8 @@ pub struct RegraspEvalArgs {
     /// An object set (`condex objects generate`).
     #[arg(long)]
     pub objects: PathBuf,
-    #[arg(long, value_enum, default_value_t = crate::eval_grasp::GraspSplit::Cc)]
-    pub split: crate::eval_grasp::GraspSplit,
+    #[arg(long, value_enum, default_value_t = crate::grasp::GraspSplit::Cc)]
+    pub split: crate::grasp::GraspSplit,
     /// Where the JSON, the Markdown table and the plot go.
     #[arg(long)]
     pub out: PathBuf,
@@ -108,14 +108,18 @@ pub fn run(a: &RegraspEvalArgs) -> Result<()> {
     if !(a.exclusion_m.is_finite() && a.exclusion_m >= 0.0) {
         bail!("--exclusion-m must be a distance in meters, at least 0 (got {})", a.exclusion_m);
     }
-    let config = crate::load_config(a.config.as_deref())?;
-    let calibration = crate::load_calibration(None)?;
+    let config = condex_sim::SimConfig::load(a.config.as_deref())?;
+    let calibration = condex_camera::CameraCalibration::sim_default();
     let set = ObjectSet::load(&a.objects)?;
     let dataset = set.manifest.dataset.name().to_string();
     let paths: Vec<PathBuf> = if a.checkpoint.is_empty() {
-        crate::eval_grasp::shipped(&dataset)
+        crate::grasp::shipped(&dataset)
             .into_iter()
-            .filter(|p| p.file_stem().and_then(|s| s.to_str()).is_some_and(|s| s.starts_with(&format!("{dataset}-condex")) || s == format!("{dataset}-dexnet")))
+            .filter(|p| {
+                p.file_stem()
+                    .and_then(|s| s.to_str())
+                    .is_some_and(|s| s.starts_with(&format!("{dataset}-condex")) || s == format!("{dataset}-dexnet"))
+            })
             .collect()
     } else {
         a.checkpoint.clone()
@@ -133,26 +137,37 @@ pub fn run(a: &RegraspEvalArgs) -> Result<()> {
         match model.net.method {
             Method::Condex => {}
             Method::Dexnet if dexnet.is_none() => dexnet = Some(models.len()),
-            m => bail!("{}: a {} checkpoint; `eval regrasp` compares ConDex checkpoints with one DexNet checkpoint", path.display(), m.name()),
+            m => bail!(
+                "{}: a {} checkpoint; `eval regrasp` compares ConDex checkpoints with one DexNet checkpoint",
+                path.display(),
+                m.name()
+            ),
         }
         models.push(model);
         names.push(stem);
     }
     let Some(dexnet) = dexnet.filter(|_| models.len() > 1) else {
-        bail!("`eval regrasp` needs at least one ConDex and one DexNet checkpoint (got {})", paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
+        bail!(
+            "`eval regrasp` needs at least one ConDex and one DexNet checkpoint (got {})",
+            paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+        );
     };
     // Each ConDex as it is, DexNet with its rule, then each ConDex with DexNet's rule too: a
     // diagnostic that tells the ranking of the other candidates from the locality of a failure.
     let condex: Vec<usize> = (0..models.len()).filter(|&m| m != dexnet).collect();
     let mut planners: Vec<Planner> = condex.iter().map(|&m| Planner { name: names[m].clone(), model: m, excludes: false }).collect();
     planners.push(Planner { name: format!("{} (regrasps away from its failures)", names[dexnet]), model: dexnet, excludes: true });
-    planners.extend(condex.iter().map(|&m| Planner { name: format!("{}, regrasps away from its failures too (diagnostic)", names[m]), model: m, excludes: true }));
+    planners.extend(condex.iter().map(|&m| Planner {
+        name: format!("{}, regrasps away from its failures too (diagnostic)", names[m]),
+        model: m,
+        excludes: true,
+    }));
     let reference = condex.len();
 
     let wanted = |s: Split| match a.split {
-        crate::eval_grasp::GraspSplit::Ic => s == Split::Ic,
-        crate::eval_grasp::GraspSplit::Cc => s == Split::Cc,
-        crate::eval_grasp::GraspSplit::Test => s != Split::Train,
+        crate::grasp::GraspSplit::Ic => s == Split::Ic,
+        crate::grasp::GraspSplit::Cc => s == Split::Cc,
+        crate::grasp::GraspSplit::Test => s != Split::Train,
     };
     let chosen = choose_objects(&set, wanted, a.count, a.seed);
     if chosen.is_empty() {
@@ -161,10 +176,14 @@ pub fn run(a: &RegraspEvalArgs) -> Result<()> {
     let mut sim_config = config.clone();
     sim_config.sampler.max_candidates = a.candidates;
     let intrinsics = calibration.intrinsics;
-    let fingers = finger_footprint(&sim_config);
+    let fingers = sim_config.gripper.footprint();
     let jobs: Vec<(usize, usize)> = chosen.iter().flat_map(|&o| (0..a.scenes).map(move |s| (o, s))).collect();
     let bar = ProgressBar::new(jobs.len() as u64);
-    bar.set_style(ProgressStyle::with_template("{spinner} regrasp eval [{bar:40}] {pos}/{len} scenes eta {eta}").expect("template").progress_chars("=> "));
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} regrasp eval [{bar:40}] {pos}/{len} scenes eta {eta}")
+            .expect("template")
+            .progress_chars("=> "),
+    );
 
     let results: Vec<Result<Option<SceneResult>>> = jobs
         .par_iter()
@@ -210,7 +229,11 @@ pub fn run(a: &RegraspEvalArgs) -> Result<()> {
                         // DexNet ignores the state's trials: its scores stay those of the first attempt.
                         let scores = state.score_features(net, f, pose)?;
                         if let Some(bad) = scores.iter().find(|q| !q.is_finite()) {
-                            bail!("{} scored a candidate {bad} on object {}: the checkpoint gives non-finite scores", planner.name, object.name);
+                            bail!(
+                                "{} scored a candidate {bad} on object {}: the checkpoint gives non-finite scores",
+                                planner.name,
+                                object.name
+                            );
                         }
                         let Some(pick) = best(&scores, |i| !(planner.excludes && near(i, &failed))) else {
                             // Every candidate excluded: the attempt fails, as the cell's planner gives up.
@@ -231,7 +254,12 @@ pub fn run(a: &RegraspEvalArgs) -> Result<()> {
                                     mean_change: idx.iter().map(|&i| (scores[i] - before[i]) as f64).sum::<f64>() / idx.len().max(1) as f64,
                                 }
                             };
-                            after_failure[p] = Some(Reranking { near: subset(true), far: subset(false), repeated: pick == f, second_near: near(pick, &failed) });
+                            after_failure[p] = Some(Reranking {
+                                near: subset(true),
+                                far: subset(false),
+                                repeated: pick == f,
+                                second_near: near(pick, &failed),
+                            });
                         }
                         if attempt == 0 {
                             first_scores = Some(scores);
@@ -303,7 +331,14 @@ pub fn run(a: &RegraspEvalArgs) -> Result<()> {
         let paired = if p == reference {
             "".to_string()
         } else {
-            format!("{:+.1} ± {:.1} (better on {}, level {}, worse {})", 100.0 * d.mean, 100.0 * d.standard_error, d.better, d.level, d.worse)
+            format!(
+                "{:+.1} ± {:.1} (better on {}, level {}, worse {})",
+                100.0 * d.mean,
+                100.0 * d.standard_error,
+                d.better,
+                d.level,
+                d.worse
+            )
         };
         println!(
             "{}: {}; within {} attempts {:.3}",
@@ -312,7 +347,12 @@ pub fn run(a: &RegraspEvalArgs) -> Result<()> {
             a.attempts,
             w as f64 / total
         );
-        md.push_str(&format!("| {} | {} | {:.3} | {paired} |\n", planner.name, per_attempt.iter().map(|&r| rate(r)).collect::<Vec<_>>().join(" | "), w as f64 / total));
+        md.push_str(&format!(
+            "| {} | {} | {:.3} | {paired} |\n",
+            planner.name,
+            per_attempt.iter().map(|&r| rate(r)).collect::<Vec<_>>().join(" | "),
+            w as f64 / total
+        ));
         let mut v: Vec<f64> = per_attempt.iter().map(|(s, n)| *s as f64 / (*n).max(1) as f64).collect();
         v.push(w as f64 / total);
         bars.push((planner.name.clone(), v));
@@ -367,7 +407,12 @@ pub fn run(a: &RegraspEvalArgs) -> Result<()> {
     let png_path = a.out.join(format!("{stem}.png"));
     let mut groups: Vec<String> = (1..=a.attempts).map(|k| format!("attempt {k}")).collect();
     groups.push(format!("within {}", a.attempts));
-    crate::plot::grasp_accuracy(&format!("regrasping in the same scene, {dataset} {} ({} scenes)", split.to_uppercase(), scenes.len()), &groups, &bars, &png_path)?;
+    crate::plot::grasp_accuracy(
+        &format!("regrasping in the same scene, {dataset} {} ({} scenes)", split.to_uppercase(), scenes.len()),
+        &groups,
+        &bars,
+        &png_path,
+    )?;
     println!("wrote {}, {} and {}", json_path.display(), md_path.display(), png_path.display());
     Ok(())
 }

@@ -3,7 +3,7 @@
 //! executes them: the ruckig pick through the simulated arm at 1 kHz with the trajectory
 //! node's gripper commands, judged after the lift as arm-control judges it.
 //!
-//! `cargo run --release -p condex-hw --example cell_vs_trial -- [OBJECTS] [GRASPS_PER_OBJECT]`
+//! `cargo run --release -p condex-hw-sim --example cell_vs_trial -- [OBJECTS] [GRASPS_PER_OBJECT]`
 //!
 //! Objects are the cell's (`sim_hw` defaults: Letters S0, G0, S1, ... placed as the cell
 //! places them); grasps are random antipodal candidates on the cell camera's image. It prints
@@ -12,9 +12,9 @@
 use condex_camera::CameraCalibration;
 use condex_grasp::sample_antipodal;
 use condex_hw::GripperSetpoint;
-use condex_hw::sim::{SimCamera, SimHardware};
+use condex_hw_sim::{SimCamera, SimHardware};
 use condex_motion::{GraspMotionConfig, JointSample, Phase, Robot, plan_grasp};
-use condex_sim::collect::{Collector, finger_footprint};
+use condex_sim::collect::Collector;
 use condex_sim::{DatasetKind, GraspSimulator, SimConfig};
 use nalgebra::{Isometry3, Vector3};
 use rand::SeedableRng;
@@ -64,8 +64,7 @@ fn main() {
         let mesh = condex_sim::render::Mesh::of_object(&object).transformed(&settled.world_from_object);
         let image = SimCamera::new(calibration.clone(), config.camera.noise, n as u64).render(Some(&mesh));
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(n as u64);
-        let mut grasps =
-            sample_antipodal(&image, &calibration.intrinsics, &config.sampler, Some(&finger_footprint(&config)), &mut rng);
+        let mut grasps = sample_antipodal(&image, &calibration.intrinsics, &config.sampler, Some(&config.gripper.footprint()), &mut rng);
         grasps.shuffle(&mut rng);
         grasps.truncate(per_object);
         for grasp in grasps {

@@ -6,12 +6,12 @@
 //! impedance controller looks at 1 kHz); like a real arm it refuses to leave its position
 //! limits. Its own watchdog: no command for `hold_after_ms` and the arm holds still.
 
-use crate::GripperSetpoint;
 use condex_camera::{CameraCalibration, DepthImage, DepthNoise};
+use condex_hw::GripperSetpoint;
 use condex_motion::{Joints, Robot};
 use condex_msgs::RawDepthFrame;
 use condex_sim::cell::{CellWorld, FingerReading, FingerTarget};
-use condex_sim::render::{render_depth, Mesh};
+use condex_sim::render::{Mesh, render_depth};
 use condex_sim::{ObjectModel, SimConfig};
 use nalgebra::Isometry3;
 
@@ -73,8 +73,12 @@ impl SimHardware {
     pub fn command_gripper(&mut self, setpoint: &GripperSetpoint) {
         let max = 0.08;
         self.world.set_finger_target(match *setpoint {
-            GripperSetpoint::Move { width_m, speed_m_s } => FingerTarget::Move { width_m: width_m.clamp(0.0, max), speed_m_s: speed_m_s.clamp(0.001, 0.2) },
-            GripperSetpoint::Grasp { speed_m_s, force_n, .. } => FingerTarget::Grasp { speed_m_s: speed_m_s.clamp(0.001, 0.2), force_n: force_n.clamp(0.0, 70.0) },
+            GripperSetpoint::Move { width_m, speed_m_s } => {
+                FingerTarget::Move { width_m: width_m.clamp(0.0, max), speed_m_s: speed_m_s.clamp(0.001, 0.2) }
+            }
+            GripperSetpoint::Grasp { speed_m_s, force_n, .. } => {
+                FingerTarget::Grasp { speed_m_s: speed_m_s.clamp(0.001, 0.2), force_n: force_n.clamp(0.0, 70.0) }
+            }
             GripperSetpoint::Stop => FingerTarget::Stop,
         });
     }

@@ -1,23 +1,34 @@
-//! The hardware seam: the [`Arm`], [`Gripper`] and [`Camera`] traits the cell's nodes drive,
-//! and the backends behind them. Today: the simulated hardware ([`sim::SimHardware`], run by
-//! the `sim-hw` node) reached over the bus ([`bus_backend`]). A real Panda (libfranka) or a
-//! RealSense driver implements the same traits later; nothing above this crate changes.
+//! The hardware seam: the [`Arm`], [`Gripper`] and [`Camera`] traits the cell drives, and the
+//! timing of its fixed-rate loops ([`rt::Ticker`]: absolute deadlines, no drift, sleep then
+//! spin for the last microseconds). Nothing else: every backend is a crate of its own beside
+//! this one (`condex-hw-sim` today: the simulated arm, gripper and camera), picked by the
+//! `[hardware]` section of the cell config, and nothing above this crate names one.
 //!
-//! Also the timing of the cell's fixed-rate loops ([`rt::Ticker`]: absolute deadlines, no
-//! drift, sleep then spin for the last microseconds).
+//! A backend implements the traits for its device and reports its failures as [`HwError`]s
+//! that name the device. On a real robot the robot's state stream paces the control loop;
+//! the loop's limit enforcer is still the last step before [`Arm::command`].
 
-pub mod bus_backend;
 pub mod rt;
-pub mod sim;
 
 use condex_motion::Joints;
+use condex_msgs::{GripperAction, GripperCommand};
 
+/// A backend's failure: which device, and what went wrong.
 #[derive(Debug, thiserror::Error)]
 pub enum HwError {
-    #[error("hardware bus: {0}")]
-    Bus(#[from] condex_bus::BusError),
-    #[error("{0}")]
-    Other(String),
+    /// The link to the device (a bus, a socket, a serial line) failed.
+    #[error("{device}: {source}")]
+    Link { device: String, source: Box<dyn std::error::Error + Send + Sync> },
+    /// The device answered, but with something the backend cannot use.
+    #[error("{device}: {message}")]
+    Device { device: String, message: String },
+}
+
+impl HwError {
+    /// A link failure of `device`.
+    pub fn link(device: impl Into<String>, source: impl Into<Box<dyn std::error::Error + Send + Sync>>) -> Self {
+        HwError::Link { device: device.into(), source: source.into() }
+    }
 }
 
 /// Joint positions (rad) and velocities (rad/s) as the arm measured them.
@@ -50,6 +61,36 @@ pub enum GripperSetpoint {
     Stop,
 }
 
+impl GripperSetpoint {
+    /// The setpoint a (validated) [`GripperCommand`] message asks for; an unknown action
+    /// stops the gripper.
+    pub fn from_msg(m: &GripperCommand) -> Self {
+        match GripperAction::from_code(m.action) {
+            Some(GripperAction::Move) => GripperSetpoint::Move { width_m: m.width_m, speed_m_s: m.speed_m_s },
+            Some(GripperAction::Grasp) => GripperSetpoint::Grasp { width_m: m.width_m, speed_m_s: m.speed_m_s, force_n: m.force_n },
+            Some(GripperAction::Stop) | None => GripperSetpoint::Stop,
+        }
+    }
+
+    /// Fills the action fields of a [`GripperCommand`] message.
+    pub fn write_msg(&self, m: &mut GripperCommand) {
+        match *self {
+            GripperSetpoint::Move { width_m, speed_m_s } => {
+                m.action = GripperAction::Move.code();
+                m.width_m = width_m;
+                m.speed_m_s = speed_m_s;
+            }
+            GripperSetpoint::Grasp { width_m, speed_m_s, force_n } => {
+                m.action = GripperAction::Grasp.code();
+                m.width_m = width_m;
+                m.speed_m_s = speed_m_s;
+                m.force_n = force_n;
+            }
+            GripperSetpoint::Stop => m.action = GripperAction::Stop.code(),
+        }
+    }
+}
+
 /// A position-controlled arm, commanded once per control cycle.
 pub trait Arm {
     /// The newest joint reading, if one arrived since start (`None` until the arm reports).
@@ -68,9 +109,39 @@ pub trait Gripper {
 pub trait Camera {
     /// Waits up to `timeout` for the next raw frame and hands it to `on_frame`; false on
     /// timeout.
-    fn next_frame(
-        &mut self,
-        timeout: std::time::Duration,
-        on_frame: &mut dyn FnMut(&condex_msgs::RawDepthFrame),
-    ) -> Result<bool, HwError>;
+    fn next_frame(&mut self, timeout: std::time::Duration, on_frame: &mut dyn FnMut(&condex_msgs::RawDepthFrame)) -> Result<bool, HwError>;
+
+    /// True once the process was asked to stop (SIGINT/SIGTERM) while this camera waited for a
+    /// frame: a backend that waits on the bus takes the signal there, so the caller's own
+    /// check no longer sees it.
+    fn termination_requested(&self) -> bool {
+        false
+    }
+}
+
+impl<T: Arm + ?Sized> Arm for Box<T> {
+    fn read(&mut self) -> Result<Option<JointReading>, HwError> {
+        (**self).read()
+    }
+    fn command(&mut self, q: &Joints, dq: &Joints) -> Result<(), HwError> {
+        (**self).command(q, dq)
+    }
+}
+
+impl<T: Gripper + ?Sized> Gripper for Box<T> {
+    fn read(&mut self) -> Result<Option<GripperReading>, HwError> {
+        (**self).read()
+    }
+    fn command(&mut self, setpoint: &GripperSetpoint) -> Result<(), HwError> {
+        (**self).command(setpoint)
+    }
+}
+
+impl<T: Camera + ?Sized> Camera for Box<T> {
+    fn next_frame(&mut self, timeout: std::time::Duration, on_frame: &mut dyn FnMut(&condex_msgs::RawDepthFrame)) -> Result<bool, HwError> {
+        (**self).next_frame(timeout, on_frame)
+    }
+    fn termination_requested(&self) -> bool {
+        (**self).termination_requested()
+    }
 }

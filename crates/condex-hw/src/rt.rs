@@ -93,7 +93,8 @@ fn set_scheduler(policy: libc::c_int, priority: i32) -> Result<(), String> {
 
 /// Sleeps until `deadline_ns` on CLOCK_MONOTONIC (absolute, so no drift).
 pub fn sleep_until(deadline_ns: u64) {
-    let ts = libc::timespec { tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t, tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long };
+    let ts =
+        libc::timespec { tv_sec: (deadline_ns / 1_000_000_000) as libc::time_t, tv_nsec: (deadline_ns % 1_000_000_000) as libc::c_long };
     loop {
         // SAFETY: plain syscall with a valid timespec; a null remainder is allowed for TIMER_ABSTIME.
         let rc = unsafe { libc::clock_nanosleep(libc::CLOCK_MONOTONIC, libc::TIMER_ABSTIME, &ts, std::ptr::null_mut()) };

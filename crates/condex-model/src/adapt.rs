@@ -60,7 +60,12 @@ impl AdaptationState {
     pub fn add_trials(&mut self, net: &GraspNet, crops: &[f32], depth_m: &[f32], success: &[bool]) -> Result<()> {
         let n = depth_m.len();
         if success.len() != n || crops.len() != n * 1024 {
-            candle_core::bail!("add_trials: {} crops of 32x32 values, {} depths and {} outcomes must agree", crops.len() as f64 / 1024.0, n, success.len());
+            candle_core::bail!(
+                "add_trials: {} crops of 32x32 values, {} depths and {} outcomes must agree",
+                crops.len() as f64 / 1024.0,
+                n,
+                success.len()
+            );
         }
         if net.method == Method::Dexnet || n == 0 {
             return Ok(());

@@ -75,7 +75,11 @@ impl TileConfig {
     #[inline]
     pub unsafe fn load(&self) {
         #[cfg(target_arch = "x86_64")]
-        unsafe { std::arch::asm!("ldtilecfg [{}]", in(reg) self.0.as_ptr(), options(nostack, readonly)) };
+        // SAFETY: the CPU has AMX (this function's contract), and `self.0` is the 64-byte tile
+        // configuration, alive through the instruction.
+        unsafe {
+            std::arch::asm!("ldtilecfg [{}]", in(reg) self.0.as_ptr(), options(nostack, readonly))
+        };
     }
 }
 
@@ -86,7 +90,10 @@ impl TileConfig {
 #[inline]
 pub unsafe fn release() {
     #[cfg(target_arch = "x86_64")]
-    unsafe { std::arch::asm!("tilerelease", options(nostack, nomem)) };
+    // SAFETY: the CPU has AMX (this function's contract); tilerelease touches no memory.
+    unsafe {
+        std::arch::asm!("tilerelease", options(nostack, nomem))
+    };
 }
 
 /// tmm`T` := 0.
@@ -96,7 +103,10 @@ pub unsafe fn release() {
 #[inline(always)]
 pub unsafe fn zero<const T: u8>() {
     #[cfg(target_arch = "x86_64")]
-    unsafe { std::arch::asm!("tilezero tmm{t}", t = const T, options(nostack, nomem)) };
+    // SAFETY: tiles configured (this function's contract); tilezero touches no memory.
+    unsafe {
+        std::arch::asm!("tilezero tmm{t}", t = const T, options(nostack, nomem))
+    };
 }
 
 /// tmm`T` := 16 rows of 64 bytes from `ptr`, `stride` bytes apart.
@@ -106,7 +116,11 @@ pub unsafe fn zero<const T: u8>() {
 #[inline(always)]
 pub unsafe fn load<const T: u8>(ptr: *const u8, stride: usize) {
     #[cfg(target_arch = "x86_64")]
-    unsafe { std::arch::asm!("tileloadd tmm{t}, [{p} + {s} * 1]", t = const T, p = in(reg) ptr, s = in(reg) stride, options(nostack, readonly)) };
+    // SAFETY: tiles configured and the 16 rows at `ptr`, `stride` apart, readable (this function's
+    // contract).
+    unsafe {
+        std::arch::asm!("tileloadd tmm{t}, [{p} + {s} * 1]", t = const T, p = in(reg) ptr, s = in(reg) stride, options(nostack, readonly))
+    };
 }
 
 /// 16 rows of 64 bytes at `ptr`, `stride` bytes apart := tmm`T`.
@@ -116,7 +130,11 @@ pub unsafe fn load<const T: u8>(ptr: *const u8, stride: usize) {
 #[inline(always)]
 pub unsafe fn store<const T: u8>(ptr: *mut u8, stride: usize) {
     #[cfg(target_arch = "x86_64")]
-    unsafe { std::arch::asm!("tilestored [{p} + {s} * 1], tmm{t}", t = const T, p = in(reg) ptr, s = in(reg) stride, options(nostack)) };
+    // SAFETY: tiles configured and the 16 rows at `ptr`, `stride` apart, writable and unshared
+    // (this function's contract).
+    unsafe {
+        std::arch::asm!("tilestored [{p} + {s} * 1], tmm{t}", t = const T, p = in(reg) ptr, s = in(reg) stride, options(nostack))
+    };
 }
 
 /// tmm`C` (16x16 f32) += tmm`A` (16x32 bf16) * tmm`B` (32x16 bf16 in pairs of rows).
@@ -126,7 +144,10 @@ pub unsafe fn store<const T: u8>(ptr: *mut u8, stride: usize) {
 #[inline(always)]
 pub unsafe fn dot_bf16<const C: u8, const A: u8, const B: u8>() {
     #[cfg(target_arch = "x86_64")]
-    unsafe { std::arch::asm!("tdpbf16ps tmm{c}, tmm{a}, tmm{b}", c = const C, a = const A, b = const B, options(nostack, nomem)) };
+    // SAFETY: tiles configured (this function's contract); tdpbf16ps touches no memory.
+    unsafe {
+        std::arch::asm!("tdpbf16ps tmm{c}, tmm{a}, tmm{b}", c = const C, a = const A, b = const B, options(nostack, nomem))
+    };
 }
 
 /// tmm0..tmm3, the four accumulator tiles every kernel here uses, := 0.
@@ -135,6 +156,7 @@ pub unsafe fn dot_bf16<const C: u8, const A: u8, const B: u8>() {
 /// Tiles configured.
 #[inline(always)]
 pub unsafe fn zero_accumulators() {
+    // SAFETY: tiles configured (this function's contract), all `zero` needs.
     unsafe {
         zero::<0>();
         zero::<1>();
@@ -150,6 +172,8 @@ pub unsafe fn zero_accumulators() {
 /// Tiles configured; each tile's 16 rows of 64 bytes lie in readable memory.
 #[inline(always)]
 pub unsafe fn load_accumulators(at: [*mut u8; 4], stride: usize) {
+    // SAFETY: tiles configured and every tile's rows readable (this function's contract), all
+    // `load` needs.
     unsafe {
         load::<0>(at[0], stride);
         load::<1>(at[1], stride);
@@ -165,6 +189,8 @@ pub unsafe fn load_accumulators(at: [*mut u8; 4], stride: usize) {
 /// uses meanwhile.
 #[inline(always)]
 pub unsafe fn store_accumulators(at: [*mut u8; 4], stride: usize) {
+    // SAFETY: tiles configured and every tile's rows writable and unshared (this function's
+    // contract), all `store` needs.
     unsafe {
         store::<0>(at[0], stride);
         store::<1>(at[1], stride);
@@ -220,6 +246,8 @@ mod tests {
             }
         }
         let mut c = [0f32; 256];
+        // SAFETY: AMX is available (the test returned early otherwise); a16, b16 and c hold
+        // the 16 rows of 64 bytes each tile reads or writes.
         unsafe {
             let cfg = TileConfig::all_full();
             cfg.load();

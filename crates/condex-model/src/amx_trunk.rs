@@ -107,17 +107,24 @@ impl ConvLayer {
         assert!(last <= input.len(), "the padded width covers every chunk");
         let blocks = self.h * self.w / 16;
         let nb = self.o / 16;
-        // SAFETY (for the closures below): every A row lies inside `input` (checked above),
-        // B tiles inside `packed`, C tiles inside `acc` (blocks * 16 rows of o floats); the
-        // groups of blocks are whole because `new` accepted only `supported` shapes.
+        // The groups of blocks are whole because `new` accepted only `supported` shapes.
         let a_ptr = |m: usize, ky: usize, j: usize| -> *const u8 {
             let (y, x0) = (m * 16 / self.w, m * 16 % self.w);
+            // SAFETY: `m`, `ky` and `j` index pixel blocks, kernel rows and channel chunks of
+            // the padded input, whose last row lies inside `input` (asserted above).
             unsafe { input.as_ptr().add(((y + ky) * self.pw + x0) * self.c + j * 32).cast() }
         };
-        let b_ptr = |ky: usize, j: usize, t: usize| -> *const u8 { unsafe { self.packed.as_ptr().add(((ky * self.chunks + j) * nb + t) * 512).cast() } };
+        let b_ptr = |ky: usize, j: usize, t: usize| -> *const u8 {
+            // SAFETY: the packed weights hold k x chunks x nb tiles of 512 bytes, and `ky`,
+            // `j`, `t` stay below those counts.
+            unsafe { self.packed.as_ptr().add(((ky * self.chunks + j) * nb + t) * 512).cast() }
+        };
         let acc = acc.as_mut_ptr();
+        // SAFETY: `acc` holds blocks x 16 rows of `o` floats; `m` < blocks and `t` < o / 16.
         let c_ptr = |m: usize, t: usize| -> *mut u8 { unsafe { acc.add(m * 16 * self.o + t * 16).cast() } };
         let (a_stride, c_stride) = (self.c * 2, self.o * 4);
+        // SAFETY: AMX available and the tiles configured (this function's contract); the
+        // pointers above stay inside their buffers.
         unsafe {
             match nb {
                 // Four pixel blocks against one tile of outputs: B loaded once, used 4 times.
@@ -264,13 +271,17 @@ impl AmxTrunk {
             }
         }
         // Copies: a `Var`'s storage is updated in place by the optimizer.
-        let fc3 = Linear::new(Tensor::from_vec(perm, (out, inp), &Device::Cpu)?, weights.fc3.bias().map(|b| b.detach().copy()).transpose()?);
+        let fc3 =
+            Linear::new(Tensor::from_vec(perm, (out, inp), &Device::Cpu)?, weights.fc3.bias().map(|b| b.detach().copy()).transpose()?);
         let pc1 = Linear::new(weights.pc1.weight().detach().copy()?, weights.pc1.bias().map(|b| b.detach().copy()).transpose()?);
         Ok(Some(Self { layers, normalization, lrn, fc3, pc1 }))
     }
 
     fn buffers(&self) -> Buffers {
-        Buffers { inputs: std::array::from_fn(|i| vec![0u16; self.layers[i].padded_len()]), acc: vec![0f32; 32 * 32 * self.layers.iter().map(|l| l.o).max().unwrap_or(0)] }
+        Buffers {
+            inputs: std::array::from_fn(|i| vec![0u16; self.layers[i].padded_len()]),
+            acc: vec![0f32; 32 * 32 * self.layers.iter().map(|l| l.o).max().unwrap_or(0)],
+        }
     }
 
     /// Raw crops [N * 32 * 32] (meters) and depths [N] -> (image features [N, fc3], pose
@@ -317,6 +328,8 @@ impl AmxTrunk {
                 *d = bf16(v * scale + shift);
             }
         }
+        // SAFETY: AMX available and the tiles configured (this function's contract); every buffer
+        // is the size `Buffers::new` gave it for these layers.
         unsafe {
             l0.run(i0, acc);
             activate(acc, l0, None, Sink::Next(l1, i1));
@@ -352,6 +365,8 @@ unsafe fn activate(acc: &mut [f32], l: &ConvLayer, lrn: Option<Lrn>, mut sink: S
     debug_assert!(o % 16 == 0 && nt <= 16);
     assert!(acc.len() >= l.h * l.w * o);
     let ptr = acc.as_mut_ptr();
+    // SAFETY: AVX-512F available (this function's contract); every access is within the h x w x o
+    // floats of `acc` (asserted above).
     unsafe {
         let zero = _mm512_setzero_ps();
         for px in 0..l.h * l.w {
@@ -368,7 +383,11 @@ unsafe fn activate(acc: &mut [f32], l: &ConvLayer, lrn: Option<Lrn>, mut sink: S
                 }
                 let (alpha, bias) = (_mm512_set1_ps(alpha), _mm512_set1_ps(bias));
                 for t in 0..nt {
-                    let (cur, prev, next) = (_mm512_castps_si512(sq[t]), _mm512_castps_si512(if t > 0 { sq[t - 1] } else { zero }), _mm512_castps_si512(if t + 1 < nt { sq[t + 1] } else { zero }));
+                    let (cur, prev, next) = (
+                        _mm512_castps_si512(sq[t]),
+                        _mm512_castps_si512(if t > 0 { sq[t - 1] } else { zero }),
+                        _mm512_castps_si512(if t + 1 < nt { sq[t + 1] } else { zero }),
+                    );
                     // Channel c gets c - 1, c - 2 (from prev at the start) and c + 1, c + 2.
                     let down1 = _mm512_castsi512_ps(_mm512_alignr_epi32::<15>(cur, prev));
                     let down2 = _mm512_castsi512_ps(_mm512_alignr_epi32::<14>(cur, prev));
@@ -429,6 +448,7 @@ unsafe fn store_bf16(dst: *mut u16, v: std::arch::x86_64::__m512) {
     let bits = _mm512_castps_si512(v);
     let lsb = _mm512_and_si512(_mm512_srli_epi32::<16>(bits), _mm512_set1_epi32(1));
     let rounded = _mm512_srli_epi32::<16>(_mm512_add_epi32(_mm512_add_epi32(bits, _mm512_set1_epi32(0x7fff)), lsb));
+    // SAFETY: `dst` points at 16 writable u16 (this function's contract).
     unsafe { _mm256_storeu_si256(dst.cast(), _mm512_cvtepi32_epi16(rounded)) };
 }
 
@@ -437,7 +457,15 @@ unsafe fn store_bf16(dst: *mut u16, v: std::arch::x86_64::__m512) {
 /// `crate::conv`'s f32 forward computes, to bf16 precision. Mixed-precision training runs its
 /// forward pass and input gradient on this. `None` where AMX is not available or the shape
 /// does not fit the tiles (the caller's f32 kernel then serves).
-pub(crate) fn conv_nchw(x: &[f32], (n, c, h, w): (usize, usize, usize, usize), weight: &[f32], o: usize, k: usize, bias: Option<&[f32]>, relu: bool) -> Option<Vec<f32>> {
+pub(crate) fn conv_nchw(
+    x: &[f32],
+    (n, c, h, w): (usize, usize, usize, usize),
+    weight: &[f32],
+    o: usize,
+    k: usize,
+    bias: Option<&[f32]>,
+    relu: bool,
+) -> Option<Vec<f32>> {
     if !amx::available() || !ConvLayer::supported((o, c, k), (h, w)) || x.len() != n * c * h * w || weight.len() != o * c * k * k {
         return None;
     }
@@ -480,8 +508,22 @@ pub(crate) fn conv_nchw(x: &[f32], (n, c, h, w): (usize, usize, usize, usize), w
 /// padded bf16 image (no columns are built), and the gradient is packed once per image as
 /// the tiles' second operand. `None` where AMX is not available or the shape does not fit:
 /// channels in sixteens, rows of 32k pixels, 16 or 64k outputs.
-pub(crate) fn conv_grad_weight_nchw(x: &[f32], (n, c, h, w): (usize, usize, usize, usize), grad: &[f32], o: usize, k: usize) -> Option<Vec<f32>> {
-    if !amx::available() || c == 0 || h == 0 || w == 0 || c % 16 != 0 || w % 32 != 0 || !(o == 16 || (o > 0 && o.is_multiple_of(64))) || k.is_multiple_of(2) {
+pub(crate) fn conv_grad_weight_nchw(
+    x: &[f32],
+    (n, c, h, w): (usize, usize, usize, usize),
+    grad: &[f32],
+    o: usize,
+    k: usize,
+) -> Option<Vec<f32>> {
+    if !amx::available()
+        || c == 0
+        || h == 0
+        || w == 0
+        || c % 16 != 0
+        || w % 32 != 0
+        || !(o == 16 || (o > 0 && o.is_multiple_of(64)))
+        || k.is_multiple_of(2)
+    {
         return None;
     }
     let p = k / 2;
@@ -549,7 +591,13 @@ pub(crate) fn conv_grad_weight_nchw(x: &[f32], (n, c, h, w): (usize, usize, usiz
 ///
 /// # Safety
 /// AMX available, this thread's tiles configured; the buffers sized as the caller makes them.
-unsafe fn grad_weight_image(padded: &[u16], packed: &[u16], dwt: &mut [f32], (ph, pw, w): (usize, usize, usize), (groups, k, ot, chunks): (usize, usize, usize, usize)) {
+unsafe fn grad_weight_image(
+    padded: &[u16],
+    packed: &[u16],
+    dwt: &mut [f32],
+    (ph, pw, w): (usize, usize, usize),
+    (groups, k, ot, chunks): (usize, usize, usize, usize),
+) {
     let o = ot * 16;
     let rtiles = groups * k * k;
     let (a_stride, c_stride) = (ph * pw * 2, o * 4);
@@ -558,10 +606,16 @@ unsafe fn grad_weight_image(padded: &[u16], packed: &[u16], dwt: &mut [f32], (ph
     let a_ptr = |rt: usize, chunk: usize| -> *const u8 {
         let (g, ky, kx) = (rt / (k * k), rt / k % k, rt % k);
         let (y, x0) = (chunk * 32 / w, chunk * 32 % w);
+        // SAFETY: `rt`, `chunk` index the groups x k x k row tiles and the pixel chunks of the
+        // padded image, inside `padded` as the caller sizes it (this function's contract).
         unsafe { padded.as_ptr().add((g * 16 * ph + y + ky) * pw + x0 + kx).cast() }
     };
+    // SAFETY: `chunk` < chunks and `t` < ot: inside `packed` as the caller sizes it.
     let b_ptr = |chunk: usize, t: usize| -> *const u8 { unsafe { packed.as_ptr().add((chunk * ot + t) * 512).cast() } };
+    // SAFETY: `rt` < groups x k x k and `t` < ot: inside `dwt`, rtiles x 16 rows of `o` floats.
     let c_ptr = |rt: usize, t: usize| -> *mut u8 { unsafe { dwt.add(rt * 16 * o + t * 16).cast() } };
+    // SAFETY: AMX available and the tiles configured (this function's contract); the pointers above
+    // stay inside their buffers.
     unsafe {
         if ot >= 4 {
             // One tile of rows against four output tiles: A loaded once, used 4 times.

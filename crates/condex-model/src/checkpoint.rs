@@ -36,7 +36,13 @@ pub struct Model {
 
 impl Model {
     /// A freshly initialized network; the same seed gives the same weights.
-    pub fn new(method: Method, network: &NetworkConfig, normalization: Normalization, seed: u64, device: &Device) -> Result<Self, ModelError> {
+    pub fn new(
+        method: Method,
+        network: &NetworkConfig,
+        normalization: Normalization,
+        seed: u64,
+        device: &Device,
+    ) -> Result<Self, ModelError> {
         let vars = VarMap::new();
         let vb = VarBuilder::from_varmap(&vars, DType::F32, device);
         let net = GraspNet::new(method, network, normalization, vb)?;
@@ -123,7 +129,9 @@ impl Model {
     /// copied.
     pub fn warm_start_from(&mut self, src: &Model) -> Result<Vec<String>, ModelError> {
         let shape_error = |name: &str, from: &[usize], to: &[usize]| {
-            ModelError::Training(format!("warm start: tensor `{name}` has shape {from:?} in the source checkpoint, this network expects {to:?}"))
+            ModelError::Training(format!(
+                "warm start: tensor `{name}` has shape {from:?} in the source checkpoint, this network expects {to:?}"
+            ))
         };
         let src_data = src.vars.data().lock().expect("var map lock");
         let data = self.vars.data().lock().expect("var map lock");
@@ -131,7 +139,12 @@ impl Model {
         names.sort();
         // Every shape is checked before anything is copied: an error leaves the network as it was.
         let padded = |name: &str, from: &[usize], to: &[usize]| {
-            name == "fc4.weight" && self.net.method == Method::Condex && from.len() == 2 && to.len() == 2 && from[0] == to[0] && from[1] < to[1]
+            name == "fc4.weight"
+                && self.net.method == Method::Condex
+                && from.len() == 2
+                && to.len() == 2
+                && from[0] == to[0]
+                && from[1] < to[1]
         };
         for name in &names {
             let (from, to) = (src_data[*name].dims(), data[*name].dims());

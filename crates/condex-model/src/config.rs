@@ -157,8 +157,11 @@ impl Default for ModelConfig {
 
 impl ModelConfig {
     pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, ModelError> {
-        let c: ModelConfig = toml::from_str(text)
-            .map_err(|e| ModelError::Config { path: path.to_owned(), field: "(parse)".into(), message: e.to_string() })?;
+        let c: ModelConfig = toml::from_str(text).map_err(|e| ModelError::Config {
+            path: path.to_owned(),
+            field: "(parse)".into(),
+            message: e.to_string(),
+        })?;
         c.validate(path)?;
         Ok(c)
     }
@@ -228,7 +231,9 @@ mod tests {
 
     #[test]
     fn the_constant_rate_config_differs_from_light_only_in_its_schedule() {
-        let constant = ModelConfig::from_toml_str(include_str!("../../../config/model/light-constant.toml"), Path::new("light-constant.toml")).unwrap();
+        let constant =
+            ModelConfig::from_toml_str(include_str!("../../../config/model/light-constant.toml"), Path::new("light-constant.toml"))
+                .unwrap();
         let light = ModelConfig::default();
         assert_eq!(constant.network, light.network);
         assert_eq!(constant.training.lr_schedule, LrSchedule::Constant);
@@ -254,13 +259,17 @@ mod tests {
     fn bad_fields_are_named() {
         let e = ModelConfig::from_toml_str(&LIGHT_TOML.replace("fc3 = 128", "fc3 = 0"), Path::new("m.toml")).unwrap_err();
         assert!(e.to_string().contains("m.toml") && e.to_string().contains("network.fc3"), "{e}");
-        let e = ModelConfig::from_toml_str(&LIGHT_TOML.replace("[training]", "[training]\nmomentum = 0.9"), Path::new("m.toml")).unwrap_err();
+        let e =
+            ModelConfig::from_toml_str(&LIGHT_TOML.replace("[training]", "[training]\nmomentum = 0.9"), Path::new("m.toml")).unwrap_err();
         assert!(e.to_string().contains("momentum"), "{e}");
         let e = ModelConfig::from_toml_str(&LIGHT_TOML.replace("inner_steps = 5", "inner_steps = 0"), Path::new("m.toml")).unwrap_err();
         assert!(e.to_string().contains("igml.inner_steps"), "{e}");
-        let e = ModelConfig::from_toml_str(&LIGHT_TOML.replace("lr_schedule = \"cosine\"", "lr_schedule = \"step\""), Path::new("m.toml")).unwrap_err();
+        let e = ModelConfig::from_toml_str(&LIGHT_TOML.replace("lr_schedule = \"cosine\"", "lr_schedule = \"step\""), Path::new("m.toml"))
+            .unwrap_err();
         assert!(e.to_string().contains("lr_schedule") || e.to_string().contains("step"), "{e}");
-        let e = ModelConfig::from_toml_str(&LIGHT_TOML.replace("min_learning_rate = 0.00001", "min_learning_rate = 0.5"), Path::new("m.toml")).unwrap_err();
+        let e =
+            ModelConfig::from_toml_str(&LIGHT_TOML.replace("min_learning_rate = 0.00001", "min_learning_rate = 0.5"), Path::new("m.toml"))
+                .unwrap_err();
         assert!(e.to_string().contains("training.min_learning_rate"), "{e}");
     }
 

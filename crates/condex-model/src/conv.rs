@@ -128,11 +128,24 @@ fn matmul(
     // SAFETY: the asserts above keep every index gemm touches inside the three slices.
     unsafe {
         gemm::gemm(
-            m, n, k,
-            dst.as_mut_ptr(), d_cs as isize, d_rs as isize, accumulate,
-            a.as_ptr(), a_cs as isize, a_rs as isize,
-            b.as_ptr(), b_cs as isize, b_rs as isize,
-            1.0, 1.0, false, false, false,
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            d_cs as isize,
+            d_rs as isize,
+            accumulate,
+            a.as_ptr(),
+            a_cs as isize,
+            a_rs as isize,
+            b.as_ptr(),
+            b_cs as isize,
+            b_rs as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
             Parallelism::None,
         );
     }
@@ -142,7 +155,15 @@ fn matmul(
 /// (then ReLU). Columns are built for a band of output rows at a time: a whole image's
 /// (1.6 MB for conv1_2) spills out of L2, a band's stays in it. y [O, band] = W [O, row] *
 /// cols [row, band]; the bias starts each band and the ReLU runs on it while it is in cache.
-fn conv_forward(x: &[f32], (n, c, h, w): (usize, usize, usize, usize), wt: &[f32], o: usize, k: usize, bias: Option<&[f32]>, relu: bool) -> Vec<f32> {
+fn conv_forward(
+    x: &[f32],
+    (n, c, h, w): (usize, usize, usize, usize),
+    wt: &[f32],
+    o: usize,
+    k: usize,
+    bias: Option<&[f32]>,
+    relu: bool,
+) -> Vec<f32> {
     let g = Geometry { c, h, w, k };
     let (hw, row) = (g.hw(), g.row());
     let mut out = vec![0f32; n * o * hw];
@@ -194,7 +215,15 @@ impl CustomOp3 for ConvRelu {
         "condex-conv2d-same-relu"
     }
 
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout, s3: &CpuStorage, l3: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let dims = l1.shape().dims4()?;
         let o = l2.shape().dims4()?.0;
         let x = contiguous_f32(s1, l1, self.name())?;
@@ -208,7 +237,14 @@ impl CustomOp3 for ConvRelu {
         Ok((CpuStorage::F32(out), Shape::from((dims.0, o, dims.2, dims.3))))
     }
 
-    fn bwd(&self, x: &Tensor, weight: &Tensor, _bias: &Tensor, res: &Tensor, grad: &Tensor) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+    fn bwd(
+        &self,
+        x: &Tensor,
+        weight: &Tensor,
+        _bias: &Tensor,
+        res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         // Through the ReLU: the gradient flows where the output is positive.
         let grad = (grad * res.gt(0f32)?.to_dtype(DType::F32)?)?.contiguous()?;
         let dx = grad.apply_op2_no_bwd(&weight.contiguous()?, &ConvGradInput { k: self.k, bf16: self.bf16 })?;

@@ -65,7 +65,13 @@ impl TrialTable {
     }
 
     /// A table from rows in memory (tests, synthetic data).
-    pub fn from_parts(crops: Vec<f32>, depth_m: Vec<f32>, labels: Vec<u8>, objects: Vec<ObjectSpan>, device: &Device) -> Result<Self, ModelError> {
+    pub fn from_parts(
+        crops: Vec<f32>,
+        depth_m: Vec<f32>,
+        labels: Vec<u8>,
+        objects: Vec<ObjectSpan>,
+        device: &Device,
+    ) -> Result<Self, ModelError> {
         let n = labels.len();
         Ok(Self {
             crops: Tensor::from_slice(&crops, (n, 1, 32, 32), device)?,
@@ -95,12 +101,7 @@ impl TrialTable {
             }
         }
         let std = |sum: f64, sq: f64, count: f64| ((sq / count - (sum / count).powi(2)).max(1e-12)).sqrt();
-        Normalization {
-            im_mean: (s / n) as f32,
-            im_std: std(s, s2, n) as f32,
-            pose_mean: (z / m) as f32,
-            pose_std: std(z, z2, m) as f32,
-        }
+        Normalization { im_mean: (s / n) as f32, im_std: std(s, s2, n) as f32, pose_mean: (z / m) as f32, pose_std: std(z, z2, m) as f32 }
     }
 
     pub fn crop(&self, row: usize) -> &[f32] {

@@ -185,7 +185,9 @@ mod tests {
     fn the_fused_gradient_matches_autograd_through_candle_ops() {
         for (n, c, h, w, beta) in [(2, 7, 3, 2, 0.75), (1, 3, 4, 4, 0.5), (3, 16, 2, 3, 0.75)] {
             let x = Var::from_vec(data(n * c * h * w), (n, c, h, w), &Device::Cpu).unwrap();
-            let weights = Tensor::from_vec(data(n * c * h * w).iter().map(|v| v * 0.7 + 0.1).collect::<Vec<f32>>(), (n, c, h, w), &Device::Cpu).unwrap();
+            let weights =
+                Tensor::from_vec(data(n * c * h * w).iter().map(|v| v * 0.7 + 0.1).collect::<Vec<f32>>(), (n, c, h, w), &Device::Cpu)
+                    .unwrap();
             let (r, alpha, bias) = (2usize, 0.2, 1.0);
             let ours = lrn(&x, r, alpha, beta, bias).unwrap();
             let theirs = reference(&x, r, alpha, beta, bias).unwrap();

@@ -21,10 +21,10 @@
 
 use crate::amx_trunk::{AmxTrunk, TrunkWeights};
 use crate::config::{IgmlConfig, NetworkConfig};
+use crate::conv::conv2d_same_relu;
 use crate::igml::HeadParams;
 use crate::lrn::lrn;
 use candle_core::{D, DType, Module, Result, Tensor};
-use crate::conv::conv2d_same_relu;
 use candle_nn::{Linear, VarBuilder, linear};
 use serde::{Deserialize, Serialize};
 
@@ -288,7 +288,15 @@ impl GraspNet {
     /// `pt`, object by object) of each of `b` objects: each object's mean r [b, R] and, with
     /// attention, each target's attention-weighted read of its object's trials, given as
     /// their keys [b, k, attention_dim] and r_i [b, k, R] (`None` or k = 0: no trial).
-    pub fn context_rows(&self, ft: &Tensor, pt: &Tensor, b: usize, m: usize, mean_r: &Tensor, trials: Option<(&Tensor, &Tensor)>) -> Result<Tensor> {
+    pub fn context_rows(
+        &self,
+        ft: &Tensor,
+        pt: &Tensor,
+        b: usize,
+        m: usize,
+        mean_r: &Tensor,
+        trials: Option<(&Tensor, &Tensor)>,
+    ) -> Result<Tensor> {
         let dim = self.network.embedding_dim;
         let rows = mean_r.unsqueeze(1)?.broadcast_as((b, m, dim))?.reshape((b * m, dim))?;
         let Some(att) = &self.attention else { return Ok(rows) };

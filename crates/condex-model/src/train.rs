@@ -9,12 +9,12 @@
 //! without improvement. A NaN loss stops training with an error; the last good checkpoint
 //! stays as it was.
 
+use crate::ModelError;
 use crate::checkpoint::Model;
 use crate::config::ModelConfig;
 use crate::data::{ObjectSpan, TrialTable};
 use crate::igml;
 use crate::net::{GraspNet, Method};
-use crate::ModelError;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use condex_dataset::Split;
@@ -169,7 +169,13 @@ impl<'a> ObjectScorer<'a> {
             (_, Some(_)) if net.method == Method::Igml && k > 0 => {
                 let (ci, ti) = (row_tensor(ctx, device)?, row_tensor(tgt, device)?);
                 let yc: Vec<u32> = ctx.iter().map(|&c| self.labels[c as usize] as u32).collect();
-                let head = igml::adapt_head(&net.head_params(), &f.index_select(&ci, 0)?, &p.index_select(&ci, 0)?, &Tensor::from_vec(yc, k, device)?, &net.igml)?;
+                let head = igml::adapt_head(
+                    &net.head_params(),
+                    &f.index_select(&ci, 0)?,
+                    &p.index_select(&ci, 0)?,
+                    &Tensor::from_vec(yc, k, device)?,
+                    &net.igml,
+                )?;
                 GraspNet::success_probability(&head.logits(&f.index_select(&ti, 0)?, &p.index_select(&ti, 0)?)?)?.to_vec1()?
             }
             (_, Some(all)) => tgt.iter().map(|&t| all[t as usize]).collect(),
@@ -235,7 +241,14 @@ struct Episode {
 }
 
 impl Episode {
-    fn sample(net: &GraspNet, table: &TrialTable, episodic: &[&ObjectSpan], batch_objects: usize, max_context: usize, rng: &mut ChaCha8Rng) -> Result<Self, ModelError> {
+    fn sample(
+        net: &GraspNet,
+        table: &TrialTable,
+        episodic: &[&ObjectSpan],
+        batch_objects: usize,
+        max_context: usize,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Self, ModelError> {
         let b = batch_objects.min(episodic.len());
         let tt = episodic[0].len;
         let k = rng.random_range(0..=max_context.min(tt - 1));
@@ -335,27 +348,28 @@ pub fn train(
     };
     if model.net.method != method {
         return Err(ModelError::Training(format!(
-            "the checkpoint to resume holds a {} network, not {}", model.net.method.name(), method.name())));
+            "the checkpoint to resume holds a {} network, not {}",
+            model.net.method.name(),
+            method.name()
+        )));
     }
     if method == Method::Igml && model.net.igml != config.igml {
         return Err(ModelError::Training(format!(
             "the checkpoint to resume was meta-trained with {:?}, the config says {:?}: the inner loop cannot change mid-training",
-            model.net.igml, config.igml)));
+            model.net.igml, config.igml
+        )));
     }
     let bf16 = model.net.set_bf16_training(t.precision == crate::config::Precision::Bf16);
     if t.precision == crate::config::Precision::Bf16 && !bf16 {
         tracing::warn!("training.precision = \"bf16\", but this CPU has no AMX: training in f32");
     }
-    let mut opt = AdamW::new(
-        model.vars.all_vars(),
-        ParamsAdamW { lr: t.learning_rate, weight_decay: t.weight_decay, ..Default::default() },
-    )?;
+    let mut opt =
+        AdamW::new(model.vars.all_vars(), ParamsAdamW { lr: t.learning_rate, weight_decay: t.weight_decay, ..Default::default() })?;
     let mut rng = ChaCha8Rng::seed_from_u64(t.seed.wrapping_add(start_step as u64));
     // Episodes use objects with the full number of trials, so every batch is rectangular.
     let episode_len = train_objects.iter().map(|o| o.len).max().unwrap_or(0);
     let episodic: Vec<&ObjectSpan> = train_objects.iter().copied().filter(|o| o.len == episode_len).collect();
-    let train_rows: Vec<u32> =
-        train_objects.iter().flat_map(|o| o.start as u32..(o.start + o.len) as u32).collect();
+    let train_rows: Vec<u32> = train_objects.iter().flat_map(|o| o.start as u32..(o.start + o.len) as u32).collect();
     let started = Instant::now();
     let (mut best_error, mut best_step, mut stale) = (f64::INFINITY, start_step, 0usize);
     let mut step = start_step;
@@ -402,7 +416,13 @@ pub fn train(
                 let mut logits = Vec::with_capacity(e.objects);
                 for i in 0..e.objects {
                     let adapted = if k > 0 {
-                        igml::adapt_head(&start, &fc.narrow(0, i * k, k)?, &pc.narrow(0, i * k, k)?, &yc.narrow(0, i * k, k)?, &model.net.igml)?
+                        igml::adapt_head(
+                            &start,
+                            &fc.narrow(0, i * k, k)?,
+                            &pc.narrow(0, i * k, k)?,
+                            &yc.narrow(0, i * k, k)?,
+                            &model.net.igml,
+                        )?
                     } else {
                         start.clone()
                     };
@@ -430,7 +450,10 @@ pub fn train(
                 let mut sum: Option<Tensor> = None;
                 for vars in &fast {
                     if let Some(g) = grads.remove(vars[j].as_tensor()) {
-                        sum = Some(match sum { Some(s) => (s + g)?, None => g });
+                        sum = Some(match sum {
+                            Some(s) => (s + g)?,
+                            None => g,
+                        });
                     }
                 }
                 if let Some(g) = sum {
@@ -447,11 +470,14 @@ pub fn train(
                 best_error = e;
                 best_step = step;
                 stale = 0;
-                model.save(out, serde_json::json!({
-                    "dataset": dataset_note, "step": step, "seed": t.seed, "val_error": e,
-                    "train_objects": train_objects.len(), "val_objects": val_objects.len(),
-                    "config": config, "warm_start": warm_start,
-                }))?;
+                model.save(
+                    out,
+                    serde_json::json!({
+                        "dataset": dataset_note, "step": step, "seed": t.seed, "val_error": e,
+                        "train_objects": train_objects.len(), "val_objects": val_objects.len(),
+                        "config": config, "warm_start": warm_start,
+                    }),
+                )?;
             } else {
                 stale += 1;
             }

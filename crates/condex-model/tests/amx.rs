@@ -62,7 +62,8 @@ fn the_amx_trunk_scores_as_the_f32_trunk_does() {
     compare(model, "shipped Letters ConDex");
     let norm = Normalization { im_mean: 0.68, im_std: 0.02, pose_mean: 0.66, pose_std: 0.015 };
     for filters in [32, 64] {
-        let cfg = NetworkConfig { conv_filters: filters, fc3: 64, pose_fc: 16, fc4: 64, embedding_dim: 16, encoder_hidden: 32, attention_dim: 0 };
+        let cfg =
+            NetworkConfig { conv_filters: filters, fc3: 64, pose_fc: 16, fc4: 64, embedding_dim: 16, encoder_hidden: 32, attention_dim: 0 };
         compare(Model::new(Method::Dexnet, &cfg, norm, 3, &Device::Cpu).unwrap(), &format!("{filters} filters"));
     }
 }

@@ -4,7 +4,7 @@
 use candle_core::Device;
 use condex_dataset::Split;
 use condex_model::config::{FULL_TOML, ModelConfig};
-use condex_model::train::{error_curve, error_rate, split_validation, train, Start};
+use condex_model::train::{Start, error_curve, error_rate, split_validation, train};
 use condex_model::{AdaptationState, Method, Model, NetworkConfig, Normalization, ObjectSpan, TrialTable};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -23,10 +23,7 @@ use nalgebra::{Isometry3, Translation3};
 use serde::{Deserialize, Serialize};
 
 use crate::kinematics::{Robot, pose_from_xyz_rpy};
-use crate::trajectory::{
-    CartesianLimits, JointSample, LimitScale, MAX_DT_S, MIN_DT_S, cartesian_line, hold,
-    joint_motion,
-};
+use crate::trajectory::{CartesianLimits, JointSample, LimitScale, MAX_DT_S, MIN_DT_S, cartesian_line, hold, joint_motion};
 use crate::{CONTROL_DT_S, Joints, MotionError};
 
 /// Where the object is put down.
@@ -51,9 +48,7 @@ impl Default for PlaceTarget {
     /// Home turned 90 degrees to the robot's right (-y): the TCP about 0.31 m to the side and
     /// 0.49 m up, pointing down.
     fn default() -> Self {
-        PlaceTarget::Joints {
-            q_rad: [-1.571, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785],
-        }
+        PlaceTarget::Joints { q_rad: [-1.571, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785] }
     }
 }
 
@@ -98,10 +93,7 @@ impl GraspMotionConfig {
     /// Parses TOML text (`source_name` appears in errors) and validates it.
     pub fn from_toml_str(text: &str, source_name: &str) -> Result<Self, MotionError> {
         let config: GraspMotionConfig =
-            toml::from_str(text).map_err(|e| MotionError::ConfigFile {
-                source_name: source_name.to_owned(),
-                message: e.to_string(),
-            })?;
+            toml::from_str(text).map_err(|e| MotionError::ConfigFile { source_name: source_name.to_owned(), message: e.to_string() })?;
         config.validate()?;
         Ok(config)
     }
@@ -109,52 +101,30 @@ impl GraspMotionConfig {
     /// Reads and validates a TOML file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, MotionError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| MotionError::ConfigFile {
-            source_name: path.display().to_string(),
-            message: e.to_string(),
-        })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| MotionError::ConfigFile { source_name: path.display().to_string(), message: e.to_string() })?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
     /// Checks every value is in range; the error names the field (as written in TOML).
     pub fn validate(&self) -> Result<(), MotionError> {
-        let bad = |field: &str, message: String| {
-            Err(MotionError::Config {
-                field: field.to_owned(),
-                message,
-            })
-        };
+        let bad = |field: &str, message: String| Err(MotionError::Config { field: field.to_owned(), message });
         let in_range = |value: f64, lo: f64, hi: f64, lo_open: bool| {
             value.is_finite() && value <= hi && (if lo_open { value > lo } else { value >= lo })
         };
         if !in_range(self.approach_distance_m, 0.0, 0.5, true) {
-            return bad(
-                "approach_distance_m",
-                format!("{} m must be in (0, 0.5]", self.approach_distance_m),
-            );
+            return bad("approach_distance_m", format!("{} m must be in (0, 0.5]", self.approach_distance_m));
         }
         if !in_range(self.lift_height_m, 0.0, 0.5, false) {
-            return bad(
-                "lift_height_m",
-                format!("{} m must be in [0, 0.5]", self.lift_height_m),
-            );
+            return bad("lift_height_m", format!("{} m must be in [0, 0.5]", self.lift_height_m));
         }
-        for (field, value) in [
-            ("close_hold_s", self.close_hold_s),
-            ("open_hold_s", self.open_hold_s),
-        ] {
+        for (field, value) in [("close_hold_s", self.close_hold_s), ("open_hold_s", self.open_hold_s)] {
             if !in_range(value, 0.0, 10.0, false) {
                 return bad(field, format!("{value} s must be in [0, 10]"));
             }
         }
         if !in_range(self.dt_s, MIN_DT_S, MAX_DT_S, false) {
-            return bad(
-                "dt_s",
-                format!(
-                    "{} s must be in [{MIN_DT_S}, {MAX_DT_S}] (the Panda runs at 0.001)",
-                    self.dt_s
-                ),
-            );
+            return bad("dt_s", format!("{} s must be in [{MIN_DT_S}, {MAX_DT_S}] (the Panda runs at 0.001)", self.dt_s));
         }
         if let Err((field, message)) = self.cartesian.check() {
             return bad(&format!("cartesian.{field}"), message);
@@ -164,10 +134,7 @@ impl GraspMotionConfig {
         }
         let (field, values): (&str, Vec<f64>) = match &self.place {
             PlaceTarget::Joints { q_rad } => ("place.q_rad", q_rad.to_vec()),
-            PlaceTarget::Pose { xyz_m, rpy_rad } => (
-                "place.xyz_m/rpy_rad",
-                xyz_m.iter().chain(rpy_rad).copied().collect(),
-            ),
+            PlaceTarget::Pose { xyz_m, rpy_rad } => ("place.xyz_m/rpy_rad", xyz_m.iter().chain(rpy_rad).copied().collect()),
         };
         if let Some(v) = values.iter().find(|v| !v.is_finite()) {
             return bad(field, format!("{v} is not finite"));
@@ -198,15 +165,7 @@ pub enum Phase {
 
 impl Phase {
     /// Every phase, in plan order.
-    pub const ALL: [Phase; 7] = [
-        Phase::ToPregrasp,
-        Phase::Approach,
-        Phase::Close,
-        Phase::Lift,
-        Phase::Place,
-        Phase::Open,
-        Phase::Home,
-    ];
+    pub const ALL: [Phase; 7] = [Phase::ToPregrasp, Phase::Approach, Phase::Close, Phase::Lift, Phase::Place, Phase::Open, Phase::Home];
 
     /// The phase's name in snake case (as in logs and serialized plans).
     pub fn name(self) -> &'static str {
@@ -263,9 +222,7 @@ impl GraspPlan {
 
     /// Every sample, in order, with its phase.
     pub fn samples(&self) -> impl Iterator<Item = (Phase, &JointSample)> + '_ {
-        self.segments
-            .iter()
-            .flat_map(|segment| segment.samples.iter().map(move |s| (segment.phase, s)))
+        self.segments.iter().flat_map(|segment| segment.samples.iter().map(move |s| (segment.phase, s)))
     }
 
     /// The segment of `phase`.
@@ -275,8 +232,7 @@ impl GraspPlan {
 
     /// Duration of one phase, s (its samples times the period).
     pub fn phase_duration_s(&self, phase: Phase) -> f64 {
-        self.segment(phase)
-            .map_or(0.0, |s| s.samples.len() as f64 * self.dt_s)
+        self.segment(phase).map_or(0.0, |s| s.samples.len() as f64 * self.dt_s)
     }
 }
 
@@ -301,54 +257,26 @@ pub fn plan_grasp(
     // so both lie on the same inverse-kinematics branch and the approach line connects them.
     let q_grasp_check = robot
         .ik(grasp_in_base, &current.q)
-        .map_err(|source| MotionError::Ik {
-            what: "grasp pose".to_owned(),
-            source: Box::new(source),
-        })?;
+        .map_err(|source| MotionError::Ik { what: "grasp pose".to_owned(), source: Box::new(source) })?;
     let pregrasp_in_base = grasp_in_base * Translation3::new(0.0, 0.0, -config.approach_distance_m);
-    let q_pregrasp = robot
-        .ik(&pregrasp_in_base, &q_grasp_check)
-        .map_err(|source| MotionError::Ik {
-            what: format!(
-                "pregrasp pose ({:.3} m back along the grasp's approach axis)",
-                config.approach_distance_m
-            ),
-            source: Box::new(source),
-        })?;
+    let q_pregrasp = robot.ik(&pregrasp_in_base, &q_grasp_check).map_err(|source| MotionError::Ik {
+        what: format!("pregrasp pose ({:.3} m back along the grasp's approach axis)", config.approach_distance_m),
+        source: Box::new(source),
+    })?;
 
     let mut segments = Vec::with_capacity(Phase::ALL.len());
-    let to_pregrasp = joint_motion(robot, current, &q_pregrasp, scale, dt_s)
-        .map_err(|e| in_phase(Phase::ToPregrasp, e))?;
+    let to_pregrasp = joint_motion(robot, current, &q_pregrasp, scale, dt_s).map_err(|e| in_phase(Phase::ToPregrasp, e))?;
     push(&mut segments, Phase::ToPregrasp, to_pregrasp);
 
-    let approach = cartesian_line(
-        robot,
-        &q_pregrasp,
-        grasp_in_base,
-        &config.cartesian,
-        scale,
-        dt_s,
-    )
-    .map_err(|e| in_phase(Phase::Approach, e))?;
+    let approach =
+        cartesian_line(robot, &q_pregrasp, grasp_in_base, &config.cartesian, scale, dt_s).map_err(|e| in_phase(Phase::Approach, e))?;
     let q_grasp = last_q(&approach, &q_pregrasp);
     push(&mut segments, Phase::Approach, approach);
 
-    push(
-        &mut segments,
-        Phase::Close,
-        hold(&q_grasp, config.close_hold_s, dt_s),
-    );
+    push(&mut segments, Phase::Close, hold(&q_grasp, config.close_hold_s, dt_s));
 
     let lifted_in_base = Translation3::new(0.0, 0.0, config.lift_height_m) * grasp_in_base;
-    let lift = cartesian_line(
-        robot,
-        &q_grasp,
-        &lifted_in_base,
-        &config.cartesian,
-        scale,
-        dt_s,
-    )
-    .map_err(|e| in_phase(Phase::Lift, e))?;
+    let lift = cartesian_line(robot, &q_grasp, &lifted_in_base, &config.cartesian, scale, dt_s).map_err(|e| in_phase(Phase::Lift, e))?;
     let q_lifted = last_q(&lift, &q_grasp);
     push(&mut segments, Phase::Lift, lift);
 
@@ -358,44 +286,18 @@ pub fn plan_grasp(
             let place_in_base = pose_from_xyz_rpy(*xyz_m, *rpy_rad);
             robot
                 .ik(&place_in_base, &q_lifted)
-                .map_err(|source| MotionError::Ik {
-                    what: "place pose (config field `place`)".to_owned(),
-                    source: Box::new(source),
-                })?
+                .map_err(|source| MotionError::Ik { what: "place pose (config field `place`)".to_owned(), source: Box::new(source) })?
         }
     };
-    let place = joint_motion(
-        robot,
-        &JointSample::at_rest(q_lifted),
-        &q_place,
-        scale,
-        dt_s,
-    )
-    .map_err(|e| in_phase(Phase::Place, e))?;
+    let place = joint_motion(robot, &JointSample::at_rest(q_lifted), &q_place, scale, dt_s).map_err(|e| in_phase(Phase::Place, e))?;
     push(&mut segments, Phase::Place, place);
 
-    push(
-        &mut segments,
-        Phase::Open,
-        hold(&q_place, config.open_hold_s, dt_s),
-    );
+    push(&mut segments, Phase::Open, hold(&q_place, config.open_hold_s, dt_s));
 
-    let home = joint_motion(
-        robot,
-        &JointSample::at_rest(q_place),
-        &robot.home(),
-        scale,
-        dt_s,
-    )
-    .map_err(|e| in_phase(Phase::Home, e))?;
+    let home = joint_motion(robot, &JointSample::at_rest(q_place), &robot.home(), scale, dt_s).map_err(|e| in_phase(Phase::Home, e))?;
     push(&mut segments, Phase::Home, home);
 
-    Ok(GraspPlan {
-        segments,
-        dt_s,
-        grasp_in_base: *grasp_in_base,
-        pregrasp_in_base,
-    })
+    Ok(GraspPlan { segments, dt_s, grasp_in_base: *grasp_in_base, pregrasp_in_base })
 }
 
 /// Appends a segment; all but the first drop their first sample, which repeats the previous
@@ -413,21 +315,10 @@ fn last_q(samples: &[JointSample], fallback: &Joints) -> Joints {
 
 fn in_phase(phase: Phase, error: MotionError) -> MotionError {
     match error {
-        MotionError::CartesianInfeasible { reason } => MotionError::CartesianInfeasible {
-            reason: format!("{phase} segment: {reason}"),
-        },
-        MotionError::Limit { what, violation } => MotionError::Limit {
-            what: format!("{phase} segment ({what})"),
-            violation,
-        },
-        MotionError::Ruckig { what, result } => MotionError::Ruckig {
-            what: format!("{phase} segment ({what})"),
-            result,
-        },
-        MotionError::InvalidInput { what, message } => MotionError::InvalidInput {
-            what: format!("{phase} segment {what}"),
-            message,
-        },
+        MotionError::CartesianInfeasible { reason } => MotionError::CartesianInfeasible { reason: format!("{phase} segment: {reason}") },
+        MotionError::Limit { what, violation } => MotionError::Limit { what: format!("{phase} segment ({what})"), violation },
+        MotionError::Ruckig { what, result } => MotionError::Ruckig { what: format!("{phase} segment ({what})"), result },
+        MotionError::InvalidInput { what, message } => MotionError::InvalidInput { what: format!("{phase} segment {what}"), message },
         other => other,
     }
 }

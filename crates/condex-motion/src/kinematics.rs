@@ -219,13 +219,7 @@ pub enum IkError {
     InvalidOptions(String),
 }
 
-fn unreachable_message(
-    position_error_m: f64,
-    rotation_error_deg: f64,
-    distance_m: f64,
-    max_reach_m: f64,
-    attempts: usize,
-) -> String {
+fn unreachable_message(position_error_m: f64, rotation_error_deg: f64, distance_m: f64, max_reach_m: f64, attempts: usize) -> String {
     if distance_m > max_reach_m {
         format!(
             "pose {distance_m:.3} m from the shoulder is out of reach (no posture gets the TCP \
@@ -355,9 +349,7 @@ impl Robot {
         for i in 0..DOF {
             let linear = axes_in_base[i].cross(&(tcp_in_base - origins_in_base[i]));
             jacobian.fixed_view_mut::<3, 1>(0, i).copy_from(&linear);
-            jacobian
-                .fixed_view_mut::<3, 1>(3, i)
-                .copy_from(&axes_in_base[i]);
+            jacobian.fixed_view_mut::<3, 1>(3, i).copy_from(&axes_in_base[i]);
         }
         (base_from_tcp, jacobian)
     }
@@ -365,34 +357,19 @@ impl Robot {
     /// Inverse kinematics of the TCP with the default [`IkOptions`]: joints inside the limits
     /// whose [`Robot::fk`] is within 1 um and 0.0006 deg of `base_from_tcp_target`, found from
     /// `seed` (use the current joints for the solution nearest to them).
-    pub fn ik(
-        &self,
-        base_from_tcp_target: &Isometry3<f64>,
-        seed: &Joints,
-    ) -> Result<Joints, IkError> {
-        self.ik_with(base_from_tcp_target, seed, &IkOptions::default())
-            .map(|s| s.q)
+    pub fn ik(&self, base_from_tcp_target: &Isometry3<f64>, seed: &Joints) -> Result<Joints, IkError> {
+        self.ik_with(base_from_tcp_target, seed, &IkOptions::default()).map(|s| s.q)
     }
 
     /// Inverse kinematics with explicit options, returning the residual errors too.
-    pub fn ik_with(
-        &self,
-        base_from_tcp_target: &Isometry3<f64>,
-        seed: &Joints,
-        options: &IkOptions,
-    ) -> Result<IkSolution, IkError> {
+    pub fn ik_with(&self, base_from_tcp_target: &Isometry3<f64>, seed: &Joints, options: &IkOptions) -> Result<IkSolution, IkError> {
         check_target(base_from_tcp_target)?;
         if let Some(index) = seed.iter().position(|v| !v.is_finite()) {
-            return Err(IkError::NonFinite {
-                what: "seed",
-                index,
-                value: seed[index],
-            });
+            return Err(IkError::NonFinite { what: "seed", index, value: seed[index] });
         }
         validate_options(options)?;
 
-        let distance_m =
-            (base_from_tcp_target.translation.vector - self.shoulder_in_base.coords).norm();
+        let distance_m = (base_from_tcp_target.translation.vector - self.shoulder_in_base.coords).norm();
         let out_of_reach = distance_m > self.max_reach_m;
         // Out of reach: one attempt for the error figures, no restarts.
         let restarts = if out_of_reach { 0 } else { options.restarts };
@@ -443,22 +420,12 @@ impl Robot {
 
     /// Start of restart `attempt_index` (>= 1): the seed perturbed uniformly by a fraction of
     /// each joint range that grows with the attempt, the last third uniform over the range.
-    fn perturbed_seed(
-        &self,
-        seed: &Joints,
-        attempt_index: usize,
-        restarts: usize,
-        rng: &mut ChaCha8Rng,
-    ) -> Joints {
+    fn perturbed_seed(&self, seed: &Joints, attempt_index: usize, restarts: usize, rng: &mut ChaCha8Rng) -> Joints {
         let fraction = (attempt_index as f64 / (restarts.max(1) as f64 * 2.0 / 3.0)).min(1.0);
         std::array::from_fn(|i| {
             let (lo, hi) = (self.limits.position_min[i], self.limits.position_max[i]);
             let u: f64 = rng.random_range(-1.0..=1.0);
-            if fraction >= 1.0 {
-                lo + 0.5 * (u + 1.0) * (hi - lo)
-            } else {
-                (seed[i] + u * fraction * (hi - lo)).clamp(lo, hi)
-            }
+            if fraction >= 1.0 { lo + 0.5 * (u + 1.0) * (hi - lo) } else { (seed[i] + u * fraction * (hi - lo)).clamp(lo, hi) }
         })
     }
 
@@ -467,13 +434,7 @@ impl Robot {
         let mut q = limits.clamp(start);
         let mut best_score = f64::INFINITY;
         let mut since_improvement = 0;
-        let mut result = Attempt {
-            q,
-            position_error_m: f64::INFINITY,
-            rotation_error_rad: f64::INFINITY,
-            iterations: 0,
-            converged: false,
-        };
+        let mut result = Attempt { q, position_error_m: f64::INFINITY, rotation_error_rad: f64::INFINITY, iterations: 0, converged: false };
         for iteration in 0..=options.max_iterations {
             let (pose, jacobian) = self.fk_and_jacobian(&q);
             let mut error = pose_error(target, &pose);
@@ -489,9 +450,7 @@ impl Robot {
                 result.position_error_m = position_error_m;
                 result.rotation_error_rad = rotation_error_rad;
             }
-            if position_error_m <= options.position_tolerance_m
-                && rotation_error_rad <= options.rotation_tolerance_rad
-            {
+            if position_error_m <= options.position_tolerance_m && rotation_error_rad <= options.rotation_tolerance_rad {
                 result.converged = true;
                 break;
             }
@@ -510,14 +469,10 @@ impl Robot {
             }
 
             if position_error_m > options.max_step_m {
-                error
-                    .fixed_rows_mut::<3>(0)
-                    .scale_mut(options.max_step_m / position_error_m);
+                error.fixed_rows_mut::<3>(0).scale_mut(options.max_step_m / position_error_m);
             }
             if rotation_error_rad > options.max_step_rad {
-                error
-                    .fixed_rows_mut::<3>(3)
-                    .scale_mut(options.max_step_rad / rotation_error_rad);
+                error.fixed_rows_mut::<3>(3).scale_mut(options.max_step_rad / rotation_error_rad);
             }
 
             // Near the solution, finish with (almost) undamped Gauss-Newton steps and no
@@ -542,11 +497,7 @@ impl Robot {
         closeness: f64,
     ) -> SVector<f64, DOF> {
         let limits = &self.limits;
-        let pull_gain = if closeness >= 0.1 {
-            options.nullspace_gain * closeness
-        } else {
-            0.0
-        };
+        let pull_gain = if closeness >= 0.1 { options.nullspace_gain * closeness } else { 0.0 };
         let mut locked = [false; DOF];
         let mut dq = SVector::<f64, DOF>::zeros();
         for _ in 0..=DOF {
@@ -602,11 +553,7 @@ fn damped_step(
     let mut row_space_projector = SMatrix::<f64, DOF, DOF>::zeros();
     for k in 0..6 {
         let sigma = svd.singular_values[k];
-        let damping_sq = if sigma < epsilon {
-            lambda_max_sq * (1.0 - (sigma / epsilon).powi(2))
-        } else {
-            0.0
-        };
+        let damping_sq = if sigma < epsilon { lambda_max_sq * (1.0 - (sigma / epsilon).powi(2)) } else { 0.0 };
         let denominator = sigma * sigma + damping_sq;
         if denominator <= 0.0 {
             continue;
@@ -627,19 +574,11 @@ fn damped_step(
 fn check_target(target: &Isometry3<f64>) -> Result<(), IkError> {
     let t = target.translation.vector;
     if let Some(index) = t.iter().position(|v| !v.is_finite()) {
-        return Err(IkError::NonFinite {
-            what: "target pose translation",
-            index,
-            value: t[index],
-        });
+        return Err(IkError::NonFinite { what: "target pose translation", index, value: t[index] });
     }
     let r = target.rotation.coords;
     if let Some(index) = r.iter().position(|v| !v.is_finite()) {
-        return Err(IkError::NonFinite {
-            what: "target pose rotation",
-            index,
-            value: r[index],
-        });
+        return Err(IkError::NonFinite { what: "target pose rotation", index, value: r[index] });
     }
     Ok(())
 }
@@ -654,19 +593,12 @@ fn validate_options(options: &IkOptions) -> Result<(), IkError> {
     ];
     for (name, value) in positive {
         if !(value.is_finite() && value > 0.0) {
-            return Err(IkError::InvalidOptions(format!(
-                "{name} = {value}; must be finite and > 0"
-            )));
+            return Err(IkError::InvalidOptions(format!("{name} = {value}; must be finite and > 0")));
         }
     }
-    for (name, value) in [
-        ("nullspace_gain", options.nullspace_gain),
-        ("max_damping", options.max_damping),
-    ] {
+    for (name, value) in [("nullspace_gain", options.nullspace_gain), ("max_damping", options.max_damping)] {
         if !(value.is_finite() && value >= 0.0) {
-            return Err(IkError::InvalidOptions(format!(
-                "{name} = {value}; must be finite and >= 0"
-            )));
+            return Err(IkError::InvalidOptions(format!("{name} = {value}; must be finite and >= 0")));
         }
     }
     Ok(())

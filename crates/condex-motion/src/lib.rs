@@ -39,10 +39,7 @@ pub mod urdf;
 pub use grasp::{GraspMotionConfig, GraspPlan, Phase, PlaceTarget, Segment, plan_grasp};
 pub use kinematics::{IkError, IkOptions, IkSolution, JointLimits, Robot};
 pub use limits::{Enforced, LimitEnforcer};
-pub use trajectory::{
-    CartesianLimits, JointSample, LimitScale, LimitViolation, cartesian_line, check_limits,
-    joint_motion,
-};
+pub use trajectory::{CartesianLimits, JointSample, LimitScale, LimitViolation, cartesian_line, check_limits, joint_motion};
 
 /// Degrees of freedom of the arm (the Panda has seven revolute joints).
 pub const DOF: usize = 7;
@@ -58,9 +55,7 @@ pub const CONTROL_DT_S: f64 = 0.001;
 #[derive(Debug, thiserror::Error)]
 pub enum MotionError {
     /// The robot description file could not be read.
-    #[error(
-        "cannot read robot description {path}: {source} (check the path; the default Panda model is config/robots/panda.urdf)"
-    )]
+    #[error("cannot read robot description {path}: {source} (check the path; the default Panda model is config/robots/panda.urdf)")]
     ReadUrdf {
         /// The file that was asked for.
         path: std::path::PathBuf,
@@ -101,9 +96,7 @@ pub enum MotionError {
     },
 
     /// Ruckig could not compute a trajectory for the given state and limits.
-    #[error(
-        "ruckig could not plan {what}: {result} (check that the start state is finite and the limits are positive)"
-    )]
+    #[error("ruckig could not plan {what}: {result} (check that the start state is finite and the limits are positive)")]
     Ruckig {
         /// Which motion.
         what: String,

@@ -74,39 +74,18 @@ pub struct LimitEnforcer {
 impl LimitEnforcer {
     /// An enforcer for an arm at rest at `measured_q`, keeping outputs `position_margin_rad`
     /// inside the position limits, for commands every `dt_s` seconds.
-    pub fn new(
-        limits: &JointLimits,
-        dt_s: f64,
-        position_margin_rad: f64,
-        measured_q: &Joints,
-    ) -> Result<Self, MotionError> {
-        Self::with_state(
-            limits,
-            dt_s,
-            position_margin_rad,
-            &JointSample::at_rest(*measured_q),
-        )
+    pub fn new(limits: &JointLimits, dt_s: f64, position_margin_rad: f64, measured_q: &Joints) -> Result<Self, MotionError> {
+        Self::with_state(limits, dt_s, position_margin_rad, &JointSample::at_rest(*measured_q))
     }
 
     /// An enforcer for an arm in `state` (position and velocity; its acceleration is unused).
-    pub fn with_state(
-        limits: &JointLimits,
-        dt_s: f64,
-        position_margin_rad: f64,
-        state: &JointSample,
-    ) -> Result<Self, MotionError> {
-        let invalid = |what: &str, message: String| MotionError::InvalidInput {
-            what: what.to_owned(),
-            message,
-        };
+    pub fn with_state(limits: &JointLimits, dt_s: f64, position_margin_rad: f64, state: &JointSample) -> Result<Self, MotionError> {
+        let invalid = |what: &str, message: String| MotionError::InvalidInput { what: what.to_owned(), message };
         if !(dt_s.is_finite() && dt_s > 0.0 && dt_s <= 0.1) {
             return Err(invalid("dt_s", format!("{dt_s} s must be in (0, 0.1]")));
         }
         if !(position_margin_rad.is_finite() && position_margin_rad >= 0.0) {
-            return Err(invalid(
-                "position_margin_rad",
-                format!("{position_margin_rad} must be finite and >= 0"),
-            ));
+            return Err(invalid("position_margin_rad", format!("{position_margin_rad} must be finite and >= 0")));
         }
         let mut position_min = [0.0; DOF];
         let mut position_max = [0.0; DOF];
@@ -115,24 +94,12 @@ impl LimitEnforcer {
             if !(lo.is_finite() && hi.is_finite() && hi - lo > 2.0 * position_margin_rad) {
                 return Err(invalid(
                     "limits",
-                    format!(
-                        "joint {} range [{lo}, {hi}] must be finite and wider than twice the margin {position_margin_rad}",
-                        j + 1
-                    ),
+                    format!("joint {} range [{lo}, {hi}] must be finite and wider than twice the margin {position_margin_rad}", j + 1),
                 ));
             }
-            for (name, value) in [
-                ("velocity", limits.velocity[j]),
-                ("acceleration", limits.acceleration[j]),
-            ] {
+            for (name, value) in [("velocity", limits.velocity[j]), ("acceleration", limits.acceleration[j])] {
                 if !(value.is_finite() && value > 0.0) {
-                    return Err(invalid(
-                        "limits",
-                        format!(
-                            "joint {} {name} limit {value} must be finite and > 0",
-                            j + 1
-                        ),
-                    ));
+                    return Err(invalid("limits", format!("joint {} {name} limit {value} must be finite and > 0", j + 1)));
                 }
             }
             position_min[j] = lo + position_margin_rad;
@@ -146,11 +113,7 @@ impl LimitEnforcer {
             velocity: limits.velocity,
             acceleration: limits.acceleration,
             dt_s,
-            last: JointSample {
-                q: state.q,
-                dq: state.dq,
-                ddq: [0.0; DOF],
-            },
+            last: JointSample { q: state.q, dq: state.dq, ddq: [0.0; DOF] },
             // As if the arm had been commanded to where it is: the first command's velocity is
             // then the one it asks for, so a feasible first command passes (also when moving).
             previous_command: Some(state.q),
@@ -190,31 +153,20 @@ impl LimitEnforcer {
     pub fn enforce(&mut self, commanded_q: &Joints) -> Enforced {
         if commanded_q.iter().any(|v| !v.is_finite()) {
             let q = self.stop_step();
-            return Enforced {
-                q,
-                clamped: true,
-                non_finite_input: true,
-            };
+            return Enforced { q, clamped: true, non_finite_input: true };
         }
         let mut velocity = [0.0; DOF];
         let mut clamped = false;
         for j in 0..DOF {
             // Unknown command velocity (after a stop step): assume the command holds still.
-            let command_velocity = self
-                .previous_command
-                .map_or(0.0, |p| (commanded_q[j] - p[j]) / self.dt_s);
-            let (v, joint_clamped) =
-                self.joint_velocity(j, Some((commanded_q[j], command_velocity)));
+            let command_velocity = self.previous_command.map_or(0.0, |p| (commanded_q[j] - p[j]) / self.dt_s);
+            let (v, joint_clamped) = self.joint_velocity(j, Some((commanded_q[j], command_velocity)));
             velocity[j] = v;
             clamped |= joint_clamped;
         }
         self.previous_command = Some(*commanded_q);
         let q = self.apply(&velocity, commanded_q);
-        Enforced {
-            q,
-            clamped,
-            non_finite_input: false,
-        }
+        Enforced { q, clamped, non_finite_input: false }
     }
 
     /// One step of a controlled stop: every joint decelerates at its acceleration limit (never
@@ -244,17 +196,9 @@ impl LimitEnforcer {
         let mut lo = (-v_max).max(v_last - dv);
         // Position bounds with braking room. Outside a bound: do not move further out.
         let room_up = self.position_max[j] - q;
-        hi = hi.min(if room_up > 0.0 {
-            brake_velocity(room_up, a, dt)
-        } else {
-            0.0
-        });
+        hi = hi.min(if room_up > 0.0 { brake_velocity(room_up, a, dt) } else { 0.0 });
         let room_down = q - self.position_min[j];
-        lo = lo.max(if room_down > 0.0 {
-            -brake_velocity(room_down, a, dt)
-        } else {
-            0.0
-        });
+        lo = lo.max(if room_down > 0.0 { -brake_velocity(room_down, a, dt) } else { 0.0 });
 
         if lo > hi {
             // Only reachable from a start state that already breaks a bound (or by rounding at
@@ -274,8 +218,7 @@ impl LimitEnforcer {
                 // still allows stopping on it.
                 let command_velocity = command_velocity.clamp(-v_max, v_max);
                 let remaining = target - q - command_velocity * dt;
-                let v_toward =
-                    command_velocity + remaining.signum() * brake_velocity(remaining.abs(), a, dt);
+                let v_toward = command_velocity + remaining.signum() * brake_velocity(remaining.abs(), a, dt);
                 if v_toward.is_nan() {
                     // Cannot happen for finite commands; never let it reach the output.
                     return ((0.0f64).clamp(lo, hi), true);

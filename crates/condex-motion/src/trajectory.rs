@@ -36,19 +36,12 @@ pub struct JointSample {
 impl JointSample {
     /// At rest at `q`.
     pub fn at_rest(q: Joints) -> JointSample {
-        JointSample {
-            q,
-            dq: [0.0; DOF],
-            ddq: [0.0; DOF],
-        }
+        JointSample { q, dq: [0.0; DOF], ddq: [0.0; DOF] }
     }
 
     /// Whether every |velocity| and |acceleration| is at most `tolerance`.
     pub fn is_at_rest(&self, tolerance: f64) -> bool {
-        self.dq
-            .iter()
-            .chain(&self.ddq)
-            .all(|v| v.abs() <= tolerance)
+        self.dq.iter().chain(&self.ddq).all(|v| v.abs() <= tolerance)
     }
 
     fn ensure_finite(&self, what: &str) -> Result<(), MotionError> {
@@ -74,43 +67,24 @@ pub struct LimitScale {
 
 impl Default for LimitScale {
     fn default() -> Self {
-        LimitScale {
-            velocity: 0.5,
-            acceleration: 0.3,
-            jerk: 0.1,
-        }
+        LimitScale { velocity: 0.5, acceleration: 0.3, jerk: 0.1 }
     }
 }
 
 impl LimitScale {
     /// The full limits (for tests and simulation; see the type's note before using on hardware).
-    pub const FULL: LimitScale = LimitScale {
-        velocity: 1.0,
-        acceleration: 1.0,
-        jerk: 1.0,
-    };
+    pub const FULL: LimitScale = LimitScale { velocity: 1.0, acceleration: 1.0, jerk: 1.0 };
 
     /// Checks every fraction is in (0, 1]; the error names the field.
     pub fn validate(&self) -> Result<(), MotionError> {
-        self.check()
-            .map_err(|(field, message)| MotionError::InvalidInput {
-                what: format!("limit scale `{field}`"),
-                message,
-            })
+        self.check().map_err(|(field, message)| MotionError::InvalidInput { what: format!("limit scale `{field}`"), message })
     }
 
     /// `(field, message)` of the first bad fraction.
     pub(crate) fn check(&self) -> Result<(), (&'static str, String)> {
-        for (field, value) in [
-            ("velocity", self.velocity),
-            ("acceleration", self.acceleration),
-            ("jerk", self.jerk),
-        ] {
+        for (field, value) in [("velocity", self.velocity), ("acceleration", self.acceleration), ("jerk", self.jerk)] {
             if !(value > 0.0 && value <= 1.0) {
-                return Err((
-                    field,
-                    format!("{value} must be a fraction in (0, 1] of the robot's limit"),
-                ));
+                return Err((field, format!("{value} must be a fraction in (0, 1] of the robot's limit")));
             }
         }
         Ok(())
@@ -156,10 +130,7 @@ impl CartesianLimits {
             ("acceleration_m_s2", self.acceleration_m_s2),
             ("jerk_m_s3", self.jerk_m_s3),
             ("angular_speed_rad_s", self.angular_speed_rad_s),
-            (
-                "angular_acceleration_rad_s2",
-                self.angular_acceleration_rad_s2,
-            ),
+            ("angular_acceleration_rad_s2", self.angular_acceleration_rad_s2),
             ("angular_jerk_rad_s3", self.angular_jerk_rad_s3),
         ] {
             if !(value.is_finite() && value > 0.0) {
@@ -177,58 +148,22 @@ pub enum LimitViolation {
     #[error("sample {sample}: joint {joint} has a non-finite value")]
     NonFinite { sample: usize, joint: usize },
     /// A position outside the joint range.
-    #[error(
-        "sample {sample}: joint {joint} at {q_rad:.6} rad is outside [{min_rad}, {max_rad}] rad"
-    )]
-    Position {
-        sample: usize,
-        joint: usize,
-        q_rad: f64,
-        min_rad: f64,
-        max_rad: f64,
-    },
+    #[error("sample {sample}: joint {joint} at {q_rad:.6} rad is outside [{min_rad}, {max_rad}] rad")]
+    Position { sample: usize, joint: usize, q_rad: f64, min_rad: f64, max_rad: f64 },
     /// A velocity above the limit (`measure`: the sampled dq or the finite difference of q).
-    #[error(
-        "sample {sample}: joint {joint} {measure} velocity {value:.6} rad/s exceeds the limit {limit:.6} rad/s"
-    )]
-    Velocity {
-        sample: usize,
-        joint: usize,
-        measure: &'static str,
-        value: f64,
-        limit: f64,
-    },
+    #[error("sample {sample}: joint {joint} {measure} velocity {value:.6} rad/s exceeds the limit {limit:.6} rad/s")]
+    Velocity { sample: usize, joint: usize, measure: &'static str, value: f64, limit: f64 },
     /// An acceleration above the limit.
-    #[error(
-        "sample {sample}: joint {joint} {measure} acceleration {value:.6} rad/s^2 exceeds the limit {limit:.6} rad/s^2"
-    )]
-    Acceleration {
-        sample: usize,
-        joint: usize,
-        measure: &'static str,
-        value: f64,
-        limit: f64,
-    },
+    #[error("sample {sample}: joint {joint} {measure} acceleration {value:.6} rad/s^2 exceeds the limit {limit:.6} rad/s^2")]
+    Acceleration { sample: usize, joint: usize, measure: &'static str, value: f64, limit: f64 },
     /// A jerk (finite difference of the sampled ddq) above the limit.
-    #[error(
-        "sample {sample}: joint {joint} jerk {value:.3} rad/s^3 exceeds the limit {limit:.3} rad/s^3"
-    )]
-    Jerk {
-        sample: usize,
-        joint: usize,
-        value: f64,
-        limit: f64,
-    },
+    #[error("sample {sample}: joint {joint} jerk {value:.3} rad/s^3 exceeds the limit {limit:.3} rad/s^3")]
+    Jerk { sample: usize, joint: usize, value: f64, limit: f64 },
     /// A position step that the sampled velocities do not explain (a jump).
     #[error(
         "sample {sample}: joint {joint} moves {step_rad:.3e} rad in one period but its velocities imply {expected_rad:.3e} rad (discontinuity)"
     )]
-    Discontinuity {
-        sample: usize,
-        joint: usize,
-        step_rad: f64,
-        expected_rad: f64,
-    },
+    Discontinuity { sample: usize, joint: usize, step_rad: f64, expected_rad: f64 },
 }
 
 /// Relative tolerance of [`check_limits`] on velocity, acceleration and jerk.
@@ -242,11 +177,7 @@ const POSITION_TOLERANCE_RAD: f64 = 1e-9;
 /// (relative tolerance 1e-6); and each position step consistent with the mean of its two
 /// sampled velocities (to within a full-acceleration period: no jumps). Pass
 /// [`JointLimits::scaled`] limits to check a planner's safety fractions.
-pub fn check_limits(
-    samples: &[JointSample],
-    limits: &JointLimits,
-    dt_s: f64,
-) -> Result<(), LimitViolation> {
+pub fn check_limits(samples: &[JointSample], limits: &JointLimits, dt_s: f64) -> Result<(), LimitViolation> {
     let within = |value: f64, limit: f64| value.abs() <= limit * (1.0 + RELATIVE_TOLERANCE) + 1e-12;
     for (k, s) in samples.iter().enumerate() {
         for j in 0..DOF {
@@ -255,25 +186,11 @@ pub fn check_limits(
                 return Err(LimitViolation::NonFinite { sample: k, joint });
             }
             let (min_rad, max_rad) = (limits.position_min[j], limits.position_max[j]);
-            if s.q[j] < min_rad - POSITION_TOLERANCE_RAD
-                || s.q[j] > max_rad + POSITION_TOLERANCE_RAD
-            {
-                return Err(LimitViolation::Position {
-                    sample: k,
-                    joint,
-                    q_rad: s.q[j],
-                    min_rad,
-                    max_rad,
-                });
+            if s.q[j] < min_rad - POSITION_TOLERANCE_RAD || s.q[j] > max_rad + POSITION_TOLERANCE_RAD {
+                return Err(LimitViolation::Position { sample: k, joint, q_rad: s.q[j], min_rad, max_rad });
             }
             if !within(s.dq[j], limits.velocity[j]) {
-                return Err(LimitViolation::Velocity {
-                    sample: k,
-                    joint,
-                    measure: "sampled",
-                    value: s.dq[j],
-                    limit: limits.velocity[j],
-                });
+                return Err(LimitViolation::Velocity { sample: k, joint, measure: "sampled", value: s.dq[j], limit: limits.velocity[j] });
             }
             if !within(s.ddq[j], limits.acceleration[j]) {
                 return Err(LimitViolation::Acceleration {
@@ -313,22 +230,12 @@ pub fn check_limits(
             }
             let fd_jerk = (s.ddq[j] - p.ddq[j]) / dt_s;
             if !within(fd_jerk, limits.jerk[j]) {
-                return Err(LimitViolation::Jerk {
-                    sample: k,
-                    joint,
-                    value: fd_jerk,
-                    limit: limits.jerk[j],
-                });
+                return Err(LimitViolation::Jerk { sample: k, joint, value: fd_jerk, limit: limits.jerk[j] });
             }
             let step_rad = s.q[j] - p.q[j];
             let expected_rad = 0.5 * (s.dq[j] + p.dq[j]) * dt_s;
             if (step_rad - expected_rad).abs() > limits.acceleration[j] * dt_s * dt_s + 1e-9 {
-                return Err(LimitViolation::Discontinuity {
-                    sample: k,
-                    joint,
-                    step_rad,
-                    expected_rad,
-                });
+                return Err(LimitViolation::Discontinuity { sample: k, joint, step_rad, expected_rad });
             }
         }
     }
@@ -346,9 +253,7 @@ fn validate_dt(dt_s: f64) -> Result<(), MotionError> {
     } else {
         Err(MotionError::InvalidInput {
             what: "dt_s".into(),
-            message: format!(
-                "{dt_s} s must be in [{MIN_DT_S}, {MAX_DT_S}] (the Panda runs at 0.001)"
-            ),
+            message: format!("{dt_s} s must be in [{MIN_DT_S}, {MAX_DT_S}] (the Panda runs at 0.001)"),
         })
     }
 }
@@ -372,16 +277,10 @@ fn periods(duration_s: f64, dt_s: f64, what: &str) -> Result<(usize, f64), Motio
     if n > MAX_SAMPLES {
         return Err(MotionError::Ruckig {
             what: what.to_owned(),
-            result: format!(
-                "{n} samples of {dt_s} s (at most {MAX_SAMPLES} are planned); use a longer period or a shorter motion"
-            ),
+            result: format!("{n} samples of {dt_s} s (at most {MAX_SAMPLES} are planned); use a longer period or a shorter motion"),
         });
     }
-    let stretch = if n == 0 {
-        1.0
-    } else {
-        n as f64 * dt_s / duration_s
-    };
+    let stretch = if n == 0 { 1.0 } else { n as f64 * dt_s / duration_s };
     Ok((n, stretch.max(1.0)))
 }
 
@@ -405,9 +304,7 @@ pub fn joint_motion(
     ensure_finite("target_q", target_q)?;
     let limits = robot.limits();
     for (what, q) in [("start", &start.q), ("target_q", target_q)] {
-        if let Some(j) =
-            (0..DOF).find(|&j| !(limits.position_min[j]..=limits.position_max[j]).contains(&q[j]))
-        {
+        if let Some(j) = (0..DOF).find(|&j| !(limits.position_min[j]..=limits.position_max[j]).contains(&q[j])) {
             return Err(MotionError::InvalidInput {
                 what: what.to_owned(),
                 message: format!(
@@ -450,39 +347,28 @@ pub fn joint_motion(
     samples.push(*start);
     for k in 1..n {
         let (q, dq, ddq) = trajectory.at_time(k as f64 * dt_s);
-        samples.push(JointSample {
-            q: to_joints(&q),
-            dq: to_joints(&dq),
-            ddq: to_joints(&ddq),
-        });
+        samples.push(JointSample { q: to_joints(&q), dq: to_joints(&dq), ddq: to_joints(&ddq) });
     }
     if n > 0 {
         samples.push(JointSample::at_rest(*target_q));
     }
 
-    let start_within_scaled = (0..DOF).all(|j| {
-        start.dq[j].abs() <= scaled.velocity[j] && start.ddq[j].abs() <= scaled.acceleration[j]
-    });
+    let start_within_scaled = (0..DOF).all(|j| start.dq[j].abs() <= scaled.velocity[j] && start.ddq[j].abs() <= scaled.acceleration[j]);
     let verify = if start_within_scaled { &scaled } else { limits };
-    check_limits(&samples, verify, dt_s).map_err(|violation| MotionError::Limit {
-        what: what.to_owned(),
-        violation,
-    })?;
+    check_limits(&samples, verify, dt_s).map_err(|violation| MotionError::Limit { what: what.to_owned(), violation })?;
     Ok(samples)
 }
 
-fn calculate(
-    dofs: usize,
-    input: &mut InputParameter,
-    what: &str,
-) -> Result<Trajectory, MotionError> {
+fn calculate(dofs: usize, input: &mut InputParameter, what: &str) -> Result<Trajectory, MotionError> {
     let mut ruckig = Ruckig::new_direct_and_offline(dofs);
     let mut trajectory = Trajectory::new_direct(dofs);
     match ruckig.calculate(input, &mut trajectory) {
         RuckigResult::Working | RuckigResult::Finished => Ok(trajectory),
         RuckigResult::ErrorPositionalLimits => Err(MotionError::Ruckig {
             what: what.to_owned(),
-            result: "the motion would leave the joint position limits (the start moves too fast toward a limit to stop in time); brake first".to_owned(),
+            result:
+                "the motion would leave the joint position limits (the start moves too fast toward a limit to stop in time); brake first"
+                    .to_owned(),
         }),
         other => Err(MotionError::Ruckig { what: what.to_owned(), result: format!("{other:?}") }),
     }
@@ -495,13 +381,10 @@ fn to_joints(values: &[f64]) -> Joints {
 /// The TCP pose at path parameter `s` in [0, 1] of the line from `start` to `goal`.
 fn line_pose(start: &Isometry3<f64>, goal: &Isometry3<f64>, s: f64) -> Isometry3<f64> {
     let position = start.translation.vector.lerp(&goal.translation.vector, s);
-    let rotation = start
-        .rotation
-        .try_slerp(&goal.rotation, s, 1e-12)
-        .unwrap_or_else(|| {
-            // 180 degrees apart: slerp has no unique great circle; nlerp still ends at the goal.
-            UnitQuaternion::new_normalize(start.rotation.lerp(&goal.rotation, s))
-        });
+    let rotation = start.rotation.try_slerp(&goal.rotation, s, 1e-12).unwrap_or_else(|| {
+        // 180 degrees apart: slerp has no unique great circle; nlerp still ends at the goal.
+        UnitQuaternion::new_normalize(start.rotation.lerp(&goal.rotation, s))
+    });
     Isometry3::from_parts(Translation3::from(position), rotation)
 }
 
@@ -514,15 +397,9 @@ fn peak_ratios(samples: &[JointSample], limits: &JointLimits, dt_s: f64) -> (f64
             peaks.1 = peaks.1.max(s.ddq[j].abs() / limits.acceleration[j]);
             if k > 0 {
                 let p = &samples[k - 1];
-                peaks.0 = peaks
-                    .0
-                    .max(((s.q[j] - p.q[j]) / dt_s).abs() / limits.velocity[j]);
-                peaks.1 = peaks
-                    .1
-                    .max(((s.dq[j] - p.dq[j]) / dt_s).abs() / limits.acceleration[j]);
-                peaks.2 = peaks
-                    .2
-                    .max(((s.ddq[j] - p.ddq[j]) / dt_s).abs() / limits.jerk[j]);
+                peaks.0 = peaks.0.max(((s.q[j] - p.q[j]) / dt_s).abs() / limits.velocity[j]);
+                peaks.1 = peaks.1.max(((s.dq[j] - p.dq[j]) / dt_s).abs() / limits.acceleration[j]);
+                peaks.2 = peaks.2.max(((s.ddq[j] - p.ddq[j]) / dt_s).abs() / limits.jerk[j]);
             }
         }
     }
@@ -551,26 +428,12 @@ pub fn cartesian_line(
 ) -> Result<Vec<JointSample>, MotionError> {
     validate_dt(dt_s)?;
     joint_scale.validate()?;
-    cartesian
-        .check()
-        .map_err(|(field, message)| MotionError::InvalidInput {
-            what: format!("cartesian limit `{field}`"),
-            message,
-        })?;
+    cartesian.check().map_err(|(field, message)| MotionError::InvalidInput { what: format!("cartesian limit `{field}`"), message })?;
     ensure_finite("start_q", start_q)?;
-    ensure_finite(
-        "goal position",
-        base_from_tcp_goal.translation.vector.as_slice(),
-    )?;
-    ensure_finite(
-        "goal rotation",
-        base_from_tcp_goal.rotation.coords.as_slice(),
-    )?;
+    ensure_finite("goal position", base_from_tcp_goal.translation.vector.as_slice())?;
+    ensure_finite("goal rotation", base_from_tcp_goal.rotation.coords.as_slice())?;
     if !robot.within_limits(start_q) {
-        return Err(MotionError::InvalidInput {
-            what: "start_q".into(),
-            message: "outside the joint limits".into(),
-        });
+        return Err(MotionError::InvalidInput { what: "start_q".into(), message: "outside the joint limits".into() });
     }
     let start = robot.fk(start_q);
     let goal = *base_from_tcp_goal;
@@ -581,23 +444,12 @@ pub fn cartesian_line(
     }
     // Limits of the path parameter s in [0, 1]: the tighter of the linear and angular ones.
     let per_unit = |linear: f64, angular: f64| {
-        let a = if length_m > 0.0 {
-            linear / length_m
-        } else {
-            f64::INFINITY
-        };
-        let b = if angle_rad > 0.0 {
-            angular / angle_rad
-        } else {
-            f64::INFINITY
-        };
+        let a = if length_m > 0.0 { linear / length_m } else { f64::INFINITY };
+        let b = if angle_rad > 0.0 { angular / angle_rad } else { f64::INFINITY };
         a.min(b)
     };
     let s_velocity = per_unit(cartesian.speed_m_s, cartesian.angular_speed_rad_s);
-    let s_acceleration = per_unit(
-        cartesian.acceleration_m_s2,
-        cartesian.angular_acceleration_rad_s2,
-    );
+    let s_acceleration = per_unit(cartesian.acceleration_m_s2, cartesian.angular_acceleration_rad_s2);
     let s_jerk = per_unit(cartesian.jerk_m_s3, cartesian.angular_jerk_rad_s3);
 
     let joint_limits = robot.limits().scaled(joint_scale);
@@ -619,11 +471,7 @@ pub fn cartesian_line(
         let mut q_samples: Vec<Joints> = Vec::with_capacity(n + 1);
         q_samples.push(*start_q);
         for k in 1..=n {
-            let s = if k == n {
-                1.0
-            } else {
-                profile.at_time(k as f64 * dt_s / stretch).0[0].clamp(0.0, 1.0)
-            };
+            let s = if k == n { 1.0 } else { profile.at_time(k as f64 * dt_s / stretch).0[0].clamp(0.0, 1.0) };
             let target = line_pose(&start, &goal, s);
             let seed = q_samples[k - 1];
             match robot.ik_with(&target, &seed, &ik_options) {
@@ -642,8 +490,7 @@ pub fn cartesian_line(
             }
         }
         let samples = differentiate(&q_samples, dt_s);
-        let (velocity_ratio, acceleration_ratio, jerk_ratio) =
-            peak_ratios(&samples, &joint_limits, dt_s);
+        let (velocity_ratio, acceleration_ratio, jerk_ratio) = peak_ratios(&samples, &joint_limits, dt_s);
         if velocity_ratio <= 1.0 && acceleration_ratio <= 1.0 && jerk_ratio <= 1.0 {
             check_limits(&samples, &joint_limits, dt_s).map_err(|violation| MotionError::CartesianInfeasible {
                 reason: format!("{violation} (the inverse kinematics jumped between solutions; start from another posture)"),
@@ -651,10 +498,7 @@ pub fn cartesian_line(
             return Ok(samples);
         }
         // Joint velocity scales with the time scale, acceleration with its square, jerk with its cube.
-        let factor = (0.97 / velocity_ratio)
-            .min((0.97 / acceleration_ratio).sqrt())
-            .min((0.97 / jerk_ratio).cbrt())
-            .min(0.97);
+        let factor = (0.97 / velocity_ratio).min((0.97 / acceleration_ratio).sqrt()).min((0.97 / jerk_ratio).cbrt()).min(0.97);
         time_scale *= factor;
         if time_scale < MIN_TIME_SCALE {
             return Err(MotionError::CartesianInfeasible {
@@ -664,17 +508,9 @@ pub fn cartesian_line(
                 ),
             });
         }
-        tracing::debug!(
-            time_scale,
-            velocity_ratio,
-            acceleration_ratio,
-            jerk_ratio,
-            "cartesian line too fast for the joints; slowing down"
-        );
+        tracing::debug!(time_scale, velocity_ratio, acceleration_ratio, jerk_ratio, "cartesian line too fast for the joints; slowing down");
     }
-    Err(MotionError::CartesianInfeasible {
-        reason: "no time scaling brought the joints within their limits after 8 tries".into(),
-    })
+    Err(MotionError::CartesianInfeasible { reason: "no time scaling brought the joints within their limits after 8 tries".into() })
 }
 
 /// The slowest a Cartesian line is stretched to fit the joint limits (1/100 of the requested
@@ -692,9 +528,7 @@ fn differentiate(q: &[Joints], dt_s: f64) -> Vec<JointSample> {
                 JointSample {
                     q: q[k],
                     dq: std::array::from_fn(|j| (q[k + 1][j] - q[k - 1][j]) / (2.0 * dt_s)),
-                    ddq: std::array::from_fn(|j| {
-                        (q[k + 1][j] - 2.0 * q[k][j] + q[k - 1][j]) / (dt_s * dt_s)
-                    }),
+                    ddq: std::array::from_fn(|j| (q[k + 1][j] - 2.0 * q[k][j] + q[k - 1][j]) / (dt_s * dt_s)),
                 }
             }
         })

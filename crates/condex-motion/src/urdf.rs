@@ -49,10 +49,7 @@ impl Robot {
     /// must contain).
     pub fn load(path: impl AsRef<Path>) -> Result<Robot, MotionError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| MotionError::ReadUrdf {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(path).map_err(|source| MotionError::ReadUrdf { path: path.to_path_buf(), source })?;
         Robot::from_urdf_str(&text, &path.display().to_string())
     }
 
@@ -64,11 +61,7 @@ impl Robot {
             element: "XML".to_owned(),
             message: format!("not well-formed XML: {e}"),
         })?;
-        Parser {
-            document: &document,
-            file: source_name,
-        }
-        .robot()
+        Parser { document: &document, file: source_name }.robot()
     }
 }
 
@@ -99,12 +92,7 @@ struct Parser<'a, 'input> {
 }
 
 impl<'a, 'input> Parser<'a, 'input> {
-    fn error(
-        &self,
-        node: Node<'_, '_>,
-        element: impl Into<String>,
-        message: impl Into<String>,
-    ) -> MotionError {
+    fn error(&self, node: Node<'_, '_>, element: impl Into<String>, message: impl Into<String>) -> MotionError {
         MotionError::Urdf {
             file: self.file.to_owned(),
             line: self.document.text_pos_at(node.range().start).row,
@@ -113,64 +101,29 @@ impl<'a, 'input> Parser<'a, 'input> {
         }
     }
 
-    fn required_attribute(
-        &self,
-        node: Node<'a, 'input>,
-        element: &str,
-        attribute: &str,
-    ) -> Result<&'a str, MotionError> {
-        node.attribute(attribute).ok_or_else(|| {
-            self.error(
-                node,
-                format!("{element} attribute `{attribute}`"),
-                "missing; it is required",
-            )
-        })
+    fn required_attribute(&self, node: Node<'a, 'input>, element: &str, attribute: &str) -> Result<&'a str, MotionError> {
+        node.attribute(attribute).ok_or_else(|| self.error(node, format!("{element} attribute `{attribute}`"), "missing; it is required"))
     }
 
-    fn number(
-        &self,
-        node: Node<'a, 'input>,
-        element: &str,
-        attribute: &str,
-        text: &str,
-    ) -> Result<f64, MotionError> {
+    fn number(&self, node: Node<'a, 'input>, element: &str, attribute: &str, text: &str) -> Result<f64, MotionError> {
         match text.trim().parse::<f64>() {
             Ok(v) if v.is_finite() => Ok(v),
-            _ => Err(self.error(
-                node,
-                format!("{element} attribute `{attribute}`"),
-                format!("\"{text}\" is not a finite number"),
-            )),
+            _ => Err(self.error(node, format!("{element} attribute `{attribute}`"), format!("\"{text}\" is not a finite number"))),
         }
     }
 
-    fn required_number(
-        &self,
-        node: Node<'a, 'input>,
-        element: &str,
-        attribute: &str,
-    ) -> Result<f64, MotionError> {
+    fn required_number(&self, node: Node<'a, 'input>, element: &str, attribute: &str) -> Result<f64, MotionError> {
         let text = self.required_attribute(node, element, attribute)?;
         self.number(node, element, attribute, text)
     }
 
-    fn numbers<const N: usize>(
-        &self,
-        node: Node<'a, 'input>,
-        element: &str,
-        attribute: &str,
-        text: &str,
-    ) -> Result<[f64; N], MotionError> {
+    fn numbers<const N: usize>(&self, node: Node<'a, 'input>, element: &str, attribute: &str, text: &str) -> Result<[f64; N], MotionError> {
         let parts: Vec<&str> = text.split_whitespace().collect();
         if parts.len() != N {
             return Err(self.error(
                 node,
                 format!("{element} attribute `{attribute}`"),
-                format!(
-                    "\"{text}\" has {} numbers; write exactly {N}, separated by spaces",
-                    parts.len()
-                ),
+                format!("\"{text}\" has {} numbers; write exactly {N}, separated by spaces", parts.len()),
             ));
         }
         let mut values = [0.0; N];
@@ -196,11 +149,7 @@ impl<'a, 'input> Parser<'a, 'input> {
     fn robot(&self) -> Result<Robot, MotionError> {
         let root = self.document.root_element();
         if root.tag_name().name() != "robot" || root.tag_name().namespace().is_some() {
-            return Err(self.error(
-                root,
-                format!("<{}>", root.tag_name().name()),
-                "the root element must be <robot>",
-            ));
+            return Err(self.error(root, format!("<{}>", root.tag_name().name()), "the root element must be <robot>"));
         }
         let name = self.required_attribute(root, "<robot>", "name")?.to_owned();
 
@@ -214,11 +163,7 @@ impl<'a, 'input> Parser<'a, 'input> {
                 (None, "link") => {
                     let link = self.required_attribute(node, "<link>", "name")?;
                     if !links.insert(link) {
-                        return Err(self.error(
-                            node,
-                            format!("<link name=\"{link}\">"),
-                            "duplicate link name",
-                        ));
+                        return Err(self.error(node, format!("<link name=\"{link}\">"), "duplicate link name"));
                     }
                 }
                 (None, "joint") => joints.push(self.joint(node)?),
@@ -252,23 +197,16 @@ impl<'a, 'input> Parser<'a, 'input> {
                     ));
                 }
             }
-            if parent_joint_of
-                .insert(joint.child.as_str(), index)
-                .is_some()
-            {
+            if parent_joint_of.insert(joint.child.as_str(), index).is_some() {
                 return Err(self.error(
                     joint.node,
                     format!("{element} <child link>"),
-                    format!(
-                        "link \"{}\" is the child of two joints; URDF must be a tree",
-                        joint.child
-                    ),
+                    format!("link \"{}\" is the child of two joints; URDF must be a tree", joint.child),
                 ));
             }
         }
 
-        let (base_link, flange_hint, tcp_link) =
-            self.chain_links(root, chain_node, &links, &joints, &parent_joint_of)?;
+        let (base_link, flange_hint, tcp_link) = self.chain_links(root, chain_node, &links, &joints, &parent_joint_of)?;
 
         // Walk up from the TCP to the base.
         let mut path = Vec::new();
@@ -283,11 +221,7 @@ impl<'a, 'input> Parser<'a, 'input> {
                 ));
             };
             if !visited.insert(index) {
-                return Err(self.error(
-                    joints[index].node,
-                    format!("<joint name=\"{}\">", joints[index].name),
-                    "the joints form a cycle",
-                ));
+                return Err(self.error(joints[index].node, format!("<joint name=\"{}\">", joints[index].name), "the joints form a cycle"));
             }
             path.push(index);
             link = joints[index].parent.as_str();
@@ -305,20 +239,25 @@ impl<'a, 'input> Parser<'a, 'input> {
             match joint.joint_type {
                 JointType::Revolute => {
                     if joint7_from_flange.is_some() {
-                        return Err(self.error(joint.node, format!("<joint name=\"{}\">", joint.name), format!("revolute joint after the flange link \"{}\"; the flange must come after the last revolute joint", flange_link.as_deref().unwrap_or("?"))));
+                        return Err(self.error(
+                            joint.node,
+                            format!("<joint name=\"{}\">", joint.name),
+                            format!(
+                                "revolute joint after the flange link \"{}\"; the flange must come after the last revolute joint",
+                                flange_link.as_deref().unwrap_or("?")
+                            ),
+                        ));
                     }
-                    revolute.push((
-                        RevoluteJoint {
-                            parent_from_joint: pending,
-                            axis: joint.axis,
-                        },
-                        joint,
-                    ));
+                    revolute.push((RevoluteJoint { parent_from_joint: pending, axis: joint.axis }, joint));
                     pending = Isometry3::identity();
                 }
                 JointType::Fixed => {}
                 JointType::Other => {
-                    return Err(self.error(joint.node, format!("<joint name=\"{}\"> attribute `type`", joint.name), format!("type \"{}\" on the arm's chain; only revolute and fixed joints are supported there", joint.type_name)));
+                    return Err(self.error(
+                        joint.node,
+                        format!("<joint name=\"{}\"> attribute `type`", joint.name),
+                        format!("type \"{}\" on the arm's chain; only revolute and fixed joints are supported there", joint.type_name),
+                    ));
                 }
             }
             if flange_link.as_deref() == Some(joint.child.as_str()) {
@@ -326,7 +265,14 @@ impl<'a, 'input> Parser<'a, 'input> {
             }
         }
         if revolute.len() != DOF {
-            return Err(self.error(root, format!("<robot name=\"{name}\">"), format!("the chain from \"{base_link}\" to \"{tcp_link}\" has {} revolute joints; this crate drives exactly {DOF}", revolute.len())));
+            return Err(self.error(
+                root,
+                format!("<robot name=\"{name}\">"),
+                format!(
+                    "the chain from \"{base_link}\" to \"{tcp_link}\" has {} revolute joints; this crate drives exactly {DOF}",
+                    revolute.len()
+                ),
+            ));
         }
         let joint7_from_flange = match joint7_from_flange {
             Some(t) => t,
@@ -336,7 +282,14 @@ impl<'a, 'input> Parser<'a, 'input> {
                 Isometry3::identity()
             }
             None => {
-                return Err(self.error(chain_node.unwrap_or(root), "<condex:chain> attribute `flange`", format!("link \"{}\" is not on the chain between the last revolute joint and the TCP", flange_link.as_deref().unwrap_or(""))));
+                return Err(self.error(
+                    chain_node.unwrap_or(root),
+                    "<condex:chain> attribute `flange`",
+                    format!(
+                        "link \"{}\" is not on the chain between the last revolute joint and the TCP",
+                        flange_link.as_deref().unwrap_or("")
+                    ),
+                ));
             }
         };
         let flange_from_tcp = joint7_from_flange.inverse() * pending;
@@ -363,9 +316,7 @@ impl<'a, 'input> Parser<'a, 'input> {
             Some(node) => {
                 let text = self.required_attribute(node, "<condex:home>", "positions")?;
                 let home = self.numbers::<DOF>(node, "<condex:home>", "positions", text)?;
-                if let Some(i) = (0..DOF).find(|&i| {
-                    !(limits.position_min[i]..=limits.position_max[i]).contains(&home[i])
-                }) {
+                if let Some(i) = (0..DOF).find(|&i| !(limits.position_min[i]..=limits.position_max[i]).contains(&home[i])) {
                     return Err(self.error(
                         node,
                         "<condex:home> attribute `positions`",
@@ -380,17 +331,12 @@ impl<'a, 'input> Parser<'a, 'input> {
                 }
                 home
             }
-            None => {
-                std::array::from_fn(|i| 0.5 * (limits.position_min[i] + limits.position_max[i]))
-            }
+            None => std::array::from_fn(|i| 0.5 * (limits.position_min[i] + limits.position_max[i])),
         };
 
         let joints_array: [RevoluteJoint; DOF] = std::array::from_fn(|i| revolute[i].0.clone());
         let shoulder_in_base = Point3::from(joints_array[0].parent_from_joint.translation.vector);
-        let max_reach_m = joints_array[1..]
-            .iter()
-            .map(|j| j.parent_from_joint.translation.vector.norm())
-            .sum::<f64>()
+        let max_reach_m = joints_array[1..].iter().map(|j| j.parent_from_joint.translation.vector.norm()).sum::<f64>()
             + joint7_from_flange.translation.vector.norm()
             + flange_from_tcp.translation.vector.norm();
 
@@ -424,11 +370,7 @@ impl<'a, 'input> Parser<'a, 'input> {
         let mut flange = None;
         let mut tcp = None;
         if let Some(node) = chain_node {
-            for (attribute, slot) in [
-                ("base", &mut base),
-                ("flange", &mut flange),
-                ("tcp", &mut tcp),
-            ] {
+            for (attribute, slot) in [("base", &mut base), ("flange", &mut flange), ("tcp", &mut tcp)] {
                 if let Some(link) = node.attribute(attribute) {
                     if !links.contains(link) {
                         return Err(self.error(
@@ -446,14 +388,20 @@ impl<'a, 'input> Parser<'a, 'input> {
         let base = match base {
             Some(b) => b,
             None => {
-                let roots: Vec<&str> = sorted_links
-                    .iter()
-                    .copied()
-                    .filter(|l| !parent_joint_of.contains_key(l))
-                    .collect();
+                let roots: Vec<&str> = sorted_links.iter().copied().filter(|l| !parent_joint_of.contains_key(l)).collect();
                 match roots.as_slice() {
                     [only] => (*only).to_owned(),
-                    _ => return Err(self.error(root, "<robot>", format!("cannot tell the base link: {} links have no parent ({}); name it with <condex:chain base=\"...\"/>", roots.len(), roots.join(", ")))),
+                    _ => {
+                        return Err(self.error(
+                            root,
+                            "<robot>",
+                            format!(
+                                "cannot tell the base link: {} links have no parent ({}); name it with <condex:chain base=\"...\"/>",
+                                roots.len(),
+                                roots.join(", ")
+                            ),
+                        ));
+                    }
                 }
             }
         };
@@ -461,14 +409,20 @@ impl<'a, 'input> Parser<'a, 'input> {
             Some(t) => t,
             None => {
                 let parents: HashSet<&str> = joints.iter().map(|j| j.parent.as_str()).collect();
-                let leaves: Vec<&str> = sorted_links
-                    .iter()
-                    .copied()
-                    .filter(|l| !parents.contains(l))
-                    .collect();
+                let leaves: Vec<&str> = sorted_links.iter().copied().filter(|l| !parents.contains(l)).collect();
                 match leaves.as_slice() {
                     [only] => (*only).to_owned(),
-                    _ => return Err(self.error(root, "<robot>", format!("cannot tell the TCP link: {} leaf links ({}); name it with <condex:chain tcp=\"...\"/>", leaves.len(), leaves.join(", ")))),
+                    _ => {
+                        return Err(self.error(
+                            root,
+                            "<robot>",
+                            format!(
+                                "cannot tell the TCP link: {} leaf links ({}); name it with <condex:chain tcp=\"...\"/>",
+                                leaves.len(),
+                                leaves.join(", ")
+                            ),
+                        ));
+                    }
                 }
             }
         };
@@ -484,25 +438,20 @@ impl<'a, 'input> Parser<'a, 'input> {
             "fixed" => JointType::Fixed,
             "continuous" | "prismatic" | "floating" | "planar" => JointType::Other,
             other => {
-                return Err(self.error(node, format!("{element} attribute `type`"), format!("\"{other}\" is not a URDF joint type (revolute, continuous, prismatic, fixed, floating, planar)")));
-            }
-        };
-        let child_element = |tag: &str| {
-            node.children().find(|c| {
-                c.is_element() && c.tag_name().namespace().is_none() && c.tag_name().name() == tag
-            })
-        };
-        let link_of = |tag: &str| -> Result<String, MotionError> {
-            let Some(child) = child_element(tag) else {
                 return Err(self.error(
                     node,
-                    format!("{element} <{tag}>"),
-                    format!("missing; write <{tag} link=\"...\"/>"),
+                    format!("{element} attribute `type`"),
+                    format!("\"{other}\" is not a URDF joint type (revolute, continuous, prismatic, fixed, floating, planar)"),
                 ));
+            }
+        };
+        let child_element =
+            |tag: &str| node.children().find(|c| c.is_element() && c.tag_name().namespace().is_none() && c.tag_name().name() == tag);
+        let link_of = |tag: &str| -> Result<String, MotionError> {
+            let Some(child) = child_element(tag) else {
+                return Err(self.error(node, format!("{element} <{tag}>"), format!("missing; write <{tag} link=\"...\"/>")));
             };
-            Ok(self
-                .required_attribute(child, &format!("{element} <{tag}>"), "link")?
-                .to_owned())
+            Ok(self.required_attribute(child, &format!("{element} <{tag}>"), "link")?.to_owned())
         };
         let parent = link_of("parent")?;
         let child = link_of("child")?;
@@ -515,8 +464,7 @@ impl<'a, 'input> Parser<'a, 'input> {
 
         let axis_node = child_element("axis");
         let axis_element = format!("{element} <axis>");
-        let axis_xyz =
-            self.optional_numbers::<3>(axis_node, &axis_element, "xyz", [1.0, 0.0, 0.0])?;
+        let axis_xyz = self.optional_numbers::<3>(axis_node, &axis_element, "xyz", [1.0, 0.0, 0.0])?;
         let axis_vector = Vector3::from(axis_xyz);
         let axis = match Unit::try_new(axis_vector, 1e-9) {
             Some(axis) => axis,
@@ -532,7 +480,11 @@ impl<'a, 'input> Parser<'a, 'input> {
         let limits = if joint_type == JointType::Revolute {
             let limit_element = format!("{element} <limit>");
             let Some(limit) = child_element("limit") else {
-                return Err(self.error(node, limit_element, "missing; a revolute joint needs <limit lower=\"..\" upper=\"..\" velocity=\"..\"/>"));
+                return Err(self.error(
+                    node,
+                    limit_element,
+                    "missing; a revolute joint needs <limit lower=\"..\" upper=\"..\" velocity=\"..\"/>",
+                ));
             };
             let lower = self.required_number(limit, &limit_element, "lower")?;
             let upper = self.required_number(limit, &limit_element, "upper")?;
@@ -545,26 +497,18 @@ impl<'a, 'input> Parser<'a, 'input> {
                 ));
             }
             if velocity <= 0.0 {
-                return Err(self.error(
-                    limit,
-                    format!("{limit_element} attribute `velocity`"),
-                    format!("{velocity} must be > 0 rad/s"),
-                ));
+                return Err(self.error(limit, format!("{limit_element} attribute `velocity`"), format!("{velocity} must be > 0 rad/s")));
             }
             let extra_element = format!("{element} <condex:limits>");
-            let Some(extra) = node.children().find(|c| {
-                c.is_element()
-                    && c.tag_name().namespace() == Some(CONDEX_NAMESPACE)
-                    && c.tag_name().name() == "limits"
-            }) else {
+            let Some(extra) = node
+                .children()
+                .find(|c| c.is_element() && c.tag_name().namespace() == Some(CONDEX_NAMESPACE) && c.tag_name().name() == "limits")
+            else {
                 return Err(self.error(node, extra_element, format!("missing; URDF has no acceleration or jerk limits, so each revolute joint needs <condex:limits acceleration=\"..\" jerk=\"..\"/> (xmlns:condex=\"{CONDEX_NAMESPACE}\")")));
             };
             let acceleration = self.required_number(extra, &extra_element, "acceleration")?;
             let jerk = self.required_number(extra, &extra_element, "jerk")?;
-            for (attribute, value, unit) in [
-                ("acceleration", acceleration, "rad/s^2"),
-                ("jerk", jerk, "rad/s^3"),
-            ] {
+            for (attribute, value, unit) in [("acceleration", acceleration, "rad/s^2"), ("jerk", jerk, "rad/s^3")] {
                 if value <= 0.0 {
                     return Err(self.error(
                         extra,
@@ -578,16 +522,6 @@ impl<'a, 'input> Parser<'a, 'input> {
             None
         };
 
-        Ok(JointDesc {
-            node,
-            name,
-            type_name,
-            joint_type,
-            parent,
-            child,
-            parent_from_child,
-            axis,
-            limits,
-        })
+        Ok(JointDesc { node, name, type_name, joint_type, parent, child, parent_from_child, axis, limits })
     }
 }

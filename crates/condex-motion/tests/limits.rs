@@ -3,10 +3,7 @@
 
 #![allow(clippy::needless_range_loop)] // per-joint loops index several arrays
 
-use condex_motion::{
-    CONTROL_DT_S, DOF, JointLimits, JointSample, Joints, LimitEnforcer, LimitScale, Robot,
-    joint_motion,
-};
+use condex_motion::{CONTROL_DT_S, DOF, JointLimits, JointSample, Joints, LimitEnforcer, LimitScale, Robot, joint_motion};
 use proptest::prelude::*;
 
 const DT: f64 = CONTROL_DT_S;
@@ -23,41 +20,22 @@ struct Monitor {
 
 impl Monitor {
     fn new(limits: &JointLimits, start: &JointSample) -> Self {
-        Monitor {
-            limits: limits.clone(),
-            q: start.q,
-            v: start.dq,
-        }
+        Monitor { limits: limits.clone(), q: start.q, v: start.dq }
     }
 
     fn check(&mut self, q: &Joints) -> Result<(), String> {
         for j in 0..DOF {
-            let (lo, hi) = (
-                self.limits.position_min[j] + MARGIN,
-                self.limits.position_max[j] - MARGIN,
-            );
+            let (lo, hi) = (self.limits.position_min[j] + MARGIN, self.limits.position_max[j] - MARGIN);
             if !(q[j] >= lo && q[j] <= hi) {
-                return Err(format!(
-                    "joint {} position {} outside [{lo}, {hi}]",
-                    j + 1,
-                    q[j]
-                ));
+                return Err(format!("joint {} position {} outside [{lo}, {hi}]", j + 1, q[j]));
             }
             let v = (q[j] - self.q[j]) / DT;
             if v.abs() > self.limits.velocity[j] * (1.0 + RELATIVE_TOLERANCE) {
-                return Err(format!(
-                    "joint {} velocity {v} above {}",
-                    j + 1,
-                    self.limits.velocity[j]
-                ));
+                return Err(format!("joint {} velocity {v} above {}", j + 1, self.limits.velocity[j]));
             }
             let a = (v - self.v[j]) / DT;
             if a.abs() > self.limits.acceleration[j] * (1.0 + RELATIVE_TOLERANCE) {
-                return Err(format!(
-                    "joint {} acceleration {a} above {}",
-                    j + 1,
-                    self.limits.acceleration[j]
-                ));
+                return Err(format!("joint {} acceleration {a} above {}", j + 1, self.limits.acceleration[j]));
             }
             self.v[j] = v;
         }
@@ -72,10 +50,7 @@ impl Monitor {
 
 /// Longest controlled stop: the fastest joint at full speed braking at its acceleration limit.
 fn max_stop_steps(limits: &JointLimits) -> usize {
-    (0..DOF)
-        .map(|j| (limits.velocity[j] / (limits.acceleration[j] * DT)).ceil() as usize + 2)
-        .max()
-        .unwrap_or(0)
+    (0..DOF).map(|j| (limits.velocity[j] / (limits.acceleration[j] * DT)).ceil() as usize + 2).max().unwrap_or(0)
 }
 
 /// Runs `commands` through a fresh enforcer at `start`, checking every output, then stops.
@@ -86,9 +61,7 @@ fn run(commands: &[Joints], start: &Joints) -> Result<(), String> {
     let mut monitor = Monitor::new(limits, &JointSample::at_rest(*start));
     for (k, command) in commands.iter().enumerate() {
         let out = enforcer.enforce(command);
-        monitor
-            .check(&out.q)
-            .map_err(|e| format!("command {k}: {e}"))?;
+        monitor.check(&out.q).map_err(|e| format!("command {k}: {e}"))?;
         if command.iter().any(|v| !v.is_finite()) && !(out.non_finite_input && out.clamped) {
             return Err(format!("command {k}: non-finite input not reported"));
         }
@@ -101,21 +74,12 @@ fn run(commands: &[Joints], start: &Joints) -> Result<(), String> {
             // Once at rest, it stays there.
             let q = enforcer.stop_step();
             monitor.check(&q)?;
-            return if monitor.at_rest() {
-                Ok(())
-            } else {
-                Err("moved after reaching rest".into())
-            };
+            return if monitor.at_rest() { Ok(()) } else { Err("moved after reaching rest".into()) };
         }
         let q = enforcer.stop_step();
-        monitor
-            .check(&q)
-            .map_err(|e| format!("stop step {step}: {e}"))?;
+        monitor.check(&q).map_err(|e| format!("stop step {step}: {e}"))?;
     }
-    Err(format!(
-        "not at rest after {} stop steps",
-        max_stop_steps(limits)
-    ))
+    Err(format!("not at rest after {} stop steps", max_stop_steps(limits)))
 }
 
 /// One command of an adversarial stream, built from a kind and seven random numbers in [-1, 1].
@@ -124,18 +88,7 @@ fn command(kind: u8, r: &[f64; DOF], k: usize, previous: &Joints, home: &Joints)
         // A huge jump anywhere, far beyond the limits.
         0 => r.map(|x| x * 20.0),
         // Extreme finite values (overflow bait).
-        8 => std::array::from_fn(|j| {
-            [
-                f64::MAX,
-                -f64::MAX,
-                1e300,
-                -1e300,
-                f64::MIN_POSITIVE,
-                1e-300,
-                0.0,
-            ][(j + k) % 7]
-                * r[j].signum()
-        }),
+        8 => std::array::from_fn(|j| [f64::MAX, -f64::MAX, 1e300, -1e300, f64::MIN_POSITIVE, 1e-300, 0.0][(j + k) % 7] * r[j].signum()),
         // NaN, or +-infinity, in one joint.
         1 => {
             let mut c = *previous;
@@ -145,13 +98,7 @@ fn command(kind: u8, r: &[f64; DOF], k: usize, previous: &Joints, home: &Joints)
         // Slightly beyond the position limits (upper or lower by sign of r).
         2 => std::array::from_fn(|j| if r[j] >= 0.0 { 3.1 + r[j] } else { -3.1 + r[j] }),
         // Bang-bang oscillation between two far points.
-        3 => std::array::from_fn(|j| {
-            if k.is_multiple_of(2) {
-                home[j] + 1.5
-            } else {
-                home[j] - 1.5
-            }
-        }),
+        3 => std::array::from_fn(|j| if k.is_multiple_of(2) { home[j] + 1.5 } else { home[j] - 1.5 }),
         // Small random walk from the previous command.
         4 | 5 => std::array::from_fn(|j| previous[j] + 0.002 * r[j]),
         // Hold the previous command.
@@ -209,16 +156,10 @@ proptest! {
 #[test]
 fn feasible_trajectory_passes_unchanged() {
     let robot = Robot::panda();
-    let samples = joint_motion(
-        &robot,
-        &JointSample::at_rest(robot.home()),
-        &[1.0, 0.5, -0.5, -1.5, 0.5, 2.0, 0.0],
-        &LimitScale::default(),
-        DT,
-    )
-    .expect("plannable");
-    let mut enforcer =
-        LimitEnforcer::new(robot.limits(), DT, MARGIN, &robot.home()).expect("valid");
+    let samples =
+        joint_motion(&robot, &JointSample::at_rest(robot.home()), &[1.0, 0.5, -0.5, -1.5, 0.5, 2.0, 0.0], &LimitScale::default(), DT)
+            .expect("plannable");
+    let mut enforcer = LimitEnforcer::new(robot.limits(), DT, MARGIN, &robot.home()).expect("valid");
     for (k, s) in samples.iter().enumerate().skip(1) {
         let out = enforcer.enforce(&s.q);
         assert!(!out.clamped, "sample {k} clamped");
@@ -229,16 +170,9 @@ fn feasible_trajectory_passes_unchanged() {
 #[test]
 fn non_finite_command_decelerates_and_is_reported() {
     let robot = Robot::panda();
-    let samples = joint_motion(
-        &robot,
-        &JointSample::at_rest(robot.home()),
-        &[1.0, 0.5, -0.5, -1.5, 0.5, 2.0, 0.0],
-        &LimitScale::FULL,
-        DT,
-    )
-    .expect("plannable");
-    let mut enforcer =
-        LimitEnforcer::new(robot.limits(), DT, MARGIN, &robot.home()).expect("valid");
+    let samples = joint_motion(&robot, &JointSample::at_rest(robot.home()), &[1.0, 0.5, -0.5, -1.5, 0.5, 2.0, 0.0], &LimitScale::FULL, DT)
+        .expect("plannable");
+    let mut enforcer = LimitEnforcer::new(robot.limits(), DT, MARGIN, &robot.home()).expect("valid");
     for s in &samples[1..samples.len() / 2] {
         enforcer.enforce(&s.q);
     }
@@ -250,10 +184,7 @@ fn non_finite_command_decelerates_and_is_reported() {
     assert!(out.non_finite_input && out.clamped);
     assert!(out.q.iter().all(|v| v.is_finite()));
     let speed_after: f64 = enforcer.last().dq.iter().map(|v| v.abs()).sum();
-    assert!(
-        speed_after < speed_before,
-        "{speed_after} >= {speed_before}"
-    );
+    assert!(speed_after < speed_before, "{speed_after} >= {speed_before}");
 }
 
 #[test]
@@ -269,11 +200,7 @@ fn step_command_is_reached_without_overshoot() {
     for k in 0..3000 {
         let out = enforcer.enforce(&target);
         monitor.check(&out.q).expect("within limits");
-        assert!(
-            out.q[0] <= target[0] + 1e-9 && out.q[5] >= target[5] - 1e-9,
-            "overshoot at step {k}: {:?}",
-            out.q
-        );
+        assert!(out.q[0] <= target[0] + 1e-9 && out.q[5] >= target[5] - 1e-9, "overshoot at step {k}: {:?}", out.q);
         if out.q == target && reached_at.is_none() {
             reached_at = Some(k);
         }
@@ -300,15 +227,9 @@ fn brakes_before_the_position_limit() {
         monitor.check(&out.q).expect("within limits");
         peak_velocity = peak_velocity.max(enforcer.last().dq[0]);
     }
-    assert!(
-        (peak_velocity - limits.velocity[0]).abs() < 1e-9,
-        "reached full speed {peak_velocity}"
-    );
+    assert!((peak_velocity - limits.velocity[0]).abs() < 1e-9, "reached full speed {peak_velocity}");
     let final_q = enforcer.last().q[0];
-    assert!(
-        final_q <= bound && bound - final_q < 1e-3,
-        "parked at {final_q}, bound {bound}"
-    );
+    assert!(final_q <= bound && bound - final_q < 1e-3, "parked at {final_q}, bound {bound}");
     assert!(enforcer.is_at_rest());
 }
 
@@ -343,12 +264,7 @@ fn invalid_construction_is_an_error() {
     assert!(LimitEnforcer::new(limits, DT, MARGIN, &nan).is_err());
     let mut bad = limits.clone();
     bad.acceleration[2] = 0.0;
-    assert!(
-        LimitEnforcer::new(&bad, DT, MARGIN, &robot.home())
-            .unwrap_err()
-            .to_string()
-            .contains("joint 3")
-    );
+    assert!(LimitEnforcer::new(&bad, DT, MARGIN, &robot.home()).unwrap_err().to_string().contains("joint 3"));
 }
 
 #[test]
@@ -383,17 +299,11 @@ fn command_that_jumped_ahead_is_caught_up_and_then_tracked_exactly() {
 #[test]
 fn moving_start_state_passes_a_consistent_command_through() {
     let robot = Robot::panda();
-    let samples = joint_motion(
-        &robot,
-        &JointSample::at_rest(robot.home()),
-        &[1.0, 0.5, -0.5, -1.5, 0.5, 2.0, 0.0],
-        &LimitScale::default(),
-        DT,
-    )
-    .expect("plannable");
+    let samples =
+        joint_motion(&robot, &JointSample::at_rest(robot.home()), &[1.0, 0.5, -0.5, -1.5, 0.5, 2.0, 0.0], &LimitScale::default(), DT)
+            .expect("plannable");
     let middle = samples.len() / 2;
-    let mut enforcer =
-        LimitEnforcer::with_state(robot.limits(), DT, MARGIN, &samples[middle]).expect("valid");
+    let mut enforcer = LimitEnforcer::with_state(robot.limits(), DT, MARGIN, &samples[middle]).expect("valid");
     for s in &samples[middle + 1..] {
         let out = enforcer.enforce(&s.q);
         assert!(!out.clamped);

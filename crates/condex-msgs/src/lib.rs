@@ -13,8 +13,8 @@
 //! are recorded as images. Every message has one binary wire form, [`wire`]: a versioned 16-byte header and
 //! the struct's little-endian `repr(C)` bytes, documented for non-Rust clients.
 
-pub mod wire;
 mod big_array;
+pub mod wire;
 
 use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
@@ -466,14 +466,46 @@ pub struct GraspOutcome {
     pub crop: [f32; CROP_PIXELS],
 }
 
-/// A node's periodic liveness signal.
+/// A node's periodic liveness signal; the first one a node sends says it is ready.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 pub struct Heartbeat {
     pub header: Header,
     pub node: Name,
     pub pid: u32,
-    pub _pad: u32,
+    /// A [`NodeState`] code (recordings from before it hold 0 here: starting).
+    #[serde(alias = "_pad")]
+    pub state: u32,
+}
+
+/// Where a node is in its lifecycle, as its heartbeat says.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NodeState {
+    /// Opening: loading, connecting to its hardware.
+    Starting,
+    /// Ready: stepping. The launcher starts the next node on the first heartbeat saying so.
+    Running,
+    /// Asked to stop, finishing.
+    Stopping,
+}
+
+impl NodeState {
+    pub fn code(self) -> u32 {
+        match self {
+            NodeState::Starting => 0,
+            NodeState::Running => 1,
+            NodeState::Stopping => 2,
+        }
+    }
+
+    pub fn from_code(code: u32) -> Option<Self> {
+        match code {
+            0 => Some(NodeState::Starting),
+            1 => Some(NodeState::Running),
+            2 => Some(NodeState::Stopping),
+            _ => None,
+        }
+    }
 }
 
 /// Emergency stop: `engaged` = 1 stops the arm within one control cycle.
@@ -622,6 +654,7 @@ message!(GraspCandidates, 13, |s| {
 });
 message!(Heartbeat, 9, |s| {
     s.node.validate("Heartbeat", "node")?;
+    check_code("Heartbeat", "state", s.state, NodeState::from_code)?;
 });
 message!(EStop, 10, 1, |s| {
     bool_byte("EStop", "engaged", s.engaged)?;

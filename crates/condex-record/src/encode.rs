@@ -84,7 +84,12 @@ impl ChannelSpec {
                     "description": format!("condex message {type_name}, layout {} (crates/condex-msgs)", condex_msgs::wire::LAYOUT_VERSION),
                     "type": "object",
                 });
-                (format!("condex.{type_name}"), "jsonschema".into(), serde_json::to_vec(&schema).expect("a JSON value serializes"), "json".into())
+                (
+                    format!("condex.{type_name}"),
+                    "jsonschema".into(),
+                    serde_json::to_vec(&schema).expect("a JSON value serializes"),
+                    "json".into(),
+                )
             }
             Content::RawDepth { .. } | Content::Depth => foxglove_schema::<fg::RawImage>(),
             Content::Foxglove(View::Scene) => foxglove_schema::<fg::SceneUpdate>(),
@@ -263,7 +268,10 @@ pub fn candidates_scene(c: &GraspCandidates, stamp_ns: u64) -> Vec<u8> {
             id: "candidates".into(),
             frame_locked: true,
             cubes,
-            metadata: vec![fg::KeyValuePair { key: "grasp".into(), value: format!("object {} attempt {}: {n} candidates", c.object_id, c.attempt) }],
+            metadata: vec![fg::KeyValuePair {
+                key: "grasp".into(),
+                value: format!("object {} attempt {}: {n} candidates", c.object_id, c.attempt),
+            }],
             ..Default::default()
         }],
     })
@@ -274,7 +282,14 @@ pub fn grasp_command_scene(cmd: &GraspCommand, stamp_ns: u64) -> Vec<u8> {
     let q = cmd.quality.clamp(0.0, 1.0) as f64;
     let color = fg::Color { r: 1.0 - q, g: 0.3, b: q, a: 0.8 };
     let text = format!("object {} attempt {}: q = {:.2}", cmd.object_id, cmd.attempt, cmd.quality);
-    entity(cmd.header.frame_id.as_str(), stamp_ns, cmd.grasp_id, gripper_cubes(&cmd.grasp_in_base, cmd.width_m, color), text, &cmd.grasp_in_base)
+    entity(
+        cmd.header.frame_id.as_str(),
+        stamp_ns,
+        cmd.grasp_id,
+        gripper_cubes(&cmd.grasp_in_base, cmd.width_m, color),
+        text,
+        &cmd.grasp_in_base,
+    )
 }
 
 /// The executed grasp again, green on success, red on failure.
@@ -287,15 +302,33 @@ pub fn grasp_outcome_scene(out: &GraspOutcome, frame_id: &str, stamp_ns: u64) ->
 
 /// A recorded raw frame (a `foxglove.RawImage` 16UC1 of a raw depth channel) back into `out`:
 /// pixels, size and unit exactly as recorded; `header.seq` from the MCAP sequence.
-pub fn decode_raw_depth(data: &[u8], depth_unit_m: f32, sequence: u32, publish_time_ns: u64, out: &mut RawDepthFrame) -> Result<(), String> {
+pub fn decode_raw_depth(
+    data: &[u8],
+    depth_unit_m: f32,
+    sequence: u32,
+    publish_time_ns: u64,
+    out: &mut RawDepthFrame,
+) -> Result<(), String> {
     use foxglove::Decode;
     let img = fg::RawImage::decode(data).map_err(|e| format!("not a foxglove.RawImage: {e}"))?;
     if img.encoding != "16UC1" {
         return Err(format!("encoding {:?}, expected \"16UC1\"", img.encoding));
     }
     let n = img.width as usize * img.height as usize;
-    if img.width as usize > condex_msgs::FRAME_WIDTH || img.height as usize > condex_msgs::FRAME_HEIGHT || img.step != img.width * 2 || img.data.len() != n * 2 {
-        return Err(format!("a {}x{} image with step {} and {} bytes is not a raw depth frame of at most {}x{}", img.width, img.height, img.step, img.data.len(), condex_msgs::FRAME_WIDTH, condex_msgs::FRAME_HEIGHT));
+    if img.width as usize > condex_msgs::FRAME_WIDTH
+        || img.height as usize > condex_msgs::FRAME_HEIGHT
+        || img.step != img.width * 2
+        || img.data.len() != n * 2
+    {
+        return Err(format!(
+            "a {}x{} image with step {} and {} bytes is not a raw depth frame of at most {}x{}",
+            img.width,
+            img.height,
+            img.step,
+            img.data.len(),
+            condex_msgs::FRAME_WIDTH,
+            condex_msgs::FRAME_HEIGHT
+        ));
     }
     out.header = condex_msgs::Header { seq: sequence as u64, stamp_ns: publish_time_ns, frame_id: condex_msgs::Name::new(&img.frame_id) };
     out.width = img.width;

@@ -9,6 +9,7 @@
 
 pub mod encode;
 pub mod read;
+pub mod time;
 pub mod write;
 
 pub use encode::{ChannelSpec, Content, View};
@@ -25,9 +26,13 @@ pub enum RecordError {
     Write { path: PathBuf, what: String },
     #[error("{path} is not an MCAP file (it does not start with the MCAP magic; {bytes} bytes)")]
     NotMcap { path: PathBuf, bytes: u64 },
-    #[error("{path}: damaged at byte offset {offset}: {what}. {readable} messages before it are readable; `condex record recover {path}` writes them to a complete file")]
+    #[error(
+        "{path}: damaged at byte offset {offset}: {what}. {readable} messages before it are readable; `condex record recover {path}` writes them to a complete file"
+    )]
     Damaged { path: PathBuf, offset: u64, what: String, readable: u64 },
-    #[error("{path}: channel {topic:?} holds condex message layout {got}, this build reads layout {expected}; replay it with the condex version that recorded it")]
+    #[error(
+        "{path}: channel {topic:?} holds condex message layout {got}, this build reads layout {expected}; replay it with the condex version that recorded it"
+    )]
     Layout { path: PathBuf, topic: String, got: String, expected: u32 },
     #[error("{path}: channel {topic:?}: {what}")]
     Decode { path: PathBuf, topic: String, what: String },
@@ -60,7 +65,11 @@ mod tests {
     use std::path::Path;
 
     fn specs() -> Vec<ChannelSpec> {
-        vec![ChannelSpec::json::<ArmState>("arm/state"), ChannelSpec::raw_depth("camera/raw_depth", 0.001), ChannelSpec::json::<GraspOutcome>("grasp/outcome")]
+        vec![
+            ChannelSpec::json::<ArmState>("arm/state"),
+            ChannelSpec::raw_depth("camera/raw_depth", 0.001),
+            ChannelSpec::json::<GraspOutcome>("grasp/outcome"),
+        ]
     }
 
     fn arm_state(i: u64) -> ArmState {
@@ -73,7 +82,13 @@ mod tests {
     }
 
     fn message(channel: usize, i: u64, data: Vec<u8>) -> Encoded {
-        Encoded { channel: ChannelKey(channel), log_time_ns: 1_700_000_000_000_000_000 + i * 1_000_000, publish_time_ns: 1000 + i, sequence: i as u32, data }
+        Encoded {
+            channel: ChannelKey(channel),
+            log_time_ns: 1_700_000_000_000_000_000 + i * 1_000_000,
+            publish_time_ns: 1000 + i,
+            sequence: i as u32,
+            data,
+        }
     }
 
     /// Writes `n` arm states and a raw frame every 10th; returns the path.
@@ -103,7 +118,10 @@ mod tests {
         let mut states = Vec::new();
         let end = walk(&path, |e| {
             if let Event::Message { channel, header, data } = e {
-                assert_eq!(channel.condex_type(&path).unwrap(), Some(if channel.topic == "arm/state" { "ArmState" } else { "RawDepthFrame" }));
+                assert_eq!(
+                    channel.condex_type(&path).unwrap(),
+                    Some(if channel.topic == "arm/state" { "ArmState" } else { "RawDepthFrame" })
+                );
                 if channel.topic == "arm/state" {
                     assert_eq!(header.sequence as usize, states.len() + 1);
                     states.push(serde_json::from_slice::<ArmState>(data).unwrap());
@@ -123,7 +141,14 @@ mod tests {
         assert_eq!(info.messages, 220);
         assert_eq!(info.profile, "condex");
         let topics: Vec<_> = info.topics.iter().map(|t| (t.topic.as_str(), t.schema.as_str(), t.messages)).collect();
-        assert_eq!(topics, [("arm/state", "condex.ArmState", 200), ("camera/raw_depth", "foxglove.RawImage", 20), ("grasp/outcome", "condex.GraspOutcome", 0)]);
+        assert_eq!(
+            topics,
+            [
+                ("arm/state", "condex.ArmState", 200),
+                ("camera/raw_depth", "foxglove.RawImage", 20),
+                ("grasp/outcome", "condex.GraspOutcome", 0)
+            ]
+        );
         assert!((info.duration_s() - 0.199).abs() < 1e-9);
         assert_eq!(info.dropped(), Some(0));
         assert_eq!(info.recorder.unwrap()["run_id"], "t");
@@ -189,10 +214,21 @@ mod tests {
 
     #[test]
     fn another_layout_version_is_refused_with_both_named() {
-        let mut c = ChannelInfo { id: 1, topic: "arm/state".into(), schema_id: 1, schema_name: "condex.ArmState".into(), schema_encoding: "jsonschema".into(), message_encoding: "json".into(), metadata: specs()[0].metadata() };
+        let mut c = ChannelInfo {
+            id: 1,
+            topic: "arm/state".into(),
+            schema_id: 1,
+            schema_name: "condex.ArmState".into(),
+            schema_encoding: "jsonschema".into(),
+            message_encoding: "json".into(),
+            metadata: specs()[0].metadata(),
+        };
         c.metadata.insert(encode::META_LAYOUT.into(), "2".into());
         let e = c.condex_type(Path::new("old.mcap")).unwrap_err().to_string();
-        assert!(e.contains("old.mcap") && e.contains("layout 2") && e.contains(&format!("layout {}", condex_msgs::wire::LAYOUT_VERSION)), "{e}");
+        assert!(
+            e.contains("old.mcap") && e.contains("layout 2") && e.contains(&format!("layout {}", condex_msgs::wire::LAYOUT_VERSION)),
+            "{e}"
+        );
     }
 
     #[test]

@@ -118,16 +118,29 @@ pub fn walk(path: &Path, mut visit: impl FnMut(Event<'_>) -> ControlFlow<()>) ->
                     let (schema_name, schema_encoding) = if c.schema_id == 0 {
                         (String::new(), String::new())
                     } else {
-                        schemas.get(&c.schema_id).cloned().ok_or_else(|| format!("channel {:?} names schema {}, which the file has not declared", c.topic, c.schema_id))?
+                        schemas
+                            .get(&c.schema_id)
+                            .cloned()
+                            .ok_or_else(|| format!("channel {:?} names schema {}, which the file has not declared", c.topic, c.schema_id))?
                     };
-                    let info = ChannelInfo { id: c.id, topic: c.topic, schema_id: c.schema_id, schema_name, schema_encoding, message_encoding: c.message_encoding, metadata: c.metadata };
+                    let info = ChannelInfo {
+                        id: c.id,
+                        topic: c.topic,
+                        schema_id: c.schema_id,
+                        schema_name,
+                        schema_encoding,
+                        message_encoding: c.message_encoding,
+                        metadata: c.metadata,
+                    };
                     if let std::collections::btree_map::Entry::Vacant(slot) = channels.entry(info.id) {
                         *flow = visit(Event::Channel(&info));
                         slot.insert(info);
                     }
                 }
                 Record::Message { header, data } => {
-                    let channel = channels.get(&header.channel_id).ok_or_else(|| format!("a message on channel {}, which the file has not declared", header.channel_id))?;
+                    let channel = channels
+                        .get(&header.channel_id)
+                        .ok_or_else(|| format!("a message on channel {}, which the file has not declared", header.channel_id))?;
                     *flow = visit(Event::Message { channel, header: &header, data: &data });
                 }
                 Record::Metadata(m) => *flow = visit(Event::Metadata { name: &m.name, metadata: &m.metadata }),
@@ -216,7 +229,17 @@ impl Info {
 /// Reads the whole file. A truncated or corrupt file is an error naming the offset.
 pub fn info(path: &Path) -> Result<Info, RecordError> {
     let file_bytes = std::fs::metadata(path).map_err(|source| RecordError::Io { path: path.to_owned(), source })?.len();
-    let mut info = Info { path: path.to_owned(), file_bytes, profile: String::new(), library: String::new(), topics: Vec::new(), messages: 0, start_ns: u64::MAX, end_ns: 0, recorder: None };
+    let mut info = Info {
+        path: path.to_owned(),
+        file_bytes,
+        profile: String::new(),
+        library: String::new(),
+        topics: Vec::new(),
+        messages: 0,
+        start_ns: u64::MAX,
+        end_ns: 0,
+        recorder: None,
+    };
     let mut index: BTreeMap<u16, usize> = BTreeMap::new();
     let end = walk(path, |e| {
         match e {

@@ -114,7 +114,12 @@ pub struct McapFile {
 impl McapFile {
     /// Creates `path` (its folder too) and writes the header, schemas, channels and the
     /// `metadata` records (e.g. the cell's config, for replay).
-    pub fn create(path: &Path, specs: &[ChannelSpec], settings: &WriteSettings, metadata: &[(String, BTreeMap<String, String>)]) -> Result<Self, RecordError> {
+    pub fn create(
+        path: &Path,
+        specs: &[ChannelSpec],
+        settings: &WriteSettings,
+        metadata: &[(String, BTreeMap<String, String>)],
+    ) -> Result<Self, RecordError> {
         let io = |source| RecordError::Io { path: path.to_owned(), source };
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(io)?;
@@ -155,11 +160,16 @@ impl McapFile {
                     id
                 }
             };
-            let id = f.writer.add_channel(schema_id, &spec.topic, &message_encoding, &spec.metadata()).map_err(|e| RecordError::write(path, e))?;
+            let id = f
+                .writer
+                .add_channel(schema_id, &spec.topic, &message_encoding, &spec.metadata())
+                .map_err(|e| RecordError::write(path, e))?;
             f.ids.push(id);
         }
         for (name, m) in metadata {
-            f.writer.write_metadata(&mcap::records::Metadata { name: name.clone(), metadata: m.clone() }).map_err(|e| RecordError::write(path, e))?;
+            f.writer
+                .write_metadata(&mcap::records::Metadata { name: name.clone(), metadata: m.clone() })
+                .map_err(|e| RecordError::write(path, e))?;
         }
         // The declarations on disk at once: a recorder killed before its first flush still
         // leaves a file that names its channels.
@@ -173,7 +183,8 @@ impl McapFile {
 
     pub fn write(&mut self, m: &Encoded) -> Result<(), RecordError> {
         let id = *self.ids.get(m.channel.0).ok_or(RecordError::UnknownChannel { index: m.channel.0 })?;
-        let header = mcap::records::MessageHeader { channel_id: id, sequence: m.sequence, log_time: m.log_time_ns, publish_time: m.publish_time_ns };
+        let header =
+            mcap::records::MessageHeader { channel_id: id, sequence: m.sequence, log_time: m.log_time_ns, publish_time: m.publish_time_ns };
         self.writer.write_to_known_channel(&header, &m.data).map_err(|e| RecordError::write(&self.path, e))?;
         let s = &mut self.stats[m.channel.0];
         s.written += 1;
@@ -207,7 +218,8 @@ impl McapFile {
             .write_metadata(&mcap::records::Metadata { name: "condex.recorder".into(), metadata })
             .map_err(|e| RecordError::write(&self.path, e))?;
         self.writer.finish().map_err(|e| RecordError::write(&self.path, e))?;
-        let file = self.writer.into_inner().into_inner().map_err(|e| RecordError::Io { path: self.path.clone(), source: e.into_error() })?;
+        let file =
+            self.writer.into_inner().into_inner().map_err(|e| RecordError::Io { path: self.path.clone(), source: e.into_error() })?;
         file.sync_all().map_err(|source| RecordError::Io { path: self.path.clone(), source })?;
         let file_bytes = file.metadata().map(|m| m.len()).unwrap_or(0);
         Ok(RecordStats { path: self.path, channels, file_bytes })
@@ -243,7 +255,12 @@ pub struct Recorder {
 
 impl Recorder {
     /// Creates the file (errors here name it) and starts the writer thread.
-    pub fn start(path: &Path, specs: &[ChannelSpec], settings: &WriteSettings, metadata: &[(String, BTreeMap<String, String>)]) -> Result<Self, RecordError> {
+    pub fn start(
+        path: &Path,
+        specs: &[ChannelSpec],
+        settings: &WriteSettings,
+        metadata: &[(String, BTreeMap<String, String>)],
+    ) -> Result<Self, RecordError> {
         let file = McapFile::create(path, specs, settings, metadata)?;
         let (tx, rx) = sync_channel(settings.queue_messages.max(1));
         let thread = std::thread::Builder::new()

@@ -1,32 +1,50 @@
-//! The `camera-ingest` node: raw depth frames from the camera backend (the sim camera of
-//! `sim-hw` now; replay and real drivers behind the same `Camera` trait) become metric
-//! `DepthFrame`s: meters, out-of-range readings treated as holes, every hole filled. The
-//! conversion writes straight into the loaned shared-memory sample, so the frame is read once
-//! and written once. A frame of the wrong size, or with too many holes, is rejected, counted
-//! and logged, never passed on.
+//! The `camera-ingest` node: raw depth frames from the camera of `hardware.camera` become
+//! metric `DepthFrame`s: meters, out-of-range readings treated as holes, every hole filled.
+//! The conversion writes straight into the loaned shared-memory sample, so the frame is read
+//! once and written once. A frame of the wrong size, or with too many holes, is rejected,
+//! counted and logged, never passed on.
 
-use super::{Housekeeping, NodeContext};
+use super::NodeContext;
+use crate::config::CameraIngestConfig;
+use crate::hardware;
+use crate::runner::{Flow, Node, Pace, Telemetry, Tick};
 use anyhow::{Context, Result};
-use condex_camera::CameraCalibration;
+use condex_bus::Publisher;
 use condex_camera::ingest::{inpaint, to_metric};
+use condex_camera::{CameraCalibration, CameraIntrinsics};
 use condex_hw::Camera;
-use condex_hw::bus_backend::BusCamera;
-use condex_msgs::{DepthFrame, RawDepthFrame, now_ns};
+use condex_msgs::{DepthFrame, RawDepthFrame};
 use std::time::Duration;
 
-pub fn run(ctx: NodeContext) -> Result<()> {
-    let cfg = ctx.config.camera_ingest.clone();
-    let path = &ctx.config.calibration.camera;
-    let calibration = CameraCalibration::load(path).with_context(|| format!("the camera calibration (field `calibration.camera` = {})", path.display()))?;
-    let k = calibration.intrinsics;
-    let mut camera = BusCamera::open(&ctx.bus, &ctx.topics)?;
-    let mut frames = ctx.bus.publisher::<DepthFrame>(&ctx.topics.depth, "camera_depth_optical_frame")?;
-    let mut housekeeping = Housekeeping::new(&ctx)?;
-    let (mut published, mut rejected) = (0u64, 0u64);
-    tracing::info!("ready: expecting {}x{} frames", k.width, k.height);
-    println!("condex node camera-ingest ready");
-    while !ctx.bus.termination_requested() && !camera.termination_requested() {
-        housekeeping.tick(&ctx.bus, now_ns())?;
+pub struct CameraIngest {
+    cfg: CameraIngestConfig,
+    k: CameraIntrinsics,
+    camera: Box<dyn Camera>,
+    frames: Publisher<DepthFrame>,
+    published: u64,
+    rejected: u64,
+}
+
+impl Node for CameraIngest {
+    const NAME: crate::NodeName = crate::NodeName::CameraIngest;
+
+    fn open(ctx: &NodeContext) -> Result<Option<Self>> {
+        let path = &ctx.config.calibration.camera;
+        let calibration = CameraCalibration::load(path)
+            .with_context(|| format!("the camera calibration (field `calibration.camera` = {})", path.display()))?;
+        let k = calibration.intrinsics;
+        let camera = hardware::open_camera(ctx)?;
+        let frames = ctx.bus.publisher::<DepthFrame>(&ctx.topics.depth, "camera_depth_optical_frame")?;
+        tracing::info!("expecting {}x{} frames", k.width, k.height);
+        Ok(Some(Self { cfg: ctx.config.camera_ingest.clone(), k, camera, frames, published: 0, rejected: 0 }))
+    }
+
+    fn pace(&self) -> Pace {
+        Pace::SelfPaced
+    }
+
+    fn step(&mut self, _ctx: &NodeContext, _tick: Tick, _telemetry: &mut Telemetry) -> Result<Flow> {
+        let (k, cfg, frames) = (self.k, &self.cfg, &mut self.frames);
         let mut outcome: Result<bool, String> = Ok(false);
         let mut on_frame = |raw: &RawDepthFrame| {
             if raw.width != k.width || raw.height != k.height {
@@ -42,7 +60,11 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                 let holes = to_metric(raw.pixels(), raw.depth_unit_m, cfg.min_depth_m, cfg.max_depth_m, &mut m.depth_m[..n]);
                 let fraction = holes as f64 / n as f64;
                 if fraction > cfg.max_hole_fraction {
-                    outcome = Err(format!("{:.0}% of the frame is holes (camera_ingest.max_hole_fraction = {})", fraction * 100.0, cfg.max_hole_fraction));
+                    outcome = Err(format!(
+                        "{:.0}% of the frame is holes (camera_ingest.max_hole_fraction = {})",
+                        fraction * 100.0,
+                        cfg.max_hole_fraction
+                    ));
                     return false;
                 }
                 inpaint(&mut m.depth_m[..n], k.width as usize, k.height as usize)
@@ -57,20 +79,28 @@ pub fn run(ctx: NodeContext) -> Result<()> {
                 Err(e) => outcome = Err(format!("cannot publish: {e}")),
             }
         };
-        if !camera.next_frame(Duration::from_millis(500), &mut on_frame)? {
-            continue;
+        let got = self.camera.next_frame(Duration::from_millis(100), &mut on_frame)?;
+        if self.camera.termination_requested() {
+            return Ok(Flow::Stop);
+        }
+        if !got {
+            return Ok(Flow::Continue);
         }
         match outcome {
-            Ok(true) => published += 1,
+            Ok(true) => self.published += 1,
             Ok(false) => {}
             Err(why) => {
-                rejected += 1;
-                if rejected <= 5 || rejected.is_power_of_two() {
-                    tracing::warn!(rejected, "rejected {why}");
+                self.rejected += 1;
+                if self.rejected <= 5 || self.rejected.is_power_of_two() {
+                    tracing::warn!(rejected = self.rejected, "rejected {why}");
                 }
             }
         }
+        Ok(Flow::Continue)
     }
-    tracing::info!("stopping: {published} frames published, {rejected} rejected");
-    Ok(())
+
+    fn stop(&mut self, _ctx: &NodeContext, _telemetry: &Telemetry) -> Result<()> {
+        tracing::info!("stopping: {} frames published, {} rejected", self.published, self.rejected);
+        Ok(())
+    }
 }

@@ -1,17 +1,5 @@
-//! `condex node <name>`: each node of the cell as its own OS process.
-//!
-//! | node | in | out |
-//! | --- | --- | --- |
-//! | `sim-hw` | hardware joint/gripper commands | joint/gripper state at 1 kHz, raw depth at 30 Hz |
-//! | `camera-ingest` | raw depth frames | metric `DepthFrame`s (holes filled, validated) |
-//! | `grasp-planner` | `DepthFrame`, `GraspOutcome`, `ArmState` | `GraspCommand` (ConDex online adaptation, or DexNet) |
-//! | `arm-control` | setpoint chunks, gripper commands, e-stop | hardware commands at 1 kHz, `ArmState`, `GripperState`, `GraspOutcome` |
-//! | `trajectory` | `GraspCommand`, `ArmState` | setpoint chunks (ruckig), gripper commands |
-//! | `recorder` | the topics of `recorder.topics` | an MCAP file (Foxglove-viewable; `condex record info`) |
-//! | `bridge` | the `out` topics of config/bridge.toml; zenoh | the same on zenoh; allowed, authenticated zenoh commands into the cell |
-//!
-//! Every node sends a 1 Hz heartbeat, looks for dead peers once a second (and says so in
-//! its log), and stops cleanly on SIGINT/SIGTERM.
+//! `condex node <name>`: each node of the cell as its own OS process, run by
+//! [`crate::runner::run`] through the one node lifecycle.
 
 pub mod arm_control;
 pub mod bridge;
@@ -21,13 +9,17 @@ pub mod recorder;
 pub mod sim_hw;
 pub mod trajectory;
 
-use crate::cell_config::CellConfig;
+use crate::config::CellConfig;
+use crate::runner;
 use anyhow::Result;
-use condex_bus::{Bus, Publisher, Topics};
-use condex_msgs::Heartbeat;
+use condex_bus::{Bus, Topics};
+use condex_sim::SimConfig;
+use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+/// The nodes of the cell.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
 pub enum NodeName {
     SimHw,
     CameraIngest,
@@ -36,17 +28,15 @@ pub enum NodeName {
     Trajectory,
     /// MCAP recording of the cell's topics (`condex cell up` starts it unless `--no-record`).
     Recorder,
-    /// Not part of `cell up` (yet): the zenoh bridge to remote machines.
+    /// The zenoh bridge to remote machines (`cell up` starts it in the planner's place with
+    /// `--remote-planner`).
     Bridge,
 }
 
 impl NodeName {
-    /// The nodes of the cell (`condex cell up` starts each).
-    pub const ALL: [NodeName; 6] = [NodeName::SimHw, NodeName::CameraIngest, NodeName::GraspPlanner, NodeName::ArmControl, NodeName::Trajectory, NodeName::Recorder];
-
-    pub fn parse(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|n| n.as_str() == name)
-    }
+    /// The nodes `condex cell up` starts (each in `launcher.order`).
+    pub const CELL: [NodeName; 6] =
+        [NodeName::SimHw, NodeName::CameraIngest, NodeName::GraspPlanner, NodeName::ArmControl, NodeName::Trajectory, NodeName::Recorder];
 
     pub fn as_str(self) -> &'static str {
         match self {
@@ -58,6 +48,11 @@ impl NodeName {
             NodeName::Recorder => "recorder",
             NodeName::Bridge => "bridge",
         }
+    }
+
+    /// The node named `name` (as `as_str` spells it).
+    pub fn parse(name: &str) -> Option<Self> {
+        [NodeName::Bridge].into_iter().chain(Self::CELL).find(|n| n.as_str() == name)
     }
 }
 
@@ -83,9 +78,16 @@ pub struct NodeArgs {
 
 /// What every node loads at start.
 pub struct NodeContext {
+    pub name: NodeName,
     pub config: CellConfig,
     pub topics: Topics,
     pub bus: Bus,
+    /// The simulation config of `hardware.sim_config`: the hand's geometry, and the world
+    /// of the simulated devices.
+    pub sim: SimConfig,
+    /// `--bridge` and `--record`.
+    pub bridge_config: Option<PathBuf>,
+    pub record: Option<PathBuf>,
 }
 
 impl NodeContext {
@@ -96,76 +98,23 @@ impl NodeContext {
             config.validate()?;
         }
         let topics = Topics::load(a.topics.as_deref())?;
+        let sim = config.hardware.load_sim_config()?;
         let bus = Bus::open(a.name.as_str(), &config.bus.namespace)?;
-        Ok(Self { config, topics, bus })
+        Ok(Self { name: a.name, config, topics, bus, sim, bridge_config: a.bridge.clone(), record: a.record.clone() })
     }
 }
 
-/// The 1 Hz chores: heartbeat and dead-peer detection.
-pub struct Housekeeping {
-    heartbeat: Publisher<Heartbeat>,
-    node: String,
-    next_ns: u64,
-}
-
-impl Housekeeping {
-    pub fn new(ctx: &NodeContext) -> Result<Self> {
-        Ok(Self { heartbeat: ctx.bus.publisher(&ctx.topics.heartbeat, "")?, node: ctx.bus.name().to_string(), next_ns: 0 })
-    }
-
-    /// Cheap unless a second has passed since the last call that did the chores.
-    pub fn tick(&mut self, bus: &Bus, now_ns: u64) -> Result<()> {
-        if now_ns < self.next_ns {
-            return Ok(());
-        }
-        self.next_ns = now_ns + 1_000_000_000;
-        let node = condex_msgs::Name::new(&self.node);
-        self.heartbeat.send_with(|m| {
-            m.node = node;
-            m.pid = std::process::id();
-        })?;
-        bus.reap_dead_peers();
-        Ok(())
-    }
-}
-
+/// Runs the node `a.name` until SIGINT/SIGTERM (or its own end).
 pub fn run(a: &NodeArgs) -> Result<()> {
     let ctx = NodeContext::open(a)?;
     tracing::info!(namespace = %ctx.config.bus.namespace, "starting node {}", a.name.as_str());
     match a.name {
-        NodeName::SimHw => sim_hw::run(ctx),
-        NodeName::CameraIngest => camera_ingest::run(ctx),
-        NodeName::GraspPlanner => grasp_planner::run(ctx),
-        NodeName::ArmControl => arm_control::run(ctx),
-        NodeName::Trajectory => trajectory::run(ctx),
-        NodeName::Bridge => bridge::run(ctx, a.bridge.as_deref()),
-        NodeName::Recorder => recorder::run(ctx, a.record.as_deref()),
-    }
-}
-
-/// The message phase code of a motion phase.
-pub fn phase_code(p: condex_motion::Phase) -> u32 {
-    use condex_motion::Phase as M;
-    use condex_msgs::Phase as W;
-    match p {
-        M::ToPregrasp => W::ToPregrasp,
-        M::Approach => W::Approach,
-        M::Close => W::Close,
-        M::Lift => W::Lift,
-        M::Place => W::Place,
-        M::Open => W::Open,
-        M::Home => W::Home,
-    }
-    .code()
-}
-
-/// Moves the calling (control-loop) thread to SCHED_FIFO `priority`, if allowed and asked.
-pub fn realtime(priority: i32) {
-    if priority == 0 {
-        return;
-    }
-    match condex_hw::rt::try_realtime_priority(priority) {
-        Ok(()) => tracing::info!("control loop at SCHED_FIFO priority {priority}"),
-        Err(e) => tracing::warn!("control loop at normal priority (SCHED_FIFO {priority} refused: {e}); expect more jitter under load"),
+        NodeName::SimHw => runner::run::<sim_hw::SimHw>(ctx),
+        NodeName::CameraIngest => runner::run::<camera_ingest::CameraIngest>(ctx),
+        NodeName::GraspPlanner => runner::run::<grasp_planner::GraspPlanner>(ctx),
+        NodeName::ArmControl => runner::run::<arm_control::ArmControl>(ctx),
+        NodeName::Trajectory => runner::run::<trajectory::Trajectory>(ctx),
+        NodeName::Bridge => runner::run::<bridge::BridgeNode>(ctx),
+        NodeName::Recorder => runner::run::<recorder::RecorderNode>(ctx),
     }
 }

@@ -5,18 +5,20 @@
 //! `hold_after_ms` and the arm holds still. An object that leaves the table is put back; the
 //! next object is placed once the arm is back home after the last attempt on the current one.
 
-use super::{Housekeeping, NodeContext};
-use crate::cell_config::SimHwConfig;
+use super::NodeContext;
+use crate::config::SimHwConfig;
+use crate::runner::{Flow, Late, Node, Pace, Telemetry, Tick};
 use anyhow::{Context, Result};
-use condex_bus::Bus;
-use condex_hw::bus_backend::gripper_setpoint;
+use condex_bus::{Bus, Publisher, Subscriber};
+use condex_hw::GripperSetpoint;
 use condex_hw::rt::Ticker;
-use condex_hw::sim::{SimCamera, SimHardware};
-use condex_motion::Robot;
-use condex_msgs::{GraspOutcome, GripperCommand, GripperState, JointCommand, JointState, RawDepthFrame, now_ns};
+use condex_hw_sim::{SimCamera, SimHardware};
+use condex_motion::{Joints, Robot};
+use condex_msgs::{GraspOutcome, GripperCommand, GripperState, JointCommand, JointState, RawDepthFrame};
 use condex_sim::collect::Collector;
 use condex_sim::render::Mesh;
 use condex_sim::{DatasetKind, ObjectModel, SimConfig};
+use nalgebra::Isometry3;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
@@ -40,141 +42,188 @@ pub fn configured_object(cfg: &SimHwConfig, sim: &SimConfig, n: usize) -> Result
         .with_context(|| format!("field `sim_hw.object_categories`: no Letters {category} instance {instance}"))
 }
 
-pub fn run(ctx: NodeContext) -> Result<()> {
-    let cfg = ctx.config.sim_hw.clone();
-    let sim_config = SimConfig::default();
-    let robot = Robot::panda();
-    let dt_s = 1.0 / cfg.rate_hz;
-    let world_from_base = ctx.config.world_from_base();
-    let mut hw = SimHardware::new(&sim_config, robot.clone(), world_from_base, robot.home(), dt_s, cfg.hold_after_ms);
-    let mut object_index = 0usize;
-    let mut object = configured_object(&cfg, &sim_config, object_index)?;
-    let mut placement = Collector::placement(&object);
-    hw.set_object(&object, &placement);
-    tracing::info!("object {} on the table", object.name);
-    let outcomes = ctx.bus.subscriber::<GraspOutcome>(&ctx.topics.grasp_outcome)?;
-    let max_attempts = ctx.config.grasp_planner.max_attempts;
+pub struct SimHw {
+    cfg: SimHwConfig,
+    sim: SimConfig,
+    hw: SimHardware,
+    home: Joints,
+    object_index: usize,
+    object: ObjectModel,
+    placement: Isometry3<f64>,
+    max_attempts: u32,
+    outcomes: Subscriber<GraspOutcome>,
+    commands: Subscriber<JointCommand>,
+    gripper_commands: Subscriber<GripperCommand>,
+    joint_state: Publisher<JointState>,
+    gripper_state: Publisher<GripperState>,
+    /// The object as the camera thread renders it.
+    scene: Arc<Mutex<Option<Mesh>>>,
+    stop_camera: Arc<AtomicBool>,
+    camera: Option<std::thread::JoinHandle<Result<()>>>,
+    swap_pending: bool,
+    still_cycles: u32,
+    failed_since_placed: bool,
+}
 
-    let commands = ctx.bus.subscriber::<JointCommand>(&ctx.topics.hw_joint_command)?;
-    let gripper_commands = ctx.bus.subscriber::<GripperCommand>(&ctx.topics.hw_gripper_command)?;
-    let mut joint_state = ctx.bus.publisher::<JointState>(&ctx.topics.hw_joint_state, "panda_link0")?;
-    let mut gripper_state = ctx.bus.publisher::<GripperState>(&ctx.topics.hw_gripper_state, "panda_hand")?;
-    let mut housekeeping = Housekeeping::new(&ctx)?;
+impl Node for SimHw {
+    const NAME: crate::NodeName = crate::NodeName::SimHw;
 
-    // The camera renders on its own thread (1.6 ms a frame would break the 1 kHz loop).
-    let scene: Arc<Mutex<Option<Mesh>>> = Arc::new(Mutex::new(hw.world().object_mesh_in_world()));
-    let stop = Arc::new(AtomicBool::new(false));
-    let camera = {
-        let (scene, stop) = (scene.clone(), stop.clone());
-        let (namespace, topic, rate) = (ctx.config.bus.namespace.clone(), ctx.topics.raw_depth.clone(), cfg.camera_rate_hz);
-        let calibration = condex_camera::CameraCalibration::sim_default();
-        let noise = sim_config.camera.noise;
-        std::thread::Builder::new().name("camera".into()).spawn(move || -> Result<()> {
-            let bus = Bus::open("sim-hw-camera", &namespace)?;
-            let mut frames = bus.publisher::<RawDepthFrame>(&topic, "camera_depth_optical_frame")?;
-            let mut camera = SimCamera::new(calibration, noise, 0);
-            let mut ticker = Ticker::new(1.0 / rate, 0);
-            while !stop.load(Ordering::Relaxed) {
-                ticker.wait();
-                let mesh = scene.lock().expect("scene lock").clone();
-                let img = camera.render(mesh.as_ref());
-                frames.send_with(|f| SimCamera::write_raw(&img, f))?;
-            }
-            Ok(())
-        })?
-    };
+    fn open(ctx: &NodeContext) -> Result<Option<Self>> {
+        let cfg = ctx.config.sim_hw.clone();
+        let sim = ctx.sim.clone();
+        let robot = Robot::panda();
+        let home = robot.home();
+        let dt_s = 1.0 / cfg.rate_hz;
+        let mut hw = SimHardware::new(&sim, robot, ctx.config.world_from_base(), home, dt_s, cfg.hold_after_ms);
+        let object = configured_object(&cfg, &sim, 0)?;
+        let placement = Collector::placement(&object);
+        hw.set_object(&object, &placement);
+        tracing::info!("object {} on the table", object.name);
+        let outcomes = ctx.bus.subscriber::<GraspOutcome>(&ctx.topics.grasp_outcome)?;
+        let commands = ctx.bus.subscriber::<JointCommand>(&ctx.topics.hw_joint_command)?;
+        let gripper_commands = ctx.bus.subscriber::<GripperCommand>(&ctx.topics.hw_gripper_command)?;
+        let joint_state = ctx.bus.publisher::<JointState>(&ctx.topics.hw_joint_state, "panda_link0")?;
+        let gripper_state = ctx.bus.publisher::<GripperState>(&ctx.topics.hw_gripper_state, "panda_hand")?;
 
-    crate::nodes::realtime(cfg.realtime_priority);
-    let mut ticker = Ticker::new(dt_s, cfg.spin_us);
-    tracing::info!("ready");
-    println!("condex node sim-hw ready");
-    let mut cycle = 0u64;
-    let (mut swap_pending, mut still_cycles, mut failed_since_placed) = (false, 0u32, false);
-    let home = robot.home();
-    let result = (|| -> Result<()> {
-        loop {
-            let (deadline_ns, _) = ticker.wait();
-            cycle += 1;
-            if cycle.is_multiple_of(16) && ctx.bus.termination_requested() {
-                return Ok(());
-            }
-            let command = commands.latest()?;
-            if let Some(g) = gripper_commands.latest()? {
-                hw.command_gripper(&gripper_setpoint(&g));
-            }
-            hw.step(deadline_ns, command.as_ref().map(|c| &c.q));
-            let (q, dq) = hw.joints();
-            joint_state.send_with(|m| {
-                m.q = q;
-                m.dq = dq;
-            })?;
-            let g = hw.gripper();
-            gripper_state.send_with(|m| {
-                m.width_m = g.width_m;
-                m.force_n = g.force_n;
-                m.moving = g.moving as u8;
-                m.object_detected = g.object_detected as u8;
-                m.rotation_sensed = 1;
-                m.in_hand_rotation_rad = g.in_hand_rotation_rad as f32;
-            })?;
-            while let Some(o) = outcomes.receive()? {
-                // A success (the object is in the hand) or the last failed attempt: the next
-                // object takes the table once the arm is back at rest (placed earlier, the
-                // arm's way home could knock it out of the camera's view).
-                if o.success == 1 || o.attempt >= max_attempts {
-                    swap_pending = true;
-                    still_cycles = 0;
+        // The camera renders on its own thread (1.6 ms a frame would break the 1 kHz loop).
+        let scene: Arc<Mutex<Option<Mesh>>> = Arc::new(Mutex::new(hw.world().object_mesh_in_world()));
+        let stop_camera = Arc::new(AtomicBool::new(false));
+        let camera = {
+            let (scene, stop) = (scene.clone(), stop_camera.clone());
+            let (namespace, topic, rate) = (ctx.config.bus.namespace.clone(), ctx.topics.raw_depth.clone(), cfg.camera_rate_hz);
+            let calibration = condex_camera::CameraCalibration::sim_default();
+            let noise = sim.camera.noise;
+            std::thread::Builder::new().name("camera".into()).spawn(move || -> Result<()> {
+                let bus = Bus::open("sim-hw-camera", &namespace)?;
+                let mut frames = bus.publisher::<RawDepthFrame>(&topic, "camera_depth_optical_frame")?;
+                let mut camera = SimCamera::new(calibration, noise, 0);
+                let mut ticker = Ticker::new(1.0 / rate, 0);
+                while !stop.load(Ordering::Relaxed) {
+                    ticker.wait();
+                    let mesh = scene.lock().expect("scene lock").clone();
+                    let img = camera.render(mesh.as_ref());
+                    frames.send_with(|f| SimCamera::write_raw(&img, f))?;
                 }
-                failed_since_placed |= o.success == 0;
-            }
-            let (q, dq) = hw.joints();
-            still_cycles = if dq.iter().all(|v| v.abs() < 1e-3) { still_cycles + 1 } else { 0 };
-            let at_home = q.iter().zip(&home).all(|(a, b)| (a - b).abs() < 1e-3);
-            let still_s = still_cycles as f64 / cfg.rate_hz;
-            // Still at home for 100 ms (well inside the planner's settle_ms of 300 ms, so its
-            // first frame shows the new object); or still anywhere for 3 s (a stopped motion).
-            let settled = (at_home && still_s >= 0.1) || still_s >= 3.0;
-            if swap_pending && settled {
-                swap_pending = false;
-                object_index += 1;
-                object = configured_object(&cfg, &sim_config, object_index)?;
-                placement = Collector::placement(&object);
-                hw.set_object(&object, &placement);
-                failed_since_placed = false;
-                tracing::info!("object {} on the table", object.name);
-            } else if settled && cycle.is_multiple_of(33) && out_of_place(hw.world().world_from_object(), &placement) {
-                // A failed grasp can carry the object off on a finger or push it away from
-                // the camera: the planner would see an empty table and the cell would stall.
-                // What a lab technician does: put it back where it was placed.
-                tracing::warn!("the object is out of place (carried off or pushed away) with the arm at rest: putting it back");
-                hw.set_object(&object, &placement);
-            }
-            if cycle.is_multiple_of(33) {
-                if hw.world().object_off_table() {
-                    if swap_pending {
-                        // The normal end of a success: the arm placed the object beside the table.
-                        tracing::info!("the grasped object was placed off the table: back on its placement until the next object takes it");
-                    } else if failed_since_placed {
-                        // A failed grasp that still lifted it (it turned in the hand) places it too.
-                        tracing::info!("the object of a failed grasp was placed or dropped off the table: putting it back");
-                    } else {
-                        tracing::warn!("the object left the table: putting it back");
-                    }
-                    failed_since_placed = false;
-                    hw.set_object(&object, &placement);
-                }
-                *scene.lock().expect("scene lock") = hw.world().object_mesh_in_world();
-            }
-            housekeeping.tick(&ctx.bus, now_ns())?;
-        }
-    })();
-    stop.store(true, Ordering::Relaxed);
-    match camera.join() {
-        Ok(r) => r.context("the camera thread")?,
-        Err(_) => anyhow::bail!("the camera thread panicked"),
+                Ok(())
+            })?
+        };
+        Ok(Some(Self {
+            max_attempts: ctx.config.grasp_planner.max_attempts,
+            cfg,
+            sim,
+            hw,
+            home,
+            object_index: 0,
+            object,
+            placement,
+            outcomes,
+            commands,
+            gripper_commands,
+            joint_state,
+            gripper_state,
+            scene,
+            stop_camera,
+            camera: Some(camera),
+            swap_pending: false,
+            still_cycles: 0,
+            failed_since_placed: false,
+        }))
     }
-    tracing::info!("stopping: {} limit clamps, {} watchdog holds", hw.limit_clamps, hw.watchdog_holds);
-    result
+
+    fn pace(&self) -> Pace {
+        Pace::Fixed {
+            period_s: 1.0 / self.cfg.rate_hz,
+            spin_us: self.cfg.spin_us,
+            late: Late::CatchUp,
+            realtime_priority: self.cfg.realtime_priority,
+        }
+    }
+
+    fn step(&mut self, _ctx: &NodeContext, tick: Tick, _telemetry: &mut Telemetry) -> Result<Flow> {
+        let cycle = tick.cycle;
+        let command = self.commands.latest()?;
+        if let Some(g) = self.gripper_commands.latest()? {
+            self.hw.command_gripper(&GripperSetpoint::from_msg(&g));
+        }
+        let hw = &mut self.hw;
+        hw.step(tick.deadline_ns, command.as_ref().map(|c| &c.q));
+        let (q, dq) = hw.joints();
+        // The simulated device's own state stream: a failed send is an error of the device.
+        self.joint_state.send_with(|m| {
+            m.q = q;
+            m.dq = dq;
+        })?;
+        let g = hw.gripper();
+        self.gripper_state.send_with(|m| {
+            m.width_m = g.width_m;
+            m.force_n = g.force_n;
+            m.moving = g.moving as u8;
+            m.object_detected = g.object_detected as u8;
+            m.rotation_sensed = 1;
+            m.in_hand_rotation_rad = g.in_hand_rotation_rad as f32;
+        })?;
+        while let Some(o) = self.outcomes.receive()? {
+            // A success (the object is in the hand) or the last failed attempt: the next
+            // object takes the table once the arm is back at rest (placed earlier, the
+            // arm's way home could knock it out of the camera's view).
+            if o.success == 1 || o.attempt >= self.max_attempts {
+                self.swap_pending = true;
+                self.still_cycles = 0;
+            }
+            self.failed_since_placed |= o.success == 0;
+        }
+        let (q, dq) = self.hw.joints();
+        self.still_cycles = if dq.iter().all(|v| v.abs() < 1e-3) { self.still_cycles + 1 } else { 0 };
+        let at_home = q.iter().zip(&self.home).all(|(a, b)| (a - b).abs() < 1e-3);
+        let still_s = self.still_cycles as f64 / self.cfg.rate_hz;
+        // Still at home for 100 ms (well inside the planner's settle_ms of 300 ms, so its
+        // first frame shows the new object); or still anywhere for 3 s (a stopped motion).
+        let settled = (at_home && still_s >= 0.1) || still_s >= 3.0;
+        if self.swap_pending && settled {
+            self.swap_pending = false;
+            self.object_index += 1;
+            self.object = configured_object(&self.cfg, &self.sim, self.object_index)?;
+            self.placement = Collector::placement(&self.object);
+            self.hw.set_object(&self.object, &self.placement);
+            self.failed_since_placed = false;
+            tracing::info!("object {} on the table", self.object.name);
+        } else if settled && cycle.is_multiple_of(33) && out_of_place(self.hw.world().world_from_object(), &self.placement) {
+            // A failed grasp can carry the object off on a finger or push it away from
+            // the camera: the planner would see an empty table and the cell would stall.
+            // What a lab technician does: put it back where it was placed.
+            tracing::warn!("the object is out of place (carried off or pushed away) with the arm at rest: putting it back");
+            self.hw.set_object(&self.object, &self.placement);
+        }
+        if cycle.is_multiple_of(33) {
+            if self.hw.world().object_off_table() {
+                if self.swap_pending {
+                    // The normal end of a success: the arm placed the object beside the table.
+                    tracing::info!("the grasped object was placed off the table: back on its placement until the next object takes it");
+                } else if self.failed_since_placed {
+                    // A failed grasp that still lifted it (it turned in the hand) places it too.
+                    tracing::info!("the object of a failed grasp was placed or dropped off the table: putting it back");
+                } else {
+                    tracing::warn!("the object left the table: putting it back");
+                }
+                self.failed_since_placed = false;
+                self.hw.set_object(&self.object, &self.placement);
+            }
+            *self.scene.lock().expect("scene lock") = self.hw.world().object_mesh_in_world();
+        }
+        Ok(Flow::Continue)
+    }
+
+    fn stop(&mut self, _ctx: &NodeContext, _telemetry: &Telemetry) -> Result<()> {
+        self.stop_camera.store(true, Ordering::Relaxed);
+        if let Some(camera) = self.camera.take() {
+            match camera.join() {
+                Ok(r) => r.context("the camera thread")?,
+                Err(_) => anyhow::bail!("the camera thread panicked"),
+            }
+        }
+        tracing::info!("stopping: {} limit clamps, {} watchdog holds", self.hw.limit_clamps, self.hw.watchdog_holds);
+        Ok(())
+    }
 }
 
 #[cfg(test)]

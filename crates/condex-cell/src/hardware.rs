@@ -1,0 +1,45 @@
+//! The one place that turns the `[hardware]` section of the cell config into devices: each
+//! node asks for an arm, a gripper or a camera and gets the configured backend behind the
+//! `condex-hw` trait. A new backend adds a variant to the enums of [`crate::config`] and an
+//! arm to the matches here; nothing else in the cell changes.
+
+use crate::config::{ArmBackend, CameraBackend, GripperBackend};
+use crate::nodes::NodeContext;
+use anyhow::{Context, Result};
+use condex_hw::{Arm, Camera, Gripper};
+
+/// The arm of `hardware.arm`.
+pub fn open_arm(ctx: &NodeContext) -> Result<Box<dyn Arm>> {
+    match ctx.config.hardware.arm {
+        ArmBackend::Sim => {
+            Ok(Box::new(condex_hw_sim::BusArm::open(&ctx.bus, &ctx.topics).context("the simulated arm (hardware.arm = \"sim\")")?))
+        }
+    }
+}
+
+/// The gripper of `hardware.gripper`.
+pub fn open_gripper(ctx: &NodeContext) -> Result<Box<dyn Gripper>> {
+    match ctx.config.hardware.gripper {
+        GripperBackend::Sim => Ok(Box::new(
+            condex_hw_sim::BusGripper::open(&ctx.bus, &ctx.topics).context("the simulated gripper (hardware.gripper = \"sim\")")?,
+        )),
+    }
+}
+
+/// The depth camera of `hardware.camera`.
+pub fn open_camera(ctx: &NodeContext) -> Result<Box<dyn Camera>> {
+    match ctx.config.hardware.camera {
+        CameraBackend::Sim => {
+            Ok(Box::new(condex_hw_sim::BusCamera::open(&ctx.bus, &ctx.topics).context("the simulated camera (hardware.camera = \"sim\")")?))
+        }
+    }
+}
+
+/// The arm, for messages: which backend, and where it is reached.
+pub fn describe_arm(ctx: &NodeContext) -> String {
+    match ctx.config.hardware.arm {
+        ArmBackend::Sim => {
+            format!("hardware.arm = \"sim\": the sim-hw node's joint state on topic {:?}; is sim-hw running?", ctx.topics.hw_joint_state)
+        }
+    }
+}

@@ -1,0 +1,168 @@
+//! The `arm-control` node: [`condex_control::ArmLoop`] at 1 kHz between the planners and the
+//! hardware the `[hardware]` section picks, with its inputs and outputs on the bus.
+//!
+//! Each cycle (absolute deadlines, sleep then spin): take the e-stop messages, the grasp
+//! commands and the newest setpoint chunk and gripper command, run the loop (the limit
+//! enforcer is the last step before the hardware), publish `ArmState` and `GripperState`,
+//! and on the cycle a grasp's lift ends, its `GraspOutcome` with the crop and gripper depth
+//! of the matching `GraspCommand`: the planner's new context trial. The control logic and
+//! its safety behaviour are in `condex-control`.
+
+use super::NodeContext;
+use crate::hardware;
+use crate::runner::{Flow, Late, Node, Pace, Telemetry, Tick};
+use anyhow::{Context, Result};
+use condex_bus::{Publisher, Subscriber};
+use condex_control::ArmLoop;
+use condex_hw::{Arm, Gripper, GripperSetpoint};
+use condex_motion::Robot;
+use condex_msgs::{ArmState, EStop, GraspCommand, GraspOutcome, GripperCommand, GripperState, JointSetpoints, Pose};
+
+pub struct ArmControl {
+    arm_loop: ArmLoop<Box<dyn Arm>, Box<dyn Gripper>>,
+    setpoints: Subscriber<JointSetpoints>,
+    gripper_commands: Subscriber<GripperCommand>,
+    grasp_commands: Subscriber<GraspCommand>,
+    estop: Subscriber<EStop>,
+    arm_state: Publisher<ArmState>,
+    gripper_state: Publisher<GripperState>,
+    outcomes: Publisher<GraspOutcome>,
+    /// Reused each cycle (no allocation in the loop once they have grown).
+    estops: Vec<bool>,
+    commands: Vec<GraspCommand>,
+    rate_hz: f64,
+    spin_us: u64,
+    realtime_priority: i32,
+    overruns: u64,
+}
+
+impl Node for ArmControl {
+    const NAME: crate::NodeName = crate::NodeName::ArmControl;
+
+    fn open(ctx: &NodeContext) -> Result<Option<Self>> {
+        let cfg = ctx.config.arm_control.clone();
+        let (rate_hz, spin_us, realtime_priority) = (cfg.rate_hz, cfg.spin_us, cfg.realtime_priority);
+        let arm = hardware::open_arm(ctx)?;
+        let gripper = hardware::open_gripper(ctx)?;
+        let setpoints = ctx.bus.subscriber::<JointSetpoints>(&ctx.topics.setpoints)?;
+        let gripper_commands = ctx.bus.subscriber::<GripperCommand>(&ctx.topics.gripper_command)?;
+        let grasp_commands = ctx.bus.subscriber::<GraspCommand>(&ctx.topics.grasp_command)?;
+        let estop = ctx.bus.subscriber::<EStop>(&ctx.topics.estop)?;
+        let arm_state = ctx.bus.publisher::<ArmState>(&ctx.topics.arm_state, "panda_link0")?;
+        let gripper_state = ctx.bus.publisher::<GripperState>(&ctx.topics.gripper_state, "panda_hand")?;
+        let outcomes = ctx.bus.publisher::<GraspOutcome>(&ctx.topics.grasp_outcome, "panda_link0")?;
+        // The controller starts where the arm is: it waits for the arm's first reading.
+        let started = ArmLoop::start(arm, gripper, Robot::panda(), cfg, ctx.sim.gripper.max_opening_m, || ctx.bus.termination_requested())
+            .with_context(|| format!("starting the arm ({})", hardware::describe_arm(ctx)))?;
+        let Some(arm_loop) = started else { return Ok(None) };
+        Ok(Some(Self {
+            arm_loop,
+            setpoints,
+            gripper_commands,
+            grasp_commands,
+            estop,
+            arm_state,
+            gripper_state,
+            outcomes,
+            estops: Vec::with_capacity(8),
+            commands: Vec::with_capacity(8),
+            rate_hz,
+            spin_us,
+            realtime_priority,
+            overruns: 0,
+        }))
+    }
+
+    fn pace(&self) -> Pace {
+        Pace::Fixed { period_s: 1.0 / self.rate_hz, spin_us: self.spin_us, late: Late::Skip, realtime_priority: self.realtime_priority }
+    }
+
+    fn step(&mut self, _ctx: &NodeContext, tick: Tick, telemetry: &mut Telemetry) -> Result<Flow> {
+        self.overruns = tick.overruns;
+        self.estops.clear();
+        while let Some(e) = self.estop.receive()? {
+            self.estops.push(e.engaged == 1);
+        }
+        self.commands.clear();
+        while let Some(c) = self.grasp_commands.receive()? {
+            self.commands.push(*c);
+        }
+        let setpoints = self.setpoints.latest()?;
+        let gripper = self.gripper_commands.latest()?.map(|g| GripperSetpoint::from_msg(&g));
+        let inputs =
+            condex_control::Inputs { estops: &self.estops, grasp_commands: &self.commands, setpoints: setpoints.as_deref(), gripper };
+        let report = self.arm_loop.cycle(tick.deadline_ns, tick.late_ns, inputs)?;
+
+        // Telemetry: a failed send is logged and counted, never a reason to leave the loop.
+        if let Some(g) = report.gripper {
+            let sent = self.gripper_state.send_with(|m| {
+                m.width_m = g.width_m;
+                m.force_n = g.force_n;
+                m.moving = g.moving as u8;
+                m.object_detected = g.object_detected as u8;
+                m.rotation_sensed = g.in_hand_rotation_rad.is_some() as u8;
+                m.in_hand_rotation_rad = g.in_hand_rotation_rad.unwrap_or(0.0) as f32;
+            });
+            telemetry.check("gripper state", sent);
+        }
+        if let Some(o) = report.outcome {
+            let sent = self.outcomes.send_with(|m| {
+                m.grasp_id = o.grasp_id;
+                m.success = o.success as u8;
+                m.grasp_in_base = Pose::from_isometry(&nalgebra::Isometry3::identity());
+                if let Some(g) = o.gripper {
+                    m.width_m = g.width_m;
+                    m.force_n = g.force_n;
+                }
+                if let Some(c) = o.command {
+                    m.object_id = c.object_id;
+                    m.attempt = c.attempt;
+                    m.depth_m = c.depth_m;
+                    m.crop = c.crop;
+                    m.grasp_in_base = c.grasp_in_base;
+                }
+            });
+            if let Err(e) = sent {
+                // An outcome is the planner's context: its loss is an error, not a warning.
+                tracing::error!(grasp_id = o.grasp_id, "the grasp outcome could not be published: {e}");
+            }
+        }
+        let out = report.out;
+        let q_measured = report.measured.map_or(out.q, |m| m.q);
+        let dq_measured = report.measured.map_or([0.0; 7], |m| m.dq);
+        let tcp = Pose::from_isometry(&report.tcp_in_base);
+        let rejected = self.setpoints.counts().1 + self.arm_loop.setpoints_ignored();
+        let clamped = self.arm_loop.commands_clamped();
+        let resets = self.arm_loop.controller().resets;
+        let overruns = tick.overruns;
+        let sent = self.arm_state.send_with(|m| {
+            m.q = q_measured;
+            m.dq = dq_measured;
+            m.q_commanded = out.q;
+            m.tcp_in_base = tcp;
+            m.mode = out.mode.code();
+            m.phase = out.phase.code();
+            m.grasp_id = out.grasp_id;
+            m.setpoints_rejected = rejected;
+            m.commands_clamped = clamped;
+            m.cycles_missed = overruns;
+            m.resets = resets;
+        });
+        telemetry.check("arm state", sent);
+        // A restarted planner gets the outcome history within 100 ms.
+        if tick.cycle % 100 == 50 {
+            telemetry.check("outcome history", self.outcomes.update_connections());
+        }
+        Ok(Flow::Continue)
+    }
+
+    fn stop(&mut self, _ctx: &NodeContext, _telemetry: &Telemetry) -> Result<()> {
+        tracing::info!(
+            "stopping: {} commands clamped, {} setpoints rejected or ignored, {} overruns",
+            self.arm_loop.controller().commands_clamped,
+            self.setpoints.counts().1 + self.arm_loop.setpoints_ignored(),
+            self.overruns
+        );
+        Ok(())
+    }
+}

@@ -1,0 +1,472 @@
+//! [`ArmLoop`]: one arm and its gripper under an [`ArmController`], one cycle per call, for
+//! any [`Arm`] and [`Gripper`] backend. The caller owns the clock (a [`condex_hw::rt::Ticker`]
+//! on a simulated or position-streamed arm; the robot's own state stream on a robot that
+//! paces its 1 kHz loop) and the transport of its inputs and outputs (the cell's
+//! `arm-control` node: the bus).
+//!
+//! Each cycle: read the arm (a reading far from every recent command is a tracking fault;
+//! none for `hardware_timeout_ms` of the loop's own running time is a fault), apply the
+//! e-stop messages, the grasp commands and the newest setpoint chunk, run the controller,
+//! command the arm (only while it is followed), pass the gripper command on (clamped to the
+//! hand's limits; only while idle or moving), read the gripper, and, on the cycle a grasp's
+//! lift ends, decide its outcome from the gripper ([`grasp_held`]: the grasp trial's label).
+
+use crate::controller::{ArmController, CycleOutput, StallClock};
+use condex_hw::{Arm, Gripper, GripperReading, GripperSetpoint, HwError, JointReading};
+use condex_motion::{MotionError, Robot};
+use condex_msgs::{ArmMode, GraspCommand, JointSetpoints, now_ns};
+use nalgebra::Isometry3;
+use serde::{Deserialize, Serialize};
+
+/// The `[arm_control]` section of the cell config.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmControlConfig {
+    pub rate_hz: f64,
+    pub spin_us: u64,
+    pub realtime_priority: i32,
+    pub setpoint_timeout_ms: u64,
+    pub hardware_timeout_ms: u64,
+    pub min_grasp_width_m: f64,
+    /// Absent in configs (and recordings) from before the check: off.
+    #[serde(default = "rotation_check_off")]
+    pub max_in_hand_rotation_deg: f64,
+    pub max_gripper_force_n: f64,
+}
+
+fn rotation_check_off() -> f64 {
+    180.0
+}
+
+/// Why the loop could not start or go on.
+#[derive(Debug, thiserror::Error)]
+pub enum ControlError {
+    #[error(transparent)]
+    Hardware(#[from] HwError),
+    #[error("the arm controller: {0}")]
+    Limits(#[from] MotionError),
+    #[error("no joint state from the arm after {0} s: is its driver (or sim-hw) running?")]
+    NoFirstReading(u64),
+}
+
+/// A grasp whose lift just ended, and what the gripper says of it.
+#[derive(Clone, Copy, Debug)]
+pub struct Outcome {
+    pub grasp_id: u64,
+    pub success: bool,
+    /// The gripper's reading it was judged on (`None`: the gripper never reported).
+    pub gripper: Option<GripperReading>,
+    /// The grasp command it executed, if this loop saw it (its crop is the planner's context).
+    pub command: Option<GraspCommand>,
+}
+
+/// What the caller gives one cycle.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Inputs<'a> {
+    /// E-stop messages since the last cycle, in order: engaged (true) or released.
+    pub estops: &'a [bool],
+    /// Grasp commands since the last cycle (kept to attach their crops to outcomes).
+    pub grasp_commands: &'a [GraspCommand],
+    /// The newest (validated) setpoint chunk, if one arrived.
+    pub setpoints: Option<&'a JointSetpoints>,
+    /// The newest gripper command, if one arrived.
+    pub gripper: Option<GripperSetpoint>,
+}
+
+/// What one cycle did, for the caller's telemetry.
+#[derive(Clone, Copy, Debug)]
+pub struct Report {
+    pub out: CycleOutput,
+    /// The arm's newest reading (`None` until it reports).
+    pub measured: Option<JointReading>,
+    pub gripper: Option<GripperReading>,
+    pub outcome: Option<Outcome>,
+    /// Forward kinematics of the measured joints (of the command before a reading).
+    pub tcp_in_base: Isometry3<f64>,
+}
+
+/// The grasp commands seen recently, to attach their crops to outcomes.
+#[derive(Default)]
+struct RecentCommands {
+    commands: Vec<GraspCommand>,
+}
+
+impl RecentCommands {
+    fn push(&mut self, c: GraspCommand) {
+        if self.commands.len() >= 16 {
+            self.commands.remove(0);
+        }
+        self.commands.push(c);
+    }
+    fn get(&self, grasp_id: u64) -> Option<&GraspCommand> {
+        self.commands.iter().rev().find(|c| c.grasp_id == grasp_id)
+    }
+}
+
+/// Whether the lifted object is held the way the models' training label counts a success:
+/// the fingers stopped on something at least `min_width_m` wide, and it has not turned more
+/// than `max_rotation_rad` in the hand (checked only where the gripper senses rotation).
+pub fn grasp_held(g: &GripperReading, min_width_m: f64, max_rotation_rad: f64) -> bool {
+    g.object_detected && g.width_m >= min_width_m && g.in_hand_rotation_rad.is_none_or(|r| r <= max_rotation_rad)
+}
+
+/// The gripper command within the hand's limits (opening `0..=max_opening_m`, speed
+/// 1-200 mm/s, force `1..=max_force_n`); each clamped field counts once in `clamped`.
+pub fn clamp_gripper(s: GripperSetpoint, max_opening_m: f64, max_force_n: f64, clamped: &mut u64) -> GripperSetpoint {
+    let mut c = |v: f64, lo: f64, hi: f64| {
+        let r = v.clamp(lo, hi);
+        if r != v {
+            *clamped += 1;
+        }
+        r
+    };
+    match s {
+        GripperSetpoint::Move { width_m, speed_m_s } => {
+            GripperSetpoint::Move { width_m: c(width_m, 0.0, max_opening_m), speed_m_s: c(speed_m_s, 0.001, 0.2) }
+        }
+        GripperSetpoint::Grasp { width_m, speed_m_s, force_n } => GripperSetpoint::Grasp {
+            width_m: c(width_m, 0.0, max_opening_m),
+            speed_m_s: c(speed_m_s, 0.001, 0.2),
+            force_n: c(force_n, 1.0, max_force_n),
+        },
+        GripperSetpoint::Stop => GripperSetpoint::Stop,
+    }
+}
+
+/// One arm and its gripper under the controller.
+pub struct ArmLoop<A: Arm, G: Gripper> {
+    arm: A,
+    gripper: G,
+    robot: Robot,
+    config: ArmControlConfig,
+    max_opening_m: f64,
+    controller: ArmController,
+    /// This loop's own stalls: the hardware's silence counts only while the loop runs.
+    clock: StallClock,
+    last_reading_ns: u64,
+    stalled_at_reading_ns: u64,
+    previous_mode: ArmMode,
+    recent: RecentCommands,
+    warned_no_rotation: bool,
+    cycles: u64,
+    /// Gripper command fields clamped to the hand's limits.
+    pub gripper_clamped: u64,
+}
+
+impl<A: Arm, G: Gripper> ArmLoop<A, G> {
+    /// Waits (up to 30 s, polling every 2 ms) for the arm's first reading, and starts the
+    /// controller where the arm is. `Ok(None)` when `stop_requested` said so first.
+    /// `max_opening_m`: the hand's widest opening.
+    pub fn start(
+        mut arm: A,
+        gripper: G,
+        robot: Robot,
+        config: ArmControlConfig,
+        max_opening_m: f64,
+        stop_requested: impl Fn() -> bool,
+    ) -> Result<Option<Self>, ControlError> {
+        const FIRST_READING_TIMEOUT_S: u64 = 30;
+        let started = now_ns();
+        let first = loop {
+            if let Some(r) = arm.read()? {
+                break r;
+            }
+            if stop_requested() {
+                return Ok(None);
+            }
+            if now_ns() - started > FIRST_READING_TIMEOUT_S * 1_000_000_000 {
+                return Err(ControlError::NoFirstReading(FIRST_READING_TIMEOUT_S));
+            }
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        };
+        let dt_s = 1.0 / config.rate_hz;
+        let controller = ArmController::new(&robot, dt_s, config.setpoint_timeout_ms, &first.q)?;
+        tracing::info!("controlling the arm from q = {:?}", first.q);
+        Ok(Some(Self {
+            arm,
+            gripper,
+            robot,
+            config,
+            max_opening_m,
+            controller,
+            clock: StallClock::new(dt_s),
+            last_reading_ns: first.stamp_ns,
+            stalled_at_reading_ns: 0,
+            previous_mode: ArmMode::Idle,
+            recent: RecentCommands::default(),
+            warned_no_rotation: false,
+            cycles: 0,
+            gripper_clamped: 0,
+        }))
+    }
+
+    pub fn controller(&self) -> &ArmController {
+        &self.controller
+    }
+
+    /// Setpoints the controller ignored or rejected (stopping, faulted, e-stopped, jumps,
+    /// gripper commands outside idle and moving).
+    pub fn setpoints_ignored(&self) -> u64 {
+        self.controller.setpoints_ignored
+    }
+
+    /// Commands the limits changed: arm commands clamped, non-finite ones, gripper fields.
+    pub fn commands_clamped(&self) -> u64 {
+        self.controller.commands_clamped + self.controller.non_finite_commands + self.gripper_clamped
+    }
+
+    /// One cycle with deadline `deadline_ns`, running `late_ns` after it.
+    pub fn cycle(&mut self, deadline_ns: u64, late_ns: u64, inputs: Inputs) -> Result<Report, ControlError> {
+        // The time this cycle really runs: a missed deadline's stall is credited now.
+        self.clock.observe(deadline_ns + late_ns);
+        self.cycles += 1;
+        // Readings are stamped on receipt (this host's clock), so a peer's clock cannot hide
+        // its silence.
+        let measured = self.arm.read()?;
+        if let Some(m) = measured
+            && m.stamp_ns != self.last_reading_ns
+        {
+            self.last_reading_ns = m.stamp_ns;
+            self.stalled_at_reading_ns = self.clock.stalled_ns;
+            self.controller.on_measured(&m.q);
+        }
+        // Credited stalls stretch the timeout to at most 3x in wall time: a loop that is slow by
+        // itself must not hide a dead driver for long.
+        let hardware_timeout_ns = self.config.hardware_timeout_ms * 1_000_000;
+        let silent_ns = now_ns().saturating_sub(self.last_reading_ns);
+        if silent_ns.saturating_sub(self.clock.stalled_ns - self.stalled_at_reading_ns) > hardware_timeout_ns
+            || silent_ns > 3 * hardware_timeout_ns
+        {
+            self.controller.on_hardware_silent();
+        }
+        for &engaged in inputs.estops {
+            self.controller.on_estop(engaged);
+        }
+        for c in inputs.grasp_commands {
+            self.recent.push(*c);
+        }
+        if let Some(chunk) = inputs.setpoints {
+            self.controller.on_setpoints(chunk, deadline_ns);
+        }
+        let out = self.controller.cycle(deadline_ns);
+        if self.controller.commanding() {
+            self.arm.command(&out.q, &out.dq)?;
+        }
+        if let Some(g) = inputs.gripper {
+            if matches!(out.mode, ArmMode::Idle | ArmMode::Moving) {
+                let s = clamp_gripper(g, self.max_opening_m, self.config.max_gripper_force_n, &mut self.gripper_clamped);
+                self.gripper.command(&s)?;
+            } else {
+                self.controller.setpoints_ignored += 1;
+            }
+        }
+        if out.mode == ArmMode::EStopped && (self.previous_mode != ArmMode::EStopped || self.cycles.is_multiple_of(100)) {
+            self.gripper.command(&GripperSetpoint::Stop)?;
+        }
+        self.previous_mode = out.mode;
+        let gripper = self.gripper.read()?;
+        let outcome = out.lift_done.map(|grasp_id| self.outcome(grasp_id, gripper));
+        let q_measured = measured.map_or(out.q, |m| m.q);
+        Ok(Report { out, measured, gripper, outcome, tcp_in_base: self.robot.fk(&q_measured) })
+    }
+
+    fn outcome(&mut self, grasp_id: u64, gripper: Option<GripperReading>) -> Outcome {
+        let max_rotation_rad = self.config.max_in_hand_rotation_deg.to_radians();
+        let success = gripper.is_some_and(|g| grasp_held(&g, self.config.min_grasp_width_m, max_rotation_rad));
+        if gripper.is_some_and(|g| g.in_hand_rotation_rad.is_none()) && !self.warned_no_rotation {
+            self.warned_no_rotation = true;
+            tracing::warn!(
+                "the gripper does not sense in-hand rotation: outcomes are judged by the finger width alone (arm_control.max_in_hand_rotation_deg is not checked)"
+            );
+        }
+        tracing::info!(grasp_id, success, "grasp outcome after the lift (gripper {:?})", gripper);
+        Outcome { grasp_id, success, gripper, command: self.recent.get(grasp_id).copied() }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    use condex_msgs::Phase;
+    use std::cell::RefCell;
+    use std::rc::Rc;
+
+    /// An arm that follows its commands exactly, one cycle late, and can fall silent.
+    #[derive(Clone, Default)]
+    struct TestArm {
+        state: Rc<RefCell<ArmSide>>,
+    }
+
+    #[derive(Default)]
+    struct ArmSide {
+        q: Option<condex_motion::Joints>,
+        commands: usize,
+        silent: bool,
+    }
+
+    impl Arm for TestArm {
+        fn read(&mut self) -> Result<Option<JointReading>, HwError> {
+            let s = self.state.borrow();
+            Ok(if s.silent { None } else { s.q.map(|q| JointReading { q, dq: [0.0; 7], stamp_ns: now_ns() }) })
+        }
+        fn command(&mut self, q: &condex_motion::Joints, _dq: &condex_motion::Joints) -> Result<(), HwError> {
+            let mut s = self.state.borrow_mut();
+            s.commands += 1;
+            s.q = Some(*q);
+            Ok(())
+        }
+    }
+
+    #[derive(Clone, Default)]
+    struct TestGripper {
+        reading: Rc<RefCell<Option<GripperReading>>>,
+        commands: Rc<RefCell<Vec<GripperSetpoint>>>,
+    }
+
+    impl Gripper for TestGripper {
+        fn read(&mut self) -> Result<Option<GripperReading>, HwError> {
+            Ok(*self.reading.borrow())
+        }
+        fn command(&mut self, setpoint: &GripperSetpoint) -> Result<(), HwError> {
+            self.commands.borrow_mut().push(*setpoint);
+            Ok(())
+        }
+    }
+
+    fn config() -> ArmControlConfig {
+        ArmControlConfig {
+            rate_hz: 1000.0,
+            spin_us: 0,
+            realtime_priority: 0,
+            setpoint_timeout_ms: 20,
+            hardware_timeout_ms: 20,
+            min_grasp_width_m: 0.002,
+            max_in_hand_rotation_deg: 20.0,
+            max_gripper_force_n: 70.0,
+        }
+    }
+
+    fn started(arm: &TestArm, gripper: &TestGripper) -> ArmLoop<TestArm, TestGripper> {
+        arm.state.borrow_mut().q = Some(Robot::panda().home());
+        ArmLoop::start(arm.clone(), gripper.clone(), Robot::panda(), config(), 0.08, || false).unwrap().unwrap()
+    }
+
+    #[test]
+    fn start_waits_for_the_arm_and_gives_up_on_a_stop_request() {
+        let stopped = ArmLoop::start(TestArm::default(), TestGripper::default(), Robot::panda(), config(), 0.08, || true).unwrap();
+        assert!(stopped.is_none(), "no reading and a stop request: no loop");
+        let (arm, gripper) = (TestArm::default(), TestGripper::default());
+        let l = started(&arm, &gripper);
+        assert_eq!(l.controller().mode(), ArmMode::Idle);
+    }
+
+    #[test]
+    fn a_silent_arm_is_a_fault_and_is_no_longer_commanded() {
+        let (arm, gripper) = (TestArm::default(), TestGripper::default());
+        let mut l = started(&arm, &gripper);
+        let t0 = now_ns();
+        l.cycle(t0, 0, Inputs::default()).unwrap();
+        let commanded = arm.state.borrow().commands;
+        assert!(commanded > 0);
+        arm.state.borrow_mut().silent = true;
+        std::thread::sleep(std::time::Duration::from_millis(80));
+        let r = l.cycle(t0 + 80_000_000, 0, Inputs::default()).unwrap();
+        assert_eq!(r.out.mode, ArmMode::Faulted);
+        l.cycle(t0 + 81_000_000, 0, Inputs::default()).unwrap();
+        assert_eq!(arm.state.borrow().commands, commanded, "nothing is sent to an arm that stopped answering");
+    }
+
+    #[test]
+    fn an_estop_refuses_gripper_commands_and_stops_the_gripper() {
+        let (arm, gripper) = (TestArm::default(), TestGripper::default());
+        let mut l = started(&arm, &gripper);
+        let t = now_ns();
+        let close = GripperSetpoint::Grasp { width_m: 0.0, speed_m_s: 0.1, force_n: 500.0 };
+        l.cycle(t, 0, Inputs { gripper: Some(close), ..Inputs::default() }).unwrap();
+        assert_eq!(
+            *gripper.commands.borrow(),
+            vec![GripperSetpoint::Grasp { width_m: 0.0, speed_m_s: 0.1, force_n: 70.0 }],
+            "clamped to the force limit"
+        );
+        assert_eq!(l.commands_clamped(), 1);
+        l.cycle(t + 1_000_000, 0, Inputs { estops: &[true], gripper: Some(close), ..Inputs::default() }).unwrap();
+        assert_eq!(gripper.commands.borrow().last(), Some(&GripperSetpoint::Stop));
+        assert_eq!(gripper.commands.borrow().len(), 2, "the close was refused");
+        assert_eq!(l.setpoints_ignored(), 1);
+    }
+
+    #[test]
+    fn the_end_of_a_lift_is_an_outcome_with_the_command_and_the_gripper_verdict() {
+        let (arm, gripper) = (TestArm::default(), TestGripper::default());
+        let mut l = started(&arm, &gripper);
+        *gripper.reading.borrow_mut() = Some(GripperReading {
+            width_m: 0.03,
+            force_n: 40.0,
+            moving: false,
+            object_detected: true,
+            in_hand_rotation_rad: Some(0.05),
+            stamp_ns: 0,
+        });
+        let home = Robot::panda().home();
+        let mut chunk = *condex_msgs::boxed_zeroed::<JointSetpoints>();
+        chunk.grasp_id = 9;
+        chunk.dt_ns = 1_000_000;
+        chunk.count = 10;
+        chunk.last = 1;
+        for k in 0..10 {
+            chunk.q[k] = home;
+            chunk.phase[k] = if k < 5 { Phase::Lift.code() } else { Phase::Place.code() };
+        }
+        let mut command = *condex_msgs::boxed_zeroed::<GraspCommand>();
+        command.grasp_id = 9;
+        command.object_id = 4;
+        command.attempt = 2;
+        command.crop[0] = 0.5;
+        let t0 = now_ns();
+        chunk.t0_ns = t0;
+        let mut outcomes = Vec::new();
+        for k in 0..10u64 {
+            let inputs = Inputs {
+                grasp_commands: if k == 0 { std::slice::from_ref(&command) } else { &[] },
+                setpoints: (k == 0).then_some(&chunk),
+                ..Inputs::default()
+            };
+            outcomes.extend(l.cycle(t0 + k * 1_000_000, 0, inputs).unwrap().outcome);
+        }
+        assert_eq!(outcomes.len(), 1, "one outcome per lift");
+        let o = outcomes[0];
+        assert!(o.success && o.grasp_id == 9);
+        let c = o.command.expect("the command of the grasp");
+        assert_eq!((c.object_id, c.attempt, c.crop[0]), (4, 2, 0.5));
+    }
+
+    #[test]
+    fn gripper_commands_are_clamped_to_the_hand() {
+        let mut clamped = 0;
+        let s = clamp_gripper(GripperSetpoint::Grasp { width_m: 0.2, speed_m_s: 0.1, force_n: 500.0 }, 0.08, 70.0, &mut clamped);
+        assert_eq!(s, GripperSetpoint::Grasp { width_m: 0.08, speed_m_s: 0.1, force_n: 70.0 });
+        assert_eq!(clamped, 2);
+        let s = clamp_gripper(GripperSetpoint::Move { width_m: 0.03, speed_m_s: 0.0 }, 0.08, 70.0, &mut clamped);
+        assert_eq!(s, GripperSetpoint::Move { width_m: 0.03, speed_m_s: 0.001 });
+        assert_eq!(clamped, 3);
+    }
+
+    #[test]
+    fn a_held_object_that_turned_in_the_hand_is_a_failure() {
+        let g = |width_m: f64, object_detected: bool, rotation: Option<f64>| GripperReading {
+            width_m,
+            force_n: 40.0,
+            moving: false,
+            object_detected,
+            in_hand_rotation_rad: rotation,
+            stamp_ns: 0,
+        };
+        let max = 20f64.to_radians();
+        assert!(grasp_held(&g(0.03, true, Some(0.1)), 0.002, max));
+        assert!(!grasp_held(&g(0.03, true, Some(0.5)), 0.002, max), "turned 29 degrees");
+        assert!(!grasp_held(&g(0.03, false, Some(0.0)), 0.002, max), "nothing between the fingers");
+        assert!(!grasp_held(&g(0.001, true, Some(0.0)), 0.002, max), "closed to 1 mm");
+        assert!(grasp_held(&g(0.03, true, None), 0.002, max), "a gripper without the sensor: the width decides");
+    }
+}
