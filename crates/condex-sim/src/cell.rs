@@ -10,7 +10,8 @@
 use crate::config::SimConfig;
 use crate::object::ObjectModel;
 use crate::physics::{
-    ContactRecycling, FingerDrive, Hand, TABLE_HALF_M, WorldState, build_hand, integration_parameters, part_shape, to_iso, to_pose,
+    ContactRecycling, FingerDrive, Hand, TABLE_HALF_M, WorldState, add_object, add_table, build_hand, integration_parameters, to_iso,
+    to_pose,
 };
 use crate::render::Mesh;
 use nalgebra::{Isometry3, Matrix3, Rotation3, UnitQuaternion, Vector3};
@@ -77,14 +78,7 @@ impl CellWorld {
     pub fn new(config: &SimConfig, dt_s: f64, world_from_tcp: &Isometry3<f64>) -> Self {
         let params = integration_parameters(config, dt_s, ContactRecycling::Off);
         let mut state = WorldState::new();
-        let table = state.bodies.insert(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.025)));
-        state.colliders.insert_with_parent(
-            ColliderBuilder::cuboid(TABLE_HALF_M, TABLE_HALF_M, 0.025)
-                .friction(config.physics.table_friction as f32)
-                .friction_combine_rule(CoefficientCombineRule::Multiply),
-            table,
-            &mut state.bodies,
-        );
+        add_table(&mut state, config.physics.table_friction);
         let g = &config.gripper;
         let open_m = g.max_opening_m / 2.0 + g.finger_thickness_m / 2.0;
         let drive = FingerDrive::Hold { offset_m: open_m, max_force_n: g.max_force_n };
@@ -111,19 +105,7 @@ impl CellWorld {
     /// gripper should be away from the table).
     pub fn set_object(&mut self, model: &ObjectModel, world_from_object: &Isometry3<f64>) {
         self.remove_object();
-        let lifted = Isometry3::translation(0.0, 0.0, 0.0005) * world_from_object;
-        let body = self.state.bodies.insert(RigidBodyBuilder::dynamic().pose(to_pose(&lifted)).can_sleep(true));
-        for p in &model.parts {
-            self.state.colliders.insert_with_parent(
-                ColliderBuilder::new(part_shape(&p.shape))
-                    .position(to_pose(&p.object_from_part))
-                    .density(p.density_kg_m3 as f32)
-                    .friction(p.friction as f32)
-                    .friction_combine_rule(CoefficientCombineRule::Multiply),
-                body,
-                &mut self.state.bodies,
-            );
-        }
+        let (body, _) = add_object(&mut self.state, model, world_from_object);
         self.object = Some(CellObject { model: model.clone(), body });
         let tcp = self.world_from_tcp;
         for _ in 0..self.config.physics.settle_max_steps {

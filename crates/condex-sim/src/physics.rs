@@ -154,6 +154,46 @@ pub(crate) enum ContactRecycling {
     /// cube pushed it 1-2 mm, and on Letters objects up to 19 mm.
     Off,
 }
+/// The table: a fixed box whose top is the world's z = 0 plane. Returns its collider.
+pub(crate) fn add_table(state: &mut WorldState, friction: f64) -> ColliderHandle {
+    let table = state.bodies.insert(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.025)));
+    state.colliders.insert_with_parent(
+        ColliderBuilder::cuboid(TABLE_HALF_M, TABLE_HALF_M, 0.025)
+            .friction(friction as f32)
+            .friction_combine_rule(CoefficientCombineRule::Multiply),
+        table,
+        &mut state.bodies,
+    )
+}
+
+/// The object as one dynamic body of its parts (each with its density and friction), placed
+/// 0.5 mm above `world_from_object` to fall onto the table: the one object of the grasp
+/// trials and the live cell. Returns the body and its colliders.
+pub(crate) fn add_object(
+    state: &mut WorldState,
+    object: &ObjectModel,
+    world_from_object: &Isometry3<f64>,
+) -> (RigidBodyHandle, Vec<ColliderHandle>) {
+    let lifted = Isometry3::translation(0.0, 0.0, 0.0005) * world_from_object;
+    let body = state.bodies.insert(RigidBodyBuilder::dynamic().pose(to_pose(&lifted)).can_sleep(true));
+    let colliders = object
+        .parts
+        .iter()
+        .map(|p| {
+            state.colliders.insert_with_parent(
+                ColliderBuilder::new(part_shape(&p.shape))
+                    .position(to_pose(&p.object_from_part))
+                    .density(p.density_kg_m3 as f32)
+                    .friction(p.friction as f32)
+                    .friction_combine_rule(CoefficientCombineRule::Multiply),
+                body,
+                &mut state.bodies,
+            )
+        })
+        .collect();
+    (body, colliders)
+}
+
 /// How the finger joint motors are driven when the hand is built.
 #[derive(Clone, Copy, Debug)]
 pub(crate) enum FingerDrive {
@@ -279,31 +319,8 @@ impl GraspSimulator {
     /// steps until it rests, or `physics.settle_max_steps`.
     pub fn settle(&mut self, object: &ObjectModel, world_from_object: &Isometry3<f64>) -> SettledObject {
         let mut state = WorldState::new();
-        let table = state.bodies.insert(RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -0.025)));
-        let table_collider = state.colliders.insert_with_parent(
-            ColliderBuilder::cuboid(TABLE_HALF_M, TABLE_HALF_M, 0.025)
-                .friction(self.config.physics.table_friction as f32)
-                .friction_combine_rule(CoefficientCombineRule::Multiply),
-            table,
-            &mut state.bodies,
-        );
-        let lifted = Isometry3::translation(0.0, 0.0, 0.0005) * world_from_object;
-        let handle = state.bodies.insert(RigidBodyBuilder::dynamic().pose(to_pose(&lifted)).can_sleep(true));
-        let object_colliders = object
-            .parts
-            .iter()
-            .map(|p| {
-                state.colliders.insert_with_parent(
-                    ColliderBuilder::new(part_shape(&p.shape))
-                        .position(to_pose(&p.object_from_part))
-                        .density(p.density_kg_m3 as f32)
-                        .friction(p.friction as f32)
-                        .friction_combine_rule(CoefficientCombineRule::Multiply),
-                    handle,
-                    &mut state.bodies,
-                )
-            })
-            .collect();
+        let table_collider = add_table(&mut state, self.config.physics.table_friction);
+        let (handle, object_colliders) = add_object(&mut state, object, world_from_object);
         let mut still = 0;
         for _ in 0..self.config.physics.settle_max_steps {
             state.step(&mut self.pipeline, &self.params);
