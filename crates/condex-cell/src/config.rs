@@ -389,7 +389,8 @@ impl CellConfig {
         range("sim_hw.realtime_priority", s.realtime_priority as f64, 0.0, 99.0)?;
         range("sim_hw.hold_after_ms", s.hold_after_ms as f64, 1.0, 1000.0)?;
         range("sim_hw.camera_rate_hz", s.camera_rate_hz, 0.1, 90.0)?;
-        let categories = SimConfig::default().letters.categories;
+        // The objects come from the simulation config the simulated devices run.
+        let categories = self.hardware.load_sim_config()?.letters.categories;
         if s.object_categories.is_empty() {
             bail!("field `sim_hw.object_categories`: give at least one Letters category ({})", categories.join(", "));
         }

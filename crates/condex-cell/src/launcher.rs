@@ -363,8 +363,10 @@ impl Cell {
             tracing::info!("started {} (pid {})", name.as_str(), child.id());
             cell.children.push(NodeChild { name, child, log, restarts: 0 });
             let c = cell.children.last_mut().expect("just pushed");
-            if let Err(e) = cell.readiness.wait(c, ready_timeout, &cell.bus) {
-                return Ok((cell, Some(e)));
+            match cell.readiness.wait(c, ready_timeout, &cell.bus) {
+                Ok(true) => {}
+                Ok(false) => return Ok((cell, Some(anyhow::anyhow!("stopped by a signal while starting node {}", name.as_str())))),
+                Err(e) => return Ok((cell, Some(e))),
             }
             println!("  {} ready", name.as_str());
         }
@@ -448,7 +450,9 @@ impl Cell {
             let due: Vec<usize> = pending_restart.iter().filter(|(_, t)| *t <= now).map(|(i, _)| *i).collect();
             pending_restart.retain(|(_, t)| *t > now);
             for i in due {
-                self.restart(plan, i)?;
+                if !self.restart(plan, i)? {
+                    return Ok(StopReason::Signal);
+                }
                 last_progress = Instant::now();
             }
         }
@@ -496,15 +500,20 @@ impl Cell {
         Ok(None)
     }
 
-    fn restart(&mut self, plan: &RunPlan, i: usize) -> Result<()> {
+    /// Starts node `i` again and waits for it; false when a signal came meanwhile.
+    fn restart(&mut self, plan: &RunPlan, i: usize) -> Result<bool> {
         let c = &mut self.children[i];
         c.child = plan.spawn(c.name, &c.log, c.restarts + 1)?;
         c.restarts += 1;
         tracing::info!("restarted {} (pid {})", c.name.as_str(), c.child.id());
-        if let Err(e) = self.readiness.wait(c, Duration::from_secs(plan.config.launcher.ready_timeout_s), &self.bus) {
-            tracing::error!("{e:#}");
+        match self.readiness.wait(c, Duration::from_secs(plan.config.launcher.ready_timeout_s), &self.bus) {
+            Ok(ready) => Ok(ready),
+            Err(e) => {
+                // Its exit is seen (and its restart policy applied) on the next round.
+                tracing::error!("{e:#}");
+                Ok(true)
+            }
         }
-        Ok(())
     }
 
     /// Phase 4: the orderly stop, then the summary (printed, and in `summary.json`).

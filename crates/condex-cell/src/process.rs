@@ -91,15 +91,16 @@ impl Readiness {
         Ok(())
     }
 
-    /// Waits until `c`'s process says it is ready; an error if it exits first, takes longer
-    /// than `timeout`, or a signal asks the caller to stop.
-    pub fn wait(&mut self, c: &mut NodeChild, timeout: Duration, bus: &Bus) -> Result<()> {
+    /// Waits until `c`'s process says it is ready (`Ok(true)`), or until SIGINT/SIGTERM asks
+    /// the caller to stop (`Ok(false)`: the signal is taken here, so the caller must act on
+    /// it); an error if the node exits first or takes longer than `timeout`.
+    pub fn wait(&mut self, c: &mut NodeChild, timeout: Duration, bus: &Bus) -> Result<bool> {
         let start = Instant::now();
         let key = (c.name.as_str().to_string(), c.child.id());
         loop {
             self.update()?;
             if self.running.contains(&key) {
-                return Ok(());
+                return Ok(true);
             }
             if let Some(status) = c.child.try_wait()? {
                 bail!(
@@ -118,7 +119,7 @@ impl Readiness {
                 );
             }
             if bus.termination_requested() {
-                bail!("stopped while starting node {}", c.name.as_str());
+                return Ok(false);
             }
             std::thread::sleep(Duration::from_millis(20));
         }

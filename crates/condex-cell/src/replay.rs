@@ -255,7 +255,9 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             let log = run_dir.join(format!("{}.log", name.as_str()));
             let child = spawn(name, &config_path, a.topics.as_deref(), &ns, &log, &[])?;
             children.push(NodeChild { name, child, log, restarts: 0 });
-            readiness.wait(children.last_mut().expect("pushed"), Duration::from_secs(config.launcher.ready_timeout_s), &bus)?;
+            if !readiness.wait(children.last_mut().expect("pushed"), Duration::from_secs(config.launcher.ready_timeout_s), &bus)? {
+                bail!("stopped by a signal while starting node {}", name.as_str());
+            }
             println!("  {} ready", name.as_str());
         }
         Ok(())

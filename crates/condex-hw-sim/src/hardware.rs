@@ -29,6 +29,9 @@ pub struct SimHardware {
     /// Times the watchdog made the arm hold (commands stopped).
     pub watchdog_holds: u64,
     holding: bool,
+    /// The hand's stroke and force (the sim config's `[gripper]`).
+    max_opening_m: f64,
+    max_force_n: f64,
 }
 
 impl SimHardware {
@@ -47,6 +50,8 @@ impl SimHardware {
             limit_clamps: 0,
             watchdog_holds: 0,
             holding: true,
+            max_opening_m: config.gripper.max_opening_m,
+            max_force_n: config.gripper.max_force_n,
         }
     }
 
@@ -70,14 +75,16 @@ impl SimHardware {
         self.world.fingers()
     }
 
+    /// Like a real hand, the simulated one moves within its stroke and force
+    /// (`gripper.max_opening_m`, `gripper.max_force_n`), whatever it is asked.
     pub fn command_gripper(&mut self, setpoint: &GripperSetpoint) {
-        let max = 0.08;
+        let (max_m, max_n) = (self.max_opening_m, self.max_force_n);
         self.world.set_finger_target(match *setpoint {
             GripperSetpoint::Move { width_m, speed_m_s } => {
-                FingerTarget::Move { width_m: width_m.clamp(0.0, max), speed_m_s: speed_m_s.clamp(0.001, 0.2) }
+                FingerTarget::Move { width_m: width_m.clamp(0.0, max_m), speed_m_s: speed_m_s.clamp(0.001, 0.2) }
             }
             GripperSetpoint::Grasp { speed_m_s, force_n, .. } => {
-                FingerTarget::Grasp { speed_m_s: speed_m_s.clamp(0.001, 0.2), force_n: force_n.clamp(0.0, 70.0) }
+                FingerTarget::Grasp { speed_m_s: speed_m_s.clamp(0.001, 0.2), force_n: force_n.clamp(0.0, max_n) }
             }
             GripperSetpoint::Stop => FingerTarget::Stop,
         });

@@ -481,7 +481,8 @@ pub struct Heartbeat {
 /// Where a node is in its lifecycle, as its heartbeat says.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum NodeState {
-    /// Opening: loading, connecting to its hardware.
+    /// Opening (loading, connecting to its hardware); also what a heartbeat recorded before
+    /// node states reads as. The runner sends its first heartbeat once the node is open.
     Starting,
     /// Ready: stepping. The launcher starts the next node on the first heartbeat saying so.
     Running,
