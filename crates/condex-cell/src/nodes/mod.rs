@@ -49,11 +49,6 @@ impl NodeName {
             NodeName::Bridge => "bridge",
         }
     }
-
-    /// The node named `name` (as `as_str` spells it).
-    pub fn parse(name: &str) -> Option<Self> {
-        [NodeName::Bridge].into_iter().chain(Self::CELL).find(|n| n.as_str() == name)
-    }
 }
 
 #[derive(clap::Args)]
@@ -78,7 +73,6 @@ pub struct NodeArgs {
 
 /// What every node loads at start.
 pub struct NodeContext {
-    pub name: NodeName,
     pub config: CellConfig,
     pub topics: Topics,
     pub bus: Bus,
@@ -100,7 +94,7 @@ impl NodeContext {
         let topics = Topics::load(a.topics.as_deref())?;
         let sim = config.hardware.load_sim_config()?;
         let bus = Bus::open(a.name.as_str(), &config.bus.namespace)?;
-        Ok(Self { name: a.name, config, topics, bus, sim, bridge_config: a.bridge.clone(), record: a.record.clone() })
+        Ok(Self { config, topics, bus, sim, bridge_config: a.bridge.clone(), record: a.record.clone() })
     }
 }
 
