@@ -333,6 +333,30 @@ pub struct Cell {
     children: Vec<NodeChild>,
     grasps: Vec<GraspRecord>,
     outcome_times_s: Vec<f64>,
+    /// Each grasp command seen: when (s since start) and its frame-to-command latency (ms).
+    commanded: BTreeMap<u64, (f64, Option<f64>)>,
+    /// The newest grasp command (a newer one replaces the motion of an older).
+    last_command: Option<LastCommand>,
+}
+
+/// The newest grasp command, as far as the launcher can tell how it went.
+#[derive(Clone, Copy, Debug)]
+struct LastCommand {
+    grasp_id: u64,
+    at: Instant,
+    /// Arm-control has reported a motion of this grasp.
+    taken_up: bool,
+    /// Its outcome came.
+    done: bool,
+}
+
+impl LastCommand {
+    /// Still to finish: its outcome has not come, and either the arm took it up or it is
+    /// too new to tell (a refused command is never taken up: 3 s is well past the
+    /// trajectory's planning time).
+    fn pending(&self) -> bool {
+        !self.done && (self.taken_up || self.at.elapsed() < Duration::from_secs(3))
+    }
 }
 
 impl Cell {
@@ -355,6 +379,8 @@ impl Cell {
             children: Vec::new(),
             grasps: Vec::new(),
             outcome_times_s: Vec::new(),
+            commanded: BTreeMap::new(),
+            last_command: None,
         };
         let ready_timeout = Duration::from_secs(plan.config.launcher.ready_timeout_s);
         for name in plan.nodes() {
@@ -377,11 +403,51 @@ impl Cell {
         Summary::of(&self.grasps, &self.outcome_times_s, max_attempts).objects
     }
 
+    /// Takes the grasp commands and outcomes off the bus: each outcome of this run becomes a
+    /// [`GraspRecord`] and a progress line. True if an outcome came.
+    fn take_grasps(&mut self, plan: &RunPlan) -> Result<bool> {
+        while let Some(c) = self.commands.receive()? {
+            let latency = (c.frame_stamp_ns > 0).then(|| c.header.stamp_ns.saturating_sub(c.frame_stamp_ns) as f64 * 1e-6);
+            self.commanded.insert(c.grasp_id, (self.t0.elapsed().as_secs_f64(), latency));
+            self.last_command = Some(LastCommand { grasp_id: c.grasp_id, at: Instant::now(), taken_up: false, done: false });
+        }
+        let mut progress = false;
+        while let Some(o) = self.outcomes.receive()? {
+            if let Some(l) = self.last_command.as_mut().filter(|l| l.grasp_id == o.grasp_id) {
+                l.done = true;
+            }
+            if o.header.stamp_ns < self.started_ns || o.object_id == 0 {
+                continue; // the history of an earlier run, or a grasp nobody planned
+            }
+            let now_s = self.t0.elapsed().as_secs_f64();
+            let (at, latency) = self.commanded.get(&o.grasp_id).copied().map_or((None, None), |(t, l)| (Some(t), l));
+            self.grasps.push(GraspRecord {
+                grasp_id: o.grasp_id,
+                object_id: o.object_id,
+                attempt: o.attempt,
+                success: o.success == 1,
+                frame_to_command_ms: latency,
+                execution_s: at.map(|t| now_s - t),
+            });
+            self.outcome_times_s.push(now_s);
+            progress = true;
+            let max_attempts = plan.config.grasp_planner.max_attempts;
+            println!(
+                "  object {} attempt {}: {} ({} of {} objects done)",
+                o.object_id,
+                o.attempt,
+                if o.success == 1 { "success" } else { "failure" },
+                self.done_objects(max_attempts),
+                if plan.objects == 0 { "-".to_string() } else { plan.objects.to_string() }
+            );
+        }
+        Ok(progress)
+    }
+
     /// Phase 3: until the objects are done, a signal, or something the launcher cannot fix.
     pub fn supervise(&mut self, plan: &RunPlan) -> Result<StopReason> {
         let l = &plan.config.launcher;
         let max_attempts = plan.config.grasp_planner.max_attempts;
-        let mut sent: BTreeMap<u64, (f64, Option<f64>)> = BTreeMap::new();
         let mut last_progress = Instant::now();
         let mut pending_restart: Vec<(usize, Instant)> = Vec::new();
         let mut last_mode = None;
@@ -397,34 +463,8 @@ impl Cell {
                 self.readiness.update()?;
                 last_reap = Instant::now();
             }
-            while let Some(c) = self.commands.receive()? {
-                let latency = (c.frame_stamp_ns > 0).then(|| c.header.stamp_ns.saturating_sub(c.frame_stamp_ns) as f64 * 1e-6);
-                sent.insert(c.grasp_id, (self.t0.elapsed().as_secs_f64(), latency));
-            }
-            while let Some(o) = self.outcomes.receive()? {
-                if o.header.stamp_ns < self.started_ns || o.object_id == 0 {
-                    continue; // the history of an earlier run, or a grasp nobody planned
-                }
-                let now_s = self.t0.elapsed().as_secs_f64();
-                let (at, latency) = sent.get(&o.grasp_id).copied().map_or((None, None), |(t, l)| (Some(t), l));
-                self.grasps.push(GraspRecord {
-                    grasp_id: o.grasp_id,
-                    object_id: o.object_id,
-                    attempt: o.attempt,
-                    success: o.success == 1,
-                    frame_to_command_ms: latency,
-                    execution_s: at.map(|t| now_s - t),
-                });
-                self.outcome_times_s.push(now_s);
+            if self.take_grasps(plan)? {
                 last_progress = Instant::now();
-                println!(
-                    "  object {} attempt {}: {} ({} of {} objects done)",
-                    o.object_id,
-                    o.attempt,
-                    if o.success == 1 { "success" } else { "failure" },
-                    self.done_objects(max_attempts),
-                    if plan.objects == 0 { "-".to_string() } else { plan.objects.to_string() }
-                );
             }
             if plan.objects > 0 && self.done_objects(max_attempts) >= plan.objects as usize {
                 return Ok(StopReason::Done);
@@ -534,7 +574,7 @@ impl Cell {
         }
         let arm_alive = self.children.iter_mut().any(|c| c.name == NodeName::ArmControl && matches!(c.child.try_wait(), Ok(None)));
         if arm_alive {
-            bring_to_rest(&self.arm, &mut self.estop, Duration::from_secs(l.finish_grasp_timeout_s))?;
+            self.bring_to_rest(plan, Duration::from_secs(l.finish_grasp_timeout_s))?;
         }
         for c in self.children.iter_mut().rev() {
             stop_child(c, stop_timeout);
@@ -598,32 +638,45 @@ pub fn resting(s: &ArmState) -> bool {
     s.mode != ArmMode::Stopping.code() && s.phase == Phase::None.code() && s.dq.iter().all(|v| v.abs() < 1e-3)
 }
 
-/// Lets a grasp in progress finish (the arm back home at rest) for up to `finish`; then an
-/// e-stop brakes it, and this waits for it to rest.
-fn bring_to_rest(arm: &Subscriber<ArmState>, estop: &mut Publisher<EStop>, finish: Duration) -> Result<()> {
-    let start = Instant::now();
-    while start.elapsed() < finish {
-        if arm.latest()?.is_some_and(|s| resting(&s)) {
-            tracing::info!("the arm is at rest");
-            return Ok(());
+impl Cell {
+    /// Lets the grasp in progress finish for up to `finish`: the last command the stopped
+    /// planner sent has its outcome (or was refused), and the arm rests for 200 ms on end (a
+    /// command sent just before the planner stopped may not have moved the arm yet). Then an
+    /// e-stop brakes it, and this waits for it to rest.
+    fn bring_to_rest(&mut self, plan: &RunPlan, finish: Duration) -> Result<()> {
+        let start = Instant::now();
+        let mut rest_since: Option<Instant> = None;
+        while start.elapsed() < finish {
+            self.take_grasps(plan)?;
+            let state = self.arm.latest()?;
+            if let (Some(l), Some(s)) = (self.last_command.as_mut(), state.as_deref()) {
+                l.taken_up |= s.grasp_id == l.grasp_id && s.phase != Phase::None.code();
+            }
+            let at_rest = state.is_some_and(|s| resting(&s));
+            if !at_rest || self.last_command.is_some_and(|l| l.pending()) {
+                rest_since = None;
+            } else if rest_since.get_or_insert_with(Instant::now).elapsed() >= Duration::from_millis(200) {
+                tracing::info!("the arm is at rest");
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(10));
         }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    println!("the arm is still moving after {} s: e-stop", finish.as_secs());
-    estop.send_with(|m| {
-        m.engaged = 1;
-        m.reason = condex_msgs::Name::new("cell up: stopping");
-    })?;
-    let start = Instant::now();
-    while start.elapsed() < Duration::from_secs(5) {
-        if arm.latest()?.is_some_and(|s| s.dq.iter().all(|v| v.abs() < 1e-3)) {
-            tracing::info!("the arm is at rest (e-stopped)");
-            return Ok(());
+        println!("the grasp in progress did not finish within {} s: e-stop", finish.as_secs());
+        self.estop.send_with(|m| {
+            m.engaged = 1;
+            m.reason = condex_msgs::Name::new("cell up: stopping");
+        })?;
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_secs(5) {
+            if self.arm.latest()?.is_some_and(|s| s.dq.iter().all(|v| v.abs() < 1e-3)) {
+                tracing::info!("the arm is at rest (e-stopped)");
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(10));
         }
-        std::thread::sleep(Duration::from_millis(10));
+        tracing::error!("the arm did not come to rest within 5 s of the e-stop");
+        Ok(())
     }
-    tracing::error!("the arm did not come to rest within 5 s of the e-stop");
-    Ok(())
 }
 
 #[cfg(test)]

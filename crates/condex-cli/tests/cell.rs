@@ -363,7 +363,7 @@ fn killed_planner_and_ingest_restart_and_the_arm_never_moves_without_a_command()
     let status = cell.wait_exit(Duration::from_secs(60)).unwrap_or_else(|| fail("cell up did not stop within 60 s of SIGTERM", &cell));
     assert!(status.success(), "{}", cell.everything());
     assert!(cell.output().contains("restarting"), "{}", cell.output());
-    assert!(!obs.moving(), "the arm is at rest after the stop");
+    assert!(!obs.moving(), "the arm is at rest after the stop: {:?}\n{}", obs.last_arm.get(), cell.everything());
     for n in NODES {
         assert!(!alive(obs.pids[n]), "{n} still runs");
     }
