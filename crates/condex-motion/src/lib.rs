@@ -1,10 +1,12 @@
-//! The arm: the 7-DoF Franka Emika Panda's model, kinematics, trajectories and limits.
+//! The arm: the 7-DoF Franka Emika Panda's (or Franka Research 3's) model, kinematics, trajectories and limits.
 //!
 //! This crate owns everything between "a TCP pose in the robot base frame" and "a joint
 //! position command the hardware will accept":
 //!
 //! - [`Robot`]: the Panda's URDF model (`config/robots/panda.urdf`, embedded as the default,
-//!   [`Robot::panda`]; any serial 7-revolute-joint URDF through [`Robot::load`]), its
+//!   [`Robot::panda`]), the Franka Research 3's (`config/robots/fr3.urdf`, [`Robot::fr3`]: same
+//!   kinematics, the FR3's constant-box limits), both also named by [`RobotModel`]; any serial
+//!   7-revolute-joint URDF through [`Robot::load`]; its
 //!   [`JointLimits`] (position, velocity, and the acceleration and jerk limits URDF has no
 //!   field for, carried in a documented `condex:limits` element), forward kinematics
 //!   ([`Robot::fk`] = `base_from_tcp`, [`Robot::fk_flange`]), the geometric Jacobian
@@ -40,6 +42,7 @@ pub use grasp::{GraspMotionConfig, GraspPlan, Phase, PlaceTarget, Segment, plan_
 pub use kinematics::{IkError, IkOptions, IkSolution, JointLimits, Robot};
 pub use limits::{Enforced, LimitEnforcer};
 pub use trajectory::{CartesianLimits, JointSample, LimitScale, LimitViolation, cartesian_line, check_limits, joint_motion};
+pub use urdf::RobotModel;
 
 /// Degrees of freedom of the arm (the Panda has seven revolute joints).
 pub const DOF: usize = 7;

@@ -20,16 +20,22 @@
 //! Every error names the file, the line, the element and the attribute at fault.
 
 use std::collections::{HashMap, HashSet};
+use std::fmt;
 use std::path::Path;
+use std::str::FromStr;
 
 use nalgebra::{Isometry3, Point3, Unit, Vector3};
 use roxmltree::{Document, Node};
+use serde::{Deserialize, Serialize};
 
 use crate::kinematics::{JointLimits, RevoluteJoint, Robot, pose_from_xyz_rpy};
 use crate::{DOF, Joints, MotionError};
 
 /// The Panda model shipped in `config/robots/panda.urdf`, embedded at build time.
 pub const PANDA_URDF: &str = include_str!("../../../config/robots/panda.urdf");
+
+/// The Franka Research 3 model shipped in `config/robots/fr3.urdf`, embedded at build time.
+pub const FR3_URDF: &str = include_str!("../../../config/robots/fr3.urdf");
 
 /// XML namespace of the condex extension elements.
 pub const CONDEX_NAMESPACE: &str = "urn:condex:motion";
@@ -42,6 +48,17 @@ impl Robot {
         match Robot::from_urdf_str(PANDA_URDF, "embedded config/robots/panda.urdf") {
             Ok(robot) => robot,
             Err(e) => unreachable!("the embedded Panda URDF is invalid: {e}"),
+        }
+    }
+
+    /// The Franka Research 3 with the Franka Hand's TCP, from the embedded
+    /// `config/robots/fr3.urdf` (see [`FR3_URDF`]): the Panda's kinematics with the FR3's
+    /// position-independent ("rectangular") joint limits.
+    pub fn fr3() -> Robot {
+        // The embedded model is part of this crate and covered by its tests; it cannot fail.
+        match Robot::from_urdf_str(FR3_URDF, "embedded config/robots/fr3.urdf") {
+            Ok(robot) => robot,
+            Err(e) => unreachable!("the embedded FR3 URDF is invalid: {e}"),
         }
     }
 
@@ -62,6 +79,67 @@ impl Robot {
             message: format!("not well-formed XML: {e}"),
         })?;
         Parser { document: &document, file: source_name }.robot()
+    }
+}
+
+/// One of the robot models shipped with this crate, as named in configuration files
+/// (`"panda"`, `"fr3"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RobotModel {
+    /// The Franka Emika Panda ([`Robot::panda`], [`PANDA_URDF`]).
+    Panda,
+    /// The Franka Research 3 ([`Robot::fr3`], [`FR3_URDF`]).
+    Fr3,
+}
+
+impl RobotModel {
+    /// Every shipped model, in declaration order.
+    pub const ALL: [RobotModel; 2] = [RobotModel::Panda, RobotModel::Fr3];
+
+    /// The model, parsed from its embedded URDF.
+    pub fn robot(self) -> Robot {
+        match self {
+            RobotModel::Panda => Robot::panda(),
+            RobotModel::Fr3 => Robot::fr3(),
+        }
+    }
+
+    /// The model's name as written in configuration files (and its URDF `<robot name>`).
+    pub fn name(self) -> &'static str {
+        match self {
+            RobotModel::Panda => "panda",
+            RobotModel::Fr3 => "fr3",
+        }
+    }
+
+    /// The model's embedded URDF text.
+    pub fn urdf(self) -> &'static str {
+        match self {
+            RobotModel::Panda => PANDA_URDF,
+            RobotModel::Fr3 => FR3_URDF,
+        }
+    }
+}
+
+impl fmt::Display for RobotModel {
+    /// Writes [`RobotModel::name`].
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for RobotModel {
+    type Err = MotionError;
+
+    /// Parses a model name (`panda`, `fr3`; ASCII case is ignored); anything else is a
+    /// [`MotionError::InvalidInput`] listing the known names.
+    fn from_str(text: &str) -> Result<RobotModel, MotionError> {
+        let text = text.trim();
+        RobotModel::ALL.into_iter().find(|model| model.name().eq_ignore_ascii_case(text)).ok_or_else(|| MotionError::InvalidInput {
+            what: "robot model".to_owned(),
+            message: format!("\"{text}\" is not a shipped robot model (known: panda, fr3)"),
+        })
     }
 }
 
