@@ -222,7 +222,13 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
         self.cycles += 1;
         // Readings are stamped on receipt (this host's clock), so a peer's clock cannot hide
         // its silence.
-        let measured = self.arm.read()?;
+        let measured = match self.arm.read() {
+            Err(HwError::Fault { device, message }) => {
+                self.controller.on_device_fault(&format!("{device}: {message}"));
+                None
+            }
+            r => r?,
+        };
         if let Some(m) = measured
             && m.stamp_ns != self.last_reading_ns
         {
@@ -250,7 +256,12 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
         }
         let out = self.controller.cycle(deadline_ns);
         if self.controller.commanding() {
-            self.arm.command(&out.q, &out.dq)?;
+            match self.arm.command(&out.q, &out.dq) {
+                Err(HwError::Fault { device, message }) => self.controller.on_device_fault(&format!("{device}: {message}")),
+                r => r?,
+            }
+        } else {
+            self.arm.release()?;
         }
         if let Some(g) = inputs.gripper {
             if matches!(out.mode, ArmMode::Idle | ArmMode::Moving) {
@@ -303,6 +314,9 @@ mod tests {
         q: Option<condex_motion::Joints>,
         commands: usize,
         silent: bool,
+        /// The arm stopped itself (a reflex): commands fail with a fault.
+        reflex: bool,
+        releases: usize,
     }
 
     impl Arm for TestArm {
@@ -312,8 +326,15 @@ mod tests {
         }
         fn command(&mut self, q: &condex_motion::Joints, _dq: &condex_motion::Joints) -> Result<(), HwError> {
             let mut s = self.state.borrow_mut();
+            if s.reflex {
+                return Err(HwError::Fault { device: "test arm".into(), message: "cartesian_reflex".into() });
+            }
             s.commands += 1;
             s.q = Some(*q);
+            Ok(())
+        }
+        fn release(&mut self) -> Result<(), HwError> {
+            self.state.borrow_mut().releases += 1;
             Ok(())
         }
     }
@@ -375,6 +396,26 @@ mod tests {
         assert_eq!(r.out.mode, ArmMode::Faulted);
         l.cycle(t0 + 81_000_000, 0, Inputs::default()).unwrap();
         assert_eq!(arm.state.borrow().commands, commanded, "nothing is sent to an arm that stopped answering");
+    }
+
+    #[test]
+    fn a_reflex_faults_the_arm_which_is_then_released_and_never_commanded() {
+        let (arm, gripper) = (TestArm::default(), TestGripper::default());
+        let mut l = started(&arm, &gripper);
+        let t0 = now_ns();
+        l.cycle(t0, 0, Inputs::default()).unwrap();
+        let commanded = arm.state.borrow().commands;
+        arm.state.borrow_mut().reflex = true;
+        // The cycle whose command the arm refuses is not an error that ends the loop; from the
+        // next on the arm is faulted.
+        l.cycle(t0 + 1_000_000, 0, Inputs::default()).unwrap();
+        for i in 2..10 {
+            let r = l.cycle(t0 + i * 1_000_000, 0, Inputs::default()).unwrap();
+            assert_eq!(r.out.mode, ArmMode::Faulted);
+        }
+        let s = arm.state.borrow();
+        assert_eq!(s.commands, commanded, "nothing is sent to an arm that stopped itself");
+        assert_eq!(s.releases, 8, "each cycle without a command releases the arm");
     }
 
     #[test]

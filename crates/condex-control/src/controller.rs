@@ -12,8 +12,9 @@
 //!   the e-stop (an `EStop` with `engaged = 0`) also resets a fault once the arm is at rest.
 //! - Setpoints arriving while stopping, faulted or e-stopped are ignored (counted).
 //! - A chunk that would make the arm jump (a stale or foreign motion) is rejected.
-//! - A measured position far from every recent command (tracking error), or a silent
-//!   hardware: `Faulted`, and nothing is commanded until a reset re-synchronizes.
+//! - A measured position far from every recent command (tracking error), a silent hardware,
+//!   or a device that stopped itself (a reflex): `Faulted`, and nothing is commanded until a
+//!   reset re-synchronizes.
 
 use condex_motion::{Joints, LimitEnforcer, MotionError, Robot};
 use condex_msgs::{ArmMode, JointSetpoints, Phase};
@@ -213,6 +214,17 @@ impl ArmController {
         }
         self.commanding = false;
         self.measured_q = None;
+        self.enter(ArmMode::Faulted);
+    }
+
+    /// The device stopped itself (a robot's reflex): faulted, and nothing is sent until a
+    /// reset; the device's own fault must be cleared first (its backend refuses commands
+    /// until then).
+    pub fn on_device_fault(&mut self, why: &str) {
+        if self.mode != ArmMode::Faulted || self.commanding {
+            tracing::error!("the arm faulted: {why}; commands stopped until an operator clears the fault");
+        }
+        self.commanding = false;
         self.enter(ArmMode::Faulted);
     }
 

@@ -5,8 +5,9 @@
 //! `[hardware]` section of the cell config, and nothing above this crate names one.
 //!
 //! A backend implements the traits for its device and reports its failures as [`HwError`]s
-//! that name the device. On a real robot the robot's state stream paces the control loop;
-//! the loop's limit enforcer is still the last step before [`Arm::command`].
+//! that name the device. On a real robot the robot's state stream can pace the control loop
+//! ([`Arm::paces_loop`]); the loop's limit enforcer is still the last step before
+//! [`Arm::command`].
 
 pub mod rt;
 
@@ -22,6 +23,11 @@ pub enum HwError {
     /// The device answered, but with something the backend cannot use.
     #[error("{device}: {message}")]
     Device { device: String, message: String },
+    /// The device stopped itself and stays stopped until an operator clears it (a robot's
+    /// reflex, its safety controller's lock): the loop stops commanding it, reports the arm
+    /// faulted and goes on reading.
+    #[error("{device}: {message}")]
+    Fault { device: String, message: String },
 }
 
 impl HwError {
@@ -97,6 +103,16 @@ pub trait Arm {
     fn read(&mut self) -> Result<Option<JointReading>, HwError>;
     /// Sends one joint position command (already within every limit) with its velocity.
     fn command(&mut self, q: &Joints, dq: &Joints) -> Result<(), HwError>;
+    /// Called on each cycle that sends no command (the loop faulted, or stopped commanding):
+    /// a backend whose robot wants a command every cycle of a motion ends its motion here.
+    fn release(&mut self) -> Result<(), HwError> {
+        Ok(())
+    }
+    /// Whether the device's own state stream paces the loop: [`Arm::read`] then waits for the
+    /// device's next state (at most one cycle), and the loop runs on no ticker of its own.
+    fn paces_loop(&self) -> bool {
+        false
+    }
 }
 
 /// A parallel-jaw gripper.
@@ -125,6 +141,12 @@ impl<T: Arm + ?Sized> Arm for Box<T> {
     }
     fn command(&mut self, q: &Joints, dq: &Joints) -> Result<(), HwError> {
         (**self).command(q, dq)
+    }
+    fn release(&mut self) -> Result<(), HwError> {
+        (**self).release()
+    }
+    fn paces_loop(&self) -> bool {
+        (**self).paces_loop()
     }
 }
 
