@@ -1,6 +1,7 @@
 //! `condex`: the one binary of the stack, argument parsing and dispatch. Every user command
 //! (object generation, data collection, dataset statistics, training, evaluations,
-//! benchmarks, the demo, calibration, recordings, the cell and replay) is a subcommand, and
+//! benchmarks, the demo, calibration, recordings, the cell, replay and the hardware checks) is a
+//! subcommand, and
 //! each node of the robot cell runs as `condex node <name>`. The work is done by the
 //! libraries: `condex-cell` (the cell, its nodes, replay), `condex-eval`, `condex-bench`,
 //! `condex-sim`, `condex-dataset`, `condex-model`, `condex-record`.
@@ -8,6 +9,7 @@
 mod calibrate;
 mod collect;
 mod demo;
+mod hw;
 mod record;
 mod stats;
 mod train;
@@ -73,6 +75,25 @@ enum Command {
     Replay(replay::ReplayArgs),
     /// Run one node of the robot cell as this process.
     Node(nodes::NodeArgs),
+    /// The cell's real hardware: self-tests and operator actions.
+    Hw {
+        #[command(subcommand)]
+        command: HwCommand,
+    },
+}
+
+#[derive(Subcommand)]
+enum HwCommand {
+    /// Connect and report; with `--yes`, move a little and measure.
+    Check {
+        #[command(subcommand)]
+        device: hw::CheckCommand,
+    },
+    /// Clear a device's fault after its cause is fixed.
+    Reset {
+        #[command(subcommand)]
+        device: hw::ResetCommand,
+    },
 }
 
 #[derive(Subcommand)]
@@ -192,6 +213,8 @@ fn main() {
         Command::Record { command: RecordCommand::Info(a) } => record::info(&a),
         Command::Replay(a) => replay::run(&a),
         Command::Record { command: RecordCommand::Recover(a) } => record::recover(&a),
+        Command::Hw { command: HwCommand::Check { device: hw::CheckCommand::Franka(a) } } => hw::check_franka(&a),
+        Command::Hw { command: HwCommand::Reset { device: hw::ResetCommand::Franka(a) } } => hw::reset_franka(&a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");

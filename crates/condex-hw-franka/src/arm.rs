@@ -1,0 +1,254 @@
+//! [`FrankaArm`]: a Franka arm as an [`Arm`] whose state stream paces the loop.
+
+use crate::{Realtime, connect, device_name, error_names, not_ready};
+use condex_hw::{Arm, HwError, JointReading};
+use condex_motion::{Joints, RobotModel};
+use franka::{
+    ActiveMotionGenerator, FrankaError, JointPositions, MAX_JOINT_ACCELERATION, MAX_JOINT_JERK, MoveControllerMode, Robot, RobotState,
+};
+
+/// The rate limiter's acceleration and jerk bounds: Franka's (10 rad/s^2, 5000 rad/s^3) with
+/// a tenth in hand. FCI v10 echoes the last command as float32, and the robot judges the next
+/// one against that echo: a limiter at the bound itself (libfranka keeps 0.001) was refused by
+/// franka-sim for 5000.47 rad/s^3.
+const RATE_LIMIT_ACCELERATION: Joints = [0.9 * MAX_JOINT_ACCELERATION[0]; 7];
+const RATE_LIMIT_JERK: Joints = [0.9 * MAX_JOINT_JERK[0]; 7];
+
+/// How to reach and drive the arm.
+#[derive(Clone, Debug)]
+pub struct ArmOptions {
+    /// `HOST` or `HOST:PORT` of the robot's FCI.
+    pub host: String,
+    pub model: RobotModel,
+    pub realtime: Realtime,
+}
+
+/// Timing and quality of the cycles so far.
+#[derive(Clone, Debug, Default)]
+pub struct CycleStats {
+    /// Commands sent.
+    pub commands: u64,
+    /// From a state's arrival to the command for it, ns, per command (the newest 600 000).
+    pub latency_ns: Vec<u32>,
+    /// The robot's own share of commands that arrived in time (`control_command_success_rate`),
+    /// at the newest state of a motion.
+    pub success_rate: Option<f64>,
+    /// Gaps in the robot's clock between two states read in a motion (missed cycles), ms.
+    pub missed_ms: u64,
+}
+
+/// A Franka FR3 or Panda over FCI.
+pub struct FrankaArm {
+    device: String,
+    host: String,
+    /// The connection, boxed and freed in `drop` after the motion that borrows it (see
+    /// [`FrankaArm::open`]).
+    robot: &'static Robot,
+    motion: Option<ActiveMotionGenerator<'static, JointPositions>>,
+    state: RobotState,
+    read_at_ns: u64,
+    velocity_upper: Joints,
+    velocity_lower: Joints,
+    /// The last two commands sent in this motion (newest first), each with the velocity and
+    /// acceleration of its finite differences.
+    sent: [Option<[Joints; 3]>; 2],
+    fault: Option<String>,
+    stats: CycleStats,
+}
+
+impl FrankaArm {
+    /// Connects, reads the first state, and refuses a robot that cannot be commanded (a reflex,
+    /// the user stop pressed, FCI off), saying what to do.
+    pub fn open(options: &ArmOptions) -> Result<Self, HwError> {
+        let device = device_name(options.model, &options.host);
+        let robot = connect(&options.host, options.model, options.realtime)?;
+        // A motion borrows the robot for its whole life, and the arm keeps both: the robot is
+        // leaked here and freed in `drop`, after the motion (the connection must close: an FCI
+        // server takes one client at a time).
+        let robot: &'static Robot = Box::leak(Box::new(robot));
+        let state = robot.read_once().map_err(|e| HwError::link(device.clone(), e))?;
+        if let Some(why) = not_ready(&state, &options.host) {
+            return Err(HwError::Device { device, message: why });
+        }
+        let limits = options.model.robot().limits().clone();
+        tracing::info!("{device}: FCI server version {}, robot mode {:?}, q = {:?}", robot.server_version(), state.robot_mode, state.q);
+        Ok(Self {
+            device,
+            host: options.host.clone(),
+            robot,
+            motion: None,
+            state,
+            read_at_ns: condex_msgs::now_ns(),
+            velocity_upper: limits.velocity,
+            velocity_lower: limits.velocity.map(|v| -v),
+            sent: [None, None],
+            fault: None,
+            stats: CycleStats::default(),
+        })
+    }
+
+    /// The robot's clock at the newest state, ms (one tick a control cycle).
+    pub fn robot_time_ms(&self) -> u64 {
+        self.state.time.as_millis()
+    }
+
+    /// The newest robot state.
+    pub fn state(&self) -> &RobotState {
+        &self.state
+    }
+
+    /// The connection, for requests outside the loop (the error recovery, the collision
+    /// thresholds).
+    pub fn robot(&self) -> &Robot {
+        self.robot
+    }
+
+    pub fn stats(&self) -> &CycleStats {
+        &self.stats
+    }
+
+    /// The latched fault, if the robot stopped itself.
+    pub fn fault(&self) -> Option<&str> {
+        self.fault.as_deref()
+    }
+
+    fn latch(&mut self, message: String) -> HwError {
+        if self.fault.is_none() {
+            tracing::error!("{}: {message}", self.device);
+            self.fault = Some(message.clone());
+        }
+        HwError::Fault { device: self.device.clone(), message }
+    }
+
+    /// A motion that ended with an error: a fault, with the robot's error flags by name.
+    fn motion_failed(&mut self, e: FrankaError) -> HwError {
+        self.motion = None;
+        self.sent = [None, None];
+        let errors = match &e {
+            FrankaError::Control(c) => c.log.last().map(|r| error_names(&r.state.last_motion_errors)),
+            _ => None,
+        }
+        .or_else(|| self.robot.read_once().ok().map(|s| error_names(&s.last_motion_errors)))
+        .unwrap_or_else(|| "unknown".into());
+        self.latch(format!(
+            "the motion was aborted: {e} (errors: {errors}); nothing moves until `condex hw reset franka --host {}`",
+            self.host
+        ))
+    }
+
+    /// What the next command is rate-limited against: the robot's echo of its last command
+    /// (`q_d`, `dq_d`, `ddq_d`, which hold a cycle the robot extrapolated), as libfranka
+    /// does, unless the echo is of the command before the last (a state sent before the last
+    /// command arrived): then the last command sent, with its own differences.
+    fn rate_limit_base(&self) -> [Joints; 3] {
+        let s = &self.state;
+        let echoes = |c: &Option<[Joints; 3]>| c.is_some_and(|[q, _, _]| (0..7).all(|j| (q[j] - s.q_d[j]).abs() < 1e-6));
+        match self.sent {
+            [None, _] => [s.q_d, [0.0; 7], [0.0; 7]],
+            [Some(last), ref before] if !echoes(&Some(last)) && echoes(before) => last,
+            _ => [s.q_d, s.dq_d, s.ddq_d],
+        }
+    }
+
+    /// Ends the running motion where the robot was last commanded, with `motion_finished`.
+    fn finish(&mut self) -> Result<(), HwError> {
+        let Some(mut motion) = self.motion.take() else { return Ok(()) };
+        let q = self.sent[0].map_or(self.state.q_d, |[q, _, _]| q);
+        self.sent = [None, None];
+        let mut last = JointPositions::new(q);
+        last.motion_finished = true;
+        motion.write_once(&last, None).map_err(|e| self.motion_failed(e))
+    }
+}
+
+impl Arm for FrankaArm {
+    fn read(&mut self) -> Result<Option<JointReading>, HwError> {
+        let previous_ms = self.state.time.as_millis();
+        let state = match self.motion.as_mut() {
+            Some(m) => match m.read_once() {
+                Ok((state, _)) => state,
+                Err(e) => return Err(self.motion_failed(e)),
+            },
+            None => self.robot.read_once().map_err(|e| HwError::link(self.device.clone(), e))?,
+        };
+        self.read_at_ns = condex_msgs::now_ns();
+        if self.motion.is_some() {
+            self.stats.missed_ms += state.time.as_millis().saturating_sub(previous_ms + 1);
+            self.stats.success_rate = Some(state.control_command_success_rate);
+        }
+        self.state = state;
+        if self.fault.is_none()
+            && let Some(why) = not_ready(&self.state, &self.host)
+        {
+            self.motion = None;
+            self.sent = [None, None];
+            return Err(self.latch(why));
+        }
+        Ok(Some(JointReading { q: self.state.q, dq: self.state.dq, stamp_ns: self.read_at_ns }))
+    }
+
+    fn command(&mut self, q: &Joints, _dq: &Joints) -> Result<(), HwError> {
+        if let Some(f) = &self.fault {
+            return Err(HwError::Fault { device: self.device.clone(), message: f.clone() });
+        }
+        if self.motion.is_none() {
+            let motion = self
+                .robot
+                .start_joint_position_control(MoveControllerMode::JointImpedance)
+                .map_err(|e| self.latch(format!("starting a joint position motion: {e}")))?;
+            self.motion = Some(motion);
+        }
+        // The enforcer kept position, velocity and acceleration within the model's limits; the
+        // robot's rate limiter adds its jerk limit, against the last command as the robot
+        // applied it.
+        let [last_q, last_dq, last_ddq] = self.rate_limit_base();
+        let limited = franka::limit_rate_joint_positions(
+            &self.velocity_upper,
+            &self.velocity_lower,
+            &RATE_LIMIT_ACCELERATION,
+            &RATE_LIMIT_JERK,
+            q,
+            &last_q,
+            &last_dq,
+            &last_ddq,
+        )
+        .map_err(|e| HwError::Device { device: self.device.clone(), message: format!("command refused: {e}") })?;
+        let sent = self.motion.as_mut().expect("started above").write_once(&JointPositions::new(limited), None);
+        if let Err(e) = sent {
+            return Err(self.motion_failed(e));
+        }
+        let dq: Joints = std::array::from_fn(|j| (limited[j] - last_q[j]) / franka::DELTA_T);
+        let ddq: Joints = std::array::from_fn(|j| (dq[j] - last_dq[j]) / franka::DELTA_T);
+        self.sent = [Some([limited, dq, ddq]), self.sent[0]];
+        let latency = condex_msgs::now_ns().saturating_sub(self.read_at_ns);
+        self.stats.commands += 1;
+        if self.stats.latency_ns.len() < 600_000 {
+            self.stats.latency_ns.push(latency.min(u32::MAX as u64) as u32);
+        }
+        Ok(())
+    }
+
+    fn release(&mut self) -> Result<(), HwError> {
+        self.finish()
+    }
+
+    fn paces_loop(&self) -> bool {
+        true
+    }
+}
+
+impl Drop for FrankaArm {
+    fn drop(&mut self) {
+        if self.motion.is_some()
+            && let Err(e) = self.finish()
+        {
+            tracing::warn!("{}: ending the motion: {e}", self.device);
+        }
+        drop(self.motion.take());
+        let robot: *const Robot = self.robot;
+        // SAFETY: `robot` came from `Box::leak` in `open`, and nothing borrows it any more: the
+        // only borrower the arm made, its motion, was dropped just above, and every other borrow
+        // (`FrankaArm::robot`) ends with `&self`. The field is not used after this.
+        drop(unsafe { Box::from_raw(robot.cast_mut()) });
+    }
+}
