@@ -180,7 +180,8 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
             std::thread::sleep(std::time::Duration::from_millis(2));
         };
         let dt_s = 1.0 / config.rate_hz;
-        let controller = ArmController::new(&robot, dt_s, config.setpoint_timeout_ms, &first.q)?;
+        let limits = robot.limits().scaled(&arm.command_scale());
+        let controller = ArmController::new(&limits, dt_s, config.setpoint_timeout_ms, &first.q)?;
         tracing::info!("controlling the arm from q = {:?}", first.q);
         Ok(Some(Self {
             arm,

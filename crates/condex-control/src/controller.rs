@@ -16,7 +16,7 @@
 //!   or a device that stopped itself (a reflex): `Faulted`, and nothing is commanded until a
 //!   reset re-synchronizes.
 
-use condex_motion::{Joints, LimitEnforcer, MotionError, Robot};
+use condex_motion::{JointLimits, Joints, LimitEnforcer, MotionError};
 use condex_msgs::{ArmMode, JointSetpoints, Phase};
 
 /// A joint this far from every recent command means the arm is not following (or was moved).
@@ -80,9 +80,11 @@ pub struct ArmController {
 }
 
 impl ArmController {
-    pub fn new(robot: &Robot, dt_s: f64, setpoint_timeout_ms: u64, measured_q: &Joints) -> Result<Self, MotionError> {
+    /// A controller whose enforcer keeps every command within `limits` (the robot model's, as
+    /// far as the device takes them unchanged: [`condex_hw::Arm::command_scale`]).
+    pub fn new(limits: &JointLimits, dt_s: f64, setpoint_timeout_ms: u64, measured_q: &Joints) -> Result<Self, MotionError> {
         Ok(Self {
-            enforcer: LimitEnforcer::new(robot.limits(), dt_s, 0.01, measured_q)?,
+            enforcer: LimitEnforcer::new(limits, dt_s, 0.01, measured_q)?,
             setpoint_timeout_ns: setpoint_timeout_ms * 1_000_000,
             clock: StallClock::new(dt_s),
             stalled_at_chunk_ns: 0,
@@ -100,7 +102,7 @@ impl ArmController {
             resets: 0,
             phase: Phase::None,
             grasp_id: 0,
-            jump_limit: robot.limits().velocity.map(|v| v * 0.02),
+            jump_limit: limits.velocity.map(|v| v * 0.02),
             rejecting_jumps: false,
             setpoints_ignored: 0,
             commands_clamped: 0,
@@ -418,6 +420,7 @@ impl StallClock {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use condex_motion::Robot;
 
     const MS: u64 = 1_000_000;
 
@@ -438,7 +441,7 @@ mod tests {
     fn setup() -> (Robot, ArmController, Joints) {
         let robot = Robot::panda();
         let home = robot.home();
-        let c = ArmController::new(&robot, 0.001, 20, &home).unwrap();
+        let c = ArmController::new(robot.limits(), 0.001, 20, &home).unwrap();
         (robot, c, home)
     }
 

@@ -2,7 +2,7 @@
 
 use crate::{Realtime, connect, device_name, error_names, not_ready};
 use condex_hw::{Arm, HwError, JointReading};
-use condex_motion::{Joints, RobotModel};
+use condex_motion::{Joints, LimitScale, RobotModel};
 use franka::{
     ActiveMotionGenerator, FrankaError, JointPositions, MAX_JOINT_ACCELERATION, MAX_JOINT_JERK, MoveControllerMode, Robot, RobotState,
 };
@@ -13,6 +13,13 @@ use franka::{
 /// franka-sim for 5000.47 rad/s^3.
 const RATE_LIMIT_ACCELERATION: Joints = [0.9 * MAX_JOINT_ACCELERATION[0]; 7];
 const RATE_LIMIT_JERK: Joints = [0.9 * MAX_JOINT_JERK[0]; 7];
+
+/// What the enforcer in front of the arm keeps to, as shares of the model's limits: below the
+/// rate limiter's acceleration, so that the limiter only rounds the corners of a clamped
+/// command (the enforcer limits acceleration, not jerk) and catches up within a few cycles.
+/// Level with it, the limiter fell behind a clamped jump for its whole ramp and, tracking
+/// velocity rather than position, overshot it by 0.024 rad and oscillated.
+pub const COMMAND_SCALE: LimitScale = LimitScale { velocity: 1.0, acceleration: 0.8, jerk: 0.9 };
 
 /// How to reach and drive the arm.
 #[derive(Clone, Debug)]
@@ -49,9 +56,10 @@ pub struct FrankaArm {
     read_at_ns: u64,
     velocity_upper: Joints,
     velocity_lower: Joints,
-    /// The last two commands sent in this motion (newest first), each with the velocity and
-    /// acceleration of its finite differences.
-    sent: [Option<[Joints; 3]>; 2],
+    /// The last command sent in this motion: the robot time of the state it answered, ms, and
+    /// the command with the velocity and acceleration of its finite differences from the base
+    /// it was limited against.
+    sent: Option<(u64, [Joints; 3])>,
     fault: Option<String>,
     stats: CycleStats,
 }
@@ -81,7 +89,7 @@ impl FrankaArm {
             read_at_ns: condex_msgs::now_ns(),
             velocity_upper: limits.velocity,
             velocity_lower: limits.velocity.map(|v| -v),
-            sent: [None, None],
+            sent: None,
             fault: None,
             stats: CycleStats::default(),
         })
@@ -123,7 +131,7 @@ impl FrankaArm {
     /// A motion that ended with an error: a fault, with the robot's error flags by name.
     fn motion_failed(&mut self, e: FrankaError) -> HwError {
         self.motion = None;
-        self.sent = [None, None];
+        self.sent = None;
         let errors = match &e {
             FrankaError::Control(c) => c.log.last().map(|r| error_names(&r.state.last_motion_errors)),
             _ => None,
@@ -136,25 +144,32 @@ impl FrankaArm {
         ))
     }
 
-    /// What the next command is rate-limited against: the robot's echo of its last command
-    /// (`q_d`, `dq_d`, `ddq_d`, which hold a cycle the robot extrapolated), as libfranka
-    /// does, unless the echo is of the command before the last (a state sent before the last
-    /// command arrived): then the last command sent, with its own differences.
+    /// What the next command is rate-limited against: the robot's reference for the cycle
+    /// before, as the robot differenced it (franka-sim's behaviour, checked against its
+    /// traces).
+    /// - The state echoes the last command (`q_d`, to its float32 rounding): its `dq_d` and
+    ///   `ddq_d` are the robot's own differences (over two cycles where a state went
+    ///   unanswered), with the command's exact position.
+    /// - It does not, but the last command answered the state before: that command arrived
+    ///   after this state was sent, and is the reference all the same (franka-sim rewinds
+    ///   the extrapolation it had made in its place), with its own differences.
+    /// - The state before went unanswered: the robot extrapolated it, and the echo is that
+    ///   extrapolation, as libfranka uses it.
     fn rate_limit_base(&self) -> [Joints; 3] {
         let s = &self.state;
-        let echoes = |c: &Option<[Joints; 3]>| c.is_some_and(|[q, _, _]| (0..7).all(|j| (q[j] - s.q_d[j]).abs() < 1e-6));
         match self.sent {
-            [None, _] => [s.q_d, [0.0; 7], [0.0; 7]],
-            [Some(last), ref before] if !echoes(&Some(last)) && echoes(before) => last,
-            _ => [s.q_d, s.dq_d, s.ddq_d],
+            None => [s.q_d, [0.0; 7], [0.0; 7]],
+            Some((_, [q, _, _])) if (0..7).all(|j| (q[j] - s.q_d[j]).abs() < 1e-6) => [q, s.dq_d, s.ddq_d],
+            Some((answered_ms, last)) if answered_ms + 1 == s.time.as_millis() => last,
+            Some(_) => [s.q_d, s.dq_d, s.ddq_d],
         }
     }
 
     /// Ends the running motion where the robot was last commanded, with `motion_finished`.
     fn finish(&mut self) -> Result<(), HwError> {
         let Some(mut motion) = self.motion.take() else { return Ok(()) };
-        let q = self.sent[0].map_or(self.state.q_d, |[q, _, _]| q);
-        self.sent = [None, None];
+        let q = self.sent.map_or(self.state.q_d, |(_, [q, _, _])| q);
+        self.sent = None;
         let mut last = JointPositions::new(q);
         last.motion_finished = true;
         motion.write_once(&last, None).map_err(|e| self.motion_failed(e))
@@ -181,7 +196,7 @@ impl Arm for FrankaArm {
             && let Some(why) = not_ready(&self.state, &self.host)
         {
             self.motion = None;
-            self.sent = [None, None];
+            self.sent = None;
             return Err(self.latch(why));
         }
         Ok(Some(JointReading { q: self.state.q, dq: self.state.dq, stamp_ns: self.read_at_ns }))
@@ -219,7 +234,7 @@ impl Arm for FrankaArm {
         }
         let dq: Joints = std::array::from_fn(|j| (limited[j] - last_q[j]) / franka::DELTA_T);
         let ddq: Joints = std::array::from_fn(|j| (dq[j] - last_dq[j]) / franka::DELTA_T);
-        self.sent = [Some([limited, dq, ddq]), self.sent[0]];
+        self.sent = Some((self.state.time.as_millis(), [limited, dq, ddq]));
         let latency = condex_msgs::now_ns().saturating_sub(self.read_at_ns);
         self.stats.commands += 1;
         if self.stats.latency_ns.len() < 600_000 {
@@ -234,6 +249,10 @@ impl Arm for FrankaArm {
 
     fn paces_loop(&self) -> bool {
         true
+    }
+
+    fn command_scale(&self) -> LimitScale {
+        COMMAND_SCALE
     }
 }
 

@@ -80,6 +80,8 @@ impl Report {
 
 /// How close the arm must come to each waypoint, rad.
 const WAYPOINT_TOLERANCE_RAD: f64 = 0.005;
+/// How long the motion rests at each waypoint, ms (cycles).
+const DWELL_MS: usize = 250;
 /// The largest share of commands the robot may miss in the check.
 const MIN_SUCCESS_RATE: f64 = 0.95;
 
@@ -204,8 +206,9 @@ fn joint_check(arm: &mut FrankaArm, robot: &Robot, step_rad: f64) -> Result<Moti
             .map_err(|e| HwError::Device { device: device(), message: e.to_string() })?;
         samples.extend_from_slice(&segment[1..]);
         marks.push((samples.len() - 1, w));
+        samples.extend(std::iter::repeat_n(JointSample::at_rest(w), DWELL_MS));
     }
-    let mut enforcer = LimitEnforcer::new(robot.limits(), CONTROL_DT_S, 0.01, &q0)
+    let mut enforcer = LimitEnforcer::new(&robot.limits().scaled(&arm.command_scale()), CONTROL_DT_S, 0.01, &q0)
         .map_err(|e| HwError::Device { device: device(), message: e.to_string() })?;
     let mut f = MotionFigures::default();
     let mut previous: Option<Joints> = None;
@@ -232,11 +235,11 @@ fn joint_check(arm: &mut FrankaArm, robot: &Robot, step_rad: f64) -> Result<Moti
         previous = Some(out.q);
         f.cycles += 1;
     }
-    // Each waypoint is a stop of the motion: the arm, which lags its command a little, comes
-    // closest to it within 150 ms of its sample.
+    // Each waypoint is a stop of the motion: the arm, which lags its command (more so on a
+    // loaded host), comes closest to it while the motion dwells there.
     f.worst_waypoint_error_rad = marks
         .iter()
-        .map(|(k, w)| measured.iter().skip(*k).take(150).map(|q| max_abs_diff(q, w)).fold(f64::INFINITY, f64::min))
+        .map(|(k, w)| measured.iter().skip(*k).take(DWELL_MS + 1).map(|q| max_abs_diff(q, w)).fold(f64::INFINITY, f64::min))
         .fold(0.0, f64::max);
     arm.release()?;
     let stats = arm.stats();

@@ -91,11 +91,9 @@ fn the_check_without_yes_reports_and_moves_nothing() {
 }
 
 #[test]
-#[ignore = "open: against franka-sim on a shared 2-core host, some runs end in a discontinuity reflex (the simulator differentiates against a history that differs from its echo), and the enforcer (10 rad/s^2) overshoots a step behind the rate limiter (9 rad/s^2); run with --ignored"]
 fn the_check_with_yes_moves_every_joint_and_the_hand_within_the_limits() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let Some(sim) = FrankaSim::start(&[]) else { return };
-    let before = FrankaArm::open(&fr3()).unwrap().state().q;
     let report = check::run(&CheckOptions { arm: fr3(), yes: true, joint_step_rad: 0.05, hand: true }).unwrap();
     let text = report.lines.join("\n");
     assert!(report.passed(), "{text}\n{:?}\n{}", report.failures, sim.log_text());
@@ -108,15 +106,14 @@ fn the_check_with_yes_moves_every_joint_and_the_hand_within_the_limits() {
     assert!(m.worst_waypoint_error_rad < 0.005 && m.max_tracking_error_rad < 0.05, "{m:?}");
     let h = report.hand.as_ref().unwrap();
     assert!((h.max_width_m - 0.08).abs() < 1e-3 && h.closed_width_m < 0.005 && h.opened_width_m > 0.075, "{h:?}");
-    // Back where it started, and no reflex on the way (the server enforces the limits).
+    // No reflex on the way (the server enforces the limits). The last waypoint is the start,
+    // so the arm came back (where it stands later is the simulator's idle hold).
     let after = FrankaArm::open(&fr3()).unwrap();
     let s = after.state();
-    assert!((0..7).all(|j| (s.q[j] - before[j]).abs() < 0.005), "{:?} -> {:?}", before, s.q);
     assert!(!s.last_motion_errors.any() && !s.current_errors.any(), "{}", condex_hw_franka::error_names(&s.last_motion_errors));
 }
 
 #[test]
-#[ignore = "open: against franka-sim on a shared 2-core host, some runs end in a discontinuity reflex (the simulator differentiates against a history that differs from its echo), and the enforcer (10 rad/s^2) overshoots a step behind the rate limiter (9 rad/s^2); run with --ignored"]
 fn a_jump_is_clamped_before_the_robot_and_a_stalled_loop_faults_until_reset() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let Some(sim) = FrankaSim::start(&[]) else { return };
@@ -127,7 +124,8 @@ fn a_jump_is_clamped_before_the_robot_and_a_stalled_loop_faults_until_reset() {
     // gets a motion within the limits, and the enforcer counts the clamped commands.
     let mut target = q0;
     target[3] += 0.05;
-    let mut enforcer = condex_motion::LimitEnforcer::new(RobotModel::Fr3.robot().limits(), 0.001, 0.01, &q0).unwrap();
+    let limits = RobotModel::Fr3.robot().limits().scaled(&arm.command_scale());
+    let mut enforcer = condex_motion::LimitEnforcer::new(&limits, 0.001, 0.01, &q0).unwrap();
     let mut clamped = 0;
     for _ in 0..1500 {
         arm.read().unwrap();

@@ -11,7 +11,7 @@
 
 pub mod rt;
 
-use condex_motion::Joints;
+use condex_motion::{Joints, LimitScale};
 use condex_msgs::{GripperAction, GripperCommand};
 
 /// A backend's failure: which device, and what went wrong.
@@ -113,6 +113,12 @@ pub trait Arm {
     fn paces_loop(&self) -> bool {
         false
     }
+    /// The share of the robot model's limits within which the device takes commands unchanged:
+    /// the limit enforcer in front of it keeps to these (a device that smooths commands of its
+    /// own, such as a robot's rate limiter, needs room to do so without lagging them).
+    fn command_scale(&self) -> LimitScale {
+        LimitScale::FULL
+    }
 }
 
 /// A parallel-jaw gripper.
@@ -147,6 +153,9 @@ impl<T: Arm + ?Sized> Arm for Box<T> {
     }
     fn paces_loop(&self) -> bool {
         (**self).paces_loop()
+    }
+    fn command_scale(&self) -> LimitScale {
+        (**self).command_scale()
     }
 }
 
