@@ -12,6 +12,7 @@
 //! lift ends, decide its outcome from the gripper ([`grasp_held`]: the grasp trial's label).
 
 use crate::controller::{ArmController, CycleOutput, StallClock};
+use crate::device_clock::DeviceClock;
 use condex_hw::{Arm, Gripper, GripperReading, GripperSetpoint, HwError, JointReading};
 use condex_motion::{MotionError, Robot};
 use condex_msgs::{ArmMode, GraspCommand, JointSetpoints, now_ns};
@@ -37,6 +38,9 @@ pub struct ArmControlConfig {
 fn rotation_check_off() -> f64 {
     180.0
 }
+
+/// The most missed device ticks a cycle steps through (a robot stops itself after a few).
+const MAX_CATCH_UP_TICKS: u64 = 20;
 
 /// Why the loop could not start or go on.
 #[derive(Debug, thiserror::Error)]
@@ -143,6 +147,10 @@ pub struct ArmLoop<A: Arm, G: Gripper> {
     controller: ArmController,
     /// This loop's own stalls: the hardware's silence counts only while the loop runs.
     clock: StallClock,
+    /// The cycle's time on a device that paces the loop, and the device time of its last
+    /// state.
+    device_clock: DeviceClock,
+    last_device_ns: Option<u64>,
     last_reading_ns: u64,
     stalled_at_reading_ns: u64,
     previous_mode: ArmMode,
@@ -191,6 +199,8 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
             max_opening_m,
             controller,
             clock: StallClock::new(dt_s),
+            device_clock: DeviceClock::new(),
+            last_device_ns: None,
             last_reading_ns: first.stamp_ns,
             stalled_at_reading_ns: 0,
             previous_mode: ArmMode::Idle,
@@ -199,6 +209,11 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
             cycles: 0,
             gripper_clamped: 0,
         }))
+    }
+
+    /// The arm backend.
+    pub fn arm(&self) -> &A {
+        &self.arm
     }
 
     pub fn controller(&self) -> &ArmController {
@@ -230,6 +245,23 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
             }
             r => r?,
         };
+        // On a device that paces the loop, the time of this cycle is the device's (smooth in its
+        // ticks, locked to this host's clock: the motion's chunks are stamped in it).
+        // A state that comes more than a period after the last one (the loop missed states)
+        // is answered as if the missed ticks had run: the controller steps through each, so
+        // the command moves as far as the robot's clock did, with every step within the limits
+        // (the robot differences it over the ticks that passed).
+        let (cycle_ns, missed_ticks) = match measured.and_then(|m| m.device_time_ns.map(|d| (d, m.stamp_ns))) {
+            Some((device_ns, received_ns)) => {
+                let idle = !matches!(self.controller.mode(), ArmMode::Moving | ArmMode::Stopping);
+                let now = self.device_clock.observe(device_ns, received_ns, idle);
+                let period_ns = (1e9 / self.config.rate_hz) as u64;
+                let ticks = self.last_device_ns.map_or(1, |last| (device_ns.saturating_sub(last) / period_ns).clamp(1, MAX_CATCH_UP_TICKS));
+                self.last_device_ns = Some(device_ns);
+                (now, ticks - 1)
+            }
+            None => (deadline_ns, 0),
+        };
         if let Some(m) = measured
             && m.stamp_ns != self.last_reading_ns
         {
@@ -253,9 +285,15 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
             self.recent.push(*c);
         }
         if let Some(chunk) = inputs.setpoints {
-            self.controller.on_setpoints(chunk, deadline_ns);
+            self.controller.on_setpoints(chunk, cycle_ns);
         }
-        let out = self.controller.cycle(deadline_ns);
+        let tick_ns = (1e9 / self.config.rate_hz * self.device_clock.rate()) as u64;
+        let mut lift_done = None;
+        for k in (1..=missed_ticks).rev() {
+            lift_done = lift_done.or(self.controller.cycle(cycle_ns.saturating_sub(k * tick_ns)).lift_done);
+        }
+        let mut out = self.controller.cycle(cycle_ns);
+        out.lift_done = out.lift_done.or(lift_done);
         if self.controller.commanding() {
             match self.arm.command(&out.q, &out.dq) {
                 Err(HwError::Fault { device, message }) => self.controller.on_device_fault(&format!("{device}: {message}")),
@@ -323,7 +361,7 @@ mod tests {
     impl Arm for TestArm {
         fn read(&mut self) -> Result<Option<JointReading>, HwError> {
             let s = self.state.borrow();
-            Ok(if s.silent { None } else { s.q.map(|q| JointReading { q, dq: [0.0; 7], stamp_ns: now_ns() }) })
+            Ok(if s.silent { None } else { s.q.map(|q| JointReading { q, dq: [0.0; 7], stamp_ns: now_ns(), device_time_ns: None }) })
         }
         fn command(&mut self, q: &condex_motion::Joints, _dq: &condex_motion::Joints) -> Result<(), HwError> {
             let mut s = self.state.borrow_mut();

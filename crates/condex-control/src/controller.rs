@@ -339,7 +339,12 @@ impl ArmController {
             // Due in the future: hold until it starts.
             return self.enforce(&hold);
         }
-        let i = if future { 0 } else { ((now_ns + dt / 2 - chunk.t0_ns) / dt) as usize };
+        // Between samples, the motion is interpolated: a loop whose clock is not on the chunk's
+        // sample grid (a robot's own clock) must not see a sample skipped or repeated, which is
+        // a velocity step.
+        let elapsed = now_ns.saturating_sub(chunk.t0_ns);
+        let i = (elapsed / dt) as usize;
+        let fraction = (elapsed % dt) as f64 / dt as f64;
         let finished = chunk.last == 1 && i >= count - 1;
         if finished {
             let target = chunk.q[count - 1];
@@ -351,8 +356,10 @@ impl ArmController {
         if i >= count || stale {
             tracing::warn!(
                 grasp_id = chunk.grasp_id,
-                "setpoints stopped while moving ({} ms since the last chunk): controlled stop",
-                self.chunk_age_ns(now_ns) / 1_000_000
+                "setpoints stopped while moving ({} ms since the last chunk, {:.1} ms into its {} ms): controlled stop",
+                self.chunk_age_ns(now_ns) / 1_000_000,
+                elapsed as f64 / 1e6,
+                count as u64 * dt / 1_000_000
             );
             self.enter(ArmMode::Stopping);
             return self.brake();
@@ -360,7 +367,10 @@ impl ArmController {
         self.mode = ArmMode::Moving;
         self.grasp_id = chunk.grasp_id;
         self.phase = Phase::from_code(chunk.phase[i]).unwrap_or(Phase::None);
-        let target = chunk.q[i];
+        let target: Joints = match chunk.q.get(i + 1).filter(|_| i + 1 < count && fraction > 0.0) {
+            Some(next) => std::array::from_fn(|j| chunk.q[i][j] + fraction * (next[j] - chunk.q[i][j])),
+            None => chunk.q[i],
+        };
         self.enforce(&target)
     }
 
@@ -797,5 +807,30 @@ mod tests {
         c.on_setpoints(&chunk_lift, 0);
         let done: Vec<_> = (0..10).filter_map(|t| c.cycle(t * MS).lift_done).collect();
         assert_eq!(done, vec![7]);
+    }
+
+    #[test]
+    fn a_smooth_motion_off_the_loops_grid_passes_unclamped() {
+        // Chunks of a smooth motion (joint 1 at up to 0.5 rad/s) on a grid 0.3 ms off the loop's
+        // deadlines, a new one every 5 ms reaching 4 ms back and 110 ms ahead.
+        let (robot, mut c, home) = setup();
+        let _ = robot;
+        let start = 1_000 * MS + 300_000;
+        let q = |k: usize| {
+            let mut q = home;
+            let t = k as f64 * 1e-3;
+            q[0] += 0.5 * (1.0 - (t).cos());
+            q
+        };
+        for cycle in 0..3_000u64 {
+            let now = 1_000 * MS + cycle * MS;
+            if cycle % 5 == 0 {
+                let k0 = (now.saturating_sub(start) / MS) as usize;
+                let k0 = k0.saturating_sub(4);
+                c.on_setpoints(&chunk(start + k0 as u64 * MS, |k| q(k0 + k), 114, false, Phase::Approach), now);
+            }
+            c.cycle(now);
+        }
+        assert_eq!(c.commands_clamped, 0);
     }
 }

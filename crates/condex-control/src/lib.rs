@@ -11,7 +11,9 @@
 
 pub mod arm_loop;
 pub mod controller;
+pub mod device_clock;
 pub mod stream;
 
 pub use arm_loop::{ArmControlConfig, ArmLoop, ControlError, Inputs, Outcome, Report, clamp_gripper, grasp_held};
 pub use controller::{ArmController, CycleOutput, StallClock};
+pub use device_clock::DeviceClock;

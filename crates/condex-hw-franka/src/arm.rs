@@ -21,6 +21,18 @@ const RATE_LIMIT_JERK: Joints = [0.9 * MAX_JOINT_JERK[0]; 7];
 /// velocity rather than position, overshot it by 0.024 rad and oscillated.
 pub const COMMAND_SCALE: LimitScale = LimitScale { velocity: 1.0, acceleration: 0.8, jerk: 0.9 };
 
+/// The farthest a motion's first command may be from the robot's reference, rad.
+const MAX_START_OFFSET_RAD: f64 = 0.05;
+/// Cycles over which a motion blends from the robot's reference into the loop's commands: a
+/// 0.01 rad offset then moves at most 0.04 rad/s, 0.3 rad/s^2.
+const START_BLEND_CYCLES: u32 = 500;
+
+/// 0 at 0, 1 at 1 and beyond, with zero velocity, acceleration at both ends (quintic).
+fn smoothstep(s: f64) -> f64 {
+    let s = s.clamp(0.0, 1.0);
+    s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+}
+
 /// How to reach and drive the arm.
 #[derive(Clone, Debug)]
 pub struct ArmOptions {
@@ -62,6 +74,9 @@ pub struct FrankaArm {
     sent: Option<(u64, [Joints; 3])>,
     fault: Option<String>,
     stats: CycleStats,
+    /// The robot's reference minus the loop's command at the start of the motion, and the
+    /// cycles blended since (see [`START_BLEND_CYCLES`]).
+    start_offset: Option<(Joints, u32)>,
 }
 
 impl FrankaArm {
@@ -92,6 +107,7 @@ impl FrankaArm {
             sent: None,
             fault: None,
             stats: CycleStats::default(),
+            start_offset: None,
         })
     }
 
@@ -132,6 +148,7 @@ impl FrankaArm {
     fn motion_failed(&mut self, e: FrankaError) -> HwError {
         self.motion = None;
         self.sent = None;
+        self.start_offset = None;
         let errors = match &e {
             FrankaError::Control(c) => c.log.last().map(|r| error_names(&r.state.last_motion_errors)),
             _ => None,
@@ -170,6 +187,7 @@ impl FrankaArm {
         let Some(mut motion) = self.motion.take() else { return Ok(()) };
         let q = self.sent.map_or(self.state.q_d, |(_, [q, _, _])| q);
         self.sent = None;
+        self.start_offset = None;
         let mut last = JointPositions::new(q);
         last.motion_finished = true;
         motion.write_once(&last, None).map_err(|e| self.motion_failed(e))
@@ -197,9 +215,15 @@ impl Arm for FrankaArm {
         {
             self.motion = None;
             self.sent = None;
+            self.start_offset = None;
             return Err(self.latch(why));
         }
-        Ok(Some(JointReading { q: self.state.q, dq: self.state.dq, stamp_ns: self.read_at_ns }))
+        Ok(Some(JointReading {
+            q: self.state.q,
+            dq: self.state.dq,
+            stamp_ns: self.read_at_ns,
+            device_time_ns: Some(self.state.time.as_millis() * 1_000_000),
+        }))
     }
 
     fn command(&mut self, q: &Joints, _dq: &Joints) -> Result<(), HwError> {
@@ -207,12 +231,41 @@ impl Arm for FrankaArm {
             return Err(HwError::Fault { device: self.device.clone(), message: f.clone() });
         }
         if self.motion.is_none() {
+            // The robot holds the arm at its reference `q_d`, which differs from the measured
+            // position the loop started from (the arm sags under its controller by up to a
+            // centiradian): the first command must be the reference itself.
+            let offset: Joints = std::array::from_fn(|j| self.state.q_d[j] - q[j]);
+            if let Some(j) = (0..7).find(|&j| offset[j].abs() > MAX_START_OFFSET_RAD) {
+                return Err(HwError::Device {
+                    device: self.device.clone(),
+                    message: format!(
+                        "the first command of a motion is {:.3} rad from where the robot holds joint {} ({:.4} rad; at most {MAX_START_OFFSET_RAD} rad): nothing sent",
+                        offset[j].abs(),
+                        j + 1,
+                        self.state.q_d[j]
+                    ),
+                });
+            }
             let motion = self
                 .robot
                 .start_joint_position_control(MoveControllerMode::JointImpedance)
                 .map_err(|e| self.latch(format!("starting a joint position motion: {e}")))?;
             self.motion = Some(motion);
+            self.start_offset = Some((offset, 0));
         }
+        // Blend from the robot's reference into the loop's commands.
+        let q = &match self.start_offset.as_mut() {
+            Some((offset, cycles)) => {
+                *cycles += 1;
+                let w = 1.0 - smoothstep(*cycles as f64 / START_BLEND_CYCLES as f64);
+                let blended: Joints = std::array::from_fn(|j| q[j] + w * offset[j]);
+                if *cycles >= START_BLEND_CYCLES {
+                    self.start_offset = None;
+                }
+                blended
+            }
+            None => *q,
+        };
         // The enforcer kept position, velocity and acceleration within the model's limits; the
         // robot's rate limiter adds its jerk limit, against the last command as the robot
         // applied it.

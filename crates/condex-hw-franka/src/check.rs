@@ -80,6 +80,9 @@ impl Report {
 
 /// How close the arm must come to each waypoint, rad.
 const WAYPOINT_TOLERANCE_RAD: f64 = 0.005;
+/// The most missed ticks the enforcer steps through at once (the robot stops itself after a
+/// few).
+const MAX_CATCH_UP_TICKS: usize = 20;
 /// How long the motion rests at each waypoint, ms (cycles).
 const DWELL_MS: usize = 250;
 /// The largest share of commands the robot may miss in the check.
@@ -208,18 +211,38 @@ fn joint_check(arm: &mut FrankaArm, robot: &Robot, step_rad: f64) -> Result<Moti
         marks.push((samples.len() - 1, w));
         samples.extend(std::iter::repeat_n(JointSample::at_rest(w), DWELL_MS));
     }
+    let (mut f, measured) = stream(arm, robot, samples.len() + 300, |i| samples[i.min(samples.len() - 1)].q)?;
+    // Each waypoint is a stop of the motion: the arm, which lags its command (more so on a
+    // loaded host), comes closest to it while the motion dwells there.
+    f.worst_waypoint_error_rad = marks
+        .iter()
+        .map(|(k, w)| measured.iter().skip(*k).take(DWELL_MS + 1).map(|q| max_abs_diff(q, w)).fold(f64::INFINITY, f64::min))
+        .fold(0.0, f64::max);
+    Ok(f)
+}
+
+/// Streams `target(i)` for the robot's ticks `i = 0..ticks` (its clock from the next state
+/// on: a tick the robot extrapolated skips its target) through the limit enforcer (the
+/// model's limits at the arm's [`Arm::command_scale`]) to the arm, then ends the motion. The
+/// figures (without the waypoint error) and the measured position at each tick.
+pub fn stream(
+    arm: &mut FrankaArm,
+    robot: &Robot,
+    ticks: usize,
+    target: impl Fn(usize) -> Joints,
+) -> Result<(MotionFigures, Vec<Joints>), HwError> {
+    let q0 = arm.state().q;
     let mut enforcer = LimitEnforcer::new(&robot.limits().scaled(&arm.command_scale()), CONTROL_DT_S, 0.01, &q0)
-        .map_err(|e| HwError::Device { device: device(), message: e.to_string() })?;
+        .map_err(|e| HwError::Device { device: "the motion".into(), message: e.to_string() })?;
     let mut f = MotionFigures::default();
     let mut previous: Option<Joints> = None;
-    let mut measured: Vec<Joints> = Vec::with_capacity(samples.len() + 300);
-    // The samples, then 300 ms holding the last one for the arm to settle, each at the
-    // robot's time (a cycle the robot extrapolated skips its sample).
+    let mut measured: Vec<Joints> = Vec::with_capacity(ticks);
     let t0_ms = arm.robot_time_ms() + 1;
+    let mut next = 0;
     loop {
         let reading = arm.read()?.expect("a Franka arm always has a state");
         let i = arm.robot_time_ms().saturating_sub(t0_ms) as usize;
-        if i >= samples.len() + 300 {
+        if i >= ticks {
             break;
         }
         // Indexed by the robot's time; a skipped cycle repeats the reading before it.
@@ -229,27 +252,30 @@ fn joint_check(arm: &mut FrankaArm, robot: &Robot, step_rad: f64) -> Result<Moti
         if let Some(p) = previous {
             f.max_tracking_error_rad = f.max_tracking_error_rad.max(max_abs_diff(&reading.q, &p));
         }
-        let out = enforcer.enforce(&samples[i.min(samples.len() - 1)].q);
-        f.clamped += out.clamped as u64;
-        arm.command(&out.q, &[0.0; 7])?;
-        previous = Some(out.q);
+        // The enforcer steps through every tick since the last command (the ticks the robot
+        // extrapolated too), so its command moves as far as the robot's clock did, within the
+        // limits each tick.
+        let mut out = None;
+        for k in next.max(i.saturating_sub(MAX_CATCH_UP_TICKS))..=i {
+            let e = enforcer.enforce(&target(k));
+            f.clamped += e.clamped as u64;
+            out = Some(e.q);
+        }
+        next = i + 1;
+        let out_q = out.expect("at least the tick itself");
+        arm.command(&out_q, &[0.0; 7])?;
+        previous = Some(out_q);
         f.cycles += 1;
     }
-    // Each waypoint is a stop of the motion: the arm, which lags its command (more so on a
-    // loaded host), comes closest to it while the motion dwells there.
-    f.worst_waypoint_error_rad = marks
-        .iter()
-        .map(|(k, w)| measured.iter().skip(*k).take(DWELL_MS + 1).map(|q| max_abs_diff(q, w)).fold(f64::INFINITY, f64::min))
-        .fold(0.0, f64::max);
     arm.release()?;
     let stats = arm.stats();
     let mut latency: Vec<u64> = stats.latency_ns.iter().map(|&l| l as u64).collect();
-    let p = condex_hw::rt::percentiles(&mut latency, &[0.5, 0.99]);
+    let p = condex_hw::rt::percentiles(&mut latency, &[50.0, 99.0]);
     f.latency_p50_us = p[0] as f64 * 1e-3;
     f.latency_p99_us = p[1] as f64 * 1e-3;
     f.success_rate = stats.success_rate.unwrap_or(0.0);
     f.missed_ms = stats.missed_ms;
-    Ok(f)
+    Ok((f, measured))
 }
 
 /// Homing, closing, opening, with the widths the hand reports.

@@ -6,17 +6,19 @@
 //!   [`condex_hw::Arm::read`] waits for the robot's next state (one a millisecond) and the
 //!   command for it goes back within the cycle. Motion runs as one joint position motion under
 //!   the robot's joint impedance controller, started on the first command and ended with
-//!   `motion_finished` when the loop stops commanding or the arm is dropped. After the loop's
-//!   limit enforcer, each command passes libfranka's rate limiter (`limit_rate_joint_positions`,
-//!   the jerk limit the enforcer does not know) against the robot's own last command, as
-//!   libfranka's callback loop does by default.
+//!   `motion_finished` when the loop stops commanding or the arm is dropped; it starts at the
+//!   robot's reference and blends into the loop's commands. After the loop's limit enforcer
+//!   (kept to [`arm::COMMAND_SCALE`] of the limits), each command passes libfranka's rate
+//!   limiter (`limit_rate_joint_positions`, the jerk limit the enforcer does not know) against
+//!   the robot's reference for the tick before, followed through late and unanswered ticks.
 //! - A reflex or a communication constraint violation is a [`condex_hw::HwError::Fault`]: the
 //!   loop stops commanding, the robot's error flags are logged by name, and nothing moves until
 //!   an operator runs the robot's error recovery ([`reset`], `condex hw reset franka`).
 //! - [`FrankaHand`] is a [`condex_hw::Gripper`]: homed at start, then move, grasp and stop on
 //!   worker threads (the hand's commands block for as long as the fingers move), with the
 //!   width and `is_grasped` from the hand's own state stream. It cannot sense in-hand rotation.
-//! - [`check`]: the self-test `condex hw check franka` runs.
+//! - [`check`]: the self-test `condex hw check franka` runs, and [`check::stream`], the motion
+//!   loop it shares with `condex bench franka`.
 
 pub mod arm;
 pub mod check;

@@ -35,7 +35,7 @@ impl Arm for BusArm {
     fn read(&mut self) -> Result<Option<JointReading>, HwError> {
         if let Some(s) = self.joint_state.latest().map_err(bus_error(ARM))? {
             // Stamped on receipt: staleness is judged on this host's clock.
-            self.last_joint = Some(JointReading { q: s.q, dq: s.dq, stamp_ns: condex_msgs::now_ns() });
+            self.last_joint = Some(JointReading { q: s.q, dq: s.dq, stamp_ns: condex_msgs::now_ns(), device_time_ns: None });
         }
         Ok(self.last_joint)
     }

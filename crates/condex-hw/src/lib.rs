@@ -44,6 +44,9 @@ pub struct JointReading {
     pub dq: Joints,
     /// When the reading arrived (CLOCK_MONOTONIC on this host).
     pub stamp_ns: u64,
+    /// The device's own clock at the reading, ns, for a device that paces the loop
+    /// ([`Arm::paces_loop`]: it advances one period a state); `None` for others.
+    pub device_time_ns: Option<u64>,
 }
 
 /// The gripper's sensors.
