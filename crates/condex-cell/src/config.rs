@@ -6,6 +6,7 @@ use crate::NodeName;
 use anyhow::{Context, Result, bail};
 use condex_control::ArmControlConfig;
 use condex_model::Method;
+use condex_motion::{GraspMotionConfig, RobotModel};
 use condex_sim::SimConfig;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use serde::{Deserialize, Serialize};
@@ -36,9 +37,12 @@ pub struct CellConfig {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ArmBackend {
-    /// The simulated Panda of the `sim-hw` node (`condex-hw-sim`).
+    /// The simulated arm of the `sim-hw` node (`condex-hw-sim`).
     #[default]
     Sim,
+    /// A Franka FR3 or Panda over FCI (`condex-hw-franka`), at `[hardware.franka]`; the
+    /// model is `robot.model`.
+    Franka,
 }
 
 /// The gripper's backend.
@@ -48,6 +52,8 @@ pub enum GripperBackend {
     /// The simulated parallel-jaw hand of the `sim-hw` node (`condex-hw-sim`).
     #[default]
     Sim,
+    /// The Franka Hand (`condex-hw-franka`), on the robot at `[hardware.franka]`.
+    Franka,
 }
 
 /// The depth camera's backend.
@@ -70,12 +76,28 @@ pub struct HardwareConfig {
     pub gripper: GripperBackend,
     #[serde(default)]
     pub camera: CameraBackend,
+    /// The Franka robot, for `arm = "franka"` or `gripper = "franka"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub franka: Option<FrankaConfig>,
     /// The simulation config whose `[gripper]` is the hand's geometry (shared by the
     /// simulator, the planner's sampler and the trajectory's openings: the hand that labeled
     /// the training data) and whose world the simulated devices run. Absent: the embedded
     /// `config/sim.toml`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sim_config: Option<PathBuf>,
+}
+
+/// `[hardware.franka]`: where the Franka robot is reached.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FrankaConfig {
+    /// The robot's FCI address, `HOST` or `HOST:PORT` (the control unit's network port, not
+    /// the arm base's).
+    pub host: String,
+    /// `enforce` (a real robot: a PREEMPT_RT kernel and SCHED_FIFO, or the arm refuses to
+    /// start) or `ignore` (a simulator).
+    #[serde(default)]
+    pub realtime: condex_hw_franka::Realtime,
 }
 
 impl HardwareConfig {
@@ -155,6 +177,10 @@ pub struct CalibrationConfig {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RobotConfig {
+    /// The arm's model (`panda` or `fr3`): its kinematics and limits, for the planner's IK,
+    /// the trajectories and the limit enforcer. Absent: `panda`.
+    #[serde(default)]
+    pub model: RobotModel,
     pub world_from_base_translation_m: [f64; 3],
     pub world_from_base_rpy_rad: [f64; 3],
 }
@@ -233,6 +259,11 @@ pub struct TrajectoryConfig {
     pub grasp_force_n: f64,
     pub gripper_speed_m_s: f64,
     pub realtime_priority: i32,
+    /// `[trajectory.motion]`: how a pick moves (`condex_motion::GraspMotionConfig`: the
+    /// approach and lift, the shares of the joint limits, the holds, the place). Absent
+    /// fields: its defaults.
+    #[serde(default)]
+    pub motion: GraspMotionConfig,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -349,6 +380,7 @@ impl CellConfig {
         }
         let a = &self.arm_control;
         range("arm_control.rate_hz", a.rate_hz, 100.0, 4000.0)?;
+        self.validate_hardware()?;
         range("arm_control.spin_us", a.spin_us as f64, 0.0, 1000.0)?;
         range("arm_control.realtime_priority", a.realtime_priority as f64, 0.0, 99.0)?;
         range("arm_control.setpoint_timeout_ms", a.setpoint_timeout_ms as f64, 2.0, 500.0)?;
@@ -383,6 +415,7 @@ impl CellConfig {
         range("trajectory.grasp_force_n", t.grasp_force_n, 1.0, a.max_gripper_force_n)?;
         range("trajectory.gripper_speed_m_s", t.gripper_speed_m_s, 0.001, 0.2)?;
         range("trajectory.realtime_priority", t.realtime_priority as f64, 0.0, 99.0)?;
+        t.motion.validate().map_err(|e| anyhow::anyhow!("section `[trajectory.motion]`: {e}"))?;
         let s = &self.sim_hw;
         range("sim_hw.rate_hz", s.rate_hz, 100.0, 4000.0)?;
         range("sim_hw.spin_us", s.spin_us as f64, 0.0, 1000.0)?;
@@ -398,6 +431,31 @@ impl CellConfig {
             bail!("field `sim_hw.object_categories`: {c:?} is not a Letters category ({})", categories.join(", "));
         }
         range("sim_hw.object_instance", s.object_instance as f64, 0.0, 1000.0)?;
+        Ok(())
+    }
+
+    /// The combinations of `[hardware]` the cell can run.
+    fn validate_hardware(&self) -> Result<()> {
+        let h = &self.hardware;
+        let franka = h.arm == ArmBackend::Franka || h.gripper == GripperBackend::Franka;
+        match &h.franka {
+            None if franka => {
+                bail!("section `[hardware.franka]` is missing: arm or gripper = \"franka\" needs `host = \"<the robot's FCI address>\"`")
+            }
+            Some(f) if f.host.trim().is_empty() => bail!("field `hardware.franka.host`: give the robot's FCI address (HOST or HOST:PORT)"),
+            _ => {}
+        }
+        if h.arm == ArmBackend::Franka && self.arm_control.rate_hz != 1000.0 {
+            bail!(
+                "field `arm_control.rate_hz`: {} with hardware.arm = \"franka\": a Franka sends its state at 1000 Hz and paces the loop; set 1000",
+                self.arm_control.rate_hz
+            );
+        }
+        if h.gripper == GripperBackend::Franka && h.arm == ArmBackend::Sim {
+            bail!(
+                "section `[hardware]`: gripper = \"franka\" with arm = \"sim\": the Franka Hand is on a Franka arm; use arm = \"franka\" or gripper = \"sim\""
+            );
+        }
         Ok(())
     }
 
@@ -467,5 +525,47 @@ mod tests {
         let back: CellConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
         assert_eq!(back.launcher.order, c.launcher.order);
         assert_eq!(back.launcher.restart, c.launcher.restart);
+    }
+
+    const FRANKA_TOML: &str = include_str!("../../../config/cell-franka.toml");
+
+    fn franka_error(text: &str) -> String {
+        assert_ne!(text, FRANKA_TOML, "the test changed nothing");
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("cell-franka.toml");
+        std::fs::write(&p, text).unwrap();
+        format!("{:#}", CellConfig::load(Some(&p)).unwrap_err())
+    }
+
+    #[test]
+    fn the_franka_config_is_valid_and_picks_the_fr3_and_its_hand() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("cell-franka.toml");
+        std::fs::write(&p, FRANKA_TOML).unwrap();
+        let c = CellConfig::load(Some(&p)).unwrap();
+        assert_eq!((c.hardware.arm, c.hardware.gripper), (ArmBackend::Franka, GripperBackend::Franka));
+        assert_eq!(c.robot.model, RobotModel::Fr3);
+        let f = c.hardware.franka.as_ref().unwrap();
+        assert_eq!((f.host.as_str(), f.realtime), ("172.16.0.2", condex_hw_franka::Realtime::Enforce));
+        assert!(c.trajectory.motion.joint_scale.acceleration < 0.8, "within the enforcer's share on a Franka");
+        assert!(c.hardware.needs_sim_hw(), "the camera is still the simulated one");
+        // The embedded cell is the Panda's, and reads back its model.
+        assert_eq!(CellConfig::load(None).unwrap().robot.model, RobotModel::Panda);
+    }
+
+    #[test]
+    fn a_franka_cell_it_cannot_run_is_refused_naming_the_section() {
+        let start = FRANKA_TOML.find("\n[hardware.franka]").unwrap();
+        let end = FRANKA_TOML[start..].find("\n[bus]").unwrap() + start;
+        let e = franka_error(&format!("{}{}", &FRANKA_TOML[..start], &FRANKA_TOML[end..]));
+        assert!(e.contains("[hardware.franka]") && e.contains("host"), "{e}");
+        let e = franka_error(&FRANKA_TOML.replace("[arm_control]\nrate_hz = 1000.0", "[arm_control]\nrate_hz = 500.0"));
+        assert!(e.contains("arm_control.rate_hz") && e.contains("1000"), "{e}");
+        let e = franka_error(&FRANKA_TOML.replace("arm = \"franka\"", "arm = \"sim\""));
+        assert!(e.contains("gripper = \"franka\" with arm = \"sim\""), "{e}");
+        let e = franka_error(&FRANKA_TOML.replace("model = \"fr3\"", "model = \"ur5\""));
+        assert!(e.contains("robot.model") || e.contains("ur5"), "{e}");
+        let e = franka_error(&FRANKA_TOML.replace("realtime = \"enforce\"", "realtime = \"sometimes\""));
+        assert!(e.contains("hardware.franka.realtime") || e.contains("sometimes"), "{e}");
     }
 }

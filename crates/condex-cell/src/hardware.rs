@@ -3,7 +3,7 @@
 //! `condex-hw` trait. A new backend adds a variant to the enums of [`crate::config`] and an
 //! arm to the matches here; nothing else in the cell changes.
 
-use crate::config::{ArmBackend, CameraBackend, GripperBackend};
+use crate::config::{ArmBackend, CameraBackend, FrankaConfig, GripperBackend};
 use crate::nodes::NodeContext;
 use anyhow::{Context, Result};
 use condex_hw::{Arm, Camera, Gripper};
@@ -14,7 +14,17 @@ pub fn open_arm(ctx: &NodeContext) -> Result<Box<dyn Arm>> {
         ArmBackend::Sim => {
             Ok(Box::new(condex_hw_sim::BusArm::open(&ctx.bus, &ctx.topics).context("the simulated arm (hardware.arm = \"sim\")")?))
         }
+        ArmBackend::Franka => {
+            let f = franka(ctx)?;
+            let options = condex_hw_franka::ArmOptions { host: f.host.clone(), model: ctx.config.robot.model, realtime: f.realtime };
+            Ok(Box::new(condex_hw_franka::FrankaArm::open(&options).context("hardware.arm = \"franka\"")?))
+        }
     }
+}
+
+/// `[hardware.franka]` (the config check makes sure it is there when a device needs it).
+fn franka(ctx: &NodeContext) -> Result<&FrankaConfig> {
+    ctx.config.hardware.franka.as_ref().context("section `[hardware.franka]` is missing (host = \"<the robot's FCI address>\")")
 }
 
 /// The gripper of `hardware.gripper`.
@@ -22,6 +32,9 @@ pub fn open_gripper(ctx: &NodeContext) -> Result<Box<dyn Gripper>> {
     match ctx.config.hardware.gripper {
         GripperBackend::Sim => Ok(Box::new(
             condex_hw_sim::BusGripper::open(&ctx.bus, &ctx.topics).context("the simulated gripper (hardware.gripper = \"sim\")")?,
+        )),
+        GripperBackend::Franka => Ok(Box::new(
+            condex_hw_franka::FrankaHand::open(&franka(ctx)?.host, ctx.config.robot.model).context("hardware.gripper = \"franka\"")?,
         )),
     }
 }
@@ -41,5 +54,9 @@ pub fn describe_arm(ctx: &NodeContext) -> String {
         ArmBackend::Sim => {
             format!("hardware.arm = \"sim\": the sim-hw node's joint state on topic {:?}; is sim-hw running?", ctx.topics.hw_joint_state)
         }
+        ArmBackend::Franka => match &ctx.config.hardware.franka {
+            Some(f) => format!("hardware.arm = \"franka\": the {} at {} over FCI", ctx.config.robot.model, f.host),
+            None => "hardware.arm = \"franka\" without [hardware.franka]".into(),
+        },
     }
 }

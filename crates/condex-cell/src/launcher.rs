@@ -635,7 +635,7 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
 
 /// The arm at rest for the launcher: not braking, no motion phase, every joint still.
 pub fn resting(s: &ArmState) -> bool {
-    s.mode != ArmMode::Stopping.code() && s.phase == Phase::None.code() && s.dq.iter().all(|v| v.abs() < 1e-3)
+    s.mode != ArmMode::Stopping.code() && s.phase == Phase::None.code() && s.joints_still()
 }
 
 impl Cell {
@@ -668,7 +668,7 @@ impl Cell {
         })?;
         let start = Instant::now();
         while start.elapsed() < Duration::from_secs(5) {
-            if self.arm.latest()?.is_some_and(|s| s.dq.iter().all(|v| v.abs() < 1e-3)) {
+            if self.arm.latest()?.is_some_and(|s| s.joints_still()) {
                 tracing::info!("the arm is at rest (e-stopped)");
                 return Ok(());
             }

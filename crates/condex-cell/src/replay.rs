@@ -243,9 +243,11 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         );
     }
     let mut raw_pub = bus.publisher::<RawDepthFrame>(&topics.raw_depth, "camera_depth_optical_frame")?;
-    let mut arm_pub = bus.publisher::<ArmState>(&topics.arm_state, "panda_link0")?;
-    let mut gripper_pub = bus.publisher::<GripperState>(&topics.gripper_state, "panda_hand")?;
-    let mut outcome_pub = bus.publisher::<GraspOutcome>(&topics.grasp_outcome, "panda_link0")?;
+    let robot = config.robot.model.robot();
+    let base_frame = robot.frame_names().0;
+    let mut arm_pub = bus.publisher::<ArmState>(&topics.arm_state, base_frame)?;
+    let mut gripper_pub = bus.publisher::<GripperState>(&topics.gripper_state, config.robot.model.hand_frame())?;
+    let mut outcome_pub = bus.publisher::<GraspOutcome>(&topics.grasp_outcome, base_frame)?;
     let live_commands = bus.subscriber::<GraspCommand>(&topics.grasp_command)?;
 
     let mut readiness = Readiness::open(&bus, &topics)?;

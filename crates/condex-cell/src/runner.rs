@@ -5,7 +5,9 @@
 //! [`Flow::Stop`], then stopped (it says what it did). The runner owns what every node
 //! shares:
 //! - the pace: a [`Ticker`] (absolute deadlines) for fixed-rate nodes, with the node's
-//!   real-time priority; a self-paced node waits for its own inputs inside `step`;
+//!   real-time priority; a device-paced node (arm-control on a robot that streams its state)
+//!   waits for the device inside `step`, steps back to back; a self-paced node waits for its
+//!   own inputs inside `step`;
 //! - readiness, as a message on the bus: the node's first heartbeat, sent as soon as it is
 //!   open, says [`NodeState::Running`] (the launcher waits for it), then one a second;
 //! - dead-peer reaping, once a second;
@@ -27,6 +29,11 @@ pub enum Pace {
     Fixed { period_s: f64, spin_us: u64, late: Late, realtime_priority: i32 },
     /// `step` waits for the node's own inputs (for at most about 100 ms) and returns.
     SelfPaced,
+    /// `step` waits for a device that sends its state every cycle (a robot's 1 kHz state
+    /// stream) and answers it: the steps run back to back, the thread at SCHED_FIFO
+    /// `realtime_priority`, and the device's clock is the loop's. Missed cycles are the
+    /// device's to count.
+    Device { realtime_priority: i32 },
 }
 
 /// What a fixed-rate loop does with deadlines it missed.
@@ -155,7 +162,7 @@ pub fn run<N: Node>(ctx: NodeContext) -> Result<()> {
         return Ok(());
     };
     let pace = node.pace();
-    if let Pace::Fixed { realtime_priority, .. } = pace {
+    if let Pace::Fixed { realtime_priority, .. } | Pace::Device { realtime_priority } = pace {
         realtime(realtime_priority);
     }
     housekeeping.announce(&ctx.bus, NodeState::Running, &mut telemetry);
@@ -183,6 +190,23 @@ pub fn run<N: Node>(ctx: NodeContext) -> Result<()> {
                     Err(e) => break Err(e),
                 }
                 housekeeping.tick(&ctx.bus, deadline_ns, &mut telemetry);
+            }
+        }
+        Pace::Device { .. } => {
+            let mut cycle = 0u64;
+            loop {
+                cycle += 1;
+                // SIGINT/SIGTERM are looked for every 16 steps (about 16 ms).
+                if cycle.is_multiple_of(16) && ctx.bus.termination_requested() {
+                    break Ok(());
+                }
+                let now = now_ns();
+                match node.step(&ctx, Tick { deadline_ns: now, late_ns: 0, cycle, overruns: 0 }, &mut telemetry) {
+                    Ok(Flow::Continue) => {}
+                    Ok(Flow::Stop) => break Ok(()),
+                    Err(e) => break Err(e),
+                }
+                housekeeping.tick(&ctx.bus, now, &mut telemetry);
             }
         }
         Pace::SelfPaced => {

@@ -84,10 +84,11 @@ impl Robot {
 
 /// One of the robot models shipped with this crate, as named in configuration files
 /// (`"panda"`, `"fr3"`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RobotModel {
     /// The Franka Emika Panda ([`Robot::panda`], [`PANDA_URDF`]).
+    #[default]
     Panda,
     /// The Franka Research 3 ([`Robot::fr3`], [`FR3_URDF`]).
     Fr3,
@@ -110,6 +111,15 @@ impl RobotModel {
         match self {
             RobotModel::Panda => "panda",
             RobotModel::Fr3 => "fr3",
+        }
+    }
+
+    /// The frame of the hand's body (the link between the flange and the TCP): the frame of
+    /// gripper messages.
+    pub fn hand_frame(self) -> &'static str {
+        match self {
+            RobotModel::Panda => "panda_hand",
+            RobotModel::Fr3 => "fr3_hand",
         }
     }
 

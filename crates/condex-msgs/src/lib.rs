@@ -326,6 +326,18 @@ pub struct ArmState {
     pub resets: u64,
 }
 
+impl ArmState {
+    /// The largest measured joint speed of an arm counted as still, rad/s: above a real arm's
+    /// velocity noise at rest (a few mrad/s on a Franka) and franka-sim's joint 7, which dithers
+    /// at +-0.08 rad/s (+-0.0001 rad) when held.
+    pub const STILL_VELOCITY_RAD_S: f64 = 0.1;
+
+    /// Whether every joint's measured speed is below [`ArmState::STILL_VELOCITY_RAD_S`].
+    pub fn joints_still(&self) -> bool {
+        self.dq.iter().all(|v| v.abs() < Self::STILL_VELOCITY_RAD_S)
+    }
+}
+
 /// A chunk of 1 kHz joint position setpoints: sample `i` is due at `t0_ns + i * dt_ns`.
 /// The trajectory node sends chunks ahead of time, overlapping, so arm-control always holds
 /// the next milliseconds of the motion and two 1 kHz loops on different clocks need not meet.

@@ -1,7 +1,8 @@
 //! The `arm-control` node: [`condex_control::ArmLoop`] at 1 kHz between the planners and the
 //! hardware the `[hardware]` section picks, with its inputs and outputs on the bus.
 //!
-//! Each cycle (absolute deadlines, sleep then spin): take the e-stop messages, the grasp
+//! Each cycle (on absolute deadlines, sleep then spin, or, for an arm whose state stream paces
+//! the loop such as a Franka, on each state the robot sends): take the e-stop messages, the grasp
 //! commands and the newest setpoint chunk and gripper command, run the loop (the limit
 //! enforcer is the last step before the hardware), publish `ArmState` and `GripperState`,
 //! and on the cycle a grasp's lift ends, its `GraspOutcome` with the crop and gripper depth
@@ -15,7 +16,6 @@ use anyhow::{Context, Result};
 use condex_bus::{Publisher, Subscriber};
 use condex_control::ArmLoop;
 use condex_hw::{Arm, Gripper, GripperSetpoint};
-use condex_motion::Robot;
 use condex_msgs::{ArmState, EStop, GraspCommand, GraspOutcome, GripperCommand, GripperState, JointSetpoints, Pose};
 
 pub struct ArmControl {
@@ -48,12 +48,13 @@ impl Node for ArmControl {
         let gripper_commands = ctx.bus.subscriber::<GripperCommand>(&ctx.topics.gripper_command)?;
         let grasp_commands = ctx.bus.subscriber::<GraspCommand>(&ctx.topics.grasp_command)?;
         let estop = ctx.bus.subscriber::<EStop>(&ctx.topics.estop)?;
-        let arm_state = ctx.bus.publisher::<ArmState>(&ctx.topics.arm_state, "panda_link0")?;
-        let gripper_state = ctx.bus.publisher::<GripperState>(&ctx.topics.gripper_state, "panda_hand")?;
-        let outcomes = ctx.bus.publisher::<GraspOutcome>(&ctx.topics.grasp_outcome, "panda_link0")?;
+        let arm_state = ctx.bus.publisher::<ArmState>(&ctx.topics.arm_state, ctx.base_frame())?;
+        let gripper_state = ctx.bus.publisher::<GripperState>(&ctx.topics.gripper_state, ctx.hand_frame())?;
+        let outcomes = ctx.bus.publisher::<GraspOutcome>(&ctx.topics.grasp_outcome, ctx.base_frame())?;
         // The controller starts where the arm is: it waits for the arm's first reading.
-        let started = ArmLoop::start(arm, gripper, Robot::panda(), cfg, ctx.sim.gripper.max_opening_m, || ctx.bus.termination_requested())
-            .with_context(|| format!("starting the arm ({})", hardware::describe_arm(ctx)))?;
+        let started =
+            ArmLoop::start(arm, gripper, ctx.robot.clone(), cfg, ctx.sim.gripper.max_opening_m, || ctx.bus.termination_requested())
+                .with_context(|| format!("starting the arm ({})", hardware::describe_arm(ctx)))?;
         let Some(arm_loop) = started else { return Ok(None) };
         Ok(Some(Self {
             arm_loop,
@@ -74,6 +75,10 @@ impl Node for ArmControl {
     }
 
     fn pace(&self) -> Pace {
+        if self.arm_loop.arm().paces_loop() {
+            // A robot that sends its state every cycle: each step waits for it in `Arm::read`.
+            return Pace::Device { realtime_priority: self.realtime_priority };
+        }
         Pace::Fixed { period_s: 1.0 / self.rate_hz, spin_us: self.spin_us, late: Late::Skip, realtime_priority: self.realtime_priority }
     }
 

@@ -84,7 +84,7 @@ enum State {
 
 /// The arm at rest: idle, no motion phase, every joint still.
 pub fn resting(s: &ArmState) -> bool {
-    s.mode == ArmMode::Idle.code() && s.phase == Phase::None.code() && s.dq.iter().all(|v| v.abs() < 1e-3)
+    s.mode == ArmMode::Idle.code() && s.phase == Phase::None.code() && s.joints_still()
 }
 
 /// An outcome message as the planner reads it.
@@ -140,8 +140,8 @@ impl Node for GraspPlanner {
             frames: ctx.bus.subscriber::<DepthFrame>(&ctx.topics.depth)?,
             outcomes: ctx.bus.subscriber::<GraspOutcome>(&ctx.topics.grasp_outcome)?,
             arm: ctx.bus.subscriber::<ArmState>(&ctx.topics.arm_state)?,
-            commands: ctx.bus.publisher(&ctx.topics.grasp_command, "panda_link0")?,
-            scored: ctx.bus.publisher(&ctx.topics.grasp_candidates, "panda_link0")?,
+            commands: ctx.bus.publisher(&ctx.topics.grasp_command, ctx.base_frame())?,
+            scored: ctx.bus.publisher(&ctx.topics.grasp_candidates, ctx.base_frame())?,
             waitset: ctx.bus.waitset()?,
             progress: Progress::default(),
             next_grasp_id: 1,

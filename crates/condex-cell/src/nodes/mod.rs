@@ -13,6 +13,7 @@ use crate::config::CellConfig;
 use crate::runner;
 use anyhow::Result;
 use condex_bus::{Bus, Topics};
+use condex_motion::Robot;
 use condex_sim::SimConfig;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
@@ -79,12 +80,24 @@ pub struct NodeContext {
     /// The simulation config of `hardware.sim_config`: the hand's geometry, and the world
     /// of the simulated devices.
     pub sim: SimConfig,
+    /// The arm's model (`robot.model`): kinematics and limits.
+    pub robot: Robot,
     /// `--bridge` and `--record`.
     pub bridge_config: Option<PathBuf>,
     pub record: Option<PathBuf>,
 }
 
 impl NodeContext {
+    /// The frame of arm messages (the robot's base link, e.g. `fr3_link0`).
+    pub fn base_frame(&self) -> &str {
+        self.robot.frame_names().0
+    }
+
+    /// The frame of gripper messages (the hand's link, e.g. `fr3_hand`).
+    pub fn hand_frame(&self) -> &'static str {
+        self.config.robot.model.hand_frame()
+    }
+
     pub fn open(a: &NodeArgs) -> Result<Self> {
         let mut config = CellConfig::load(a.config.as_deref())?;
         if let Some(ns) = &a.namespace {
@@ -94,7 +107,8 @@ impl NodeContext {
         let topics = Topics::load(a.topics.as_deref())?;
         let sim = config.hardware.load_sim_config()?;
         let bus = Bus::open(a.name.as_str(), &config.bus.namespace)?;
-        Ok(Self { config, topics, bus, sim, bridge_config: a.bridge.clone(), record: a.record.clone() })
+        let robot = config.robot.model.robot();
+        Ok(Self { config, topics, bus, sim, robot, bridge_config: a.bridge.clone(), record: a.record.clone() })
     }
 }
 

@@ -278,7 +278,7 @@ impl Node for RecorderNode {
             .and_then(|f| f.mount_transform(hand_eye))
             .with_context(|| format!("the hand-eye calibration (field `calibration.hand_eye` = {})", hand_eye.display()))?;
         let camera_frame = "camera_depth_optical_frame".to_string();
-        let base_frame = "panda_link0".to_string();
+        let base_frame = ctx.base_frame().to_string();
 
         let mut specs = Vec::new();
         let mut taps: Vec<Box<dyn Tap>> = Vec::new();

@@ -4,16 +4,18 @@
 //! publishes raw u16 depth frames, written in place in shared memory. No joint command for
 //! `hold_after_ms` and the arm holds still. An object that leaves the table is put back; the
 //! next object is placed once the arm is back home after the last attempt on the current one.
+//! With a real arm and gripper, only the camera and the object are simulated: no physics
+//! loop, and the next object is placed as soon as the last attempt on the current one ends.
 
 use super::NodeContext;
-use crate::config::SimHwConfig;
+use crate::config::{ArmBackend, GripperBackend, SimHwConfig};
 use crate::runner::{Flow, Late, Node, Pace, Telemetry, Tick};
 use anyhow::{Context, Result};
 use condex_bus::{Bus, Publisher, Subscriber};
 use condex_hw::GripperSetpoint;
 use condex_hw::rt::Ticker;
 use condex_hw_sim::{SimCamera, SimHardware};
-use condex_motion::{Joints, Robot};
+use condex_motion::Joints;
 use condex_msgs::{GraspOutcome, GripperCommand, GripperState, JointCommand, JointState, RawDepthFrame};
 use condex_sim::collect::Collector;
 use condex_sim::render::Mesh;
@@ -63,6 +65,30 @@ pub struct SimHw {
     swap_pending: bool,
     still_cycles: u32,
     failed_since_placed: bool,
+    /// Neither the arm nor the gripper is simulated: only the camera and the object, with no
+    /// 1 kHz physics (a real arm is not in the simulated world).
+    camera_only: bool,
+}
+
+/// The bookkeeping rate of a camera-only `sim-hw`, Hz.
+const CAMERA_ONLY_RATE_HZ: f64 = 100.0;
+
+impl SimHw {
+    /// The camera's object with a real arm: after a success or the last failed attempt, the
+    /// next object takes the table at once (the real arm holds the last one).
+    fn camera_only_step(&mut self) -> Result<Flow> {
+        while let Some(o) = self.outcomes.receive()? {
+            if o.success == 1 || o.attempt >= self.max_attempts {
+                self.object_index += 1;
+                self.object = configured_object(&self.cfg, &self.sim, self.object_index)?;
+                self.placement = Collector::placement(&self.object);
+                self.hw.set_object(&self.object, &self.placement);
+                *self.scene.lock().expect("scene lock") = self.hw.world().object_mesh_in_world();
+                tracing::info!("object {} on the table", self.object.name);
+            }
+        }
+        Ok(Flow::Continue)
+    }
 }
 
 impl Node for SimHw {
@@ -71,7 +97,7 @@ impl Node for SimHw {
     fn open(ctx: &NodeContext) -> Result<Option<Self>> {
         let cfg = ctx.config.sim_hw.clone();
         let sim = ctx.sim.clone();
-        let robot = Robot::panda();
+        let robot = ctx.robot.clone();
         let home = robot.home();
         let dt_s = 1.0 / cfg.rate_hz;
         let mut hw = SimHardware::new(&sim, robot, ctx.config.world_from_base(), home, dt_s, cfg.hold_after_ms);
@@ -82,8 +108,8 @@ impl Node for SimHw {
         let outcomes = ctx.bus.subscriber::<GraspOutcome>(&ctx.topics.grasp_outcome)?;
         let commands = ctx.bus.subscriber::<JointCommand>(&ctx.topics.hw_joint_command)?;
         let gripper_commands = ctx.bus.subscriber::<GripperCommand>(&ctx.topics.hw_gripper_command)?;
-        let joint_state = ctx.bus.publisher::<JointState>(&ctx.topics.hw_joint_state, "panda_link0")?;
-        let gripper_state = ctx.bus.publisher::<GripperState>(&ctx.topics.hw_gripper_state, "panda_hand")?;
+        let joint_state = ctx.bus.publisher::<JointState>(&ctx.topics.hw_joint_state, ctx.base_frame())?;
+        let gripper_state = ctx.bus.publisher::<GripperState>(&ctx.topics.hw_gripper_state, ctx.hand_frame())?;
 
         // The camera renders on its own thread (1.6 ms a frame would break the 1 kHz loop).
         let scene: Arc<Mutex<Option<Mesh>>> = Arc::new(Mutex::new(hw.world().object_mesh_in_world()));
@@ -127,10 +153,14 @@ impl Node for SimHw {
             swap_pending: false,
             still_cycles: 0,
             failed_since_placed: false,
+            camera_only: ctx.config.hardware.arm != ArmBackend::Sim && ctx.config.hardware.gripper != GripperBackend::Sim,
         }))
     }
 
     fn pace(&self) -> Pace {
+        if self.camera_only {
+            return Pace::Fixed { period_s: 1.0 / CAMERA_ONLY_RATE_HZ, spin_us: 0, late: Late::Skip, realtime_priority: 0 };
+        }
         Pace::Fixed {
             period_s: 1.0 / self.cfg.rate_hz,
             spin_us: self.cfg.spin_us,
@@ -140,6 +170,9 @@ impl Node for SimHw {
     }
 
     fn step(&mut self, _ctx: &NodeContext, tick: Tick, _telemetry: &mut Telemetry) -> Result<Flow> {
+        if self.camera_only {
+            return self.camera_only_step();
+        }
         let cycle = tick.cycle;
         let command = self.commands.latest()?;
         if let Some(g) = self.gripper_commands.latest()? {

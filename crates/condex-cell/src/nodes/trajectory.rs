@@ -41,17 +41,17 @@ impl Node for Trajectory {
 
     fn open(ctx: &NodeContext) -> Result<Option<Self>> {
         let cfg = ctx.config.trajectory.clone();
-        let motion = GraspMotionConfig::default();
+        let motion = cfg.motion.clone();
         let dt_ns = (motion.dt_s * 1e9).round() as u64;
         let lookahead = (cfg.lookahead_ms * 1_000_000 / dt_ns).clamp(1, SETPOINT_CHUNK as u64) as usize;
         Ok(Some(Self {
-            robot: Robot::panda(),
+            robot: ctx.robot.clone(),
             motion,
             hand: ctx.sim.gripper.clone(),
             commands: ctx.bus.subscriber::<GraspCommand>(&ctx.topics.grasp_command)?,
             arm_state: ctx.bus.subscriber::<ArmState>(&ctx.topics.arm_state)?,
-            setpoints: ctx.bus.publisher::<JointSetpoints>(&ctx.topics.setpoints, "panda_link0")?,
-            gripper: ctx.bus.publisher::<GripperCommand>(&ctx.topics.gripper_command, "panda_hand")?,
+            setpoints: ctx.bus.publisher::<JointSetpoints>(&ctx.topics.setpoints, ctx.base_frame())?,
+            gripper: ctx.bus.publisher::<GripperCommand>(&ctx.topics.gripper_command, ctx.hand_frame())?,
             dt_ns,
             lookahead,
             latest_state: None,
