@@ -5,6 +5,7 @@
 pub mod bridge;
 pub mod cell;
 pub mod control;
+pub mod franka;
 pub mod ipc;
 pub mod model;
 pub mod record;

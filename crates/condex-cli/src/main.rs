@@ -167,6 +167,9 @@ enum BenchCommand {
     Bridge(bench::bridge::BenchBridgeArgs),
     /// The recorder under a cell's traffic: MB/s written, compression, CPU share, drops.
     Record(bench::record::BenchRecordArgs),
+    /// A Franka (or franka-sim) at the robot's pace for a minute with the planner scoring
+    /// beside it: command success rate, missed ticks, state-to-command time, tracking error.
+    Franka(bench::franka::BenchFrankaArgs),
 }
 
 /// Keeps the network's large tensors (several MB per layer at a planner's batch) in the heap:
@@ -204,6 +207,7 @@ fn main() {
         Command::Bench { command: BenchCommand::Cell(a) } => bench::cell::run(&a),
         Command::Bench { command: BenchCommand::Record(a) } => bench::record::run(&a),
         Command::Bench { command: BenchCommand::Bridge(a) } => bench::bridge::run(&a),
+        Command::Bench { command: BenchCommand::Franka(a) } => bench::franka::run(&a),
         Command::Demo(a) => demo::run(&a),
         Command::Train(a) => train::run(&a),
         Command::Eval(a) => eval::run(&a),
