@@ -34,6 +34,13 @@ pub struct Topics {
     pub hw_gripper_state: String,
     pub heartbeat: String,
     pub estop: String,
+    /// Absent in topics files from before it: `grasp/new_object`.
+    #[serde(default = "default_new_object")]
+    pub new_object: String,
+}
+
+fn default_new_object() -> String {
+    "grasp/new_object".into()
 }
 
 impl Default for Topics {
@@ -60,7 +67,7 @@ impl Topics {
         Ok(t)
     }
 
-    pub fn all(&self) -> [(&'static str, &str); 15] {
+    pub fn all(&self) -> [(&'static str, &str); 16] {
         [
             ("raw_depth", &self.raw_depth),
             ("depth", &self.depth),
@@ -77,6 +84,7 @@ impl Topics {
             ("hw_gripper_state", &self.hw_gripper_state),
             ("heartbeat", &self.heartbeat),
             ("estop", &self.estop),
+            ("new_object", &self.new_object),
         ]
     }
 

@@ -245,6 +245,11 @@ pub struct GraspPlannerConfig {
     pub cem_elite_fraction: f64,
     pub cem_samples: usize,
     pub max_attempts: u32,
+    /// When a new context starts: `per-object` (after a success or `max_attempts` failures,
+    /// and when told) or `operator` (only when told: `condex cell new-object`). Absent:
+    /// `per-object`.
+    #[serde(default)]
+    pub context_rule: condex_planner::ContextRule,
     pub settle_ms: u64,
     pub grasp_timeout_s: u64,
     pub seed: u64,

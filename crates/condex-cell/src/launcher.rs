@@ -591,6 +591,7 @@ impl Cell {
             "run_id": plan.run_id,
             "planner": planner,
             "policy": plan.config.grasp_planner.policy,
+            "context_rule": plan.config.grasp_planner.context_rule,
             "objects_requested": plan.objects,
             "summary": summary,
             "grasps": self.grasps,
@@ -601,7 +602,11 @@ impl Cell {
         let summary_path = plan.run_dir.join("summary.json");
         std::fs::write(&summary_path, serde_json::to_string_pretty(&json)?)
             .with_context(|| format!("writing {}", summary_path.display()))?;
-        println!("summary ({planner} planner, {}):", summary_path.display());
+        println!(
+            "summary ({planner} planner, context rule {}, {}):",
+            plan.config.grasp_planner.context_rule.name(),
+            summary_path.display()
+        );
         for line in summary.lines() {
             println!("{line}");
         }

@@ -4,7 +4,7 @@
 //! readiness on the bus, termination, telemetry failures), the cell config
 //! ([`config::CellConfig`], whose `[hardware]` section picks each device's backend, turned
 //! into devices by [`hardware`] alone), the launcher (`condex cell up`: preflight, start,
-//! supervise, shutdown) and hardware-in-the-loop replay.
+//! supervise, shutdown), the operator's `cell new-object` and hardware-in-the-loop replay.
 //!
 //! | node | in | out |
 //! | --- | --- | --- |
@@ -26,6 +26,7 @@ pub mod config;
 pub mod hardware;
 pub mod launcher;
 pub mod nodes;
+pub mod operator;
 pub mod process;
 pub mod replay;
 pub mod runner;

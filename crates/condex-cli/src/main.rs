@@ -133,6 +133,9 @@ enum CellCommand {
     /// Start the cell (the simulated one on the embedded defaults), grasp `--objects` objects
     /// with regrasping, stop with the arm at rest and print the summary.
     Up(launcher::CellUpArgs),
+    /// Tell a running cell's planner that a new object is on the table: its grasps start a
+    /// new context (grasp_planner.context_rule).
+    NewObject(condex_cell::operator::NewObjectArgs),
 }
 
 #[derive(Subcommand)]
@@ -213,6 +216,7 @@ fn main() {
         Command::Eval(a) => eval::run(&a),
         Command::Node(a) => nodes::run(&a),
         Command::Cell { command: CellCommand::Up(a) } => launcher::up(&a),
+        Command::Cell { command: CellCommand::NewObject(a) } => condex_cell::operator::new_object(&a),
         Command::Calibrate { command: CalibrateCommand::HandEye(a) } => calibrate::hand_eye(&a),
         Command::Record { command: RecordCommand::Info(a) } => record::info(&a),
         Command::Replay(a) => replay::run(&a),

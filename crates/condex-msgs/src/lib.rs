@@ -531,6 +531,15 @@ pub struct EStop {
     pub reason: Name,
 }
 
+/// A new object is on the table (the operator says so): the planner starts a new context.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+pub struct NewObject {
+    pub header: Header,
+    /// Who or what said so (`operator`, a script's name).
+    pub reason: Name,
+}
+
 /// Hardware joint command (arm-control -> the `Arm` backend), one per 1 kHz cycle.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Serialize, Deserialize)]
@@ -672,6 +681,9 @@ message!(Heartbeat, 9, |s| {
 message!(EStop, 10, 1, |s| {
     bool_byte("EStop", "engaged", s.engaged)?;
     s.reason.validate("EStop", "reason")?;
+});
+message!(NewObject, 14, |s| {
+    s.reason.validate("NewObject", "reason")?;
 });
 message!(JointCommand, 11, |s| {
     finite("JointCommand", "q", &s.q)?;

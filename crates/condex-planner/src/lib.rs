@@ -355,6 +355,30 @@ pub struct Outcome<'a> {
     pub grasp_in_base: Isometry3<f64>,
 }
 
+/// When the planner starts a new context (a new object). A real cell has no simulator to say
+/// which object is on the table: either the attempts rule stands in for it, or the operator
+/// says so.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ContextRule {
+    /// After a success or `max_attempts` failures (the simulated cell places its next object
+    /// then), and whenever the operator says so.
+    #[default]
+    PerObject,
+    /// Only when the operator says so (`condex cell new-object`): the same object grasped
+    /// again and again with its context accumulating, as in the paper's real-robot trials.
+    Operator,
+}
+
+impl ContextRule {
+    pub fn name(self) -> &'static str {
+        match self {
+            ContextRule::PerObject => "per-object",
+            ContextRule::Operator => "operator",
+        }
+    }
+}
+
 /// The object being grasped and its attempts so far, rebuilt from the outcomes.
 #[derive(Debug, PartialEq)]
 pub struct Progress {
@@ -372,8 +396,9 @@ impl Default for Progress {
 
 impl Progress {
     /// Applies an outcome not seen before (older grasp ids are ignored) to the progress and
-    /// the planner's context. Returns whether it was new.
-    pub fn apply(&mut self, planner: &mut Planner, o: &Outcome, max_attempts: u32) -> Result<bool> {
+    /// the planner's context; under [`ContextRule::PerObject`] a success or the last allowed
+    /// failure then starts the next object. Returns whether it was new.
+    pub fn apply(&mut self, planner: &mut Planner, o: &Outcome, max_attempts: u32, rule: ContextRule) -> Result<bool> {
         if o.grasp_id <= self.last_grasp_id {
             return Ok(false);
         }
@@ -390,14 +415,19 @@ impl Progress {
         }
         self.attempts = o.attempt;
         planner.add_outcome(o.crop, o.depth_m, o.success, &o.grasp_in_base)?;
-        if o.success || o.attempt >= max_attempts {
+        if rule == ContextRule::PerObject && (o.success || o.attempt >= max_attempts) {
             if !o.success {
                 tracing::warn!(object_id = o.object_id, "giving up on the object after {} attempts", o.attempt);
             }
-            self.object_id += 1;
-            self.attempts = 0;
-            planner.reset()?;
+            self.new_object(planner)?;
         }
         Ok(true)
+    }
+
+    /// A new object: its grasps start with an empty context.
+    pub fn new_object(&mut self, planner: &mut Planner) -> Result<()> {
+        self.object_id += 1;
+        self.attempts = 0;
+        planner.reset()
     }
 }

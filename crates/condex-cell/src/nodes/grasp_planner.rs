@@ -17,8 +17,8 @@ use condex_camera::CameraCalibration;
 use condex_camera::DepthImage;
 use condex_camera::hand_eye::{CameraMount, HandEyeFile};
 use condex_model::{Method, Model};
-use condex_msgs::{ArmMode, ArmState, DepthFrame, GraspCandidates, GraspCommand, GraspOutcome, Phase, Pose, now_ns};
-use condex_planner::{Outcome, Planner, Policy, Progress};
+use condex_msgs::{ArmMode, ArmState, DepthFrame, GraspCandidates, GraspCommand, GraspOutcome, NewObject, Phase, Pose, now_ns};
+use condex_planner::{ContextRule, Outcome, Planner, Policy, Progress};
 use iceoryx2::prelude::CallbackProgression;
 use std::time::{Duration, Instant};
 
@@ -106,6 +106,7 @@ pub struct GraspPlanner {
     mount: CameraMount,
     frames: Subscriber<DepthFrame>,
     outcomes: Subscriber<GraspOutcome>,
+    new_objects: Subscriber<NewObject>,
     arm: Subscriber<ArmState>,
     commands: Publisher<GraspCommand>,
     scored: Publisher<GraspCandidates>,
@@ -128,17 +129,22 @@ impl Node for GraspPlanner {
         let precision = if setup.model.net.amx_inference() { "bf16 on AMX tiles" } else { "f32" };
         let planner = Planner::new(setup.model, &setup.camera, &ctx.sim.gripper, ctx.sim.sampler, policy, cfg.num_candidates, cfg.seed)?;
         tracing::info!(
-            "{} planner, {:?}, {} candidates per frame scored in {precision}, up to {} attempts per object",
+            "{} planner, {:?}, {} candidates per frame scored in {precision}, {}",
             method.name(),
             policy,
             cfg.num_candidates,
-            cfg.max_attempts
+            match cfg.context_rule {
+                ContextRule::PerObject => format!("a new context after a success or {} attempts, or when told", cfg.max_attempts),
+                ContextRule::Operator =>
+                    format!("a new context only when told (`condex cell new-object`, topic {:?})", ctx.topics.new_object),
+            }
         );
         Ok(Some(Self {
             planner,
             mount: setup.mount,
             frames: ctx.bus.subscriber::<DepthFrame>(&ctx.topics.depth)?,
             outcomes: ctx.bus.subscriber::<GraspOutcome>(&ctx.topics.grasp_outcome)?,
+            new_objects: ctx.bus.subscriber::<NewObject>(&ctx.topics.new_object)?,
             arm: ctx.bus.subscriber::<ArmState>(&ctx.topics.arm_state)?,
             commands: ctx.bus.publisher(&ctx.topics.grasp_command, ctx.base_frame())?,
             scored: ctx.bus.publisher(&ctx.topics.grasp_candidates, ctx.base_frame())?,
@@ -165,7 +171,7 @@ impl Node for GraspPlanner {
         let now = now_ns();
         while let Some(o) = self.outcomes.receive()? {
             let resumed = !matches!(self.state, State::Executing { .. }) && o.grasp_id >= self.next_grasp_id;
-            if !self.progress.apply(&mut self.planner, &outcome_of(&o), self.cfg.max_attempts)? {
+            if !self.progress.apply(&mut self.planner, &outcome_of(&o), self.cfg.max_attempts, self.cfg.context_rule)? {
                 continue;
             }
             self.next_grasp_id = self.next_grasp_id.max(o.grasp_id + 1);
@@ -186,6 +192,11 @@ impl Node for GraspPlanner {
                 "outcome"
             );
             self.state = State::WaitIdle { idle_since: None };
+        }
+        // After the outcomes: an operator's "new object" ends the context they built.
+        while let Some(n) = self.new_objects.receive()? {
+            self.progress.new_object(&mut self.planner)?;
+            tracing::info!(object_id = self.progress.object_id, reason = n.reason.as_str(), "a new object: its grasps start a new context");
         }
         // The newest arm state (the last one seen when nothing new arrived since).
         if let Some(s) = self.arm.latest()? {
@@ -406,7 +417,7 @@ mod tests {
         let first = p.plan(&image, &base_from_camera).unwrap().unwrap();
         let failed = first[0].clone();
         let mut progress = Progress::default();
-        assert!(progress.apply(&mut p, &outcome_of(&outcome(1, 1, 1, false, &failed)), 3).unwrap());
+        assert!(progress.apply(&mut p, &outcome_of(&outcome(1, 1, 1, false, &failed)), 3, ContextRule::PerObject).unwrap());
         assert_eq!(p.adaptation.count(), 1);
         // The same candidates, scored with the failure as context: the failed grasp is worth
         // less than before.
@@ -469,16 +480,38 @@ mod tests {
         let history = [outcome(1, 1, 1, true, &c), outcome(2, 2, 1, false, &c), outcome(3, 2, 2, false, &c)];
         let mut progress = Progress::default();
         for o in &history {
-            assert!(progress.apply(&mut p, &outcome_of(o), 3).unwrap());
+            assert!(progress.apply(&mut p, &outcome_of(o), 3, ContextRule::PerObject).unwrap());
         }
         assert_eq!(progress, Progress { object_id: 2, attempts: 2, last_grasp_id: 3 });
         assert_eq!(p.adaptation.count(), 2, "object 2's two failures are its context");
         // Seen again (the history of a second subscriber): ignored.
-        assert!(!progress.apply(&mut p, &outcome_of(&history[2]), 3).unwrap());
+        assert!(!progress.apply(&mut p, &outcome_of(&history[2]), 3, ContextRule::PerObject).unwrap());
         // The third failure ends the object: the next starts empty.
-        assert!(progress.apply(&mut p, &outcome_of(&outcome(4, 2, 3, false, &c)), 3).unwrap());
+        assert!(progress.apply(&mut p, &outcome_of(&outcome(4, 2, 3, false, &c)), 3, ContextRule::PerObject).unwrap());
         assert_eq!(progress, Progress { object_id: 3, attempts: 0, last_grasp_id: 4 });
         assert_eq!(p.adaptation.count(), 0);
+    }
+
+    #[test]
+    fn under_the_operator_rule_the_context_accumulates_until_a_new_object_is_called() {
+        let (image, base_from_camera) = frame();
+        let mut p = planner(Method::Condex);
+        let c = p.plan(&image, &base_from_camera).unwrap().unwrap().remove(0);
+        let mut progress = Progress::default();
+        // The paper's real-robot protocol: the same object, success or not, past max_attempts.
+        for (k, success) in [true, false, true, true].into_iter().enumerate() {
+            let o = outcome(k as u64 + 1, 1, k as u32 + 1, success, &c);
+            assert!(progress.apply(&mut p, &outcome_of(&o), 3, ContextRule::Operator).unwrap());
+        }
+        assert_eq!(progress, Progress { object_id: 1, attempts: 4, last_grasp_id: 4 });
+        assert_eq!(p.adaptation.count(), 4, "every trial is context");
+        // The operator says a new object is on the table.
+        progress.new_object(&mut p).unwrap();
+        assert_eq!(progress, Progress { object_id: 2, attempts: 0, last_grasp_id: 4 });
+        assert_eq!(p.adaptation.count(), 0);
+        // Under the per-object rule a call works too, and a success still ends the object.
+        assert!(progress.apply(&mut p, &outcome_of(&outcome(5, 2, 1, true, &c)), 3, ContextRule::PerObject).unwrap());
+        assert_eq!(progress.object_id, 3);
     }
 
     #[test]
