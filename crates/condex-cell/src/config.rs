@@ -456,6 +456,18 @@ impl CellConfig {
                 self.arm_control.rate_hz
             );
         }
+        if h.arm == ArmBackend::Franka && h.gripper == GripperBackend::Sim {
+            bail!(
+                "section `[hardware]`: arm = \"franka\" with gripper = \"sim\": the simulated hand is on the simulated arm; use gripper = \"franka\""
+            );
+        }
+        let share = self.trajectory.motion.joint_scale.acceleration;
+        let most = condex_hw_franka::arm::COMMAND_SCALE.acceleration;
+        if h.arm == ArmBackend::Franka && share > most {
+            bail!(
+                "field `trajectory.motion.joint_scale.acceleration`: {share} with hardware.arm = \"franka\": the enforcer keeps a Franka's commands within {most} of the acceleration limit (room for its rate limiter), so every planned command would be clamped; give at most {most}"
+            );
+        }
         if h.gripper == GripperBackend::Franka && h.arm == ArmBackend::Sim {
             bail!(
                 "section `[hardware]`: gripper = \"franka\" with arm = \"sim\": the Franka Hand is on a Franka arm; use arm = \"franka\" or gripper = \"sim\""
@@ -568,6 +580,10 @@ mod tests {
         assert!(e.contains("arm_control.rate_hz") && e.contains("1000"), "{e}");
         let e = franka_error(&FRANKA_TOML.replace("arm = \"franka\"", "arm = \"sim\""));
         assert!(e.contains("gripper = \"franka\" with arm = \"sim\""), "{e}");
+        let e = franka_error(&FRANKA_TOML.replace("gripper = \"franka\"", "gripper = \"sim\""));
+        assert!(e.contains("arm = \"franka\" with gripper = \"sim\""), "{e}");
+        let e = franka_error(&FRANKA_TOML.replace("acceleration = 0.2,", "acceleration = 0.9,"));
+        assert!(e.contains("trajectory.motion.joint_scale.acceleration") && e.contains("0.8"), "{e}");
         let e = franka_error(&FRANKA_TOML.replace("model = \"fr3\"", "model = \"ur5\""));
         assert!(e.contains("robot.model") || e.contains("ur5"), "{e}");
         let e = franka_error(&FRANKA_TOML.replace("realtime = \"enforce\"", "realtime = \"sometimes\""));

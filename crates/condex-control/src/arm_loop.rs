@@ -253,7 +253,7 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
         // (the robot differences it over the ticks that passed).
         let (cycle_ns, missed_ticks) = match measured.and_then(|m| m.device_time_ns.map(|d| (d, m.stamp_ns))) {
             Some((device_ns, received_ns)) => {
-                let idle = !matches!(self.controller.mode(), ArmMode::Moving | ArmMode::Stopping);
+                let idle = !self.controller.has_motion() && !matches!(self.controller.mode(), ArmMode::Moving | ArmMode::Stopping);
                 let now = self.device_clock.observe(device_ns, received_ns, idle);
                 let period_ns = (1e9 / self.config.rate_hz) as u64;
                 let ticks = self.last_device_ns.map_or(1, |last| (device_ns.saturating_sub(last) / period_ns).clamp(1, MAX_CATCH_UP_TICKS));
@@ -284,13 +284,14 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
         for c in inputs.grasp_commands {
             self.recent.push(*c);
         }
-        if let Some(chunk) = inputs.setpoints {
-            self.controller.on_setpoints(chunk, cycle_ns);
-        }
+        // The missed ticks on the motion they were part of; then the new chunk, at this tick.
         let tick_ns = (1e9 / self.config.rate_hz * self.device_clock.rate()) as u64;
         let mut lift_done = None;
         for k in (1..=missed_ticks).rev() {
             lift_done = lift_done.or(self.controller.cycle(cycle_ns.saturating_sub(k * tick_ns)).lift_done);
+        }
+        if let Some(chunk) = inputs.setpoints {
+            self.controller.on_setpoints(chunk, cycle_ns);
         }
         let mut out = self.controller.cycle(cycle_ns);
         out.lift_done = out.lift_done.or(lift_done);

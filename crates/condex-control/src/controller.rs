@@ -110,6 +110,11 @@ impl ArmController {
         })
     }
 
+    /// Whether it holds a motion to follow (a chunk, maybe one that starts later).
+    pub fn has_motion(&self) -> bool {
+        self.chunk.is_some()
+    }
+
     /// The mode this controller is in.
     pub fn mode(&self) -> ArmMode {
         self.mode
@@ -321,7 +326,8 @@ impl ArmController {
 
     fn follow(&mut self, now_ns: u64) -> Joints {
         let hold = self.enforcer.last().q;
-        let starts_later = |c: &JointSetpoints| now_ns + c.dt_ns as u64 / 2 < c.t0_ns;
+        // A chunk starts at its first sample's time (the motion is interpolated between samples).
+        let starts_later = |c: &JointSetpoints| now_ns < c.t0_ns;
         let covers = |c: &JointSetpoints| !starts_later(c) && now_ns < c.t0_ns.saturating_add(c.count as u64 * c.dt_ns as u64);
         let chunk = match (&self.chunk, &self.previous_chunk) {
             (None, _) => {
@@ -334,7 +340,7 @@ impl ArmController {
         let dt = chunk.dt_ns as u64;
         let count = chunk.count as usize;
         let stale = self.chunk_age_ns(now_ns) > self.setpoint_timeout_ns;
-        let future = now_ns + dt / 2 < chunk.t0_ns;
+        let future = now_ns < chunk.t0_ns;
         if future && !stale {
             // Due in the future: hold until it starts.
             return self.enforce(&hold);

@@ -407,6 +407,12 @@ impl Progress {
             tracing::warn!(grasp_id = o.grasp_id, "an outcome without its grasp command (arm-control did not see it): not context");
             return Ok(false);
         }
+        if o.object_id < self.object_id {
+            // The outcome of a grasp planned before the operator called a new object: not
+            // the new object's context, and the call stands.
+            tracing::info!(grasp_id = o.grasp_id, object_id = o.object_id, "an outcome of the previous object: not context");
+            return Ok(true);
+        }
         if o.object_id != self.object_id {
             // Outcomes of an object this process did not plan from its first attempt: a
             // restart. Its context is rebuilt from them.

@@ -509,8 +509,13 @@ mod tests {
         progress.new_object(&mut p).unwrap();
         assert_eq!(progress, Progress { object_id: 2, attempts: 0, last_grasp_id: 4 });
         assert_eq!(p.adaptation.count(), 0);
+        // The grasp that was under way when the call came reports on the old object: the
+        // call stands, and it is no context of the new one.
+        assert!(progress.apply(&mut p, &outcome_of(&outcome(5, 1, 5, false, &c)), 3, ContextRule::Operator).unwrap());
+        assert_eq!(progress, Progress { object_id: 2, attempts: 0, last_grasp_id: 5 });
+        assert_eq!(p.adaptation.count(), 0);
         // Under the per-object rule a call works too, and a success still ends the object.
-        assert!(progress.apply(&mut p, &outcome_of(&outcome(5, 2, 1, true, &c)), 3, ContextRule::PerObject).unwrap());
+        assert!(progress.apply(&mut p, &outcome_of(&outcome(6, 2, 1, true, &c)), 3, ContextRule::PerObject).unwrap());
         assert_eq!(progress.object_id, 3);
     }
 
