@@ -11,7 +11,7 @@ use condex_cell::CellConfig;
 use condex_cell::nodes::grasp_planner::PlannerSetup;
 use condex_hw_franka::{ArmOptions, FrankaArm, Realtime};
 use condex_hw_sim::{SimCamera, SimHardware};
-use condex_motion::{Joints, RobotModel};
+use condex_motion::{Joints, RobotModel, smoothstep};
 use condex_planner::{Planner, Policy};
 use condex_sim::SimConfig;
 use condex_sim::collect::Collector;
@@ -56,11 +56,6 @@ const TARGET_SUCCESS_RATE: f64 = 0.999;
 const REALTIME_PRIORITY: i32 = 20;
 /// Seconds over which the swing fades in and out.
 const FADE_S: f64 = 2.0;
-
-fn smoothstep(s: f64) -> f64 {
-    let s = s.clamp(0.0, 1.0);
-    s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
-}
 
 /// The planner scoring the cell's first object's frame until `stop`, counting its plans.
 fn planner_load(stop: Arc<AtomicBool>, plans: Arc<AtomicU64>) -> Result<std::thread::JoinHandle<Result<()>>> {

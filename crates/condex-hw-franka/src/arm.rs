@@ -2,7 +2,7 @@
 
 use crate::{Realtime, connect, device_name, error_names, not_ready};
 use condex_hw::{Arm, HwError, JointReading};
-use condex_motion::{Joints, LimitScale, RobotModel};
+use condex_motion::{Joints, LimitScale, RobotModel, smoothstep};
 use franka::{
     ActiveMotionGenerator, FrankaError, JointPositions, MAX_JOINT_ACCELERATION, MAX_JOINT_JERK, MoveControllerMode, Robot, RobotState,
 };
@@ -26,12 +26,6 @@ const MAX_START_OFFSET_RAD: f64 = 0.05;
 /// Cycles over which a motion blends from the robot's reference into the loop's commands: a
 /// 0.01 rad offset then moves at most 0.04 rad/s, 0.3 rad/s^2.
 const START_BLEND_CYCLES: u32 = 500;
-
-/// 0 at 0, 1 at 1 and beyond, with zero velocity, acceleration at both ends (quintic).
-fn smoothstep(s: f64) -> f64 {
-    let s = s.clamp(0.0, 1.0);
-    s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
-}
 
 /// How to reach and drive the arm.
 #[derive(Clone, Debug)]

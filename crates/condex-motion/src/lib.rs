@@ -152,3 +152,10 @@ pub(crate) fn ensure_finite(what: &str, values: &[f64]) -> Result<(), MotionErro
         }),
     }
 }
+
+/// The quintic smoothstep: 0 at or below 0, 1 at or above 1, with zero velocity and
+/// acceleration at both ends (a fade or blend with no jump in any derivative a robot checks).
+pub fn smoothstep(s: f64) -> f64 {
+    let s = s.clamp(0.0, 1.0);
+    s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+}
