@@ -87,6 +87,9 @@ pub struct Report {
     pub outcome: Option<Outcome>,
     /// Forward kinematics of the measured joints (of the command before a reading).
     pub tcp_in_base: Isometry3<f64>,
+    /// The loop's time of this cycle, ns: the clock the motion's chunks are sampled on (the
+    /// deadline on the loop's own ticker; the robot's ticks on a robot that paces the loop).
+    pub control_time_ns: u64,
 }
 
 /// The grasp commands seen recently, to attach their crops to outcomes.
@@ -245,8 +248,9 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
             }
             r => r?,
         };
-        // On a device that paces the loop, the time of this cycle is the device's (smooth in its
-        // ticks, locked to this host's clock: the motion's chunks are stamped in it).
+        // On a device that paces the loop, the time of this cycle is the device's (one tick per
+        // tick while a motion is followed; on this host's clock while idle): the motion's
+        // chunks are stamped in it (the trajectory node reads it from `ArmState`).
         // A state that comes more than a period after the last one (the loop missed states)
         // is answered as if the missed ticks had run: the controller steps through each, so
         // the command moves as far as the robot's clock did, with every step within the limits
@@ -285,7 +289,7 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
             self.recent.push(*c);
         }
         // The missed ticks on the motion they were part of; then the new chunk, at this tick.
-        let tick_ns = (1e9 / self.config.rate_hz * self.device_clock.rate()) as u64;
+        let tick_ns = (1e9 / self.config.rate_hz) as u64;
         let mut lift_done = None;
         for k in (1..=missed_ticks).rev() {
             lift_done = lift_done.or(self.controller.cycle(cycle_ns.saturating_sub(k * tick_ns)).lift_done);
@@ -318,7 +322,7 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
         let gripper = self.gripper.read()?;
         let outcome = out.lift_done.map(|grasp_id| self.outcome(grasp_id, gripper));
         let q_measured = measured.map_or(out.q, |m| m.q);
-        Ok(Report { out, measured, gripper, outcome, tcp_in_base: self.robot.fk(&q_measured) })
+        Ok(Report { out, measured, gripper, outcome, tcp_in_base: self.robot.fk(&q_measured), control_time_ns: cycle_ns })
     }
 
     fn outcome(&mut self, grasp_id: u64, gripper: Option<GripperReading>) -> Outcome {

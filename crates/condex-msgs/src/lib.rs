@@ -324,6 +324,13 @@ pub struct ArmState {
     /// Resets (e-stop releases that cleared a fault), since start: a motion planned before a
     /// reset must not resume after it.
     pub resets: u64,
+    /// The control loop's time of this state, ns: the clock the setpoint chunks are sampled
+    /// on, which the trajectory node stamps them in. This host's clock on a loop on its own
+    /// ticker (then close to `header.stamp_ns`); on a robot that paces the loop, the robot's
+    /// ticks while a motion is followed, which on a slow simulator fall behind this host's
+    /// clock (the motion takes longer in wall time). 0 in recordings from before the field.
+    #[serde(default)]
+    pub control_time_ns: u64,
 }
 
 impl ArmState {

@@ -152,6 +152,7 @@ impl Node for ArmControl {
             m.commands_clamped = clamped;
             m.cycles_missed = overruns;
             m.resets = resets;
+            m.control_time_ns = report.control_time_ns;
         });
         telemetry.check("arm state", sent);
         // A restarted planner gets the outcome history within 100 ms.

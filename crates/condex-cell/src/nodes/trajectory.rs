@@ -6,6 +6,11 @@
 //! (`hardware.sim_config`'s `[gripper]`, the hand of the grasp trials). A new command while
 //! moving replans from the motion's state at the moment the new plan starts, so the arm never
 //! jumps. When arm-control reports a fault or e-stop, the motion is dropped.
+//!
+//! Motions are timed on the arm's control clock (`ArmState::control_time_ns`), not this
+//! host's: on a robot that paces the loop with a clock slower than this host's (a loaded
+//! simulator), the motion plays at its planned speed in the robot's ticks, and takes longer
+//! in wall time.
 
 use super::NodeContext;
 use crate::config::TrajectoryConfig;
@@ -74,20 +79,33 @@ impl Node for Trajectory {
     }
 
     fn step(&mut self, _ctx: &NodeContext, _tick: Tick, _telemetry: &mut Telemetry) -> Result<Flow> {
-        let now = now_ns();
+        let host_now = now_ns();
         if let Some(s) = self.arm_state.latest()? {
             self.latest_state = Some(*s);
         }
+        let now = self.arm_time_ns(host_now);
         while let Some(cmd) = self.commands.receive()? {
             self.take_command(*cmd, now)?;
         }
-        self.poll_planning()?;
-        self.stream(now)?;
+        self.poll_planning(now)?;
+        self.stream(now, host_now)?;
         Ok(Flow::Continue)
     }
 }
 
 impl Trajectory {
+    /// The arm's control time at `host_now` (this host's clock), which motions are timed in:
+    /// the newest arm state's `control_time_ns` plus the time since it was sent. A state is a
+    /// few milliseconds old at most, so a robot clock slower than this host's (a loaded
+    /// simulator) errs by a fraction of that, well inside a chunk's overlap with the next.
+    /// This host's clock before the first state, and for states without the field.
+    fn arm_time_ns(&self, host_now: u64) -> u64 {
+        match self.latest_state {
+            Some(s) if s.control_time_ns != 0 => s.control_time_ns + host_now.saturating_sub(s.header.stamp_ns),
+            _ => host_now,
+        }
+    }
+
     fn take_command(&mut self, cmd: GraspCommand, now: u64) -> Result<()> {
         let Some(state) = self.latest_state else {
             tracing::warn!(grasp_id = cmd.grasp_id, "refusing the grasp: no arm state yet (is arm-control running?)");
@@ -119,10 +137,9 @@ impl Trajectory {
 
     /// A finished plan becomes the motion; one that finished too late for its start (a
     /// moving arm has passed that state already) is planned again with more lead time.
-    fn poll_planning(&mut self) -> Result<()> {
+    fn poll_planning(&mut self, now: u64) -> Result<()> {
         let Some(result) = self.planning.as_ref().and_then(Planning::poll) else { return Ok(()) };
         let p = self.planning.take().expect("planning");
-        let now = now_ns();
         match result {
             Ok((plan, planning_ms)) => {
                 let on_time = self.active.is_none() || now + 1_000_000 <= p.start_ns;
@@ -151,10 +168,10 @@ impl Trajectory {
     }
 
     /// Why the motion must be dropped, if arm-control's state says so (and whether that
-    /// state is too old to keep).
-    fn void_reason(&self, a: &Motion, now: u64) -> Option<(String, bool)> {
+    /// state is too old to keep). `now`: the arm's time; `host_now`: this host's.
+    fn void_reason(&self, a: &Motion, now: u64, host_now: u64) -> Option<(String, bool)> {
         let state = self.latest_state?;
-        if now.saturating_sub(state.header.stamp_ns) > 100_000_000 {
+        if host_now.saturating_sub(state.header.stamp_ns) > 100_000_000 {
             return Some(("arm-control is silent (no arm state for 100 ms)".into(), true));
         }
         let mode = ArmMode::from_code(state.mode);
@@ -174,9 +191,9 @@ impl Trajectory {
         None
     }
 
-    fn stream(&mut self, now: u64) -> Result<()> {
+    fn stream(&mut self, now: u64, host_now: u64) -> Result<()> {
         let Some(a) = &self.active else { return Ok(()) };
-        if let Some((why, stale_state)) = self.void_reason(a, now) {
+        if let Some((why, stale_state)) = self.void_reason(a, now, host_now) {
             tracing::warn!(grasp_id = a.grasp_id, "{why}: dropping the motion");
             if stale_state {
                 self.latest_state = None;
