@@ -200,13 +200,17 @@ impl ArmController {
         self.measured_q = Some(*q);
         if self.commanding {
             // Distance to the nearest recent command (the worst joint).
-            let distance = self.history[..self.history_len]
+            let worst = |h: &Joints| (0..7).map(|j| (j, (q[j] - h[j]).abs())).fold((0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
+            let (distance, nearest) = self.history[..self.history_len]
                 .iter()
-                .map(|h| (0..7).map(|j| (q[j] - h[j]).abs()).fold(0.0, f64::max))
-                .fold(f64::INFINITY, f64::min);
+                .map(|h| (worst(h).1, h))
+                .fold((f64::INFINITY, None), |a, (d, h)| if d < a.0 { (d, Some(h)) } else { a });
             if distance > TRACKING_LIMIT_RAD {
+                let (j, nearest_q) = nearest.map_or((0, f64::NAN), |h| (worst(h).0, h[worst(h).0]));
                 tracing::error!(
-                    "tracking error: the arm is {distance:.3} rad from every command of the last {HISTORY} ms: faulted, commands stopped"
+                    "tracking error: the arm is {distance:.3} rad from every command of the last {HISTORY} ms (joint {} at {:.4} rad, the nearest command {nearest_q:.4}; measured {q:?}): faulted, commands stopped",
+                    j + 1,
+                    q[j]
                 );
                 self.commanding = false;
                 self.enter(ArmMode::Faulted);

@@ -9,70 +9,14 @@ use condex_hw::{Arm, Gripper, GripperSetpoint, HwError};
 use condex_hw_franka::check::{self, CheckOptions};
 use condex_hw_franka::{ArmOptions, FrankaArm, FrankaHand, Realtime};
 use condex_motion::RobotModel;
-use std::io::{BufRead, BufReader};
-use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
+#[path = "support/franka_sim.rs"]
+mod franka_sim;
+use franka_sim::FrankaSim;
+
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-/// A franka-sim server on 127.0.0.1, killed on drop.
-struct FrankaSim {
-    child: Child,
-    log: PathBuf,
-}
-
-impl FrankaSim {
-    /// Starts a server (extra arguments to it), or `None` where franka-sim is not installed
-    /// outside CI (in CI its absence fails the test).
-    fn start(extra: &[&str]) -> Option<Self> {
-        let dir = std::env::var_os("CONDEX_FRANKA_SIM_DIR").map(PathBuf::from).unwrap_or_else(|| repo().join("target/franka-sim"));
-        if !dir.join("venv/bin/python").exists() {
-            assert!(
-                std::env::var_os("CI").is_none(),
-                "franka-sim is not installed in {}: .ci/run runs scripts/franka-sim/setup.sh",
-                dir.display()
-            );
-            eprintln!("SKIPPED: franka-sim is not installed in {} (run scripts/franka-sim/setup.sh)", dir.display());
-            return None;
-        }
-        let log = std::env::temp_dir().join(format!("condex-franka-sim-{}.log", std::process::id()));
-        let file = std::fs::File::create(&log).unwrap();
-        let child = Command::new(repo().join("scripts/franka-sim/serve.sh"))
-            .args(extra)
-            .stdout(file.try_clone().unwrap())
-            .stderr(file)
-            .stdin(Stdio::null())
-            .spawn()
-            .unwrap();
-        let mut sim = FrankaSim { child, log };
-        let started = Instant::now();
-        // Ready once it accepts clients (it binds the port before its physics is up).
-        while !sim.log_text().contains("Server ready for new client connection") {
-            assert!(sim.child.try_wait().unwrap().is_none(), "franka-sim exited:\n{}", sim.log_text());
-            assert!(started.elapsed() < Duration::from_secs(60), "franka-sim not ready in 60 s:\n{}", sim.log_text());
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        Some(sim)
-    }
-
-    fn log_text(&self) -> String {
-        let Ok(f) = std::fs::File::open(&self.log) else { return String::new() };
-        BufReader::new(f).lines().map_while(Result::ok).collect::<Vec<_>>().join("\n")
-    }
-}
-
-impl Drop for FrankaSim {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
 
 fn fr3() -> ArmOptions {
     ArmOptions { host: "127.0.0.1".into(), model: RobotModel::Fr3, realtime: Realtime::Ignore }
