@@ -10,14 +10,14 @@
 //!   own inputs inside `step`;
 //! - readiness, as a message on the bus: the node's first heartbeat, sent as soon as it is
 //!   open, says [`NodeState::Running`] (the launcher waits for it), then one a second;
-//! - dead-peer reaping, once a second;
+//! - dead-peer reaping, once a second, on a thread of its own;
 //! - termination: SIGINT/SIGTERM end the loop between steps;
 //! - telemetry failures ([`Telemetry`]): a message that could not be published is logged
 //!   and counted, never a reason to stop a node, and the count is in its last log line.
 
 use crate::nodes::{NodeContext, NodeName};
 use anyhow::Result;
-use condex_bus::{Bus, Publisher};
+use condex_bus::Publisher;
 use condex_hw::rt::Ticker;
 use condex_msgs::{Heartbeat, NodeState, now_ns};
 
@@ -100,33 +100,50 @@ impl Telemetry {
     }
 }
 
-/// The once-a-second chores: the heartbeat (with the node's state) and dead-peer reaping.
+/// The once-a-second chores: the heartbeat (with the node's state), in the node's loop, and
+/// dead-peer reaping, on a thread of its own at normal priority (it is spawned before the
+/// loop's thread goes real-time), so a killed peer's cleanup never stalls a 1 kHz loop.
 struct Housekeeping {
     heartbeat: Publisher<Heartbeat>,
     node: condex_msgs::Name,
     state: NodeState,
     next_ns: u64,
+    reaper: Option<(std::sync::Arc<std::sync::atomic::AtomicBool>, std::thread::JoinHandle<()>)>,
 }
 
 impl Housekeeping {
     fn new(ctx: &NodeContext) -> Result<Self> {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let (reaper, stop_reaping) = (ctx.bus.reaper(), stop.clone());
+        let thread = std::thread::Builder::new().name("reaper".into()).spawn(move || {
+            while !stop_reaping.load(std::sync::atomic::Ordering::Relaxed) {
+                reaper.reap();
+                for _ in 0..20 {
+                    if stop_reaping.load(std::sync::atomic::Ordering::Relaxed) {
+                        return;
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(50));
+                }
+            }
+        })?;
         Ok(Self {
             heartbeat: ctx.bus.publisher(&ctx.topics.heartbeat, "")?,
             node: condex_msgs::Name::new(ctx.bus.name()),
             state: NodeState::Starting,
             next_ns: 0,
+            reaper: Some((stop, thread)),
         })
     }
 
     /// Says `state` now, and from now on.
-    fn announce(&mut self, bus: &Bus, state: NodeState, telemetry: &mut Telemetry) {
+    fn announce(&mut self, state: NodeState, telemetry: &mut Telemetry) {
         self.state = state;
         self.next_ns = 0;
-        self.tick(bus, now_ns(), telemetry);
+        self.tick(now_ns(), telemetry);
     }
 
     /// Cheap unless a second has passed since the last call that did the chores.
-    fn tick(&mut self, bus: &Bus, now_ns: u64, telemetry: &mut Telemetry) {
+    fn tick(&mut self, now_ns: u64, telemetry: &mut Telemetry) {
         if now_ns < self.next_ns {
             return;
         }
@@ -138,7 +155,15 @@ impl Housekeeping {
             m.state = state;
         });
         telemetry.check("heartbeat", sent);
-        bus.reap_dead_peers();
+    }
+}
+
+impl Drop for Housekeeping {
+    fn drop(&mut self) {
+        if let Some((stop, thread)) = self.reaper.take() {
+            stop.store(true, std::sync::atomic::Ordering::Relaxed);
+            let _ = thread.join();
+        }
     }
 }
 
@@ -165,7 +190,7 @@ pub fn run<N: Node>(ctx: NodeContext) -> Result<()> {
     if let Pace::Fixed { realtime_priority, .. } | Pace::Device { realtime_priority } = pace {
         realtime(realtime_priority);
     }
-    housekeeping.announce(&ctx.bus, NodeState::Running, &mut telemetry);
+    housekeeping.announce(NodeState::Running, &mut telemetry);
     tracing::info!("ready");
     println!("condex node {} ready", N::NAME.as_str());
     let result = match pace {
@@ -189,7 +214,7 @@ pub fn run<N: Node>(ctx: NodeContext) -> Result<()> {
                     Ok(Flow::Stop) => break Ok(()),
                     Err(e) => break Err(e),
                 }
-                housekeeping.tick(&ctx.bus, deadline_ns, &mut telemetry);
+                housekeeping.tick(deadline_ns, &mut telemetry);
             }
         }
         Pace::Device { .. } => {
@@ -206,7 +231,7 @@ pub fn run<N: Node>(ctx: NodeContext) -> Result<()> {
                     Ok(Flow::Stop) => break Ok(()),
                     Err(e) => break Err(e),
                 }
-                housekeeping.tick(&ctx.bus, now, &mut telemetry);
+                housekeeping.tick(now, &mut telemetry);
             }
         }
         Pace::SelfPaced => {
@@ -222,11 +247,11 @@ pub fn run<N: Node>(ctx: NodeContext) -> Result<()> {
                     Ok(Flow::Stop) => break Ok(()),
                     Err(e) => break Err(e),
                 }
-                housekeeping.tick(&ctx.bus, now_ns(), &mut telemetry);
+                housekeeping.tick(now_ns(), &mut telemetry);
             }
         }
     };
-    housekeeping.announce(&ctx.bus, NodeState::Stopping, &mut telemetry);
+    housekeeping.announce(NodeState::Stopping, &mut telemetry);
     let stopped = node.stop(&ctx, &telemetry);
     if telemetry.failures > 0 {
         tracing::warn!("{} messages could not be published", telemetry.failures);
