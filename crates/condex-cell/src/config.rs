@@ -246,10 +246,15 @@ pub struct GraspPlannerConfig {
     pub cem_samples: usize,
     pub max_attempts: u32,
     /// When a new context starts: `per-object` (after a success or `max_attempts` failures,
-    /// and when told) or `operator` (only when told: `condex cell new-object`). Absent:
-    /// `per-object`.
+    /// and when told), `operator` (only when told: `condex cell new-object`) or
+    /// `scene-change` (when the object seen after a successful place is not the size the
+    /// placed one was, and when told). Absent: `per-object`.
     #[serde(default)]
     pub context_rule: condex_planner::ContextRule,
+    /// Under `scene-change`: an object whose length, width or height differs by more than
+    /// this from the placed one's is another object, m. Absent: 0.01.
+    #[serde(default = "default_scene_change_m")]
+    pub scene_change_m: f64,
     pub settle_ms: u64,
     pub grasp_timeout_s: u64,
     pub seed: u64,
@@ -404,6 +409,7 @@ impl CellConfig {
         range("grasp_planner.cem_elite_fraction", g.cem_elite_fraction, 0.01, 1.0)?;
         range("grasp_planner.cem_samples", g.cem_samples as f64, 1.0, 5000.0)?;
         range("grasp_planner.max_attempts", g.max_attempts as f64, 1.0, condex_msgs::OUTCOME_HISTORY as f64)?;
+        range("grasp_planner.scene_change_m", g.scene_change_m, 0.002, 0.1)?;
         range("grasp_planner.settle_ms", g.settle_ms as f64, 0.0, 10_000.0)?;
         range("grasp_planner.grasp_timeout_s", g.grasp_timeout_s as f64, 1.0, 3600.0)?;
         let t = &self.trajectory;
@@ -485,6 +491,10 @@ impl CellConfig {
 
 fn default_igml_checkpoint() -> PathBuf {
     "models/letters-igml.safetensors".into()
+}
+
+fn default_scene_change_m() -> f64 {
+    0.01
 }
 
 fn default_inference() -> Inference {

@@ -152,6 +152,96 @@ pub fn segment_object(
     Some(Segmentation { table, table_rms_m, object_pixels: count, object_box })
 }
 
+/// The size of the object standing on the table, independent of where on the table it stands
+/// and how it is turned about the table's normal: the extents of its pixels along their two
+/// principal axes in the table plane, and its height above the table (each the 2nd to 98th
+/// percentile, so a few noisy pixels do not move it), and the area of its footprint (2 mm
+/// cells of the table plane its pixels fall in: an "I" and an "O" of one bounding box differ). A real cell's planner tells "the same
+/// object put back" from "another object" by it ([`ObjectShape::differs`]); two objects of
+/// one shape (the same letter with other hidden physics) look the same to it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObjectShape {
+    pub length_m: f64,
+    pub width_m: f64,
+    pub height_m: f64,
+    pub area_m2: f64,
+}
+
+/// The footprint's cell size, m.
+const FOOTPRINT_CELL_M: f64 = 0.002;
+
+impl ObjectShape {
+    /// The shape of the object `seg` found on `image`; `None` with fewer than 20 object pixels.
+    pub fn of(image: &DepthImage, intrinsics: &CameraIntrinsics, seg: &Segmentation, config: &SegmentConfig) -> Option<Self> {
+        let w = image.width as usize;
+        let table = &seg.table;
+        // Two orthonormal axes in the table plane.
+        let n = table.normal.into_inner();
+        let a = if n.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+        let e1 = (a - n * n.dot(&a)).normalize();
+        let e2 = n.cross(&e1);
+        let mut points = Vec::with_capacity(seg.object_pixels);
+        let mut heights = Vec::with_capacity(seg.object_pixels);
+        for v in seg.object_box.v0 as usize..seg.object_box.v1 as usize {
+            for u in seg.object_box.u0 as usize..seg.object_box.u1 as usize {
+                let d = image.depth_m[v * w + u];
+                if !(d > 0.0 && d.is_finite()) {
+                    continue;
+                }
+                let p = intrinsics.deproject(&Point2::new(u as f64, v as f64), d as f64);
+                let h = table.height_m(&p);
+                if h > config.min_height_m {
+                    points.push((e1.dot(&p.coords), e2.dot(&p.coords)));
+                    heights.push(h);
+                }
+            }
+        }
+        if points.len() < 20 {
+            return None;
+        }
+        // Principal axes of the footprint (the 2x2 scatter's eigenvectors).
+        let count = points.len() as f64;
+        let (mx, my) = points.iter().fold((0.0, 0.0), |(x, y), p| (x + p.0 / count, y + p.1 / count));
+        let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+        for &(x, y) in &points {
+            let (dx, dy) = (x - mx, y - my);
+            sxx += dx * dx;
+            sxy += dx * dy;
+            syy += dy * dy;
+        }
+        let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+        let (c, s) = (angle.cos(), angle.sin());
+        let mut along: Vec<f64> = points.iter().map(|&(x, y)| c * (x - mx) + s * (y - my)).collect();
+        let mut across: Vec<f64> = points.iter().map(|&(x, y)| -s * (x - mx) + c * (y - my)).collect();
+        let spread = |values: &mut Vec<f64>| percentile(values, 0.98) - percentile(values, 0.02);
+        let (l, wd) = (spread(&mut along), spread(&mut across));
+        let cell = |x: f64| (x / FOOTPRINT_CELL_M).floor() as i64;
+        let cells: std::collections::HashSet<(i64, i64)> = points.iter().map(|&(x, y)| (cell(x), cell(y))).collect();
+        Some(Self {
+            length_m: l.max(wd),
+            width_m: l.min(wd),
+            height_m: percentile(&mut heights, 0.98),
+            area_m2: cells.len() as f64 * FOOTPRINT_CELL_M * FOOTPRINT_CELL_M,
+        })
+    }
+
+    /// Whether `other` is another object: its length, width or height differs from this one's
+    /// by more than `tolerance_m`, or its footprint's area by more than a band of that width
+    /// around this one's outline (half its bounding box's perimeter times `tolerance_m`).
+    pub fn differs(&self, other: &ObjectShape, tolerance_m: f64) -> bool {
+        (self.length_m - other.length_m).abs() > tolerance_m
+            || (self.width_m - other.width_m).abs() > tolerance_m
+            || (self.height_m - other.height_m).abs() > tolerance_m
+            || (self.area_m2 - other.area_m2).abs() > (self.length_m + self.width_m) * tolerance_m
+    }
+}
+
+/// The `q` quantile of `values` (reordered in place; not empty).
+fn percentile(values: &mut [f64], q: f64) -> f64 {
+    let k = ((values.len() - 1) as f64 * q).round() as usize;
+    *values.select_nth_unstable_by(k, f64::total_cmp).1
+}
+
 /// `roi` grown by `margin_px` on every side, clipped to the image.
 pub fn grow(roi: &Roi, margin_px: u32, width: u32, height: u32) -> Roi {
     Roi {
@@ -219,6 +309,68 @@ mod tests {
         assert_eq!(s.object_box, Roi { u0: 300, v0: 220, u1: 341, v1: 260 });
         assert_eq!(s.object_pixels, 40 * 41);
         assert!(s.table_rms_m < 1e-6);
+    }
+
+    /// A `length` x `width` x `height` box on the table of [`scene`]'s camera, centered at
+    /// (`x`, `y`) on the table and turned `yaw` about its normal (a ray cast per pixel).
+    fn box_scene(length: f64, width: f64, height: f64, x: f64, y: f64, yaw: f64) -> DepthImage {
+        footprint_scene(height, x, y, yaw, |a, b| a.abs() <= length / 2.0 && b.abs() <= width / 2.0)
+    }
+
+    /// An object of `height` whose footprint (in its own axes) is where `inside` holds.
+    fn footprint_scene(height: f64, x: f64, y: f64, yaw: f64, inside: impl Fn(f64, f64) -> bool) -> DepthImage {
+        let k = CameraIntrinsics::realsense_640x480();
+        let mut img = DepthImage::filled(640, 480, 0.6);
+        for v in 0..480 {
+            for u in 0..640 {
+                // The point of the box top this pixel sees (camera looking down, z = depth).
+                let d = 0.6 - height;
+                let p = k.deproject(&Point2::new(u as f64, v as f64), d);
+                let (dx, dy) = (p.x - x, p.y - y);
+                let (a, b) = (yaw.cos() * dx + yaw.sin() * dy, -yaw.sin() * dx + yaw.cos() * dy);
+                if inside(a, b) {
+                    img.depth_m[v * 640 + u] = d as f32;
+                }
+            }
+        }
+        img
+    }
+
+    fn shape(img: &DepthImage) -> ObjectShape {
+        let (k, wfc) = (CameraIntrinsics::realsense_640x480(), CameraCalibration::looking_down(0.6));
+        let config = SegmentConfig::default();
+        let seg = segment_object(img, &k, &Plane::table_in_camera(&wfc, 0.0), &config).unwrap();
+        ObjectShape::of(img, &k, &seg, &config).unwrap()
+    }
+
+    #[test]
+    fn an_objects_shape_does_not_depend_on_where_it_stands_or_how_it_is_turned() {
+        let here = shape(&box_scene(0.12, 0.05, 0.03, 0.0, 0.0, 0.0));
+        // Within a few mm of the box (a 98 % spread of pixels 1 mm apart).
+        assert!((here.length_m - 0.12).abs() < 0.005 && (here.width_m - 0.05).abs() < 0.005, "{here:?}");
+        assert!((here.height_m - 0.03).abs() < 1e-3, "{here:?}");
+        assert!((here.area_m2 - 0.12 * 0.05).abs() < 0.0006, "{here:?}");
+        for (x, y, yaw) in [(0.06, -0.04, 0.0), (-0.05, 0.03, 0.7), (0.02, 0.05, 2.0)] {
+            let there = shape(&box_scene(0.12, 0.05, 0.03, x, y, yaw));
+            assert!(!here.differs(&there, 0.01), "moved to ({x}, {y}) and turned {yaw} rad: {here:?} vs {there:?}");
+        }
+        for other in [
+            box_scene(0.09, 0.05, 0.03, 0.0, 0.0, 0.3),
+            box_scene(0.12, 0.05, 0.05, 0.0, 0.0, 0.0),
+            box_scene(0.12, 0.08, 0.03, 0.0, 0.0, 0.0),
+        ] {
+            let other = shape(&other);
+            assert!(here.differs(&other, 0.01), "another box: {here:?} vs {other:?}");
+        }
+    }
+
+    #[test]
+    fn a_frame_and_a_plate_of_one_size_are_told_apart_by_their_footprint() {
+        let plate = shape(&box_scene(0.10, 0.10, 0.02, 0.0, 0.0, 0.0));
+        let frame =
+            shape(&footprint_scene(0.02, 0.0, 0.0, 0.0, |a, b| a.abs() <= 0.05 && b.abs() <= 0.05 && (a.abs() > 0.03 || b.abs() > 0.03)));
+        assert!((plate.length_m - frame.length_m).abs() < 0.005 && (plate.width_m - frame.width_m).abs() < 0.005);
+        assert!(plate.differs(&frame, 0.01), "{plate:?} vs {frame:?}");
     }
 
     #[test]

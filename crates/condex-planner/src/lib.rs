@@ -42,6 +42,7 @@
 
 use candle_core::Device;
 use condex_camera::{CameraCalibration, DepthImage};
+pub use condex_grasp::segment::ObjectShape;
 use condex_grasp::segment::{Plane, Roi, SegmentConfig, grow, sample_antipodal_in_roi, segment_object};
 use condex_grasp::{AntipodalConfig, FingerFootprint, GripperConfig, ImageGrasp, grasp_crop};
 use condex_model::{AdaptationState, Method, Model, ModelError};
@@ -201,6 +202,13 @@ impl Planner {
             }
         }
         Ok(())
+    }
+
+    /// The shape of the object on `image` (`None` on an empty table): what
+    /// [`ContextRule::SceneChange`] compares.
+    pub fn object_shape(&self, image: &DepthImage) -> Option<ObjectShape> {
+        let seg = segment_object(image, &self.intrinsics, &self.table_in_camera, &self.segment)?;
+        ObjectShape::of(image, &self.intrinsics, &seg, &self.segment)
     }
 
     /// Candidates on `image`, scored, best first (never empty on success).
@@ -368,6 +376,11 @@ pub enum ContextRule {
     /// Only when the operator says so (`condex cell new-object`): the same object grasped
     /// again and again with its context accumulating, as in the paper's real-robot trials.
     Operator,
+    /// When the scene changed after a successful place (the object on the table is not the
+    /// size the placed one was: [`ObjectShape::differs`]), and whenever the operator says
+    /// so. The same object put back keeps its context; another object of the same shape
+    /// needs the operator.
+    SceneChange,
 }
 
 impl ContextRule {
@@ -375,6 +388,7 @@ impl ContextRule {
         match self {
             ContextRule::PerObject => "per-object",
             ContextRule::Operator => "operator",
+            ContextRule::SceneChange => "scene-change",
         }
     }
 }

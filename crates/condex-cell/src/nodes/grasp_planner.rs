@@ -18,7 +18,7 @@ use condex_camera::DepthImage;
 use condex_camera::hand_eye::{CameraMount, HandEyeFile};
 use condex_model::{Method, Model};
 use condex_msgs::{ArmMode, ArmState, DepthFrame, GraspCandidates, GraspCommand, GraspOutcome, NewObject, Phase, Pose, now_ns};
-use condex_planner::{ContextRule, Outcome, Planner, Policy, Progress};
+use condex_planner::{ContextRule, ObjectShape, Outcome, Planner, Policy, Progress};
 use iceoryx2::prelude::CallbackProgression;
 use std::time::{Duration, Instant};
 
@@ -116,6 +116,10 @@ pub struct GraspPlanner {
     state: State,
     last_no_grasp: Option<String>,
     last_arm: Option<ArmState>,
+    /// Under [`ContextRule::SceneChange`]: the shape of the object the newest command was
+    /// planned on, and, after that grasp's success, the shape the next frame is compared with.
+    planned_shape: Option<(u64, ObjectShape)>,
+    placed_shape: Option<ObjectShape>,
 }
 
 impl Node for GraspPlanner {
@@ -137,6 +141,10 @@ impl Node for GraspPlanner {
                 ContextRule::PerObject => format!("a new context after a success or {} attempts, or when told", cfg.max_attempts),
                 ContextRule::Operator =>
                     format!("a new context only when told (`condex cell new-object`, topic {:?})", ctx.topics.new_object),
+                ContextRule::SceneChange => format!(
+                    "a new context when the object seen after a successful place differs from it by more than {} m, or when told",
+                    cfg.scene_change_m
+                ),
             }
         );
         Ok(Some(Self {
@@ -154,6 +162,8 @@ impl Node for GraspPlanner {
             state: State::WaitIdle { idle_since: None },
             last_no_grasp: None,
             last_arm: None,
+            planned_shape: None,
+            placed_shape: None,
             cfg,
         }))
     }
@@ -175,6 +185,11 @@ impl Node for GraspPlanner {
                 continue;
             }
             self.next_grasp_id = self.next_grasp_id.max(o.grasp_id + 1);
+            if o.success == 1
+                && let Some((_, shape)) = self.planned_shape.filter(|(id, _)| *id == o.grasp_id)
+            {
+                self.placed_shape = Some(shape);
+            }
             if resumed {
                 tracing::info!(
                     object_id = o.object_id,
@@ -195,6 +210,7 @@ impl Node for GraspPlanner {
         }
         // After the outcomes: an operator's "new object" ends the context they built.
         while let Some(n) = self.new_objects.receive()? {
+            self.placed_shape = None;
             self.progress.new_object(&mut self.planner)?;
             tracing::info!(object_id = self.progress.object_id, reason = n.reason.as_str(), "a new object: its grasps start a new context");
         }
@@ -247,6 +263,31 @@ impl Node for GraspPlanner {
 }
 
 impl GraspPlanner {
+    /// After a successful place, the first object seen again: another size is another
+    /// object, and starts a new context; the same object put back keeps its context.
+    fn compare_with_the_placed_object(&mut self, seen: &ObjectShape) -> Result<()> {
+        let Some(placed) = self.placed_shape.take() else { return Ok(()) };
+        let size = |s: &ObjectShape| format!("{:.3} x {:.3} x {:.3} m", s.length_m, s.width_m, s.height_m);
+        if placed.differs(seen, self.cfg.scene_change_m) {
+            self.progress.new_object(&mut self.planner)?;
+            tracing::info!(
+                object_id = self.progress.object_id,
+                "the scene changed after the place (an object of {} where {} was placed): a new object, a new context",
+                size(seen),
+                size(&placed)
+            );
+        } else {
+            tracing::info!(
+                object_id = self.progress.object_id,
+                context = self.planner.adaptation.count(),
+                "the placed object is back ({} against {}): its context goes on",
+                size(seen),
+                size(&placed)
+            );
+        }
+        Ok(())
+    }
+
     /// Waits for a frame, an outcome or 50 ms; true on SIGINT/SIGTERM.
     fn wait(&self) -> Result<bool> {
         let attach = |e| anyhow::anyhow!("waiting for frames: {e:?}");
@@ -278,6 +319,13 @@ impl GraspPlanner {
         let image = DepthImage { width: frame.width, height: frame.height, depth_m: frame.pixels().to_vec() };
         let frame_stamp = frame.capture_stamp_ns;
         drop(frame);
+        let shape = if self.cfg.context_rule == ContextRule::SceneChange {
+            let Some(shape) = self.planner.object_shape(&image) else { return Ok(()) };
+            self.compare_with_the_placed_object(&shape)?;
+            Some(shape)
+        } else {
+            None
+        };
         let base_from_camera = self.mount.base_from_camera(&arm_now.tcp_in_base.to_isometry());
         let planner = &mut self.planner;
         planner.seed_for_grasp(self.next_grasp_id);
@@ -298,6 +346,7 @@ impl GraspPlanner {
         let attempt = self.progress.attempts + 1;
         let (grasp_id, object_id) = (self.next_grasp_id, self.progress.object_id);
         self.next_grasp_id += 1;
+        self.planned_shape = shape.map(|s| (grasp_id, s));
         // What was scored (best first), then the command: a recording shows both.
         self.scored.send_with(|m| {
             m.grasp_id = grasp_id;
