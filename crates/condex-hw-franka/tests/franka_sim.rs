@@ -35,7 +35,6 @@ fn the_check_without_yes_reports_and_moves_nothing() {
 }
 
 #[test]
-#[ignore = "open: needs a host on which franka-sim keeps near 1 kHz; on the shared 2-core test host it published 310-920 states a second from one hour to the next, and below about 800 some runs end in a discontinuity reflex; run with --ignored"]
 fn the_check_with_yes_moves_every_joint_and_the_hand_within_the_limits() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let Some(sim) = FrankaSim::start(&[]) else { return };
@@ -59,7 +58,6 @@ fn the_check_with_yes_moves_every_joint_and_the_hand_within_the_limits() {
 }
 
 #[test]
-#[ignore = "open: needs a host on which franka-sim keeps near 1 kHz; on the shared 2-core test host it published 310-920 states a second from one hour to the next, and below about 800 some runs end in a discontinuity reflex; run with --ignored"]
 fn a_jump_is_clamped_before_the_robot_and_a_stalled_loop_faults_until_reset() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let Some(sim) = FrankaSim::start(&[]) else { return };
