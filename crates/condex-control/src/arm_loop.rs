@@ -41,6 +41,9 @@ fn rotation_check_off() -> f64 {
 
 /// The most missed device ticks a cycle steps through (a robot stops itself after a few).
 const MAX_CATCH_UP_TICKS: u64 = 20;
+/// On an arm that holds itself ([`Arm::holds_itself`]), the cycles the command must stand
+/// still with nothing to follow before the motion is ended.
+const HAND_OVER_CYCLES: u64 = 200;
 
 /// Why the loop could not start or go on.
 #[derive(Debug, thiserror::Error)]
@@ -160,6 +163,10 @@ pub struct ArmLoop<A: Arm, G: Gripper> {
     recent: RecentCommands,
     warned_no_rotation: bool,
     cycles: u64,
+    /// Cycles the command has stood still with nothing to follow, and whether the motion was
+    /// handed over to the arm (it holds itself).
+    still_cycles: u64,
+    handed_over: bool,
     /// Gripper command fields clamped to the hand's limits.
     pub gripper_clamped: u64,
 }
@@ -210,6 +217,8 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
             recent: RecentCommands::default(),
             warned_no_rotation: false,
             cycles: 0,
+            still_cycles: 0,
+            handed_over: false,
             gripper_clamped: 0,
         }))
     }
@@ -299,7 +308,20 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
         }
         let mut out = self.controller.cycle(cycle_ns);
         out.lift_done = out.lift_done.or(lift_done);
-        if self.controller.commanding() {
+        // An arm that holds itself takes over once the command has stood still with nothing
+        // to follow (idle, or stopped by an e-stop or a fault) for HAND_OVER_CYCLES; the next
+        // command starts a new motion.
+        let still =
+            self.controller.at_rest() && !self.controller.has_motion() && out.mode != ArmMode::Moving && out.mode != ArmMode::Stopping;
+        self.still_cycles = if still { self.still_cycles + 1 } else { 0 };
+        let hand_over = self.arm.holds_itself() && self.still_cycles > HAND_OVER_CYCLES;
+        if hand_over != self.handed_over {
+            self.handed_over = hand_over;
+            if hand_over {
+                tracing::debug!("the arm stands still with nothing to follow: the motion ends, the robot holds the arm");
+            }
+        }
+        if self.controller.commanding() && !hand_over {
             match self.arm.command(&out.q, &out.dq) {
                 Err(HwError::Fault { device, message }) => self.controller.on_device_fault(&format!("{device}: {message}")),
                 r => r?,

@@ -115,6 +115,11 @@ impl ArmController {
         self.chunk.is_some()
     }
 
+    /// Whether its last command stands still (zero velocity and acceleration).
+    pub fn at_rest(&self) -> bool {
+        self.enforcer.is_at_rest()
+    }
+
     /// The mode this controller is in.
     pub fn mode(&self) -> ArmMode {
         self.mode

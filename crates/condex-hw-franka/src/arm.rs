@@ -301,6 +301,14 @@ impl Arm for FrankaArm {
     fn command_scale(&self) -> LimitScale {
         COMMAND_SCALE
     }
+
+    /// Between motions the robot holds the arm in its idle mode. Streaming a constant
+    /// position instead keeps the link busy for nothing, and franka-sim's position servo on a
+    /// loaded host lets joint 2 swing up to 0.047 rad in 8 s of such a hold at home, against
+    /// 0.01 rad once the motion ended (2026-12-20, beside two busy loops).
+    fn holds_itself(&self) -> bool {
+        true
+    }
 }
 
 impl Drop for FrankaArm {

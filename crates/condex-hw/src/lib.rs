@@ -122,6 +122,12 @@ pub trait Arm {
     fn command_scale(&self) -> LimitScale {
         LimitScale::FULL
     }
+    /// Whether the device holds the arm by itself when no motion is commanded (a Franka in
+    /// its idle mode): the loop then ends the motion ([`Arm::release`]) once the arm has stood
+    /// at rest with nothing to follow for a moment, and the next command starts a new one.
+    fn holds_itself(&self) -> bool {
+        false
+    }
 }
 
 /// A parallel-jaw gripper.
@@ -159,6 +165,9 @@ impl<T: Arm + ?Sized> Arm for Box<T> {
     }
     fn command_scale(&self) -> LimitScale {
         (**self).command_scale()
+    }
+    fn holds_itself(&self) -> bool {
+        (**self).holds_itself()
     }
 }
 
