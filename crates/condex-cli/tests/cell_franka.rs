@@ -5,7 +5,8 @@
 //! would). A pick from a `GraspCommand` runs and the hand grasps the simulator's object; a
 //! kill -9 of `trajectory` mid-motion and an e-stop mid-motion each end in a stop within the
 //! limits with no reflex; a setpoint step no robot could follow is clamped by the enforcer
-//! (the clamp counter shows it) and reaches the robot as a motion it accepts.
+//! (the clamp counter shows it) and reaches the robot as a motion it accepts; a robot lost
+//! mid-motion is a fault and an error exit, never a hang.
 //!
 //! franka-sim's ports are fixed, so the tests run one at a time. Outside CI they are skipped
 //! where franka-sim is not installed (`scripts/franka-sim/setup.sh`).
@@ -314,4 +315,34 @@ fn a_setpoint_step_no_robot_could_follow_is_clamped_before_the_fr3() {
     assert_eq!(arrived.setpoints_rejected, 0, "the chunk was taken, not rejected");
     assert!(cell.nodes[0].log_text().contains("clamped a command to the joint limits: joint 4"), "{}", cell.logs());
     cell.assert_no_reflex();
+}
+
+#[test]
+fn losing_the_robot_mid_motion_is_a_fault_and_never_a_hang() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(mut cell) = FrankaCell::start("lost") else { return };
+    let arm = cell.bus.subscriber::<ArmState>(&cell.topics.arm_state).unwrap();
+    let mut grasps = cell.grasp_publisher();
+    cell.send_grasp(&mut grasps, 1);
+    cell.wait_state("the arm to move fast", Duration::from_secs(60), &arm, |s| fastest_joint(s) > 0.2);
+    // The robot goes away mid-motion (its controller killed, the link gone).
+    let _ = cell.sim.child.kill();
+    let _ = cell.sim.child.wait();
+    let lost = std::time::Instant::now();
+    // arm-control says so within seconds: it faults, or stops with an error naming the robot.
+    let noticed = common::try_wait_for(Duration::from_secs(10), || {
+        while let Some(s) = arm.receive().unwrap() {
+            if s.mode == ArmMode::Faulted.code() {
+                return Some("faulted".to_string());
+            }
+        }
+        cell.nodes[0].child.try_wait().unwrap().map(|status| format!("exited with {status}"))
+    });
+    let how = noticed.unwrap_or_else(|| panic!("arm-control did not notice the lost robot in 10 s\n{}", cell.logs()));
+    assert!(lost.elapsed() < Duration::from_secs(10));
+    let log = cell.nodes[0].log_text();
+    assert!(log.contains("127.0.0.1"), "the error names the robot ({how})\n{log}");
+    if how.starts_with("exited") {
+        assert!(!cell.nodes[0].child.try_wait().unwrap().unwrap().success(), "a lost robot is an error exit\n{log}");
+    }
 }
