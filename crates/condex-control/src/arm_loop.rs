@@ -169,6 +169,9 @@ pub struct ArmLoop<A: Arm, G: Gripper> {
     handed_over: bool,
     /// Gripper command fields clamped to the hand's limits.
     pub gripper_clamped: u64,
+    /// Device ticks the loop missed (on a robot that paces it: states it did not answer,
+    /// stepped through afterwards), since start.
+    pub device_ticks_missed: u64,
 }
 
 impl<A: Arm, G: Gripper> ArmLoop<A, G> {
@@ -220,6 +223,7 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
             still_cycles: 0,
             handed_over: false,
             gripper_clamped: 0,
+            device_ticks_missed: 0,
         }))
     }
 
@@ -300,6 +304,7 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
         // The missed ticks on the motion they were part of; then the new chunk, at this tick.
         let tick_ns = (1e9 / self.config.rate_hz) as u64;
         let mut lift_done = None;
+        self.device_ticks_missed += missed_ticks;
         for k in (1..=missed_ticks).rev() {
             lift_done = lift_done.or(self.controller.cycle(cycle_ns.saturating_sub(k * tick_ns)).lift_done);
         }

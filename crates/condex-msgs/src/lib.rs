@@ -319,7 +319,8 @@ pub struct ArmState {
     /// Setpoints rejected (bad data) and commands clamped to the limits, since start.
     pub setpoints_rejected: u64,
     pub commands_clamped: u64,
-    /// Control cycles skipped because the loop ran late, since start.
+    /// Control cycles skipped because the loop ran late (its ticker's overruns, or a robot's
+    /// states it did not answer), since start.
     pub cycles_missed: u64,
     /// Resets (e-stop releases that cleared a fault), since start: a motion planned before a
     /// reset must not resume after it.

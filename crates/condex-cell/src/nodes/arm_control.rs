@@ -139,7 +139,8 @@ impl Node for ArmControl {
         let rejected = self.setpoints.counts().1 + self.arm_loop.setpoints_ignored();
         let clamped = self.arm_loop.commands_clamped();
         let resets = self.arm_loop.controller().resets;
-        let overruns = tick.overruns;
+        // Cycles the loop missed: its ticker's overruns, or the robot's states it did not answer.
+        let overruns = tick.overruns + self.arm_loop.device_ticks_missed;
         let sent = self.arm_state.send_with(|m| {
             m.q = q_measured;
             m.dq = dq_measured;
@@ -164,10 +165,11 @@ impl Node for ArmControl {
 
     fn stop(&mut self, _ctx: &NodeContext, _telemetry: &Telemetry) -> Result<()> {
         tracing::info!(
-            "stopping: {} commands clamped, {} setpoints rejected or ignored, {} overruns",
+            "stopping: {} commands clamped, {} setpoints rejected or ignored, {} overruns, {} robot ticks missed",
             self.arm_loop.controller().commands_clamped,
             self.setpoints.counts().1 + self.arm_loop.setpoints_ignored(),
-            self.overruns
+            self.overruns,
+            self.arm_loop.device_ticks_missed
         );
         Ok(())
     }

@@ -144,7 +144,10 @@ impl Trajectory {
             Ok((plan, planning_ms)) => {
                 let on_time = self.active.is_none() || now + 1_000_000 <= p.start_ns;
                 if on_time {
-                    let t0_ns = if self.active.is_none() { now + 2_000_000 } else { p.start_ns };
+                    // From rest, the motion starts 20 ms out: a chunk that reaches arm-control a
+                    // few ms late (a loaded host, a robot clock that jumped) then still starts at
+                    // its first sample, not partway into its acceleration.
+                    let t0_ns = if self.active.is_none() { now + 20_000_000 } else { p.start_ns };
                     tracing::info!(
                         grasp_id = p.command.grasp_id,
                         "planned the grasp in {planning_ms:.1} ms: {:.2} s of motion{}",
