@@ -340,7 +340,10 @@ fn replay(
             let topic = channel.topic.as_str();
             let bad = |what: String| anyhow::anyhow!("{}: {topic} message {}: {what}", file.display(), header.sequence);
             if topic == topics.arm_state {
-                let s: ArmState = encode::decode_json(data).map_err(bad)?;
+                let mut s: ArmState = encode::decode_json(data).map_err(bad)?;
+                // The recorded loop ran on its own clock, not this run's: 0 makes the replayed
+                // trajectory node time its motions on this host's.
+                s.control_time_ns = 0;
                 match (resting(&s), rest_since) {
                     (true, None) => rest_since = Some(Instant::now()),
                     (false, _) => rest_since = None,

@@ -180,7 +180,8 @@ fn a_pick_on_the_simulated_fr3_runs_through_trajectory_and_the_hand_grasps() {
     assert_eq!(outcome.success, 1, "the hand holds the simulated object: width {} m\n{}", outcome.width_m, cell.logs());
     assert!((outcome.width_m - OBJECT_WIDTH_M).abs() < 2e-3, "the fingers stopped on the object: {} m", outcome.width_m);
     assert!(held_during_lift, "{}", cell.logs());
-    assert_eq!(&phases[..5], &[Phase::None, Phase::ToPregrasp, Phase::Approach, Phase::Close, Phase::Lift][..phases.len().min(5)]);
+    assert!(phases.len() >= 5, "the phases seen: {phases:?}");
+    assert_eq!(&phases[..5], &[Phase::None, Phase::ToPregrasp, Phase::Approach, Phase::Close, Phase::Lift]);
     assert!(fastest > 0.2, "the arm really moved: fastest joint {fastest} rad/s");
     // It ends at home, at rest, no command clamped (a planned motion needs none), no reflex.
     let end = cell.wait_state("the motion to finish", Duration::from_secs(90), &arm, |s| {
@@ -189,9 +190,15 @@ fn a_pick_on_the_simulated_fr3_runs_through_trajectory_and_the_hand_grasps() {
     let home = RobotModel::Fr3.robot().home();
     let off_home = (0..7).map(|j| (end.q_commanded[j] - home[j]).abs()).fold(0.0, f64::max);
     assert!(off_home < 1e-3, "the pick ends at home: {off_home} rad off");
-    // A planned motion needs no clamping, unless the loop missed robot ticks (the motion
-    // then catches up within the limits).
-    assert!(end.commands_clamped == 0 || end.cycles_missed > 0, "{} clamps\n{}", end.commands_clamped, cell.logs());
+    // A planned motion needs no clamping, but for a few commands after each robot tick the
+    // loop missed (the motion then catches up within the limits).
+    assert!(
+        end.commands_clamped <= 20 * end.cycles_missed,
+        "{} clamps for {} missed ticks\n{}",
+        end.commands_clamped,
+        end.cycles_missed,
+        cell.logs()
+    );
     assert_eq!(end.setpoints_rejected, 0, "{}", cell.logs());
     cell.assert_no_reflex();
 }
@@ -342,9 +349,9 @@ fn losing_the_robot_mid_motion_is_a_fault_and_never_a_hang() {
         cell.nodes[0].child.try_wait().unwrap().map(|status| format!("exited with {status}"))
     });
     let how = noticed.unwrap_or_else(|| panic!("arm-control did not notice the lost robot in 10 s\n{}", cell.logs()));
-    assert!(lost.elapsed() < Duration::from_secs(10));
     let log = cell.nodes[0].log_text();
-    assert!(log.contains("127.0.0.1"), "the error names the robot ({how})\n{log}");
+    let said = log.lines().find(|l| l.contains("ERROR") && l.contains("franka fr3 at 127.0.0.1"));
+    assert!(said.is_some(), "an error names the robot ({how}, {:.1} s after)\n{log}", lost.elapsed().as_secs_f64());
     if how.starts_with("exited") {
         assert!(!cell.nodes[0].child.try_wait().unwrap().unwrap().success(), "a lost robot is an error exit\n{log}");
     }

@@ -332,7 +332,10 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
                 r => r?,
             }
         } else {
-            self.arm.release()?;
+            match self.arm.release() {
+                Err(HwError::Fault { device, message }) => self.controller.on_device_fault(&format!("{device}: {message}")),
+                r => r?,
+            }
         }
         if let Some(g) = inputs.gripper {
             if matches!(out.mode, ArmMode::Idle | ArmMode::Moving) {
@@ -388,6 +391,8 @@ mod tests {
         /// The arm stopped itself (a reflex): commands fail with a fault.
         reflex: bool,
         releases: usize,
+        /// The arm holds itself between motions (`Arm::holds_itself`).
+        holds_itself: bool,
     }
 
     impl Arm for TestArm {
@@ -407,6 +412,9 @@ mod tests {
         fn release(&mut self) -> Result<(), HwError> {
             self.state.borrow_mut().releases += 1;
             Ok(())
+        }
+        fn holds_itself(&self) -> bool {
+            self.state.borrow().holds_itself
         }
     }
 
@@ -551,6 +559,51 @@ mod tests {
         assert!(o.success && o.grasp_id == 9);
         let c = o.command.expect("the command of the grasp");
         assert_eq!((c.object_id, c.attempt, c.crop[0]), (4, 2, 0.5));
+    }
+
+    /// A chunk of `count` samples at `q` from `t0_ns`, the motion's last.
+    fn standing_chunk(grasp_id: u64, t0_ns: u64, q: condex_motion::Joints, count: usize) -> JointSetpoints {
+        let mut chunk = *condex_msgs::boxed_zeroed::<JointSetpoints>();
+        (chunk.grasp_id, chunk.t0_ns, chunk.dt_ns, chunk.count, chunk.last) = (grasp_id, t0_ns, 1_000_000, count as u32, 1);
+        for k in 0..count {
+            chunk.q[k] = q;
+            chunk.phase[k] = Phase::Home.code();
+        }
+        chunk
+    }
+
+    #[test]
+    fn an_arm_that_holds_itself_is_released_after_a_finished_motion_and_commanded_again_for_the_next() {
+        for holds_itself in [true, false] {
+            let (arm, gripper) = (TestArm::default(), TestGripper::default());
+            arm.state.borrow_mut().holds_itself = holds_itself;
+            let mut l = started(&arm, &gripper);
+            let home = Robot::panda().home();
+            let t0 = now_ns();
+            let first = standing_chunk(1, t0, home, 10);
+            let mut t = t0;
+            for k in 0..400u64 {
+                t = t0 + k * 1_000_000;
+                let r = l.cycle(t, 0, Inputs { setpoints: (k == 0).then_some(&first), ..Inputs::default() }).unwrap();
+                assert_ne!(r.out.mode, ArmMode::Faulted);
+                if k == 150 {
+                    // The motion (10 ms) has ended, but not yet 200 cycles of standing still.
+                    assert_eq!(arm.state.borrow().releases, 0, "holds_itself {holds_itself}");
+                }
+            }
+            let (commands, releases) = (arm.state.borrow().commands, arm.state.borrow().releases);
+            if holds_itself {
+                assert!(releases > 100, "released once the command stood still with nothing to follow: {releases}");
+            } else {
+                assert_eq!(releases, 0, "an arm that does not hold itself is commanded all along");
+            }
+            // The next motion is commanded from the cycle its chunk arrives (it starts later).
+            let next = standing_chunk(2, t + 20_000_000, home, 10);
+            let r = l.cycle(t + 1_000_000, 0, Inputs { setpoints: Some(&next), ..Inputs::default() }).unwrap();
+            assert_eq!(r.out.mode, ArmMode::Idle);
+            assert_eq!(arm.state.borrow().commands, commands + 1, "holds_itself {holds_itself}");
+            assert_eq!(arm.state.borrow().releases, releases);
+        }
     }
 
     #[test]

@@ -74,6 +74,9 @@ pub struct ArmController {
     /// the velocity limit): farther is a jump (e.g. a stale motion after a restart).
     jump_limit: Joints,
     rejecting_jumps: bool,
+    /// The followed chunk's motion reached its last sample (set in `follow`, cleared by the
+    /// next accepted chunk).
+    finished: bool,
     pub setpoints_ignored: u64,
     pub commands_clamped: u64,
     pub non_finite_commands: u64,
@@ -104,15 +107,17 @@ impl ArmController {
             grasp_id: 0,
             jump_limit: limits.velocity.map(|v| v * 0.02),
             rejecting_jumps: false,
+            finished: false,
             setpoints_ignored: 0,
             commands_clamped: 0,
             non_finite_commands: 0,
         })
     }
 
-    /// Whether it holds a motion to follow (a chunk, maybe one that starts later).
+    /// Whether it holds a motion to follow (a chunk, maybe one that starts later) that has not
+    /// reached its last sample.
     pub fn has_motion(&self) -> bool {
-        self.chunk.is_some()
+        self.chunk.is_some() && !self.finished
     }
 
     /// Whether its last command stands still (zero velocity and acceleration).
@@ -164,6 +169,7 @@ impl ArmController {
             return;
         }
         self.rejecting_jumps = false;
+        self.finished = false;
         self.previous_chunk = self.chunk.replace(*chunk);
         self.chunk_received_ns = now_ns;
         self.stalled_at_chunk_ns = self.clock.stalled_ns;
@@ -361,6 +367,7 @@ impl ArmController {
         let i = (elapsed / dt) as usize;
         let fraction = (elapsed % dt) as f64 / dt as f64;
         let finished = chunk.last == 1 && i >= count - 1;
+        self.finished = finished;
         if finished {
             let target = chunk.q[count - 1];
             self.grasp_id = chunk.grasp_id;

@@ -71,6 +71,8 @@ pub struct FrankaArm {
     /// The robot's reference minus the loop's command at the start of the motion, and the
     /// cycles blended since (see [`START_BLEND_CYCLES`]).
     start_offset: Option<(Joints, u32)>,
+    /// The loop's last command (before the start blend).
+    last_target: Option<Joints>,
 }
 
 impl FrankaArm {
@@ -102,6 +104,7 @@ impl FrankaArm {
             fault: None,
             stats: CycleStats::default(),
             start_offset: None,
+            last_target: None,
         })
     }
 
@@ -247,6 +250,7 @@ impl Arm for FrankaArm {
             self.motion = Some(motion);
             self.start_offset = Some((offset, 0));
         }
+        self.last_target = Some(*q);
         // Blend from the robot's reference into the loop's commands.
         let q = &match self.start_offset.as_mut() {
             Some((offset, cycles)) => {
@@ -290,7 +294,14 @@ impl Arm for FrankaArm {
         Ok(())
     }
 
+    /// Ends the motion, once the start blend is done: until then the robot is still being
+    /// moved onto the loop's last command, and a `motion_finished` there would stop it dead.
     fn release(&mut self) -> Result<(), HwError> {
+        if self.start_offset.is_some()
+            && let Some(q) = self.last_target
+        {
+            return self.command(&q, &[0.0; 7]);
+        }
         self.finish()
     }
 

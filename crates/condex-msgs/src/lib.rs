@@ -329,8 +329,8 @@ pub struct ArmState {
     /// on, which the trajectory node stamps them in. This host's clock on a loop on its own
     /// ticker (then close to `header.stamp_ns`); on a robot that paces the loop, the robot's
     /// ticks while a motion is followed, which on a slow simulator fall behind this host's
-    /// clock (the motion takes longer in wall time). 0 in recordings from before the field.
-    #[serde(default)]
+    /// clock (the motion takes longer in wall time). 0: no loop time (a replayed state); the
+    /// trajectory node then times motions on this host's clock.
     pub control_time_ns: u64,
 }
 

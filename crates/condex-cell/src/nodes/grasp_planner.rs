@@ -185,7 +185,10 @@ impl Node for GraspPlanner {
                 continue;
             }
             self.next_grasp_id = self.next_grasp_id.max(o.grasp_id + 1);
+            // A success of the current object (not one planned before an operator's new-object):
+            // its shape is what the next object seen is compared with.
             if o.success == 1
+                && o.object_id == self.progress.object_id
                 && let Some((_, shape)) = self.planned_shape.filter(|(id, _)| *id == o.grasp_id)
             {
                 self.placed_shape = Some(shape);
@@ -319,13 +322,12 @@ impl GraspPlanner {
         let image = DepthImage { width: frame.width, height: frame.height, depth_m: frame.pixels().to_vec() };
         let frame_stamp = frame.capture_stamp_ns;
         drop(frame);
-        let shape = if self.cfg.context_rule == ContextRule::SceneChange {
-            let Some(shape) = self.planner.object_shape(&image) else { return Ok(()) };
-            self.compare_with_the_placed_object(&shape)?;
-            Some(shape)
-        } else {
-            None
-        };
+        // Under the scene-change rule, the object seen (none on an empty table: the plan below
+        // says so, and the comparison waits for an object).
+        let shape = if self.cfg.context_rule == ContextRule::SceneChange { self.planner.object_shape(&image) } else { None };
+        if let Some(seen) = &shape {
+            self.compare_with_the_placed_object(seen)?;
+        }
         let base_from_camera = self.mount.base_from_camera(&arm_now.tcp_in_base.to_isometry());
         let planner = &mut self.planner;
         planner.seed_for_grasp(self.next_grasp_id);

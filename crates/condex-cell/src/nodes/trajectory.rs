@@ -98,7 +98,7 @@ impl Trajectory {
     /// the newest arm state's `control_time_ns` plus the time since it was sent. A state is a
     /// few milliseconds old at most, so a robot clock slower than this host's (a loaded
     /// simulator) errs by a fraction of that, well inside a chunk's overlap with the next.
-    /// This host's clock before the first state, and for states without the field.
+    /// This host's clock before the first state, and for states without a loop time (a replay).
     fn arm_time_ns(&self, host_now: u64) -> u64 {
         match self.latest_state {
             Some(s) if s.control_time_ns != 0 => s.control_time_ns + host_now.saturating_sub(s.header.stamp_ns),
