@@ -200,6 +200,9 @@ impl<'a> ObjectScorer<'a> {
     }
 }
 
+/// The largest context the validation error scores with.
+const VALIDATION_CONTEXT: usize = 10;
+
 /// The validation figure early stopping watches: mean error over K in {0, 5, 10} (ConDex)
 /// or the plain error (DexNet).
 fn validation_error(net: &GraspNet, table: &TrialTable, val: &[&ObjectSpan], seed: u64) -> Result<f64, ModelError> {
@@ -207,7 +210,7 @@ fn validation_error(net: &GraspNet, table: &TrialTable, val: &[&ObjectSpan], see
     match net.method {
         Method::Dexnet => error_rate(net, table, val, 0, 1, &mut rng),
         Method::Condex | Method::Igml => {
-            let ks = [0, 5, 10];
+            let ks = [0, 5, VALIDATION_CONTEXT];
             let mut sum = 0.0;
             for k in ks {
                 sum += error_rate(net, table, val, k, 3, &mut rng)?;
@@ -329,6 +332,21 @@ pub fn train(
     let (train_objects, val_objects) = split_validation(table, t.seed, 0.05);
     if train_objects.is_empty() {
         return Err(ModelError::Training("the dataset has no training-split objects with trials".into()));
+    }
+    // The validation error must be a number: ConDex's and IGML's take contexts of up to
+    // VALIDATION_CONTEXT trials and score the rest of each object.
+    let needed = if method == Method::Dexnet { 1 } else { VALIDATION_CONTEXT + 1 };
+    if val_objects.is_empty() {
+        return Err(ModelError::Training("the dataset is too small to hold out validation objects (5 % of the training split)".into()));
+    }
+    if let Some(o) = val_objects.iter().find(|o| o.len < needed) {
+        return Err(ModelError::Training(format!(
+            "validation object {} ({}) has {} trials; {} validation scores contexts of up to {VALIDATION_CONTEXT} trials and needs at least {needed} per object: collect more trials per object",
+            o.index,
+            o.category,
+            o.len,
+            method.name()
+        )));
     }
     let fresh = |norm| -> Result<Model, ModelError> {
         let mut model = Model::new(method, &config.network, norm, t.seed, &device)?;
@@ -465,6 +483,12 @@ pub fn train(
         let mut val_error = None;
         if step % t.eval_every == 0 || step == t.max_steps {
             let e = validation_error(&model.net, table, &val_objects, t.seed)?;
+            if !e.is_finite() {
+                return Err(ModelError::Training(format!(
+                    "the validation error is {e} at step {step}; the best checkpoint so far (step {best_step}) is unchanged at {}",
+                    out.display()
+                )));
+            }
             val_error = Some(e);
             if e < best_error {
                 best_error = e;
@@ -487,6 +511,13 @@ pub fn train(
             stopped_early = true;
             break;
         }
+    }
+    if !best_error.is_finite() {
+        return Err(ModelError::Training(format!(
+            "nothing was trained or saved: the run starts at step {start_step} and training.max_steps is {} ({} is unchanged)",
+            t.max_steps,
+            out.display()
+        )));
     }
     Ok(TrainReport {
         method,

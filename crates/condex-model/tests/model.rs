@@ -21,12 +21,17 @@ fn tiny() -> NetworkConfig {
 /// Objects of 20 trials. A trial's crop shows a step at horizontal offset s in [-1, 1]; its
 /// label is (s > 0), inverted on objects whose hidden flag is set (half of them).
 fn synthetic(objects: usize, seed: u64) -> TrialTable {
+    synthetic_with_trials(objects, seed, 20)
+}
+
+/// The same with `trials` trials per object.
+fn synthetic_with_trials(objects: usize, seed: u64, trials: usize) -> TrialTable {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut crops, mut depth, mut labels, mut spans) = (vec![], vec![], vec![], vec![]);
     for o in 0..objects {
         let flipped = o % 2 == 1;
         let start = labels.len();
-        for _ in 0..20 {
+        for _ in 0..trials {
             let s: f32 = rng.random_range(-1.0..1.0);
             let edge = (16.0 + s * 12.0) as usize;
             for _r in 0..32 {
@@ -37,7 +42,7 @@ fn synthetic(objects: usize, seed: u64) -> TrialTable {
             depth.push(0.6);
             labels.push(((s > 0.0) != flipped) as u8);
         }
-        spans.push(ObjectSpan { index: o as u32, category: "syn".into(), split: Split::Train, start, len: 20 });
+        spans.push(ObjectSpan { index: o as u32, category: "syn".into(), split: Split::Train, start, len: trials });
     }
     TrialTable::from_parts(crops, depth, labels, spans, &Device::Cpu).unwrap()
 }
@@ -170,6 +175,27 @@ fn a_nan_loss_stops_training_and_keeps_the_last_checkpoint() {
         .to_string();
     assert!(e.contains("NaN") && e.contains("step 1") && e.contains("unchanged"), "{e}");
     assert_eq!(std::fs::read(&out).unwrap(), b"previous good checkpoint");
+}
+
+#[test]
+fn a_validation_that_cannot_be_scored_and_a_run_that_saves_nothing_are_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("best.safetensors");
+    let mut cfg = ModelConfig { network: tiny(), ..ModelConfig::default() };
+    cfg.training.max_steps = 2;
+    // 8 trials an object: ConDex's validation (contexts of up to 10) has nothing to score.
+    let few = synthetic_with_trials(40, 3, 8);
+    let e = train(&few, Method::Condex, &cfg, &out, Start::Fresh, serde_json::Value::Null, &mut |_| {}).unwrap_err().to_string();
+    assert!(e.contains("has 8 trials") && e.contains("needs at least 11"), "{e}");
+    assert!(!out.exists(), "nothing was written");
+    // A resume past training.max_steps trains nothing: an error, not "wrote".
+    let table = synthetic(40, 4);
+    let model = Model::new(Method::Dexnet, &tiny(), norm(), 0, &Device::Cpu).unwrap();
+    let e = train(&table, Method::Dexnet, &cfg, &out, Start::Resume { model, step: 5 }, serde_json::Value::Null, &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("nothing was trained or saved") && e.contains("step 5"), "{e}");
+    assert!(!out.exists());
 }
 
 /// The tiny network's schedule for the hidden-flag objects: 100 steps of 8 objects.
