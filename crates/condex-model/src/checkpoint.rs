@@ -108,6 +108,15 @@ impl Model {
                 return Err(ck(format!("tensor `{name}` is {:?}, expected F32", view.dtype())));
             }
             let values: Vec<f32> = view.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
+            // A NaN or infinite weight scores every grasp NaN: refused here, not 30 times a
+            // second in the planner.
+            if let Some(i) = values.iter().position(|v| !v.is_finite()) {
+                return Err(ck(format!(
+                    "tensor `{name}` holds {} at element {i} (and {} non-finite values in all): a diverged or damaged checkpoint; retrain it or use another",
+                    values[i],
+                    values.iter().filter(|v| !v.is_finite()).count()
+                )));
+            }
             var.set(&Tensor::from_vec(values, view.shape(), device)?)?;
         }
         let known: std::collections::HashSet<&String> = data.keys().collect();

@@ -117,6 +117,15 @@ fn checkpoints_round_trip_and_mismatches_name_the_tensor() {
     // (input fc3 + pose_fc + 1 = 32 + 4 + 1 in the file, 48 + 4 + 1 expected).
     assert!(e.contains("m.safetensors") && e.contains("tensor `enc1.weight`") && e.contains("[32, 37]") && e.contains("[32, 53]"), "{e}");
 
+    // A diverged checkpoint: a NaN weight is refused at load, naming the tensor.
+    let mut diverged = Model::new(Method::Dexnet, &tiny(), norm(), 0, &Device::Cpu).unwrap();
+    let mut weights = vec![0.1f32; 64];
+    weights[5] = f32::NAN;
+    diverged.vars.set_one("fc5.weight", &candle_core::Tensor::from_vec(weights, (2, 32), &Device::Cpu).unwrap()).unwrap();
+    diverged.save(&path, serde_json::json!({})).unwrap();
+    let e = Model::load(&path, &Device::Cpu).err().unwrap().to_string();
+    assert!(e.contains("m.safetensors") && e.contains("tensor `fc5.weight` holds NaN at element 5"), "{e}");
+
     // Not a checkpoint at all.
     std::fs::write(&path, b"not a checkpoint").unwrap();
     let e = Model::load(&path, &Device::Cpu).err().unwrap().to_string();
