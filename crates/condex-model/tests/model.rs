@@ -121,7 +121,7 @@ fn checkpoints_round_trip_and_mismatches_name_the_tensor() {
     let mut diverged = Model::new(Method::Dexnet, &tiny(), norm(), 0, &Device::Cpu).unwrap();
     let mut weights = vec![0.1f32; 64];
     weights[5] = f32::NAN;
-    diverged.vars.set_one("fc5.weight", &candle_core::Tensor::from_vec(weights, (2, 32), &Device::Cpu).unwrap()).unwrap();
+    diverged.vars.set_one("fc5.weight", candle_core::Tensor::from_vec(weights, (2, 32), &Device::Cpu).unwrap()).unwrap();
     diverged.save(&path, serde_json::json!({})).unwrap();
     let e = Model::load(&path, &Device::Cpu).err().unwrap().to_string();
     assert!(e.contains("m.safetensors") && e.contains("tensor `fc5.weight` holds NaN at element 5"), "{e}");
