@@ -197,6 +197,13 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
     }
     let topics = Topics::load(a.topics.as_deref())?;
     let plan = first_pass(&a.file, &topics)?;
+    if a.check && plan.commands.is_empty() {
+        bail!(
+            "{}: no grasp command on {:?} to compare, so --check would check nothing (a recording of a cell that never planned, or one made with another topics file: pass it with --topics)",
+            a.file.display(),
+            topics.grasp_command
+        );
+    }
     let mut config = match (&a.config, &plan.cell_toml) {
         (Some(p), _) => CellConfig::load(Some(p))?,
         (None, Some(text)) => {
@@ -448,6 +455,9 @@ fn replay(
     }
     if bus.termination_requested() {
         bail!("replay stopped by a signal after {} of {} commands", report.compared, plan.commands.len());
+    }
+    if a.check && report.compared < plan.commands.len() {
+        bail!("replay check failed: {} of the {} recorded grasp commands were compared", report.compared, plan.commands.len());
     }
     // A command the stack sent beyond the recorded ones is a difference too.
     std::thread::sleep(Duration::from_millis(300));

@@ -4,7 +4,8 @@
 //! launcher has restarted the node; a kill -9 of the launcher stops every node; bad config
 //! and missing files are named before any node starts. Every run is recorded: the MCAP file
 //! holds exactly the grasps the bus carried, and a killed recorder's file is recovered up to
-//! its last chunk while the restarted recorder goes on in a new file.
+//! its last chunk while the restarted recorder goes on in a new file; `replay --check` of a
+//! recording with no grasp command is an error, not a pass.
 //!
 //! The tests run one at a time (each runs two 1 kHz processes on a 2-core machine).
 
@@ -529,4 +530,22 @@ fn bad_config_and_missing_files_are_named_before_any_node_starts() {
         assert!(started.elapsed() < Duration::from_secs(30));
     }
     assert!(!dir.join("runs").exists(), "no run folder for a refused config");
+}
+
+#[test]
+fn replay_check_of_a_recording_without_grasp_commands_checks_nothing_and_says_so() {
+    let ns = format!("it-empty-recording-{}", std::process::id());
+    let logs = common::test_log_dir("cell/empty-recording");
+    let file = logs.join("empty.mcap");
+    let mut recorder = common::NodeProcess::spawn_with("recorder", &ns, &logs, &["--record", file.to_str().unwrap()]);
+    common::wait_for("the recorder to be ready", Duration::from_secs(60), || {
+        recorder.log_text().contains("condex node recorder ready").then_some(())
+    });
+    std::thread::sleep(Duration::from_millis(300));
+    let status = recorder.terminate(Duration::from_secs(10)).expect("the recorder stops on SIGTERM");
+    assert!(status.success(), "{}", recorder.log_text());
+    let out = common::condex(&["replay", file.to_str().unwrap(), "--check", "--namespace", &format!("{ns}-replay")]);
+    let said = common::text(&out);
+    assert!(!out.status.success(), "a check of nothing passed:\n{said}");
+    assert!(said.contains("empty.mcap") && said.contains("no grasp command") && said.contains("would check nothing"), "{said}");
 }
