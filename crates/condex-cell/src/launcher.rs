@@ -282,6 +282,9 @@ pub fn preflight(a: &CellUpArgs) -> Result<RunPlan> {
                     topics.grasp_command
                 );
             }
+            // The planner runs elsewhere, but this cell's camera-ingest and its recording use the
+            // calibrations: they are checked here as for a local planner.
+            crate::nodes::grasp_planner::PlannerSetup::calibrations(&config)?;
             Some(path.clone())
         }
         (Some(_), false) => bail!("--bridge is for --remote-planner (a bridge for telemetry alone runs as `condex node bridge`)"),

@@ -529,6 +529,34 @@ fn bad_config_and_missing_files_are_named_before_any_node_starts() {
         assert!(!text.contains("started sim-hw"), "case {i}: a node started:\n{text}");
         assert!(started.elapsed() < Duration::from_secs(30));
     }
+    // With the planner on another machine (--remote-planner), this cell's calibrations are
+    // checked all the same (camera-ingest and the recorder use them).
+    std::fs::write(dir.join("users.txt"), "planner:pw\n").unwrap();
+    let bridge = bridge_toml(
+        "itbad",
+        "cell",
+        "\"tcp/127.0.0.1:7999\"",
+        "",
+        &format!(
+            "[[into_cell]]\ntopic = \"grasp/command\"\n[auth]\nuser = \"cell\"\npassword = \"pw\"\ndictionary_file = {:?}\n",
+            dir.join("users.txt")
+        ),
+    );
+    std::fs::write(dir.join("bridge.toml"), bridge).unwrap();
+    assert!(base.contains("calibration/sim_camera.toml"));
+    std::fs::write(dir.join("no-camera.toml"), base.replacen("calibration/sim_camera.toml", "calibration/no-such-camera.toml", 1)).unwrap();
+    let out = common::command()
+        .args(["cell", "up", "--remote-planner", "--namespace", &format!("it-bad-remote-{}", std::process::id()), "--logs-dir"])
+        .arg(dir.join("runs"))
+        .arg("--bridge")
+        .arg(dir.join("bridge.toml"))
+        .arg("--config")
+        .arg(dir.join("no-camera.toml"))
+        .output()
+        .unwrap();
+    let text = common::text(&out);
+    assert!(!out.status.success() && text.contains("calibration.camera") && text.contains("no-such-camera.toml"), "{text}");
+    assert!(!text.contains("started sim-hw"), "a node started:\n{text}");
     assert!(!dir.join("runs").exists(), "no run folder for a refused config");
 }
 

@@ -65,13 +65,20 @@ impl PlannerSetup {
         if cfg.inference == Inference::Auto && !amx {
             tracing::info!("{}: no AMX on this CPU (or widths its tiles do not fit): scoring in f32", path.display());
         }
+        let (camera, mount) = Self::calibrations(config)?;
+        Ok(Self { method, model, camera, mount })
+    }
+
+    /// The camera and hand-eye calibrations of `[calibration]`, each error naming its field
+    /// (what the launcher checks before a remote planner's cell starts, too).
+    pub fn calibrations(config: &CellConfig) -> Result<(CameraCalibration, CameraMount)> {
         let camera = CameraCalibration::load(&config.calibration.camera)
             .with_context(|| format!("the camera calibration (field `calibration.camera` = {})", config.calibration.camera.display()))?;
         let hand_eye = HandEyeFile::load(&config.calibration.hand_eye).with_context(|| {
             format!("the hand-eye calibration (field `calibration.hand_eye` = {})", config.calibration.hand_eye.display())
         })?;
         let mount = hand_eye.mount_transform(&config.calibration.hand_eye)?;
-        Ok(Self { method, model, camera, mount })
+        Ok((camera, mount))
     }
 }
 
