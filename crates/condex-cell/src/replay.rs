@@ -68,6 +68,17 @@ struct Plan {
     frame_stamps: BTreeSet<u64>,
 }
 
+/// The meters per count of a raw depth channel (its `depth_unit_m` metadata): a number in
+/// (0, 0.01] (a RealSense counts 0.001 m, or 0.0001 in its short-range presets).
+fn depth_unit_m(channel: &condex_record::ChannelInfo) -> std::result::Result<f32, String> {
+    let text =
+        channel.metadata.get(encode::META_DEPTH_UNIT).ok_or_else(|| format!("the channel has no {} metadata", encode::META_DEPTH_UNIT))?;
+    match text.parse::<f32>() {
+        Ok(unit) if unit > 0.0 && unit <= 0.01 => Ok(unit),
+        _ => Err(format!("{} = {text:?} is not a depth unit in meters per count, in (0, 0.01]", encode::META_DEPTH_UNIT)),
+    }
+}
+
 fn first_pass(path: &Path, topics: &Topics) -> Result<Plan> {
     let mut plan = Plan { cell_toml: None, commands: Vec::new(), frames: 0, frame_stamps: BTreeSet::new() };
     let mut seen: BTreeSet<String> = BTreeSet::new();
@@ -77,6 +88,9 @@ fn first_pass(path: &Path, topics: &Topics) -> Result<Plan> {
             match e {
                 Event::Channel(c) => {
                     c.condex_type(path)?;
+                    if c.topic == topics.raw_depth {
+                        depth_unit_m(c).map_err(|what| anyhow::anyhow!("{}: channel {:?}: {what}", path.display(), c.topic))?;
+                    }
                     seen.insert(c.topic.clone());
                 }
                 Event::Metadata { name, metadata } if name == crate::nodes::recorder::CELL_METADATA => {
@@ -360,11 +374,7 @@ fn replay(
             } else if topic == topics.gripper_state {
                 gripper_pub.send(&encode::decode_json::<GripperState>(data).map_err(bad)?)?;
             } else if topic == topics.raw_depth && frame_stamps.contains(&header.publish_time) {
-                let unit = channel
-                    .metadata
-                    .get(encode::META_DEPTH_UNIT)
-                    .and_then(|v| v.parse::<f32>().ok())
-                    .ok_or_else(|| bad(format!("the channel has no {} metadata", encode::META_DEPTH_UNIT)))?;
+                let unit = depth_unit_m(channel).map_err(bad)?;
                 encode::decode_raw_depth(data, unit, header.sequence, header.publish_time, &mut raw).map_err(bad)?;
                 // The planner takes a frame only once the arm has rested for settle_ms.
                 let rested = rest_since.unwrap_or_else(Instant::now) + settle;
@@ -472,4 +482,37 @@ fn replay(
         report.first_difference.get_or_insert(text);
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use condex_record::ChannelSpec;
+
+    /// A recording of the channels replay needs, the raw depth one with `depth_unit_m`.
+    fn recording(dir: &Path, depth_unit_m: f32) -> std::path::PathBuf {
+        let t = Topics::default();
+        let path = dir.join(format!("unit-{depth_unit_m}.mcap"));
+        let specs = [
+            ChannelSpec::raw_depth(&t.raw_depth, depth_unit_m),
+            ChannelSpec::json::<ArmState>(&t.arm_state),
+            ChannelSpec::json::<GraspCommand>(&t.grasp_command),
+            ChannelSpec::json::<GraspOutcome>(&t.grasp_outcome),
+        ];
+        let file = condex_record::McapFile::create(&path, &specs, &condex_record::WriteSettings::default(), &[]).unwrap();
+        file.finish(Vec::new(), &Default::default()).unwrap();
+        path
+    }
+
+    #[test]
+    fn a_recording_whose_depth_unit_is_not_one_is_refused_up_front_naming_the_channel() {
+        let dir = tempfile::tempdir().unwrap();
+        for unit in [f32::NAN, 0.0, -0.001, 1.0] {
+            let e = first_pass(&recording(dir.path(), unit), &Topics::default()).err().unwrap().to_string();
+            assert!(e.contains("camera/raw_depth") && e.contains("depth_unit_m") && e.contains("(0, 0.01]"), "{unit}: {e}");
+        }
+        // A good unit passes this check (the empty recording then has no command to replay).
+        let e = first_pass(&recording(dir.path(), 0.001), &Topics::default()).err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(!e.contains("depth_unit_m"), "{e}");
+    }
 }
