@@ -106,6 +106,13 @@ fn first_pass(path: &Path, topics: &Topics) -> Result<Plan> {
                     plan.frames += 1;
                     plan.frame_stamps.insert(header.publish_time);
                 }
+                Event::DamagedChunk(d) => bail!(
+                    "{}: {} at byte offset {}: its messages are lost; `condex record recover {}` saves the rest, then replay that",
+                    path.display(),
+                    d.what,
+                    d.offset,
+                    path.display()
+                ),
                 _ => {}
             }
             Ok(())

@@ -57,8 +57,20 @@ fn default_out(file: &Path) -> PathBuf {
 pub fn recover(a: &RecoverArgs) -> Result<()> {
     let out = a.out.clone().unwrap_or_else(|| default_out(&a.file));
     let r = condex_record::recover(&a.file, &out)?;
+    for d in &r.skipped {
+        println!("{}: skipped {} at byte offset {} (its messages are lost)", a.file.display(), d.what, d.offset);
+    }
     match &r.damage {
-        None => println!("{} was complete; copied its {} messages to {}", a.file.display(), r.messages, out.display()),
+        None if r.skipped.is_empty() => {
+            println!("{} was complete; copied its {} messages to {}", a.file.display(), r.messages, out.display())
+        }
+        None => println!(
+            "{}: {} damaged chunk(s) skipped; the other {} messages saved to {}",
+            a.file.display(),
+            r.skipped.len(),
+            r.messages,
+            out.display()
+        ),
         Some(d) => println!(
             "{}: readable up to byte {} ({}); {} messages saved to {}",
             a.file.display(),

@@ -31,6 +31,10 @@ pub enum RecordError {
     )]
     Damaged { path: PathBuf, offset: u64, what: String, readable: u64 },
     #[error(
+        "{path}: {count} damaged chunk(s), the first at byte offset {offset}: {what}. The other {readable} messages are readable; `condex record recover {path}` writes them to a complete file"
+    )]
+    DamagedChunks { path: PathBuf, count: usize, offset: u64, what: String, readable: u64 },
+    #[error(
         "{path}: channel {topic:?} holds condex message layout {got}, this build reads layout {expected}; replay it with the condex version that recorded it"
     )]
     Layout { path: PathBuf, topic: String, got: String, expected: u32 },
@@ -193,6 +197,66 @@ mod tests {
         assert_eq!(seqs, (1..=arm).collect::<Vec<_>>());
     }
 
+    /// The (offset, length) of each chunk record of an MCAP file.
+    fn chunks(bytes: &[u8]) -> Vec<(usize, usize)> {
+        let (mut at, mut found) = (mcap::MAGIC.len(), Vec::new());
+        while at + 9 <= bytes.len() {
+            let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+            if bytes[at] == 0x06 {
+                found.push((at, 9 + len));
+            }
+            if bytes[at] == 0x02 {
+                break; // the footer
+            }
+            at += 9 + len;
+        }
+        found
+    }
+
+    #[test]
+    fn one_flipped_bit_in_a_chunk_skips_that_chunk_and_recovers_every_other_message() {
+        let dir = tempfile::tempdir().unwrap();
+        let settings = WriteSettings { chunk_size: 256 << 10, ..WriteSettings::default() };
+        let path = record(dir.path(), 500, &settings);
+        let bytes = std::fs::read(&path).unwrap();
+        let total = info(&path).unwrap().messages;
+        let chunks = chunks(&bytes);
+        assert!(chunks.len() >= 4, "{} chunks", chunks.len());
+        let per_chunk_max = total / chunks.len() as u64 * 3;
+        // 40 copies, each with one bit flipped inside a chunk's compressed data (past its
+        // header's fields), as a damaged disk or transfer leaves them.
+        let mut lost_some = 0;
+        for k in 0..40u64 {
+            let (start, len) = chunks[(k as usize * 7) % chunks.len()];
+            let at = start + 9 + 60 + ((k * 2_654_435_761) as usize % (len - 9 - 60));
+            let mut copy = bytes.clone();
+            copy[at] ^= 1 << (k % 8);
+            let bad = dir.path().join(format!("flip{k}.mcap"));
+            std::fs::write(&bad, &copy).unwrap();
+            let e = info(&bad).unwrap_err().to_string();
+            assert!(e.contains("damaged chunk(s)") && e.contains(&format!("byte offset {start}")), "flip at {at}: {e}");
+            let out = dir.path().join(format!("flip{k}.recovered.mcap"));
+            let r = recover(&bad, &out).unwrap();
+            assert_eq!(r.damage, None, "the rest of the file reads");
+            assert_eq!(r.skipped.len(), 1, "{:?}", r.skipped);
+            assert_eq!(r.skipped[0].offset, start as u64);
+            assert!(r.messages <= total && r.messages + per_chunk_max >= total, "{} of {total} saved", r.messages);
+            lost_some += (r.messages < total) as u32;
+            assert_eq!(info(&out).unwrap().messages, r.messages, "the recovered file is complete");
+        }
+        // Most chunks hold messages (the first holds the declarations, which the summary
+        // stands in for when it is the damaged one).
+        assert!(lost_some >= 30, "{lost_some} of 40 copies lost messages");
+        // A chunk header claiming a huge uncompressed size is refused before any allocation.
+        let (start, _) = chunks[1];
+        let mut copy = bytes.clone();
+        copy[start + 9 + 16..start + 9 + 24].copy_from_slice(&u64::MAX.to_le_bytes());
+        let huge = dir.path().join("huge.mcap");
+        std::fs::write(&huge, &copy).unwrap();
+        let e = info(&huge).unwrap_err().to_string();
+        assert!(e.contains("more than the 1073741824 a chunk may hold"), "{e}");
+    }
+
     #[test]
     fn a_corrupt_chunk_and_a_foreign_file_are_named() {
         let dir = tempfile::tempdir().unwrap();
@@ -206,7 +270,7 @@ mod tests {
         let bad = dir.path().join("bad.mcap");
         std::fs::write(&bad, &bytes).unwrap();
         let e = info(&bad).unwrap_err().to_string();
-        assert!(e.contains("bad.mcap") && e.contains("damaged at byte offset"), "{e}");
+        assert!(e.contains("bad.mcap") && e.contains("damaged chunk(s), the first at byte offset"), "{e}");
         let text = dir.path().join("notes.mcap");
         std::fs::write(&text, "hello").unwrap();
         assert!(info(&text).unwrap_err().to_string().contains("is not an MCAP file"));

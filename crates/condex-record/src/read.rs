@@ -45,11 +45,149 @@ impl ChannelInfo {
 
 /// What [`walk`] hands its visitor.
 pub enum Event<'a> {
-    Header { profile: &'a str, library: &'a str },
-    Schema { id: u16, name: &'a str, encoding: &'a str, data: &'a [u8] },
+    Header {
+        profile: &'a str,
+        library: &'a str,
+    },
+    Schema {
+        id: u16,
+        name: &'a str,
+        encoding: &'a str,
+        data: &'a [u8],
+    },
     Channel(&'a ChannelInfo),
-    Message { channel: &'a ChannelInfo, header: &'a MessageHeader, data: &'a [u8] },
-    Metadata { name: &'a str, metadata: &'a BTreeMap<String, String> },
+    Message {
+        channel: &'a ChannelInfo,
+        header: &'a MessageHeader,
+        data: &'a [u8],
+    },
+    Metadata {
+        name: &'a str,
+        metadata: &'a BTreeMap<String, String>,
+    },
+    /// A chunk that failed its check (its CRC, its decompression or its records' bounds): none
+    /// of its records was handed out, and the walk goes on with the next record.
+    DamagedChunk(&'a Damage),
+}
+
+/// The schema and channel declarations of a complete file's summary section (empty where the
+/// file has none, or it does not read): what stands in for declarations in a damaged chunk.
+#[derive(Default)]
+struct Summary {
+    schemas: BTreeMap<u16, (mcap::records::SchemaHeader, Vec<u8>)>,
+    channels: BTreeMap<u16, mcap::records::Channel>,
+}
+
+impl Summary {
+    fn of(buf: &[u8]) -> Self {
+        let mut summary = Self::default();
+        // The footer: opcode 0x02, length 20 (summary start, summary offset start, CRC),
+        // then the end magic.
+        let footer_len = 9 + 20;
+        let Some(footer) = buf.len().checked_sub(mcap::MAGIC.len() + footer_len) else { return summary };
+        if buf[footer] != 0x02 || buf[footer + 1..footer + 9] != 20u64.to_le_bytes() {
+            return summary;
+        }
+        let start = u64::from_le_bytes(buf[footer + 9..footer + 17].try_into().expect("8 bytes"));
+        if start == 0 || start >= footer as u64 {
+            return summary;
+        }
+        let mut at = start as usize;
+        while at + 9 <= footer {
+            let op = buf[at];
+            let len = u64::from_le_bytes(buf[at + 1..at + 9].try_into().expect("8 bytes"));
+            if len > (footer - at - 9) as u64 {
+                break;
+            }
+            match mcap::parse_record(op, &buf[at + 9..at + 9 + len as usize]) {
+                Ok(Record::Schema { header, data }) => {
+                    summary.schemas.insert(header.id, (header, data.into_owned()));
+                }
+                Ok(Record::Channel(c)) => {
+                    summary.channels.insert(c.id, c);
+                }
+                Ok(_) => {}
+                Err(_) => break,
+            }
+            at += 9 + len as usize;
+        }
+        summary
+    }
+}
+
+/// A channel record with its schema's name and encoding.
+fn channel_info(c: &mcap::records::Channel, schemas: &BTreeMap<u16, (String, String)>) -> Result<ChannelInfo, String> {
+    let (schema_name, schema_encoding) = if c.schema_id == 0 {
+        (String::new(), String::new())
+    } else {
+        schemas
+            .get(&c.schema_id)
+            .cloned()
+            .ok_or_else(|| format!("channel {:?} names schema {}, which the file has not declared", c.topic, c.schema_id))?
+    };
+    Ok(ChannelInfo {
+        id: c.id,
+        topic: c.topic.clone(),
+        schema_id: c.schema_id,
+        schema_name,
+        schema_encoding,
+        message_encoding: c.message_encoding.clone(),
+        metadata: c.metadata.clone(),
+    })
+}
+
+/// The largest uncompressed chunk a reader accepts (the recorder writes 4 MiB ones): a
+/// damaged chunk header must not make it allocate gigabytes.
+pub const MAX_CHUNK_BYTES: u64 = 1 << 30;
+
+/// The records of one chunk, decompressed and checked against its CRC before any is parsed,
+/// each record's length checked against the chunk's end: a damaged chunk is an error, never
+/// an allocation from a corrupt length.
+fn chunk_records<'c>(header: &mcap::records::ChunkHeader, compressed: &[u8], scratch: &'c mut Vec<u8>) -> Result<Vec<Record<'c>>, String> {
+    if header.uncompressed_size > MAX_CHUNK_BYTES {
+        return Err(format!(
+            "its header says {} bytes uncompressed, more than the {MAX_CHUNK_BYTES} a chunk may hold",
+            header.uncompressed_size
+        ));
+    }
+    let size = header.uncompressed_size as usize;
+    match header.compression.as_str() {
+        "" => {
+            scratch.clear();
+            scratch.extend_from_slice(compressed);
+        }
+        "zstd" => {
+            *scratch = zstd::bulk::decompress(compressed, size).map_err(|e| format!("zstd: {e}"))?;
+        }
+        other => return Err(format!("compression {other:?} is not one this reader decodes (zstd or none)")),
+    }
+    if scratch.len() != size {
+        return Err(format!("it decompresses to {} bytes, its header says {size}", scratch.len()));
+    }
+    if header.uncompressed_crc != 0 {
+        let crc = crc32fast::hash(scratch);
+        if crc != header.uncompressed_crc {
+            return Err(format!("CRC {crc:#010x} of its data, {:#010x} in its header", header.uncompressed_crc));
+        }
+    }
+    let data: &'c [u8] = scratch;
+    let mut records = Vec::new();
+    let mut at = 0usize;
+    while at < data.len() {
+        if data.len() - at < 9 {
+            return Err(format!("a record header at byte {at} of the chunk is cut off"));
+        }
+        let op = data[at];
+        let len = u64::from_le_bytes(data[at + 1..at + 9].try_into().expect("8 bytes"));
+        let start = at + 9;
+        if len > (data.len() - start) as u64 {
+            return Err(format!("a record of {len} bytes at byte {at} runs past the chunk's end"));
+        }
+        let body = &data[start..start + len as usize];
+        records.push(mcap::parse_record(op, body).map_err(|e| format!("record (opcode {op:#04x}) at byte {at} does not parse: {e}"))?);
+        at = start + len as usize;
+    }
+    Ok(records)
 }
 
 /// How a walk ended.
@@ -69,8 +207,9 @@ pub struct Damage {
 }
 
 /// Maps `path` and hands every schema, channel, message and metadata record to `visit`, in
-/// file order. `Ok(Err(damage))`: the file is truncated or corrupt at `damage.offset`; the
-/// visitor has seen everything before it.
+/// file order. A damaged chunk is handed over as [`Event::DamagedChunk`] (by its offset) and
+/// skipped. `Ok(Err(damage))`: the file is truncated or corrupt at `damage.offset` outside a
+/// chunk (where no record after it can be found); the visitor has seen everything before it.
 pub fn walk(path: &Path, mut visit: impl FnMut(Event<'_>) -> ControlFlow<()>) -> Result<Result<End, Damage>, RecordError> {
     let file = std::fs::File::open(path).map_err(|source| RecordError::Io { path: path.to_owned(), source })?;
     // SAFETY: the map is read-only and lives for this call; a recording being appended to
@@ -84,6 +223,9 @@ pub fn walk(path: &Path, mut visit: impl FnMut(Event<'_>) -> ControlFlow<()>) ->
     let mut schemas: BTreeMap<u16, (String, String)> = BTreeMap::new();
     let mut offset = mcap::MAGIC.len();
     let damage = |offset: usize, what: String| Ok(Err(Damage { offset: offset as u64, what }));
+    // One chunk's decompressed bytes, reused.
+    let mut scratch: Vec<u8> = Vec::new();
+    let summary = Summary::of(buf);
     loop {
         if offset == buf.len() {
             return damage(offset, "the file ends without a footer (the recorder did not finish it)".into());
@@ -115,29 +257,35 @@ pub fn walk(path: &Path, mut visit: impl FnMut(Event<'_>) -> ControlFlow<()>) ->
                     *flow = visit(Event::Schema { id: header.id, name: &header.name, encoding: &header.encoding, data: &data });
                 }
                 Record::Channel(c) => {
-                    let (schema_name, schema_encoding) = if c.schema_id == 0 {
-                        (String::new(), String::new())
-                    } else {
-                        schemas
-                            .get(&c.schema_id)
-                            .cloned()
-                            .ok_or_else(|| format!("channel {:?} names schema {}, which the file has not declared", c.topic, c.schema_id))?
-                    };
-                    let info = ChannelInfo {
-                        id: c.id,
-                        topic: c.topic,
-                        schema_id: c.schema_id,
-                        schema_name,
-                        schema_encoding,
-                        message_encoding: c.message_encoding,
-                        metadata: c.metadata,
-                    };
+                    let info = channel_info(&c, &schemas)?;
                     if let std::collections::btree_map::Entry::Vacant(slot) = channels.entry(info.id) {
                         *flow = visit(Event::Channel(&info));
                         slot.insert(info);
                     }
                 }
                 Record::Message { header, data } => {
+                    if !channels.contains_key(&header.channel_id)
+                        && let Some(c) = summary.channels.get(&header.channel_id)
+                    {
+                        // Declared in a damaged chunk: the summary's copy of the declaration
+                        // (and of its schema) stands in.
+                        if c.schema_id != 0
+                            && !schemas.contains_key(&c.schema_id)
+                            && let Some((h, data)) = summary.schemas.get(&c.schema_id)
+                        {
+                            schemas.insert(h.id, (h.name.clone(), h.encoding.clone()));
+                            *flow = visit(Event::Schema { id: h.id, name: &h.name, encoding: &h.encoding, data });
+                            if flow.is_break() {
+                                return Ok(());
+                            }
+                        }
+                        let info = channel_info(c, &schemas)?;
+                        *flow = visit(Event::Channel(&info));
+                        channels.insert(info.id, info);
+                        if flow.is_break() {
+                            return Ok(());
+                        }
+                    }
                     let channel = channels
                         .get(&header.channel_id)
                         .ok_or_else(|| format!("a message on channel {}, which the file has not declared", header.channel_id))?;
@@ -150,22 +298,21 @@ pub fn walk(path: &Path, mut visit: impl FnMut(Event<'_>) -> ControlFlow<()>) ->
         };
         match record {
             Record::Chunk { header, data } => {
-                let reader = match mcap::read::ChunkReader::new(header, &data) {
-                    Ok(r) => r,
-                    Err(e) => return damage(offset, format!("chunk cannot be read: {e}")),
-                };
-                // The chunk's CRC is checked only once all of it is read: nothing of a chunk
-                // reaches the visitor before the whole chunk proved intact.
-                let inner: Vec<Record<'_>> = match reader.collect::<Result<_, _>>() {
-                    Ok(records) => records,
-                    Err(e) => return damage(offset, format!("chunk is corrupt: {e}")),
-                };
-                for inner in inner {
-                    if let Err(what) = handle(inner, &mut flow) {
-                        return damage(offset, what);
+                // Nothing of a chunk reaches the visitor before the whole chunk proved intact.
+                match chunk_records(&header, &data, &mut scratch) {
+                    Ok(inner) => {
+                        for inner in inner {
+                            if let Err(what) = handle(inner, &mut flow) {
+                                return damage(offset, what);
+                            }
+                            if flow.is_break() {
+                                return Ok(Ok(End::Stopped));
+                            }
+                        }
                     }
-                    if flow.is_break() {
-                        return Ok(Ok(End::Stopped));
+                    Err(what) => {
+                        let d = Damage { offset: offset as u64, what: format!("a damaged chunk ({what})") };
+                        flow = visit(Event::DamagedChunk(&d));
                     }
                 }
             }
@@ -226,7 +373,8 @@ impl Info {
     }
 }
 
-/// Reads the whole file. A truncated or corrupt file is an error naming the offset.
+/// Reads the whole file. A truncated or corrupt file, or one with a damaged chunk, is an error
+/// naming the offset.
 pub fn info(path: &Path) -> Result<Info, RecordError> {
     let file_bytes = std::fs::metadata(path).map_err(|source| RecordError::Io { path: path.to_owned(), source })?.len();
     let mut info = Info {
@@ -241,6 +389,7 @@ pub fn info(path: &Path) -> Result<Info, RecordError> {
         recorder: None,
     };
     let mut index: BTreeMap<u16, usize> = BTreeMap::new();
+    let mut damaged: Vec<Damage> = Vec::new();
     let end = walk(path, |e| {
         match e {
             Event::Header { profile, library } => {
@@ -260,12 +409,22 @@ pub fn info(path: &Path) -> Result<Info, RecordError> {
                 info.end_ns = info.end_ns.max(header.log_time);
             }
             Event::Metadata { name: "condex.recorder", metadata } => info.recorder = Some(metadata.clone()),
+            Event::DamagedChunk(d) => damaged.push(d.clone()),
             _ => {}
         }
         ControlFlow::Continue(())
     })?;
     if let Err(d) = end {
         return Err(RecordError::Damaged { path: path.to_owned(), offset: d.offset, what: d.what, readable: info.messages });
+    }
+    if let Some(first) = damaged.first() {
+        return Err(RecordError::DamagedChunks {
+            path: path.to_owned(),
+            count: damaged.len(),
+            offset: first.offset,
+            what: first.what.clone(),
+            readable: info.messages,
+        });
     }
     if info.messages == 0 {
         info.start_ns = 0;
@@ -280,10 +439,13 @@ pub struct Recovered {
     pub messages: u64,
     /// Where the input stopped being readable, and why (`None`: the input was complete).
     pub damage: Option<Damage>,
+    /// The damaged chunks skipped on the way (their messages are lost; the rest is saved).
+    pub skipped: Vec<Damage>,
 }
 
-/// Copies every readable message of `input` (everything before the first damaged record:
-/// after a kill -9, up to the last complete chunk) into a complete new file `out`.
+/// Copies every readable message of `input` into a complete new file `out`: everything but
+/// the damaged chunks (skipped, each named by its offset), up to where the file stops being
+/// readable (after a kill -9, the last complete chunk).
 pub fn recover(input: &Path, out: &Path) -> Result<Recovered, RecordError> {
     if input.canonicalize().ok().is_some_and(|i| out.canonicalize().ok() == Some(i)) {
         return Err(RecordError::SamePath { path: out.to_owned() });
@@ -298,6 +460,7 @@ pub fn recover(input: &Path, out: &Path) -> Result<Recovered, RecordError> {
     let mut schema_ids: BTreeMap<u16, u16> = BTreeMap::new();
     let mut channel_ids: BTreeMap<u16, u16> = BTreeMap::new();
     let mut messages = 0u64;
+    let mut skipped = Vec::new();
     let mut failure: Option<RecordError> = None;
     let end = walk(input, |e| {
         let r = (|| -> Result<(), mcap::McapError> {
@@ -317,6 +480,7 @@ pub fn recover(input: &Path, out: &Path) -> Result<Recovered, RecordError> {
                 Event::Metadata { name, metadata } => {
                     writer.write_metadata(&mcap::records::Metadata { name: name.to_string(), metadata: metadata.clone() })?;
                 }
+                Event::DamagedChunk(d) => skipped.push(d.clone()),
                 Event::Header { .. } => {}
             }
             Ok(())
@@ -334,5 +498,5 @@ pub fn recover(input: &Path, out: &Path) -> Result<Recovered, RecordError> {
     }
     writer.finish().map_err(|e| RecordError::write(out, e))?;
     drop(writer);
-    Ok(Recovered { out: out.to_owned(), messages, damage: end.err() })
+    Ok(Recovered { out: out.to_owned(), messages, damage: end.err(), skipped })
 }
