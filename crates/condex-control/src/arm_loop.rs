@@ -42,8 +42,13 @@ fn rotation_check_off() -> f64 {
 /// The most missed device ticks a cycle steps through (a robot stops itself after a few).
 const MAX_CATCH_UP_TICKS: u64 = 20;
 /// On an arm that holds itself ([`Arm::holds_itself`]), the cycles the command must stand
-/// still with nothing to follow before the motion is ended.
+/// still with nothing to follow, and the arm on it (every joint within
+/// [`HAND_OVER_TOLERANCE_RAD`], below 0.1 rad/s), before the motion is ended: the robot then
+/// holds the arm where it is, which is then near the command: within the controller's sag
+/// (a Franka's joints stand up to about 0.01 rad below their reference under gravity), and
+/// well inside the tracking fault's 0.05 rad.
 const HAND_OVER_CYCLES: u64 = 200;
+const HAND_OVER_TOLERANCE_RAD: f64 = 0.02;
 
 /// Why the loop could not start or go on.
 #[derive(Debug, thiserror::Error)]
@@ -316,14 +321,21 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
         // An arm that holds itself takes over once the command has stood still with nothing
         // to follow (idle, or stopped by an e-stop or a fault) for HAND_OVER_CYCLES; the next
         // command starts a new motion.
-        let still =
-            self.controller.at_rest() && !self.controller.has_motion() && out.mode != ArmMode::Moving && out.mode != ArmMode::Stopping;
+        let on_the_command = measured.is_some_and(|m| {
+            (0..7)
+                .all(|j| (m.q[j] - out.q[j]).abs() < HAND_OVER_TOLERANCE_RAD && m.dq[j].abs() < condex_msgs::ArmState::STILL_VELOCITY_RAD_S)
+        });
+        let still = self.controller.at_rest()
+            && !self.controller.has_motion()
+            && out.mode != ArmMode::Moving
+            && out.mode != ArmMode::Stopping
+            && (on_the_command || self.handed_over);
         self.still_cycles = if still { self.still_cycles + 1 } else { 0 };
         let hand_over = self.arm.holds_itself() && self.still_cycles > HAND_OVER_CYCLES;
         if hand_over != self.handed_over {
             self.handed_over = hand_over;
             if hand_over {
-                tracing::debug!("the arm stands still with nothing to follow: the motion ends, the robot holds the arm");
+                tracing::info!("the arm stands still on its command with nothing to follow: the motion ends, the robot holds the arm");
             }
         }
         if self.controller.commanding() && !hand_over {
@@ -393,12 +405,22 @@ mod tests {
         releases: usize,
         /// The arm holds itself between motions (`Arm::holds_itself`).
         holds_itself: bool,
+        /// Where the arm stands off its command (joint 1), rad.
+        off_rad: f64,
     }
 
     impl Arm for TestArm {
         fn read(&mut self) -> Result<Option<JointReading>, HwError> {
             let s = self.state.borrow();
-            Ok(if s.silent { None } else { s.q.map(|q| JointReading { q, dq: [0.0; 7], stamp_ns: now_ns(), device_time_ns: None }) })
+            let off = s.off_rad;
+            Ok(if s.silent {
+                None
+            } else {
+                s.q.map(|mut q| {
+                    q[0] += off;
+                    JointReading { q, dq: [0.0; 7], stamp_ns: now_ns(), device_time_ns: None }
+                })
+            })
         }
         fn command(&mut self, q: &condex_motion::Joints, _dq: &condex_motion::Joints) -> Result<(), HwError> {
             let mut s = self.state.borrow_mut();
@@ -604,6 +626,26 @@ mod tests {
             assert_eq!(arm.state.borrow().commands, commands + 1, "holds_itself {holds_itself}");
             assert_eq!(arm.state.borrow().releases, releases);
         }
+    }
+
+    #[test]
+    fn an_arm_that_holds_itself_but_stands_off_its_command_is_not_released() {
+        let (arm, gripper) = (TestArm::default(), TestGripper::default());
+        arm.state.borrow_mut().holds_itself = true;
+        let mut l = started(&arm, &gripper);
+        // 30 mrad behind its command: released, the robot would hold it there, off the command.
+        arm.state.borrow_mut().off_rad = 0.03;
+        let t0 = now_ns();
+        for k in 0..400u64 {
+            l.cycle(t0 + k * 1_000_000, 0, Inputs::default()).unwrap();
+        }
+        assert_eq!(arm.state.borrow().releases, 0);
+        // On it again: released after the wait.
+        arm.state.borrow_mut().off_rad = 0.001;
+        for k in 400..700u64 {
+            l.cycle(t0 + k * 1_000_000, 0, Inputs::default()).unwrap();
+        }
+        assert!(arm.state.borrow().releases > 50, "{}", arm.state.borrow().releases);
     }
 
     #[test]
