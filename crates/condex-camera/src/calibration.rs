@@ -56,6 +56,9 @@ pub struct PoseToml {
     pub rotation_xyzw: [f64; 4],
 }
 
+/// The longest translation a pose in a robot cell may have, m.
+pub const MAX_TRANSLATION_M: f64 = 10.0;
+
 impl PoseToml {
     pub fn from_isometry(iso: &Isometry3<f64>) -> Self {
         let q = iso.rotation.quaternion();
@@ -68,6 +71,12 @@ impl PoseToml {
         let t = self.translation_m;
         if t.iter().any(|x| !x.is_finite()) {
             return Err("translation_m must be finite".into());
+        }
+        let norm_m = (t[0] * t[0] + t[1] * t[1] + t[2] * t[2]).sqrt();
+        if norm_m > MAX_TRANSLATION_M {
+            return Err(format!(
+                "translation_m is {norm_m:.3e} m long; a pose in a robot cell is within {MAX_TRANSLATION_M} m (meters, not millimeters?)"
+            ));
         }
         let [x, y, z, w] = self.rotation_xyzw;
         let q = Quaternion::new(w, x, y, z);

@@ -55,6 +55,10 @@ pub enum HandEyeError {
     TooFewPoses(usize),
     #[error("pose pair {0} is not finite")]
     NonFinite(usize),
+    #[error("{0} pose pairs: at most {MAX_POSES} (the solve uses every pair of poses; 15 to 50 calibrate a cell)")]
+    TooManyPoses(usize),
+    #[error("the solution is not a plausible camera pose ({0}): check that the poses file is in meters and its pairs belong together")]
+    Implausible(String),
     #[error("the robot poses rotate about fewer than two distinct axes; vary the orientation between poses")]
     Degenerate,
 }
@@ -74,10 +78,16 @@ fn motions(mount: Mount, pairs: &[PosePair]) -> Vec<(Isometry3<f64>, Isometry3<f
     out
 }
 
+/// The most pose pairs [`solve`] takes: it forms every pair of them (n^2/2 motions).
+pub const MAX_POSES: usize = 500;
+
 /// Solves AX = XB for `mount` from `pairs`.
 pub fn solve(mount: Mount, pairs: &[PosePair]) -> Result<HandEyeResult, HandEyeError> {
     if pairs.len() < 3 {
         return Err(HandEyeError::TooFewPoses(pairs.len()));
+    }
+    if pairs.len() > MAX_POSES {
+        return Err(HandEyeError::TooManyPoses(pairs.len()));
     }
     for (i, p) in pairs.iter().enumerate() {
         let finite = |iso: &Isometry3<f64>| iso.translation.vector.iter().chain(iso.rotation.coords.iter()).all(|v| v.is_finite());
@@ -125,7 +135,18 @@ pub fn solve(mount: Mount, pairs: &[PosePair]) -> Result<HandEyeResult, HandEyeE
         trans += d.translation.vector.norm();
     }
     let n = ab.len() as f64;
-    Ok(HandEyeResult { transform: x, residual_rotation_deg: rot / n, residual_translation_m: trans / n, motions: ab.len() })
+    let result = HandEyeResult { transform: x, residual_rotation_deg: rot / n, residual_translation_m: trans / n, motions: ab.len() };
+    let t_m = result.transform.translation.vector.norm();
+    if !(result.residual_rotation_deg.is_finite() && result.residual_translation_m.is_finite() && t_m.is_finite()) {
+        return Err(HandEyeError::Implausible(format!(
+            "residuals {} deg and {} m",
+            result.residual_rotation_deg, result.residual_translation_m
+        )));
+    }
+    if t_m > crate::calibration::MAX_TRANSLATION_M {
+        return Err(HandEyeError::Implausible(format!("a translation of {t_m:.3e} m")));
+    }
+    Ok(result)
 }
 
 /// `condex calibrate hand-eye --poses FILE`: the input.
@@ -337,6 +358,23 @@ camera_from_target = { translation_m = [0.0, 0.0, 0.6], rotation_xyzw = [0.0, 0.
         assert!(e.contains("poses.toml") && e.contains("pairs[1].base_from_tcp"), "{e}");
         let ok = text.replace("[1.0, 1.0, 0.0, 0.0]", "[1.0, 0.0, 0.0, 0.0]");
         assert_eq!(PosesFile::parse(&ok, std::path::Path::new("poses.toml")).unwrap().len(), 2);
+        // A pose at 1e300 m (or in millimeters) is refused, naming the pair.
+        let far = ok.replacen("translation_m = [0.0, 0.0, 0.6]", "translation_m = [0.0, 0.0, 1e300]", 1);
+        let e = PosesFile::parse(&far, std::path::Path::new("poses.toml")).unwrap_err().to_string();
+        assert!(e.contains("pairs[0].camera_from_target") && e.contains("within 10 m"), "{e}");
+    }
+
+    #[test]
+    fn too_many_poses_and_an_implausible_solution_are_errors() {
+        let x = Isometry3::new(Vector3::new(0.05, -0.03, 0.1), Vector3::new(0.2, 0.4, -1.0));
+        let many = synthetic(Mount::EyeToHand, &x, MAX_POSES + 1, 0.0, 0.0, 3);
+        assert_eq!(solve(Mount::EyeToHand, &many).unwrap_err(), HandEyeError::TooManyPoses(MAX_POSES + 1));
+        assert!(solve(Mount::EyeToHand, &many[..MAX_POSES]).is_ok());
+        // One pose pair 1e300 m away (finite): no calibration comes of it.
+        let mut pairs = synthetic(Mount::EyeToHand, &x, 10, 0.0, 0.0, 4);
+        pairs[3].camera_from_target.translation.vector.z = 1e300;
+        let e = solve(Mount::EyeToHand, &pairs).unwrap_err();
+        assert!(matches!(e, HandEyeError::Implausible(_)), "{e}");
     }
 
     #[test]
