@@ -132,24 +132,8 @@ impl CameraCalibration {
             toml::from_str(text).map_err(|e| CalibrationError::Parse { path: path.to_owned(), message: e.to_string() })?;
         let field = |field: &str, message: String| CalibrationError::Field { path: path.to_owned(), field: field.to_owned(), message };
         raw.intrinsics.validate().map_err(|(f, m)| field(&format!("intrinsics.{f}"), m))?;
-        let t = raw.world_from_camera.translation_m;
-        if t.iter().any(|x| !x.is_finite()) {
-            return Err(field("world_from_camera.translation_m", "must be finite".into()));
-        }
-        let [x, y, z, w] = raw.world_from_camera.rotation_xyzw;
-        let q = Quaternion::new(w, x, y, z);
-        let norm = q.norm();
-        if !norm.is_finite() || (norm - 1.0).abs() > 1e-3 {
-            return Err(field(
-                "world_from_camera.rotation_xyzw",
-                format!("quaternion norm is {norm}; give a unit quaternion [x, y, z, w]"),
-            ));
-        }
-        Ok(Self {
-            intrinsics: raw.intrinsics,
-            world_from_camera: Isometry3::from_parts(Translation3::new(t[0], t[1], t[2]), UnitQuaternion::from_quaternion(q)),
-            provenance: raw.provenance,
-        })
+        let world_from_camera = raw.world_from_camera.to_isometry().map_err(|m| field("world_from_camera", m))?;
+        Ok(Self { intrinsics: raw.intrinsics, world_from_camera, provenance: raw.provenance })
     }
 
     /// Reads a calibration file.
@@ -209,5 +193,11 @@ mod tests {
         let text = cal.to_toml_string().replace("[intrinsics]", "[intrinsics]\nzoom = 2");
         let msg = CameraCalibration::from_toml_str(&text, Path::new("cam.toml")).unwrap_err();
         assert!(msg.to_string().contains("zoom"), "{msg}");
+        // A camera pose in millimeters.
+        let text = cal.to_toml_string();
+        assert!(text.contains("translation_m = [0.0, 0.0, 0.6]"), "{text}");
+        let text = text.replace("translation_m = [0.0, 0.0, 0.6]", "translation_m = [0.0, 0.0, 600.0]");
+        let msg = CameraCalibration::from_toml_str(&text, Path::new("cam.toml")).unwrap_err().to_string();
+        assert!(msg.contains("cam.toml") && msg.contains("world_from_camera") && msg.contains("within 10 m"), "{msg}");
     }
 }

@@ -129,6 +129,20 @@ impl Model {
 }
 
 impl Model {
+    /// The name of the first tensor (in name order) holding a NaN or infinite value, if any.
+    pub fn non_finite_tensor(&self) -> Result<Option<String>, ModelError> {
+        let data = self.vars.data().lock().expect("var map lock");
+        let mut names: Vec<&String> = data.keys().collect();
+        names.sort();
+        for name in names {
+            let values: Vec<f32> = data[name].as_tensor().flatten_all()?.to_dtype(candle_core::DType::F32)?.to_vec1()?;
+            if values.iter().any(|v| !v.is_finite()) {
+                return Ok(Some(name.clone()));
+            }
+        }
+        Ok(None)
+    }
+
     /// Copies `src`'s weights into this network wherever a tensor of the same name exists
     /// (a warm start: ConDex or IGML from a trained DexNet), and takes `src`'s input
     /// normalization, which those weights were trained with. Shapes must match, except

@@ -339,12 +339,11 @@ pub fn train(
     if val_objects.is_empty() {
         return Err(ModelError::Training("the dataset is too small to hold out validation objects (5 % of the training split)".into()));
     }
-    if let Some(o) = val_objects.iter().find(|o| o.len < needed) {
+    // Objects with fewer trials are left out of the figure; at least one must take part.
+    let most = val_objects.iter().map(|o| o.len).max().unwrap_or(0);
+    if most < needed {
         return Err(ModelError::Training(format!(
-            "validation object {} ({}) has {} trials; {} validation scores contexts of up to {VALIDATION_CONTEXT} trials and needs at least {needed} per object: collect more trials per object",
-            o.index,
-            o.category,
-            o.len,
+            "no validation object has more than {most} trials; {} validation scores contexts of up to {VALIDATION_CONTEXT} trials and needs at least {needed} on an object: collect more trials per object",
             method.name()
         )));
     }
@@ -491,6 +490,14 @@ pub fn train(
             }
             val_error = Some(e);
             if e < best_error {
+                // A step can make the weights NaN while its loss was still finite (NaN scores
+                // count as "fails" in the error): such weights are never saved.
+                if let Some(name) = model.non_finite_tensor()? {
+                    return Err(ModelError::Training(format!(
+                        "tensor `{name}` became NaN or infinite at step {step}; the best checkpoint so far (step {best_step}) is unchanged at {}; try a lower training.learning_rate",
+                        out.display()
+                    )));
+                }
                 best_error = e;
                 best_step = step;
                 stale = 0;

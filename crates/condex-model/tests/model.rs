@@ -195,7 +195,7 @@ fn a_validation_that_cannot_be_scored_and_a_run_that_saves_nothing_are_errors() 
     // 8 trials an object: ConDex's validation (contexts of up to 10) has nothing to score.
     let few = synthetic_with_trials(40, 3, 8);
     let e = train(&few, Method::Condex, &cfg, &out, Start::Fresh, serde_json::Value::Null, &mut |_| {}).unwrap_err().to_string();
-    assert!(e.contains("has 8 trials") && e.contains("needs at least 11"), "{e}");
+    assert!(e.contains("no validation object has more than 8 trials") && e.contains("needs at least 11"), "{e}");
     assert!(!out.exists(), "nothing was written");
     // A resume past training.max_steps trains nothing: an error, not "wrote".
     let table = synthetic(40, 4);
@@ -205,6 +205,15 @@ fn a_validation_that_cannot_be_scored_and_a_run_that_saves_nothing_are_errors() 
         .to_string();
     assert!(e.contains("nothing was trained or saved") && e.contains("step 5"), "{e}");
     assert!(!out.exists());
+    // A step that blows the weights up while its loss was still finite: never saved.
+    let mut wild = cfg.clone();
+    (wild.training.learning_rate, wild.training.eval_every, wild.training.max_steps) = (1e30, 1, 3);
+    let e = train(&table, Method::Dexnet, &wild, &out, Start::Fresh, serde_json::Value::Null, &mut |_| {}).unwrap_err().to_string();
+    assert!(e.contains("became NaN or infinite") || e.contains("the loss became"), "{e}");
+    // What was saved before, if anything, is a checkpoint of finite weights (load refuses others).
+    if out.exists() {
+        Model::load(&out, &Device::Cpu).unwrap();
+    }
 }
 
 /// The tiny network's schedule for the hidden-flag objects: 100 steps of 8 objects.
