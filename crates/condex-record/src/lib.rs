@@ -247,6 +247,15 @@ mod tests {
         // Most chunks hold messages (the first holds the declarations, which the summary
         // stands in for when it is the damaged one).
         assert!(lost_some >= 30, "{lost_some} of 40 copies lost messages");
+        // A damaged chunk header (its compression name's length) is skipped the same way.
+        let (start, _) = chunks[2];
+        let mut copy = bytes.clone();
+        copy[start + 9 + 28..start + 9 + 32].copy_from_slice(&u32::MAX.to_le_bytes());
+        let torn = dir.path().join("torn-header.mcap");
+        std::fs::write(&torn, &copy).unwrap();
+        let r = recover(&torn, &dir.path().join("torn-header.recovered.mcap")).unwrap();
+        assert_eq!((r.damage, r.skipped.len()), (None, 1), "{:?}", r.skipped);
+        assert!(r.skipped[0].what.contains("header does not parse"), "{:?}", r.skipped);
         // A chunk header claiming a huge uncompressed size is refused before any allocation.
         let (start, _) = chunks[1];
         let mut copy = bytes.clone();

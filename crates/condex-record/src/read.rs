@@ -246,6 +246,16 @@ pub fn walk(path: &Path, mut visit: impl FnMut(Event<'_>) -> ControlFlow<()>) ->
         }
         let record = match mcap::parse_record(op, body) {
             Ok(r) => r,
+            // A chunk whose own header is damaged (its length still fits the file): skipped
+            // like one whose data is.
+            Err(e) if op == mcap::records::op::CHUNK => {
+                let d = Damage { offset: offset as u64, what: format!("a damaged chunk (its header does not parse: {e})") };
+                if visit(Event::DamagedChunk(&d)).is_break() {
+                    return Ok(Ok(End::Stopped));
+                }
+                offset = body_start + len as usize;
+                continue;
+            }
             Err(e) => return damage(offset, format!("record (opcode {op:#04x}) does not parse: {e}")),
         };
         let mut flow = ControlFlow::Continue(());
