@@ -157,7 +157,12 @@ fn chunk_records<'c>(header: &mcap::records::ChunkHeader, compressed: &[u8], scr
             scratch.extend_from_slice(compressed);
         }
         "zstd" => {
-            *scratch = zstd::bulk::decompress(compressed, size).map_err(|e| format!("zstd: {e}"))?;
+            // Into the reused buffer, at most `size` bytes: its spare capacity bounds the output.
+            scratch.clear();
+            scratch.reserve(size);
+            zstd::bulk::Decompressor::new()
+                .and_then(|mut d| d.decompress_to_buffer(compressed, scratch))
+                .map_err(|e| format!("zstd: {e}"))?;
         }
         other => return Err(format!("compression {other:?} is not one this reader decodes (zstd or none)")),
     }
