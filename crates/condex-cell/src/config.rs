@@ -54,6 +54,9 @@ pub enum GripperBackend {
     Sim,
     /// The Franka Hand (`condex-hw-franka`), on the robot at `[hardware.franka]`.
     Franka,
+    /// A Robotiq 2F-85 or 2F-140 over Modbus RTU (`condex-hw-robotiq`), at
+    /// `[hardware.robotiq]`.
+    Robotiq,
 }
 
 /// The depth camera's backend.
@@ -79,6 +82,9 @@ pub struct HardwareConfig {
     /// The Franka robot, for `arm = "franka"` or `gripper = "franka"`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub franka: Option<FrankaConfig>,
+    /// The Robotiq gripper, for `gripper = "robotiq"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub robotiq: Option<RobotiqConfig>,
     /// The simulation config whose `[gripper]` is the hand's geometry (shared by the
     /// simulator, the planner's sampler and the trajectory's openings: the hand that labeled
     /// the training data) and whose world the simulated devices run. Absent: the embedded
@@ -98,6 +104,49 @@ pub struct FrankaConfig {
     /// start) or `ignore` (a simulator).
     #[serde(default)]
     pub realtime: condex_hw_franka::Realtime,
+}
+
+/// `[hardware.robotiq]`: where the Robotiq gripper is reached and how its counts map to widths.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotiqConfig {
+    /// A serial device at 115200 8N1 (`/dev/ttyUSB0`, better its `/dev/serial/by-id/...` name),
+    /// or RTU frames over TCP (`tcp://HOST:PORT`: a gateway or a robot controller's RS485
+    /// tunnel).
+    pub port: String,
+    /// `2f-85` or `2f-140`.
+    #[serde(default)]
+    pub model: condex_hw_robotiq::Model,
+    /// The Modbus slave id (9 as shipped).
+    #[serde(default = "default_robotiq_slave")]
+    pub slave: u8,
+    /// The position counts of the fully open and the fully closed fingers, as `condex hw check
+    /// robotiq --yes` measures them (about 3 and 228 on a 2F-85).
+    pub open_count: u8,
+    pub closed_count: u8,
+    /// The deadline of one Modbus transaction, ms (three missed in a row stop the cell).
+    #[serde(default = "default_robotiq_timeout_ms")]
+    pub timeout_ms: u64,
+}
+
+fn default_robotiq_slave() -> u8 {
+    condex_hw_robotiq::registers::DEFAULT_SLAVE
+}
+
+fn default_robotiq_timeout_ms() -> u64 {
+    100
+}
+
+impl RobotiqConfig {
+    /// The backend's options (after [`CellConfig::validate`] has checked the fields).
+    pub fn options(&self) -> Result<condex_hw_robotiq::Options> {
+        let port = self.port.parse::<condex_hw_robotiq::Port>().map_err(|e| anyhow::anyhow!("field `hardware.robotiq.port`: {e}"))?;
+        let calibration = condex_hw_robotiq::Calibration { open_count: self.open_count, closed_count: self.closed_count };
+        let mut o = condex_hw_robotiq::Options::new(port, self.model, calibration);
+        o.slave = self.slave;
+        o.timeout = std::time::Duration::from_millis(self.timeout_ms);
+        Ok(o)
+    }
 }
 
 impl HardwareConfig {
@@ -474,6 +523,36 @@ impl CellConfig {
                 "field `trajectory.motion.joint_scale.acceleration`: {share} with hardware.arm = \"franka\": the enforcer keeps a Franka's commands within {most} of the acceleration limit (room for its rate limiter), so every planned command would be clamped; give at most {most}"
             );
         }
+        match &h.robotiq {
+            None if h.gripper == GripperBackend::Robotiq => bail!(
+                "section `[hardware.robotiq]` is missing: gripper = \"robotiq\" needs `port`, `open_count` and `closed_count` (`condex hw check robotiq --port PORT --yes` measures the counts)"
+            ),
+            Some(r) => {
+                r.options()?;
+                condex_hw_robotiq::Calibration { open_count: r.open_count, closed_count: r.closed_count }
+                    .validate()
+                    .map_err(|e| anyhow::anyhow!("fields `hardware.robotiq.open_count`/`closed_count`: {e}"))?;
+                if r.slave == 0 || r.slave > 247 {
+                    bail!("field `hardware.robotiq.slave`: {} is not a Modbus slave id (1 to 247; 9 as shipped)", r.slave);
+                }
+                range("hardware.robotiq.timeout_ms", r.timeout_ms as f64, 10.0, 2000.0)?;
+                let opening = h.load_sim_config()?.gripper.max_opening_m;
+                if h.gripper == GripperBackend::Robotiq && opening > r.model.stroke_m() + 1e-9 {
+                    bail!(
+                        "section `[hardware.robotiq]`: the {} opens {:.0} mm, but the hand's geometry (the `[gripper]` of hardware.sim_config) opens {:.0} mm; give a sim config whose gripper matches this one",
+                        r.model,
+                        r.model.stroke_m() * 1e3,
+                        opening * 1e3
+                    );
+                }
+            }
+            None => {}
+        }
+        if h.gripper == GripperBackend::Robotiq && h.arm == ArmBackend::Sim {
+            bail!(
+                "section `[hardware]`: gripper = \"robotiq\" with arm = \"sim\": the simulated arm carries the simulated hand, and the grasp outcomes would come from a gripper the simulated objects never meet; use gripper = \"sim\", or a real arm"
+            );
+        }
         if h.gripper == GripperBackend::Franka && h.arm == ArmBackend::Sim {
             bail!(
                 "section `[hardware]`: gripper = \"franka\" with arm = \"sim\": the Franka Hand is on a Franka arm; use arm = \"franka\" or gripper = \"sim\""
@@ -562,6 +641,49 @@ mod tests {
         let p = dir.path().join("cell-franka.toml");
         std::fs::write(&p, text).unwrap();
         format!("{:#}", CellConfig::load(Some(&p)).unwrap_err())
+    }
+
+    /// The Franka config with a Robotiq gripper at `section` (the `[hardware.robotiq]` body).
+    fn with_robotiq(section: &str) -> String {
+        FRANKA_TOML.replacen("gripper = \"franka\"", "gripper = \"robotiq\"", 1).replacen(
+            "\n[bus]",
+            &format!("\n[hardware.robotiq]\n{section}\n\n[bus]"),
+            1,
+        )
+    }
+
+    fn load_text(text: &str) -> Result<CellConfig> {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("cell.toml");
+        std::fs::write(&p, text).unwrap();
+        CellConfig::load(Some(&p))
+    }
+
+    #[test]
+    fn a_robotiq_gripper_is_configured_or_refused_by_field() {
+        let ok = "port = \"/dev/ttyUSB0\"\nopen_count = 3\nclosed_count = 228";
+        let c = load_text(&with_robotiq(ok)).unwrap();
+        assert_eq!(c.hardware.gripper, GripperBackend::Robotiq);
+        let r = c.hardware.robotiq.as_ref().unwrap();
+        assert_eq!((r.slave, r.timeout_ms, r.model), (9, 100, condex_hw_robotiq::Model::TwoF85));
+        assert_eq!(r.options().unwrap().port, condex_hw_robotiq::Port::Serial("/dev/ttyUSB0".into()));
+        let tcp = load_text(&with_robotiq(&format!("{ok}\nport = \"tcp://10.0.0.5:54321\"").replacen("port = \"/dev/ttyUSB0\"\n", "", 1)))
+            .unwrap();
+        assert_eq!(tcp.hardware.robotiq.unwrap().options().unwrap().port, condex_hw_robotiq::Port::Tcp("10.0.0.5:54321".into()));
+
+        let e = |t: &str| format!("{:#}", load_text(t).unwrap_err());
+        let missing = FRANKA_TOML.replacen("gripper = \"franka\"", "gripper = \"robotiq\"", 1);
+        assert!(e(&missing).contains("section `[hardware.robotiq]` is missing"), "{}", e(&missing));
+        let bad_port = e(&with_robotiq("port = \"ttyUSB0\"\nopen_count = 3\nclosed_count = 228"));
+        assert!(bad_port.contains("hardware.robotiq.port"), "{bad_port}");
+        let bad_counts = e(&with_robotiq("port = \"/dev/ttyUSB0\"\nopen_count = 200\nclosed_count = 100"));
+        assert!(bad_counts.contains("open_count") && bad_counts.contains("hw check robotiq"), "{bad_counts}");
+        let bad_slave = e(&with_robotiq(&format!("{ok}\nslave = 0")));
+        assert!(bad_slave.contains("hardware.robotiq.slave"), "{bad_slave}");
+        let no_counts = e(&with_robotiq("port = \"/dev/ttyUSB0\""));
+        assert!(no_counts.contains("open_count"), "{no_counts}");
+        let on_sim = e(&with_robotiq(ok).replacen("arm = \"franka\"", "arm = \"sim\"", 1));
+        assert!(on_sim.contains("gripper = \"robotiq\" with arm = \"sim\""), "{on_sim}");
     }
 
     #[test]

@@ -36,6 +36,11 @@ pub fn open_gripper(ctx: &NodeContext) -> Result<Box<dyn Gripper>> {
         GripperBackend::Franka => Ok(Box::new(
             condex_hw_franka::FrankaHand::open(&franka(ctx)?.host, ctx.config.robot.model).context("hardware.gripper = \"franka\"")?,
         )),
+        GripperBackend::Robotiq => {
+            let r =
+                ctx.config.hardware.robotiq.as_ref().context("section `[hardware.robotiq]` is missing (port, open_count, closed_count)")?;
+            Ok(Box::new(condex_hw_robotiq::RobotiqGripper::open(&r.options()?).context("hardware.gripper = \"robotiq\"")?))
+        }
     }
 }
 

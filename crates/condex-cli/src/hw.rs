@@ -2,6 +2,9 @@
 //!
 //! - `condex hw check franka --host HOST [--robot fr3|panda] [--yes]`: the Franka self-test
 //!   (`condex_hw_franka::check`); without `--yes` it moves nothing.
+//! - `condex hw check robotiq --port /dev/ttyUSB0|tcp://HOST:PORT [--model 2f-85|2f-140]
+//!   [--yes]`: the Robotiq gripper's self-test (`condex_hw_robotiq::check`), which measures
+//!   the calibration counts the cell config needs; without `--yes` it moves nothing.
 //! - `condex hw reset franka --host HOST`: the robot's error recovery after a reflex, once its
 //!   cause is fixed.
 
@@ -14,6 +17,25 @@ use condex_motion::RobotModel;
 pub enum CheckCommand {
     /// A Franka FR3 or Panda with the Franka Hand, over FCI.
     Franka(FrankaCheckArgs),
+    /// A Robotiq 2F-85 or 2F-140 gripper over Modbus RTU.
+    Robotiq(RobotiqCheckArgs),
+}
+
+#[derive(clap::Args)]
+pub struct RobotiqCheckArgs {
+    /// The serial device (`/dev/ttyUSB0`, 115200 8N1) or `tcp://HOST:PORT` (RTU over TCP).
+    #[arg(long)]
+    port: condex_hw_robotiq::Port,
+    /// `2f-85` or `2f-140`.
+    #[arg(long, default_value = "2f-85")]
+    model: condex_hw_robotiq::Model,
+    /// The Modbus slave id.
+    #[arg(long, default_value_t = condex_hw_robotiq::registers::DEFAULT_SLAVE)]
+    slave: u8,
+    /// Move: activate (the fingers open and close fully), open, close on nothing and open
+    /// again. Keep the space between the fingers clear.
+    #[arg(long)]
+    yes: bool,
 }
 
 #[derive(clap::Subcommand)]
@@ -82,6 +104,25 @@ pub fn check_franka(a: &FrankaCheckArgs) -> Result<()> {
         println!("FAILED: {f}");
     }
     bail!("the Franka check failed ({} problems)", report.failures.len())
+}
+
+pub fn check_robotiq(a: &RobotiqCheckArgs) -> Result<()> {
+    // The nominal counts: the check measures the real ones.
+    let nominal = condex_hw_robotiq::Calibration { open_count: 0, closed_count: 255 };
+    let mut options = condex_hw_robotiq::Options::new(a.port.clone(), a.model, nominal);
+    options.slave = a.slave;
+    let report = condex_hw_robotiq::check::run(&options, a.yes)?;
+    for line in &report.lines {
+        println!("{line}");
+    }
+    if report.passed() {
+        println!("check passed");
+        return Ok(());
+    }
+    for f in &report.failures {
+        println!("FAILED: {f}");
+    }
+    bail!("the Robotiq check failed ({} problems)", report.failures.len())
 }
 
 pub fn reset_franka(a: &FrankaArgs) -> Result<()> {

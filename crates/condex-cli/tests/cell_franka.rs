@@ -6,7 +6,9 @@
 //! kill -9 of `trajectory` mid-motion and an e-stop mid-motion each end in a stop within the
 //! limits with no reflex; a setpoint step no robot could follow is clamped by the enforcer
 //! (the clamp counter shows it) and reaches the robot as a motion it accepts; a robot lost
-//! mid-motion is a fault and an error exit, never a hang.
+//! mid-motion is a fault and an error exit, never a hang. With a Robotiq 2F-85 on the flange
+//! instead of the hand (the register model of `scripts/robotiq-sim`, over RTU-over-TCP), the
+//! same pick grasps the model's object.
 //!
 //! franka-sim's ports are fixed, so the tests run one at a time. Outside CI they are skipped
 //! where franka-sim is not installed (`scripts/franka-sim/setup.sh`).
@@ -15,6 +17,8 @@ mod common;
 
 #[path = "../../condex-hw-franka/tests/support/franka_sim.rs"]
 mod franka_sim;
+#[path = "../../condex-hw-robotiq/tests/support/robotiq_sim.rs"]
+mod robotiq_sim;
 
 use common::NodeProcess;
 use condex_bus::{Bus, Topics};
@@ -22,6 +26,7 @@ use condex_motion::RobotModel;
 use condex_msgs::{ArmMode, ArmState, EStop, GraspCommand, GraspOutcome, GripperState, JointSetpoints, Phase, Pose, SETPOINT_CHUNK};
 use franka_sim::FrankaSim;
 use nalgebra::{Isometry3, Translation3};
+use robotiq_sim::RobotiqSim;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::Duration;
@@ -33,13 +38,21 @@ const OBJECT_WIDTH_M: f64 = 0.03;
 
 /// `config/cell-franka.toml`, pointed at franka-sim on 127.0.0.1 without the real-time
 /// requirement, written into `dir`.
-fn franka_config(dir: &Path) -> PathBuf {
+/// With `robotiq`, the gripper is a Robotiq on that port instead of the hand.
+fn franka_config(dir: &Path, robotiq: Option<&str>) -> PathBuf {
     let text = std::fs::read_to_string(common::repo("config/cell-franka.toml")).unwrap();
-    let text = text.replace("host = \"172.16.0.2\"", "host = \"127.0.0.1\"").replace("realtime = \"enforce\"", "realtime = \"ignore\"");
+    let mut text = text.replace("host = \"172.16.0.2\"", "host = \"127.0.0.1\"").replace("realtime = \"enforce\"", "realtime = \"ignore\"");
     assert!(
         text.contains("host = \"127.0.0.1\"") && text.contains("realtime = \"ignore\""),
         "config/cell-franka.toml changed its [hardware.franka]"
     );
+    if let Some(port) = robotiq {
+        text = text.replacen("gripper = \"franka\"", "gripper = \"robotiq\"", 1).replacen(
+            "\n[bus]",
+            &format!("\n[hardware.robotiq]\nport = \"{port}\"\nopen_count = 3\nclosed_count = 228\n\n[bus]"),
+            1,
+        );
+    }
     let path = dir.join("cell-franka-sim.toml");
     std::fs::write(&path, text).unwrap();
     path
@@ -49,6 +62,8 @@ fn franka_config(dir: &Path) -> PathBuf {
 /// `target/test-logs/cell_franka/<tag>/`.
 struct FrankaCell {
     sim: FrankaSim,
+    /// The gripper model, when a Robotiq takes the hand's place (killed on drop).
+    _robotiq: Option<RobotiqSim>,
     nodes: Vec<NodeProcess>,
     bus: Bus,
     topics: Topics,
@@ -56,14 +71,19 @@ struct FrankaCell {
 
 impl FrankaCell {
     fn start(tag: &str) -> Option<Self> {
+        Self::start_with(tag, None)
+    }
+
+    /// With `robotiq`, a Robotiq 2F-85 model holding the object takes the hand's place.
+    fn start_with(tag: &str, robotiq: Option<RobotiqSim>) -> Option<Self> {
         let sim = FrankaSim::start(&["--gripper-object-width", &OBJECT_WIDTH_M.to_string()])?;
         let ns = format!("it-fr3-{tag}-{}", std::process::id());
         let logs = common::test_log_dir(&format!("cell_franka/{tag}"));
-        let config = franka_config(&logs);
+        let config = franka_config(&logs, robotiq.as_ref().map(|r| r.port.as_str()));
         let config = config.to_str().unwrap();
         let nodes = ["arm-control", "trajectory"].iter().map(|n| NodeProcess::spawn_with(n, &ns, &logs, &["--config", config])).collect();
         let bus = Bus::open("test-observer", &ns).unwrap();
-        let cell = Self { sim, nodes, bus, topics: Topics::default() };
+        let cell = Self { sim, _robotiq: robotiq, nodes, bus, topics: Topics::default() };
         cell.wait_ready();
         Some(cell)
     }
@@ -149,6 +169,22 @@ fn fastest_joint(s: &ArmState) -> f64 {
 fn a_pick_on_the_simulated_fr3_runs_through_trajectory_and_the_hand_grasps() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let Some(cell) = FrankaCell::start("pick") else { return };
+    pick(&cell);
+}
+
+#[test]
+fn a_pick_on_the_simulated_fr3_with_a_robotiq_2f85_grasps_the_models_object() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let object_mm = (OBJECT_WIDTH_M * 1e3).to_string();
+    let Some(robotiq) = RobotiqSim::start(&["--activation-s", "0.5", "--object-width-mm", &object_mm]) else { return };
+    let Some(cell) = FrankaCell::start_with("pick-robotiq", Some(robotiq)) else { return };
+    pick(&cell);
+    let log = cell.nodes[0].log_text();
+    assert!(log.contains("Robotiq 2F-85 at tcp://127.0.0.1:") && log.contains("active after"), "{}", cell.logs());
+}
+
+/// One pick from a grasp command to home, with the gripper holding the object in the lift.
+fn pick(cell: &FrankaCell) {
     let arm = cell.bus.subscriber::<ArmState>(&cell.topics.arm_state).unwrap();
     let gripper = cell.bus.subscriber::<GripperState>(&cell.topics.gripper_state).unwrap();
     let outcomes = cell.bus.subscriber::<GraspOutcome>(&cell.topics.grasp_outcome).unwrap();
