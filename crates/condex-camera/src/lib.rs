@@ -33,6 +33,23 @@ pub struct CameraIntrinsics {
 }
 
 impl CameraIntrinsics {
+    /// Whether two sets of intrinsics describe the same camera and resolution: the same size,
+    /// focal lengths within 0.5% of each other, principal points within 0.5% of the image.
+    pub fn agrees_with(&self, other: &CameraIntrinsics) -> bool {
+        let close = |a: f64, b: f64, scale: f64| (a - b).abs() <= 0.005 * scale;
+        let size = f64::from(self.width.max(self.height));
+        (self.width, self.height) == (other.width, other.height)
+            && close(self.fx, other.fx, other.fx)
+            && close(self.fy, other.fy, other.fy)
+            && close(self.cx, other.cx, size)
+            && close(self.cy, other.cy, size)
+    }
+
+    /// `WxH fx .. fy .. cx .. cy ..`, for messages.
+    pub fn describe(&self) -> String {
+        format!("{}x{} fx {:.2} fy {:.2} cx {:.2} cy {:.2}", self.width, self.height, self.fx, self.fy, self.cx, self.cy)
+    }
+
     /// A RealSense-D435-like 640x480 depth camera (fx = fy = 615 px), the cell's default.
     pub fn realsense_640x480() -> Self {
         Self { width: 640, height: 480, fx: 615.0, fy: 615.0, cx: 319.5, cy: 239.5 }

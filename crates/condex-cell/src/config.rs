@@ -66,6 +66,9 @@ pub enum CameraBackend {
     /// The simulated depth camera of the `sim-hw` node (`condex-hw-sim`).
     #[default]
     Sim,
+    /// An Intel RealSense D4xx, or a librealsense recording of one (`condex-hw-realsense`),
+    /// at `[hardware.realsense]`.
+    Realsense,
 }
 
 /// `[hardware]`: which backend drives each device. Only [`crate::hardware`] turns these into
@@ -82,6 +85,9 @@ pub struct HardwareConfig {
     /// The Franka robot, for `arm = "franka"` or `gripper = "franka"`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub franka: Option<FrankaConfig>,
+    /// The RealSense camera, for `camera = "realsense"`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub realsense: Option<RealsenseConfig>,
     /// The Robotiq gripper, for `gripper = "robotiq"`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub robotiq: Option<RobotiqConfig>,
@@ -104,6 +110,110 @@ pub struct FrankaConfig {
     /// start) or `ignore` (a simulator).
     #[serde(default)]
     pub realtime: condex_hw_franka::Realtime,
+}
+
+/// `[hardware.realsense]`: which RealSense, its stream and filters, and the Python its camera
+/// process runs on.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RealsenseConfig {
+    /// The camera's serial number; absent: the only RealSense attached.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub serial: Option<String>,
+    /// A librealsense recording (`.db3`) to play instead of a camera.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub playback: Option<PathBuf>,
+    /// Play the recording at its own rate (false: as fast as it is read).
+    #[serde(default = "yes")]
+    pub playback_realtime: bool,
+    /// The Z16 depth stream: its size must be the camera calibration's.
+    #[serde(default = "default_realsense_width")]
+    pub width: u32,
+    #[serde(default = "default_realsense_height")]
+    pub height: u32,
+    #[serde(default = "default_realsense_fps")]
+    pub fps: u32,
+    /// librealsense's filters, applied in this order: `temporal`, `hole-filling`.
+    #[serde(default)]
+    pub filters: Vec<condex_hw_realsense::Filter>,
+    /// librealsense's hole-filling mode: 0 from the left, 1 the farthest around, 2 the nearest.
+    #[serde(default = "default_hole_filling_mode")]
+    pub hole_filling_mode: u8,
+    /// Where the device's intrinsics are written at each start, with their provenance.
+    #[serde(default = "default_intrinsics_dir")]
+    pub intrinsics_dir: PathBuf,
+    /// The Python with pyrealsense2 and iceoryx2 (`scripts/realsense/setup.sh` installs it).
+    #[serde(default = "default_realsense_python")]
+    pub python: PathBuf,
+}
+
+fn yes() -> bool {
+    true
+}
+fn default_realsense_width() -> u32 {
+    640
+}
+fn default_realsense_height() -> u32 {
+    480
+}
+fn default_realsense_fps() -> u32 {
+    30
+}
+fn default_hole_filling_mode() -> u8 {
+    1
+}
+fn default_intrinsics_dir() -> PathBuf {
+    "calibration".into()
+}
+fn default_realsense_python() -> PathBuf {
+    "target/realsense/venv/bin/python".into()
+}
+
+impl RealsenseConfig {
+    /// The backend's options.
+    pub fn options(&self) -> condex_hw_realsense::Options {
+        let source = match &self.playback {
+            Some(path) => condex_hw_realsense::Source::Playback { path: path.clone(), realtime: self.playback_realtime },
+            None => condex_hw_realsense::Source::Camera { serial: self.serial.clone() },
+        };
+        let mut o = condex_hw_realsense::Options::new(self.python.clone(), source);
+        (o.width, o.height, o.fps) = (self.width, self.height, self.fps);
+        o.filters = self.filters.clone();
+        o.hole_filling_mode = self.hole_filling_mode;
+        o.intrinsics_dir = Some(self.intrinsics_dir.clone());
+        o
+    }
+
+    fn validate(&self) -> Result<()> {
+        if self.serial.is_some() && self.playback.is_some() {
+            bail!("section `[hardware.realsense]`: give `serial` (a camera) or `playback` (a recording), not both");
+        }
+        if let Some(p) = &self.playback
+            && !p.is_file()
+        {
+            bail!("field `hardware.realsense.playback`: {} is not a file (a librealsense .db3 recording)", p.display());
+        }
+        if self.width == 0
+            || self.height == 0
+            || self.width as usize > condex_msgs::FRAME_WIDTH
+            || self.height as usize > condex_msgs::FRAME_HEIGHT
+        {
+            bail!(
+                "fields `hardware.realsense.width`/`height`: {}x{} is not within 1x1..={}x{} (a D4xx: 640x480, 480x270 or 424x240)",
+                self.width,
+                self.height,
+                condex_msgs::FRAME_WIDTH,
+                condex_msgs::FRAME_HEIGHT
+            );
+        }
+        if ![6, 15, 30, 60, 90].contains(&self.fps) {
+            bail!("field `hardware.realsense.fps`: {} is not a D4xx depth rate (6, 15, 30, 60 or 90)", self.fps);
+        }
+        if self.hole_filling_mode > 2 {
+            bail!("field `hardware.realsense.hole_filling_mode`: {} is not 0, 1 or 2", self.hole_filling_mode);
+        }
+        Ok(())
+    }
 }
 
 /// `[hardware.robotiq]`: where the Robotiq gripper is reached and how its counts map to widths.
@@ -374,13 +484,41 @@ impl CellConfig {
                 (std::fs::read_to_string(p).with_context(|| format!("reading the cell config {}", p.display()))?, p.display().to_string())
             }
         };
-        let config: CellConfig = toml::from_str(&text).map_err(|e| {
-            let field = e.span().and_then(|span| field_at(&text, span.start));
+        let parse_error = |text: &str, name: &str, e: toml::de::Error| {
+            let field = e.span().and_then(|span| field_at(text, span.start));
             let at = field.map(|f| format!(", field `{f}`")).unwrap_or_default();
             anyhow::anyhow!("cell config {name}{at}: {e}")
-        })?;
+        };
+        let table: toml::Table = toml::from_str(&text).map_err(|e| parse_error(&text, &name, e))?;
+        let config: CellConfig = if table.contains_key(INHERIT) {
+            let merged = Self::inherited(table, path.and_then(Path::parent).unwrap_or(Path::new(".")), &name, 0)?;
+            CellConfig::deserialize(merged).map_err(|e| anyhow::anyhow!("cell config {name} (with what it inherits): {e}"))?
+        } else {
+            toml::from_str(&text).map_err(|e| parse_error(&text, &name, e))?
+        };
         config.validate().with_context(|| format!("cell config {name}"))?;
         Ok(config)
+    }
+
+    /// `table` laid over the config its `inherit` names (a path relative to `dir`), and that
+    /// over what it inherits in turn: tables merge key by key, anything else is replaced.
+    fn inherited(mut table: toml::Table, dir: &Path, name: &str, depth: usize) -> Result<toml::Table> {
+        let Some(base) = table.remove(INHERIT) else { return Ok(table) };
+        let Some(base) = base.as_str() else { bail!("cell config {name}, field `{INHERIT}`: give a path to the config it builds on") };
+        if depth >= 8 {
+            bail!("cell config {name}: `{INHERIT}` goes more than 8 files deep (a loop?)");
+        }
+        let base_path = dir.join(base);
+        let text = std::fs::read_to_string(&base_path)
+            .with_context(|| format!("cell config {name}, field `{INHERIT}`: reading {}", base_path.display()))?;
+        let base_name = base_path.display().to_string();
+        let base_table: toml::Table = toml::from_str(&text).map_err(|e| {
+            let at = e.span().and_then(|span| field_at(&text, span.start)).map(|f| format!(", field `{f}`")).unwrap_or_default();
+            anyhow::anyhow!("cell config {base_name}{at} (inherited by {name}): {e}")
+        })?;
+        let mut merged = Self::inherited(base_table, base_path.parent().unwrap_or(Path::new(".")), &base_name, depth + 1)?;
+        merge(&mut merged, table);
+        Ok(merged)
     }
 
     pub fn validate(&self) -> Result<()> {
@@ -523,6 +661,18 @@ impl CellConfig {
                 "field `trajectory.motion.joint_scale.acceleration`: {share} with hardware.arm = \"franka\": the enforcer keeps a Franka's commands within {most} of the acceleration limit (room for its rate limiter), so every planned command would be clamped; give at most {most}"
             );
         }
+        match &h.realsense {
+            None if h.camera == CameraBackend::Realsense => bail!(
+                "section `[hardware.realsense]` is missing: camera = \"realsense\" needs it (its fields all have defaults: `[hardware.realsense]` alone takes the only camera attached, 640x480 at 30 fps)"
+            ),
+            Some(r) => r.validate()?,
+            None => {}
+        }
+        if h.camera == CameraBackend::Realsense && h.arm == ArmBackend::Sim {
+            bail!(
+                "section `[hardware]`: camera = \"realsense\" with arm = \"sim\": the simulated arm grasps the simulated world, which a real camera does not see; use camera = \"sim\", or a real arm"
+            );
+        }
         match &h.robotiq {
             None if h.gripper == GripperBackend::Robotiq => bail!(
                 "section `[hardware.robotiq]` is missing: gripper = \"robotiq\" needs `port`, `open_count` and `closed_count` (`condex hw check robotiq --port PORT --yes` measures the counts)"
@@ -565,6 +715,21 @@ impl CellConfig {
         let [x, y, z] = self.robot.world_from_base_translation_m;
         let [r, p, yaw] = self.robot.world_from_base_rpy_rad;
         Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_euler_angles(r, p, yaw))
+    }
+}
+
+/// The top-level key of a cell config that builds on another: `inherit = "cell-franka.toml"`.
+pub const INHERIT: &str = "inherit";
+
+/// Lays `over` onto `base`: tables merge key by key, any other value replaces.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
     }
 }
 
@@ -657,6 +822,63 @@ mod tests {
         let p = dir.path().join("cell.toml");
         std::fs::write(&p, text).unwrap();
         CellConfig::load(Some(&p))
+    }
+
+    #[test]
+    fn the_franka_realsense_config_inherits_the_franka_config_and_picks_the_realsense() {
+        let c = CellConfig::load(Some(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/cell-franka-realsense.toml"))).unwrap();
+        assert_eq!(
+            (c.hardware.arm, c.hardware.gripper, c.hardware.camera),
+            (ArmBackend::Franka, GripperBackend::Franka, CameraBackend::Realsense)
+        );
+        let r = c.hardware.realsense.as_ref().unwrap();
+        assert_eq!((r.width, r.height, r.fps, r.serial.as_deref()), (640, 480, 30, None));
+        // The rest is cell-franka.toml's, [calibration] merged key by key.
+        let franka = load_text(FRANKA_TOML).unwrap();
+        assert_eq!(c.hardware.franka.as_ref().unwrap().host, franka.hardware.franka.as_ref().unwrap().host);
+        assert_eq!(c.arm_control.rate_hz, franka.arm_control.rate_hz);
+        assert_eq!(c.calibration.camera, Path::new("calibration/realsense.toml"));
+        assert_eq!(c.robot.model, franka.robot.model);
+    }
+
+    #[test]
+    fn an_inherited_config_merges_tables_and_names_the_file_of_an_error() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("base.toml"), FRANKA_TOML).unwrap();
+        let child = |body: &str| {
+            let p = dir.path().join("site.toml");
+            std::fs::write(&p, format!("inherit = \"base.toml\"\n{body}")).unwrap();
+            CellConfig::load(Some(&p))
+        };
+        let c = child("[bus]\nnamespace = \"site3\"").unwrap();
+        assert_eq!(c.bus.namespace, "site3");
+        assert_eq!(c.hardware.arm, ArmBackend::Franka);
+        let e = format!("{:#}", child("[bus]\nnamespace = \"site3\"\nbogus = 1").unwrap_err());
+        assert!(e.contains("site.toml") && e.contains("bogus"), "{e}");
+        let e = format!("{:#}", child("[hardware.realsense]\nfps = 31").unwrap_err());
+        assert!(e.contains("hardware.realsense.fps"), "{e}");
+        std::fs::write(dir.path().join("loop.toml"), "inherit = \"loop.toml\"").unwrap();
+        let e = format!("{:#}", CellConfig::load(Some(&dir.path().join("loop.toml"))).unwrap_err());
+        assert!(e.contains("more than 8 files deep"), "{e}");
+        std::fs::write(dir.path().join("orphan.toml"), "inherit = \"missing.toml\"").unwrap();
+        let e = format!("{:#}", CellConfig::load(Some(&dir.path().join("orphan.toml"))).unwrap_err());
+        assert!(e.contains("orphan.toml") && e.contains("missing.toml"), "{e}");
+    }
+
+    #[test]
+    fn a_realsense_camera_is_refused_on_the_simulated_arm_or_with_bad_fields() {
+        let e = |t: &str| format!("{:#}", load_text(t).unwrap_err());
+        let rs = FRANKA_TOML.replacen("camera = \"sim\"", "camera = \"realsense\"", 1);
+        assert!(e(&rs).contains("section `[hardware.realsense]` is missing"), "{}", e(&rs));
+        let with = |section: &str| rs.replacen("\n[bus]", &format!("\n[hardware.realsense]\n{section}\n\n[bus]"), 1);
+        assert!(load_text(&with("")).is_ok());
+        assert!(e(&with("width = 1280\nheight = 720")).contains("hardware.realsense.width"));
+        assert!(e(&with("serial = \"1\"\nplayback = \"x.db3\"")).contains("not both"));
+        assert!(e(&with("playback = \"/nonexistent.db3\"")).contains("hardware.realsense.playback"));
+        assert!(e(&with("filters = [\"median\"]")).contains("median"));
+        assert!(e(&with("hole_filling_mode = 3")).contains("hole_filling_mode"));
+        let on_sim = with("").replacen("arm = \"franka\"", "arm = \"sim\"", 1).replacen("gripper = \"franka\"", "gripper = \"sim\"", 1);
+        assert!(e(&on_sim).contains("camera = \"realsense\" with arm = \"sim\""), "{}", e(&on_sim));
     }
 
     #[test]

@@ -50,6 +50,10 @@ pub fn open_camera(ctx: &NodeContext) -> Result<Box<dyn Camera>> {
         CameraBackend::Sim => {
             Ok(Box::new(condex_hw_sim::BusCamera::open(&ctx.bus, &ctx.topics).context("the simulated camera (hardware.camera = \"sim\")")?))
         }
+        CameraBackend::Realsense => {
+            let r = ctx.config.hardware.realsense.as_ref().context("section `[hardware.realsense]` is missing")?;
+            Ok(Box::new(condex_hw_realsense::RealsenseCamera::open(&ctx.bus, &r.options()).context("hardware.camera = \"realsense\"")?))
+        }
     }
 }
 

@@ -19,6 +19,30 @@ pub enum CheckCommand {
     Franka(FrankaCheckArgs),
     /// A Robotiq 2F-85 or 2F-140 gripper over Modbus RTU.
     Robotiq(RobotiqCheckArgs),
+    /// An Intel RealSense D4xx depth camera, or a librealsense recording of one.
+    Realsense(RealsenseCheckArgs),
+}
+
+#[derive(clap::Args)]
+pub struct RealsenseCheckArgs {
+    /// The camera's serial number (default: the only one attached).
+    #[arg(long, conflicts_with = "playback")]
+    serial: Option<String>,
+    /// Play a librealsense recording (.db3) instead.
+    #[arg(long)]
+    playback: Option<std::path::PathBuf>,
+    /// How long to stream, s.
+    #[arg(long, default_value_t = 3.0)]
+    seconds: f64,
+    #[arg(long, default_value_t = 640)]
+    width: u32,
+    #[arg(long, default_value_t = 480)]
+    height: u32,
+    #[arg(long, default_value_t = 30)]
+    fps: u32,
+    /// The Python with pyrealsense2 and iceoryx2 (`scripts/realsense/setup.sh` installs it).
+    #[arg(long, default_value = "target/realsense/venv/bin/python")]
+    python: std::path::PathBuf,
 }
 
 #[derive(clap::Args)]
@@ -123,6 +147,60 @@ pub fn check_robotiq(a: &RobotiqCheckArgs) -> Result<()> {
         println!("FAILED: {f}");
     }
     bail!("the Robotiq check failed ({} problems)", report.failures.len())
+}
+
+pub fn check_realsense(a: &RealsenseCheckArgs) -> Result<()> {
+    use condex_hw_realsense::{Options, Source, check};
+    if !(0.5..=600.0).contains(&a.seconds) {
+        bail!("--seconds {} is outside 0.5..=600", a.seconds);
+    }
+    let source = match &a.playback {
+        Some(path) => Source::Playback { path: path.clone(), realtime: true },
+        None => {
+            let devices = check::list(&a.python)?;
+            println!("{} RealSense camera(s) attached", devices.len());
+            for d in &devices {
+                println!("  {d}");
+            }
+            Source::Camera { serial: a.serial.clone() }
+        }
+    };
+    let mut options = Options::new(a.python.clone(), source);
+    (options.width, options.height, options.fps) = (a.width, a.height, a.fps);
+    let r = check::run(&options, a.seconds)?;
+    let k = r.ready.intrinsics;
+    println!(
+        "{} {} firmware {}: {}x{} Z16, depth unit {} m, intrinsics fx {:.3} fy {:.3} cx {:.3} cy {:.3} ({})",
+        r.ready.name,
+        r.ready.serial,
+        r.ready.firmware,
+        r.ready.width,
+        r.ready.height,
+        r.ready.depth_unit_m as f32,
+        k[0],
+        k[1],
+        k[2],
+        k[3],
+        r.ready.distortion
+    );
+    println!(
+        "{} frames in {:.1} s: {:.1} fps (asked {}), {} dropped, {:.1}% valid pixels, depth at the center {}",
+        r.frames,
+        r.seconds,
+        r.fps,
+        r.ready.fps,
+        r.dropped,
+        100.0 * r.valid_share,
+        r.center_depth_m.map_or("none (no valid pixel)".into(), |d| format!("{d:.3} m"))
+    );
+    if r.frames == 0 {
+        bail!("no frame arrived");
+    }
+    if !r.stamps_increase {
+        bail!("the frames' stamps did not always increase");
+    }
+    println!("check passed");
+    Ok(())
 }
 
 pub fn reset_franka(a: &FrankaArgs) -> Result<()> {

@@ -223,6 +223,7 @@ fn main() {
         Command::Record { command: RecordCommand::Recover(a) } => record::recover(&a),
         Command::Hw { command: HwCommand::Check { device: hw::CheckCommand::Franka(a) } } => hw::check_franka(&a),
         Command::Hw { command: HwCommand::Check { device: hw::CheckCommand::Robotiq(a) } } => hw::check_robotiq(&a),
+        Command::Hw { command: HwCommand::Check { device: hw::CheckCommand::Realsense(a) } } => hw::check_realsense(&a),
         Command::Hw { command: HwCommand::Reset { device: hw::ResetCommand::Franka(a) } } => hw::reset_franka(&a),
     };
     if let Err(e) = result {

@@ -136,6 +136,17 @@ pub trait Gripper {
     fn command(&mut self, setpoint: &GripperSetpoint) -> Result<(), HwError>;
 }
 
+/// A camera's pinhole intrinsics as the device reports them (pixels).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Intrinsics {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+}
+
 /// A depth camera delivering raw frames.
 pub trait Camera {
     /// Waits up to `timeout` for the next raw frame and hands it to `on_frame`; false on
@@ -147,6 +158,12 @@ pub trait Camera {
     /// check no longer sees it.
     fn termination_requested(&self) -> bool {
         false
+    }
+
+    /// The intrinsics the device reports for its stream (`None` where it reports none: the
+    /// simulated camera, whose intrinsics are its calibration file's).
+    fn intrinsics(&self) -> Option<Intrinsics> {
+        None
     }
 }
 
@@ -186,5 +203,8 @@ impl<T: Camera + ?Sized> Camera for Box<T> {
     }
     fn termination_requested(&self) -> bool {
         (**self).termination_requested()
+    }
+    fn intrinsics(&self) -> Option<Intrinsics> {
+        (**self).intrinsics()
     }
 }

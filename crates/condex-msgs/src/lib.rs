@@ -250,7 +250,10 @@ fn check_code<E>(message: &'static str, field: &str, code: u32, decode: fn(u32) 
 }
 
 /// A raw depth frame as a depth camera sends it: u16 units of `depth_unit_m` (a RealSense
-/// D435: 1 mm), 0 = no reading.
+/// D435: 1 mm), 0 = no reading. From a real camera, the header's `seq` is the camera's frame
+/// number and its stamp the capture time on this host's monotonic clock. The layout is also
+/// written by the RealSense camera process (`crates/condex-hw-realsense/python`): change
+/// both together.
 #[repr(C)]
 #[derive(Debug, ZeroCopySend)]
 pub struct RawDepthFrame {
@@ -260,6 +263,9 @@ pub struct RawDepthFrame {
     /// Meters per raw unit.
     pub depth_unit_m: f32,
     pub _pad: u32,
+    /// The camera's own timestamp of the frame, ns in the camera's clock; 0 where the source
+    /// has none (the simulated camera, a replay).
+    pub device_stamp_ns: u64,
     /// Row-major, `width * height` used, rest zero.
     pub data: [u16; FRAME_PIXELS],
 }

@@ -17,7 +17,7 @@ use crate::{InvalidMessage, Message};
 pub const MAGIC: [u8; 4] = *b"CDXM";
 pub const WIRE_VERSION: u16 = 1;
 /// Bumped whenever any message's field layout changes.
-pub const LAYOUT_VERSION: u32 = 5;
+pub const LAYOUT_VERSION: u32 = 6;
 pub const HEADER_LEN: usize = 16;
 
 #[cfg(target_endian = "big")]

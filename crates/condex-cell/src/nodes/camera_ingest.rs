@@ -16,6 +16,22 @@ use condex_hw::Camera;
 use condex_msgs::{DepthFrame, RawDepthFrame};
 use std::time::Duration;
 
+/// The calibration's intrinsics must be those the camera reports
+/// ([`CameraIntrinsics::agrees_with`]): otherwise the calibration, and its hand-eye pose with
+/// it, belongs to another camera or resolution.
+fn check_intrinsics(k: &CameraIntrinsics, d: &condex_hw::Intrinsics, path: &std::path::Path) -> Result<CameraIntrinsics> {
+    let device = CameraIntrinsics { width: d.width, height: d.height, fx: d.fx, fy: d.fy, cx: d.cx, cy: d.cy };
+    if !device.agrees_with(k) {
+        anyhow::bail!(
+            "the camera calibration {} has intrinsics {}, but the camera reports {}: the calibration is for another camera or resolution; put the camera's [intrinsics] (written into hardware.realsense.intrinsics_dir) into it and redo the hand-eye calibration",
+            path.display(),
+            k.describe(),
+            device.describe()
+        );
+    }
+    Ok(device)
+}
+
 pub struct CameraIngest {
     cfg: CameraIngestConfig,
     k: CameraIntrinsics,
@@ -32,8 +48,12 @@ impl Node for CameraIngest {
         let path = &ctx.config.calibration.camera;
         let calibration = CameraCalibration::load(path)
             .with_context(|| format!("the camera calibration (field `calibration.camera` = {})", path.display()))?;
-        let k = calibration.intrinsics;
+        let mut k = calibration.intrinsics;
         let camera = hardware::open_camera(ctx)?;
+        if let Some(device) = camera.intrinsics() {
+            // The device's own figures go out with the frames (the calibration agrees).
+            k = check_intrinsics(&k, &device, path)?;
+        }
         let frames = ctx.bus.publisher::<DepthFrame>(&ctx.topics.depth, "camera_depth_optical_frame")?;
         tracing::info!("expecting {}x{} frames", k.width, k.height);
         Ok(Some(Self { cfg: ctx.config.camera_ingest.clone(), k, camera, frames, published: 0, rejected: 0 }))

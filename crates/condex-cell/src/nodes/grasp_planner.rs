@@ -325,6 +325,15 @@ impl GraspPlanner {
         if frame.header.stamp_ns < rest_since_ns + self.cfg.settle_ms * 1_000_000 {
             return Ok(());
         }
+        let [fx, fy, cx, cy] = frame.intrinsics;
+        let frame_k = condex_camera::CameraIntrinsics { width: frame.width, height: frame.height, fx, fy, cx, cy };
+        if !frame_k.agrees_with(&self.planner.intrinsics) {
+            anyhow::bail!(
+                "the depth frames carry the camera's intrinsics {}, but the planner's camera calibration (calibration.camera) has {}: grasps would land in the wrong place; give camera-ingest and grasp-planner the same calibration",
+                frame_k.describe(),
+                self.planner.intrinsics.describe()
+            );
+        }
         let started = Instant::now();
         let image = DepthImage { width: frame.width, height: frame.height, depth_m: frame.pixels().to_vec() };
         let frame_stamp = frame.capture_stamp_ns;
