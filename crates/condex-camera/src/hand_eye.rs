@@ -182,6 +182,14 @@ pub struct HandEyeFile {
     pub tcp_from_camera: Option<crate::PoseToml>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub base_from_camera: Option<crate::PoseToml>,
+    /// From a sphere calibration: the target's center on the TCP (eye-to-hand) or in the base
+    /// (eye-in-hand), m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub target_m: Option<[f64; 3]>,
+    /// From a sphere calibration: per pose, the distance between where the camera saw the
+    /// target and where the arm put it, m.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub residuals_m: Vec<f64>,
 }
 
 impl PosesFile {
@@ -264,6 +272,27 @@ impl HandEyeFile {
             mount,
             tcp_from_camera: if mount == Mount::EyeInHand { pose } else { None },
             base_from_camera: if mount == Mount::EyeToHand { pose } else { None },
+            target_m: None,
+            residuals_m: Vec::new(),
+        }
+    }
+
+    /// The file of a sphere calibration ([`crate::target::solve_points`]).
+    pub fn from_points(mount: Mount, result: &crate::target::PointsResult, date: &str, method: String) -> Self {
+        let pose = Some(crate::PoseToml::from_isometry(&result.transform));
+        Self {
+            provenance: crate::Provenance {
+                date: date.to_string(),
+                method,
+                notes: String::new(),
+                residual_rotation_deg: None,
+                residual_translation_m: Some(result.rms_m()),
+            },
+            mount,
+            tcp_from_camera: if mount == Mount::EyeInHand { pose } else { None },
+            base_from_camera: if mount == Mount::EyeToHand { pose } else { None },
+            target_m: Some(result.target.coords.into()),
+            residuals_m: result.residuals_m.clone(),
         }
     }
 }

@@ -12,6 +12,7 @@ mod noise;
 
 pub mod hand_eye;
 pub mod ingest;
+pub mod target;
 
 pub use calibration::{CalibrationError, CameraCalibration, PoseToml, Provenance};
 pub use image::{DepthImage, floor_f64, round_i64};

@@ -1,42 +1,89 @@
 //! `condex calibrate hand-eye --poses FILE`: solves AX = XB (Park-Martin) and writes the
-//! hand-eye TOML with its provenance and residuals.
+//! hand-eye TOML with its provenance and residuals. `--points FILE` solves from sphere
+//! centers the depth camera saw instead (`condex_camera::target`), with per-pose residuals,
+//! and refuses a result whose worst residual exceeds `--max-residual-m`.
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use condex_camera::hand_eye::{self, HandEyeFile, PosesFile};
+use condex_camera::target::{self, PointsFile};
 use std::path::PathBuf;
 
 #[derive(clap::Args)]
 pub struct HandEyeArgs {
     /// Pose pairs (see `condex_camera::hand_eye::PosesFile` for the format).
+    #[arg(long, required_unless_present = "points", conflicts_with = "points")]
+    pub poses: Option<PathBuf>,
+    /// TCP poses and the sphere centers seen (see `condex_camera::target::PointsFile`).
     #[arg(long)]
-    pub poses: PathBuf,
+    pub points: Option<PathBuf>,
+    /// With `--points`: refuse a calibration whose worst per-pose residual exceeds this, m.
+    #[arg(long, default_value_t = 0.005)]
+    pub max_residual_m: f64,
     #[arg(long, default_value = "calibration/hand_eye.toml")]
     pub out: PathBuf,
 }
 
-pub fn hand_eye(a: &HandEyeArgs) -> Result<()> {
-    let text = std::fs::read_to_string(&a.poses).with_context(|| format!("reading {}", a.poses.display()))?;
-    let raw: PosesFile = toml::from_str(&text).with_context(|| format!("parsing {}", a.poses.display()))?;
-    let pairs = PosesFile::parse(&text, &a.poses)?;
-    let result = hand_eye::solve(raw.mount, &pairs).with_context(|| format!("solving hand-eye from {}", a.poses.display()))?;
-    let file = HandEyeFile::new(raw.mount, &result, &condex_record::time::utc_date(), pairs.len());
-    let header = format!(
-        "# Hand-eye calibration written by `condex calibrate hand-eye --poses {}`.\n# {} means {}.\n\n",
-        a.poses.display(),
-        if raw.mount == hand_eye::Mount::EyeToHand { "base_from_camera" } else { "tcp_from_camera" },
-        if raw.mount == hand_eye::Mount::EyeToHand {
+fn header(mount: hand_eye::Mount, command: &str) -> String {
+    format!(
+        "# Hand-eye calibration written by `{command}`.\n# {} means {}.\n\n",
+        if mount == hand_eye::Mount::EyeToHand { "base_from_camera" } else { "tcp_from_camera" },
+        if mount == hand_eye::Mount::EyeToHand {
             "the fixed camera's pose in the robot base frame"
         } else {
             "the camera's pose in the TCP frame"
         }
-    );
-    if let Some(parent) = a.out.parent() {
+    )
+}
+
+fn write(out: &std::path::Path, text: String) -> Result<()> {
+    if let Some(parent) = out.parent() {
         std::fs::create_dir_all(parent).ok();
     }
-    std::fs::write(&a.out, header + &toml::to_string(&file)?).with_context(|| format!("writing {}", a.out.display()))?;
+    std::fs::write(out, text).with_context(|| format!("writing {}", out.display()))
+}
+
+pub fn hand_eye(a: &HandEyeArgs) -> Result<()> {
+    let Some(poses) = &a.poses else { return hand_eye_points(a) };
+    let text = std::fs::read_to_string(poses).with_context(|| format!("reading {}", poses.display()))?;
+    let raw: PosesFile = toml::from_str(&text).with_context(|| format!("parsing {}", poses.display()))?;
+    let pairs = PosesFile::parse(&text, poses)?;
+    let result = hand_eye::solve(raw.mount, &pairs).with_context(|| format!("solving hand-eye from {}", poses.display()))?;
+    let file = HandEyeFile::new(raw.mount, &result, &condex_record::time::utc_date(), pairs.len());
+    let command = format!("condex calibrate hand-eye --poses {}", poses.display());
+    write(&a.out, header(raw.mount, &command) + &toml::to_string(&file)?)?;
     println!("poses: {}", pairs.len());
     println!("residual rotation: {:.4} deg", result.residual_rotation_deg);
     println!("residual translation: {:.2} mm", result.residual_translation_m * 1e3);
+    println!("wrote {}", a.out.display());
+    Ok(())
+}
+
+fn hand_eye_points(a: &HandEyeArgs) -> Result<()> {
+    let points = a.points.as_ref().expect("clap requires --poses or --points");
+    if !(a.max_residual_m > 0.0 && a.max_residual_m <= 0.1) {
+        bail!("--max-residual-m {} is outside (0, 0.1] m", a.max_residual_m);
+    }
+    let text = std::fs::read_to_string(points).with_context(|| format!("reading {}", points.display()))?;
+    let (mount, pairs) = PointsFile::parse(&text, points)?;
+    let result = target::solve_points(mount, &pairs).with_context(|| format!("solving hand-eye from {}", points.display()))?;
+    for (i, r) in result.residuals_m.iter().enumerate() {
+        println!("pose {i}: residual {:.2} mm", r * 1e3);
+    }
+    println!("poses: {}, residual rms {:.2} mm, worst {:.2} mm", pairs.len(), result.rms_m() * 1e3, result.max_m() * 1e3);
+    if result.max_m() > a.max_residual_m {
+        let worst = result.residuals_m.iter().enumerate().max_by(|x, y| x.1.total_cmp(y.1)).map_or(0, |(i, _)| i);
+        bail!(
+            "pose {worst} is {:.2} mm off (--max-residual-m {:.2} mm): the calibration is not written; check that pose's sphere detection, or whether the target slipped",
+            result.max_m() * 1e3,
+            a.max_residual_m * 1e3
+        );
+    }
+    let method = format!(
+        "sphere centers, point-set registration with the target position unknown (condex calibrate hand-eye --points), {} poses",
+        pairs.len()
+    );
+    let file = HandEyeFile::from_points(mount, &result, &condex_record::time::utc_date(), method);
+    write(&a.out, header(mount, &format!("condex calibrate hand-eye --points {}", points.display())) + &toml::to_string(&file)?)?;
     println!("wrote {}", a.out.display());
     Ok(())
 }
