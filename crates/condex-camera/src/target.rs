@@ -303,7 +303,8 @@ pub fn find_sphere(depth_m: &[f32], k: &CameraIntrinsics, search: &SphereSearch)
             continue;
         }
         let fitted_radius_m = free_fit(&inliers).map_or(f64::NAN, |(_, rf)| rf);
-        if !((fitted_radius_m - r).abs() <= search.radius_tolerance * r) {
+        let radius_agrees = (fitted_radius_m - r).abs() <= search.radius_tolerance * r;
+        if !radius_agrees {
             // A sphere of another size; a surface that is no sphere at all fits a radius far off.
             if (0.5 * r..=2.0 * r).contains(&fitted_radius_m) {
                 return Err(SphereError::WrongRadius { fitted_m: 2.0 * fitted_radius_m, expected_m: 2.0 * r });
@@ -398,7 +399,8 @@ pub fn solve_points(mount: Mount, pairs: &[PointPair]) -> Result<PointsResult, P
     }
     let svd = a.clone().svd(true, true);
     let (smax, smin) = (svd.singular_values.max(), svd.singular_values.min());
-    if !(smin > 1e-9 * smax) {
+    // NaN singular values count as degenerate too.
+    if smin.is_nan() || smin <= 1e-9 * smax {
         return Err(PointsError::Degenerate);
     }
     let x = svd.solve(&b, 1e-12).map_err(|_| PointsError::Degenerate)?;
