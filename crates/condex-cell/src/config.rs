@@ -661,7 +661,9 @@ impl CellConfig {
                 "field `trajectory.motion.joint_scale.acceleration`: {share} with hardware.arm = \"franka\": the enforcer keeps a Franka's commands within {most} of the acceleration limit (room for its rate limiter), so every planned command would be clamped; give at most {most}"
             );
         }
-        match &h.realsense {
+        // A section is checked where its device is in use (a replay keeps the sections of the
+        // run it replays, with camera = "sim").
+        match h.realsense.as_ref().filter(|_| h.camera == CameraBackend::Realsense) {
             None if h.camera == CameraBackend::Realsense => bail!(
                 "section `[hardware.realsense]` is missing: camera = \"realsense\" needs it (its fields all have defaults: `[hardware.realsense]` alone takes the only camera attached, 640x480 at 30 fps)"
             ),
@@ -673,7 +675,7 @@ impl CellConfig {
                 "section `[hardware]`: camera = \"realsense\" with arm = \"sim\": the simulated arm grasps the simulated world, which a real camera does not see; use camera = \"sim\", or a real arm"
             );
         }
-        match &h.robotiq {
+        match h.robotiq.as_ref().filter(|_| h.gripper == GripperBackend::Robotiq) {
             None if h.gripper == GripperBackend::Robotiq => bail!(
                 "section `[hardware.robotiq]` is missing: gripper = \"robotiq\" needs `port`, `open_count` and `closed_count` (`condex hw check robotiq --port PORT --yes` measures the counts)"
             ),
@@ -855,7 +857,7 @@ mod tests {
         assert_eq!(c.hardware.arm, ArmBackend::Franka);
         let e = format!("{:#}", child("[bus]\nnamespace = \"site3\"\nbogus = 1").unwrap_err());
         assert!(e.contains("site.toml") && e.contains("bogus"), "{e}");
-        let e = format!("{:#}", child("[hardware.realsense]\nfps = 31").unwrap_err());
+        let e = format!("{:#}", child("[hardware]\ncamera = \"realsense\"\n[hardware.realsense]\nfps = 31").unwrap_err());
         assert!(e.contains("hardware.realsense.fps"), "{e}");
         std::fs::write(dir.path().join("loop.toml"), "inherit = \"loop.toml\"").unwrap();
         let e = format!("{:#}", CellConfig::load(Some(&dir.path().join("loop.toml"))).unwrap_err());

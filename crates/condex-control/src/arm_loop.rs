@@ -349,19 +349,29 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
                 r => r?,
             }
         }
+        // A gripper that fails (its link, or a fault of its own) stops the arm under control:
+        // the loop goes on, braking, and reports the arm faulted.
         if let Some(g) = inputs.gripper {
             if matches!(out.mode, ArmMode::Idle | ArmMode::Moving) {
                 let s = clamp_gripper(g, self.max_opening_m, self.config.max_gripper_force_n, &mut self.gripper_clamped);
-                self.gripper.command(&s)?;
+                if let Err(e) = self.gripper.command(&s) {
+                    self.controller.on_gripper_fault(&e.to_string());
+                }
             } else {
                 self.controller.setpoints_ignored += 1;
             }
         }
-        if out.mode == ArmMode::EStopped && (self.previous_mode != ArmMode::EStopped || self.cycles.is_multiple_of(100)) {
-            self.gripper.command(&GripperSetpoint::Stop)?;
+        if out.mode == ArmMode::EStopped
+            && (self.previous_mode != ArmMode::EStopped || self.cycles.is_multiple_of(100))
+            && let Err(e) = self.gripper.command(&GripperSetpoint::Stop)
+        {
+            self.controller.on_gripper_fault(&e.to_string());
         }
         self.previous_mode = out.mode;
-        let gripper = self.gripper.read()?;
+        let gripper = self.gripper.read().unwrap_or_else(|e| {
+            self.controller.on_gripper_fault(&e.to_string());
+            None
+        });
         let outcome = out.lift_done.map(|grasp_id| self.outcome(grasp_id, gripper));
         let q_measured = measured.map_or(out.q, |m| m.q);
         Ok(Report { out, measured, gripper, outcome, tcp_in_base: self.robot.fk(&q_measured), control_time_ns: cycle_ns })
@@ -444,13 +454,21 @@ mod tests {
     struct TestGripper {
         reading: Rc<RefCell<Option<GripperReading>>>,
         commands: Rc<RefCell<Vec<GripperSetpoint>>>,
+        /// The gripper reports a fault of its own on every call.
+        faulted: Rc<RefCell<bool>>,
     }
 
     impl Gripper for TestGripper {
         fn read(&mut self) -> Result<Option<GripperReading>, HwError> {
+            if *self.faulted.borrow() {
+                return Err(HwError::Fault { device: "test gripper".into(), message: "gFLT 0x0E (overcurrent triggered)".into() });
+            }
             Ok(*self.reading.borrow())
         }
         fn command(&mut self, setpoint: &GripperSetpoint) -> Result<(), HwError> {
+            if *self.faulted.borrow() {
+                return Err(HwError::Fault { device: "test gripper".into(), message: "gFLT 0x0E (overcurrent triggered)".into() });
+            }
             self.commands.borrow_mut().push(*setpoint);
             Ok(())
         }
@@ -517,6 +535,27 @@ mod tests {
         let s = arm.state.borrow();
         assert_eq!(s.commands, commanded, "nothing is sent to an arm that stopped itself");
         assert_eq!(s.releases, 8, "each cycle without a command releases the arm");
+    }
+
+    #[test]
+    fn a_failing_gripper_brakes_the_arm_under_control_and_the_loop_goes_on() {
+        let (arm, gripper) = (TestArm::default(), TestGripper::default());
+        let mut l = started(&arm, &gripper);
+        let t0 = now_ns();
+        l.cycle(t0, 0, Inputs::default()).unwrap();
+        *gripper.faulted.borrow_mut() = true;
+        let close = GripperSetpoint::Grasp { width_m: 0.0, speed_m_s: 0.1, force_n: 40.0 };
+        let r = l.cycle(t0 + 1_000_000, 0, Inputs { gripper: Some(close), ..Inputs::default() }).unwrap();
+        // The cycle's own command went out before the gripper failed; from then on it brakes.
+        assert!(matches!(l.controller().mode(), ArmMode::Stopping | ArmMode::Faulted), "{:?}", l.controller().mode());
+        assert!(r.gripper.is_none());
+        let commanded = arm.state.borrow().commands;
+        let mut mode = l.controller().mode();
+        for i in 2..50 {
+            mode = l.cycle(t0 + i * 1_000_000, 0, Inputs::default()).unwrap().out.mode;
+        }
+        assert_eq!(mode, ArmMode::Faulted, "braked to rest, then faulted");
+        assert!(arm.state.borrow().commands > commanded, "the arm is still commanded while it brakes (it was at rest: it holds)");
     }
 
     #[test]

@@ -250,6 +250,16 @@ impl ArmController {
         self.enter(ArmMode::Faulted);
     }
 
+    /// The gripper failed (its link, or a fault of its own): the arm brakes to a stop within
+    /// its limits and stays faulted until a reset; a gripper that still fails then faults it
+    /// again.
+    pub fn on_gripper_fault(&mut self, why: &str) {
+        if !matches!(self.mode, ArmMode::Stopping | ArmMode::Faulted | ArmMode::EStopped) {
+            tracing::error!("the gripper failed: {why}; the arm brakes to a stop and stays faulted until reset");
+            self.enter(ArmMode::Stopping);
+        }
+    }
+
     /// Whether this cycle's command should go to the hardware.
     pub fn commanding(&self) -> bool {
         self.commanding

@@ -18,6 +18,7 @@ import ctypes
 import datetime
 import json
 import os
+import signal
 import sys
 import threading
 import time
@@ -228,7 +229,7 @@ def main():
         .publish_subscribe(RawDepthFrame)
         .max_publishers(16).max_subscribers(16).max_nodes(32)
         .subscriber_max_buffer_size(2).subscriber_max_borrowed_samples(2)
-        .history_size(0).enable_safe_overflow(True)
+        .history_size(1).enable_safe_overflow(True)
         .open_or_create()
     )
     publisher = service.publisher_builder().create()
@@ -240,10 +241,19 @@ def main():
         intrinsics=[k.fx, k.fy, k.ppx, k.ppy], distortion=info["distortion"], coeffs=list(k.coeffs),
         intrinsics_file=intrinsics_file, filters=[f for f in args.filters.split(",") if f], topic=topic)
 
-    # The parent ends this process by closing standard input.
+    # The parent ends this process by closing standard input (a Ctrl-C is the parent's to
+    # handle: it reaches this process too, in the same process group).
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     stop = threading.Event()
     threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
 
+    try:
+        stream_frames(args, rs, pipeline, device, where, publisher, notifier, filters, k, stop)
+    finally:
+        pipeline.stop()
+
+
+def stream_frames(args, rs, pipeline, device, where, publisher, notifier, filters, k, stop):
     frame_id = (ctypes.c_uint8 * 32)(*b"camera_depth_optical_frame".ljust(32, b"\0"))
     n = k.width * k.height
     playback = device.as_playback() if args.playback else None
@@ -261,17 +271,28 @@ def main():
         depth = frames.get_depth_frame()
         if not depth:
             continue
-        arrived_ns = time.clock_gettime_ns(time.CLOCK_MONOTONIC)
-        for f in filters:
-            depth = f.process(depth).as_depth_frame()
+        # Both clocks at once, before the filters take their time.
+        arrived_ns, arrived_wall_ns = time.clock_gettime_ns(time.CLOCK_MONOTONIC), time.time_ns()
         ts_ms = depth.get_timestamp()
         domain = depth.get_frame_timestamp_domain()
-        if domain in (rs.timestamp_domain.global_time, rs.timestamp_domain.system_time):
-            # The camera's clock mapped to the host's system clock: move it onto CLOCK_MONOTONIC.
-            stamp_ns = arrived_ns - (time.time_ns() - int(ts_ms * 1e6))
+        if playback is None and domain in (rs.timestamp_domain.global_time, rs.timestamp_domain.system_time):
+            # The camera's clock mapped onto the host's wall clock: move it onto CLOCK_MONOTONIC
+            # (a capture cannot be after its arrival, nor a second before it).
+            stamp_ns = arrived_ns - (arrived_wall_ns - int(ts_ms * 1e6))
             stamp_ns = min(max(stamp_ns, arrived_ns - 1_000_000_000), arrived_ns)
         else:
+            # A recording's timestamps are of the day it was recorded: its arrival here.
             stamp_ns = arrived_ns
+        # The camera's own clock: its sensor timestamp (us) where the frame carries it, else a
+        # hardware-clock timestamp, else none.
+        if depth.supports_frame_metadata(rs.frame_metadata_value.sensor_timestamp):
+            device_ns = depth.get_frame_metadata(rs.frame_metadata_value.sensor_timestamp) * 1000
+        elif domain == rs.timestamp_domain.hardware_clock:
+            device_ns = int(ts_ms * 1e6)
+        else:
+            device_ns = 0
+        for f in filters:
+            depth = f.process(depth).as_depth_frame()
         sample = publisher.loan_uninit()
         msg = sample.payload().contents
         ctypes.memset(ctypes.addressof(msg), 0, ctypes.sizeof(RawDepthFrame) - ctypes.sizeof(msg.data))
@@ -280,7 +301,7 @@ def main():
         msg.header.frame_id = frame_id
         msg.width, msg.height = depth.get_width(), depth.get_height()
         msg.depth_unit_m = depth.get_units()
-        msg.device_stamp_ns = max(0, int(ts_ms * 1e6))
+        msg.device_stamp_ns = max(0, int(device_ns))
         data = depth.get_data()
         ctypes.memmove(ctypes.addressof(msg.data), memoryview(data).tobytes(), 2 * n)
         if n < FRAME_WIDTH * FRAME_HEIGHT:

@@ -4,7 +4,7 @@
 use condex_bus::{Bus, Subscriber};
 use condex_hw::{Camera, HwError, Intrinsics};
 use condex_msgs::RawDepthFrame;
-use std::io::{BufRead, BufReader, Write};
+use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, channel};
@@ -135,6 +135,19 @@ pub struct RealsenseCamera {
     pub received: u64,
 }
 
+/// Waits up to 2 s for the process to end, then kills it.
+fn reap(child: &mut Child) -> String {
+    let started = Instant::now();
+    while started.elapsed() < Duration::from_secs(2) {
+        if let Ok(Some(status)) = child.try_wait() {
+            return status.to_string();
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = child.kill();
+    child.wait().map(|s| format!("{s}, killed after 2 s")).unwrap_or_default()
+}
+
 fn device_error(device: &str, message: impl Into<String>) -> HwError {
     HwError::Device { device: device.into(), message: message.into() }
 }
@@ -203,7 +216,7 @@ impl RealsenseCamera {
             match events.recv_timeout(Duration::from_millis(100)) {
                 Ok(Event::Ready(r)) => break r,
                 Ok(Event::Error { message }) => {
-                    let _ = child.wait();
+                    reap(&mut child);
                     return Err(device_error(&device, message));
                 }
                 Ok(_) => {}
@@ -224,7 +237,7 @@ impl RealsenseCamera {
                     }
                 }
                 Err(RecvTimeoutError::Disconnected) => {
-                    let status = child.wait().map(|s| s.to_string()).unwrap_or_default();
+                    let status = reap(&mut child);
                     return Err(device_error(
                         &device,
                         format!("the camera process exited ({status}) before it streamed; its log is above"),
@@ -291,7 +304,11 @@ impl RealsenseCamera {
     }
 
     /// Reads the process's news: an error ends the camera, the end of a recording is noted.
+    /// After a stop request the process may end on its own (it saw the signal too): no error.
     fn check_process(&mut self) -> Result<(), HwError> {
+        if self.terminated {
+            return Ok(());
+        }
         while let Ok(e) = self.events.try_recv() {
             match e {
                 Event::Error { message } => return Err(device_error(&self.device, message)),
@@ -357,17 +374,7 @@ impl Camera for RealsenseCamera {
 impl Drop for RealsenseCamera {
     fn drop(&mut self) {
         // Closing its standard input ends the camera process; a stuck one is killed.
-        if let Some(mut stdin) = self.stdin.take() {
-            let _ = stdin.flush();
-        }
-        let started = Instant::now();
-        while started.elapsed() < Duration::from_secs(2) {
-            if let Ok(Some(_)) = self.child.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+        drop(self.stdin.take());
+        reap(&mut self.child);
     }
 }

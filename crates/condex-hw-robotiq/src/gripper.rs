@@ -85,14 +85,31 @@ pub(crate) async fn connect_and_activate(o: &Options) -> Result<(Link, Status), 
     }
     tracing::info!("{device}: activating (the fingers open and close fully: keep the space between them clear)");
     link.write_command(Command::RESET).await.map_err(|e| link_error(&device, e))?;
+    // The reset must show before the rising edge of rACT (a status from before it would
+    // read as the activation's).
+    let reset_at = Instant::now();
+    loop {
+        let s = link.read_status().await.map_err(|e| link_error(&device, e))?;
+        if !s.activated && s.activation == Activation::Reset {
+            break;
+        }
+        if reset_at.elapsed() > Duration::from_secs(2) {
+            return Err(HwError::Device { device, message: format!("the gripper did not reset in 2 s ({})", crate::check::describe(&s)) });
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
     link.write_command(Command { activate: true, ..Command::RESET }).await.map_err(|e| link_error(&device, e))?;
     let started = Instant::now();
     loop {
         let s = link.read_status().await.map_err(|e| link_error(&device, e))?;
-        if let Some(f) = s.fault.filter(|f| f.class() != FaultClass::Priority) {
-            return Err(HwError::Device { device, message: format!("the activation failed: {f}") });
+        match s.fault {
+            Some(f) if f.class() == FaultClass::Major => {
+                return Err(HwError::Device { device, message: format!("the activation failed: {f}") });
+            }
+            Some(f) if f.class() == FaultClass::Minor => tracing::warn!("{device}: while activating: {f}"),
+            _ => {}
         }
-        if s.activation == Activation::Complete {
+        if s.activated && s.activation == Activation::Complete && s.fault.is_none_or(|f| f.class() != FaultClass::Major) {
             tracing::info!("{device}: active after {:.2} s (at count {})", started.elapsed().as_secs_f64(), s.position);
             return Ok((link, s));
         }
@@ -186,7 +203,8 @@ fn publish(shared: &Shared, o: &Options, s: Status, holding_force_n: f64) {
     *lock(&shared.status) = Some(s);
 }
 
-async fn run(mut link: Link, o: &Options, device: &str, shared: &Shared, rx: Receiver<Command>) {
+async fn run(link: Link, o: &Options, device: &str, shared: &Shared, rx: Receiver<Command>) {
+    let mut link = Some(link);
     let mut failed_in_a_row = 0;
     let mut pending: Option<Command> = None;
     let mut last_fault = None;
@@ -197,12 +215,16 @@ async fn run(mut link: Link, o: &Options, device: &str, shared: &Shared, rx: Rec
             pending = Some(c);
         }
         let result = async {
+            let l = match link.as_mut() {
+                Some(l) => l,
+                None => link.insert(Link::open(&o.port, o.slave, o.timeout).await?),
+            };
             if let Some(c) = pending {
-                link.write_command(c).await?;
+                l.write_command(c).await?;
                 pending = None;
                 holding_force_n = if c.go_to { o.model.force_n(c.force) } else { holding_force_n };
             }
-            link.read_status().await
+            l.read_status().await
         }
         .await;
         match result {
@@ -228,7 +250,15 @@ async fn run(mut link: Link, o: &Options, device: &str, shared: &Shared, rx: Rec
             }
             Err(e) if e.transient() && failed_in_a_row + 1 < MAX_FAILED_IN_A_ROW => {
                 failed_in_a_row += 1;
-                tracing::warn!("{device}: {e} (retrying)");
+                tracing::warn!("{device}: {e} (retrying on a fresh link)");
+                // A late answer must not be taken for the next one: a new link (a command not
+                // yet acknowledged stays pending and goes again).
+                if let Some(l) = link.take() {
+                    match l.reopen().await {
+                        Ok(l) => link = Some(l),
+                        Err(e) => tracing::warn!("{device}: reopening: {e}"),
+                    }
+                }
             }
             Err(e) => {
                 tracing::error!("{device}: {e}");
@@ -254,6 +284,17 @@ impl Gripper for RobotiqGripper {
 
     fn command(&mut self, setpoint: &GripperSetpoint) -> Result<(), HwError> {
         self.failed()?;
+        let finite = match *setpoint {
+            GripperSetpoint::Move { width_m, speed_m_s } => width_m.is_finite() && speed_m_s.is_finite(),
+            GripperSetpoint::Grasp { width_m, speed_m_s, force_n } => width_m.is_finite() && speed_m_s.is_finite() && force_n.is_finite(),
+            GripperSetpoint::Stop => true,
+        };
+        if !finite {
+            return Err(HwError::Device {
+                device: self.device.clone(),
+                message: format!("refused a setpoint that is not finite: {setpoint:?}"),
+            });
+        }
         // The loop repeats a command while it stands: each new one goes once.
         if self.last.as_ref() == Some(setpoint) {
             return Ok(());

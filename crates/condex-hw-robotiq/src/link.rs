@@ -69,14 +69,18 @@ pub enum LinkError {
     Exception { slave: u8, exception: String },
     #[error("the link closed: {0}")]
     Closed(std::io::Error),
+    /// An answer that belongs to another request (a late answer to one that timed out).
+    #[error("an answer that does not belong to the request (a late answer?): {0}")]
+    Mismatch(String),
     #[error("Modbus protocol error: {0}")]
     Protocol(String),
 }
 
 impl LinkError {
-    /// A failure that a retry may clear (noise on the line), as against a link that is gone.
+    /// A failure that a retry on a fresh link may clear (noise on the line, a late answer), as
+    /// against a link that is gone.
     pub fn transient(&self) -> bool {
-        matches!(self, LinkError::NoAnswer { .. } | LinkError::Garbled { .. })
+        matches!(self, LinkError::NoAnswer { .. } | LinkError::Garbled { .. } | LinkError::Mismatch(_))
     }
 }
 
@@ -109,10 +113,13 @@ impl<T: AsyncWrite + Unpin> AsyncWrite for Counted<T> {
     }
 }
 
-/// An open RTU link to one slave.
+/// An open RTU link to one slave. After a failed transaction, open a new one
+/// ([`Link::reopen`]): an answer that comes after its deadline would otherwise be read as the
+/// answer to the next request.
 pub struct Link {
     ctx: tokio_modbus::client::Context,
     read_bytes: Arc<AtomicU64>,
+    port: Port,
     slave: u8,
     timeout: Duration,
 }
@@ -147,7 +154,17 @@ impl Link {
                 tokio_modbus::client::rtu::attach_slave(Counted { inner: serial, read: read_bytes.clone() }, Slave(slave))
             }
         };
-        Ok(Link { ctx, read_bytes, slave, timeout })
+        Ok(Link { ctx, read_bytes, port: port.clone(), slave, timeout })
+    }
+
+    /// Closes this link, lets a late answer arrive and go with it, and opens a new one (a serial
+    /// port, whose driver may keep bytes across opens, has its input cleared).
+    pub async fn reopen(self) -> Result<Link, LinkError> {
+        let (port, slave, timeout) = (self.port.clone(), self.slave, self.timeout);
+        drop(self);
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        let link = Link::open(&port, slave, timeout).await?;
+        Ok(link)
     }
 
     /// Reads the three status registers (function 4).
@@ -181,7 +198,7 @@ impl Link {
                 }
                 _ => Err(LinkError::Closed(e)),
             },
-            Ok(Err(e)) => Err(LinkError::Protocol(e.to_string())),
+            Ok(Err(e @ tokio_modbus::Error::Protocol(_))) => Err(LinkError::Mismatch(e.to_string())),
             Err(_) => {
                 let bytes = self.read_bytes.load(Ordering::Relaxed) - read_before;
                 if bytes > 0 {

@@ -90,6 +90,16 @@ fn activates_opens_and_closes_on_an_object_then_on_nothing() {
 }
 
 #[test]
+fn a_setpoint_that_is_not_finite_is_refused() {
+    let Some(_sim) = sim(&[]) else { return };
+    let mut g = RobotiqGripper::open(&options(&_sim.port)).unwrap();
+    let e = g.command(&GripperSetpoint::Grasp { width_m: f64::NAN, speed_m_s: 0.1, force_n: 40.0 }).unwrap_err().to_string();
+    assert!(e.contains("not finite"), "{e}");
+    std::thread::sleep(Duration::from_millis(100));
+    assert_eq!(g.status().unwrap().position_request, 0, "nothing was sent");
+}
+
+#[test]
 fn a_stop_holds_the_fingers_where_they_are() {
     let Some(_sim) = sim(&[]) else { return };
     let mut g = RobotiqGripper::open(&options(&_sim.port)).unwrap();
@@ -111,7 +121,7 @@ fn a_major_fault_is_a_fault_by_name() {
     assert!(matches!(e, HwError::Fault { .. }), "{e:?}");
     let text = e.to_string();
     assert!(text.contains("gFLT 0x0E") && text.contains("overcurrent") && text.contains("Robotiq 2F-85 at tcp://"), "{text}");
-    // Every later call says so too, and nothing is sent.
+    // Every later call says so too, and nothing is sent; a NaN setpoint is refused too.
     assert!(g.command(&CLOSE).is_err());
     drop(g);
     // A new activation clears it (the reset and the rising edge of rACT).
@@ -130,6 +140,21 @@ fn a_gripper_that_stops_answering_fails_within_half_a_second() {
     assert!(started.elapsed() < Duration::from_millis(800), "{:?}", started.elapsed());
     let text = e.to_string();
     assert!(text.contains("no answer from slave 9 within 100 ms") && text.contains("3 times in a row"), "{text}");
+}
+
+#[test]
+fn a_late_answer_after_a_timeout_is_not_taken_for_the_next() {
+    let Some(mut sim) = sim(&[]) else { return };
+    let mut g = RobotiqGripper::open(&options(&sim.port)).unwrap();
+    for (i, target) in [OPEN, CLOSE, OPEN, CLOSE].iter().enumerate() {
+        // Silent for a little over one deadline (100 ms): the answers come late.
+        sim.tell("mute");
+        std::thread::sleep(Duration::from_millis(80));
+        sim.tell("unmute");
+        g.command(target).unwrap();
+        let done = |r: &GripperReading| !r.moving && if i % 2 == 0 { r.width_m > 0.084 } else { r.width_m < 0.001 };
+        wait_for(&mut g, Duration::from_secs(3), "the motion after a late answer", done);
+    }
 }
 
 #[test]
