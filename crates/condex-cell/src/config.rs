@@ -438,6 +438,10 @@ pub struct TrajectoryConfig {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimHwConfig {
+    /// A calibration target the simulated camera renders on the TCP (`condex calibrate
+    /// capture`); absent: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub calibration_sphere: Option<CalibrationSphere>,
     pub rate_hz: f64,
     pub spin_us: u64,
     pub realtime_priority: i32,
@@ -446,6 +450,15 @@ pub struct SimHwConfig {
     pub object_categories: Vec<String>,
     pub object_instance: u32,
     pub object_seed: u64,
+}
+
+/// `sim_hw.calibration_sphere`: a sphere held by the simulated hand, for the hand-eye capture.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationSphere {
+    pub diameter_m: f64,
+    /// Its center in the TCP frame, m.
+    pub center_in_tcp_m: [f64; 3],
 }
 
 /// The dotted name of the field whose value is at byte `offset` of a TOML text: its table's
@@ -629,6 +642,12 @@ impl CellConfig {
             bail!("field `sim_hw.object_categories`: {c:?} is not a Letters category ({})", categories.join(", "));
         }
         range("sim_hw.object_instance", s.object_instance as f64, 0.0, 1000.0)?;
+        if let Some(c) = &s.calibration_sphere {
+            range("sim_hw.calibration_sphere.diameter_m", c.diameter_m, 0.005, 0.3)?;
+            for (i, v) in c.center_in_tcp_m.iter().enumerate() {
+                range(&format!("sim_hw.calibration_sphere.center_in_tcp_m[{i}]"), *v, -0.5, 0.5)?;
+            }
+        }
         Ok(())
     }
 

@@ -22,6 +22,7 @@
 //! This is the application layer: its errors are `anyhow` chains with the context a user
 //! needs (the file, the field, the node), reported by the `condex` binary.
 
+pub mod capture;
 pub mod config;
 pub mod hardware;
 pub mod launcher;

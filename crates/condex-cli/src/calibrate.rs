@@ -8,6 +8,97 @@ use condex_camera::hand_eye::{self, HandEyeFile, PosesFile};
 use condex_camera::target::{self, PointsFile};
 use std::path::PathBuf;
 
+/// The calibration targets `capture` can find.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum Target {
+    /// A sphere of `--diameter-m` on the arm.
+    Sphere,
+}
+
+#[derive(clap::Args)]
+pub struct CaptureArgs {
+    /// The cell config (its bus namespace, robot, calibrations and motion limits).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    #[arg(long, value_enum, default_value = "sphere")]
+    pub target: Target,
+    #[arg(long)]
+    pub diameter_m: f64,
+    #[arg(long, default_value_t = 15)]
+    pub poses: usize,
+    /// Where the sphere's center roughly is on the TCP, m (`X,Y,Z`): to aim the poses.
+    #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = [0.0, 0.0, 0.05])]
+    pub center_in_tcp_m: Vec<f64>,
+    /// Refuse a calibration whose worst per-pose residual exceeds this, m.
+    #[arg(long, default_value_t = 0.005)]
+    pub max_residual_m: f64,
+    #[arg(long, default_value = "calibration/hand_eye.toml")]
+    pub out: PathBuf,
+    /// Also write the pairs (`condex calibrate hand-eye --points` solves them again).
+    #[arg(long)]
+    pub points_out: Option<PathBuf>,
+}
+
+pub fn capture(a: &CaptureArgs) -> Result<()> {
+    let config = condex_cell::config::CellConfig::load(a.config.as_deref())?;
+    if !(a.max_residual_m > 0.0 && a.max_residual_m <= 0.1) {
+        bail!("--max-residual-m {} is outside (0, 0.1] m", a.max_residual_m);
+    }
+    let mut options = condex_cell::capture::CaptureOptions::new(a.diameter_m, a.poses);
+    options.center_in_tcp_guess_m = [a.center_in_tcp_m[0], a.center_in_tcp_m[1], a.center_in_tcp_m[2]];
+    let c = condex_cell::capture::run(&config, &options, &mut |line| println!("{line}"))?;
+    let r = &c.result;
+    for (i, e) in r.residuals_m.iter().enumerate() {
+        println!("pair {i}: residual {:.2} mm", e * 1e3);
+    }
+    let d = c.initial_base_from_camera.inverse() * r.transform;
+    println!(
+        "{} pairs ({} poses skipped): residual rms {:.2} mm, worst {:.2} mm; the sphere's center at ({:.4}, {:.4}, {:.4}) m on the TCP; {:.2} deg and {:.1} mm from the calibration it started from",
+        c.pairs.len(),
+        c.skipped.len(),
+        r.rms_m() * 1e3,
+        r.max_m() * 1e3,
+        r.target.x,
+        r.target.y,
+        r.target.z,
+        d.rotation.angle().to_degrees(),
+        d.translation.vector.norm() * 1e3
+    );
+    let mount = hand_eye::Mount::EyeToHand;
+    if let Some(path) = &a.points_out {
+        let file = target::PointsFile {
+            mount,
+            diameter_m: Some(a.diameter_m),
+            pairs: c
+                .pairs
+                .iter()
+                .map(|p| target::PointPairToml {
+                    base_from_tcp: condex_camera::PoseToml::from_isometry(&p.base_from_tcp),
+                    target_in_camera_m: p.target_in_camera.coords.into(),
+                })
+                .collect(),
+        };
+        write(path, format!("# Sphere centers written by `condex calibrate capture`.\n\n{}", toml::to_string(&file)?))?;
+        println!("wrote {}", path.display());
+    }
+    if r.max_m() > a.max_residual_m {
+        bail!(
+            "the worst residual is {:.2} mm (--max-residual-m {:.2} mm): the calibration is not written; check the sphere detections, or whether the sphere moved on the TCP",
+            r.max_m() * 1e3,
+            a.max_residual_m * 1e3
+        );
+    }
+    let method = format!(
+        "condex calibrate capture: a {:.3} m sphere on the TCP seen at {} poses, point-set registration with its position unknown",
+        a.diameter_m,
+        c.pairs.len()
+    );
+    let file = HandEyeFile::from_points(mount, r, &condex_record::time::utc_date(), method);
+    write(&a.out, header(mount, "condex calibrate capture") + &toml::to_string(&file)?)?;
+    println!("wrote {}", a.out.display());
+    Ok(())
+}
+
 #[derive(clap::Args)]
 pub struct HandEyeArgs {
     /// Pose pairs (see `condex_camera::hand_eye::PosesFile` for the format).

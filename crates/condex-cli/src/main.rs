@@ -149,8 +149,12 @@ enum RecordCommand {
 
 #[derive(Subcommand)]
 enum CalibrateCommand {
-    /// Solve AX = XB (Park-Martin) from robot/target pose pairs; writes the hand-eye TOML.
+    /// Solve AX = XB (Park-Martin) from robot/target pose pairs, or from sphere centers
+    /// (`--points`); writes the hand-eye TOML.
     HandEye(calibrate::HandEyeArgs),
+    /// Drive the arm through poses with a sphere in the camera's view, find it in each depth
+    /// frame, and solve base_from_camera; writes the hand-eye TOML and the points.
+    Capture(calibrate::CaptureArgs),
 }
 
 #[derive(Subcommand)]
@@ -218,6 +222,7 @@ fn main() {
         Command::Cell { command: CellCommand::Up(a) } => launcher::up(&a),
         Command::Cell { command: CellCommand::NewObject(a) } => condex_cell::operator::new_object(&a),
         Command::Calibrate { command: CalibrateCommand::HandEye(a) } => calibrate::hand_eye(&a),
+        Command::Calibrate { command: CalibrateCommand::Capture(a) } => calibrate::capture(&a),
         Command::Record { command: RecordCommand::Info(a) } => record::info(&a),
         Command::Replay(a) => replay::run(&a),
         Command::Record { command: RecordCommand::Recover(a) } => record::recover(&a),

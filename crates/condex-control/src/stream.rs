@@ -63,6 +63,11 @@ impl Motion {
         }
     }
 
+    /// A plain joint motion (no gripper) in one phase, from `t0_ns` on.
+    pub fn from_samples(grasp_id: u64, phase: Phase, samples: &[JointSample], t0_ns: u64, dt_ns: u64) -> Motion {
+        Motion { grasp_id, width_m: 0.0, samples: samples.iter().map(|s| (phase, *s)).collect(), t0_ns, dt_ns, last_phase: None }
+    }
+
     pub fn t0_ns(&self) -> u64 {
         self.t0_ns
     }

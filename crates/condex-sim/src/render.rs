@@ -18,6 +18,17 @@ pub struct Mesh {
 }
 
 impl Mesh {
+    /// A sphere of `radius` about the origin (a capsule of no length: 48 sides, 12 rings a
+    /// half; its facets lie within 0.2% of the radius of the true sphere).
+    pub fn sphere(radius: f64) -> Mesh {
+        Self::round_mesh(radius, 0.0, 48, 12)
+    }
+
+    /// `other`, placed at `pose`, added to this mesh.
+    pub fn append(&mut self, other: &Mesh, pose: &Isometry3<f64>) {
+        self.push(other.clone(), pose);
+    }
+
     fn push(&mut self, other: Mesh, pose: &Isometry3<f64>) {
         let base = self.vertices.len() as u32;
         self.vertices.extend(other.vertices.iter().map(|v| pose * v));

@@ -60,6 +60,8 @@ pub struct SimHw {
     gripper_state: Publisher<GripperState>,
     /// The object as the camera thread renders it.
     scene: Arc<Mutex<Option<Mesh>>>,
+    /// The calibration sphere and its place on the TCP, when configured.
+    sphere: Option<(Mesh, nalgebra::Translation3<f64>)>,
     stop_camera: Arc<AtomicBool>,
     camera: Option<std::thread::JoinHandle<Result<()>>>,
     swap_pending: bool,
@@ -73,6 +75,16 @@ pub struct SimHw {
 /// The bookkeeping rate of a camera-only `sim-hw`, Hz.
 const CAMERA_ONLY_RATE_HZ: f64 = 100.0;
 
+/// What the camera renders: the object, and the calibration sphere on the TCP.
+fn scene_of(hw: &SimHardware, sphere: Option<&(Mesh, nalgebra::Translation3<f64>)>) -> Option<Mesh> {
+    let mut mesh = hw.world().object_mesh_in_world();
+    if let Some((ball, tcp_from_center)) = sphere {
+        let pose = hw.world_from_tcp() * nalgebra::Isometry3::from_parts(*tcp_from_center, nalgebra::UnitQuaternion::identity());
+        mesh.get_or_insert_with(Mesh::default).append(ball, &pose);
+    }
+    mesh
+}
+
 impl SimHw {
     /// The camera's object with a real arm: after a success or the last failed attempt, the
     /// next object takes the table at once (the real arm holds the last one).
@@ -83,7 +95,7 @@ impl SimHw {
                 self.object = configured_object(&self.cfg, &self.sim, self.object_index)?;
                 self.placement = Collector::placement(&self.object);
                 self.hw.set_object(&self.object, &self.placement);
-                *self.scene.lock().expect("scene lock") = self.hw.world().object_mesh_in_world();
+                *self.scene.lock().expect("scene lock") = scene_of(&self.hw, self.sphere.as_ref());
                 tracing::info!("object {} on the table", self.object.name);
             }
         }
@@ -112,7 +124,11 @@ impl Node for SimHw {
         let gripper_state = ctx.bus.publisher::<GripperState>(&ctx.topics.hw_gripper_state, ctx.hand_frame())?;
 
         // The camera renders on its own thread (1.6 ms a frame would break the 1 kHz loop).
-        let scene: Arc<Mutex<Option<Mesh>>> = Arc::new(Mutex::new(hw.world().object_mesh_in_world()));
+        let sphere = cfg.calibration_sphere.map(|c| {
+            tracing::info!("a calibration sphere of {} m at {:?} m on the TCP, in the camera's view", c.diameter_m, c.center_in_tcp_m);
+            (Mesh::sphere(c.diameter_m / 2.0), nalgebra::Translation3::from(nalgebra::Vector3::from(c.center_in_tcp_m)))
+        });
+        let scene: Arc<Mutex<Option<Mesh>>> = Arc::new(Mutex::new(scene_of(&hw, sphere.as_ref())));
         let stop_camera = Arc::new(AtomicBool::new(false));
         let camera = {
             let (scene, stop) = (scene.clone(), stop_camera.clone());
@@ -148,6 +164,7 @@ impl Node for SimHw {
             joint_state,
             gripper_state,
             scene,
+            sphere,
             stop_camera,
             camera: Some(camera),
             swap_pending: false,
@@ -241,7 +258,7 @@ impl Node for SimHw {
                 self.failed_since_placed = false;
                 self.hw.set_object(&self.object, &self.placement);
             }
-            *self.scene.lock().expect("scene lock") = self.hw.world().object_mesh_in_world();
+            *self.scene.lock().expect("scene lock") = scene_of(&self.hw, self.sphere.as_ref());
         }
         Ok(Flow::Continue)
     }

@@ -1,0 +1,289 @@
+//! `condex calibrate capture`: the hand-eye calibration with a sphere the depth camera sees,
+//! run through the cell's own nodes.
+//!
+//! With `arm-control` and `camera-ingest` running (and no `trajectory` or `grasp-planner`, which
+//! would command the arm too), it drives the arm through poses that keep the sphere in the
+//! camera's view (chosen from the cell's current calibration, however rough: the sphere only
+//! has to stay in the image), each a jerk-limited joint motion streamed to `arm-control` as
+//! setpoint chunks (so every command still passes its limit enforcer). At each pose, once the
+//! arm has stood still for `settle`, it finds the sphere in the newest metric frame
+//! ([`condex_camera::target::find_sphere`]), pairs its center with the TCP pose the arm
+//! measured, and finally solves for `base_from_camera` with the sphere's place on the TCP as
+//! a second unknown ([`condex_camera::target::solve_points`]). Eye-to-hand only: the poses of
+//! an eye-in-hand capture (a sphere fixed in the cell, the camera on the arm) are not generated
+//! yet; such pairs can be solved with `condex calibrate hand-eye --points`.
+
+use crate::config::CellConfig;
+use anyhow::{Context, Result, bail};
+use condex_bus::{Bus, Topics};
+use condex_camera::CameraCalibration;
+use condex_camera::hand_eye::{CameraMount, HandEyeFile};
+use condex_camera::target::{PointPair, PointsResult, SphereSearch, find_sphere, solve_points};
+use condex_control::stream::Motion;
+use condex_motion::{CONTROL_DT_S, JointSample, Phase, Robot, joint_motion};
+use condex_msgs::{ArmMode, ArmState, DepthFrame, JointSetpoints, now_ns};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use rand::{RngExt, SeedableRng};
+use std::time::{Duration, Instant};
+
+/// What to capture.
+#[derive(Clone, Debug)]
+pub struct CaptureOptions {
+    pub diameter_m: f64,
+    /// Poses to visit (those whose sphere is found count).
+    pub poses: usize,
+    /// Where the sphere's center roughly is on the TCP, m (to aim the poses; it is solved for).
+    pub center_in_tcp_guess_m: [f64; 3],
+    /// How long the arm stands still before a frame is taken.
+    pub settle: Duration,
+    /// The sphere's distance from the camera, m: the poses stay within it.
+    pub distance_m: (f64, f64),
+    pub seed: u64,
+}
+
+impl CaptureOptions {
+    pub fn new(diameter_m: f64, poses: usize) -> Self {
+        CaptureOptions {
+            diameter_m,
+            poses,
+            center_in_tcp_guess_m: [0.0, 0.0, 0.05],
+            settle: Duration::from_millis(400),
+            distance_m: (0.30, 0.42),
+            seed: 1,
+        }
+    }
+}
+
+/// What came out.
+#[derive(Clone, Debug)]
+pub struct Capture {
+    pub pairs: Vec<PointPair>,
+    pub result: PointsResult,
+    /// The calibration the capture started from.
+    pub initial_base_from_camera: Isometry3<f64>,
+    /// Poses visited whose sphere was not found, with why.
+    pub skipped: Vec<String>,
+}
+
+/// Runs the capture on the cell of `config` (its bus namespace), printing progress through
+/// `progress`.
+pub fn run(config: &CellConfig, options: &CaptureOptions, progress: &mut dyn FnMut(&str)) -> Result<Capture> {
+    if !(0.005..=0.3).contains(&options.diameter_m) {
+        bail!("--diameter-m {} is outside 0.005..=0.3 m", options.diameter_m);
+    }
+    if !(6..=200).contains(&options.poses) {
+        bail!("--poses {}: give 6 to 200 (15 or more recommended)", options.poses);
+    }
+    let calibration = CameraCalibration::load(&config.calibration.camera)
+        .with_context(|| format!("the camera calibration (field `calibration.camera` = {})", config.calibration.camera.display()))?;
+    let hand_eye = HandEyeFile::load(&config.calibration.hand_eye)
+        .with_context(|| format!("the hand-eye calibration (field `calibration.hand_eye` = {})", config.calibration.hand_eye.display()))?;
+    let initial = match hand_eye.mount_transform(&config.calibration.hand_eye)? {
+        CameraMount::EyeToHand { base_from_camera } => base_from_camera,
+        CameraMount::EyeInHand { .. } => bail!(
+            "{}: an eye-in-hand capture is not built yet (only eye-to-hand: the camera fixed, the sphere on the arm); solve collected pairs with `condex calibrate hand-eye --points`",
+            config.calibration.hand_eye.display()
+        ),
+    };
+    let robot = config.robot.model.robot();
+    let bus = Bus::open("calibrate-capture", &config.bus.namespace)?;
+    let topics = Topics::default();
+    let peers = bus.live_peers();
+    let running = |node: &str| peers.iter().any(|p| p.ends_with(&format!("/{node}")));
+    for node in ["trajectory", "grasp-planner"] {
+        if running(node) {
+            bail!(
+                "the {node} node of cell {:?} is running: it would command the arm too; stop it (the capture needs arm-control and camera-ingest only)",
+                config.bus.namespace
+            );
+        }
+    }
+    for node in ["arm-control", "camera-ingest"] {
+        if !running(node) {
+            bail!("the {node} node of cell {:?} is not running: start it first (`condex node {node} --config ...`)", config.bus.namespace);
+        }
+    }
+    let arm = bus.subscriber::<ArmState>(&topics.arm_state)?;
+    let frames = bus.subscriber::<DepthFrame>(&topics.depth)?;
+    let mut setpoints = bus.publisher::<JointSetpoints>(&topics.setpoints, robot.frame_names().0)?;
+    let targets = plan_poses(&robot, &initial, options, &wait_arm(&arm, Duration::from_secs(10))?.q)?;
+    progress(&format!(
+        "{} poses planned around the camera's view, {:.2}-{:.2} m from it",
+        targets.len(),
+        options.distance_m.0,
+        options.distance_m.1
+    ));
+    let search = SphereSearch::new(options.diameter_m);
+    let mut pairs = Vec::new();
+    let mut skipped = Vec::new();
+    for (i, q_target) in targets.iter().enumerate() {
+        let state = wait_arm(&arm, Duration::from_secs(10))?;
+        let mode = ArmMode::from_code(state.mode);
+        if mode != Some(ArmMode::Idle) {
+            bail!("the arm is {} (not idle): the capture stops; clear it and start again", mode.map_or("in an unknown mode", |m| m.name()));
+        }
+        move_to(&robot, config, &arm, &mut setpoints, &state, q_target, 2_000_000 + i as u64)?;
+        let rest = wait_still(&arm, options.settle)?;
+        let frame = wait_frame(&frames, rest.header.stamp_ns + options.settle.as_nanos() as u64, Duration::from_secs(5))?;
+        match find_sphere(&frame.1, &calibration.intrinsics, &search) {
+            Ok(found) => {
+                let p = found.center_in_camera;
+                progress(&format!(
+                    "pose {}/{}: sphere at ({:.4}, {:.4}, {:.4}) m in the camera, {} points, rms {:.2} mm",
+                    i + 1,
+                    targets.len(),
+                    p.x,
+                    p.y,
+                    p.z,
+                    found.inliers,
+                    found.rms_m * 1e3
+                ));
+                pairs.push(PointPair { base_from_tcp: rest.tcp_in_base.to_isometry(), target_in_camera: p });
+            }
+            Err(e) => {
+                progress(&format!("pose {}/{}: skipped: {e}", i + 1, targets.len()));
+                skipped.push(format!("pose {}: {e}", i + 1));
+            }
+        }
+    }
+    if pairs.len() < 6 {
+        bail!("the sphere was found at {} of {} poses (6 needed): {}", pairs.len(), targets.len(), skipped.join("; "));
+    }
+    let result = solve_points(condex_camera::hand_eye::Mount::EyeToHand, &pairs)?;
+    Ok(Capture { pairs, result, initial_base_from_camera: initial, skipped })
+}
+
+/// Joint targets whose sphere lies in the camera's view (by the current calibration), at the
+/// configured distance, with the TCP tilted and turned between poses; unreachable ones are
+/// skipped.
+fn plan_poses(
+    robot: &Robot,
+    base_from_camera: &Isometry3<f64>,
+    o: &CaptureOptions,
+    q_now: &condex_motion::Joints,
+) -> Result<Vec<condex_motion::Joints>> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(o.seed);
+    let down = robot.fk(&robot.home()).rotation;
+    let center_in_tcp = Vector3::from(o.center_in_tcp_guess_m);
+    let limits = robot.limits();
+    let mut out: Vec<condex_motion::Joints> = Vec::new();
+    let mut seed = *q_now;
+    for _ in 0..o.poses * 50 {
+        if out.len() == o.poses {
+            break;
+        }
+        let z = rng.random_range(o.distance_m.0..o.distance_m.1);
+        // Spread over most of the image (a 640x480 D435-like view is 0.52 of the distance
+        // across from the axis, 0.39 up): a wide spread of points pins the rotation down.
+        let in_camera = Point3::new(rng.random_range(-0.3..0.3) * z, rng.random_range(-0.22..0.22) * z, z);
+        let in_base = base_from_camera * in_camera;
+        let tilt = Vector3::new(rng.random_range(-0.35..0.35), rng.random_range(-0.35..0.35), rng.random_range(-0.7..0.7));
+        let rotation = UnitQuaternion::new(tilt) * down;
+        let tcp = Isometry3::from_parts(Translation3::from(in_base.coords - rotation * center_in_tcp), rotation);
+        let Ok(q) = robot.ik(&tcp, &seed) else { continue };
+        let inside = (0..7).all(|j| q[j] > limits.position_min[j] + 0.05 && q[j] < limits.position_max[j] - 0.05);
+        if inside {
+            out.push(q);
+            seed = q;
+        }
+    }
+    if out.len() < 6 {
+        bail!(
+            "only {} reachable poses keep the sphere in view: check calibration.hand_eye (the camera's rough pose) and --center-in-tcp-m",
+            out.len()
+        );
+    }
+    Ok(out)
+}
+
+fn wait_arm(arm: &condex_bus::Subscriber<ArmState>, timeout: Duration) -> Result<ArmState> {
+    let started = Instant::now();
+    loop {
+        if let Some(s) = arm.latest()? {
+            return Ok(*s);
+        }
+        if started.elapsed() > timeout {
+            bail!("no arm state in {} s: is arm-control running on this cell's namespace?", timeout.as_secs());
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// The arm's time now (the loop's clock, as the trajectory node stamps its chunks).
+fn arm_time_ns(s: &ArmState) -> u64 {
+    if s.control_time_ns != 0 { s.control_time_ns + now_ns().saturating_sub(s.header.stamp_ns) } else { now_ns() }
+}
+
+/// Streams one joint motion from where the arm is commanded to `q_target`, and waits for its end.
+fn move_to(
+    robot: &Robot,
+    config: &CellConfig,
+    arm: &condex_bus::Subscriber<ArmState>,
+    setpoints: &mut condex_bus::Publisher<JointSetpoints>,
+    state: &ArmState,
+    q_target: &condex_motion::Joints,
+    motion_id: u64,
+) -> Result<()> {
+    let start = JointSample { q: state.q_commanded, dq: [0.0; 7], ddq: [0.0; 7] };
+    let samples = joint_motion(robot, &start, q_target, &config.trajectory.motion.joint_scale, CONTROL_DT_S)?;
+    let dt_ns = (CONTROL_DT_S * 1e9) as u64;
+    let t0 = arm_time_ns(state) + 20_000_000;
+    let motion = Motion::from_samples(motion_id, Phase::Home, &samples, t0, dt_ns);
+    let lookahead = (config.trajectory.lookahead_ms * 1_000_000 / dt_ns).max(1) as usize;
+    let period = Duration::from_millis(config.trajectory.send_period_ms.max(1));
+    let deadline = Instant::now() + Duration::from_secs_f64(samples.len() as f64 * CONTROL_DT_S + 10.0);
+    loop {
+        let s = wait_arm(arm, Duration::from_secs(2))?;
+        let now = arm_time_ns(&s);
+        if let Some(mode @ (ArmMode::Faulted | ArmMode::EStopped | ArmMode::Stopping)) = ArmMode::from_code(s.mode) {
+            bail!("the arm went {} during the capture's motion: stopped", mode.name());
+        }
+        if motion.finished_at(now.saturating_sub(SEND_AFTER_END_NS)) {
+            return Ok(());
+        }
+        setpoints.send_with(|m| motion.write_chunk(now, lookahead, m))?;
+        if Instant::now() > deadline {
+            bail!("the capture's motion did not end in time: is arm-control following setpoints?");
+        }
+        std::thread::sleep(period);
+    }
+}
+
+/// Chunks go on a little past the motion's end, so the last one surely arrives.
+const SEND_AFTER_END_NS: u64 = 50_000_000;
+
+/// Waits until the arm has stood still, idle, for `settle`; its state then.
+fn wait_still(arm: &condex_bus::Subscriber<ArmState>, settle: Duration) -> Result<ArmState> {
+    let started = Instant::now();
+    let mut still_since: Option<Instant> = None;
+    loop {
+        let s = wait_arm(arm, Duration::from_secs(2))?;
+        let still = s.joints_still() && ArmMode::from_code(s.mode) == Some(ArmMode::Idle);
+        match (still, still_since) {
+            (true, Some(t)) if t.elapsed() >= settle => return Ok(s),
+            (true, None) => still_since = Some(Instant::now()),
+            (false, _) => still_since = None,
+            _ => {}
+        }
+        if started.elapsed() > Duration::from_secs(20) {
+            bail!("the arm did not come to rest in 20 s after the capture's motion");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// The first metric frame taken after `after_ns`: its stamp and depth.
+fn wait_frame(frames: &condex_bus::Subscriber<DepthFrame>, after_ns: u64, timeout: Duration) -> Result<(u64, Vec<f32>)> {
+    let started = Instant::now();
+    loop {
+        if let Some(f) = frames.latest()?
+            && f.capture_stamp_ns >= after_ns
+        {
+            return Ok((f.capture_stamp_ns, f.pixels().to_vec()));
+        }
+        if started.elapsed() > timeout {
+            bail!("no depth frame in {} s after the arm came to rest: is camera-ingest running?", timeout.as_secs());
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
