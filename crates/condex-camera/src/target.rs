@@ -69,7 +69,8 @@ impl SphereSearch {
         SphereSearch {
             radius_m,
             window: None,
-            inlier_tolerance_m: (0.05 * radius_m).max(0.003),
+            // 3 mm (noise), but under a third of the radius: a plane must not fit a small sphere.
+            inlier_tolerance_m: (0.05 * radius_m).max(0.003).min(0.3 * radius_m),
             min_inliers: 40,
             radius_tolerance: 0.15,
             max_see_through: 0.1,
@@ -211,11 +212,14 @@ impl Cloud<'_> {
 }
 
 /// Whether the points on a candidate's surface reach its rim: seen from the camera, a real
-/// sphere shows points whose normals turn 50 degrees or more from the line of sight, while a
+/// sphere shows points whose normals turn 50 degrees or more from their mean, while a
 /// plane that merely touches a sphere fits it only within acos(1 - tol / r) of the tangent
 /// point (32 degrees for 3 mm on a 20 mm radius).
 fn covers_the_cap(inliers: &[Vector3<f64>], c: &Vector3<f64>, r: f64) -> bool {
-    let axis = c.normalize();
+    // Around the points' own mean normal (the line of sight on a sphere; the plane's normal on
+    // a plane, however the plane is turned to the camera).
+    let mean: Vector3<f64> = inliers.iter().map(|p| (*c - *p) / r).sum();
+    let Some(axis) = mean.try_normalize(1e-12) else { return false };
     let cos_50 = 50f64.to_radians().cos();
     // A few points at the rim, not one noisy reading.
     inliers.iter().filter(|p| ((*c - *p) / r).dot(&axis) < cos_50).count() >= 5
@@ -272,6 +276,8 @@ pub fn find_sphere(depth_m: &[f32], k: &CameraIntrinsics, search: &SphereSearch)
     scored.sort_by(|x, y| y.1.cmp(&x.1).then(x.0.cmp(&y.0)));
     let needed = search.min_inliers;
     let mut best_inliers = 0;
+    let mut best: Option<SphereFound> = None;
+    let mut other_size: Option<f64> = None;
     let mut tried = std::collections::HashSet::new();
     for &((a, b, cz), _) in scored.iter().take(200) {
         if !tried.insert((a.div_euclid(3), b.div_euclid(3), cz.div_euclid(3))) {
@@ -305,14 +311,24 @@ pub fn find_sphere(depth_m: &[f32], k: &CameraIntrinsics, search: &SphereSearch)
         let fitted_radius_m = free_fit(&inliers).map_or(f64::NAN, |(_, rf)| rf);
         let radius_agrees = (fitted_radius_m - r).abs() <= search.radius_tolerance * r;
         if !radius_agrees {
-            // A sphere of another size; a surface that is no sphere at all fits a radius far off.
+            // A sphere of another size (said if no sphere of the right one is found); a surface
+            // that is no sphere at all fits a radius far off.
             if (0.5 * r..=2.0 * r).contains(&fitted_radius_m) {
-                return Err(SphereError::WrongRadius { fitted_m: 2.0 * fitted_radius_m, expected_m: 2.0 * r });
+                other_size.get_or_insert(fitted_radius_m);
             }
             continue;
         }
         let rms_m = (inliers.iter().map(|p| ((p - c).norm() - r).powi(2)).sum::<f64>() / inliers.len() as f64).sqrt();
-        return Ok(SphereFound { center_in_camera: Point3::from(c), inliers: inliers.len(), rms_m, fitted_radius_m });
+        // Of several spheres near the right size in view, the one nearest it.
+        if best.is_none_or(|b| (fitted_radius_m - r).abs() < (b.fitted_radius_m - r).abs()) {
+            best = Some(SphereFound { center_in_camera: Point3::from(c), inliers: inliers.len(), rms_m, fitted_radius_m });
+        }
+    }
+    if let Some(found) = best {
+        return Ok(found);
+    }
+    if let Some(fitted) = other_size {
+        return Err(SphereError::WrongRadius { fitted_m: 2.0 * fitted, expected_m: 2.0 * r });
     }
     Err(SphereError::NotFound { diameter_m: 2.0 * r, inliers: best_inliers, needed })
 }
@@ -335,14 +351,39 @@ pub struct PointsResult {
     /// Per pose, the distance between the target where the camera saw it and where the arm
     /// put it, m.
     pub residuals_m: Vec<f64>,
+    /// The standard deviation the poses leave on the transform's translation (m) and rotation
+    /// (rad), from the residuals' spread: what the data does not pin down shows here, not in
+    /// the residuals.
+    pub translation_sigma_m: f64,
+    pub rotation_sigma_rad: f64,
 }
 
 impl PointsResult {
     pub fn rms_m(&self) -> f64 {
         (self.residuals_m.iter().map(|r| r * r).sum::<f64>() / self.residuals_m.len().max(1) as f64).sqrt()
     }
+    /// Whether the result may be written: the worst residual within `max_residual_m` (an
+    /// error naming the pose), then the uncertainty within [`MAX_TRANSLATION_SIGMA_M`] and
+    /// [`MAX_ROTATION_SIGMA_DEG`] (the residuals cannot show what the poses leave undetermined).
+    pub fn check(&self, max_residual_m: f64) -> Result<(), PointsError> {
+        let worst = self.max_m();
+        // max_m is infinite for a NaN residual, so this also refuses those.
+        if worst > max_residual_m {
+            let pose = self.residuals_m.iter().position(|r| r.is_nan() || *r >= worst).unwrap_or(0);
+            return Err(PointsError::Outlier { pose, residual_m: worst, max_m: max_residual_m });
+        }
+        if !(self.translation_sigma_m <= MAX_TRANSLATION_SIGMA_M && self.rotation_sigma_rad.to_degrees() <= MAX_ROTATION_SIGMA_DEG) {
+            return Err(PointsError::Uncertain {
+                translation_sigma_m: self.translation_sigma_m,
+                rotation_sigma_deg: self.rotation_sigma_rad.to_degrees(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The worst residual (infinite if any is not finite).
     pub fn max_m(&self) -> f64 {
-        self.residuals_m.iter().copied().fold(0.0, f64::max)
+        self.residuals_m.iter().map(|r| if r.is_finite() { *r } else { f64::INFINITY }).fold(0.0, f64::max)
     }
 }
 
@@ -354,7 +395,23 @@ pub enum PointsError {
     NonFinite(usize),
     #[error("the poses do not determine the calibration: vary the TCP's orientation (about two axes or more) and position between poses")]
     Degenerate,
+    #[error(
+        "the poses leave the calibration uncertain by {translation_sigma_m:.4} m and {rotation_sigma_deg:.2} deg (1 sigma; at most {MAX_TRANSLATION_SIGMA_M} m and {MAX_ROTATION_SIGMA_DEG} deg): vary the TCP's orientation more, about two axes or more"
+    )]
+    Uncertain { translation_sigma_m: f64, rotation_sigma_deg: f64 },
+    #[error("the solve did not converge to finite values: check the pairs")]
+    NotFinite,
+    #[error(
+        "pose {pose} is {:.2} mm off (at most {:.2} mm): check that pose's sphere detection, or whether the sphere moved on the TCP",
+        residual_m * 1e3,
+        max_m * 1e3
+    )]
+    Outlier { pose: usize, residual_m: f64, max_m: f64 },
 }
+
+/// The most uncertainty [`solve_points`] accepts (1 sigma).
+pub const MAX_TRANSLATION_SIGMA_M: f64 = 0.005;
+pub const MAX_ROTATION_SIGMA_DEG: f64 = 0.5;
 
 /// The residual of pose `i` for `(R, c)` = the transform and `t` the target.
 fn residual(mount: Mount, pair: &PointPair, rot: &Matrix3<f64>, c: &Vector3<f64>, t: &Vector3<f64>) -> Vector3<f64> {
@@ -366,6 +423,26 @@ fn residual(mount: Mount, pair: &PointPair, rot: &Matrix3<f64>, c: &Vector3<f64>
         // base_from_tcp * tcp_from_camera * p = t (in the base)
         Mount::EyeInHand => ri * (rot * p + c) + fi - t,
     }
+}
+
+/// The residual's Jacobian in (rotation perturbation w, c, t): d(exp(w) R p)/dw = -[R p]x.
+fn jacobian(mount: Mount, pair: &PointPair, rot: &Matrix3<f64>) -> nalgebra::SMatrix<f64, 3, 9> {
+    let ri = pair.base_from_tcp.rotation.to_rotation_matrix().into_inner();
+    let skew = -(rot * pair.target_in_camera.coords).cross_matrix();
+    let mut j = nalgebra::SMatrix::<f64, 3, 9>::zeros();
+    match mount {
+        Mount::EyeToHand => {
+            j.fixed_view_mut::<3, 3>(0, 0).copy_from(&skew);
+            j.fixed_view_mut::<3, 3>(0, 3).copy_from(&Matrix3::identity());
+            j.fixed_view_mut::<3, 3>(0, 6).copy_from(&(-ri));
+        }
+        Mount::EyeInHand => {
+            j.fixed_view_mut::<3, 3>(0, 0).copy_from(&(ri * skew));
+            j.fixed_view_mut::<3, 3>(0, 3).copy_from(&ri);
+            j.fixed_view_mut::<3, 3>(0, 6).copy_from(&(-Matrix3::identity()));
+        }
+    }
+    j
 }
 
 /// Solves for the camera's pose and the target's position; see the module doc.
@@ -419,23 +496,7 @@ pub fn solve_points(mount: Mount, pairs: &[PointPair]) -> Result<PointsResult, P
         let mut jtr = nalgebra::SVector::<f64, 9>::zeros();
         for pair in pairs {
             let res = residual(mount, pair, &rot, &c, &t);
-            let ri = pair.base_from_tcp.rotation.to_rotation_matrix().into_inner();
-            let rp = rot * pair.target_in_camera.coords;
-            let mut j = nalgebra::SMatrix::<f64, 3, 9>::zeros();
-            // d(exp(w) R p)/dw = -[R p]x
-            let skew = -rp.cross_matrix();
-            match mount {
-                Mount::EyeToHand => {
-                    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&skew);
-                    j.fixed_view_mut::<3, 3>(0, 3).copy_from(&Matrix3::identity());
-                    j.fixed_view_mut::<3, 3>(0, 6).copy_from(&(-ri));
-                }
-                Mount::EyeInHand => {
-                    j.fixed_view_mut::<3, 3>(0, 0).copy_from(&(ri * skew));
-                    j.fixed_view_mut::<3, 3>(0, 3).copy_from(&ri);
-                    j.fixed_view_mut::<3, 3>(0, 6).copy_from(&(-Matrix3::identity()));
-                }
-            }
+            let j = jacobian(mount, pair, &rot);
             jtj += j.transpose() * j;
             jtr += j.transpose() * res;
         }
@@ -448,9 +509,28 @@ pub fn solve_points(mount: Mount, pairs: &[PointPair]) -> Result<PointsResult, P
             break;
         }
     }
+    let residuals_m: Vec<f64> = pairs.iter().map(|p| residual(mount, p, &rot, &c, &t).norm()).collect();
+    if !(rot.iter().chain(c.iter()).chain(t.iter()).chain(residuals_m.iter()).all(|v| v.is_finite())) {
+        return Err(PointsError::NotFinite);
+    }
+    // The covariance sigma^2 (J^T J)^-1 at the solution, sigma from the residuals.
+    let mut jtj = nalgebra::SMatrix::<f64, 9, 9>::zeros();
+    for pair in pairs {
+        jtj += jacobian(mount, pair, &rot).transpose() * jacobian(mount, pair, &rot);
+    }
+    let dof = (3 * n).saturating_sub(9).max(1) as f64;
+    let sigma2 = residuals_m.iter().map(|r| r * r).sum::<f64>() / dof;
+    let cov = jtj.try_inverse().ok_or(PointsError::Degenerate)? * sigma2;
+    let rotation_sigma_rad = (0..3).map(|i| cov[(i, i)]).fold(0.0, f64::max).sqrt();
+    let translation_sigma_m = (3..6).map(|i| cov[(i, i)]).fold(0.0, f64::max).sqrt();
     let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(rot));
-    let residuals_m = pairs.iter().map(|p| residual(mount, p, &rot, &c, &t).norm()).collect();
-    Ok(PointsResult { transform: Isometry3::from_parts(Translation3::from(c), rotation), target: Point3::from(t), residuals_m })
+    Ok(PointsResult {
+        transform: Isometry3::from_parts(Translation3::from(c), rotation),
+        target: Point3::from(t),
+        residuals_m,
+        translation_sigma_m,
+        rotation_sigma_rad,
+    })
 }
 
 /// Poses more than this (the captures of a session) are refused before anything is solved.
@@ -615,6 +695,7 @@ mod tests {
             })
             .collect();
         let r = solve_points(mount, &pairs).unwrap();
+        r.check(0.005).unwrap();
         let d = camera.inverse() * r.transform;
         assert!(d.rotation.angle().to_degrees() < 0.5, "{mount:?}: {} deg off", d.rotation.angle().to_degrees());
         assert!(d.translation.vector.norm() < 0.003, "{mount:?}: {} m off", d.translation.vector.norm());
@@ -630,6 +711,39 @@ mod tests {
     fn eye_in_hand_recovers_the_camera_under_noise() {
         // The camera on the TCP: camera pose relative to the TCP, looking along it.
         check_recovers(Mount::EyeInHand);
+    }
+
+    #[test]
+    fn poses_turning_about_one_axis_only_are_refused_as_uncertain() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let camera = Isometry3::new(Vector3::new(0.55, 0.02, 0.62), Vector3::new(3.1, 0.05, -0.03));
+        let target = Vector3::new(0.003, -0.002, 0.06);
+        let noise = Normal::new(0.0, 0.0005).unwrap();
+        let down = UnitQuaternion::from_euler_angles(std::f64::consts::PI, 0.0, 0.0);
+        let pairs: Vec<PointPair> = (0..16)
+            .map(|i| {
+                // Turns about the vertical alone, with a 1 mrad jitter.
+                let jitter = Vector3::new(noise.sample(&mut rng), noise.sample(&mut rng), 0.0) * 2.0;
+                let r = UnitQuaternion::new(jitter) * UnitQuaternion::from_euler_angles(0.0, 0.0, 0.2 * i as f64) * down;
+                let tcp = Isometry3::from_parts(Translation3::new(0.45 + 0.01 * i as f64, 0.02 * (i % 4) as f64, 0.3), r);
+                let mut seen = camera.inverse() * (tcp * Point3::from(target));
+                seen.coords += Vector3::new(noise.sample(&mut rng), noise.sample(&mut rng), noise.sample(&mut rng));
+                PointPair { base_from_tcp: tcp, target_in_camera: seen }
+            })
+            .collect();
+        let e = solve_points(Mount::EyeToHand, &pairs).and_then(|r| r.check(0.005)).unwrap_err();
+        assert!(matches!(e, PointsError::Uncertain { .. } | PointsError::Degenerate), "{e:?}");
+    }
+
+    #[test]
+    fn of_two_balls_the_one_of_the_given_size_is_found() {
+        let truth = Vector3::new(0.05, 0.0, 0.55);
+        let img = render(truth, 0.02, 0.8, 0.0003, 4);
+        // A 22 mm-radius ball 8 cm beside it, drawn over the image.
+        let other = render(Vector3::new(-0.03, 0.0, 0.55), 0.022, 0.8, 0.0003, 5);
+        let both: Vec<f32> = img.iter().zip(&other).map(|(a, b)| a.min(*b)).collect();
+        let found = find_sphere(&both, &K, &SphereSearch::new(0.04)).unwrap();
+        assert!((found.center_in_camera.coords - truth).norm() < 0.0015, "{found:?}");
     }
 
     #[test]

@@ -39,6 +39,8 @@ pub struct CaptureOptions {
     /// The sphere's distance from the camera, m: the poses stay within it.
     pub distance_m: (f64, f64),
     pub seed: u64,
+    /// Move the arm (without it, the poses are planned and checked, and nothing moves).
+    pub yes: bool,
 }
 
 impl CaptureOptions {
@@ -50,6 +52,7 @@ impl CaptureOptions {
             settle: Duration::from_millis(400),
             distance_m: (0.30, 0.42),
             seed: 1,
+            yes: false,
         }
     }
 }
@@ -68,13 +71,14 @@ pub struct Capture {
 /// Runs the capture on the cell of `config` (its bus namespace), printing progress through
 /// `progress`.
 pub fn run(config: &CellConfig, options: &CaptureOptions, progress: &mut dyn FnMut(&str)) -> Result<Capture> {
-    if !(0.005..=0.3).contains(&options.diameter_m) {
-        bail!("--diameter-m {} is outside 0.005..=0.3 m", options.diameter_m);
+    if !(0.02..=0.3).contains(&options.diameter_m) {
+        bail!("--diameter-m {} is outside 0.02..=0.3 m (a smaller sphere is too few pixels to fit)", options.diameter_m);
     }
     if !(6..=200).contains(&options.poses) {
         bail!("--poses {}: give 6 to 200 (15 or more recommended)", options.poses);
     }
-    let calibration = CameraCalibration::load(&config.calibration.camera)
+    // The camera calibration must load (camera-ingest's frames carry its intrinsics).
+    CameraCalibration::load(&config.calibration.camera)
         .with_context(|| format!("the camera calibration (field `calibration.camera` = {})", config.calibration.camera.display()))?;
     let hand_eye = HandEyeFile::load(&config.calibration.hand_eye)
         .with_context(|| format!("the hand-eye calibration (field `calibration.hand_eye` = {})", config.calibration.hand_eye.display()))?;
@@ -106,27 +110,49 @@ pub fn run(config: &CellConfig, options: &CaptureOptions, progress: &mut dyn FnM
     let arm = bus.subscriber::<ArmState>(&topics.arm_state)?;
     let frames = bus.subscriber::<DepthFrame>(&topics.depth)?;
     let mut setpoints = bus.publisher::<JointSetpoints>(&topics.setpoints, robot.frame_names().0)?;
-    let targets = plan_poses(&robot, &initial, options, &wait_arm(&arm, Duration::from_secs(10))?.q)?;
+    let first = wait_arm(&arm, Duration::from_secs(10))?;
+    let table_z_in_base = (config.world_from_base().inverse() * Point3::origin()).z;
+    let scale = config.trajectory.motion.joint_scale;
+    let targets = plan_poses(&robot, &initial, table_z_in_base, options, &first.q_commanded, &scale)?;
     progress(&format!(
         "{} poses planned around the camera's view, {:.2}-{:.2} m from it",
         targets.len(),
         options.distance_m.0,
         options.distance_m.1
     ));
+    if !options.yes {
+        bail!(
+            "{} poses planned and checked; nothing moved: add --yes to drive the arm through them (keep the space around it clear)",
+            targets.len()
+        );
+    }
     let search = SphereSearch::new(options.diameter_m);
     let mut pairs = Vec::new();
+    let mut radii = Vec::new();
     let mut skipped = Vec::new();
+    let resets = first.resets;
     for (i, q_target) in targets.iter().enumerate() {
         let state = wait_arm(&arm, Duration::from_secs(10))?;
-        let mode = ArmMode::from_code(state.mode);
-        if mode != Some(ArmMode::Idle) {
-            bail!("the arm is {} (not idle): the capture stops; clear it and start again", mode.map_or("in an unknown mode", |m| m.name()));
-        }
+        check_arm(&state, resets)?;
         move_to(&robot, config, &arm, &mut setpoints, &state, q_target, 2_000_000 + i as u64)?;
-        let rest = wait_still(&arm, options.settle)?;
-        let frame = wait_frame(&frames, rest.header.stamp_ns + options.settle.as_nanos() as u64, Duration::from_secs(5))?;
-        match find_sphere(&frame.1, &calibration.intrinsics, &search) {
+        let rest = wait_still(&arm, options.settle, resets)?;
+        if let Some(j) = (0..7).find(|&j| (rest.q[j] - q_target[j]).abs() > 0.01) {
+            bail!(
+                "the arm stands {:.3} rad from pose {}'s joint {} after its motion: arm-control did not follow the capture's setpoints (see its log)",
+                (rest.q[j] - q_target[j]).abs(),
+                i + 1,
+                j + 1
+            );
+        }
+        let (k, depth) = wait_frame(&frames, rest.header.stamp_ns, Duration::from_secs(5))?;
+        let after = wait_arm(&arm, Duration::from_secs(2))?;
+        check_arm(&after, resets)?;
+        if !after.joints_still() {
+            bail!("the arm moved while the frame of pose {} was taken: stopped", i + 1);
+        }
+        match find_sphere(&depth, &k, &search) {
             Ok(found) => {
+                radii.push(found.fitted_radius_m);
                 let p = found.center_in_camera;
                 progress(&format!(
                     "pose {}/{}: sphere at ({:.4}, {:.4}, {:.4}) m in the camera, {} points, rms {:.2} mm",
@@ -149,26 +175,47 @@ pub fn run(config: &CellConfig, options: &CaptureOptions, progress: &mut dyn FnM
     if pairs.len() < 6 {
         bail!("the sphere was found at {} of {} poses (6 needed): {}", pairs.len(), targets.len(), skipped.join("; "));
     }
+    // A wrong diameter moves every center along its ray by the same amount: into the
+    // calibration, not the residuals.
+    radii.sort_by(f64::total_cmp);
+    let median = radii[radii.len() / 2];
+    if (median - options.diameter_m / 2.0).abs() > 0.0005 {
+        progress(&format!(
+            "warning: the spheres fit a diameter of {:.4} m, not the {:.4} m given: an error of the diameter shifts the calibration along the camera's view; measure the sphere",
+            2.0 * median,
+            options.diameter_m
+        ));
+    }
     let result = solve_points(condex_camera::hand_eye::Mount::EyeToHand, &pairs)?;
     Ok(Capture { pairs, result, initial_base_from_camera: initial, skipped })
 }
 
 /// Joint targets whose sphere lies in the camera's view (by the current calibration), at the
-/// configured distance, with the TCP tilted and turned between poses; unreachable ones are
-/// skipped.
+/// configured distance, the hand behind the sphere as the camera sees it (the TCP-to-sphere
+/// direction within 25 degrees of the sphere-to-camera one, turned freely about it), each
+/// after the first reachable near the previous pose (no joint more than 1 rad from it), 0.05 rad inside every
+/// joint limit, with the TCP, the flange and the sphere 5 cm above the table and 15 cm from the
+/// camera along the whole motion there.
 fn plan_poses(
     robot: &Robot,
     base_from_camera: &Isometry3<f64>,
+    table_z_in_base: f64,
     o: &CaptureOptions,
     q_now: &condex_motion::Joints,
+    scale: &condex_motion::LimitScale,
 ) -> Result<Vec<condex_motion::Joints>> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(o.seed);
-    let down = robot.fk(&robot.home()).rotation;
     let center_in_tcp = Vector3::from(o.center_in_tcp_guess_m);
+    let Some(to_sphere_in_tcp) = center_in_tcp.try_normalize(1e-6) else {
+        bail!("--center-in-tcp-m 0,0,0: give where the sphere is on the TCP (roughly), so the poses can turn it to the camera");
+    };
+    let camera_in_base = base_from_camera.translation.vector;
     let limits = robot.limits();
+    let ik = condex_motion::IkOptions { restarts: 0, ..Default::default() };
     let mut out: Vec<condex_motion::Joints> = Vec::new();
     let mut seed = *q_now;
-    for _ in 0..o.poses * 50 {
+    let mut refused = std::collections::BTreeMap::<&str, usize>::new();
+    for _ in 0..o.poses * 200 {
         if out.len() == o.poses {
             break;
         }
@@ -176,20 +223,55 @@ fn plan_poses(
         // Spread over most of the image (a 640x480 D435-like view is 0.52 of the distance
         // across from the axis, 0.39 up): a wide spread of points pins the rotation down.
         let in_camera = Point3::new(rng.random_range(-0.3..0.3) * z, rng.random_range(-0.22..0.22) * z, z);
-        let in_base = base_from_camera * in_camera;
-        let tilt = Vector3::new(rng.random_range(-0.35..0.35), rng.random_range(-0.35..0.35), rng.random_range(-0.7..0.7));
-        let rotation = UnitQuaternion::new(tilt) * down;
-        let tcp = Isometry3::from_parts(Translation3::from(in_base.coords - rotation * center_in_tcp), rotation);
-        let Ok(q) = robot.ik(&tcp, &seed) else { continue };
-        let inside = (0..7).all(|j| q[j] > limits.position_min[j] + 0.05 && q[j] < limits.position_max[j] - 0.05);
-        if inside {
-            out.push(q);
-            seed = q;
+        let sphere = base_from_camera * in_camera;
+        // The TCP-to-sphere direction toward the camera, tilted up to 25 degrees, turned freely.
+        let to_camera = (camera_in_base - sphere.coords).normalize();
+        let random = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+        let tilt = to_camera.cross(&random).try_normalize(1e-9).map_or(UnitQuaternion::identity(), |a| {
+            UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_unchecked(a), rng.random_range(0.0..25f64.to_radians()))
+        });
+        let aim = UnitQuaternion::rotation_between(&to_sphere_in_tcp, &(tilt * to_camera)).unwrap_or_else(UnitQuaternion::identity);
+        let spin = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(to_sphere_in_tcp), rng.random_range(-3.1..3.1));
+        let rotation = aim * spin;
+        let tcp = Isometry3::from_parts(Translation3::from(sphere.coords - rotation * center_in_tcp), rotation);
+        // The first pose anywhere the arm reaches (its motion is checked like every other),
+        // the next ones near the previous.
+        let first = out.is_empty();
+        let options = if first { condex_motion::IkOptions::default() } else { ik.clone() };
+        let Ok(solution) = robot.ik_with(&tcp, &seed, &options) else {
+            *refused.entry("unreachable").or_default() += 1;
+            continue;
+        };
+        let q = solution.q;
+        if !first && (0..7).any(|j| (q[j] - seed[j]).abs() > 1.0) {
+            *refused.entry("more than 1 rad from the previous pose").or_default() += 1;
+            continue;
         }
+        if !(0..7).all(|j| q[j] > limits.position_min[j] + 0.05 && q[j] < limits.position_max[j] - 0.05) {
+            *refused.entry("near a joint limit").or_default() += 1;
+            continue;
+        }
+        // The motion there, checked every 10 ms.
+        let start = JointSample { q: seed, dq: [0.0; 7], ddq: [0.0; 7] };
+        let Ok(samples) = joint_motion(robot, &start, &q, scale, CONTROL_DT_S) else {
+            *refused.entry("no motion").or_default() += 1;
+            continue;
+        };
+        let clear = samples.iter().step_by(10).all(|s| {
+            let tcp = robot.fk(&s.q);
+            let points = [tcp.translation.vector, robot.fk_flange(&s.q).translation.vector, (tcp * Point3::from(center_in_tcp)).coords];
+            points.iter().all(|p| p.z > table_z_in_base + 0.05 && (p - camera_in_base).norm() > 0.15)
+        });
+        if !clear {
+            *refused.entry("the motion passes near the table or the camera").or_default() += 1;
+            continue;
+        }
+        out.push(q);
+        seed = q;
     }
     if out.len() < 6 {
         bail!(
-            "only {} reachable poses keep the sphere in view: check calibration.hand_eye (the camera's rough pose) and --center-in-tcp-m",
+            "only {} poses keep the sphere in view, facing the camera, within reach and clear of the table and camera (refused: {refused:?}): check calibration.hand_eye (the camera's rough pose) and --center-in-tcp-m",
             out.len()
         );
     }
@@ -206,6 +288,17 @@ fn wait_arm(arm: &condex_bus::Subscriber<ArmState>, timeout: Duration) -> Result
             bail!("no arm state in {} s: is arm-control running on this cell's namespace?", timeout.as_secs());
         }
         std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// A faulted, e-stopped or stopping arm, or one reset since the capture began, ends it.
+fn check_arm(s: &ArmState, resets: u64) -> Result<()> {
+    match ArmMode::from_code(s.mode) {
+        Some(mode @ (ArmMode::Faulted | ArmMode::EStopped | ArmMode::Stopping)) => {
+            bail!("the arm is {}: the capture stopped; clear it and start the capture again", mode.name())
+        }
+        _ if s.resets != resets => bail!("the arm was reset during the capture: the capture stopped; start it again"),
+        _ => Ok(()),
     }
 }
 
@@ -238,7 +331,7 @@ fn move_to(
         if let Some(mode @ (ArmMode::Faulted | ArmMode::EStopped | ArmMode::Stopping)) = ArmMode::from_code(s.mode) {
             bail!("the arm went {} during the capture's motion: stopped", mode.name());
         }
-        if motion.finished_at(now.saturating_sub(SEND_AFTER_END_NS)) {
+        if motion.finished_at(now) {
             return Ok(());
         }
         setpoints.send_with(|m| motion.write_chunk(now, lookahead, m))?;
@@ -249,15 +342,13 @@ fn move_to(
     }
 }
 
-/// Chunks go on a little past the motion's end, so the last one surely arrives.
-const SEND_AFTER_END_NS: u64 = 50_000_000;
-
 /// Waits until the arm has stood still, idle, for `settle`; its state then.
-fn wait_still(arm: &condex_bus::Subscriber<ArmState>, settle: Duration) -> Result<ArmState> {
+fn wait_still(arm: &condex_bus::Subscriber<ArmState>, settle: Duration, resets: u64) -> Result<ArmState> {
     let started = Instant::now();
     let mut still_since: Option<Instant> = None;
     loop {
         let s = wait_arm(arm, Duration::from_secs(2))?;
+        check_arm(&s, resets)?;
         let still = s.joints_still() && ArmMode::from_code(s.mode) == Some(ArmMode::Idle);
         match (still, still_since) {
             (true, Some(t)) if t.elapsed() >= settle => return Ok(s),
@@ -272,14 +363,21 @@ fn wait_still(arm: &condex_bus::Subscriber<ArmState>, settle: Duration) -> Resul
     }
 }
 
-/// The first metric frame taken after `after_ns`: its stamp and depth.
-fn wait_frame(frames: &condex_bus::Subscriber<DepthFrame>, after_ns: u64, timeout: Duration) -> Result<(u64, Vec<f32>)> {
+/// The first metric frame taken after `after_ns`: its intrinsics (the camera's, as
+/// camera-ingest sends them) and depth.
+fn wait_frame(
+    frames: &condex_bus::Subscriber<DepthFrame>,
+    after_ns: u64,
+    timeout: Duration,
+) -> Result<(condex_camera::CameraIntrinsics, Vec<f32>)> {
     let started = Instant::now();
     loop {
         if let Some(f) = frames.latest()?
             && f.capture_stamp_ns >= after_ns
         {
-            return Ok((f.capture_stamp_ns, f.pixels().to_vec()));
+            let [fx, fy, cx, cy] = f.intrinsics;
+            let k = condex_camera::CameraIntrinsics { width: f.width, height: f.height, fx, fy, cx, cy };
+            return Ok((k, f.pixels().to_vec()));
         }
         if started.elapsed() > timeout {
             bail!("no depth frame in {} s after the arm came to rest: is camera-ingest running?", timeout.as_secs());

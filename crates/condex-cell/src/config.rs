@@ -643,6 +643,12 @@ impl CellConfig {
         }
         range("sim_hw.object_instance", s.object_instance as f64, 0.0, 1000.0)?;
         if let Some(c) = &s.calibration_sphere {
+            if self.hardware.arm != ArmBackend::Sim {
+                bail!(
+                    "field `sim_hw.calibration_sphere`: the simulated sphere rides on the simulated arm; with hardware.arm = {:?} it never moves: remove it",
+                    self.hardware.arm
+                );
+            }
             range("sim_hw.calibration_sphere.diameter_m", c.diameter_m, 0.005, 0.3)?;
             for (i, v) in c.center_in_tcp_m.iter().enumerate() {
                 range(&format!("sim_hw.calibration_sphere.center_in_tcp_m[{i}]"), *v, -0.5, 0.5)?;

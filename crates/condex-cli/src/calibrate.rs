@@ -37,6 +37,10 @@ pub struct CaptureArgs {
     /// Also write the pairs (`condex calibrate hand-eye --points` solves them again).
     #[arg(long)]
     pub points_out: Option<PathBuf>,
+    /// Move the arm through the poses (without it they are planned and checked only). Keep
+    /// the space around the arm clear.
+    #[arg(long)]
+    pub yes: bool,
 }
 
 pub fn capture(a: &CaptureArgs) -> Result<()> {
@@ -46,12 +50,18 @@ pub fn capture(a: &CaptureArgs) -> Result<()> {
     }
     let mut options = condex_cell::capture::CaptureOptions::new(a.diameter_m, a.poses);
     options.center_in_tcp_guess_m = [a.center_in_tcp_m[0], a.center_in_tcp_m[1], a.center_in_tcp_m[2]];
+    options.yes = a.yes;
     let c = condex_cell::capture::run(&config, &options, &mut |line| println!("{line}"))?;
     let r = &c.result;
     for (i, e) in r.residuals_m.iter().enumerate() {
         println!("pair {i}: residual {:.2} mm", e * 1e3);
     }
     let d = c.initial_base_from_camera.inverse() * r.transform;
+    println!(
+        "uncertainty (1 sigma, from the residuals): {:.2} mm, {:.3} deg",
+        r.translation_sigma_m * 1e3,
+        r.rotation_sigma_rad.to_degrees()
+    );
     println!(
         "{} pairs ({} poses skipped): residual rms {:.2} mm, worst {:.2} mm; the sphere's center at ({:.4}, {:.4}, {:.4}) m on the TCP; {:.2} deg and {:.1} mm from the calibration it started from",
         c.pairs.len(),
@@ -81,13 +91,7 @@ pub fn capture(a: &CaptureArgs) -> Result<()> {
         write(path, format!("# Sphere centers written by `condex calibrate capture`.\n\n{}", toml::to_string(&file)?))?;
         println!("wrote {}", path.display());
     }
-    if r.max_m() > a.max_residual_m {
-        bail!(
-            "the worst residual is {:.2} mm (--max-residual-m {:.2} mm): the calibration is not written; check the sphere detections, or whether the sphere moved on the TCP",
-            r.max_m() * 1e3,
-            a.max_residual_m * 1e3
-        );
-    }
+    r.check(a.max_residual_m).map_err(|e| anyhow::anyhow!("{e}: the calibration is not written"))?;
     let method = format!(
         "condex calibrate capture: a {:.3} m sphere on the TCP seen at {} poses, point-set registration with its position unknown",
         a.diameter_m,
@@ -161,14 +165,7 @@ fn hand_eye_points(a: &HandEyeArgs) -> Result<()> {
         println!("pose {i}: residual {:.2} mm", r * 1e3);
     }
     println!("poses: {}, residual rms {:.2} mm, worst {:.2} mm", pairs.len(), result.rms_m() * 1e3, result.max_m() * 1e3);
-    if result.max_m() > a.max_residual_m {
-        let worst = result.residuals_m.iter().enumerate().max_by(|x, y| x.1.total_cmp(y.1)).map_or(0, |(i, _)| i);
-        bail!(
-            "pose {worst} is {:.2} mm off (--max-residual-m {:.2} mm): the calibration is not written; check that pose's sphere detection, or whether the target slipped",
-            result.max_m() * 1e3,
-            a.max_residual_m * 1e3
-        );
-    }
+    result.check(a.max_residual_m).map_err(|e| anyhow::anyhow!("{e}: the calibration is not written"))?;
     let method = format!(
         "sphere centers, point-set registration with the target position unknown (condex calibrate hand-eye --points), {} poses",
         pairs.len()

@@ -68,6 +68,7 @@ fn the_capture_recovers_the_simulated_cameras_pose_from_a_wrong_start() {
         out.to_str().unwrap(),
         "--points-out",
         points.to_str().unwrap(),
+        "--yes",
     ]);
     let text = common::text(&run);
     let logs_text: String = _nodes.iter().map(|n| format!("--- {} ---\n{}\n", n.name, n.log_text())).collect();

@@ -368,11 +368,15 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
             self.controller.on_gripper_fault(&e.to_string());
         }
         self.previous_mode = out.mode;
-        let gripper = self.gripper.read().unwrap_or_else(|e| {
-            self.controller.on_gripper_fault(&e.to_string());
-            None
-        });
-        let outcome = out.lift_done.map(|grasp_id| self.outcome(grasp_id, gripper));
+        let (gripper, gripper_read) = match self.gripper.read() {
+            Ok(g) => (g, true),
+            Err(e) => {
+                self.controller.on_gripper_fault(&e.to_string());
+                (None, false)
+            }
+        };
+        // No outcome from a gripper that could not be read: it is no failed grasp.
+        let outcome = out.lift_done.filter(|_| gripper_read).map(|grasp_id| self.outcome(grasp_id, gripper));
         let q_measured = measured.map_or(out.q, |m| m.q);
         Ok(Report { out, measured, gripper, outcome, tcp_in_base: self.robot.fk(&q_measured), control_time_ns: cycle_ns })
     }

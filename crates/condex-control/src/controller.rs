@@ -255,7 +255,9 @@ impl ArmController {
     /// again.
     pub fn on_gripper_fault(&mut self, why: &str) {
         if !matches!(self.mode, ArmMode::Stopping | ArmMode::Faulted | ArmMode::EStopped) {
-            tracing::error!("the gripper failed: {why}; the arm brakes to a stop and stays faulted until reset");
+            tracing::error!(
+                "the gripper failed: {why}; the arm brakes to a stop and stays faulted: fix the gripper and restart arm-control (a new start reconnects and reactivates it)"
+            );
             self.enter(ArmMode::Stopping);
         }
     }

@@ -151,6 +151,10 @@ impl Link {
                     .flow_control(tokio_serial::FlowControl::None);
                 let serial = tokio_serial::SerialStream::open(&builder)
                     .map_err(|e| LinkError::Open { port: path.clone(), why: serial_advice(path, &e) })?;
+                // Bytes left from before (a late answer to a request of an earlier link) must not
+                // be read as an answer.
+                tokio_serial::SerialPort::clear(&serial, tokio_serial::ClearBuffer::Input)
+                    .map_err(|e| LinkError::Open { port: path.clone(), why: e.to_string() })?;
                 tokio_modbus::client::rtu::attach_slave(Counted { inner: serial, read: read_bytes.clone() }, Slave(slave))
             }
         };
