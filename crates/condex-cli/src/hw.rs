@@ -117,17 +117,22 @@ pub fn check_franka(a: &FrankaCheckArgs) -> Result<()> {
     }
     let options = CheckOptions { arm: a.franka.options(), yes: a.yes, joint_step_rad: a.joint_step_rad, hand: !a.no_hand };
     let report = check::run(&options)?;
-    for line in &report.lines {
+    print_check("Franka", &report.lines, &report.failures)
+}
+
+/// A check's lines, then `check passed`, or each failure and an error.
+fn print_check(device: &str, lines: &[String], failures: &[String]) -> Result<()> {
+    for line in lines {
         println!("{line}");
     }
-    if report.passed() {
+    if failures.is_empty() {
         println!("check passed");
         return Ok(());
     }
-    for f in &report.failures {
+    for f in failures {
         println!("FAILED: {f}");
     }
-    bail!("the Franka check failed ({} problems)", report.failures.len())
+    bail!("the {device} check failed ({} problems)", failures.len())
 }
 
 pub fn check_robotiq(a: &RobotiqCheckArgs) -> Result<()> {
@@ -136,17 +141,7 @@ pub fn check_robotiq(a: &RobotiqCheckArgs) -> Result<()> {
     let mut options = condex_hw_robotiq::Options::new(a.port.clone(), a.model, nominal);
     options.slave = a.slave;
     let report = condex_hw_robotiq::check::run(&options, a.yes)?;
-    for line in &report.lines {
-        println!("{line}");
-    }
-    if report.passed() {
-        println!("check passed");
-        return Ok(());
-    }
-    for f in &report.failures {
-        println!("FAILED: {f}");
-    }
-    bail!("the Robotiq check failed ({} problems)", report.failures.len())
+    print_check("Robotiq", &report.lines, &report.failures)
 }
 
 pub fn check_realsense(a: &RealsenseCheckArgs) -> Result<()> {
