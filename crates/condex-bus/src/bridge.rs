@@ -125,7 +125,7 @@ impl BridgeConfig {
         let (text, name) = match path {
             None => (DEFAULT_BRIDGE_TOML.to_string(), PathBuf::from("config/bridge.toml (embedded)")),
             Some(p) => (
-                std::fs::read_to_string(p)
+                condex_files::read_to_string(p, condex_files::CONFIG_MAX_BYTES)
                     .map_err(|e| BridgeError::Config { path: p.to_owned(), message: format!("cannot read it: {e}") })?,
                 p.to_owned(),
             ),
@@ -223,7 +223,7 @@ impl BridgeConfig {
                     }
                     None => {}
                     Some(d) => {
-                        let text = std::fs::read_to_string(d)
+                        let text = condex_files::read_to_string(d, condex_files::CONFIG_MAX_BYTES)
                             .map_err(|e| field("auth.dictionary_file", format!("cannot read {}: {e}", d.display())))?;
                         if !text.lines().any(|l| l.split_once(':').is_some_and(|(u, p)| !u.is_empty() && !p.is_empty())) {
                             return Err(field("auth.dictionary_file", format!("{} has no `user:password` line", d.display())));

@@ -138,7 +138,8 @@ impl CameraCalibration {
 
     /// Reads a calibration file.
     pub fn load(path: &Path) -> Result<Self, CalibrationError> {
-        let text = std::fs::read_to_string(path).map_err(|source| CalibrationError::Io { path: path.to_owned(), source })?;
+        let text = condex_files::read_to_string(path, condex_files::CONFIG_MAX_BYTES)
+            .map_err(|source| CalibrationError::Io { path: path.to_owned(), source })?;
         Self::from_toml_str(&text, path)
     }
 

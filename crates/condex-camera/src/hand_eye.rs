@@ -236,7 +236,8 @@ impl CameraMount {
 impl HandEyeFile {
     /// Reads `calibration/hand_eye.toml`; errors name the file and the field.
     pub fn load(path: &std::path::Path) -> Result<Self, crate::CalibrationError> {
-        let text = std::fs::read_to_string(path).map_err(|source| crate::CalibrationError::Io { path: path.to_owned(), source })?;
+        let text = condex_files::read_to_string(path, condex_files::CONFIG_MAX_BYTES)
+            .map_err(|source| crate::CalibrationError::Io { path: path.to_owned(), source })?;
         let file: HandEyeFile =
             toml::from_str(&text).map_err(|e| crate::CalibrationError::Parse { path: path.to_owned(), message: e.to_string() })?;
         file.mount_transform(path)?;

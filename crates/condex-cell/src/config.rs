@@ -493,9 +493,11 @@ impl CellConfig {
     pub fn load(path: Option<&Path>) -> Result<Self> {
         let (text, name) = match path {
             None => (DEFAULT_CELL_TOML.to_string(), "config/cell.toml (embedded)".to_string()),
-            Some(p) => {
-                (std::fs::read_to_string(p).with_context(|| format!("reading the cell config {}", p.display()))?, p.display().to_string())
-            }
+            Some(p) => (
+                condex_files::read_to_string(p, condex_files::CONFIG_MAX_BYTES)
+                    .with_context(|| format!("reading the cell config {}", p.display()))?,
+                p.display().to_string(),
+            ),
         };
         let parse_error = |text: &str, name: &str, e: toml::de::Error| {
             let field = e.span().and_then(|span| field_at(text, span.start));
@@ -522,7 +524,7 @@ impl CellConfig {
             bail!("cell config {name}: `{INHERIT}` goes more than 8 files deep (a loop?)");
         }
         let base_path = dir.join(base);
-        let text = std::fs::read_to_string(&base_path)
+        let text = condex_files::read_to_string(&base_path, condex_files::CONFIG_MAX_BYTES)
             .with_context(|| format!("cell config {name}, field `{INHERIT}`: reading {}", base_path.display()))?;
         let base_name = base_path.display().to_string();
         let base_table: toml::Table = toml::from_str(&text).map_err(|e| {

@@ -139,7 +139,8 @@ fn write(out: &std::path::Path, text: String) -> Result<()> {
 
 pub fn hand_eye(a: &HandEyeArgs) -> Result<()> {
     let Some(poses) = &a.poses else { return hand_eye_points(a) };
-    let text = std::fs::read_to_string(poses).with_context(|| format!("reading {}", poses.display()))?;
+    let text =
+        condex_files::read_to_string(poses, condex_files::CONFIG_MAX_BYTES).with_context(|| format!("reading {}", poses.display()))?;
     let raw: PosesFile = toml::from_str(&text).with_context(|| format!("parsing {}", poses.display()))?;
     let pairs = PosesFile::parse(&text, poses)?;
     let result = hand_eye::solve(raw.mount, &pairs).with_context(|| format!("solving hand-eye from {}", poses.display()))?;
@@ -158,7 +159,8 @@ fn hand_eye_points(a: &HandEyeArgs) -> Result<()> {
     if !(a.max_residual_m > 0.0 && a.max_residual_m <= 0.1) {
         bail!("--max-residual-m {} is outside (0, 0.1] m", a.max_residual_m);
     }
-    let text = std::fs::read_to_string(points).with_context(|| format!("reading {}", points.display()))?;
+    let text =
+        condex_files::read_to_string(points, condex_files::CONFIG_MAX_BYTES).with_context(|| format!("reading {}", points.display()))?;
     let (mount, pairs) = PointsFile::parse(&text, points)?;
     let result = target::solve_points(mount, &pairs).with_context(|| format!("solving hand-eye from {}", points.display()))?;
     for (i, r) in result.residuals_m.iter().enumerate() {

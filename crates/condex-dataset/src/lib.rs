@@ -159,7 +159,7 @@ impl DatasetWriter {
         std::fs::create_dir_all(dir.join("shards")).map_err(io_err(dir))?;
         let run_path = dir.join("run.json");
         if run_path.exists() {
-            let text = std::fs::read_to_string(&run_path).map_err(io_err(&run_path))?;
+            let text = condex_files::read_to_string(&run_path, condex_files::CONFIG_MAX_BYTES).map_err(io_err(&run_path))?;
             let old: RunInfo =
                 serde_json::from_str(&text).map_err(|e| DatasetError::Corrupt { path: run_path.clone(), message: e.to_string() })?;
             if old != run {
@@ -250,7 +250,7 @@ pub struct Dataset {
 impl Dataset {
     pub fn open(dir: &Path) -> Result<Self, DatasetError> {
         let path = dir.join("manifest.json");
-        let text = std::fs::read_to_string(&path).map_err(|source| match source.kind() {
+        let text = condex_files::read_to_string(&path, condex_files::INDEX_MAX_BYTES).map_err(|source| match source.kind() {
             std::io::ErrorKind::NotFound => DatasetError::Mismatch {
                 path: path.clone(),
                 message: "no manifest.json: this is not a finished collection (run or resume `condex collect` on it)".into(),

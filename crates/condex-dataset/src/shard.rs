@@ -107,7 +107,7 @@ fn corrupt(path: &Path, message: impl Into<String>) -> DatasetError {
 
 /// Reads and checks a shard; a truncated or inconsistent file is an error naming it.
 pub fn read_shard(path: &Path) -> Result<ShardData, DatasetError> {
-    let bytes = std::fs::read(path).map_err(io_err(path))?;
+    let bytes = condex_files::read(path, condex_files::DATA_MAX_BYTES).map_err(io_err(path))?;
     let (_, metadata) = SafeTensors::read_metadata(&bytes).map_err(|e| corrupt(path, e.to_string()))?;
     let meta_text =
         metadata.metadata().as_ref().and_then(|m| m.get("condex")).ok_or_else(|| corrupt(path, "the header has no `condex` metadata"))?;

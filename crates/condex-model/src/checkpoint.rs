@@ -77,7 +77,8 @@ impl Model {
     /// Reads a checkpoint written by [`Model::save`].
     pub fn load(path: &Path, device: &Device) -> Result<(Self, CheckpointMeta), ModelError> {
         let ck = |message: String| ModelError::Checkpoint { path: path.to_owned(), message };
-        let bytes = std::fs::read(path).map_err(|source| ModelError::Io { path: path.to_owned(), source })?;
+        let bytes =
+            condex_files::read(path, condex_files::DATA_MAX_BYTES).map_err(|source| ModelError::Io { path: path.to_owned(), source })?;
         let (_, metadata) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| ck(format!("not a safetensors file: {e}")))?;
         let meta_text = metadata
             .metadata()

@@ -170,7 +170,8 @@ impl ModelConfig {
         match path {
             None => Ok(Self::default()),
             Some(p) => {
-                let text = std::fs::read_to_string(p).map_err(|source| ModelError::Io { path: p.to_owned(), source })?;
+                let text = condex_files::read_to_string(p, condex_files::CONFIG_MAX_BYTES)
+                    .map_err(|source| ModelError::Io { path: p.to_owned(), source })?;
                 Self::from_toml_str(&text, p)
             }
         }

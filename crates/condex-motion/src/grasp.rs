@@ -101,7 +101,7 @@ impl GraspMotionConfig {
     /// Reads and validates a TOML file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, MotionError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path)
+        let text = condex_files::read_to_string(path, condex_files::CONFIG_MAX_BYTES)
             .map_err(|e| MotionError::ConfigFile { source_name: path.display().to_string(), message: e.to_string() })?;
         Self::from_toml_str(&text, &path.display().to_string())
     }

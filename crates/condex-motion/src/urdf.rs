@@ -66,7 +66,8 @@ impl Robot {
     /// must contain).
     pub fn load(path: impl AsRef<Path>) -> Result<Robot, MotionError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| MotionError::ReadUrdf { path: path.to_path_buf(), source })?;
+        let text = condex_files::read_to_string(path, condex_files::CONFIG_MAX_BYTES)
+            .map_err(|source| MotionError::ReadUrdf { path: path.to_path_buf(), source })?;
         Robot::from_urdf_str(&text, &path.display().to_string())
     }
 

@@ -216,6 +216,8 @@ pub struct Damage {
 /// skipped. `Ok(Err(damage))`: the file is truncated or corrupt at `damage.offset` outside a
 /// chunk (where no record after it can be found); the visitor has seen everything before it.
 pub fn walk(path: &Path, mut visit: impl FnMut(Event<'_>) -> ControlFlow<()>) -> Result<Result<End, Damage>, RecordError> {
+    // A FIFO would hang the open, a device never end.
+    condex_files::regular_file_len(path).map_err(|source| RecordError::Io { path: path.to_owned(), source })?;
     let file = std::fs::File::open(path).map_err(|source| RecordError::Io { path: path.to_owned(), source })?;
     // SAFETY: the map is read-only and lives for this call; a recording being appended to
     // while we read only grows (we read up to the length at map time).

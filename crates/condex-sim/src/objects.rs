@@ -186,7 +186,7 @@ impl ObjectSet {
     /// Reads `objects.json` and every object file, checking each file against its entry.
     pub fn load(dir: &Path) -> Result<Self, SimError> {
         let path = dir.join(MANIFEST_FILE);
-        let bytes = std::fs::read(&path).map_err(|source| match source.kind() {
+        let bytes = condex_files::read(&path, condex_files::INDEX_MAX_BYTES).map_err(|source| match source.kind() {
             std::io::ErrorKind::NotFound => SimError::Objects {
                 path: path.clone(),
                 message: "not found: generate objects first (`condex objects generate --dataset letters --out DIR`)".into(),
@@ -201,7 +201,7 @@ impl ObjectSet {
         let mut objects = Vec::with_capacity(manifest.objects.len());
         for e in &manifest.objects {
             let file = dir.join(&e.file);
-            let text = std::fs::read_to_string(&file).map_err(io(&file))?;
+            let text = condex_files::read_to_string(&file, condex_files::CONFIG_MAX_BYTES).map_err(io(&file))?;
             let (name, parts) = match manifest.dataset {
                 DatasetKind::Letters => urdf::read_urdf(&text, &file)?,
                 DatasetKind::Bottles => mjcf::read_mjcf(&text, &file)?,
