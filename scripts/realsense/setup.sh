@@ -11,12 +11,16 @@ set -euo pipefail
 repo="$(cd "$(dirname "$0")/../.." && pwd)"
 dir="${CONDEX_REALSENSE_DIR:-$repo/target/realsense}"
 if ! ldconfig -p | grep -q 'libusb-1.0.so.0'; then
-  if [ "$(id -u)" = 0 ]; then
-    apt-get install -y -q libusb-1.0-0 >/dev/null || { apt-get update -q >/dev/null && apt-get install -y -q libusb-1.0-0 >/dev/null; }
-  else
-    echo "librealsense needs libusb-1.0: sudo apt-get install libusb-1.0-0" >&2
-    exit 1
+  as_root=""
+  if [ "$(id -u)" != 0 ]; then
+    if sudo -n true 2>/dev/null; then
+      as_root="sudo -n"
+    else
+      echo "librealsense needs libusb-1.0: sudo apt-get install libusb-1.0-0" >&2
+      exit 1
+    fi
   fi
+  $as_root apt-get install -y -q libusb-1.0-0 >/dev/null || { $as_root apt-get update -q >/dev/null && $as_root apt-get install -y -q libusb-1.0-0 >/dev/null; }
 fi
 mkdir -p "$dir"
 if [ ! -x "$dir/venv/bin/python" ]; then
