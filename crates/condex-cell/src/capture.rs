@@ -302,11 +302,6 @@ fn check_arm(s: &ArmState, resets: u64) -> Result<()> {
     }
 }
 
-/// The arm's time now (the loop's clock, as the trajectory node stamps its chunks).
-fn arm_time_ns(s: &ArmState) -> u64 {
-    if s.control_time_ns != 0 { s.control_time_ns + now_ns().saturating_sub(s.header.stamp_ns) } else { now_ns() }
-}
-
 /// Streams one joint motion from where the arm is commanded to `q_target`, and waits for its end.
 fn move_to(
     robot: &Robot,
@@ -320,14 +315,14 @@ fn move_to(
     let start = JointSample { q: state.q_commanded, dq: [0.0; 7], ddq: [0.0; 7] };
     let samples = joint_motion(robot, &start, q_target, &config.trajectory.motion.joint_scale, CONTROL_DT_S)?;
     let dt_ns = (CONTROL_DT_S * 1e9) as u64;
-    let t0 = arm_time_ns(state) + 20_000_000;
+    let t0 = state.control_time_at(now_ns()) + 20_000_000;
     let motion = Motion::from_samples(motion_id, Phase::Home, &samples, t0, dt_ns);
     let lookahead = (config.trajectory.lookahead_ms * 1_000_000 / dt_ns).max(1) as usize;
     let period = Duration::from_millis(config.trajectory.send_period_ms.max(1));
     let deadline = Instant::now() + Duration::from_secs_f64(samples.len() as f64 * CONTROL_DT_S + 10.0);
     loop {
         let s = wait_arm(arm, Duration::from_secs(2))?;
-        let now = arm_time_ns(&s);
+        let now = s.control_time_at(now_ns());
         if let Some(mode @ (ArmMode::Faulted | ArmMode::EStopped | ArmMode::Stopping)) = ArmMode::from_code(s.mode) {
             bail!("the arm went {} during the capture's motion: stopped", mode.name());
         }

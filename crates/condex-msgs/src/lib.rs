@@ -346,6 +346,13 @@ impl ArmState {
     /// at +-0.08 rad/s (+-0.0001 rad) when held.
     pub const STILL_VELOCITY_RAD_S: f64 = 0.1;
 
+    /// The arm's control time at `host_now_ns` (this host's monotonic clock): the loop's
+    /// `control_time_ns` advanced by the time since the state was sent; `host_now_ns` where the
+    /// state carries no control time (a replay). Motions sent to arm-control are stamped in it.
+    pub fn control_time_at(&self, host_now_ns: u64) -> u64 {
+        if self.control_time_ns == 0 { host_now_ns } else { self.control_time_ns + host_now_ns.saturating_sub(self.header.stamp_ns) }
+    }
+
     /// Whether every joint's measured speed is below [`ArmState::STILL_VELOCITY_RAD_S`].
     pub fn joints_still(&self) -> bool {
         self.dq.iter().all(|v| v.abs() < Self::STILL_VELOCITY_RAD_S)

@@ -100,10 +100,7 @@ impl Trajectory {
     /// simulator) errs by a fraction of that, well inside a chunk's overlap with the next.
     /// This host's clock before the first state, and for states without a loop time (a replay).
     fn arm_time_ns(&self, host_now: u64) -> u64 {
-        match self.latest_state {
-            Some(s) if s.control_time_ns != 0 => s.control_time_ns + host_now.saturating_sub(s.header.stamp_ns),
-            _ => host_now,
-        }
+        self.latest_state.map_or(host_now, |s| s.control_time_at(host_now))
     }
 
     fn take_command(&mut self, cmd: GraspCommand, now: u64) -> Result<()> {
