@@ -24,6 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from rosbags.typesys import get_types_from_msg
 import zenoh
 
 from jazzy_msgs import STORE, write_msgs
@@ -116,7 +117,12 @@ def graph(args) -> None:
 
 
 def listen(args) -> None:
-    """Raw samples on the topic's rmw_zenoh key, decoded by rosbags, attachments by the SDK."""
+    """Raw samples on the topic's rmw_zenoh key, decoded by rosbags, attachments by the SDK.
+    `--msg FILE` registers a package's own definition first (as a lab installs condex_msgs):
+    FILE is <package>/msg/<Name>.msg."""
+    for path in args.msg:
+        p = Path(path)
+        STORE.register(get_types_from_msg(p.read_text(), f"{p.parent.parent.name}/msg/{p.stem}"))
     session = ZenohSession.get_instance("127.0.0.1", args.port)
     key = f"{args.domain}/{args.topic.strip('/')}/{ros2_to_dds_type(args.type)}/{STORE.hash_rihs01(args.type)}"
     got = []
@@ -262,6 +268,7 @@ def main() -> None:
             s.add_argument("--type", required=True)
         if name == "listen":
             s.add_argument("--count", type=int, default=1)
+            s.add_argument("--msg", action="append", default=[], help="a .msg of a package rosbags lacks")
             s.add_argument("--timeout", type=float, default=20.0)
         if name == "garbage":
             s.add_argument("--wait", type=float, default=1.0)

@@ -31,6 +31,9 @@ pub struct CellConfig {
     pub grasp_planner: GraspPlannerConfig,
     pub trajectory: TrajectoryConfig,
     pub sim_hw: SimHwConfig,
+    /// ROS 2 over rmw_zenoh (`condex node ros2`): absent, the cell speaks no ROS 2.
+    #[serde(default)]
+    pub ros2: Option<crate::ros2::Ros2Config>,
 }
 
 /// The arm's backend.
@@ -540,6 +543,9 @@ impl CellConfig {
         let ns = &self.bus.namespace;
         if ns.is_empty() || ns.len() > 64 || !ns.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_') {
             bail!("field `bus.namespace`: {ns:?} must be 1-64 letters, digits, '-' or '_'");
+        }
+        if let Some(r) = &self.ros2 {
+            r.validate()?;
         }
         let l = &self.launcher;
         let nodes = NodeName::CELL.map(|n| n.as_str()).join(", ");

@@ -30,6 +30,7 @@ pub mod nodes;
 pub mod operator;
 pub mod process;
 pub mod replay;
+pub mod ros2;
 pub mod runner;
 
 pub use config::CellConfig;

@@ -6,6 +6,7 @@ pub mod bridge;
 pub mod camera_ingest;
 pub mod grasp_planner;
 pub mod recorder;
+pub mod ros2;
 pub mod sim_hw;
 pub mod trajectory;
 
@@ -32,6 +33,9 @@ pub enum NodeName {
     /// The zenoh bridge to remote machines (`cell up` starts it in the planner's place with
     /// `--remote-planner`).
     Bridge,
+    /// The cell on a lab's ROS 2 system over rmw_zenoh (`[ros2]`): joint states, TF, depth,
+    /// grasp markers and outcomes out.
+    Ros2,
 }
 
 impl NodeName {
@@ -48,6 +52,7 @@ impl NodeName {
             NodeName::Trajectory => "trajectory",
             NodeName::Recorder => "recorder",
             NodeName::Bridge => "bridge",
+            NodeName::Ros2 => "ros2",
         }
     }
 }
@@ -124,5 +129,6 @@ pub fn run(a: &NodeArgs) -> Result<()> {
         NodeName::Trajectory => runner::run::<trajectory::Trajectory>(ctx),
         NodeName::Bridge => runner::run::<bridge::BridgeNode>(ctx),
         NodeName::Recorder => runner::run::<recorder::RecorderNode>(ctx),
+        NodeName::Ros2 => runner::run::<ros2::Ros2Node>(ctx),
     }
 }

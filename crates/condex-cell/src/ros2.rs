@@ -1,0 +1,188 @@
+//! `[ros2]`: how the cell joins a lab's ROS 2 system over rmw_zenoh (`condex-ros2`): the
+//! router, the domain, the node's name, and what crosses, each topic with its rate and QoS.
+
+use anyhow::{Result, bail};
+use condex_ros2::{Connection, Durability, History, Mode, NodeInfo, Qos, Reliability};
+use serde::{Deserialize, Serialize};
+use std::time::Duration;
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModeConfig {
+    #[default]
+    Peer,
+    Client,
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReliabilityConfig {
+    #[default]
+    Reliable,
+    BestEffort,
+}
+
+/// One topic condex publishes: its name, at most how often, and its QoS (volatile, keep
+/// last `depth`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ros2Topic {
+    /// Absolute (`/joint_states`) or relative to `namespace` (`camera/depth/image`).
+    pub topic: String,
+    pub max_rate_hz: f64,
+    #[serde(default)]
+    pub reliability: ReliabilityConfig,
+    pub depth: u32,
+}
+
+impl Ros2Topic {
+    pub fn qos(&self) -> Qos {
+        Qos {
+            reliability: match self.reliability {
+                ReliabilityConfig::Reliable => Reliability::Reliable,
+                ReliabilityConfig::BestEffort => Reliability::BestEffort,
+            },
+            durability: Durability::Volatile,
+            history: History::KeepLast(self.depth),
+        }
+    }
+}
+
+/// What goes out, each absent one not published.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ros2Out {
+    /// `sensor_msgs/JointState` from `arm/state`.
+    pub joint_states: Option<Ros2Topic>,
+    /// `tf2_msgs/TFMessage`: base to TCP and base to camera, from `arm/state` and the hand-eye
+    /// calibration.
+    pub tf: Option<Ros2Topic>,
+    /// `sensor_msgs/Image` 32FC1 (meters) from `camera/depth`.
+    pub depth_image: Option<Ros2Topic>,
+    /// `sensor_msgs/CameraInfo` with each depth image.
+    pub camera_info: Option<Ros2Topic>,
+    /// `visualization_msgs/MarkerArray` of `grasp/candidates`: an arrow per candidate
+    /// (approach, colored red to green by quality), the chosen one blue.
+    pub grasp_markers: Option<Ros2Topic>,
+    /// `condex_msgs/GraspOutcome` of `grasp/outcome`.
+    pub grasp_outcome: Option<Ros2Topic>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ros2Config {
+    /// ROS_DOMAIN_ID: 0..=232.
+    pub domain_id: u32,
+    /// The node's namespace (`/` or `/a/b`) and name, as `ros2 node list` shows them.
+    pub namespace: String,
+    pub node_name: String,
+    #[serde(default)]
+    pub mode: ModeConfig,
+    /// The lab's zenoh router (`rmw_zenohd` listens on tcp/localhost:7447).
+    pub connect: Vec<String>,
+    /// A peer's own endpoints, for the other peers the router tells it of.
+    #[serde(default = "default_listen")]
+    pub listen: Vec<String>,
+    #[serde(default = "default_connect_timeout_s")]
+    pub connect_timeout_s: f64,
+    /// The TF frames condex names: the TCP and the depth camera's optical frame (the base is
+    /// the robot model's base link). Names of condex's own, so they never clash with a
+    /// robot_state_publisher's or a camera driver's frames.
+    #[serde(default = "default_tcp_frame")]
+    pub tcp_frame: String,
+    #[serde(default = "default_camera_frame")]
+    pub camera_frame: String,
+    /// At most this many candidates drawn (the best first).
+    #[serde(default = "default_max_markers")]
+    pub max_markers: usize,
+    #[serde(default)]
+    pub out: Ros2Out,
+}
+
+fn default_listen() -> Vec<String> {
+    vec!["tcp/localhost:0".into()]
+}
+fn default_connect_timeout_s() -> f64 {
+    5.0
+}
+fn default_tcp_frame() -> String {
+    "condex_tcp".into()
+}
+fn default_camera_frame() -> String {
+    "condex_camera_optical".into()
+}
+fn default_max_markers() -> usize {
+    50
+}
+
+impl Ros2Config {
+    pub fn node_info(&self) -> Result<NodeInfo> {
+        NodeInfo::new(self.domain_id, &self.namespace, &self.node_name).map_err(|e| anyhow::anyhow!("section `[ros2]`: {e}"))
+    }
+
+    pub fn connection(&self) -> Connection {
+        Connection {
+            mode: match self.mode {
+                ModeConfig::Peer => Mode::Peer,
+                ModeConfig::Client => Mode::Client,
+            },
+            connect: self.connect.clone(),
+            listen: self.listen.clone(),
+            connect_timeout: Duration::from_secs_f64(self.connect_timeout_s),
+        }
+    }
+
+    /// Every (field, topic) that goes out.
+    pub fn topics(&self) -> Vec<(&'static str, &Ros2Topic)> {
+        let o = &self.out;
+        [
+            ("joint_states", &o.joint_states),
+            ("tf", &o.tf),
+            ("depth_image", &o.depth_image),
+            ("camera_info", &o.camera_info),
+            ("grasp_markers", &o.grasp_markers),
+            ("grasp_outcome", &o.grasp_outcome),
+        ]
+        .into_iter()
+        .filter_map(|(n, t)| t.as_ref().map(|t| (n, t)))
+        .collect()
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let info = self.node_info()?;
+        if self.connect.is_empty() {
+            bail!("field `ros2.connect`: give the zenoh router, e.g. [\"tcp/localhost:7447\"]");
+        }
+        for (name, list) in [("connect", &self.connect), ("listen", &self.listen)] {
+            for (i, e) in list.iter().enumerate() {
+                if !(e.starts_with("tcp/") || e.starts_with("tls/") || e.starts_with("quic/")) {
+                    bail!("field `ros2.{name}[{i}]`: {e:?} is not a zenoh endpoint (tcp/HOST:PORT, tls/..., quic/...)");
+                }
+            }
+        }
+        if !(self.connect_timeout_s.is_finite() && (0.1..=600.0).contains(&self.connect_timeout_s)) {
+            bail!("field `ros2.connect_timeout_s`: {} is not in [0.1, 600]", self.connect_timeout_s);
+        }
+        for (field, frame) in [("tcp_frame", &self.tcp_frame), ("camera_frame", &self.camera_frame)] {
+            if frame.is_empty() || !frame.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '/') {
+                bail!("field `ros2.{field}`: {frame:?} is not a TF frame name (letters, digits, '_', '/')");
+            }
+        }
+        if !(1..=512).contains(&self.max_markers) {
+            bail!("field `ros2.max_markers`: {} is not in 1..=512", self.max_markers);
+        }
+        for (field, t) in self.topics() {
+            info.resolve(&t.topic).map_err(|e| anyhow::anyhow!("field `ros2.out.{field}.topic`: {e}"))?;
+            if !(t.max_rate_hz.is_finite() && t.max_rate_hz > 0.0 && t.max_rate_hz <= 1000.0) {
+                bail!("field `ros2.out.{field}.max_rate_hz`: {} is not in (0, 1000]", t.max_rate_hz);
+            }
+            if !(1..=1000).contains(&t.depth) {
+                bail!("field `ros2.out.{field}.depth`: {} is not in 1..=1000", t.depth);
+            }
+        }
+        if self.out.camera_info.is_some() && self.out.depth_image.is_none() {
+            bail!("field `ros2.out.camera_info`: the camera info goes with each depth image; give `ros2.out.depth_image` too");
+        }
+        Ok(())
+    }
+}
