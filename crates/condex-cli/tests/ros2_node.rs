@@ -69,7 +69,7 @@ fn the_cells_topics_reach_a_ros2_peer_that_finds_and_decodes_them() {
     }
 
     let outcome_msg = common::repo("crates/condex-ros2/interfaces/condex_msgs/msg/GraspOutcome.msg");
-    let mut peers = vec![
+    let mut peers = [
         ("joint_states", listen(&py, port, "/joint_states", "sensor_msgs/msg/JointState", &[])),
         ("tf", listen(&py, port, "/tf", "tf2_msgs/msg/TFMessage", &[])),
         ("image", listen(&py, port, "/condex/depth/image", "sensor_msgs/msg/Image", &[])),
@@ -88,7 +88,7 @@ fn the_cells_topics_reach_a_ros2_peer_that_finds_and_decodes_them() {
             m.tcp_in_base = tcp;
         })
         .unwrap();
-        if i % 10 == 0 {
+        if i.is_multiple_of(10) {
             depth
                 .send_with(|f| {
                     f.width = 640;
