@@ -72,6 +72,10 @@ pub enum CameraBackend {
     /// An Intel RealSense D4xx, or a librealsense recording of one (`condex-hw-realsense`),
     /// at `[hardware.realsense]`.
     Realsense,
+    /// A depth camera through its ROS 2 driver (`condex-hw-ros2`: `sensor_msgs/Image` and
+    /// `CameraInfo`, realsense2_camera's topics by default), at `[hardware.ros2_camera]`, on
+    /// the ROS 2 system of `[ros2]`.
+    Ros2,
 }
 
 /// `[hardware]`: which backend drives each device. Only [`crate::hardware`] turns these into
@@ -94,6 +98,9 @@ pub struct HardwareConfig {
     /// The Robotiq gripper, for `gripper = "robotiq"`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub robotiq: Option<RobotiqConfig>,
+    /// The ROS 2 camera driver's topics, for `camera = "ros2"` (absent: realsense2_camera's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ros2_camera: Option<crate::ros2::Ros2CameraConfig>,
     /// The simulation config whose `[gripper]` is the hand's geometry (shared by the
     /// simulator, the planner's sampler and the trajectory's openings: the hand that labeled
     /// the training data) and whose world the simulated devices run. Absent: the embedded
@@ -703,9 +710,18 @@ impl CellConfig {
             Some(r) => r.validate()?,
             None => {}
         }
-        if h.camera == CameraBackend::Realsense && h.arm == ArmBackend::Sim {
+        if h.camera == CameraBackend::Ros2 {
+            let Some(r) = &self.ros2 else {
+                bail!(
+                    "section `[ros2]` is missing: camera = \"ros2\" reaches the camera's ROS 2 driver through the router, domain and namespace it gives (see config/ros2.toml)"
+                );
+            };
+            h.ros2_camera.clone().unwrap_or_default().validate(&r.node_info()?)?;
+        }
+        if matches!(h.camera, CameraBackend::Realsense | CameraBackend::Ros2) && h.arm == ArmBackend::Sim {
             bail!(
-                "section `[hardware]`: camera = \"realsense\" with arm = \"sim\": the simulated arm grasps the simulated world, which a real camera does not see; use camera = \"sim\", or a real arm"
+                "section `[hardware]`: camera = \"{}\" with arm = \"sim\": the simulated arm grasps the simulated world, which a real camera does not see; use camera = \"sim\", or a real arm",
+                if h.camera == CameraBackend::Ros2 { "ros2" } else { "realsense" }
             );
         }
         match h.robotiq.as_ref().filter(|_| h.gripper == GripperBackend::Robotiq) {

@@ -54,6 +54,11 @@ pub fn open_camera(ctx: &NodeContext) -> Result<Box<dyn Camera>> {
             let r = ctx.config.hardware.realsense.as_ref().context("section `[hardware.realsense]` is missing")?;
             Ok(Box::new(condex_hw_realsense::RealsenseCamera::open(&ctx.bus, &r.options()).context("hardware.camera = \"realsense\"")?))
         }
+        CameraBackend::Ros2 => {
+            let ros2 = ctx.config.ros2.as_ref().context("section `[ros2]` is missing")?;
+            let o = ctx.config.hardware.ros2_camera.clone().unwrap_or_default().options(ros2)?;
+            Ok(Box::new(condex_hw_ros2::Ros2Camera::open(&o).context("hardware.camera = \"ros2\"")?))
+        }
     }
 }
 

@@ -186,3 +186,90 @@ impl Ros2Config {
         Ok(())
     }
 }
+
+/// `[hardware.ros2_camera]`: the topics of the camera's ROS 2 driver, for `camera = "ros2"`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ros2CameraConfig {
+    /// `sensor_msgs/Image` depth, 16UC1 (mm) or 32FC1 (m): realsense2_camera's
+    /// `/camera/camera/depth/image_rect_raw` by default.
+    #[serde(default = "default_image_topic")]
+    pub image_topic: String,
+    /// Its `sensor_msgs/CameraInfo`: the intrinsics.
+    #[serde(default = "default_info_topic")]
+    pub camera_info_topic: String,
+    /// The subscription's QoS: a camera driver publishes best effort (the sensor-data profile);
+    /// a reliable subscription would match a best-effort publisher in DDS only the other way round.
+    #[serde(default = "default_best_effort")]
+    pub reliability: ReliabilityConfig,
+    #[serde(default = "default_camera_depth")]
+    pub depth: u32,
+    /// camera-ingest's node name on the ROS 2 graph (in `[ros2]`'s namespace).
+    #[serde(default = "default_camera_node")]
+    pub node_name: String,
+    /// How long camera-ingest waits for the first camera info at start.
+    #[serde(default = "default_camera_start_s")]
+    pub start_timeout_s: f64,
+}
+
+fn default_image_topic() -> String {
+    "/camera/camera/depth/image_rect_raw".into()
+}
+fn default_info_topic() -> String {
+    "/camera/camera/depth/camera_info".into()
+}
+fn default_best_effort() -> ReliabilityConfig {
+    ReliabilityConfig::BestEffort
+}
+fn default_camera_depth() -> u32 {
+    5
+}
+fn default_camera_node() -> String {
+    "condex_camera_ingest".into()
+}
+fn default_camera_start_s() -> f64 {
+    10.0
+}
+
+impl Default for Ros2CameraConfig {
+    fn default() -> Self {
+        Self {
+            image_topic: default_image_topic(),
+            camera_info_topic: default_info_topic(),
+            reliability: default_best_effort(),
+            depth: default_camera_depth(),
+            node_name: default_camera_node(),
+            start_timeout_s: default_camera_start_s(),
+        }
+    }
+}
+
+impl Ros2CameraConfig {
+    pub fn validate(&self, ros2: &NodeInfo) -> Result<()> {
+        for (field, topic) in [("image_topic", &self.image_topic), ("camera_info_topic", &self.camera_info_topic)] {
+            ros2.resolve(topic).map_err(|e| anyhow::anyhow!("field `hardware.ros2_camera.{field}`: {e}"))?;
+        }
+        NodeInfo::new(ros2.domain_id, &ros2.namespace, &self.node_name)
+            .map_err(|e| anyhow::anyhow!("field `hardware.ros2_camera.node_name`: {e}"))?;
+        if !(1..=100).contains(&self.depth) {
+            bail!("field `hardware.ros2_camera.depth`: {} is not in 1..=100", self.depth);
+        }
+        if !(self.start_timeout_s.is_finite() && (0.1..=600.0).contains(&self.start_timeout_s)) {
+            bail!("field `hardware.ros2_camera.start_timeout_s`: {} is not in [0.1, 600]", self.start_timeout_s);
+        }
+        Ok(())
+    }
+
+    pub fn options(&self, ros2: &Ros2Config) -> Result<condex_hw_ros2::CameraOptions> {
+        let node = NodeInfo::new(ros2.domain_id, &ros2.namespace, &self.node_name).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let qos = Ros2Topic { topic: String::new(), max_rate_hz: 1.0, reliability: self.reliability, depth: self.depth }.qos();
+        Ok(condex_hw_ros2::CameraOptions {
+            connection: ros2.connection(),
+            node,
+            image_topic: self.image_topic.clone(),
+            info_topic: self.camera_info_topic.clone(),
+            qos,
+            start_timeout: Duration::from_secs_f64(self.start_timeout_s),
+        })
+    }
+}
