@@ -7,7 +7,8 @@
 //! - [`idl`]: the carried `.msg` definitions and their RIHS01 type hashes.
 //! - [`msgs`]: the message types, field for field.
 //! - [`graph`]: data keys, liveliness tokens, QoS strings, GIDs and attachments.
-//! - [`node`]: a node on a zenoh session, with publishers and subscriptions.
+//! - `node` (the default feature `node`): a node on a zenoh session, with publishers and
+//!   subscriptions.
 //!
 //! docs/ros2.md says what is covered and what is not.
 
@@ -15,8 +16,10 @@ pub mod cdr;
 pub mod graph;
 pub mod idl;
 pub mod msgs;
+#[cfg(feature = "node")]
 pub mod node;
 
 pub use graph::{Durability, History, NodeInfo, Qos, Reliability};
 pub use msgs::RosMessage;
+#[cfg(feature = "node")]
 pub use node::{Connection, Mode, Received, RosError, RosNode, RosPublisher, RosSubscriber, SubscriptionCounts};

@@ -145,3 +145,37 @@ fn markers_encode_a_grasp_arrow() {
     let back = MarkerArray::decode(&MarkerArray { markers: vec![m.clone()] }.encode()).unwrap();
     assert_eq!(back.markers, [m]);
 }
+
+/// The fuzz seeds are rosbags' own CDR (scripts made them with rosbags 0.11.9's serializer):
+/// condex's decoders read them field for field, and write them back byte for byte.
+#[test]
+fn rosbags_cdr_decodes_and_re_encodes_byte_for_byte() {
+    use condex_ros2::msgs::{CameraInfo, JointTrajectory};
+    let seed = |name: &str| {
+        let b = std::fs::read(support::peer::repo().join("fuzz/corpus/ros2_cdr").join(name)).unwrap();
+        b[1..].to_vec()
+    };
+    let js = JointState::decode(&seed("joint_state")).unwrap();
+    assert_eq!((js.name.as_slice(), js.position.as_slice()), (&["a".to_string(), "b".to_string()][..], &[0.1, 0.2][..]));
+    assert_eq!(js.header.stamp, Time { sec: 1797750286, nanosec: 5 });
+    let info = CameraInfo::decode(&seed("camera_info")).unwrap();
+    assert_eq!((info.width, info.k[0], info.k[5], info.distortion_model.as_str()), (640, 615.0, 239.5, "plumb_bob"));
+    let image = Image::decode(&seed("image_16uc1")).unwrap();
+    assert_eq!((image.encoding.as_str(), image.data.len()), ("16UC1", 8));
+    let tf = TfMessage::decode(&seed("tf")).unwrap();
+    assert_eq!(tf.transforms[1].child_frame_id, "condex_tcp");
+    let jt = JointTrajectory::decode(&seed("joint_trajectory")).unwrap();
+    assert_eq!(jt.points[1].time_from_start.as_ns(), 1_500_000_000);
+    for (name, bytes) in [
+        ("joint_state", js.encode()),
+        ("camera_info", info.encode()),
+        ("image_16uc1", image.encode()),
+        ("tf", tf.encode()),
+        ("joint_trajectory", jt.encode()),
+    ] {
+        let theirs = seed(name);
+        // rosbags may pad the end to a multiple of 4; condex writes no tail.
+        assert_eq!(&theirs[..bytes.len()], &bytes[..], "{name}");
+        assert!(theirs.len() - bytes.len() < 4 && theirs[bytes.len()..].iter().all(|&b| b == 0), "{name}");
+    }
+}
