@@ -15,6 +15,7 @@
 //! | `trajectory` | `GraspCommand`, `ArmState` | setpoint chunks (ruckig), gripper commands |
 //! | `recorder` | the topics of `recorder.topics` | an MCAP file (Foxglove-viewable; `condex record info`) |
 //! | `bridge` | the `out` topics of config/bridge.toml; zenoh | the same on zenoh; allowed, authenticated zenoh commands into the cell |
+//! | `ros2` | `ArmState`, `DepthFrame`, `GraspCandidates`, `GraspOutcome` | ROS 2 over rmw_zenoh (`[ros2]`): joint states, TF, depth image and camera info, markers, outcomes |
 //!
 //! Every node sends a 1 Hz heartbeat (the first one says it is ready), looks for dead peers
 //! once a second (and says so in its log), and stops cleanly on SIGINT/SIGTERM.

@@ -48,9 +48,9 @@ impl Ros2Topic {
     }
 }
 
-/// What goes out, each absent one not published.
+/// What goes out, each absent one not published (no `[ros2.out]` at all: [`Ros2Out::standard`]).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct Ros2Out {
     /// `sensor_msgs/JointState` from `arm/state`.
     pub joint_states: Option<Ros2Topic>,
@@ -95,8 +95,24 @@ pub struct Ros2Config {
     /// At most this many candidates drawn (the best first).
     #[serde(default = "default_max_markers")]
     pub max_markers: usize,
-    #[serde(default)]
+    #[serde(default = "Ros2Out::standard")]
     pub out: Ros2Out,
+}
+
+impl Ros2Out {
+    /// Every topic, as config/ros2.toml lists them.
+    pub fn standard() -> Self {
+        let t = |topic: &str, max_rate_hz, reliability, depth| Some(Ros2Topic { topic: topic.into(), max_rate_hz, reliability, depth });
+        use ReliabilityConfig::{BestEffort, Reliable};
+        Self {
+            joint_states: t("/joint_states", 50.0, Reliable, 10),
+            tf: t("/tf", 50.0, Reliable, 100),
+            depth_image: t("condex/depth/image", 10.0, BestEffort, 5),
+            camera_info: t("condex/depth/camera_info", 10.0, BestEffort, 5),
+            grasp_markers: t("condex/grasp_candidates", 10.0, Reliable, 1),
+            grasp_outcome: t("condex/grasp_outcome", 100.0, Reliable, 32),
+        }
+    }
 }
 
 fn default_listen() -> Vec<String> {
@@ -271,5 +287,67 @@ impl Ros2CameraConfig {
             qos,
             start_timeout: Duration::from_secs_f64(self.start_timeout_s),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::CellConfig;
+    use std::path::Path;
+
+    fn repo(p: &str) -> std::path::PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(p)
+    }
+
+    #[test]
+    fn config_ros2_toml_lists_the_standard_topics() {
+        let c = CellConfig::load(Some(&repo("config/ros2.toml"))).unwrap();
+        let r = c.ros2.unwrap();
+        assert_eq!(r.out, Ros2Out::standard(), "config/ros2.toml and Ros2Out::standard say the same");
+        assert_eq!(r.connect, ["tcp/localhost:7447"]);
+        assert_eq!(r.node_info().unwrap().name, "condex");
+    }
+
+    #[test]
+    fn bad_values_name_their_field() {
+        let base = CellConfig::load(Some(&repo("config/ros2.toml"))).unwrap().ros2.unwrap();
+        let cases: Vec<(Box<dyn Fn(&mut Ros2Config)>, &str)> = vec![
+            (Box::new(|c| c.node_name = "9lives".into()), "node name"),
+            (Box::new(|c| c.namespace = "lab".into()), "namespace"),
+            (Box::new(|c| c.domain_id = 300), "domain id"),
+            (Box::new(|c| c.connect = vec!["localhost:7447".into()]), "ros2.connect[0]"),
+            (Box::new(|c| c.out.tf.as_mut().unwrap().max_rate_hz = 0.0), "ros2.out.tf.max_rate_hz"),
+            (Box::new(|c| c.out.joint_states.as_mut().unwrap().topic = "/joint states".into()), "ros2.out.joint_states.topic"),
+            (Box::new(|c| c.out.depth_image = None), "ros2.out.camera_info"),
+            (Box::new(|c| c.tcp_frame = "a b".into()), "ros2.tcp_frame"),
+        ];
+        for (edit, field) in cases {
+            let mut c = base.clone();
+            edit(&mut c);
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains(field), "{field}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_ros2_camera_needs_the_ros2_section_and_a_real_arm() {
+        let dir = tempfile::tempdir().unwrap();
+        let write = |name: &str, text: String| {
+            let p = dir.path().join(name);
+            std::fs::write(&p, text).unwrap();
+            p
+        };
+        let franka = repo("config/cell-franka.toml");
+        let no_ros2 = write("a.toml", format!("inherit = {:?}\n[hardware]\ncamera = \"ros2\"\n", franka.to_str().unwrap()));
+        let e = format!("{:#}", CellConfig::load(Some(&no_ros2)).unwrap_err());
+        assert!(e.contains("section `[ros2]` is missing"), "{e}");
+        let sim_arm =
+            write("b.toml", format!("inherit = {:?}\n[hardware]\ncamera = \"ros2\"\n", repo("config/ros2.toml").to_str().unwrap()));
+        let e = format!("{:#}", CellConfig::load(Some(&sim_arm)).unwrap_err());
+        assert!(e.contains("camera = \"ros2\" with arm = \"sim\""), "{e}");
+        let ok = CellConfig::load(Some(&repo("config/cell-franka-ros2.toml"))).unwrap();
+        assert_eq!(ok.ros2.unwrap().out, Ros2Out::standard(), "no [ros2.out]: every topic");
+        assert_eq!(ok.hardware.ros2_camera.unwrap_or_default().image_topic, "/camera/camera/depth/image_rect_raw");
     }
 }
