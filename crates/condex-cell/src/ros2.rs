@@ -312,7 +312,8 @@ mod tests {
     #[test]
     fn bad_values_name_their_field() {
         let base = CellConfig::load(Some(&repo("config/ros2.toml"))).unwrap().ros2.unwrap();
-        let cases: Vec<(Box<dyn Fn(&mut Ros2Config)>, &str)> = vec![
+        type Edit = Box<dyn Fn(&mut Ros2Config)>;
+        let cases: Vec<(Edit, &str)> = vec![
             (Box::new(|c| c.node_name = "9lives".into()), "node name"),
             (Box::new(|c| c.namespace = "lab".into()), "namespace"),
             (Box::new(|c| c.domain_id = 300), "domain id"),
