@@ -171,8 +171,9 @@ impl Ros2Config {
         }
         for (name, list) in [("connect", &self.connect), ("listen", &self.listen)] {
             for (i, e) in list.iter().enumerate() {
-                if !(e.starts_with("tcp/") || e.starts_with("tls/") || e.starts_with("quic/")) {
-                    bail!("field `ros2.{name}[{i}]`: {e:?} is not a zenoh endpoint (tcp/HOST:PORT, tls/..., quic/...)");
+                // The zenoh in this build speaks TCP only (the workspace's `transport_tcp`).
+                if !e.starts_with("tcp/") {
+                    bail!("field `ros2.{name}[{i}]`: {e:?} is not a TCP zenoh endpoint (tcp/HOST:PORT; this build has no TLS or QUIC)");
                 }
             }
         }
@@ -189,8 +190,8 @@ impl Ros2Config {
         }
         for (field, t) in self.topics() {
             info.resolve(&t.topic).map_err(|e| anyhow::anyhow!("field `ros2.out.{field}.topic`: {e}"))?;
-            if !(t.max_rate_hz.is_finite() && t.max_rate_hz > 0.0 && t.max_rate_hz <= 1000.0) {
-                bail!("field `ros2.out.{field}.max_rate_hz`: {} is not in (0, 1000]", t.max_rate_hz);
+            if !(t.max_rate_hz.is_finite() && (0.01..=1000.0).contains(&t.max_rate_hz)) {
+                bail!("field `ros2.out.{field}.max_rate_hz`: {} is not in [0.01, 1000]", t.max_rate_hz);
             }
             if !(1..=1000).contains(&t.depth) {
                 bail!("field `ros2.out.{field}.depth`: {} is not in 1..=1000", t.depth);
@@ -214,8 +215,8 @@ pub struct Ros2CameraConfig {
     /// Its `sensor_msgs/CameraInfo`: the intrinsics.
     #[serde(default = "default_info_topic")]
     pub camera_info_topic: String,
-    /// The subscription's QoS: a camera driver publishes best effort (the sensor-data profile);
-    /// a reliable subscription would match a best-effort publisher in DDS only the other way round.
+    /// The subscription's QoS as its liveliness token advertises it (rmw_zenoh matches no QoS:
+    /// any publisher on the topic reaches it); `depth` is how many frames may wait.
     #[serde(default = "default_best_effort")]
     pub reliability: ReliabilityConfig,
     #[serde(default = "default_camera_depth")]

@@ -7,8 +7,10 @@
 //!   non-positive depths become 0, no depth). Other encodings, big-endian data, a step or a
 //!   data length that do not match the size, and frames larger than a condex frame are
 //!   dropped, counted and logged.
-//! - Intrinsics: from the newest `CameraInfo` of the image's size (`k`: fx, fy, cx, cy); a
-//!   frame before any such camera info is dropped. Opening waits for the first camera info.
+//! - Intrinsics: from the first `CameraInfo` (`k`: fx, fy, cx, cy), which opening waits for
+//!   and camera-ingest checks against the calibration. While a newer camera info differs from
+//!   it (another size, or intrinsics off by more than 0.5%), frames are dropped and the change
+//!   logged: the planner never plans on a frame whose intrinsics are not its calibration's.
 //! - Stamps: the header gets the driver's stamp (ROS time) moved onto this host's
 //!   CLOCK_MONOTONIC, `device_stamp_ns` the driver's stamp itself; `seq` is the publisher's
 //!   sequence number, and a gap in it counts the frames lost on the way.
@@ -82,6 +84,13 @@ pub fn convert(image: &Image, out: &mut RawDepthFrame) -> Result<(), FrameError>
     Ok(())
 }
 
+/// Two camera infos of one stream: the same size, and focal lengths and principal point
+/// within 0.5% (camera-ingest's tolerance against the calibration).
+fn agree(a: &Intrinsics, b: &Intrinsics) -> bool {
+    let close = |x: f64, y: f64| (x - y).abs() <= 0.005 * y.abs().max(1.0);
+    (a.width, a.height) == (b.width, b.height) && close(a.fx, b.fx) && close(a.fy, b.fy) && close(a.cx, b.cx) && close(a.cy, b.cy)
+}
+
 /// The intrinsics a camera info gives, if it is a usable pinhole model.
 pub fn intrinsics(info: &CameraInfo) -> Option<Intrinsics> {
     let k = &info.k;
@@ -111,10 +120,10 @@ pub struct CameraCounts {
     pub frames: u64,
     /// Sequence-number gaps: frames the driver sent that never came.
     pub lost: u64,
-    /// Frames that did not convert (encoding, size, layout).
+    /// Frames that did not convert (encoding, size, layout) or are not the camera info's size.
     pub unusable: u64,
-    /// Frames with no camera info of their size yet.
-    pub no_info: u64,
+    /// Frames that came while the newest camera info differed from the first one.
+    pub bad_info: u64,
 }
 
 pub struct Ros2Camera {
@@ -122,7 +131,10 @@ pub struct Ros2Camera {
     images: RosSubscriber<Image>,
     infos: RosSubscriber<CameraInfo>,
     image_topic: String,
-    intrinsics: Option<Intrinsics>,
+    /// The first camera info's: what camera-ingest checked against the calibration at start.
+    intrinsics: Intrinsics,
+    /// Why frames are refused: the newest camera info is not the first one's.
+    info_changed: Option<String>,
     frame: Box<RawDepthFrame>,
     last_seq: Option<(i64, [u8; 16])>,
     counts: CameraCounts,
@@ -164,7 +176,8 @@ impl Ros2Camera {
             image_topic: images.topic().name.clone(),
             images,
             infos,
-            intrinsics: Some(intrinsics),
+            intrinsics,
+            info_changed: None,
             frame: condex_msgs::boxed_zeroed(),
             last_seq: None,
             counts: CameraCounts::default(),
@@ -176,7 +189,7 @@ impl Ros2Camera {
     }
 
     fn drop_frame(&mut self, why: String) {
-        let dropped = self.counts.unusable + self.counts.no_info;
+        let dropped = self.counts.unusable + self.counts.bad_info;
         if dropped <= 5 || dropped.is_power_of_two() {
             tracing::warn!(topic = %self.image_topic, dropped, "a depth image was dropped: {why}");
         }
@@ -187,27 +200,49 @@ impl Camera for Ros2Camera {
     fn next_frame(&mut self, timeout: Duration, on_frame: &mut dyn FnMut(&RawDepthFrame)) -> Result<bool, HwError> {
         let Some(r) = self.images.recv_timeout(timeout) else { return Ok(false) };
         if let Some(info) = self.infos.latest() {
-            match intrinsics(&info.message) {
-                Some(i) => self.intrinsics = Some(i),
-                None => tracing::warn!(
-                    "a camera info on {} is not a pinhole model (k = {:?}); kept the last",
-                    self.infos.topic().name,
-                    info.message.k
-                ),
-            }
+            self.info_changed = match intrinsics(&info.message) {
+                Some(i) if agree(&i, &self.intrinsics) => None,
+                Some(i) => Some(format!(
+                    "the driver's camera info changed from {}x{} fx {:.2} fy {:.2} cx {:.2} cy {:.2} to {}x{} fx {:.2} fy {:.2} cx {:.2} cy {:.2}; restart camera-ingest (and check the calibration)",
+                    self.intrinsics.width,
+                    self.intrinsics.height,
+                    self.intrinsics.fx,
+                    self.intrinsics.fy,
+                    self.intrinsics.cx,
+                    self.intrinsics.cy,
+                    i.width,
+                    i.height,
+                    i.fx,
+                    i.fy,
+                    i.cx,
+                    i.cy
+                )),
+                None => Some(format!("a camera info on {} is not a pinhole model (k = {:?})", self.infos.topic().name, info.message.k)),
+            };
         }
         let a = r.attachment;
+        // Frames lost on the way: a gap in one publisher's sequence numbers (a new publisher, or
+        // numbers that go back, start the count afresh).
         if let Some((seq, gid)) = self.last_seq
             && gid == a.gid
-            && a.sequence_number > seq + 1
+            && let Some(gap) = a.sequence_number.checked_sub(seq).and_then(|d| d.checked_sub(1)).filter(|&g| g > 0)
         {
-            self.counts.lost += (a.sequence_number - seq - 1) as u64;
+            self.counts.lost = self.counts.lost.saturating_add(gap as u64);
         }
         self.last_seq = Some((a.sequence_number, a.gid));
         let image = &r.message;
-        if self.intrinsics.is_none_or(|i| (i.width, i.height) != (image.width, image.height)) {
-            self.counts.no_info += 1;
-            self.drop_frame(format!("{}x{}: no camera info of that size", image.width, image.height));
+        if let Some(why) = &self.info_changed {
+            self.counts.bad_info += 1;
+            let why = why.clone();
+            self.drop_frame(why);
+            return Ok(false);
+        }
+        if (self.intrinsics.width, self.intrinsics.height) != (image.width, image.height) {
+            self.counts.unusable += 1;
+            self.drop_frame(format!(
+                "{}x{}: not the camera info's {}x{}",
+                image.width, image.height, self.intrinsics.width, self.intrinsics.height
+            ));
             return Ok(false);
         }
         if let Err(e) = convert(image, &mut self.frame) {
@@ -218,7 +253,7 @@ impl Camera for Ros2Camera {
         let stamp_ros_ns = image.header.stamp.as_ns();
         let offset = system_time_ns() - now_ns() as i64;
         self.frame.header.seq = a.sequence_number.max(0) as u64;
-        self.frame.header.stamp_ns = (stamp_ros_ns - offset).max(0) as u64;
+        self.frame.header.stamp_ns = stamp_ros_ns.saturating_sub(offset).max(0) as u64;
         self.frame.device_stamp_ns = stamp_ros_ns.max(0) as u64;
         self.counts.frames += 1;
         on_frame(&self.frame);
@@ -226,7 +261,7 @@ impl Camera for Ros2Camera {
     }
 
     fn intrinsics(&self) -> Option<Intrinsics> {
-        self.intrinsics
+        Some(self.intrinsics)
     }
 }
 
@@ -272,6 +307,14 @@ mod tests {
         info.k = [612.0, 0.0, 320.0, 0.0, 611.0, 240.0, 0.0, 0.0, 1.0];
         let i = intrinsics(&info).unwrap();
         assert_eq!((i.fx, i.fy, i.cx, i.cy), (612.0, 611.0, 320.0, 240.0));
+    }
+
+    #[test]
+    fn camera_infos_agree_within_half_a_percent_of_the_same_size() {
+        let a = Intrinsics { width: 640, height: 480, fx: 615.0, fy: 615.0, cx: 319.5, cy: 239.5 };
+        assert!(agree(&Intrinsics { fx: 617.0, ..a }, &a));
+        assert!(!agree(&Intrinsics { fx: 619.0, ..a }, &a));
+        assert!(!agree(&Intrinsics { width: 424, ..a }, &a));
     }
 
     proptest::proptest! {

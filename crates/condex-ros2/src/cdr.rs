@@ -208,21 +208,23 @@ impl<'a> CdrReader<'a> {
         Ok(count as usize)
     }
 
+    /// A string. As Fast-CDR reads them: a length of 0 is the empty string, and bytes that
+    /// are not UTF-8 are kept as U+FFFD (a frame id in another encoding does not lose the
+    /// message); the terminating NUL is required.
     pub fn string(&mut self, field: &'static str) -> Result<String, CdrError> {
         let n = self.count(1, field)?;
         if n == 0 {
-            return Err(CdrError::Invalid { field, message: "a string's length counts its NUL, so it is at least 1".into() });
+            return Ok(String::new());
         }
         let bytes = self.take(n, field)?;
         let (text, nul) = bytes.split_at(n - 1);
         if nul != [0] {
             return Err(CdrError::Invalid { field, message: "the string does not end in NUL".into() });
         }
-        let text = std::str::from_utf8(text).map_err(|e| CdrError::Invalid { field, message: format!("not UTF-8: {e}") })?;
-        if text.contains('\0') {
+        if text.contains(&0) {
             return Err(CdrError::Invalid { field, message: "a NUL inside the string".into() });
         }
-        Ok(text.to_owned())
+        Ok(String::from_utf8_lossy(text).into_owned())
     }
 
     pub fn bytes(&mut self, field: &'static str) -> Result<Vec<u8>, CdrError> {
@@ -252,8 +254,8 @@ impl<'a> CdrReader<'a> {
     }
 
     pub fn string_seq(&mut self, field: &'static str) -> Result<Vec<String>, CdrError> {
-        // A string is at least its 4-byte length and its NUL.
-        let n = self.count(5, field)?;
+        // A string is at least its 4-byte length.
+        let n = self.count(4, field)?;
         (0..n).map(|_| self.string(field)).collect()
     }
 
@@ -313,6 +315,17 @@ mod tests {
         let mut w = CdrWriter::new();
         w.u8(2);
         assert!(CdrReader::new(&w.finish()).unwrap().bool("flag").is_err());
+        // As Fast-CDR: length 0 is the empty string; bytes that are not UTF-8 are kept lossily.
+        let mut w = CdrWriter::new();
+        w.u32(0);
+        w.u32(3);
+        w.u8(0xff);
+        w.u8(b'a');
+        w.u8(0);
+        let b = w.finish();
+        let mut r = CdrReader::new(&b).unwrap();
+        assert_eq!(r.string("empty").unwrap(), "");
+        assert_eq!(r.string("latin").unwrap(), "\u{fffd}a");
         assert_eq!(CdrReader::new(&[0, 0, 0, 0]).unwrap_err(), CdrError::Encapsulation(0, 0));
         assert_eq!(CdrReader::new(&[0, 1]).unwrap_err(), CdrError::NoHeader(2));
     }

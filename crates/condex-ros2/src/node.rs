@@ -7,7 +7,9 @@
 //! its own type hash that decode; the rest are dropped, counted by reason and logged (the
 //! first five, then at every power of two), never handed on.
 
-use crate::graph::{Attachment, EntityKind, Gid, GraphError, History, NodeInfo, Qos, Reliability, TopicInfo, gid, liveliness_key};
+use crate::graph::{
+    Attachment, Durability, EntityKind, Gid, GraphError, History, NodeInfo, Qos, Reliability, TopicInfo, gid, liveliness_key,
+};
 use crate::idl::{IdlError, dds_type_name, type_hash};
 use crate::msgs::RosMessage;
 use std::marker::PhantomData;
@@ -33,6 +35,8 @@ pub enum RosError {
     NoRouter { endpoints: Vec<String>, message: String },
     #[error("zenoh: {0}")]
     Zenoh(String),
+    #[error("not supported: {0}")]
+    Unsupported(String),
 }
 
 /// How the node joins the lab's zenoh network.
@@ -131,6 +135,11 @@ impl RosNode {
     }
 
     fn endpoint<T: RosMessage>(&self, topic: &str, qos: Qos, kind: EntityKind) -> Result<(TopicInfo, String, LivelinessToken), RosError> {
+        if qos.durability == Durability::TransientLocal {
+            // rmw_zenoh keeps a publication cache and queries it for these; condex has neither,
+            // so it must not advertise them.
+            return Err(RosError::Unsupported(format!("{topic}: TRANSIENT_LOCAL durability (only VOLATILE)")));
+        }
         let topic = TopicInfo { name: self.info.resolve(topic)?, type_name: T::TYPE_NAME.into(), type_hash: type_hash(T::TYPE_NAME)?, qos };
         let id = self.next_entity.fetch_add(1, Ordering::Relaxed);
         let key = liveliness_key(&self.zid, self.node_id, id, kind, &self.info, Some(&topic));
@@ -142,6 +151,8 @@ impl RosNode {
         let (topic, token_key, token) = self.endpoint::<T>(topic, qos, EntityKind::Publisher)?;
         let key = topic.data_key(self.info.domain_id);
         // rmw_zenoh blocks only a reliable keep-all publisher; the rest drop under congestion.
+        // (It also marks best-effort publishers best effort in zenoh, which zenoh 1.10 offers
+        // only as an unstable API; samples then go reliably, which no subscriber can tell.)
         let congestion = match (qos.reliability, qos.history) {
             (Reliability::Reliable, History::KeepAll) => CongestionControl::Block,
             _ => CongestionControl::Drop,
@@ -152,7 +163,8 @@ impl RosNode {
             .congestion_control(congestion)
             .wait()
             .map_err(|e| RosError::Zenoh(format!("declaring the publisher {key}: {e}")))?;
-        Ok(RosPublisher { topic, gid: gid(&token_key), publisher, sequence_number: 0, _token: token, _type: PhantomData })
+        // rmw_zenoh numbers a publisher's samples from 1.
+        Ok(RosPublisher { topic, gid: gid(&token_key), publisher, sequence_number: 1, _token: token, _type: PhantomData })
     }
 
     pub fn subscriber<T: RosMessage>(&self, topic: &str, qos: Qos) -> Result<RosSubscriber<T>, RosError> {

@@ -16,35 +16,81 @@ use condex_ros2::node::system_time_ns;
 use condex_ros2::{RosMessage, RosNode, RosPublisher};
 use iceoryx2::prelude::CallbackProgression;
 use iceoryx2::waitset::WaitSetRunResult;
+use std::collections::VecDeque;
 use std::time::Duration;
 
-/// A publisher with its rate limit: at most one message per `period_ns`.
+/// A publisher with its rate limit: on average at most one message per `period_ns`. Streams
+/// (joint states, TF, images) send a message only when it is due and drop the rest (the next
+/// one comes soon); events (candidates, outcomes) wait in `pending` until they are due.
 struct Limited<T> {
     publisher: RosPublisher<T>,
-    period_ns: u64,
-    last_ns: Option<u64>,
+    slots: Slots,
     sent: u64,
+    pending: VecDeque<T>,
+    /// Events dropped because `pending` was full (the oldest goes).
+    overflowed: u64,
 }
 
 impl<T: RosMessage> Limited<T> {
     fn open(node: &RosNode, t: &crate::ros2::Ros2Topic) -> Result<Self> {
         let publisher = node.publisher::<T>(&t.topic, t.qos()).with_context(|| format!("the ROS 2 topic {}", t.topic))?;
-        Ok(Self { publisher, period_ns: (1e9 / t.max_rate_hz) as u64, last_ns: None, sent: 0 })
+        Ok(Self { publisher, slots: Slots::new(t.max_rate_hz), sent: 0, pending: VecDeque::new(), overflowed: 0 })
     }
 
-    /// Whether a message may go now (it must then be sent).
     fn due(&mut self, now_ns: u64) -> bool {
-        if self.last_ns.is_some_and(|last| now_ns < last + self.period_ns) {
-            return false;
-        }
-        self.last_ns = Some(now_ns);
-        true
+        self.slots.due(now_ns)
     }
 
     fn send(&mut self, m: &T) -> Result<()> {
         self.publisher.publish(m)?;
         self.sent += 1;
         Ok(())
+    }
+
+    /// Queues an event (at most `keep` wait; when full, the oldest is dropped and counted)
+    /// and sends what is due.
+    fn offer(&mut self, m: T, keep: usize, now_ns: u64) -> Result<()> {
+        if self.pending.len() >= keep {
+            self.pending.pop_front();
+            self.overflowed += 1;
+            tracing::warn!(topic = %self.publisher.topic().name, overflowed = self.overflowed, "more events than the topic's rate sends: dropped the oldest waiting");
+        }
+        self.pending.push_back(m);
+        self.flush(now_ns)
+    }
+
+    /// Sends the waiting events that are due.
+    fn flush(&mut self, now_ns: u64) -> Result<()> {
+        while !self.pending.is_empty() && self.due(now_ns) {
+            let m = self.pending.pop_front().expect("checked");
+            self.send(&m)?;
+        }
+        Ok(())
+    }
+}
+
+/// The send slots of a rate limit: one every `period_ns`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Slots {
+    period_ns: u64,
+    next_ns: u64,
+}
+
+impl Slots {
+    pub fn new(max_rate_hz: f64) -> Self {
+        Self { period_ns: (1e9 / max_rate_hz) as u64, next_ns: 0 }
+    }
+
+    /// Whether a message may go now (it must then be sent). The slots keep the average rate:
+    /// a 30 Hz stream under a 10 Hz limit goes at 10 Hz, not at every third frame's 7.5 Hz;
+    /// after a pause the next message goes at once.
+    pub fn due(&mut self, now_ns: u64) -> bool {
+        if now_ns < self.next_ns {
+            return false;
+        }
+        let late = now_ns - self.next_ns >= self.period_ns;
+        self.next_ns = if late { now_ns.saturating_add(self.period_ns) } else { self.next_ns + self.period_ns };
+        true
     }
 }
 
@@ -151,7 +197,8 @@ impl Sender {
             data,
         };
         self.image.as_mut().expect("checked").send(&image)?;
-        if let Some(p) = self.camera_info.as_mut() {
+        // The camera info at most at its own rate, each with the stamp of the image it goes with.
+        if let Some(p) = due(&mut self.camera_info, now) {
             let [fx, fy, cx, cy] = f.intrinsics;
             let info = ros::CameraInfo {
                 header,
@@ -170,14 +217,18 @@ impl Sender {
         Ok(())
     }
 
+    /// The newest candidates wait for their slot (an older set waiting is replaced: RViz shows
+    /// the newest plan).
     fn on_candidates(&mut self, c: &GraspCandidates, now: u64) -> Result<()> {
-        let Some(p) = due(&mut self.markers, now) else { return Ok(()) };
+        let Some(p) = self.markers.as_mut() else { return Ok(()) };
         let header = Header { stamp: ros_time(c.header.stamp_ns), frame_id: self.base_frame.clone() };
-        p.send(&candidate_markers(c, &header, self.config.max_markers))
+        p.pending.clear();
+        p.offer(candidate_markers(c, &header, self.config.max_markers), 1, now)
     }
 
     fn on_outcome(&mut self, o: &GraspOutcome, now: u64) -> Result<()> {
-        let Some(p) = due(&mut self.outcome, now) else { return Ok(()) };
+        let Some(p) = self.outcome.as_mut() else { return Ok(()) };
+        let keep = self.config.out.grasp_outcome.as_ref().map_or(1, |t| t.depth as usize);
         let t = transform(&o.grasp_in_base);
         let m = ros::GraspOutcome {
             header: Header { stamp: ros_time(o.header.stamp_ns), frame_id: self.base_frame.clone() },
@@ -192,7 +243,8 @@ impl Sender {
                 orientation: t.rotation,
             },
         };
-        p.send(&m)
+        // Every outcome goes (they are events): those beyond the rate wait for their slot.
+        p.offer(m, keep, now)
     }
 
     /// Everything waiting on the bus; true when something came.
@@ -217,6 +269,9 @@ impl Sender {
             busy = true;
             let o = *o;
             self.on_outcome(&o, now)?;
+        }
+        for p in [self.markers.as_mut().map(|p| p.flush(now)), self.outcome.as_mut().map(|p| p.flush(now))].into_iter().flatten() {
+            p?;
         }
         Ok(busy)
     }
@@ -341,5 +396,46 @@ impl Node for Ros2Node {
     fn stop(&mut self, _ctx: &NodeContext, _telemetry: &Telemetry) -> Result<()> {
         self.sender.report();
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_slots_keep_the_average_rate() {
+        let ms = 1_000_000u64;
+        // 30 Hz into 10 Hz for 10 s: 100 go, not 75.
+        let mut s = Slots::new(10.0);
+        let sent = (0..300u64).filter(|&i| s.due(i * 33_333_333)).count();
+        assert!((99..=101).contains(&sent), "{sent}");
+        // 1 kHz into 50 Hz for 2 s: 100.
+        let mut s = Slots::new(50.0);
+        assert_eq!((0..2000u64).filter(|&i| s.due(i * ms)).count(), 100);
+        // After a pause, the next goes at once, and no burst follows.
+        let mut s = Slots::new(10.0);
+        assert!(s.due(0) && !s.due(50 * ms) && s.due(5_000 * ms) && !s.due(5_050 * ms) && s.due(5_100 * ms));
+    }
+
+    #[test]
+    fn candidates_become_a_deleteall_and_one_arrow_each_the_chosen_first() {
+        let mut c = condex_msgs::boxed_zeroed::<GraspCandidates>();
+        c.count = 3;
+        for k in 0..3 {
+            c.grasp_in_base[k] = Pose::from_isometry(&nalgebra::Isometry3::translation(0.5, 0.0, 0.1));
+            c.quality[k] = 1.0 - 0.5 * k as f32;
+        }
+        let header = Header { stamp: Time::default(), frame_id: "base".into() };
+        let m = candidate_markers(&c, &header, 2);
+        assert_eq!(m.markers.len(), 3, "DELETEALL and the best two");
+        assert_eq!(m.markers[0].action, Marker::DELETEALL);
+        let arrow = &m.markers[1];
+        assert_eq!(arrow.type_, Marker::ARROW);
+        // The arrow ends at the grasp point and comes 8 cm along the approach (the TCP's z).
+        assert_eq!((arrow.points[1].x, arrow.points[1].z), (0.5, 0.1));
+        assert!((arrow.points[0].z - 0.02).abs() < 1e-12, "{:?}", arrow.points[0]);
+        assert_eq!(arrow.color.b, 1.0, "the chosen grasp is blue");
+        assert_eq!((m.markers[2].color.r, m.markers[2].color.g), (0.5, 0.5));
     }
 }
