@@ -90,6 +90,10 @@ pub struct BridgeConfig {
     pub into_cell: Vec<InTopic>,
     #[serde(default)]
     pub auth: Option<AuthConfig>,
+    /// TLS with mutual authentication (`[tls]`): every endpoint is then `tls/HOST:PORT`, and
+    /// only peers with a certificate of the lab's CA connect. Absent: plain TCP.
+    #[serde(default)]
+    pub tls: Option<condex_link::TlsConfig>,
 }
 
 /// The message types a topic carries (the bridge forwards typed, validated messages).
@@ -148,13 +152,11 @@ impl BridgeConfig {
         }
         for (name, list) in [("listen", &self.listen), ("connect", &self.connect)] {
             for (i, e) in list.iter().enumerate() {
-                if !(e.starts_with("tcp/") || e.starts_with("tls/") || e.starts_with("quic/")) {
-                    return Err(field(
-                        &format!("{name}[{i}]"),
-                        format!("{e:?} is not a zenoh endpoint (tcp/HOST:PORT, tls/..., quic/...)"),
-                    ));
-                }
+                condex_link::check_endpoint(e, self.tls.is_some()).map_err(|m| field(&format!("{name}[{i}]"), m))?;
             }
+        }
+        if let Some(t) = &self.tls {
+            t.validate("tls").map_err(|e| BridgeError::Config { path: path.to_owned(), message: e.to_string() })?;
         }
         let t = topics;
         let commands = [t.grasp_command.as_str(), t.estop.as_str()];
@@ -246,6 +248,12 @@ impl BridgeConfig {
         set("scouting/gossip/enabled", "false".into())?;
         set("listen/endpoints", serde_json::to_string(&self.listen).expect("strings"))?;
         set("connect/endpoints", serde_json::to_string(&self.connect).expect("strings"))?;
+        let link = |e: condex_link::LinkError| BridgeError::Zenoh(format!("config: {e}"));
+        condex_link::cap_message_size(&mut c).map_err(link)?;
+        if let Some(t) = &self.tls {
+            t.apply(&mut c).map_err(link)?;
+        }
+        let mut set = |k: &str, v: String| c.insert_json5(k, &v).map_err(|e| BridgeError::Zenoh(format!("config {k}: {e}")));
         if let Some(a) = &self.auth {
             set("transport/auth/usrpwd/user", serde_json::to_string(&a.user).expect("a string"))?;
             set("transport/auth/usrpwd/password", serde_json::to_string(&a.password).expect("a string"))?;

@@ -85,6 +85,10 @@ pub struct Ros2Config {
     pub listen: Vec<String>,
     #[serde(default = "default_connect_timeout_s")]
     pub connect_timeout_s: f64,
+    /// TLS with mutual authentication to the router (`[ros2.tls]`; the endpoints are then
+    /// `tls/HOST:PORT`): absent, plain TCP.
+    #[serde(default)]
+    pub tls: Option<condex_link::TlsConfig>,
     /// The TF frames condex names: the TCP and the depth camera's optical frame (the base is
     /// the robot model's base link). Names of condex's own, so they never clash with a
     /// robot_state_publisher's or a camera driver's frames.
@@ -145,6 +149,7 @@ impl Ros2Config {
             connect: self.connect.clone(),
             listen: self.listen.clone(),
             connect_timeout: Duration::from_secs_f64(self.connect_timeout_s),
+            tls: self.tls.clone(),
         }
     }
 
@@ -171,11 +176,11 @@ impl Ros2Config {
         }
         for (name, list) in [("connect", &self.connect), ("listen", &self.listen)] {
             for (i, e) in list.iter().enumerate() {
-                // The zenoh in this build speaks TCP only (the workspace's `transport_tcp`).
-                if !e.starts_with("tcp/") {
-                    bail!("field `ros2.{name}[{i}]`: {e:?} is not a TCP zenoh endpoint (tcp/HOST:PORT; this build has no TLS or QUIC)");
-                }
+                condex_link::check_endpoint(e, self.tls.is_some()).map_err(|m| anyhow::anyhow!("field `ros2.{name}[{i}]`: {m}"))?;
             }
+        }
+        if let Some(t) = &self.tls {
+            t.validate("ros2.tls")?;
         }
         if !(self.connect_timeout_s.is_finite() && (0.1..=600.0).contains(&self.connect_timeout_s)) {
             bail!("field `ros2.connect_timeout_s`: {} is not in [0.1, 600]", self.connect_timeout_s);

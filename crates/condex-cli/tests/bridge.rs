@@ -125,3 +125,109 @@ fn telemetry_goes_out_and_only_authenticated_commands_come_in() {
     assert!(status.success(), "{}", log_text());
     assert!(log_text().contains("bridge counts"), "{}", log_text());
 }
+
+/// A peer on `endpoint` with `tls` (or plain TCP), as the bridge's own session would be.
+fn tls_peer(endpoint: &str, tls: Option<&condex_link::TlsConfig>) -> zenoh::Result<zenoh::Session> {
+    let mut c = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", "\"peer\"".to_string()),
+        ("scouting/multicast/enabled", "false".into()),
+        ("scouting/gossip/enabled", "false".into()),
+        ("listen/endpoints", "[]".into()),
+        ("connect/endpoints", format!("[{endpoint:?}]")),
+        ("connect/timeout_ms", "2000".into()),
+        ("connect/exit_on_failure", "true".into()),
+    ] {
+        c.insert_json5(k, &v).unwrap();
+    }
+    if let Some(t) = tls {
+        t.apply(&mut c).unwrap();
+    }
+    zenoh::open(c).wait()
+}
+
+#[test]
+fn with_tls_only_a_peer_with_a_certificate_of_the_labs_ca_gets_telemetry() {
+    let ns = format!("it-bridge-tls-{}", std::process::id());
+    let cell_id = format!("tls{}", std::process::id());
+    let dir = common::test_log_dir("bridge-tls");
+    let certs = tempfile::tempdir().unwrap();
+    let other = tempfile::tempdir().unwrap();
+    for (d, names) in [(certs.path(), &["cell", "planner"][..]), (other.path(), &["intruder"][..])] {
+        let status =
+            std::process::Command::new("bash").arg(common::repo("scripts/certs/make-lab-certs.sh")).arg(d).args(names).status().unwrap();
+        assert!(status.success());
+    }
+    let ca = certs.path().join("ca.pem");
+    let tls_of = |d: &std::path::Path, name: &str| condex_link::TlsConfig {
+        root_ca_certificate: ca.clone(),
+        certificate: d.join(format!("{name}.pem")),
+        private_key: d.join(format!("{name}.key")),
+    };
+    let port = free_port();
+    let endpoint = format!("tls/localhost:{port}");
+    let t = tls_of(certs.path(), "cell");
+    let config = format!(
+        "cell_id = \"{cell_id}\"\nmode = \"peer\"\nlisten = [\"{endpoint}\"]\nconnect = []\nmulticast_scouting = false\n\
+         [[out]]\ntopic = \"arm/state\"\nmax_rate_hz = 50.0\n\
+         [tls]\nroot_ca_certificate = {:?}\ncertificate = {:?}\nprivate_key = {:?}\n",
+        t.root_ca_certificate, t.certificate, t.private_key
+    );
+    std::fs::write(dir.join("bridge.toml"), &config).unwrap();
+    // A plaintext listener beside TLS is refused by the config check, naming the field.
+    std::fs::write(
+        dir.join("bridge-plain.toml"),
+        config.replace(&format!("listen = [\"{endpoint}\"]"), &format!("listen = [\"{endpoint}\", \"tcp/127.0.0.1:{port}\"]")),
+    )
+    .unwrap();
+    let out = common::condex(&["node", "bridge", "--namespace", &ns, "--bridge", dir.join("bridge-plain.toml").to_str().unwrap()]);
+    let text = common::text(&out);
+    assert!(!out.status.success() && text.contains("listen[1]") && text.contains("plaintext"), "{text}");
+
+    let log = std::fs::File::create(dir.join("bridge.log")).unwrap();
+    let mut node = common::command()
+        .args(["node", "bridge", "--namespace", &ns, "--bridge"])
+        .arg(dir.join("bridge.toml"))
+        .env("RUST_LOG", "info")
+        .stdout(log.try_clone().unwrap())
+        .stderr(log)
+        .stdin(Stdio::null())
+        .spawn()
+        .unwrap();
+    let log_text = || std::fs::read_to_string(dir.join("bridge.log")).unwrap_or_default();
+    let bus = Bus::open("test", &ns).unwrap();
+    let topics = Topics::default();
+    let heartbeat = bus.subscriber::<condex_msgs::Heartbeat>(&topics.heartbeat).unwrap();
+    wait_for("the bridge's heartbeat", Duration::from_secs(60), || heartbeat.receive().unwrap().map(|_| ()));
+    let mut arm = bus.publisher::<ArmState>(&topics.arm_state, "panda_link0").unwrap();
+    let key = format!("condex/{cell_id}/arm/state");
+    let mut gets = |session: &zenoh::Session, within: Duration| {
+        let sub = session.declare_subscriber(&key).wait().unwrap();
+        common::try_wait_for(within, || {
+            arm.send_with(|m| {
+                m.q[3] = -2.0;
+                m.tcp_in_base = Pose::IDENTITY;
+            })
+            .unwrap();
+            std::thread::sleep(Duration::from_millis(20));
+            sub.try_recv().unwrap().map(|_| ())
+        })
+        .is_some()
+    };
+    let planner = tls_peer(&endpoint, Some(&tls_of(certs.path(), "planner"))).expect("the lab's certificate connects");
+    let started = std::time::Instant::now();
+    assert!(gets(&planner, Duration::from_secs(30)), "a peer with the lab's certificate gets the telemetry\n{}", log_text());
+    eprintln!("telemetry over TLS after {:?}", started.elapsed());
+    for (what, session) in [
+        ("another CA's certificate", tls_peer(&endpoint, Some(&tls_of(other.path(), "intruder")))),
+        ("plain TCP", tls_peer(&format!("tcp/localhost:{port}"), None)),
+    ] {
+        if let Ok(s) = session {
+            assert!(!gets(&s, Duration::from_secs(3)), "{what}: got the telemetry");
+        }
+    }
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(node.id() as i32, libc::SIGTERM) };
+    let status = common::try_wait_for(Duration::from_secs(20), || node.try_wait().unwrap()).expect("the bridge stops on SIGTERM");
+    assert!(status.success(), "{}", log_text());
+}

@@ -60,6 +60,8 @@ pub struct Connection {
     pub listen: Vec<String>,
     /// How long opening waits for the router before it is an error.
     pub connect_timeout: Duration,
+    /// TLS with mutual authentication (`tls/` endpoints); `None`: plain TCP.
+    pub tls: Option<condex_link::TlsConfig>,
 }
 
 impl Default for Connection {
@@ -69,6 +71,7 @@ impl Default for Connection {
             connect: vec!["tcp/localhost:7447".into()],
             listen: vec!["tcp/localhost:0".into()],
             connect_timeout: Duration::from_secs(5),
+            tls: None,
         }
     }
 }
@@ -94,6 +97,11 @@ impl Connection {
         set("connect/exit_on_failure", "true".into())?;
         set("scouting/multicast/enabled", "false".into())?;
         set("scouting/gossip/enabled", "true".into())?;
+        let link = |e: condex_link::LinkError| RosError::Config { key: "transport/link".into(), message: e.to_string() };
+        condex_link::cap_message_size(&mut c).map_err(link)?;
+        if let Some(t) = &self.tls {
+            t.apply(&mut c).map_err(link)?;
+        }
         Ok(c)
     }
 }

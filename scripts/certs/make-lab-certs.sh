@@ -1,0 +1,69 @@
+#!/usr/bin/env bash
+# A lab's certificates for condex's TLS links (the zenoh bridge and the ROS 2 link), with
+# openssl: one CA for the lab, and a certificate signed by it for each machine.
+#
+#   scripts/certs/make-lab-certs.sh DIR [NAME[:HOST,...]]...
+#
+# DIR/ca.pem and DIR/ca.key: the lab's CA (made once; kept if present). Keep ca.key off the
+# robot PC: it signs every machine's certificate. For each NAME: DIR/NAME.pem and
+# DIR/NAME.key, valid for 825 days, for the host names and IP addresses given (default:
+# localhost and 127.0.0.1). A peer connecting to `tls/HOST:PORT` checks that HOST is one of
+# them. Example: make-lab-certs.sh certs cell0:robot-pc.lab,10.0.0.5 planner:gpu.lab
+#
+# `--expired NAME` makes NAME's certificate already expired (for tests).
+set -euo pipefail
+dir=${1:?usage: make-lab-certs.sh DIR [NAME[:HOST,...]]... [--expired NAME]}
+shift
+mkdir -p "$dir"
+cd "$dir"
+expired=""
+names=()
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --expired) expired=${2:?--expired NAME}; names+=("$2"); shift 2 ;;
+    *) names+=("$1"); shift ;;
+  esac
+done
+if [ ! -f ca.pem ]; then
+  openssl req -x509 -newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes -keyout ca.key -out ca.pem \
+    -days 3650 -subj "/CN=condex lab CA" 2>/dev/null
+  chmod 600 ca.key
+fi
+cat > .ca.cnf <<'CNF'
+[ ca ]
+default_ca = lab
+[ lab ]
+dir = .
+database = .ca-index.txt
+new_certs_dir = .
+serial = .ca-serial
+default_md = sha256
+policy = any
+copy_extensions = copy
+unique_subject = no
+[ any ]
+commonName = supplied
+CNF
+[ -f .ca-index.txt ] || touch .ca-index.txt
+[ -f .ca-serial ] || openssl rand -hex 8 > .ca-serial
+for spec in "${names[@]}"; do
+  name=${spec%%:*}
+  hosts="localhost,127.0.0.1"
+  [ "$spec" != "$name" ] && hosts=${spec#*:}
+  san=""
+  IFS=, read -ra parts <<< "$hosts"
+  for h in "${parts[@]}"; do
+    if [[ $h =~ ^[0-9.]+$ || $h == *:* ]]; then san+="IP:$h,"; else san+="DNS:$h,"; fi
+  done
+  openssl req -newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes -keyout "$name.key" -out "$name.csr" \
+    -subj "/CN=$name" -addext "subjectAltName=${san%,}" 2>/dev/null
+  if [ "$name" = "$expired" ]; then
+    dates=(-startdate 20200101000000Z -enddate 20200102000000Z)
+  else
+    dates=(-days 825)
+  fi
+  openssl ca -batch -notext -config .ca.cnf -cert ca.pem -keyfile ca.key -in "$name.csr" -out "$name.pem" "${dates[@]}" 2>/dev/null
+  rm -f "$name.csr"
+  chmod 600 "$name.key"
+  echo "$dir/$name.pem ($hosts), key $dir/$name.key"
+done
