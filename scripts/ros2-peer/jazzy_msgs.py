@@ -10,6 +10,17 @@ from rosbags.typesys.base import Nodetype
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 
+# The types condex speaks (and every type they use).
+TYPES = [
+    "std_msgs/msg/String",
+    "sensor_msgs/msg/JointState",
+    "sensor_msgs/msg/Image",
+    "sensor_msgs/msg/CameraInfo",
+    "tf2_msgs/msg/TFMessage",
+    "visualization_msgs/msg/MarkerArray",
+    "trajectory_msgs/msg/JointTrajectory",
+]
+
 
 def type_text(name: str, package: str) -> str:
     pkg, _, short = name.split("/")

@@ -27,18 +27,9 @@ import numpy as np
 from rosbags.typesys import get_types_from_msg
 import zenoh
 
-from jazzy_msgs import STORE, write_msgs
+from jazzy_msgs import STORE, TYPES, write_msgs
 
 MSG_DIR = Path(tempfile.mkdtemp(prefix="ros2-peer-msgs-"))
-TYPES = [
-    "std_msgs/msg/String",
-    "sensor_msgs/msg/JointState",
-    "sensor_msgs/msg/Image",
-    "sensor_msgs/msg/CameraInfo",
-    "tf2_msgs/msg/TFMessage",
-    "visualization_msgs/msg/MarkerArray",
-    "trajectory_msgs/msg/JointTrajectory",
-]
 write_msgs(MSG_DIR, TYPES)
 
 import zenoh_ros2_sdk  # noqa: E402  (after the definitions exist)

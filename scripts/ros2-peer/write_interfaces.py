@@ -10,17 +10,8 @@ is written by hand.
 import sys
 from pathlib import Path
 
-from jazzy_msgs import STORE, write_msgs
+from jazzy_msgs import STORE, TYPES, write_msgs
 
-TYPES = [
-    "std_msgs/msg/String",
-    "sensor_msgs/msg/JointState",
-    "sensor_msgs/msg/Image",
-    "sensor_msgs/msg/CameraInfo",
-    "tf2_msgs/msg/TFMessage",
-    "visualization_msgs/msg/MarkerArray",
-    "trajectory_msgs/msg/JointTrajectory",
-]
 
 
 def main() -> None:

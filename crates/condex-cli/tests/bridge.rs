@@ -30,6 +30,28 @@ fn peer(endpoint: &str, credentials: Option<(&str, &str)>) -> zenoh::Result<zeno
     zenoh::open(c).wait()
 }
 
+/// `condex node bridge` on `dir/bridge.toml`, its output in `dir/bridge.log`.
+fn spawn_bridge(ns: &str, dir: &std::path::Path) -> std::process::Child {
+    let log = std::fs::File::create(dir.join("bridge.log")).unwrap();
+    common::command()
+        .args(["node", "bridge", "--namespace", ns, "--bridge"])
+        .arg(dir.join("bridge.toml"))
+        .env("RUST_LOG", "info")
+        .stdout(log.try_clone().unwrap())
+        .stderr(log)
+        .stdin(Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+/// SIGTERM, and a clean exit within 20 s.
+fn stop_bridge(node: &mut std::process::Child, dir: &std::path::Path) {
+    // SAFETY: kill(2) on our own child.
+    unsafe { libc::kill(node.id() as i32, libc::SIGTERM) };
+    let status = common::try_wait_for(Duration::from_secs(20), || node.try_wait().unwrap()).expect("the bridge stops on SIGTERM");
+    assert!(status.success(), "{}", std::fs::read_to_string(dir.join("bridge.log")).unwrap_or_default());
+}
+
 fn command(grasp_id: u64) -> Box<GraspCommand> {
     let mut c = condex_msgs::boxed_zeroed::<GraspCommand>();
     c.grasp_id = grasp_id;
@@ -56,16 +78,7 @@ fn telemetry_goes_out_and_only_authenticated_commands_come_in() {
         dir.join("users.txt")
     );
     std::fs::write(dir.join("bridge.toml"), config).unwrap();
-    let log = std::fs::File::create(dir.join("bridge.log")).unwrap();
-    let mut node = common::command()
-        .args(["node", "bridge", "--namespace", &ns, "--bridge"])
-        .arg(dir.join("bridge.toml"))
-        .env("RUST_LOG", "info")
-        .stdout(log.try_clone().unwrap())
-        .stderr(log)
-        .stdin(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut node = spawn_bridge(&ns, &dir);
     let log_text = || std::fs::read_to_string(dir.join("bridge.log")).unwrap_or_default();
     let bus = Bus::open("test", &ns).unwrap();
     let topics = Topics::default();
@@ -119,10 +132,7 @@ fn telemetry_goes_out_and_only_authenticated_commands_come_in() {
     });
     assert!(log_text().contains("layout version"), "the version mismatch is named:\n{}", log_text());
 
-    // SAFETY: kill(2) on our own child.
-    unsafe { libc::kill(node.id() as i32, libc::SIGTERM) };
-    let status = common::try_wait_for(Duration::from_secs(20), || node.try_wait().unwrap()).expect("the bridge stops on SIGTERM");
-    assert!(status.success(), "{}", log_text());
+    stop_bridge(&mut node, &dir);
     assert!(log_text().contains("bridge counts"), "{}", log_text());
 }
 
@@ -184,16 +194,7 @@ fn with_tls_only_a_peer_with_a_certificate_of_the_labs_ca_gets_telemetry() {
     let text = common::text(&out);
     assert!(!out.status.success() && text.contains("listen[1]") && text.contains("plaintext"), "{text}");
 
-    let log = std::fs::File::create(dir.join("bridge.log")).unwrap();
-    let mut node = common::command()
-        .args(["node", "bridge", "--namespace", &ns, "--bridge"])
-        .arg(dir.join("bridge.toml"))
-        .env("RUST_LOG", "info")
-        .stdout(log.try_clone().unwrap())
-        .stderr(log)
-        .stdin(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut node = spawn_bridge(&ns, &dir);
     let log_text = || std::fs::read_to_string(dir.join("bridge.log")).unwrap_or_default();
     let bus = Bus::open("test", &ns).unwrap();
     let topics = Topics::default();
@@ -226,8 +227,5 @@ fn with_tls_only_a_peer_with_a_certificate_of_the_labs_ca_gets_telemetry() {
             assert!(!gets(&s, Duration::from_secs(3)), "{what}: got the telemetry");
         }
     }
-    // SAFETY: kill(2) on our own child.
-    unsafe { libc::kill(node.id() as i32, libc::SIGTERM) };
-    let status = common::try_wait_for(Duration::from_secs(20), || node.try_wait().unwrap()).expect("the bridge stops on SIGTERM");
-    assert!(status.success(), "{}", log_text());
+    stop_bridge(&mut node, &dir);
 }

@@ -99,7 +99,7 @@ impl Summary {
             if len > (footer - at - 9) as u64 {
                 break;
             }
-            match mcap::parse_record(op, &buf[at + 9..at + 9 + len as usize]) {
+            match parse_record(op, &buf[at + 9..at + 9 + len as usize]) {
                 Ok(Record::Schema { header, data }) => {
                     summary.schemas.insert(header.id, (header, data.into_owned()));
                 }
@@ -189,7 +189,7 @@ fn chunk_records<'c>(header: &mcap::records::ChunkHeader, compressed: &[u8], scr
             return Err(format!("a record of {len} bytes at byte {at} runs past the chunk's end"));
         }
         let body = &data[start..start + len as usize];
-        records.push(mcap::parse_record(op, body).map_err(|e| format!("record (opcode {op:#04x}) at byte {at} does not parse: {e}"))?);
+        records.push(parse_record(op, body).map_err(|e| format!("record (opcode {op:#04x}) at byte {at} does not parse: {e}"))?);
         at = start + len as usize;
     }
     Ok(records)
@@ -251,7 +251,7 @@ pub fn walk(path: &Path, mut visit: impl FnMut(Event<'_>) -> ControlFlow<()>) ->
             // Opcode 0 is reserved: zeros where records should be (a torn write, a power loss).
             return damage(offset, "zeros where a record should start (opcode 0x00 is reserved)".into());
         }
-        let record = match mcap::parse_record(op, body) {
+        let record = match parse_record(op, body) {
             Ok(r) => r,
             // A chunk whose own header is damaged (its length still fits the file): skipped
             // like one whose data is.
@@ -516,4 +516,36 @@ pub fn recover(input: &Path, out: &Path) -> Result<Recovered, RecordError> {
     writer.finish().map_err(|e| RecordError::write(out, e))?;
     drop(writer);
     Ok(Recovered { out: out.to_owned(), messages, damage: end.err(), skipped })
+}
+
+/// `mcap::parse_record`, with the attachment records it would panic on refused first: mcap
+/// 0.26 slices an attachment's body up to 4 bytes before its end without checking that its
+/// header and length fit (found by `fuzz/run.sh mcap`).
+fn parse_record(op: u8, body: &[u8]) -> Result<mcap::records::Record<'_>, ParseError> {
+    if op == mcap::records::op::ATTACHMENT && !attachment_fits(body) {
+        return Err(ParseError::ShortAttachment(body.len()));
+    }
+    mcap::parse_record(op, body).map_err(ParseError::Mcap)
+}
+
+#[derive(Debug, thiserror::Error)]
+enum ParseError {
+    #[error(transparent)]
+    Mcap(mcap::McapError),
+    #[error("an attachment record of {0} bytes cannot hold its header, data length and CRC")]
+    ShortAttachment(usize),
+}
+
+/// Whether an attachment's header (two u64 times, two length-prefixed strings), its data
+/// length and its CRC fit in `body`.
+fn attachment_fits(body: &[u8]) -> bool {
+    let mut pos = 16usize;
+    for _ in 0..2 {
+        let Some(len) = body.get(pos..pos + 4).map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")) as usize) else { return false };
+        pos = match pos.checked_add(4 + len) {
+            Some(p) => p,
+            None => return false,
+        };
+    }
+    pos.checked_add(8 + 4).is_some_and(|end| end <= body.len())
 }
