@@ -12,6 +12,20 @@
 #
 # `--expired NAME` makes NAME's certificate already expired (for tests).
 set -euo pipefail
+# Keys are readable by their owner alone from the moment they are written.
+umask 077
+# Runs a command quietly; on failure, shows what it said and stops.
+quiet() {
+  local err
+  err=$(mktemp)
+  if ! "$@" 2>"$err" >/dev/null; then
+    echo "make-lab-certs.sh: $1 failed:" >&2
+    cat "$err" >&2
+    rm -f "$err"
+    exit 1
+  fi
+  rm -f "$err"
+}
 dir=${1:?usage: make-lab-certs.sh DIR [NAME[:HOST,...]]... [--expired NAME]}
 shift
 mkdir -p "$dir"
@@ -25,9 +39,13 @@ while [ $# -gt 0 ]; do
   esac
 done
 if [ ! -f ca.pem ]; then
-  openssl req -x509 -newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes -keyout ca.key -out ca.pem \
-    -days 3650 -subj "/CN=condex lab CA" 2>/dev/null
-  chmod 600 ca.key
+  quiet openssl req -x509 -newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes -keyout ca.key -out ca.pem \
+    -days 3650 -subj "/CN=condex lab CA" \
+    -addext "basicConstraints=critical,CA:TRUE" -addext "keyUsage=critical,keyCertSign,cRLSign"
+  chmod 644 ca.pem
+elif [ ! -f ca.key ]; then
+  echo "make-lab-certs.sh: $dir/ca.pem is here but not ca.key: sign on the machine that keeps the CA's key" >&2
+  exit 1
 fi
 cat > .ca.cnf <<'CNF'
 [ ca ]
@@ -35,7 +53,7 @@ default_ca = lab
 [ lab ]
 dir = .
 database = .ca-index.txt
-new_certs_dir = .
+new_certs_dir = .issued
 serial = .ca-serial
 default_md = sha256
 policy = any
@@ -44,26 +62,35 @@ unique_subject = no
 [ any ]
 commonName = supplied
 CNF
+mkdir -p .issued
 [ -f .ca-index.txt ] || touch .ca-index.txt
 [ -f .ca-serial ] || openssl rand -hex 8 > .ca-serial
 for spec in "${names[@]}"; do
   name=${spec%%:*}
+  if [[ ! $name =~ ^[A-Za-z0-9][A-Za-z0-9_.-]*$ ]]; then
+    echo "make-lab-certs.sh: $name: a name is letters, digits, '.', '_' and '-'" >&2
+    exit 1
+  fi
   hosts="localhost,127.0.0.1"
   [ "$spec" != "$name" ] && hosts=${spec#*:}
+  if [ -z "$hosts" ]; then
+    echo "make-lab-certs.sh: $spec: give the host names or addresses after ':'" >&2
+    exit 1
+  fi
   san=""
   IFS=, read -ra parts <<< "$hosts"
   for h in "${parts[@]}"; do
     if [[ $h =~ ^[0-9.]+$ || $h == *:* ]]; then san+="IP:$h,"; else san+="DNS:$h,"; fi
   done
-  openssl req -newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes -keyout "$name.key" -out "$name.csr" \
-    -subj "/CN=$name" -addext "subjectAltName=${san%,}" 2>/dev/null
+  quiet openssl req -newkey ec -pkeyopt ec_paramgen_curve:P-256 -nodes -keyout "$name.key" -out "$name.csr" \
+    -subj "/CN=$name" -addext "subjectAltName=${san%,}"
   if [ "$name" = "$expired" ]; then
     dates=(-startdate 20200101000000Z -enddate 20200102000000Z)
   else
     dates=(-days 825)
   fi
-  openssl ca -batch -notext -config .ca.cnf -cert ca.pem -keyfile ca.key -in "$name.csr" -out "$name.pem" "${dates[@]}" 2>/dev/null
+  quiet openssl ca -batch -notext -config .ca.cnf -cert ca.pem -keyfile ca.key -in "$name.csr" -out "$name.pem" "${dates[@]}"
   rm -f "$name.csr"
-  chmod 600 "$name.key"
+  chmod 644 "$name.pem"
   echo "$dir/$name.pem ($hosts), key $dir/$name.key"
 done

@@ -83,6 +83,9 @@ def router(args) -> None:
 
 
 def graph(args) -> None:
+    """`ros2 node list`, `ros2 topic list` and `ros2 topic info --verbose` through the SDK's graph
+    queries, repeated until `--node` is seen with every topic it lists answered (each query is a
+    liveliness query of its own, and on a loaded machine one may miss a token another saw)."""
     session = ZenohSession.get_instance("127.0.0.1", args.port)
     deadline = time.monotonic() + args.timeout
     while True:
@@ -93,18 +96,22 @@ def graph(args) -> None:
                 if r.ok is not None
             }
         )
-        if args.node in nodes or time.monotonic() > deadline:
+        topics = get_topic_names_and_types(domain_id=args.domain, router_port=args.port, timeout=1.0)
+        info = {}
+        for name, _ in topics:
+            t = get_topic_info(name, domain_id=args.domain, router_port=args.port, timeout=1.0, verbose=True)
+            if t is None:
+                info = None
+                break
+            info[name] = [
+                {"node": p.node_name, "namespace": p.node_namespace, "type": p.topic_type, "hash": p.type_hash, "qos": p.qos}
+                for p in t.publishers
+            ]
+        listed = {name for name, _ in topics}
+        if (args.node in nodes and info is not None and listed.issuperset(args.expect_topic)) or time.monotonic() > deadline:
             break
         time.sleep(0.2)
-    topics = get_topic_names_and_types(domain_id=args.domain, router_port=args.port, timeout=1.0)
-    info = {}
-    for name, _ in topics:
-        t = get_topic_info(name, domain_id=args.domain, router_port=args.port, timeout=1.0, verbose=True)
-        info[name] = [
-            {"node": p.node_name, "namespace": p.node_namespace, "type": p.topic_type, "hash": p.type_hash, "qos": p.qos}
-            for p in t.publishers
-        ]
-    emit(event="graph", nodes=nodes, topics=topics, publishers=info)
+    emit(event="graph", nodes=nodes, topics=topics, publishers=info or {})
 
 
 def listen(args) -> None:
@@ -253,6 +260,7 @@ def main() -> None:
         s.add_argument("--domain", type=int, default=0)
         if name == "graph":
             s.add_argument("--node", required=True)
+            s.add_argument("--expect-topic", action="append", default=[], help="wait until this topic is listed too")
             s.add_argument("--timeout", type=float, default=10.0)
         if name in ("listen", "garbage"):
             s.add_argument("--topic", required=True)

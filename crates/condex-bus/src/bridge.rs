@@ -157,6 +157,14 @@ impl BridgeConfig {
         }
         if let Some(t) = &self.tls {
             t.validate("tls").map_err(|e| BridgeError::Config { path: path.to_owned(), message: e.to_string() })?;
+            // A scouted peer is dialed, and a dialing TLS side trusts the public web CAs besides
+            // the lab's (zenoh 1.10's TLS client): with TLS, peers are the configured ones only.
+            if self.multicast_scouting {
+                return Err(field(
+                    "multicast_scouting",
+                    "with [tls] the bridge connects only to its configured endpoints: set it false".into(),
+                ));
+            }
         }
         let t = topics;
         let commands = [t.grasp_command.as_str(), t.estop.as_str()];

@@ -181,6 +181,14 @@ impl Ros2Config {
         }
         if let Some(t) = &self.tls {
             t.validate("ros2.tls")?;
+            // A peer dials the peers the router tells it of, and a dialing TLS side trusts the
+            // public web CAs besides the lab's (zenoh 1.10's TLS client): with TLS, the link
+            // goes through the configured router alone.
+            if self.mode != ModeConfig::Client {
+                bail!(
+                    "field `ros2.mode`: with [ros2.tls] give \"client\" (everything through the configured router, which checks every peer's certificate)"
+                );
+            }
         }
         if !(self.connect_timeout_s.is_finite() && (0.1..=600.0).contains(&self.connect_timeout_s)) {
             bail!("field `ros2.connect_timeout_s`: {} is not in [0.1, 600]", self.connect_timeout_s);
@@ -335,6 +343,32 @@ mod tests {
             let e = c.validate().unwrap_err().to_string();
             assert!(e.contains(field), "{field}: {e}");
         }
+    }
+
+    #[test]
+    fn with_tls_the_endpoints_are_tls_and_the_link_goes_through_the_router() {
+        let dir = tempfile::tempdir().unwrap();
+        let pem = |name: &str, kind: &str| {
+            let p = dir.path().join(name);
+            std::fs::write(&p, format!("-----BEGIN {kind}-----\nMIIB\n-----END {kind}-----\n")).unwrap();
+            p
+        };
+        let mut c = CellConfig::load(Some(&repo("config/ros2.toml"))).unwrap().ros2.unwrap();
+        c.tls = Some(condex_link::TlsConfig {
+            root_ca_certificate: pem("ca.pem", "CERTIFICATE"),
+            certificate: pem("cell.pem", "CERTIFICATE"),
+            private_key: pem("cell.key", "PRIVATE KEY"),
+        });
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("ros2.connect[0]") && e.contains("plaintext"), "{e}");
+        c.connect = vec!["tls/robot.lab:7447".into()];
+        c.listen = vec![];
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("ros2.mode") && e.contains("client"), "{e}");
+        c.mode = ModeConfig::Client;
+        c.validate().unwrap();
+        c.connect = vec!["tls/robot.lab:7447#enable_mtls=false".into()];
+        assert!(c.validate().unwrap_err().to_string().contains("override"));
     }
 
     #[test]

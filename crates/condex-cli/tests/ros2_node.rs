@@ -52,7 +52,14 @@ fn the_cells_topics_reach_a_ros2_peer_that_finds_and_decodes_them() {
     let mut outcome = bus.publisher::<GraspOutcome>(&t.grasp_outcome, "panda_link0").unwrap();
     let node = common::NodeProcess::spawn_with("ros2", &ns, &logs, &["--config", cfg.to_str().unwrap()]);
 
-    let mut graph = Peer::spawn(&py, &["graph", "--port", &port.to_string(), "--node", "condex", "--timeout", "30"]);
+    let port_s = port.to_string();
+    let mut args = vec!["graph", "--port", &port_s, "--node", "condex", "--timeout", "30"];
+    for t in
+        ["/joint_states", "/tf", "/condex/depth/image", "/condex/depth/camera_info", "/condex/grasp_candidates", "/condex/grasp_outcome"]
+    {
+        args.extend(["--expect-topic", t]);
+    }
+    let mut graph = Peer::spawn(&py, &args);
     let g = graph.wait_for("graph", Duration::from_secs(40));
     assert!(g["nodes"].as_array().unwrap().iter().any(|n| n == "condex"), "ros2 node list: {g}\nthe node's log:\n{}", node.log_text());
     for (topic, ty) in [

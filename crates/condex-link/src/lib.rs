@@ -6,7 +6,8 @@
 //!   signed; a connecting side also checks the listener's host name against its certificate.
 //!   `scripts/certs/make-lab-certs.sh` makes a lab's CA and certificates.
 //! - [`check_endpoint`]: with TLS configured, only `tls/` endpoints (a plaintext listener
-//!   would let any peer in beside it); without, only `tcp/`.
+//!   would let any peer in beside it), and TLS the only transport the session opens, for
+//!   learned locators too ([`tls_only`]); without, only `tcp/`. Nothing may follow HOST:PORT.
 //! - [`MAX_MESSAGE_BYTES`]: zenoh reassembles fragmented messages up to 1 GiB by default; the
 //!   links cap it at what their largest message needs.
 
@@ -76,20 +77,43 @@ impl TlsConfig {
             let key = format!("transport/link/tls/{k}");
             c.insert_json5(&key, v).map_err(|e| LinkError::Zenoh { key: key.clone(), message: e.to_string() })?;
         }
-        Ok(())
+        tls_only(c)
     }
 }
 
-/// An endpoint of a link: `tls/HOST:PORT` with TLS, `tcp/HOST:PORT` without; the error says
-/// what is wrong (the caller names the field).
+/// An endpoint of a link: `tls/HOST:PORT` with TLS, `tcp/HOST:PORT` without, nothing after
+/// the port (zenoh reads `#...` after an endpoint as settings that override the session's:
+/// `#enable_mtls=false` would turn the client check off). The error says what is wrong (the
+/// caller names the field).
 pub fn check_endpoint(endpoint: &str, tls: bool) -> Result<(), String> {
-    match (tls, endpoint.split_once('/')) {
-        (true, Some(("tls", rest))) | (false, Some(("tcp", rest))) if rest.contains(':') => Ok(()),
-        (true, _) => Err(format!(
-            "{endpoint:?}: with TLS configured every endpoint is tls/HOST:PORT (a plaintext endpoint would let peers in without a certificate)"
-        )),
-        (false, _) => Err(format!("{endpoint:?} is not tcp/HOST:PORT (tls/HOST:PORT needs a [tls] section)")),
+    let want = if tls { "tls" } else { "tcp" };
+    let address = match endpoint.split_once('/') {
+        Some((proto, rest)) if proto == want => rest,
+        _ if tls => {
+            return Err(format!(
+                "{endpoint:?}: with TLS configured every endpoint is tls/HOST:PORT (a plaintext endpoint would let peers in without a certificate)"
+            ));
+        }
+        _ => return Err(format!("{endpoint:?} is not tcp/HOST:PORT (tls/HOST:PORT needs a [tls] section)")),
+    };
+    if address.contains(['#', '?', '/']) {
+        return Err(format!("{endpoint:?}: nothing may follow HOST:PORT (zenoh reads `#...` as settings that override the link's)"));
     }
+    let port_ok = |p: &str| p.parse::<u16>().is_ok();
+    let ok = match address.rsplit_once(':') {
+        // [v6]:port, or host:port
+        Some((host, port)) if host.starts_with('[') => host.len() > 2 && host.ends_with(']') && port_ok(port),
+        Some((host, port)) => !host.is_empty() && !host.contains(':') && port_ok(port),
+        None => false,
+    };
+    if ok { Ok(()) } else { Err(format!("{endpoint:?}: not {want}/HOST:PORT (a host, and a port of 0 to 65535)")) }
+}
+
+/// With TLS, the only transport a session may open, for its configured endpoints and for
+/// any locator it learns of (scouting, gossip): no plaintext link beside the TLS ones.
+pub fn tls_only(c: &mut zenoh::Config) -> Result<(), LinkError> {
+    let key = "transport/link/protocols";
+    c.insert_json5(key, "[\"tls\"]").map_err(|e| LinkError::Zenoh { key: key.into(), message: e.to_string() })
 }
 
 /// Caps the messages a session reassembles at [`MAX_MESSAGE_BYTES`].
@@ -109,6 +133,11 @@ mod tests {
         assert!(check_endpoint("tcp/127.0.0.1:7447", true).unwrap_err().contains("plaintext"));
         assert!(check_endpoint("tls/localhost:7447", false).unwrap_err().contains("[tls]"));
         assert!(check_endpoint("quic/localhost:7447", false).is_err() && check_endpoint("tcp/", false).is_err());
+        assert!(check_endpoint("tls/0.0.0.0:7447#enable_mtls=false", true).unwrap_err().contains("override"));
+        for bad in ["tls/:7447", "tls/localhost:", "tls/localhost:99999", "tls/a:b:7447"] {
+            assert!(check_endpoint(bad, true).is_err(), "{bad}");
+        }
+        assert!(check_endpoint("tls/[::1]:7447", true).is_ok() && check_endpoint("tcp/10.0.0.5:0", false).is_ok());
     }
 
     #[test]

@@ -25,7 +25,9 @@ fn condex_topics_are_discovered_and_decode_with_rosbags() {
     let mut tf = node.publisher::<TfMessage>("/tf", Qos::reliable(100)).unwrap();
     let _markers = node.publisher::<MarkerArray>("grasp_candidates", Qos::reliable(1)).unwrap();
 
-    let mut graph = Peer::spawn(&py, &["graph", "--port", &port.to_string(), "--node", "condex"]);
+    let port_s = port.to_string();
+    let expect = ["--expect-topic", "/joint_states", "--expect-topic", "/tf", "--expect-topic", "/grasp_candidates"];
+    let mut graph = Peer::spawn(&py, &[&["graph", "--port", &port_s, "--node", "condex"][..], &expect].concat());
     let g = graph.wait_for("graph", Duration::from_secs(30));
     assert!(g["nodes"].as_array().unwrap().iter().any(|n| n == "condex"), "ros2 node list: {g}");
     let topics: Vec<(String, String)> =

@@ -44,12 +44,13 @@ fn nodes_with_the_labs_certificates_talk_through_a_tls_router_and_others_cannot_
     tls(lab.path(), &ca, "router").apply(&mut c).unwrap();
     let _router = zenoh::open(c).wait().unwrap();
 
+    // Client mode, as [ros2.tls] requires: everything through the router.
     let connection = |t: TlsConfig| Connection {
+        mode: condex_ros2::Mode::Client,
         connect: vec![format!("tls/localhost:{port}")],
-        listen: vec!["tls/localhost:0".into()],
+        listen: Vec::new(),
         connect_timeout: Duration::from_secs(3),
         tls: Some(t),
-        ..Default::default()
     };
     let cell = RosNode::open(&connection(tls(lab.path(), &ca, "cell")), NodeInfo::new(0, "/", "condex").unwrap()).unwrap();
     let viewer = RosNode::open(&connection(tls(lab.path(), &ca, "viewer")), NodeInfo::new(0, "/", "viewer").unwrap()).unwrap();
