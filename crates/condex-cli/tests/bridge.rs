@@ -30,10 +30,11 @@ fn peer(endpoint: &str, credentials: Option<(&str, &str)>) -> zenoh::Result<zeno
     zenoh::open(c).wait()
 }
 
-/// `condex node bridge` on `dir/bridge.toml`, its output in `dir/bridge.log`.
-fn spawn_bridge(ns: &str, dir: &std::path::Path) -> std::process::Child {
+/// `condex node bridge` on `dir/bridge.toml`, its output in `dir/bridge.log`, once its
+/// heartbeat is on the bus (returned with it).
+fn spawn_bridge(ns: &str, dir: &std::path::Path) -> (std::process::Child, Bus) {
     let log = std::fs::File::create(dir.join("bridge.log")).unwrap();
-    common::command()
+    let node = common::command()
         .args(["node", "bridge", "--namespace", ns, "--bridge"])
         .arg(dir.join("bridge.toml"))
         .env("RUST_LOG", "info")
@@ -41,7 +42,11 @@ fn spawn_bridge(ns: &str, dir: &std::path::Path) -> std::process::Child {
         .stderr(log)
         .stdin(Stdio::null())
         .spawn()
-        .unwrap()
+        .unwrap();
+    let bus = Bus::open("test", ns).unwrap();
+    let heartbeat = bus.subscriber::<condex_msgs::Heartbeat>(&Topics::default().heartbeat).unwrap();
+    wait_for("the bridge's heartbeat", Duration::from_secs(60), || heartbeat.receive().unwrap().map(|_| ()));
+    (node, bus)
 }
 
 /// SIGTERM, and a clean exit within 20 s.
@@ -78,12 +83,9 @@ fn telemetry_goes_out_and_only_authenticated_commands_come_in() {
         dir.join("users.txt")
     );
     std::fs::write(dir.join("bridge.toml"), config).unwrap();
-    let mut node = spawn_bridge(&ns, &dir);
+    let (mut node, bus) = spawn_bridge(&ns, &dir);
     let log_text = || std::fs::read_to_string(dir.join("bridge.log")).unwrap_or_default();
-    let bus = Bus::open("test", &ns).unwrap();
     let topics = Topics::default();
-    let heartbeat = bus.subscriber::<condex_msgs::Heartbeat>(&topics.heartbeat).unwrap();
-    wait_for("the bridge's heartbeat", Duration::from_secs(60), || heartbeat.receive().unwrap().map(|_| ()));
     let mut arm = bus.publisher::<ArmState>(&topics.arm_state, "panda_link0").unwrap();
     let commands = bus.subscriber::<GraspCommand>(&topics.grasp_command).unwrap();
 
@@ -194,12 +196,9 @@ fn with_tls_only_a_peer_with_a_certificate_of_the_labs_ca_gets_telemetry() {
     let text = common::text(&out);
     assert!(!out.status.success() && text.contains("listen[1]") && text.contains("plaintext"), "{text}");
 
-    let mut node = spawn_bridge(&ns, &dir);
+    let (mut node, bus) = spawn_bridge(&ns, &dir);
     let log_text = || std::fs::read_to_string(dir.join("bridge.log")).unwrap_or_default();
-    let bus = Bus::open("test", &ns).unwrap();
     let topics = Topics::default();
-    let heartbeat = bus.subscriber::<condex_msgs::Heartbeat>(&topics.heartbeat).unwrap();
-    wait_for("the bridge's heartbeat", Duration::from_secs(60), || heartbeat.receive().unwrap().map(|_| ()));
     let mut arm = bus.publisher::<ArmState>(&topics.arm_state, "panda_link0").unwrap();
     let key = format!("condex/{cell_id}/arm/state");
     let mut gets = |session: &zenoh::Session, within: Duration| {
