@@ -52,11 +52,12 @@ impl Realtime {
     }
 }
 
-/// The FCI version a model's controller speaks.
-pub fn fci_version(model: RobotModel) -> FciVersion {
+/// The FCI version a model's controller speaks (`None`: the model is no Franka).
+pub fn fci_version(model: RobotModel) -> Option<FciVersion> {
     match model {
-        RobotModel::Fr3 => FciVersion::V10,
-        RobotModel::Panda => FciVersion::V5,
+        RobotModel::Fr3 => Some(FciVersion::V10),
+        RobotModel::Panda => Some(FciVersion::V5),
+        RobotModel::Ur5e => None,
     }
 }
 
@@ -69,7 +70,10 @@ pub fn device_name(model: RobotModel, host: &str) -> String {
 /// speaking exactly the FCI version of `model`. Every failure is one line that says what to do.
 pub fn connect(host: &str, model: RobotModel, realtime: Realtime) -> Result<Robot, HwError> {
     let device = device_name(model, host);
-    let options = RobotOptions::new(realtime.config()).with_version(VersionPolicy::Exact(fci_version(model)));
+    let Some(version) = fci_version(model) else {
+        return Err(HwError::Device { device, message: format!("robot.model = \"{model}\" is no Franka (panda or fr3)") });
+    };
+    let options = RobotOptions::new(realtime.config()).with_version(VersionPolicy::Exact(version));
     Robot::with_options(host, options).map_err(|e| connect_error(&device, host, model, e))
 }
 

@@ -88,13 +88,15 @@ pub(crate) struct RevoluteJoint {
     pub(crate) axis: Unit<Vector3<f64>>,
 }
 
-/// A serial 7-DoF arm: kinematic chain, limits and home posture. Build it with
+/// A serial arm of 7 revolute joints (or 6, see [`Robot::dof`]): kinematic chain, limits and home posture. Build it with
 /// [`Robot::panda`] or [`Robot::load`] (see [`crate::urdf`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Robot {
     pub(crate) name: String,
     pub(crate) source_name: String,
     pub(crate) joint_names: Vec<String>,
+    /// The revolute joints the model has: 7, or 6 for an arm whose seventh slot is held at 0.
+    pub(crate) dof: usize,
     pub(crate) base_link: String,
     pub(crate) flange_link: String,
     pub(crate) tcp_link: String,
@@ -275,9 +277,16 @@ impl Robot {
         &self.source_name
     }
 
-    /// Names of the seven revolute joints, base first.
+    /// Names of the model's revolute joints ([`Robot::dof`] of them), base first.
     pub fn joint_names(&self) -> &[String] {
         &self.joint_names
+    }
+
+    /// How many revolute joints the model has: [`DOF`], or 6 for a six-joint arm, whose
+    /// seventh slot in every [`Joints`] array is held at 0 (a zero position range) and never
+    /// moves the TCP.
+    pub fn dof(&self) -> usize {
+        self.dof
     }
 
     /// Names of the base, flange and TCP links.
@@ -346,7 +355,8 @@ impl Robot {
         let base_from_tcp = base_from_joint * self.joint7_from_flange * self.flange_from_tcp;
         let tcp_in_base = base_from_tcp.translation.vector;
         let mut jacobian = Jacobian::zeros();
-        for i in 0..DOF {
+        // A six-joint arm's seventh slot moves nothing: its column stays zero.
+        for i in 0..self.dof {
             let linear = axes_in_base[i].cross(&(tcp_in_base - origins_in_base[i]));
             jacobian.fixed_view_mut::<3, 1>(0, i).copy_from(&linear);
             jacobian.fixed_view_mut::<3, 1>(3, i).copy_from(&axes_in_base[i]);
@@ -498,7 +508,7 @@ impl Robot {
     ) -> SVector<f64, DOF> {
         let limits = &self.limits;
         let pull_gain = if closeness >= 0.1 { options.nullspace_gain * closeness } else { 0.0 };
-        let mut locked = [false; DOF];
+        let mut locked: [bool; DOF] = std::array::from_fn(|i| i >= self.dof);
         let mut dq = SVector::<f64, DOF>::zeros();
         for _ in 0..=DOF {
             let mut jac = *jacobian;

@@ -1,7 +1,7 @@
 //! Reading the arm from URDF.
 //!
 //! The model is the serial chain of joints from a base link to a TCP link; it must contain
-//! exactly [`DOF`] revolute joints, and any number of fixed joints (folded into the
+//! [`DOF`] revolute joints (or [`MIN_DOF`]: a six-joint arm, see [`Robot::dof`]), and any number of fixed joints (folded into the
 //! neighbouring transforms). Joints off the chain (fingers, sensors) may be of any type and are
 //! ignored. Besides standard URDF (`<joint type>`, `<origin xyz rpy>` in the URDF roll-pitch-yaw
 //! convention, `<axis xyz>` defaulting to x, `<parent link>`, `<child link>`,
@@ -14,7 +14,7 @@
 //! - at robot level, optional: `<condex:chain base="LINK" flange="LINK" tcp="LINK"/>`, which links
 //!   are the base, flange and TCP frames (default: the root link, the child of the last
 //!   revolute joint, and the only leaf link);
-//! - at robot level, optional: `<condex:home positions="q1 ... q7"/>`, the preferred posture in
+//! - at robot level, optional: `<condex:home positions="q1 ... qN"/>` (one per revolute joint), the preferred posture in
 //!   rad (default: the middle of each joint range).
 //!
 //! Every error names the file, the line, the element and the attribute at fault.
@@ -38,6 +38,13 @@ pub const PANDA_URDF: &str = include_str!("../../../config/robots/panda.urdf");
 pub const FR3_URDF: &str = include_str!("../../../config/robots/fr3.urdf");
 
 /// XML namespace of the condex extension elements.
+/// The UR5e model with a Robotiq 2F-85's TCP (`config/robots/ur5e.urdf`).
+pub const UR5E_URDF: &str = include_str!("../../../config/robots/ur5e.urdf");
+
+/// The fewest revolute joints a model may have: a six-joint arm fills [`DOF`]'s seventh slot
+/// with a joint held at 0 ([`Robot::dof`]).
+pub const MIN_DOF: usize = 6;
+
 pub const CONDEX_NAMESPACE: &str = "urn:condex:motion";
 
 impl Robot {
@@ -59,6 +66,16 @@ impl Robot {
         match Robot::from_urdf_str(FR3_URDF, "embedded config/robots/fr3.urdf") {
             Ok(robot) => robot,
             Err(e) => unreachable!("the embedded FR3 URDF is invalid: {e}"),
+        }
+    }
+
+    /// The Universal Robots UR5e with a Robotiq 2F-85's TCP, from the embedded
+    /// `config/robots/ur5e.urdf` (see [`UR5E_URDF`]): six joints ([`Robot::dof`]).
+    pub fn ur5e() -> Robot {
+        // The embedded model is part of this crate and covered by its tests; it cannot fail.
+        match Robot::from_urdf_str(UR5E_URDF, "embedded config/robots/ur5e.urdf") {
+            Ok(robot) => robot,
+            Err(e) => unreachable!("the embedded UR5e URDF is invalid: {e}"),
         }
     }
 
@@ -84,7 +101,7 @@ impl Robot {
 }
 
 /// One of the robot models shipped with this crate, as named in configuration files
-/// (`"panda"`, `"fr3"`).
+/// (`"panda"`, `"fr3"`, `"ur5e"`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum RobotModel {
@@ -93,17 +110,20 @@ pub enum RobotModel {
     Panda,
     /// The Franka Research 3 ([`Robot::fr3`], [`FR3_URDF`]).
     Fr3,
+    /// The Universal Robots UR5e with a Robotiq 2F-85 ([`Robot::ur5e`], [`UR5E_URDF`]).
+    Ur5e,
 }
 
 impl RobotModel {
     /// Every shipped model, in declaration order.
-    pub const ALL: [RobotModel; 2] = [RobotModel::Panda, RobotModel::Fr3];
+    pub const ALL: [RobotModel; 3] = [RobotModel::Panda, RobotModel::Fr3, RobotModel::Ur5e];
 
     /// The model, parsed from its embedded URDF.
     pub fn robot(self) -> Robot {
         match self {
             RobotModel::Panda => Robot::panda(),
             RobotModel::Fr3 => Robot::fr3(),
+            RobotModel::Ur5e => Robot::ur5e(),
         }
     }
 
@@ -112,6 +132,7 @@ impl RobotModel {
         match self {
             RobotModel::Panda => "panda",
             RobotModel::Fr3 => "fr3",
+            RobotModel::Ur5e => "ur5e",
         }
     }
 
@@ -121,6 +142,7 @@ impl RobotModel {
         match self {
             RobotModel::Panda => "panda_hand",
             RobotModel::Fr3 => "fr3_hand",
+            RobotModel::Ur5e => "gripper_base",
         }
     }
 
@@ -129,6 +151,7 @@ impl RobotModel {
         match self {
             RobotModel::Panda => PANDA_URDF,
             RobotModel::Fr3 => FR3_URDF,
+            RobotModel::Ur5e => UR5E_URDF,
         }
     }
 }
@@ -149,7 +172,7 @@ impl FromStr for RobotModel {
         let text = text.trim();
         RobotModel::ALL.into_iter().find(|model| model.name().eq_ignore_ascii_case(text)).ok_or_else(|| MotionError::InvalidInput {
             what: "robot model".to_owned(),
-            message: format!("\"{text}\" is not a shipped robot model (known: panda, fr3)"),
+            message: format!("\"{text}\" is not a shipped robot model (known: panda, fr3, ur5e)"),
         })
     }
 }
@@ -220,6 +243,24 @@ impl<'a, 'input> Parser<'a, 'input> {
             *value = self.number(node, element, attribute, part)?;
         }
         Ok(values)
+    }
+
+    /// `<condex:home positions>`: one number per revolute joint; a six-joint arm's seventh
+    /// slot is 0.
+    fn home_positions(&self, node: Node<'a, 'input>, dof: usize, text: &str) -> Result<Joints, MotionError> {
+        let parts: Vec<&str> = text.split_whitespace().collect();
+        if parts.len() != dof {
+            return Err(self.error(
+                node,
+                "<condex:home> attribute `positions`",
+                format!("\"{text}\" has {} numbers; write exactly {dof}, one per revolute joint, separated by spaces", parts.len()),
+            ));
+        }
+        let mut home = [0.0; DOF];
+        for (value, part) in home.iter_mut().zip(parts) {
+            *value = self.number(node, "<condex:home>", "positions", part)?;
+        }
+        Ok(home)
     }
 
     fn optional_numbers<const N: usize>(
@@ -353,21 +394,22 @@ impl<'a, 'input> Parser<'a, 'input> {
                 joint7_from_flange = Some(pending);
             }
         }
-        if revolute.len() != DOF {
+        if !(MIN_DOF..=DOF).contains(&revolute.len()) {
             return Err(self.error(
                 root,
                 format!("<robot name=\"{name}\">"),
                 format!(
-                    "the chain from \"{base_link}\" to \"{tcp_link}\" has {} revolute joints; this crate drives exactly {DOF}",
+                    "the chain from \"{base_link}\" to \"{tcp_link}\" has {} revolute joints; this crate drives {MIN_DOF} or {DOF}",
                     revolute.len()
                 ),
             ));
         }
+        let dof = revolute.len();
         let joint7_from_flange = match joint7_from_flange {
             Some(t) => t,
             None if flange_link.is_none() => {
                 // Default flange: the child of the last revolute joint.
-                flange_link = Some(revolute[DOF - 1].1.child.clone());
+                flange_link = Some(revolute[dof - 1].1.child.clone());
                 Isometry3::identity()
             }
             None => {
@@ -400,11 +442,18 @@ impl<'a, 'input> Parser<'a, 'input> {
             limits.acceleration[i] = acceleration;
             limits.jerk[i] = jerk;
         }
+        // A six-joint arm's seventh slot: held at 0 by a zero position range, with the last
+        // joint's rates (positive, so a trajectory planner takes it; it never moves).
+        for i in dof..DOF {
+            limits.velocity[i] = limits.velocity[dof - 1];
+            limits.acceleration[i] = limits.acceleration[dof - 1];
+            limits.jerk[i] = limits.jerk[dof - 1];
+        }
 
         let home: Joints = match home_node {
             Some(node) => {
                 let text = self.required_attribute(node, "<condex:home>", "positions")?;
-                let home = self.numbers::<DOF>(node, "<condex:home>", "positions", text)?;
+                let home = self.home_positions(node, dof, text)?;
                 if let Some(i) = (0..DOF).find(|&i| !(limits.position_min[i]..=limits.position_max[i]).contains(&home[i])) {
                     return Err(self.error(
                         node,
@@ -423,7 +472,10 @@ impl<'a, 'input> Parser<'a, 'input> {
             None => std::array::from_fn(|i| 0.5 * (limits.position_min[i] + limits.position_max[i])),
         };
 
-        let joints_array: [RevoluteJoint; DOF] = std::array::from_fn(|i| revolute[i].0.clone());
+        let joints_array: [RevoluteJoint; DOF] = std::array::from_fn(|i| match revolute.get(i) {
+            Some((joint, _)) => joint.clone(),
+            None => RevoluteJoint { parent_from_joint: Isometry3::identity(), axis: Vector3::z_axis() },
+        });
         let shoulder_in_base = Point3::from(joints_array[0].parent_from_joint.translation.vector);
         let max_reach_m = joints_array[1..].iter().map(|j| j.parent_from_joint.translation.vector.norm()).sum::<f64>()
             + joint7_from_flange.translation.vector.norm()
@@ -433,6 +485,7 @@ impl<'a, 'input> Parser<'a, 'input> {
             name,
             source_name: self.file.to_owned(),
             joint_names: revolute.iter().map(|(_, d)| d.name.clone()).collect(),
+            dof,
             base_link,
             flange_link,
             tcp_link,

@@ -173,7 +173,7 @@ struct Config {
 
 #[test]
 fn robot_model_names_parse_display_and_serde() {
-    assert_eq!(RobotModel::ALL, [RobotModel::Panda, RobotModel::Fr3]);
+    assert_eq!(RobotModel::ALL, [RobotModel::Panda, RobotModel::Fr3, RobotModel::Ur5e]);
     for model in RobotModel::ALL {
         assert_eq!(model.name().parse::<RobotModel>().expect("own name parses"), model);
         assert_eq!(model.to_string(), model.name());

@@ -101,10 +101,14 @@ fn not_xml_reports_the_line() {
 
 #[test]
 fn wrong_chain_shapes_are_errors() {
-    // Six revolute joints.
-    let text = edited(r#"<joint name="panda_joint7" type="revolute">"#, r#"<joint name="panda_joint7" type="fixed">"#);
-    let (_, _, _, message) = urdf_error(&text);
-    assert!(message.contains("6 revolute joints") && message.contains("exactly 7"), "{message}");
+    // Five revolute joints.
+    let six = edited(r#"<joint name="panda_joint7" type="revolute">"#, r#"<joint name="panda_joint7" type="fixed">"#);
+    let five = six.replace(r#"<joint name="panda_joint6" type="revolute">"#, r#"<joint name="panda_joint6" type="fixed">"#);
+    let (_, _, _, message) = urdf_error(&five);
+    assert!(message.contains("5 revolute joints") && message.contains("6 or 7"), "{message}");
+    // Six revolute joints are a six-joint arm, whose home then has one number too many.
+    let (_, _, element, message) = urdf_error(&six);
+    assert!(element.contains("<condex:home>") && message.contains("exactly 6"), "{element}: {message}");
     // A prismatic joint on the chain.
     let text = edited(r#"<joint name="panda_joint7" type="revolute">"#, r#"<joint name="panda_joint7" type="prismatic">"#);
     let (_, _, element, message) = urdf_error(&text);

@@ -38,6 +38,7 @@ pub const INTERFACES: &[(&str, &str)] = &[
     interface!("std_msgs/msg/ColorRGBA"),
     interface!("std_msgs/msg/Header"),
     interface!("std_msgs/msg/String"),
+    interface!("std_msgs/msg/Float64"),
     interface!("tf2_msgs/msg/TFMessage"),
     interface!("trajectory_msgs/msg/JointTrajectory"),
     interface!("trajectory_msgs/msg/JointTrajectoryPoint"),
@@ -248,6 +249,7 @@ mod tests {
     fn hashes_match_jazzy() {
         for (name, hash) in [
             ("std_msgs/msg/String", "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18"),
+            ("std_msgs/msg/Float64", "RIHS01_705ba9c3d1a09df43737eb67095534de36fd426c0587779bda2bc51fe790182a"),
             ("std_msgs/msg/Header", "RIHS01_f49fb3ae2cf070f793645ff749683ac6b06203e41c891e17701b1cb597ce6a01"),
             ("sensor_msgs/msg/JointState", "RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e"),
             ("sensor_msgs/msg/Image", "RIHS01_d31d41a9a4c4bc8eae9be757b0beed306564f7526c88ea6a4588fb9582527d47"),

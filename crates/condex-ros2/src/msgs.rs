@@ -119,6 +119,13 @@ pub struct StringMsg {
 }
 message!(StringMsg, "std_msgs/msg/String" { data: string });
 
+/// `std_msgs/msg/Float64` (a UR's speed scaling, in percent).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Float64Msg {
+    pub data: f64,
+}
+message!(Float64Msg, "std_msgs/msg/Float64" { data: f64 });
+
 /// `std_msgs/msg/ColorRGBA`, each channel 0..1.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct ColorRgba {
