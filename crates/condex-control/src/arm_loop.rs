@@ -102,18 +102,18 @@ pub struct Report {
 
 /// The grasp commands seen recently, to attach their crops to outcomes.
 #[derive(Default)]
-struct RecentCommands {
+pub(crate) struct RecentCommands {
     commands: Vec<GraspCommand>,
 }
 
 impl RecentCommands {
-    fn push(&mut self, c: GraspCommand) {
+    pub(crate) fn push(&mut self, c: GraspCommand) {
         if self.commands.len() >= 16 {
             self.commands.remove(0);
         }
         self.commands.push(c);
     }
-    fn get(&self, grasp_id: u64) -> Option<&GraspCommand> {
+    pub(crate) fn get(&self, grasp_id: u64) -> Option<&GraspCommand> {
         self.commands.iter().rev().find(|c| c.grasp_id == grasp_id)
     }
 }
@@ -382,17 +382,28 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
     }
 
     fn outcome(&mut self, grasp_id: u64, gripper: Option<GripperReading>) -> Outcome {
-        let max_rotation_rad = self.config.max_in_hand_rotation_deg.to_radians();
-        let success = gripper.is_some_and(|g| grasp_held(&g, self.config.min_grasp_width_m, max_rotation_rad));
-        if gripper.is_some_and(|g| g.in_hand_rotation_rad.is_none()) && !self.warned_no_rotation {
-            self.warned_no_rotation = true;
-            tracing::warn!(
-                "the gripper does not sense in-hand rotation: outcomes are judged by the finger width alone (arm_control.max_in_hand_rotation_deg is not checked)"
-            );
-        }
-        tracing::info!(grasp_id, success, "grasp outcome after the lift (gripper {:?})", gripper);
-        Outcome { grasp_id, success, gripper, command: self.recent.get(grasp_id).copied() }
+        judge_outcome(grasp_id, gripper, &self.config, &self.recent, &mut self.warned_no_rotation)
     }
+}
+
+/// The outcome of the grasp whose lift just ended, judged on the gripper's reading.
+pub(crate) fn judge_outcome(
+    grasp_id: u64,
+    gripper: Option<GripperReading>,
+    config: &ArmControlConfig,
+    recent: &RecentCommands,
+    warned_no_rotation: &mut bool,
+) -> Outcome {
+    let max_rotation_rad = config.max_in_hand_rotation_deg.to_radians();
+    let success = gripper.is_some_and(|g| grasp_held(&g, config.min_grasp_width_m, max_rotation_rad));
+    if gripper.is_some_and(|g| g.in_hand_rotation_rad.is_none()) && !*warned_no_rotation {
+        *warned_no_rotation = true;
+        tracing::warn!(
+            "the gripper does not sense in-hand rotation: outcomes are judged by the finger width alone (arm_control.max_in_hand_rotation_deg is not checked)"
+        );
+    }
+    tracing::info!(grasp_id, success, "grasp outcome after the lift (gripper {:?})", gripper);
+    Outcome { grasp_id, success, gripper, command: recent.get(grasp_id).copied() }
 }
 
 #[cfg(test)]

@@ -114,6 +114,28 @@ impl Motion {
         }
     }
 
+    /// Fills `m` with the `k`-th of the motion's consecutive chunks (samples `k *`
+    /// [`SETPOINT_CHUNK`] on), for an arm that takes the whole motion before it starts
+    /// ([`condex_hw::TrajectoryArm`]); `last` set on the final one. False once `k` is past it.
+    pub fn write_whole_chunk(&self, k: usize, m: &mut JointSetpoints) -> bool {
+        let i0 = k * SETPOINT_CHUNK;
+        if i0 >= self.samples.len() {
+            return false;
+        }
+        let end = (i0 + SETPOINT_CHUNK).min(self.samples.len());
+        m.grasp_id = self.grasp_id;
+        m.t0_ns = self.t0_ns + i0 as u64 * self.dt_ns;
+        m.dt_ns = self.dt_ns as u32;
+        m.count = (end - i0) as u32;
+        for (i, (p, s)) in self.samples[i0..end].iter().enumerate() {
+            m.phase[i] = phase_code(*p);
+            m.q[i] = s.q;
+            m.dq[i] = s.dq;
+        }
+        m.last = (end == self.samples.len()) as u8;
+        true
+    }
+
     /// Fills `m` with the chunk due at `now_ns`: from the backlog to `lookahead` samples ahead,
     /// at most [`SETPOINT_CHUNK`]; `last` set on the chunk that ends the motion.
     pub fn write_chunk(&self, now_ns: u64, lookahead: usize, m: &mut JointSetpoints) {

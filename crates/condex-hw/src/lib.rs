@@ -4,6 +4,10 @@
 //! this one (`condex-hw-sim` today: the simulated arm, gripper and camera), picked by the
 //! `[hardware]` section of the cell config, and nothing above this crate names one.
 //!
+//! An arm whose own controller follows whole motions (a ROS 2 `joint_trajectory_controller`)
+//! implements [`TrajectoryArm`] instead of [`Arm`]: the cell checks each planned motion against
+//! every limit, sends it once, and watches the arm follow it.
+//!
 //! A backend implements the traits for its device and reports its failures as [`HwError`]s
 //! that name the device. On a real robot the robot's state stream can pace the control loop
 //! ([`Arm::paces_loop`]); the loop's limit enforcer is still the last step before
@@ -11,7 +15,7 @@
 
 pub mod rt;
 
-use condex_motion::{Joints, LimitScale};
+use condex_motion::{JointSample, Joints, LimitScale};
 use condex_msgs::{GripperAction, GripperCommand};
 
 /// A backend's failure: which device, and what went wrong.
@@ -127,6 +131,40 @@ pub trait Arm {
     /// at rest with nothing to follow for a moment, and the next command starts a new one.
     fn holds_itself(&self) -> bool {
         false
+    }
+}
+
+/// An arm whose own controller executes whole motions (a ROS 2 `joint_trajectory_controller`:
+/// its 1 kHz loop is the controller's). The caller checks every motion against the robot's
+/// limits before [`TrajectoryArm::execute`], and watches the arm's readings follow it.
+pub trait TrajectoryArm {
+    /// The newest joint reading, if one arrived since start (`None` until the arm reports).
+    fn read(&mut self) -> Result<Option<JointReading>, HwError>;
+    /// Starts `motion` now: one sample every `dt_s`, the first the arm's present state, every
+    /// sample within the limits. It replaces any motion the controller still follows.
+    fn execute(&mut self, motion: &[JointSample], dt_s: f64) -> Result<(), HwError>;
+    /// Stops the arm: it comes to rest at `hold_q` (the braking position) `within_s` from now.
+    fn stop(&mut self, hold_q: &Joints, within_s: f64) -> Result<(), HwError>;
+    /// How fast the controller plays the motion against its plan: 1 for a plain controller,
+    /// the speed scaling of a UR's scaled controller (0 while the robot is paused). The caller
+    /// advances its place on the motion by it.
+    fn progress_rate(&mut self) -> f64 {
+        1.0
+    }
+}
+
+impl<T: TrajectoryArm + ?Sized> TrajectoryArm for Box<T> {
+    fn read(&mut self) -> Result<Option<JointReading>, HwError> {
+        (**self).read()
+    }
+    fn execute(&mut self, motion: &[JointSample], dt_s: f64) -> Result<(), HwError> {
+        (**self).execute(motion, dt_s)
+    }
+    fn stop(&mut self, hold_q: &Joints, within_s: f64) -> Result<(), HwError> {
+        (**self).stop(hold_q, within_s)
+    }
+    fn progress_rate(&mut self) -> f64 {
+        (**self).progress_rate()
     }
 }
 
