@@ -46,6 +46,26 @@ pub enum ArmBackend {
     /// A Franka FR3 or Panda over FCI (`condex-hw-franka`), at `[hardware.franka]`; the
     /// model is `robot.model`.
     Franka,
+    /// An arm through its ROS 2 driver's `joint_trajectory_controller` (`condex-hw-ros2`:
+    /// ur_robot_driver's scaled one by default), at `[hardware.ros2_arm]`, on the ROS 2 system
+    /// of `[ros2]`: the controller runs the 1 kHz loop and takes each motion whole.
+    Ros2,
+}
+
+impl ArmBackend {
+    /// Whether the arm's own controller takes each motion whole ([`condex_hw::TrajectoryArm`])
+    /// instead of a setpoint each cycle.
+    pub fn takes_whole_motions(self) -> bool {
+        self == ArmBackend::Ros2
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ArmBackend::Sim => "sim",
+            ArmBackend::Franka => "franka",
+            ArmBackend::Ros2 => "ros2",
+        }
+    }
 }
 
 /// The gripper's backend.
@@ -101,6 +121,10 @@ pub struct HardwareConfig {
     /// The ROS 2 camera driver's topics, for `camera = "ros2"` (absent: realsense2_camera's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ros2_camera: Option<crate::ros2::Ros2CameraConfig>,
+    /// The ROS 2 arm driver's topics and the watch over its motions, for `arm = "ros2"`
+    /// (absent: ur_robot_driver's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ros2_arm: Option<crate::ros2::Ros2ArmConfig>,
     /// The simulation config whose `[gripper]` is the hand's geometry (shared by the
     /// simulator, the planner's sampler and the trajectory's openings: the hand that labeled
     /// the training data) and whose world the simulated devices run. Absent: the embedded
@@ -660,8 +684,8 @@ impl CellConfig {
         if let Some(c) = &s.calibration_sphere {
             if self.hardware.arm != ArmBackend::Sim {
                 bail!(
-                    "field `sim_hw.calibration_sphere`: the simulated sphere rides on the simulated arm; with hardware.arm = {:?} it never moves: remove it",
-                    self.hardware.arm
+                    "field `sim_hw.calibration_sphere`: the simulated sphere rides on the simulated arm; with hardware.arm = \"{}\" it never moves: remove it",
+                    self.hardware.arm.name()
                 );
             }
             range("sim_hw.calibration_sphere.diameter_m", c.diameter_m, 0.005, 0.3)?;
@@ -717,6 +741,48 @@ impl CellConfig {
                 );
             };
             h.ros2_camera.clone().unwrap_or_default().validate(&r.node_info()?)?;
+        }
+        if h.arm == ArmBackend::Ros2 {
+            let Some(r) = &self.ros2 else {
+                bail!(
+                    "section `[ros2]` is missing: arm = \"ros2\" reaches the arm's ROS 2 driver through the router, domain and namespace it gives (see config/cell-ur-ros2.toml)"
+                );
+            };
+            let arm = h.ros2_arm.clone().unwrap_or_default();
+            arm.validate(&r.node_info()?)?;
+            let info = r.node_info()?;
+            if let Some(out) = &r.out.joint_states
+                && info.resolve(&out.topic).ok() == info.resolve(&arm.joint_states_topic).ok()
+            {
+                bail!(
+                    "field `ros2.out.joint_states`: `condex node ros2` would publish the arm's joint states back onto its driver's topic {:?}; give a [ros2.out] without joint_states (the driver publishes them; config/cell-ur-ros2.toml's)",
+                    out.topic
+                );
+            }
+            if h.gripper == GripperBackend::Sim {
+                bail!(
+                    "section `[hardware]`: arm = \"ros2\" with gripper = \"sim\": the simulated hand is on the simulated arm; use gripper = \"robotiq\" (on a UR's tool flange: RTU over TCP to the robot's RS485 URCap, port 54321)"
+                );
+            }
+        }
+        if h.arm == ArmBackend::Franka && self.robot.model == RobotModel::Ur5e {
+            bail!("field `robot.model`: \"ur5e\" with hardware.arm = \"franka\": a Franka is a panda or an fr3");
+        }
+        if h.arm == ArmBackend::Sim && self.robot.model.robot().dof() != condex_motion::DOF {
+            bail!(
+                "field `robot.model`: \"{}\" with hardware.arm = \"sim\": the simulated arm is a seven-joint Franka (panda or fr3); a {}-joint arm runs through its driver (arm = \"ros2\")",
+                self.robot.model,
+                self.robot.model.robot().dof()
+            );
+        }
+        if let condex_motion::PlaceTarget::Joints { q_rad } = &self.trajectory.motion.place {
+            let robot = self.robot.model.robot();
+            if !robot.within_limits(q_rad) {
+                bail!(
+                    "field `trajectory.motion.place.q_rad`: {q_rad:?} is outside the {}'s joint limits (the default place is a Franka posture; for another arm give a pose: kind = \"pose\", xyz_m, rpy_rad)",
+                    self.robot.model
+                );
+            }
         }
         if matches!(h.camera, CameraBackend::Realsense | CameraBackend::Ros2) && h.arm == ArmBackend::Sim {
             bail!(

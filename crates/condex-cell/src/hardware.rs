@@ -6,20 +6,37 @@
 use crate::config::{ArmBackend, CameraBackend, FrankaConfig, GripperBackend};
 use crate::nodes::NodeContext;
 use anyhow::{Context, Result};
-use condex_hw::{Arm, Camera, Gripper};
+use condex_hw::{Arm, Camera, Gripper, TrajectoryArm};
+
+/// An arm as `hardware.arm` gives it: commanded each control cycle, or through a controller
+/// of its own that takes each motion whole.
+pub enum ArmDevice {
+    Streamed(Box<dyn Arm>),
+    WholeMotions(Box<dyn TrajectoryArm>),
+}
 
 /// The arm of `hardware.arm`.
-pub fn open_arm(ctx: &NodeContext) -> Result<Box<dyn Arm>> {
+pub fn open_arm(ctx: &NodeContext) -> Result<ArmDevice> {
     match ctx.config.hardware.arm {
-        ArmBackend::Sim => {
-            Ok(Box::new(condex_hw_sim::BusArm::open(&ctx.bus, &ctx.topics).context("the simulated arm (hardware.arm = \"sim\")")?))
-        }
+        ArmBackend::Sim => Ok(ArmDevice::Streamed(Box::new(
+            condex_hw_sim::BusArm::open(&ctx.bus, &ctx.topics).context("the simulated arm (hardware.arm = \"sim\")")?,
+        ))),
         ArmBackend::Franka => {
             let f = franka(ctx)?;
             let options = condex_hw_franka::ArmOptions { host: f.host.clone(), model: ctx.config.robot.model, realtime: f.realtime };
-            Ok(Box::new(condex_hw_franka::FrankaArm::open(&options).context("hardware.arm = \"franka\"")?))
+            Ok(ArmDevice::Streamed(Box::new(condex_hw_franka::FrankaArm::open(&options).context("hardware.arm = \"franka\"")?)))
+        }
+        ArmBackend::Ros2 => {
+            let ros2 = ctx.config.ros2.as_ref().context("section `[ros2]` is missing")?;
+            let o = ros2_arm(ctx).options(ros2, ctx.robot.joint_names())?;
+            Ok(ArmDevice::WholeMotions(Box::new(condex_hw_ros2::Ros2Arm::open(&o).context("hardware.arm = \"ros2\"")?)))
         }
     }
+}
+
+/// `[hardware.ros2_arm]`, or ur_robot_driver's defaults.
+pub fn ros2_arm(ctx: &NodeContext) -> crate::ros2::Ros2ArmConfig {
+    ctx.config.hardware.ros2_arm.clone().unwrap_or_default()
 }
 
 /// `[hardware.franka]` (the config check makes sure it is there when a device needs it).
@@ -72,5 +89,12 @@ pub fn describe_arm(ctx: &NodeContext) -> String {
             Some(f) => format!("hardware.arm = \"franka\": the {} at {} over FCI", ctx.config.robot.model, f.host),
             None => "hardware.arm = \"franka\" without [hardware.franka]".into(),
         },
+        ArmBackend::Ros2 => {
+            let a = ros2_arm(ctx);
+            format!(
+                "hardware.arm = \"ros2\": the {} through {} and {}; is its driver running, on the router and ROS_DOMAIN_ID of [ros2]?",
+                ctx.config.robot.model, a.joint_states_topic, a.trajectory_topic
+            )
+        }
     }
 }

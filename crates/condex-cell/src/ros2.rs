@@ -304,6 +304,112 @@ impl Ros2CameraConfig {
     }
 }
 
+/// `[hardware.ros2_arm]`: the arm's ROS 2 driver (ur_robot_driver's topics by default) and
+/// how condex watches the motions it hands the controller.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ros2ArmConfig {
+    /// `sensor_msgs/JointState`: the joint_state_broadcaster's `/joint_states`.
+    #[serde(default = "default_joint_states_topic")]
+    pub joint_states_topic: String,
+    /// The controller's `trajectory_msgs/JointTrajectory` input:
+    /// `/scaled_joint_trajectory_controller/joint_trajectory` (ur_robot_driver's default
+    /// controller); `/joint_trajectory_controller/joint_trajectory` for a plain one.
+    #[serde(default = "default_trajectory_topic")]
+    pub trajectory_topic: String,
+    /// `std_msgs/Float64` speed scaling in percent (ur_robot_driver's
+    /// speed_scaling_state_broadcaster); `""` for a controller that does not scale.
+    #[serde(default = "default_speed_scaling_topic")]
+    pub speed_scaling_topic: String,
+    /// The controller's update rate (ur_robot_driver: 500 Hz): one trajectory point a period.
+    #[serde(default = "default_controller_rate_hz")]
+    pub controller_rate_hz: f64,
+    /// arm-control's node name on the ROS 2 graph (in `[ros2]`'s namespace).
+    #[serde(default = "default_arm_node")]
+    pub node_name: String,
+    /// How long arm-control waits for the first joint state at start.
+    #[serde(default = "default_arm_start_s")]
+    pub start_timeout_s: f64,
+    /// How far any joint may be from the motion before the arm is stopped and faulted, rad;
+    /// how far the joint states may lag the motion, ms; how long the arm may take to stand on
+    /// the motion's end, ms.
+    #[serde(flatten)]
+    pub watch: condex_control::MotionWatch,
+}
+
+fn default_joint_states_topic() -> String {
+    "/joint_states".into()
+}
+fn default_trajectory_topic() -> String {
+    "/scaled_joint_trajectory_controller/joint_trajectory".into()
+}
+fn default_speed_scaling_topic() -> String {
+    "/speed_scaling_state_broadcaster/speed_scaling".into()
+}
+fn default_controller_rate_hz() -> f64 {
+    500.0
+}
+fn default_arm_node() -> String {
+    "condex_arm_control".into()
+}
+fn default_arm_start_s() -> f64 {
+    10.0
+}
+
+impl Default for Ros2ArmConfig {
+    fn default() -> Self {
+        Self {
+            joint_states_topic: default_joint_states_topic(),
+            trajectory_topic: default_trajectory_topic(),
+            speed_scaling_topic: default_speed_scaling_topic(),
+            controller_rate_hz: default_controller_rate_hz(),
+            node_name: default_arm_node(),
+            start_timeout_s: default_arm_start_s(),
+            watch: condex_control::MotionWatch::default(),
+        }
+    }
+}
+
+impl Ros2ArmConfig {
+    pub fn validate(&self, ros2: &NodeInfo) -> Result<()> {
+        let topics = [("joint_states_topic", &self.joint_states_topic), ("trajectory_topic", &self.trajectory_topic)];
+        let scaling = Some(("speed_scaling_topic", &self.speed_scaling_topic)).filter(|(_, t)| !t.is_empty());
+        for (field, topic) in topics.into_iter().chain(scaling) {
+            ros2.resolve(topic).map_err(|e| anyhow::anyhow!("field `hardware.ros2_arm.{field}`: {e}"))?;
+        }
+        NodeInfo::new(ros2.domain_id, &ros2.namespace, &self.node_name)
+            .map_err(|e| anyhow::anyhow!("field `hardware.ros2_arm.node_name`: {e}"))?;
+        let range = |field: &str, v: f64, lo: f64, hi: f64| {
+            if v.is_finite() && (lo..=hi).contains(&v) {
+                Ok(())
+            } else {
+                Err(anyhow::anyhow!("field `hardware.ros2_arm.{field}`: {v} is not in [{lo}, {hi}]"))
+            }
+        };
+        range("controller_rate_hz", self.controller_rate_hz, 10.0, 1000.0)?;
+        range("start_timeout_s", self.start_timeout_s, 0.1, 600.0)?;
+        range("tracking_tolerance_rad", self.watch.tracking_tolerance_rad, 0.001, 0.5)?;
+        range("max_lag_ms", self.watch.max_lag_ms as f64, 1.0, 2000.0)?;
+        range("settle_timeout_ms", self.watch.settle_timeout_ms as f64, 10.0, 60_000.0)?;
+        Ok(())
+    }
+
+    pub fn options(&self, ros2: &Ros2Config, joint_names: &[String]) -> Result<condex_hw_ros2::ArmOptions> {
+        let node = NodeInfo::new(ros2.domain_id, &ros2.namespace, &self.node_name).map_err(|e| anyhow::anyhow!("{e}"))?;
+        Ok(condex_hw_ros2::ArmOptions {
+            connection: ros2.connection(),
+            node,
+            joint_names: joint_names.to_vec(),
+            joint_states_topic: self.joint_states_topic.clone(),
+            trajectory_topic: self.trajectory_topic.clone(),
+            speed_scaling_topic: Some(self.speed_scaling_topic.clone()).filter(|t| !t.is_empty()),
+            controller_rate_hz: self.controller_rate_hz,
+            qos: Qos::reliable(10),
+            start_timeout: Duration::from_secs_f64(self.start_timeout_s),
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -390,5 +496,47 @@ mod tests {
         let ok = CellConfig::load(Some(&repo("config/cell-franka-ros2.toml"))).unwrap();
         assert_eq!(ok.ros2.unwrap().out, Ros2Out::standard(), "no [ros2.out]: every topic");
         assert_eq!(ok.hardware.ros2_camera.unwrap_or_default().image_topic, "/camera/camera/depth/image_rect_raw");
+    }
+
+    #[test]
+    fn the_ur_cell_loads_and_bad_ros2_arm_combinations_name_their_field() {
+        let dir = tempfile::tempdir().unwrap();
+        let write = |name: &str, text: String| {
+            let p = dir.path().join(name);
+            std::fs::write(&p, text).unwrap();
+            p
+        };
+        let ur = CellConfig::load(Some(&repo("config/cell-ur-ros2.toml"))).unwrap();
+        assert_eq!(ur.robot.model, condex_motion::RobotModel::Ur5e);
+        assert!(ur.hardware.arm.takes_whole_motions());
+        assert!(!ur.hardware.needs_sim_hw(), "arm, gripper and camera are real");
+        assert_eq!(ur.ros2.as_ref().unwrap().out.joint_states, None, "the driver publishes /joint_states");
+        let arm = ur.hardware.ros2_arm.clone().unwrap();
+        assert_eq!(arm, Ros2ArmConfig::default(), "the file spells out the defaults");
+        let ur_path = repo("config/cell-ur-ros2.toml");
+        let on = |extra: &str| {
+            let p = write("x.toml", format!("inherit = {:?}\n{extra}", ur_path.to_str().unwrap()));
+            format!("{:#}", CellConfig::load(Some(&p)).unwrap_err())
+        };
+        let e = on("[hardware.ros2_arm]\ntracking_tolerance_rad = 2.0\n");
+        assert!(e.contains("hardware.ros2_arm.tracking_tolerance_rad"), "{e}");
+        let e = on("[hardware.ros2_arm]\ntrajectory_topic = \"no spaces allowed\"\n");
+        assert!(e.contains("hardware.ros2_arm.trajectory_topic"), "{e}");
+        let e = on("[hardware]\ngripper = \"sim\"\n");
+        assert!(e.contains("arm = \"ros2\" with gripper = \"sim\""), "{e}");
+        let e = on("[ros2.out.joint_states]\ntopic = \"/joint_states\"\nmax_rate_hz = 50.0\nreliability = \"reliable\"\ndepth = 10\n");
+        assert!(e.contains("ros2.out.joint_states") && e.contains("back onto its driver's topic"), "{e}");
+        // Without its place pose, the UR cell would place at the default Franka posture.
+        let text = std::fs::read_to_string(&ur_path).unwrap();
+        let text = text.replace("inherit = \"cell.toml\"", &format!("inherit = {:?}", repo("config/cell.toml").to_str().unwrap()));
+        let no_place: String = text.lines().filter(|l| !l.starts_with("place =")).map(|l| format!("{l}\n")).collect();
+        let e = format!("{:#}", CellConfig::load(Some(&write("z.toml", no_place))).unwrap_err());
+        assert!(e.contains("trajectory.motion.place.q_rad") && e.contains("ur5e"), "{e}");
+        let e = on("[hardware]\narm = \"sim\"\ngripper = \"sim\"\ncamera = \"sim\"\n");
+        assert!(e.contains("robot.model") && e.contains("seven-joint"), "{e}");
+        let no_ros2 = text[..text.find("# The lab's ROS 2 system").unwrap()].replace("camera = \"ros2\"", "camera = \"sim\"");
+        let no_ros2 = write("y.toml", no_ros2);
+        let e = format!("{:#}", CellConfig::load(Some(&no_ros2)).unwrap_err());
+        assert!(e.contains("section `[ros2]` is missing") && e.contains("arm = \"ros2\""), "{e}");
     }
 }

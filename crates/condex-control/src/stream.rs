@@ -114,6 +114,11 @@ impl Motion {
         }
     }
 
+    /// How many chunks [`Motion::write_whole_chunk`] writes the whole motion in.
+    pub fn whole_chunks(&self) -> usize {
+        self.samples.len().div_ceil(SETPOINT_CHUNK)
+    }
+
     /// Fills `m` with the `k`-th of the motion's consecutive chunks (samples `k *`
     /// [`SETPOINT_CHUNK`] on), for an arm that takes the whole motion before it starts
     /// ([`condex_hw::TrajectoryArm`]); `last` set on the final one. False once `k` is past it.

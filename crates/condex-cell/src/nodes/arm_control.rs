@@ -8,18 +8,59 @@
 //! and on the cycle a grasp's lift ends, its `GraspOutcome` with the crop and gripper depth
 //! of the matching `GraspCommand`: the planner's new context trial. The control logic and
 //! its safety behaviour are in `condex-control`.
+//!
+//! An arm whose own controller takes each motion whole (`hardware.arm = "ros2"`: a
+//! joint_trajectory_controller) runs under [`condex_control::MotionLoop`] instead, at
+//! `arm_control.rate_hz`: it takes every chunk of a motion, checks the whole motion against
+//! the model's limits, sends it once and watches the arm follow; the messages in and out are
+//! the same.
 
 use super::NodeContext;
-use crate::hardware;
+use crate::hardware::{self, ArmDevice};
 use crate::runner::{Flow, Late, Node, Pace, Telemetry, Tick};
 use anyhow::{Context, Result};
 use condex_bus::{Publisher, Subscriber};
-use condex_control::ArmLoop;
-use condex_hw::{Arm, Gripper, GripperSetpoint};
+use condex_control::{ArmLoop, Inputs, MotionLoop, Report};
+use condex_hw::{Arm, Gripper, GripperSetpoint, TrajectoryArm};
 use condex_msgs::{ArmState, EStop, GraspCommand, GraspOutcome, GripperCommand, GripperState, JointSetpoints, Pose};
 
+/// The loop over the configured arm.
+enum Driver {
+    /// Commanded every cycle, the limit enforcer the last step.
+    Streamed(ArmLoop<Box<dyn Arm>, Box<dyn Gripper>>),
+    /// A controller of its own takes each motion whole.
+    WholeMotions(MotionLoop<Box<dyn TrajectoryArm>, Box<dyn Gripper>>),
+}
+
+impl Driver {
+    fn setpoints_ignored(&self) -> u64 {
+        match self {
+            Driver::Streamed(l) => l.setpoints_ignored(),
+            Driver::WholeMotions(l) => l.setpoints_ignored,
+        }
+    }
+    fn commands_clamped(&self) -> u64 {
+        match self {
+            Driver::Streamed(l) => l.commands_clamped(),
+            Driver::WholeMotions(l) => l.gripper_clamped,
+        }
+    }
+    fn resets(&self) -> u64 {
+        match self {
+            Driver::Streamed(l) => l.controller().resets,
+            Driver::WholeMotions(l) => l.resets,
+        }
+    }
+    fn device_ticks_missed(&self) -> u64 {
+        match self {
+            Driver::Streamed(l) => l.device_ticks_missed,
+            Driver::WholeMotions(_) => 0,
+        }
+    }
+}
+
 pub struct ArmControl {
-    arm_loop: ArmLoop<Box<dyn Arm>, Box<dyn Gripper>>,
+    driver: Driver,
     setpoints: Subscriber<JointSetpoints>,
     gripper_commands: Subscriber<GripperCommand>,
     grasp_commands: Subscriber<GraspCommand>,
@@ -52,12 +93,21 @@ impl Node for ArmControl {
         let gripper_state = ctx.bus.publisher::<GripperState>(&ctx.topics.gripper_state, ctx.hand_frame())?;
         let outcomes = ctx.bus.publisher::<GraspOutcome>(&ctx.topics.grasp_outcome, ctx.base_frame())?;
         // The controller starts where the arm is: it waits for the arm's first reading.
-        let started =
-            ArmLoop::start(arm, gripper, ctx.robot.clone(), cfg, ctx.sim.gripper.max_opening_m, || ctx.bus.termination_requested())
-                .with_context(|| format!("starting the arm ({})", hardware::describe_arm(ctx)))?;
-        let Some(arm_loop) = started else { return Ok(None) };
+        let stop_requested = || ctx.bus.termination_requested();
+        let max_opening_m = ctx.sim.gripper.max_opening_m;
+        let driver = match arm {
+            ArmDevice::Streamed(arm) => {
+                ArmLoop::start(arm, gripper, ctx.robot.clone(), cfg, max_opening_m, stop_requested).map(|l| l.map(Driver::Streamed))
+            }
+            ArmDevice::WholeMotions(arm) => {
+                let watch = hardware::ros2_arm(ctx).watch;
+                MotionLoop::start(arm, gripper, ctx.robot.clone(), cfg, watch, max_opening_m, stop_requested)
+                    .map(|l| l.map(Driver::WholeMotions))
+            }
+        };
+        let Some(driver) = driver.with_context(|| format!("starting the arm ({})", hardware::describe_arm(ctx)))? else { return Ok(None) };
         Ok(Some(Self {
-            arm_loop,
+            driver,
             setpoints,
             gripper_commands,
             grasp_commands,
@@ -75,7 +125,9 @@ impl Node for ArmControl {
     }
 
     fn pace(&self) -> Pace {
-        if self.arm_loop.arm().paces_loop() {
+        if let Driver::Streamed(l) = &self.driver
+            && l.arm().paces_loop()
+        {
             // A robot that sends its state every cycle: each step waits for it in `Arm::read`.
             return Pace::Device { realtime_priority: self.realtime_priority };
         }
@@ -92,11 +144,20 @@ impl Node for ArmControl {
         while let Some(c) = self.grasp_commands.receive()? {
             self.commands.push(*c);
         }
-        let setpoints = self.setpoints.latest()?;
         let gripper = self.gripper_commands.latest()?.map(|g| GripperSetpoint::from_msg(&g));
-        let inputs =
-            condex_control::Inputs { estops: &self.estops, grasp_commands: &self.commands, setpoints: setpoints.as_deref(), gripper };
-        let report = self.arm_loop.cycle(tick.deadline_ns, tick.late_ns, inputs)?;
+        let report = match &mut self.driver {
+            Driver::Streamed(l) => {
+                let setpoints = self.setpoints.latest()?;
+                let inputs = Inputs { estops: &self.estops, grasp_commands: &self.commands, setpoints: setpoints.as_deref(), gripper };
+                l.cycle(tick.deadline_ns, tick.late_ns, inputs)?
+            }
+            Driver::WholeMotions(l) => whole_motion_cycle(
+                l,
+                &mut self.setpoints,
+                tick.deadline_ns + tick.late_ns,
+                Inputs { estops: &self.estops, grasp_commands: &self.commands, setpoints: None, gripper },
+            )?,
+        };
 
         // Telemetry: a failed send is logged and counted, never a reason to leave the loop.
         if let Some(g) = report.gripper {
@@ -136,11 +197,11 @@ impl Node for ArmControl {
         let q_measured = report.measured.map_or(out.q, |m| m.q);
         let dq_measured = report.measured.map_or([0.0; 7], |m| m.dq);
         let tcp = Pose::from_isometry(&report.tcp_in_base);
-        let rejected = self.setpoints.counts().1 + self.arm_loop.setpoints_ignored();
-        let clamped = self.arm_loop.commands_clamped();
-        let resets = self.arm_loop.controller().resets;
+        let rejected = self.setpoints.counts().1 + self.driver.setpoints_ignored();
+        let clamped = self.driver.commands_clamped();
+        let resets = self.driver.resets();
         // Cycles the loop missed: its ticker's overruns, or the robot's states it did not answer.
-        let overruns = tick.overruns + self.arm_loop.device_ticks_missed;
+        let overruns = tick.overruns + self.driver.device_ticks_missed();
         let sent = self.arm_state.send_with(|m| {
             m.q = q_measured;
             m.dq = dq_measured;
@@ -166,11 +227,25 @@ impl Node for ArmControl {
     fn stop(&mut self, _ctx: &NodeContext, _telemetry: &Telemetry) -> Result<()> {
         tracing::info!(
             "stopping: {} commands clamped, {} setpoints rejected or ignored, {} overruns, {} robot ticks missed",
-            self.arm_loop.controller().commands_clamped,
-            self.setpoints.counts().1 + self.arm_loop.setpoints_ignored(),
+            self.driver.commands_clamped(),
+            self.setpoints.counts().1 + self.driver.setpoints_ignored(),
             self.overruns,
-            self.arm_loop.device_ticks_missed
+            self.driver.device_ticks_missed()
         );
         Ok(())
     }
+}
+
+/// One watch cycle of a whole-motion arm: every chunk that arrived (a motion is assembled from
+/// all of them, not only the newest), then the cycle.
+fn whole_motion_cycle(
+    l: &mut MotionLoop<Box<dyn TrajectoryArm>, Box<dyn Gripper>>,
+    setpoints: &mut Subscriber<JointSetpoints>,
+    now_ns: u64,
+    inputs: Inputs,
+) -> Result<Report> {
+    while let Some(c) = setpoints.receive()? {
+        l.on_chunk(&c);
+    }
+    Ok(l.cycle(now_ns, inputs)?)
 }

@@ -7,6 +7,12 @@
 //! moving replans from the motion's state at the moment the new plan starts, so the arm never
 //! jumps. When arm-control reports a fault or e-stop, the motion is dropped.
 //!
+//! An arm whose controller takes each motion whole (`hardware.arm = "ros2"`) gets the whole
+//! motion at once instead: its chunks one after another (16 a step), starting 150 ms out so
+//! arm-control has them all and has checked them before the start; a new grasp while it moves
+//! is refused (a controller's trajectory is not spliced). The gripper commands still follow
+//! the arm's control clock, which there is the motion's progress on the controller.
+//!
 //! Motions are timed on the arm's control clock (`ArmState::control_time_ns`), not this
 //! host's: on a robot that paces the loop with a clock slower than this host's (a loaded
 //! simulator), the motion plays at its planned speed in the robot's ticks, and takes longer
@@ -21,6 +27,11 @@ use condex_control::stream::Motion;
 use condex_grasp::GripperConfig;
 use condex_motion::{GraspMotionConfig, GraspPlan, JointSample, Phase, Robot, plan_grasp};
 use condex_msgs::{ArmMode, ArmState, GraspCommand, GripperCommand, JointSetpoints, SETPOINT_CHUNK, now_ns};
+
+/// How far out a whole-motion arm's motion starts: time for all its chunks and the check.
+const WHOLE_MOTION_LEAD_NS: u64 = 150_000_000;
+/// Chunks a step sends a whole-motion arm (a 10 s motion is 79 chunks; the bus keeps 64).
+const WHOLE_MOTION_CHUNKS_PER_STEP: usize = 16;
 
 pub struct Trajectory {
     cfg: TrajectoryConfig,
@@ -37,6 +48,10 @@ pub struct Trajectory {
     lookahead: usize,
     latest_state: Option<ArmState>,
     active: Option<Motion>,
+    /// The arm takes each motion whole ([`crate::config::ArmBackend::takes_whole_motions`]),
+    /// and the next of the active motion's chunks to send it.
+    whole_motions: bool,
+    next_chunk: usize,
     planning: Option<Planning>,
     started_resets: Option<u64>,
 }
@@ -61,6 +76,8 @@ impl Node for Trajectory {
             lookahead,
             latest_state: None,
             active: None,
+            whole_motions: ctx.config.hardware.arm.takes_whole_motions(),
+            next_chunk: 0,
             planning: None,
             started_resets: None,
             cfg,
@@ -118,6 +135,16 @@ impl Trajectory {
             return Ok(());
         }
         if let Some(a) = &self.active
+            && self.whole_motions
+        {
+            tracing::warn!(
+                grasp_id = cmd.grasp_id,
+                "refusing the grasp: the arm's controller runs grasp {}'s motion whole; the next grasp waits for its end",
+                a.grasp_id
+            );
+            return Ok(());
+        }
+        if let Some(a) = &self.active
             && matches!(a.phase_at(now), Phase::Close | Phase::Lift)
         {
             tracing::warn!(
@@ -144,7 +171,9 @@ impl Trajectory {
                     // From rest, the motion starts 20 ms out: a chunk that reaches arm-control a
                     // few ms late (a loaded host, a robot clock that jumped) then still starts at
                     // its first sample, not partway into its acceleration.
-                    let t0_ns = if self.active.is_none() { now + 20_000_000 } else { p.start_ns };
+                    // A whole-motion arm gets every chunk and checks the motion before it starts.
+                    let lead_ns = if self.whole_motions { WHOLE_MOTION_LEAD_NS } else { 20_000_000 };
+                    let t0_ns = if self.active.is_none() { now + lead_ns } else { p.start_ns };
                     tracing::info!(
                         grasp_id = p.command.grasp_id,
                         "planned the grasp in {planning_ms:.1} ms: {:.2} s of motion{}",
@@ -154,6 +183,7 @@ impl Trajectory {
                     self.active =
                         Some(Motion::splice(&plan, self.active.as_ref(), p.command.grasp_id, p.command.width_m, t0_ns, self.dt_ns, now));
                     self.started_resets = self.latest_state.map(|s| s.resets);
+                    self.next_chunk = 0;
                 } else if p.lead_ns < 2_000_000_000 {
                     let state = self.latest_state.unwrap_or(p.state);
                     self.planning =
@@ -216,6 +246,16 @@ impl Trajectory {
                 s.write_msg(m);
                 m.grasp_id = id;
             })?;
+        }
+        if self.whole_motions {
+            let end = (self.next_chunk + WHOLE_MOTION_CHUNKS_PER_STEP).min(a.whole_chunks());
+            for k in self.next_chunk..end {
+                self.setpoints.send_with(|m| {
+                    a.write_whole_chunk(k, m);
+                })?;
+            }
+            self.next_chunk = end;
+            return Ok(());
         }
         let lookahead = self.lookahead;
         self.setpoints.send_with(|m| a.write_chunk(now, lookahead, m))?;
