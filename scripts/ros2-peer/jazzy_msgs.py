@@ -13,6 +13,7 @@ STORE = get_typestore(Stores.ROS2_JAZZY)
 # The types condex speaks (and every type they use).
 TYPES = [
     "std_msgs/msg/String",
+    "std_msgs/msg/Float64",
     "sensor_msgs/msg/JointState",
     "sensor_msgs/msg/Image",
     "sensor_msgs/msg/CameraInfo",

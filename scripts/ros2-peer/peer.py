@@ -8,6 +8,8 @@ the Jazzy message definitions and the CDR codec. Nothing here reads condex's cod
     peer.py listen --port P --topic T --type TYPE --count N
     peer.py camera --port P --depth FILE --width W --height H --fx .. --fy .. --cx .. --cy ..
     peer.py garbage --port P --topic T --type TYPE
+    peer.py controller --port P [--speed-scaling PCT] [--stall-after S] [--reject]
+                                          a UR5e's ur_robot_driver with its scaled trajectory controller
 
 Each prints JSON lines on stdout (`{"event": "ready"}` once set up) and runs until it is done
 or its stdin closes. The SDK is given the Jazzy definitions from rosbags (a folder of .msg
@@ -33,7 +35,7 @@ MSG_DIR = Path(tempfile.mkdtemp(prefix="ros2-peer-msgs-"))
 write_msgs(MSG_DIR, TYPES)
 
 import zenoh_ros2_sdk  # noqa: E402  (after the definitions exist)
-from zenoh_ros2_sdk import ROS2Publisher, get_message_class, get_registry, get_topic_info, get_topic_names_and_types  # noqa: E402
+from zenoh_ros2_sdk import ROS2Publisher, ROS2Subscriber, get_message_class, get_registry, get_topic_info, get_topic_names_and_types  # noqa: E402
 from zenoh_ros2_sdk.attachment import Attachment  # noqa: E402
 from zenoh_ros2_sdk.session import ZenohSession  # noqa: E402
 from zenoh_ros2_sdk.utils import ros2_to_dds_type  # noqa: E402
@@ -250,11 +252,124 @@ def garbage(args) -> None:
         time.sleep(0.05)
     stdin_closed().wait()
 
+# The UR5e as ur_robot_driver describes it (ur_description's config/ur5e/joint_limits.yaml).
+UR5E_JOINTS = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint", "wrist_3_joint"]
+UR5E_POSITION_LIMIT = [2 * np.pi, 2 * np.pi, np.pi, 2 * np.pi, 2 * np.pi, 2 * np.pi]
+UR5E_VELOCITY_LIMIT = np.pi
+UR5E_ACCELERATION_LIMIT = np.pi
+
+
+def check_trajectory(msg, limits: bool) -> str | None:
+    """Why Jazzy's joint_trajectory_controller (validate_trajectory_msg), or the UR5e's limits,
+    refuse the trajectory; None if they take it."""
+    names = list(msg.joint_names)
+    if sorted(names) != sorted(UR5E_JOINTS) or len(set(names)) != len(names):
+        return f"joint names {names} are not the controller's {UR5E_JOINTS}"
+    if not msg.points:
+        return "empty trajectory"
+    for i, pt in enumerate(msg.points):
+        if len(pt.positions) != len(names):
+            return f"point {i}: {len(pt.positions)} positions for {len(names)} joints"
+        for field in ("velocities", "accelerations"):
+            n = len(getattr(pt, field))
+            if n not in (0, len(names)):
+                return f"point {i}: {n} {field} for {len(names)} joints"
+    t = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points])
+    if np.any(np.diff(t) <= 0):
+        return f"point {int(np.argmax(np.diff(t) <= 0)) + 1}: time_from_start does not increase"
+    if not limits:
+        return None
+    order = [names.index(j) for j in UR5E_JOINTS]
+    q = np.stack([np.asarray(p.positions) for p in msg.points])[:, order]
+    if np.any(np.abs(q) > np.asarray(UR5E_POSITION_LIMIT) + 1e-9):
+        return f"point {int(np.argmax(np.any(np.abs(q) > np.asarray(UR5E_POSITION_LIMIT) + 1e-9, axis=1)))}: outside the UR5e's position limits"
+    for field, limit in (("velocities", UR5E_VELOCITY_LIMIT), ("accelerations", UR5E_ACCELERATION_LIMIT)):
+        values = [np.asarray(getattr(p, field)) for p in msg.points if len(getattr(p, field))]
+        if values and np.max(np.abs(np.stack(values))) > limit + 1e-6:
+            return f"{field}: above the UR5e's {limit:.4f}"
+    if len(t) > 1 and np.any(np.abs(np.diff(q, axis=0)) / np.diff(t)[:, None] > UR5E_VELOCITY_LIMIT * 1.01):
+        return "a step between points is faster than the UR5e's velocity limit"
+    return None
+
+
+def controller(args) -> None:
+    """ur_robot_driver for a UR5e, as far as condex meets it: /joint_states from the
+    joint_state_broadcaster (the arm's six joints and a gripper joint), the speed scaling in
+    percent, and the scaled_joint_trajectory_controller taking trajectory_msgs/JointTrajectory
+    on its ~/joint_trajectory topic. A trajectory the controller (or the UR5e's limits) refuses
+    is not executed; one it takes replaces the running one from the present state on, and is
+    played by linear interpolation at the speed scaling. `--stall-after S`: the arm stops
+    following S seconds into the first trajectory (blocked), as a real arm held by something."""
+    ns = {"namespace": "/", "node_name": "ur_driver", "router_port": args.port}
+    states = ROS2Publisher("/joint_states", "sensor_msgs/msg/JointState", **ns)
+    scaling = ROS2Publisher("/speed_scaling_state_broadcaster/speed_scaling", "std_msgs/msg/Float64", **ns)
+    Time = get_message_class("builtin_interfaces/msg/Time")
+    Header = get_message_class("std_msgs/msg/Header")
+    lock = threading.Lock()
+    q = np.asarray(args.home, dtype=np.float64)
+    state = {"traj": None, "t": 0.0, "count": 0, "stalled": False}
+
+    def on_trajectory(msg):
+        # "Start now" is the moment it arrived: the time spent checking it here counts.
+        received = time.monotonic()
+        why = check_trajectory(msg, limits=not args.no_limit_check)
+        t_end = 0.0
+        if msg.points:
+            last = msg.points[-1].time_from_start
+            t_end = last.sec + last.nanosec * 1e-9
+        emit(event="trajectory", points=len(msg.points), duration_s=t_end, joint_names=list(msg.joint_names),
+             accepted=why is None, why=why,
+             last=[float(v) for v in msg.points[-1].positions] if msg.points else None,
+             max_velocity=max((float(np.max(np.abs(p.velocities))) for p in msg.points if len(p.velocities)), default=0.0))
+        if why is not None or args.reject:
+            return
+        order = [list(msg.joint_names).index(j) for j in UR5E_JOINTS]
+        with lock:
+            times = [0.0] + [p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points]
+            points = [q.copy()] + [np.asarray(p.positions, dtype=np.float64)[order] for p in msg.points]
+            state["traj"] = (np.asarray(times), np.stack(points))
+            state["t"] = (time.monotonic() - received) * args.speed_scaling / 100.0
+            state["count"] += 1
+
+    sub = ROS2Subscriber("/scaled_joint_trajectory_controller/joint_trajectory", "trajectory_msgs/msg/JointTrajectory", on_trajectory, **ns)
+    emit(event="ready")
+    closed = stdin_closed()
+    period = 1.0 / args.rate
+    next_tick = time.monotonic()
+    ticks = 0
+    while not closed.is_set():
+        dq = np.zeros(6)
+        with lock:
+            traj = state["traj"]
+            if traj is not None and not state["stalled"]:
+                times, points = traj
+                state["t"] = min(state["t"] + period * args.speed_scaling / 100.0, times[-1])
+                if args.stall_after is not None and state["count"] == 1 and state["t"] >= args.stall_after:
+                    state["stalled"] = True
+                    emit(event="stalled", at_s=state["t"])
+                new_q = np.array([np.interp(state["t"], times, points[:, j]) for j in range(6)])
+                dq = (new_q - q) / period
+                q = new_q
+                if state["t"] >= times[-1]:
+                    state["traj"] = None
+                    emit(event="done", q=q.tolist())
+        now = time.time_ns()
+        header = Header(stamp=Time(sec=now // 1_000_000_000, nanosec=now % 1_000_000_000), frame_id="")
+        states.publish(header=header, name=UR5E_JOINTS + ["robotiq_85_left_knuckle_joint"],
+                       position=np.append(q, 0.0), velocity=np.append(dq, 0.0), effort=np.zeros(7))
+        ticks += 1
+        if ticks % max(1, int(args.rate / 10)) == 0:
+            scaling.publish(data=float(args.speed_scaling))
+        next_tick += period
+        time.sleep(max(0.0, next_tick - time.monotonic()))
+    sub.close() if hasattr(sub, "close") else None
+    emit(event="end", trajectories=state["count"])
+
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
-    for name in ("router", "graph", "listen", "camera", "garbage"):
+    for name in ("router", "graph", "listen", "camera", "garbage", "controller"):
         s = sub.add_parser(name)
         s.add_argument("--port", type=int, required=True)
         s.add_argument("--domain", type=int, default=0)
@@ -271,6 +386,13 @@ def main() -> None:
             s.add_argument("--timeout", type=float, default=20.0)
         if name == "garbage":
             s.add_argument("--wait", type=float, default=1.0)
+        if name == "controller":
+            s.add_argument("--home", type=float, nargs=6, default=[0.0, -1.5708, 1.5708, -1.5708, -1.5708, 0.0])
+            s.add_argument("--rate", type=float, default=125.0, help="joint states a second")
+            s.add_argument("--speed-scaling", type=float, default=100.0, help="percent")
+            s.add_argument("--stall-after", type=float, default=None)
+            s.add_argument("--reject", action="store_true", help="take no trajectory (a controller that is not active)")
+            s.add_argument("--no-limit-check", action="store_true")
         if name == "camera":
             s.add_argument("--depth", required=True)
             s.add_argument("--width", type=int, required=True)
@@ -283,7 +405,7 @@ def main() -> None:
             s.add_argument("--image-topic", default="/camera/camera/depth/image_rect_raw")
             s.add_argument("--info-topic", default="/camera/camera/depth/camera_info")
     args = p.parse_args()
-    {"router": router, "graph": graph, "listen": listen, "camera": camera, "garbage": garbage}[args.cmd](args)
+    {"router": router, "graph": graph, "listen": listen, "camera": camera, "garbage": garbage, "controller": controller}[args.cmd](args)
 
 
 if __name__ == "__main__":
