@@ -942,6 +942,19 @@ mod tests {
     }
 
     #[test]
+    fn the_ur_robotiq_realsense_config_inherits_the_ur_config_and_picks_the_realsense() {
+        let c = CellConfig::load(Some(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/cell-ur-robotiq-realsense.toml"))).unwrap();
+        assert_eq!(
+            (c.hardware.arm, c.hardware.gripper, c.hardware.camera),
+            (ArmBackend::Ros2, GripperBackend::Robotiq, CameraBackend::Realsense)
+        );
+        assert_eq!(c.robot.model, RobotModel::Ur5e);
+        assert!(c.hardware.robotiq.as_ref().unwrap().port.ends_with(":54321"), "the gripper through the UR's RS485 URCap");
+        assert_eq!(c.calibration.camera, Path::new("calibration/realsense.toml"));
+        assert!(c.ros2.is_some(), "the arm's driver is on ROS 2");
+    }
+
+    #[test]
     fn the_franka_realsense_config_inherits_the_franka_config_and_picks_the_realsense() {
         let c = CellConfig::load(Some(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/cell-franka-realsense.toml"))).unwrap();
         assert_eq!(

@@ -11,27 +11,7 @@ mod peer;
 use condex_bus::{Bus, Topics};
 use condex_msgs::{ArmMode, ArmState, DepthFrame, GraspCommand, Phase, Pose};
 use peer::{Peer, python, router};
-use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-
-/// The sim camera's frame of the cell's first object, in millimeters (little-endian u16).
-fn scene_mm(dir: &Path, config: &condex_cell::config::CellConfig) -> PathBuf {
-    let sim = condex_sim::SimConfig::default();
-    let robot = config.robot.model.robot();
-    let mut hw = condex_hw_sim::SimHardware::new(&sim, robot.clone(), config.world_from_base(), robot.home(), 0.001, 20);
-    let object = condex_cell::nodes::sim_hw::configured_object(&config.sim_hw, &sim, 0).unwrap();
-    hw.set_object(&object, &condex_sim::collect::Collector::placement(&object));
-    let mut camera = condex_hw_sim::SimCamera::new(condex_camera::CameraCalibration::sim_default(), sim.camera.noise, 0);
-    let image = camera.render(hw.world().object_mesh_in_world().as_ref());
-    let mm: Vec<u8> = image
-        .depth_m
-        .iter()
-        .flat_map(|&d| (if d.is_finite() && d > 0.0 { (d * 1000.0).round() as u16 } else { 0 }).to_le_bytes())
-        .collect();
-    let path = dir.join("scene.u16");
-    std::fs::write(&path, mm).unwrap();
-    path
-}
 
 #[test]
 fn a_ros2_depth_driver_feeds_camera_ingest_and_the_planner_plans_on_it() {
@@ -50,7 +30,7 @@ fn a_ros2_depth_driver_feeds_camera_ingest_and_the_planner_plans_on_it() {
     )
     .unwrap();
     let config = condex_cell::config::CellConfig::load(Some(&cfg)).unwrap();
-    let depth_file = scene_mm(dir.path(), &config);
+    let depth_file = common::scene_mm(dir.path(), &config);
     let port_s = port.to_string();
     let mut cam = Peer::spawn(
         &py,

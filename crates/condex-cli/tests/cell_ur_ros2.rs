@@ -7,6 +7,10 @@
 //! stops following is stopped with the controller's own stop and faulted; joint states that
 //! are not the arm's are dropped, counted and logged, and nothing moves.
 //!
+//! And `condex cell up` on the same config, with the peer's depth driver as the camera: the
+//! planner plans on the driver's frames, the UR5e executes the grasp through the controller,
+//! and the 2F-85 holds the object.
+//!
 //! The tests run one at a time (each runs a 500 Hz watch and three Python peers).
 
 mod common;
@@ -229,4 +233,82 @@ fn an_arm_that_stops_following_gets_the_controllers_stop_and_is_faulted_and_the_
         let status = n.terminate(Duration::from_secs(10)).unwrap_or_else(|| panic!("{} did not stop on SIGTERM", n.name));
         assert!(status.success(), "{} exited with {status}\n{}", n.name, n.log_text());
     }
+}
+
+#[test]
+fn cell_up_on_the_ur_config_plans_on_the_ros2_camera_and_grasps_through_the_ros2_arm() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(py) = python() else { return };
+    let Some(robotiq) = RobotiqSim::start(&["--activation-s", "0.5", "--object-width-mm", &(OBJECT_WIDTH_M * 1e3).to_string()]) else {
+        return;
+    };
+    let (_router, port) = router(&py);
+    let port_s = port.to_string();
+    let mut driver = Peer::spawn(&py, &["controller", "--port", &port_s]);
+    driver.wait_for("ready", Duration::from_secs(20));
+    let logs = common::test_log_dir("cell_ur_ros2/cell-up");
+    let config_path = ur_config(&logs, port, &robotiq.port);
+    let config = condex_cell::config::CellConfig::load(Some(&config_path)).unwrap();
+    let depth = common::scene_mm(&logs, &config);
+    let k = condex_camera::CameraCalibration::sim_default().intrinsics;
+    let (fx, fy, cx, cy) = (k.fx.to_string(), k.fy.to_string(), k.cx.to_string(), k.cy.to_string());
+    let mut camera = Peer::spawn(
+        &py,
+        &[
+            "camera",
+            "--port",
+            &port_s,
+            "--depth",
+            depth.to_str().unwrap(),
+            "--width",
+            "640",
+            "--height",
+            "480",
+            "--fx",
+            &fx,
+            "--fy",
+            &fy,
+            "--cx",
+            &cx,
+            "--cy",
+            &cy,
+            "--fps",
+            "10",
+        ],
+    );
+    camera.wait_for("ready", Duration::from_secs(20));
+    let ns = format!("it-ur-cellup-{}", std::process::id());
+    let out_path = logs.join("cell-up.out");
+    let out = std::fs::File::create(&out_path).unwrap();
+    let mut child = common::command()
+        .args(["cell", "up", "--config", config_path.to_str().unwrap(), "--objects", "1", "--namespace", &ns, "--run-id", "run"])
+        .arg("--logs-dir")
+        .arg(&logs)
+        .env("RUST_LOG", "info")
+        .stdout(out.try_clone().unwrap())
+        .stderr(out)
+        .stdin(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let everything = || {
+        let mut s = format!("--- cell up ---\n{}", std::fs::read_to_string(&out_path).unwrap_or_default());
+        for n in ["arm-control", "trajectory", "camera-ingest", "grasp-planner"] {
+            s += &format!("--- {n} ---\n{}\n", std::fs::read_to_string(logs.join("run").join(format!("{n}.log"))).unwrap_or_default());
+        }
+        s
+    };
+    let status = common::try_wait_for(Duration::from_secs(300), || child.try_wait().unwrap());
+    let Some(status) = status else {
+        // SAFETY: kill(2) on our own child; its nodes get SIGTERM when it dies.
+        unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+        let _ = child.wait();
+        panic!("cell up did not finish its object in 300 s\n{}", everything());
+    };
+    assert!(status.success(), "cell up failed\n{}", everything());
+    let text = std::fs::read_to_string(&out_path).unwrap();
+    assert!(text.contains("objects: 1") && text.contains("success on the first attempt: 1"), "{}", everything());
+    let t = driver.wait_for("trajectory", Duration::from_secs(1));
+    assert_eq!(t["accepted"], true, "the controller took the pick: {t}");
+    let ingest = std::fs::read_to_string(logs.join("run/camera-ingest.log")).unwrap();
+    assert!(ingest.contains("ROS 2 camera: 640x480"), "{ingest}");
 }

@@ -125,3 +125,23 @@ pub fn test_log_dir(name: &str) -> PathBuf {
     std::fs::create_dir_all(&dir).expect("creating the test log dir");
     dir
 }
+
+/// The sim camera's frame of the cell's first object, in millimeters (little-endian u16), as
+/// a file for the ROS 2 peer's depth driver.
+pub fn scene_mm(dir: &Path, config: &condex_cell::config::CellConfig) -> PathBuf {
+    let sim = condex_sim::SimConfig::default();
+    let robot = config.robot.model.robot();
+    let mut hw = condex_hw_sim::SimHardware::new(&sim, robot.clone(), config.world_from_base(), robot.home(), 0.001, 20);
+    let object = condex_cell::nodes::sim_hw::configured_object(&config.sim_hw, &sim, 0).unwrap();
+    hw.set_object(&object, &condex_sim::collect::Collector::placement(&object));
+    let mut camera = condex_hw_sim::SimCamera::new(condex_camera::CameraCalibration::sim_default(), sim.camera.noise, 0);
+    let image = camera.render(hw.world().object_mesh_in_world().as_ref());
+    let mm: Vec<u8> = image
+        .depth_m
+        .iter()
+        .flat_map(|&d| (if d.is_finite() && d > 0.0 { (d * 1000.0).round() as u16 } else { 0 }).to_le_bytes())
+        .collect();
+    let path = dir.join("scene.u16");
+    std::fs::write(&path, mm).unwrap();
+    path
+}

@@ -206,7 +206,7 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
         });
         let skip = match continues {
             // A chunk that reaches back over samples already taken contributes the rest.
-            Some((next_ns, t0_ns)) if c.t0_ns >= t0_ns && c.t0_ns <= next_ns && (next_ns - c.t0_ns) % dt_ns == 0 => {
+            Some((next_ns, t0_ns)) if c.t0_ns >= t0_ns && c.t0_ns <= next_ns && (next_ns - c.t0_ns).is_multiple_of(dt_ns) => {
                 ((next_ns - c.t0_ns) / dt_ns) as usize
             }
             Some((next_ns, _)) => {
@@ -299,16 +299,15 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
         }
         self.mode = mode;
         let (q, dq) = self.measured.map_or((self.hold_q, [0.0; DOF]), |m| (m.q, m.dq));
-        let mut within_s = MIN_STOP_S;
-        for j in 0..DOF {
-            within_s = within_s.max(dq[j].abs() / (STOP_ACCELERATION_SHARE * self.limits.acceleration[j]));
-        }
+        let within_s =
+            dq.iter().zip(&self.limits.acceleration).map(|(v, a)| v.abs() / (STOP_ACCELERATION_SHARE * a)).fold(MIN_STOP_S, f64::max);
         let braked: Joints = std::array::from_fn(|j| q[j] + 0.5 * dq[j] * within_s);
         self.hold_q = self.limits.clamp(&braked);
-        if was_moving || dq.iter().any(|v| v.abs() > ArmState::STILL_VELOCITY_RAD_S) || mode == ArmMode::EStopped {
-            if let Err(e) = self.arm.stop(&self.hold_q, within_s) {
-                tracing::error!("the stop could not be sent: {e}");
-            }
+        let moving = was_moving || dq.iter().any(|v| v.abs() > ArmState::STILL_VELOCITY_RAD_S);
+        if (moving || mode == ArmMode::EStopped)
+            && let Err(e) = self.arm.stop(&self.hold_q, within_s)
+        {
+            tracing::error!("the stop could not be sent: {e}");
         }
     }
 

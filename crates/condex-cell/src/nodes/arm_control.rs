@@ -27,9 +27,9 @@ use condex_msgs::{ArmState, EStop, GraspCommand, GraspOutcome, GripperCommand, G
 /// The loop over the configured arm.
 enum Driver {
     /// Commanded every cycle, the limit enforcer the last step.
-    Streamed(ArmLoop<Box<dyn Arm>, Box<dyn Gripper>>),
+    Streamed(Box<ArmLoop<Box<dyn Arm>, Box<dyn Gripper>>>),
     /// A controller of its own takes each motion whole.
-    WholeMotions(MotionLoop<Box<dyn TrajectoryArm>, Box<dyn Gripper>>),
+    WholeMotions(Box<MotionLoop<Box<dyn TrajectoryArm>, Box<dyn Gripper>>>),
 }
 
 impl Driver {
@@ -96,13 +96,12 @@ impl Node for ArmControl {
         let stop_requested = || ctx.bus.termination_requested();
         let max_opening_m = ctx.sim.gripper.max_opening_m;
         let driver = match arm {
-            ArmDevice::Streamed(arm) => {
-                ArmLoop::start(arm, gripper, ctx.robot.clone(), cfg, max_opening_m, stop_requested).map(|l| l.map(Driver::Streamed))
-            }
+            ArmDevice::Streamed(arm) => ArmLoop::start(arm, gripper, ctx.robot.clone(), cfg, max_opening_m, stop_requested)
+                .map(|l| l.map(|l| Driver::Streamed(Box::new(l)))),
             ArmDevice::WholeMotions(arm) => {
                 let watch = hardware::ros2_arm(ctx).watch;
                 MotionLoop::start(arm, gripper, ctx.robot.clone(), cfg, watch, max_opening_m, stop_requested)
-                    .map(|l| l.map(Driver::WholeMotions))
+                    .map(|l| l.map(|l| Driver::WholeMotions(Box::new(l))))
             }
         };
         let Some(driver) = driver.with_context(|| format!("starting the arm ({})", hardware::describe_arm(ctx)))? else { return Ok(None) };
