@@ -90,6 +90,14 @@ impl UrCell {
         Some(cell)
     }
 
+    /// SIGTERM stops every node cleanly.
+    fn terminate(&mut self) {
+        for n in self.nodes.iter_mut().rev() {
+            let status = n.terminate(Duration::from_secs(10)).unwrap_or_else(|| panic!("{} did not stop on SIGTERM", n.name));
+            assert!(status.success(), "{} exited with {status}\n{}", n.name, n.log_text());
+        }
+    }
+
     fn logs(&self) -> String {
         let nodes: String = self.nodes.iter().map(|n| format!("--- {} ---\n{}\n", n.name, n.log_text())).collect();
         format!("{nodes}--- driver events ---\n{:?}", self.driver.seen)
@@ -188,10 +196,7 @@ fn a_pick_runs_through_the_drivers_trajectory_controller_and_ends_at_home() {
     assert!((0..6).all(|j| (after.q[j] - home[j]).abs() < 1e-3));
     drop(garbage);
     assert!(!cell.driver.seen.iter().any(|v| v["event"] == "trajectory" && v["points"] == 1), "no stop was needed\n{logs}");
-    for n in cell.nodes.iter_mut().rev() {
-        let status = n.terminate(Duration::from_secs(10)).unwrap_or_else(|| panic!("{} did not stop on SIGTERM", n.name));
-        assert!(status.success(), "{} exited with {status}\n{}", n.name, n.log_text());
-    }
+    cell.terminate();
 }
 
 #[test]
@@ -229,10 +234,7 @@ fn an_arm_that_stops_following_gets_the_controllers_stop_and_is_faulted_and_the_
     let _again = cell.send_grasp(3);
     std::thread::sleep(Duration::from_millis(500));
     assert!(arm.latest().unwrap().is_some_and(|s| s.mode == ArmMode::Faulted.code()));
-    for n in cell.nodes.iter_mut().rev() {
-        let status = n.terminate(Duration::from_secs(10)).unwrap_or_else(|| panic!("{} did not stop on SIGTERM", n.name));
-        assert!(status.success(), "{} exited with {status}\n{}", n.name, n.log_text());
-    }
+    cell.terminate();
 }
 
 #[test]

@@ -148,6 +148,28 @@ pub fn clamp_gripper(s: GripperSetpoint, max_opening_m: f64, max_force_n: f64, c
     }
 }
 
+/// Waits (up to 30 s, polling every 2 ms) for an arm's first reading; `Ok(None)` when
+/// `stop_requested` said so first.
+pub(crate) fn first_reading(
+    mut read: impl FnMut() -> Result<Option<JointReading>, HwError>,
+    stop_requested: impl Fn() -> bool,
+) -> Result<Option<JointReading>, ControlError> {
+    const FIRST_READING_TIMEOUT_S: u64 = 30;
+    let started = now_ns();
+    loop {
+        if let Some(r) = read()? {
+            return Ok(Some(r));
+        }
+        if stop_requested() {
+            return Ok(None);
+        }
+        if now_ns() - started > FIRST_READING_TIMEOUT_S * 1_000_000_000 {
+            return Err(ControlError::NoFirstReading(FIRST_READING_TIMEOUT_S));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+}
+
 /// One arm and its gripper under the controller.
 pub struct ArmLoop<A: Arm, G: Gripper> {
     arm: A,
@@ -191,20 +213,7 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
         max_opening_m: f64,
         stop_requested: impl Fn() -> bool,
     ) -> Result<Option<Self>, ControlError> {
-        const FIRST_READING_TIMEOUT_S: u64 = 30;
-        let started = now_ns();
-        let first = loop {
-            if let Some(r) = arm.read()? {
-                break r;
-            }
-            if stop_requested() {
-                return Ok(None);
-            }
-            if now_ns() - started > FIRST_READING_TIMEOUT_S * 1_000_000_000 {
-                return Err(ControlError::NoFirstReading(FIRST_READING_TIMEOUT_S));
-            }
-            std::thread::sleep(std::time::Duration::from_millis(2));
-        };
+        let Some(first) = first_reading(|| arm.read(), stop_requested)? else { return Ok(None) };
         let dt_s = 1.0 / config.rate_hz;
         let limits = robot.limits().scaled(&arm.command_scale());
         let controller = ArmController::new(&limits, dt_s, config.setpoint_timeout_ms, &first.q)?;

@@ -141,20 +141,7 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
         max_opening_m: f64,
         stop_requested: impl Fn() -> bool,
     ) -> Result<Option<Self>, ControlError> {
-        const FIRST_READING_TIMEOUT_S: u64 = 30;
-        let started = now_ns();
-        let first = loop {
-            if let Some(r) = arm.read()? {
-                break r;
-            }
-            if stop_requested() {
-                return Ok(None);
-            }
-            if now_ns() - started > FIRST_READING_TIMEOUT_S * 1_000_000_000 {
-                return Err(ControlError::NoFirstReading(FIRST_READING_TIMEOUT_S));
-            }
-            std::thread::sleep(std::time::Duration::from_millis(2));
-        };
+        let Some(first) = crate::arm_loop::first_reading(|| arm.read(), stop_requested)? else { return Ok(None) };
         tracing::info!("watching the arm's controller from q = {:?}", first.q);
         Ok(Some(Self {
             arm,
@@ -311,11 +298,11 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
         }
     }
 
-    /// One cycle at `now_ns` (this host's clock).
-    pub fn cycle(&mut self, now_ns: u64, inputs: Inputs) -> Result<Report, ControlError> {
+    /// One cycle at `host_ns` (this host's clock).
+    pub fn cycle(&mut self, host_ns: u64, inputs: Inputs) -> Result<Report, ControlError> {
         self.cycles += 1;
-        let elapsed_ns = self.last_cycle_ns.map_or(0, |l| now_ns.saturating_sub(l));
-        self.last_cycle_ns = Some(now_ns);
+        let elapsed_ns = self.last_cycle_ns.map_or(0, |l| host_ns.saturating_sub(l));
+        self.last_cycle_ns = Some(host_ns);
         let fresh = match self.arm.read() {
             Err(HwError::Fault { device, message }) => {
                 self.stop(ArmMode::Faulted, &format!("{device}: {message}"));
@@ -327,7 +314,7 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
             self.measured = Some(m);
             self.last_reading_ns = m.stamp_ns;
         }
-        let silent_ns = condex_msgs::now_ns().saturating_sub(self.last_reading_ns);
+        let silent_ns = now_ns().saturating_sub(self.last_reading_ns);
         if silent_ns > self.config.hardware_timeout_ms * 1_000_000 && self.mode != ArmMode::Faulted {
             let silent_ms = silent_ns / 1_000_000;
             self.stop(ArmMode::Faulted, &format!("no joint state from the arm for {silent_ms} ms"));
@@ -342,7 +329,7 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
             self.on_chunk(c);
         }
         let progress = self.arm.progress_rate();
-        let lift_done = self.follow(now_ns, elapsed_ns, progress, fresh.is_some());
+        let lift_done = self.follow(host_ns, elapsed_ns, progress, fresh.is_some());
         self.pass_gripper(inputs.gripper);
         self.previous_mode = self.mode;
         let (gripper, gripper_read) = match self.gripper.read() {
@@ -358,7 +345,7 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
                 let s = m.samples[m.index(m.tau_ns)];
                 (s, m.phases[m.index(m.tau_ns)], m.t0_ns + m.tau_ns as u64)
             }
-            _ => (JointSample::at_rest(self.hold_q), Phase::None, now_ns),
+            _ => (JointSample::at_rest(self.hold_q), Phase::None, host_ns),
         };
         let mode = if self.motion.as_ref().is_some_and(|m| m.started) { ArmMode::Moving } else { self.mode };
         let out = CycleOutput { q: reference.q, dq: reference.dq, mode, phase, grasp_id: self.grasp_id, lift_done };
