@@ -274,6 +274,9 @@ def check_trajectory(msg, limits: bool) -> str | None:
             n = len(getattr(pt, field))
             if n not in (0, len(names)):
                 return f"point {i}: {n} {field} for {len(names)} joints"
+    end_v = msg.points[-1].velocities
+    if len(end_v) and np.any(np.abs(np.asarray(end_v)) > 0.0):
+        return "the last point's velocity is not zero (allow_nonzero_velocity_at_trajectory_end is false by default)"
     t = np.array([p.time_from_start.sec + p.time_from_start.nanosec * 1e-9 for p in msg.points])
     if np.any(np.diff(t) <= 0):
         return f"point {int(np.argmax(np.diff(t) <= 0)) + 1}: time_from_start does not increase"

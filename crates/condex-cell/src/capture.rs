@@ -247,7 +247,7 @@ fn plan_poses(
             *refused.entry("more than 1 rad from the previous pose").or_default() += 1;
             continue;
         }
-        if !(0..7).all(|j| q[j] > limits.position_min[j] + 0.05 && q[j] < limits.position_max[j] - 0.05) {
+        if !(0..robot.dof()).all(|j| q[j] > limits.position_min[j] + 0.05 && q[j] < limits.position_max[j] - 0.05) {
             *refused.entry("near a joint limit").or_default() += 1;
             continue;
         }
@@ -302,7 +302,8 @@ fn check_arm(s: &ArmState, resets: u64) -> Result<()> {
     }
 }
 
-/// Streams one joint motion from where the arm is commanded to `q_target`, and waits for its end.
+/// Sends one joint motion from where the arm is commanded to `q_target` (streamed, or whole
+/// to an arm that takes it so), and waits for its end.
 fn move_to(
     robot: &Robot,
     config: &CellConfig,
@@ -315,11 +316,25 @@ fn move_to(
     let start = JointSample { q: state.q_commanded, dq: [0.0; 7], ddq: [0.0; 7] };
     let samples = joint_motion(robot, &start, q_target, &config.trajectory.motion.joint_scale, CONTROL_DT_S)?;
     let dt_ns = (CONTROL_DT_S * 1e9) as u64;
-    let t0 = state.control_time_at(now_ns()) + 20_000_000;
+    // An arm whose controller takes each motion whole gets all of it before its start, as
+    // the trajectory node sends it (arm-control checks it whole); others get it streamed.
+    let whole = config.hardware.arm.takes_whole_motions();
+    let lead_ns = if whole { crate::nodes::trajectory::WHOLE_MOTION_LEAD_NS } else { 20_000_000 };
+    let t0 = state.control_time_at(now_ns()) + lead_ns;
     let motion = Motion::from_samples(motion_id, Phase::Home, &samples, t0, dt_ns);
     let lookahead = (config.trajectory.lookahead_ms * 1_000_000 / dt_ns).max(1) as usize;
     let period = Duration::from_millis(config.trajectory.send_period_ms.max(1));
     let deadline = Instant::now() + Duration::from_secs_f64(samples.len() as f64 * CONTROL_DT_S + 10.0);
+    if whole {
+        for batch in (0..motion.whole_chunks()).collect::<Vec<_>>().chunks(crate::nodes::trajectory::WHOLE_MOTION_CHUNKS_PER_STEP) {
+            for &k in batch {
+                setpoints.send_with(|m| {
+                    motion.write_whole_chunk(k, m);
+                })?;
+            }
+            std::thread::sleep(period);
+        }
+    }
     loop {
         let s = wait_arm(arm, Duration::from_secs(2))?;
         let now = s.control_time_at(now_ns());
@@ -329,7 +344,9 @@ fn move_to(
         if motion.finished_at(now) {
             return Ok(());
         }
-        setpoints.send_with(|m| motion.write_chunk(now, lookahead, m))?;
+        if !whole {
+            setpoints.send_with(|m| motion.write_chunk(now, lookahead, m))?;
+        }
         if Instant::now() > deadline {
             bail!("the capture's motion did not end in time: is arm-control following setpoints?");
         }

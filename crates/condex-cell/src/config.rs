@@ -759,6 +759,11 @@ impl CellConfig {
                     out.topic
                 );
             }
+            if h.gripper == GripperBackend::Franka {
+                bail!(
+                    "section `[hardware]`: arm = \"ros2\" with gripper = \"franka\": the Franka Hand is on a Franka arm; use gripper = \"robotiq\""
+                );
+            }
             if h.gripper == GripperBackend::Sim {
                 bail!(
                     "section `[hardware]`: arm = \"ros2\" with gripper = \"sim\": the simulated hand is on the simulated arm; use gripper = \"robotiq\" (on a UR's tool flange: RTU over TCP to the robot's RS485 URCap, port 54321)"

@@ -28,7 +28,7 @@ pub fn open_arm(ctx: &NodeContext) -> Result<ArmDevice> {
         }
         ArmBackend::Ros2 => {
             let ros2 = ctx.config.ros2.as_ref().context("section `[ros2]` is missing")?;
-            let o = ros2_arm(ctx).options(ros2, ctx.robot.joint_names())?;
+            let o = ros2_arm(ctx).options(ros2, &ctx.robot)?;
             Ok(ArmDevice::WholeMotions(Box::new(condex_hw_ros2::Ros2Arm::open(&o).context("hardware.arm = \"ros2\"")?)))
         }
     }

@@ -330,11 +330,25 @@ pub struct Ros2ArmConfig {
     /// How long arm-control waits for the first joint state at start.
     #[serde(default = "default_arm_start_s")]
     pub start_timeout_s: f64,
-    /// How far any joint may be from the motion before the arm is stopped and faulted, rad;
-    /// how far the joint states may lag the motion, ms; how long the arm may take to stand on
-    /// the motion's end, ms.
-    #[serde(flatten)]
-    pub watch: condex_control::MotionWatch,
+    /// How far any joint may be from the motion before the arm is stopped and faulted, rad.
+    #[serde(default = "default_tracking_tolerance_rad")]
+    pub tracking_tolerance_rad: f64,
+    /// How far the joint states may lag the motion, ms.
+    #[serde(default = "default_max_lag_ms")]
+    pub max_lag_ms: u64,
+    /// How long the arm may take to stand on the motion's end, ms.
+    #[serde(default = "default_settle_timeout_ms")]
+    pub settle_timeout_ms: u64,
+}
+
+fn default_tracking_tolerance_rad() -> f64 {
+    condex_control::MotionWatch::default().tracking_tolerance_rad
+}
+fn default_max_lag_ms() -> u64 {
+    condex_control::MotionWatch::default().max_lag_ms
+}
+fn default_settle_timeout_ms() -> u64 {
+    condex_control::MotionWatch::default().settle_timeout_ms
 }
 
 fn default_joint_states_topic() -> String {
@@ -365,12 +379,23 @@ impl Default for Ros2ArmConfig {
             controller_rate_hz: default_controller_rate_hz(),
             node_name: default_arm_node(),
             start_timeout_s: default_arm_start_s(),
-            watch: condex_control::MotionWatch::default(),
+            tracking_tolerance_rad: default_tracking_tolerance_rad(),
+            max_lag_ms: default_max_lag_ms(),
+            settle_timeout_ms: default_settle_timeout_ms(),
         }
     }
 }
 
 impl Ros2ArmConfig {
+    /// How arm-control watches the motions.
+    pub fn watch(&self) -> condex_control::MotionWatch {
+        condex_control::MotionWatch {
+            tracking_tolerance_rad: self.tracking_tolerance_rad,
+            max_lag_ms: self.max_lag_ms,
+            settle_timeout_ms: self.settle_timeout_ms,
+        }
+    }
+
     pub fn validate(&self, ros2: &NodeInfo) -> Result<()> {
         let topics = [("joint_states_topic", &self.joint_states_topic), ("trajectory_topic", &self.trajectory_topic)];
         let scaling = Some(("speed_scaling_topic", &self.speed_scaling_topic)).filter(|(_, t)| !t.is_empty());
@@ -388,18 +413,20 @@ impl Ros2ArmConfig {
         };
         range("controller_rate_hz", self.controller_rate_hz, 10.0, 1000.0)?;
         range("start_timeout_s", self.start_timeout_s, 0.1, 600.0)?;
-        range("tracking_tolerance_rad", self.watch.tracking_tolerance_rad, 0.001, 0.5)?;
-        range("max_lag_ms", self.watch.max_lag_ms as f64, 1.0, 2000.0)?;
-        range("settle_timeout_ms", self.watch.settle_timeout_ms as f64, 10.0, 60_000.0)?;
+        range("tracking_tolerance_rad", self.tracking_tolerance_rad, 0.005, 0.3)?;
+        range("max_lag_ms", self.max_lag_ms as f64, 1.0, 1000.0)?;
+        range("settle_timeout_ms", self.settle_timeout_ms as f64, 10.0, 60_000.0)?;
         Ok(())
     }
 
-    pub fn options(&self, ros2: &Ros2Config, joint_names: &[String]) -> Result<condex_hw_ros2::ArmOptions> {
+    pub fn options(&self, ros2: &Ros2Config, robot: &condex_motion::Robot) -> Result<condex_hw_ros2::ArmOptions> {
+        let joint_names = robot.joint_names();
         let node = NodeInfo::new(ros2.domain_id, &ros2.namespace, &self.node_name).map_err(|e| anyhow::anyhow!("{e}"))?;
         Ok(condex_hw_ros2::ArmOptions {
             connection: ros2.connection(),
             node,
             joint_names: joint_names.to_vec(),
+            velocity_limits: robot.limits().velocity,
             joint_states_topic: self.joint_states_topic.clone(),
             trajectory_topic: self.trajectory_topic.clone(),
             speed_scaling_topic: Some(self.speed_scaling_topic.clone()).filter(|t| !t.is_empty()),
@@ -518,6 +545,18 @@ mod tests {
             let p = write("x.toml", format!("inherit = {:?}\n{extra}", ur_path.to_str().unwrap()));
             format!("{:#}", CellConfig::load(Some(&p)).unwrap_err())
         };
+        // A partial section takes the other fields' defaults; an unknown field is an error.
+        let partial = write("p.toml", format!("inherit = {:?}\n", ur_path.to_str().unwrap()));
+        let c = CellConfig::load(Some(&partial)).unwrap();
+        assert_eq!(c.hardware.ros2_arm.unwrap().watch(), condex_control::MotionWatch::default());
+        let text = std::fs::read_to_string(&ur_path).unwrap();
+        let one_field = text.replace("tracking_tolerance_rad = 0.05\nmax_lag_ms = 150\nsettle_timeout_ms = 2000\n", "");
+        let one_field =
+            one_field.replace("inherit = \"cell.toml\"", &format!("inherit = {:?}", repo("config/cell.toml").to_str().unwrap()));
+        let c = CellConfig::load(Some(&write("q.toml", one_field))).unwrap();
+        assert_eq!(c.hardware.ros2_arm.unwrap().watch(), condex_control::MotionWatch::default());
+        let e = on("[hardware.ros2_arm]\ntracking_tolerance = 0.1\n");
+        assert!(e.contains("tracking_tolerance"), "{e}");
         let e = on("[hardware.ros2_arm]\ntracking_tolerance_rad = 2.0\n");
         assert!(e.contains("hardware.ros2_arm.tracking_tolerance_rad"), "{e}");
         let e = on("[hardware.ros2_arm]\ntrajectory_topic = \"no spaces allowed\"\n");

@@ -195,7 +195,8 @@ fn a_pick_runs_through_the_drivers_trajectory_controller_and_ends_at_home() {
     assert_eq!(after.mode, ArmMode::Idle.code(), "{log}");
     assert!((0..6).all(|j| (after.q[j] - home[j]).abs() < 1e-3));
     drop(garbage);
-    assert!(!cell.driver.seen.iter().any(|v| v["event"] == "trajectory" && v["points"] == 1), "no stop was needed\n{logs}");
+    let sent = cell.driver.collect("trajectory", Duration::from_secs(1));
+    assert!(sent.is_empty(), "nothing went to the controller after the pick: {sent:?}\n{logs}");
     cell.terminate();
 }
 
@@ -232,7 +233,8 @@ fn an_arm_that_stops_following_gets_the_controllers_stop_and_is_faulted_and_the_
     assert!(stalled["at_s"].as_f64().unwrap() >= 1.5);
     // Faulted, the arm takes no new motion.
     let _again = cell.send_grasp(3);
-    std::thread::sleep(Duration::from_millis(500));
+    let sent = cell.driver.collect("trajectory", Duration::from_secs(1));
+    assert!(sent.is_empty(), "a faulted arm got a motion: {sent:?}");
     assert!(arm.latest().unwrap().is_some_and(|s| s.mode == ArmMode::Faulted.code()));
     cell.terminate();
 }

@@ -62,6 +62,15 @@ const MAX_START_DELAY_NS: u64 = 50_000_000;
 const STOP_ACCELERATION_SHARE: f64 = 0.5;
 /// The shortest stop the controller is given, s.
 const MIN_STOP_S: f64 = 0.05;
+/// How far a motion's first sample may be from where the arm stands: the controller splines
+/// from its own state to the first point one period in, so an offset becomes a jump.
+pub const START_TOLERANCE_RAD: f64 = 0.01;
+/// The fastest a joint may move when a motion starts (the arm at rest), rad/s.
+const START_SPEED_RAD_S: f64 = 0.05;
+/// A motion starts and ends at rest: the speed its first and last samples may have, rad/s
+/// (a planned motion's are exactly 0; Jazzy's controller refuses a motion that does not end at
+/// rest).
+const REST_SAMPLE_SPEED_RAD_S: f64 = 1e-6;
 
 /// A motion being assembled from its chunks.
 struct Assembly {
@@ -114,6 +123,11 @@ pub struct MotionLoop<A: TrajectoryArm, G: Gripper> {
     last_reading_ns: u64,
     last_cycle_ns: Option<u64>,
     estop: bool,
+    /// An e-stop release not yet acted on: the reset waits for the arm at rest and a fresh
+    /// reading.
+    release_pending: bool,
+    /// The grasp whose motion was refused: its further chunks are ignored.
+    refused_grasp: Option<u64>,
     /// The grasp of the newest motion (kept after it ends, as `ArmState::grasp_id`).
     grasp_id: u64,
     recent: RecentCommands,
@@ -143,7 +157,7 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
     ) -> Result<Option<Self>, ControlError> {
         let Some(first) = crate::arm_loop::first_reading(|| arm.read(), stop_requested)? else { return Ok(None) };
         tracing::info!("watching the arm's controller from q = {:?}", first.q);
-        Ok(Some(Self {
+        let mut l = Self {
             arm,
             gripper,
             limits: robot.limits().clone(),
@@ -159,6 +173,8 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
             last_reading_ns: first.stamp_ns,
             last_cycle_ns: None,
             estop: false,
+            release_pending: false,
+            refused_grasp: None,
             grasp_id: 0,
             recent: RecentCommands::default(),
             warned_no_rotation: false,
@@ -167,7 +183,21 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
             setpoints_ignored: 0,
             gripper_clamped: 0,
             resets: 0,
-        }))
+        };
+        // A controller still running a motion (of an arm-control that died) is stopped: nothing
+        // watches it.
+        if !at_rest(&first) {
+            l.stop(ArmMode::Faulted, "the arm was moving when arm-control started (a motion nothing watches)");
+        }
+        Ok(Some(l))
+    }
+
+    /// Stops the arm if a motion runs: arm-control is ending, and nothing would watch it.
+    pub fn shutdown(&mut self) {
+        let moving = self.motion.as_ref().is_some_and(|m| m.started) || self.measured.is_some_and(|m| !at_rest(&m));
+        if moving && !matches!(self.mode, ArmMode::Faulted | ArmMode::EStopped) {
+            self.stop(ArmMode::Faulted, "arm-control is ending with the arm moving");
+        }
     }
 
     pub fn arm(&self) -> &A {
@@ -183,6 +213,15 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
     pub fn on_chunk(&mut self, c: &JointSetpoints) {
         if !matches!(self.mode, ArmMode::Idle) || self.motion.as_ref().is_some_and(|m| m.started) {
             self.refuse(c.grasp_id, &format!("the arm is {} (a whole-motion arm takes one motion at a time)", self.describe_mode()));
+            return;
+        }
+        if self.refused_grasp == Some(c.grasp_id) {
+            self.setpoints_ignored += 1;
+            return;
+        }
+        if self.motion.as_ref().is_some_and(|m| m.grasp_id == c.grasp_id) {
+            // The scheduled motion's chunks again: it is whole already.
+            self.setpoints_ignored += 1;
             return;
         }
         let n = (c.count as usize).min(c.q.len());
@@ -204,6 +243,11 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
             None => {
                 if dt_ns == 0 || n == 0 {
                     self.refuse(c.grasp_id, "an empty chunk or one without a sample period");
+                    return;
+                }
+                // A motion starts at rest: a chunk from its middle (its first ones lost) is no start.
+                if c.dq[0].iter().any(|v| v.abs() > REST_SAMPLE_SPEED_RAD_S) {
+                    self.refuse(c.grasp_id, "its first chunk went missing (the first one that came starts in motion)");
                     return;
                 }
                 self.assembly = Some(Assembly { grasp_id: c.grasp_id, t0_ns: c.t0_ns, dt_ns, phases: Vec::new(), samples: Vec::new() });
@@ -231,19 +275,25 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
     /// Checks an assembled motion and keeps it for its start time.
     fn schedule(&mut self, mut a: Assembly) {
         let dt_s = a.dt_ns as f64 * 1e-9;
-        // The chunks carry positions and velocities; the accelerations are their differences.
-        for k in 0..a.samples.len() {
-            let next = a.samples.get(k + 1).map(|s| s.dq);
-            a.samples[k].ddq = next.map_or([0.0; DOF], |n| std::array::from_fn(|j| (n[j] - a.samples[k].dq[j]) / dt_s));
+        // The chunks carry positions and velocities; the accelerations are their (central)
+        // differences.
+        let n = a.samples.len();
+        for k in 0..n {
+            let (before, after) = (a.samples[k.saturating_sub(1)].dq, a.samples[(k + 1).min(n - 1)].dq);
+            let span_s = ((k + 1).min(n - 1) - k.saturating_sub(1)) as f64 * dt_s;
+            a.samples[k].ddq = if span_s > 0.0 { std::array::from_fn(|j| (after[j] - before[j]) / span_s) } else { [0.0; DOF] };
+        }
+        let (first, last) = (a.samples[0], a.samples[n - 1]);
+        if first.dq.iter().chain(&last.dq).any(|v| v.abs() > REST_SAMPLE_SPEED_RAD_S) {
+            self.refuse(a.grasp_id, "the motion does not start and end at rest");
+            return;
         }
         if let Err(v) = check_limits(&a.samples, &self.limits, dt_s) {
             self.refuse(a.grasp_id, &format!("the motion breaks the robot's limits: {v}"));
             return;
         }
-        let here = self.measured.map_or(self.hold_q, |m| m.q);
-        let (joint, off) = worst(&a.samples[0].q, &here);
-        if off > self.watch.tracking_tolerance_rad {
-            self.refuse(a.grasp_id, &format!("the motion starts {off:.3} rad from where the arm is (joint {})", joint + 1));
+        if let Some(why) = self.start_mismatch(&first.q) {
+            self.refuse(a.grasp_id, &why);
             return;
         }
         tracing::info!(grasp_id = a.grasp_id, "motion checked: {} samples, {:.2} s", a.samples.len(), (a.samples.len() - 1) as f64 * dt_s);
@@ -260,7 +310,19 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
         });
     }
 
+    /// Why a motion from `q` cannot start now: the arm stands elsewhere, or moves.
+    fn start_mismatch(&self, q: &Joints) -> Option<String> {
+        let Some(m) = self.measured else { return Some("no joint state from the arm".into()) };
+        let (joint, off) = worst(q, &m.q);
+        if off > START_TOLERANCE_RAD {
+            return Some(format!("the motion starts {off:.4} rad from where the arm is (joint {})", joint + 1));
+        }
+        let speed = m.dq.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        (speed > START_SPEED_RAD_S).then(|| format!("the arm moves ({speed:.3} rad/s) where the motion starts at rest"))
+    }
+
     fn refuse(&mut self, grasp_id: u64, why: &str) {
+        self.refused_grasp = Some(grasp_id);
         self.setpoints_ignored += 1;
         if self.setpoints_ignored <= 5 || self.setpoints_ignored.is_power_of_two() {
             tracing::warn!(grasp_id, refused = self.setpoints_ignored, "motion refused: {why}");
@@ -276,7 +338,12 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
         if matches!(self.mode, ArmMode::Faulted | ArmMode::EStopped) && mode == ArmMode::Faulted {
             return;
         }
-        let was_moving = self.motion.as_ref().is_some_and(|m| m.started);
+        let started = self.motion.as_ref().filter(|m| m.started);
+        let was_moving = started.is_some();
+        let reference = started.map(|m| {
+            let s = m.samples[m.index(m.tau_ns)];
+            (s.q, s.dq)
+        });
         self.motion = None;
         self.assembly = None;
         if mode == ArmMode::Faulted {
@@ -285,9 +352,21 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
             tracing::warn!("{why}: stopping the arm");
         }
         self.mode = mode;
-        let (q, dq) = self.measured.map_or((self.hold_q, [0.0; DOF]), |m| (m.q, m.dq));
-        let within_s =
-            dq.iter().zip(&self.limits.acceleration).map(|(v, a)| v.abs() / (STOP_ACCELERATION_SHARE * a)).fold(MIN_STOP_S, f64::max);
+        // Where the arm is and how fast it goes: the newest reading, unless it is stale (the
+        // arm fell silent) and a motion ran, whose reference at `tau` the controller was
+        // following. The braking time covers the faster of the reading's and the
+        // reference's speeds (a driver may report no velocities).
+        let reference = reference.map(|(q, dq)| JointSample { q, dq, ddq: [0.0; DOF] });
+        let stale = now_ns().saturating_sub(self.last_reading_ns) > self.config.hardware_timeout_ms * 1_000_000;
+        let (q, dq) = match (self.measured, reference) {
+            (_, Some(r)) if stale => (r.q, r.dq),
+            (Some(m), _) => (m.q, m.dq),
+            (None, _) => (self.hold_q, [0.0; DOF]),
+        };
+        let ref_dq = reference.map_or([0.0; DOF], |r| r.dq);
+        let within_s = (0..DOF)
+            .map(|j| dq[j].abs().max(ref_dq[j].abs()) / (STOP_ACCELERATION_SHARE * self.limits.acceleration[j]))
+            .fold(MIN_STOP_S, f64::max);
         let braked: Joints = std::array::from_fn(|j| q[j] + 0.5 * dq[j] * within_s);
         self.hold_q = self.limits.clamp(&braked);
         let moving = was_moving || dq.iter().any(|v| v.abs() > ArmState::STILL_VELOCITY_RAD_S);
@@ -322,6 +401,7 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
         for &engaged in inputs.estops {
             self.on_estop(engaged);
         }
+        self.try_reset();
         for c in inputs.grasp_commands {
             self.recent.push(*c);
         }
@@ -363,15 +443,30 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
         }
         self.estop = false;
         if matches!(self.mode, ArmMode::EStopped | ArmMode::Faulted) {
-            let at_rest = self.measured.is_some_and(|m| m.dq.iter().all(|v| v.abs() < ArmState::STILL_VELOCITY_RAD_S));
-            if at_rest {
+            self.release_pending = true;
+            self.try_reset();
+        }
+    }
+
+    /// A pending release resets the arm once it stands still and its joint state is fresh.
+    fn try_reset(&mut self) {
+        if !self.release_pending || self.estop || !matches!(self.mode, ArmMode::EStopped | ArmMode::Faulted) {
+            return;
+        }
+        let fresh = now_ns().saturating_sub(self.last_reading_ns) <= self.config.hardware_timeout_ms * 1_000_000;
+        match self.measured {
+            Some(m) if fresh && at_rest(&m) => {
+                self.release_pending = false;
                 self.mode = ArmMode::Idle;
-                self.hold_q = self.measured.map_or(self.hold_q, |m| m.q);
+                self.hold_q = m.q;
+                self.refused_grasp = None;
                 self.resets += 1;
                 tracing::info!("reset: the arm is idle at q = {:?}", self.hold_q);
-            } else {
-                tracing::warn!("reset refused: the arm is still moving");
             }
+            _ if self.cycles.is_multiple_of(500) => {
+                tracing::warn!("reset waiting: the arm must stand still with a fresh joint state");
+            }
+            _ => {}
         }
     }
 
@@ -397,6 +492,13 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
                 self.refuse(id, &format!("it was ready {} ms after its start time", late_ns / 1_000_000));
                 return None;
             }
+            let start_q = m.samples[0].q;
+            if let Some(why) = self.start_mismatch(&start_q) {
+                self.motion = None;
+                self.refuse(id, &format!("at its start, {why}"));
+                return None;
+            }
+            let m = self.motion.as_mut().expect("motion");
             if let Err(e) = self.arm.execute(&m.samples, m.dt_ns as f64 * 1e-9) {
                 self.stop(ArmMode::Faulted, &format!("the motion could not be sent: {e}"));
                 return None;
@@ -481,6 +583,18 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
     }
 }
 
+impl<A: TrajectoryArm, G: Gripper> Drop for MotionLoop<A, G> {
+    /// A motion nothing watches any more is stopped.
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}
+
+/// Whether every joint of the reading is below [`ArmState::STILL_VELOCITY_RAD_S`].
+fn at_rest(r: &JointReading) -> bool {
+    r.dq.iter().all(|v| v.abs() < ArmState::STILL_VELOCITY_RAD_S)
+}
+
 /// The joint farthest apart in `a` and `b`, and by how much.
 fn worst(a: &Joints, b: &Joints) -> (usize, f64) {
     (0..DOF).map(|j| (j, (a[j] - b[j]).abs())).fold((0, 0.0), |acc, x| if x.1 > acc.1 { x } else { acc })
@@ -510,6 +624,8 @@ mod tests {
         stops: Vec<(Joints, f64)>,
         rate: f64,
         stalled: bool,
+        /// The driver stopped publishing.
+        silent: bool,
     }
 
     #[derive(Clone)]
@@ -537,7 +653,7 @@ mod tests {
     impl TrajectoryArm for TestArm {
         fn read(&mut self) -> Result<Option<JointReading>, HwError> {
             let s = self.0.borrow();
-            Ok(Some(JointReading { q: s.q, dq: s.dq, stamp_ns: now_ns(), device_time_ns: None }))
+            Ok((!s.silent).then(|| JointReading { q: s.q, dq: s.dq, stamp_ns: now_ns(), device_time_ns: None }))
         }
         fn execute(&mut self, motion: &[JointSample], dt_s: f64) -> Result<(), HwError> {
             assert_eq!(dt_s, 0.001);
@@ -683,38 +799,108 @@ mod tests {
         assert_eq!((r.out.mode, l.resets), (ArmMode::Idle, 1));
     }
 
+    /// Edits the `k`-th chunk before it is sent; false: it is not sent.
+    type ChunkEdit = Box<dyn FnMut(usize, &mut JointSetpoints) -> bool>;
+
+    /// The setup's motion under another grasp id.
+    fn with_id(motion: &Motion, grasp_id: u64) -> Motion {
+        let mut m = motion.clone();
+        m.grasp_id = grasp_id;
+        m
+    }
+
     #[test]
-    fn motions_that_break_a_limit_skip_a_chunk_or_start_elsewhere_are_refused() {
+    fn motions_that_break_a_limit_lack_a_chunk_or_start_elsewhere_are_refused_and_nothing_moves() {
         let (arm, mut l, motion) = setup(1.0);
-        let mut c = condex_msgs::boxed_zeroed::<JointSetpoints>();
-        // A velocity past the UR5e's 3.14 rad/s in the second chunk.
-        let mut k = 0;
-        while motion.write_whole_chunk(k, &mut c) {
-            if k == 1 {
-                c.dq[10][0] = 4.0;
+        let send = |l: &mut MotionLoop<TestArm, NoGripper>, m: &Motion, mut edit: ChunkEdit| {
+            let mut c = condex_msgs::boxed_zeroed::<JointSetpoints>();
+            let mut k = 0;
+            while m.write_whole_chunk(k, &mut c) {
+                if edit(k, &mut c) {
+                    l.on_chunk(&c);
+                }
+                k += 1;
             }
-            l.on_chunk(&c);
-            k += 1;
-        }
-        assert_eq!(l.setpoints_ignored, 1);
-        // A chunk missing.
-        let mut k = 0;
-        while motion.write_whole_chunk(k, &mut c) {
-            if k != 2 {
-                l.on_chunk(&c);
-            }
-            k += 1;
-        }
-        assert!(l.setpoints_ignored >= 2);
-        // A motion from elsewhere: the arm stands 0.2 rad off its start.
-        arm.0.borrow_mut().q[1] += 0.2;
+        };
+        // A velocity past the UR5e's 3.14 rad/s in the second chunk: refused once, as a whole.
+        send(
+            &mut l,
+            &with_id(&motion, 7),
+            Box::new(|k, c| {
+                if k == 1 {
+                    c.dq[10][0] = 4.0;
+                }
+                true
+            }),
+        );
+        assert_eq!((l.setpoints_ignored, l.refused_grasp), (1, Some(7)));
+        assert!(l.motion.is_none());
+        // A chunk missing: refused at the gap, the rest of that motion ignored.
+        let before = l.setpoints_ignored;
+        send(&mut l, &with_id(&motion, 8), Box::new(|k, _| k != 2));
+        assert_eq!(l.refused_grasp, Some(8));
+        assert_eq!(l.setpoints_ignored, before + (motion.whole_chunks() - 3) as u64, "one refusal, then the rest ignored");
+        assert!(l.motion.is_none());
+        // The first chunks lost: the first that comes starts in motion.
+        send(&mut l, &with_id(&motion, 9), Box::new(|k, _| k >= 3));
+        assert_eq!(l.refused_grasp, Some(9));
+        assert!(l.motion.is_none() && l.assembly.is_none());
+        // A motion from elsewhere: the arm stands 0.02 rad off its start.
+        arm.0.borrow_mut().q[1] += 0.02;
         let mut t = 0;
         run(&arm, &mut l, &mut t, |_| true);
-        let before = l.setpoints_ignored;
-        send_all(&mut l, &motion);
-        assert_eq!(l.setpoints_ignored, before + 1);
-        run(&arm, &mut l, &mut t, |r| r.control_time_ns > 500 * MS);
+        send(&mut l, &with_id(&motion, 10), Box::new(|_, _| true));
+        assert_eq!(l.refused_grasp, Some(10));
+        assert!(l.motion.is_none());
+        // Nothing was ever sent, past every start time.
+        run(&arm, &mut l, &mut t, |r| r.control_time_ns > 2000 * MS);
         assert!(arm.0.borrow().executed.is_empty(), "nothing was sent");
+    }
+
+    #[test]
+    fn an_estop_before_the_start_cancels_the_motion_and_a_moving_arm_at_start_is_stopped() {
+        let (arm, mut l, motion) = setup(1.0);
+        send_all(&mut l, &motion);
+        assert!(l.motion.is_some(), "scheduled for 100 ms");
+        let r = l.cycle(50 * MS, Inputs { estops: &[true], ..Default::default() }).unwrap();
+        assert_eq!(r.out.mode, ArmMode::EStopped);
+        let mut t = 50 * MS;
+        run(&arm, &mut l, &mut t, |r| r.control_time_ns > 500 * MS);
+        assert!(arm.0.borrow().executed.is_empty(), "the scheduled motion was dropped");
+        assert_eq!(arm.0.borrow().stops.len(), 1, "the e-stop sends the stop");
+        drop(l);
+        // An arm-control that starts while the controller still moves the arm stops it.
+        arm.0.borrow_mut().dq[0] = 0.5;
+        let l =
+            MotionLoop::start(arm.clone(), NoGripper, Robot::ur5e(), config(), MotionWatch::default(), 0.085, || false).unwrap().unwrap();
+        assert_eq!(l.mode(), ArmMode::Faulted);
+        assert_eq!(arm.0.borrow().stops.len(), 2);
+    }
+
+    #[test]
+    fn a_silent_arm_is_stopped_from_the_motions_reference_and_ending_mid_motion_stops_it() {
+        let (arm, mut l, motion) = setup(1.0);
+        l.config.hardware_timeout_ms = 20;
+        send_all(&mut l, &motion);
+        let mut t = 0;
+        run(&arm, &mut l, &mut t, |r| r.out.mode == ArmMode::Moving && r.control_time_ns > 1500 * MS);
+        let reference = l.motion.as_ref().map(|m| m.samples[m.index(m.tau_ns)]).unwrap();
+        arm.0.borrow_mut().silent = true;
+        std::thread::sleep(std::time::Duration::from_millis(30));
+        t += MS;
+        let r = l.cycle(t, Inputs::default()).unwrap();
+        assert_eq!(r.out.mode, ArmMode::Faulted);
+        let (hold, within_s) = arm.0.borrow().stops[0];
+        let speed = reference.dq.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+        assert!(speed > 0.05 && within_s > MIN_STOP_S, "braking from the reference's speed {speed}: {within_s} s");
+        assert!((0..6).all(|j| (hold[j] - (reference.q[j] + 0.5 * reference.dq[j] * within_s)).abs() < 0.01), "from the reference");
+        // Ending mid-motion (arm-control stopping) stops the arm.
+        let (arm, mut l, motion) = setup(1.0);
+        send_all(&mut l, &motion);
+        let mut t = 0;
+        run(&arm, &mut l, &mut t, |r| r.out.mode == ArmMode::Moving && r.control_time_ns > 1000 * MS);
+        drop(l);
+        assert_eq!(arm.0.borrow().stops.len(), 1, "dropped mid-motion: stopped");
     }
 
     #[test]
@@ -737,12 +923,12 @@ mod tests {
             assert!(dq[j].abs() / within_s <= 0.5 * Robot::ur5e().limits().acceleration[j] + 1e-9);
         }
         drop(side);
-        // Released while the arm still moves: refused; at rest: idle.
+        // Released while the arm still moves: the reset waits, and comes once it is at rest.
         arm.0.borrow_mut().dq[0] = 0.5;
         let r = l.cycle(t + MS, Inputs { estops: &[false], ..Default::default() }).unwrap();
         assert_eq!(r.out.mode, ArmMode::EStopped);
         arm.0.borrow_mut().dq = [0.0; DOF];
-        let r = l.cycle(t + 2 * MS, Inputs { estops: &[false], ..Default::default() }).unwrap();
-        assert_eq!(r.out.mode, ArmMode::Idle);
+        let r = l.cycle(t + 2 * MS, Inputs::default()).unwrap();
+        assert_eq!((r.out.mode, l.resets), (ArmMode::Idle, 1));
     }
 }

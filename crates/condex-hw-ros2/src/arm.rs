@@ -5,8 +5,9 @@
 //! - **State:** `sensor_msgs/JointState` (`/joint_states`, the joint_state_broadcaster's),
 //!   matched to the model's joints by name, in any order and among any others (a gripper's
 //!   finger joints). A message that lacks one of the model's joints, or has a non-finite
-//!   value, is dropped and counted. Velocities are optional (0 without them). Readings are
-//!   stamped on receipt.
+//!   value, is dropped and counted, and so is one whose joints jump farther from the last
+//!   reading than the joints' speed limits allow (another publisher on the topic, a replayed
+//!   bag). Velocities are optional (0 without them). Readings are stamped on receipt.
 //! - **Motions:** one `trajectory_msgs/JointTrajectory` per motion to the controller's
 //!   `~/joint_trajectory` topic (`/scaled_joint_trajectory_controller/joint_trajectory`, as
 //!   ur_robot_driver starts it), with the model's joint names, a zero `header.stamp` ("start
@@ -38,6 +39,9 @@ pub struct ArmOptions {
     pub node: NodeInfo,
     /// The model's joint names, base first (ur_robot_driver's names for the UR5e model).
     pub joint_names: Vec<String>,
+    /// The model's joint speed limits, rad/s: a reading farther from the last one than they
+    /// allow is not the arm's.
+    pub velocity_limits: Joints,
     pub joint_states_topic: String,
     pub trajectory_topic: String,
     /// `None` for a controller that does not scale its speed.
@@ -67,8 +71,24 @@ pub struct Ros2Arm {
     trajectories: RosPublisher<JointTrajectory>,
     controller_period_s: f64,
     newest: Option<JointReading>,
+    velocity_limits: Joints,
     rate: f64,
     counts: ArmCounts,
+}
+
+/// The slack a jump check allows beyond the joints' speed limits, rad (sensor noise, a
+/// reading delayed on the way).
+const JUMP_SLACK_RAD: f64 = 0.02;
+
+/// Why `q` cannot follow `previous` after `dt_s`: a joint farther than its speed limit
+/// (times 1.5, plus [`JUMP_SLACK_RAD`]) allows.
+pub fn jump(previous: &Joints, q: &Joints, dt_s: f64, velocity_limits: &Joints) -> Option<String> {
+    (0..DOF).find_map(|j| {
+        let d = (q[j] - previous[j]).abs();
+        (d > 1.5 * velocity_limits[j] * dt_s + JUMP_SLACK_RAD).then(|| {
+            format!("joint {} jumps {d:.3} rad in {:.1} ms, faster than its limit of {} rad/s", j + 1, dt_s * 1e3, velocity_limits[j])
+        })
+    })
 }
 
 /// The model's joints in `state`, by name; `Err` says what is missing or not finite.
@@ -101,14 +121,17 @@ pub fn trajectory_of(motion: &[JointSample], dt_s: f64, period_s: f64, joint_nam
     if motion.len() > 1 && indices.last() != Some(&(motion.len() - 1)) {
         indices.push(motion.len() - 1);
     }
+    let last = motion.len().saturating_sub(1);
     let points = indices
         .into_iter()
         .map(|k| {
             let s = &motion[k];
+            // The motion ends at rest (the caller checked it): exactly, as a controller wants it.
+            let rest = k == last;
             JointTrajectoryPoint {
                 positions: s.q[..n].to_vec(),
-                velocities: s.dq[..n].to_vec(),
-                accelerations: s.ddq[..n].to_vec(),
+                velocities: if rest { vec![0.0; n] } else { s.dq[..n].to_vec() },
+                accelerations: if rest { vec![0.0; n] } else { s.ddq[..n].to_vec() },
                 effort: Vec::new(),
                 time_from_start: RosDuration::from_ns((k as f64 * dt_s * 1e9).round() as i64),
             }
@@ -181,6 +204,7 @@ impl Ros2Arm {
             trajectories,
             controller_period_s: 1.0 / o.controller_rate_hz,
             newest: Some(first),
+            velocity_limits: o.velocity_limits,
             rate: 1.0,
             counts,
         })
@@ -201,8 +225,16 @@ impl TrajectoryArm for Ros2Arm {
     fn read(&mut self) -> Result<Option<JointReading>, HwError> {
         while let Some(r) = self.states.try_recv() {
             self.counts.joint_states += 1;
-            match reading_from(&r.message, &self.joint_names) {
-                Ok((q, dq)) => self.newest = Some(JointReading { q, dq, stamp_ns: now_ns(), device_time_ns: None }),
+            let stamp_ns = now_ns();
+            let reading = reading_from(&r.message, &self.joint_names).and_then(|(q, dq)| match self.newest {
+                Some(p) => match jump(&p.q, &q, stamp_ns.saturating_sub(p.stamp_ns) as f64 * 1e-9, &self.velocity_limits) {
+                    Some(why) => Err(why),
+                    None => Ok((q, dq)),
+                },
+                None => Ok((q, dq)),
+            });
+            match reading {
+                Ok((q, dq)) => self.newest = Some(JointReading { q, dq, stamp_ns, device_time_ns: None }),
                 Err(why) => {
                     self.counts.unusable += 1;
                     let n = self.counts.unusable;
@@ -274,6 +306,20 @@ mod tests {
     }
 
     #[test]
+    fn a_reading_farther_than_the_speed_limits_allow_is_a_jump() {
+        let limits = [3.0; DOF];
+        let q0 = [0.0; DOF];
+        let mut q = q0;
+        q[2] = 0.03 + 0.002;
+        assert!(jump(&q0, &q, 0.0, &limits).is_some(), "beyond the slack at once");
+        q[2] = 0.04;
+        assert!(jump(&q0, &q, 0.01, &limits).is_none(), "4.5 rad/s x 10 ms + 0.02 = 0.065 rad is allowed");
+        q[2] = 0.5;
+        assert!(jump(&q0, &q, 0.01, &limits).unwrap().contains("joint 3 jumps 0.500 rad"));
+        assert!(jump(&q0, &q, 1.0, &limits).is_none(), "after a second anything the arm could do");
+    }
+
+    #[test]
     fn a_motion_becomes_one_point_a_controller_period_from_the_first_period_to_its_end() {
         let motion: Vec<JointSample> = (0..=1001)
             .map(|k| {
@@ -290,6 +336,7 @@ mod tests {
         assert_eq!(t.points[0].positions, vec![0.002; 3]);
         let last = t.points.last().unwrap();
         assert_eq!((last.time_from_start.as_ns(), last.positions[0]), (1_001_000_000, 1001.0 * 1e-3));
+        assert_eq!(last.velocities, vec![0.0; 3], "at rest at the end, exactly");
         assert!(t.points.windows(2).all(|w| w[1].time_from_start.as_ns() > w[0].time_from_start.as_ns()), "times increase");
     }
 }

@@ -99,7 +99,7 @@ impl Node for ArmControl {
             ArmDevice::Streamed(arm) => ArmLoop::start(arm, gripper, ctx.robot.clone(), cfg, max_opening_m, stop_requested)
                 .map(|l| l.map(|l| Driver::Streamed(Box::new(l)))),
             ArmDevice::WholeMotions(arm) => {
-                let watch = hardware::ros2_arm(ctx).watch;
+                let watch = hardware::ros2_arm(ctx).watch();
                 MotionLoop::start(arm, gripper, ctx.robot.clone(), cfg, watch, max_opening_m, stop_requested)
                     .map(|l| l.map(|l| Driver::WholeMotions(Box::new(l))))
             }
@@ -224,6 +224,10 @@ impl Node for ArmControl {
     }
 
     fn stop(&mut self, _ctx: &NodeContext, _telemetry: &Telemetry) -> Result<()> {
+        // A controller of its own would run on with nothing watching: a motion is stopped.
+        if let Driver::WholeMotions(l) = &mut self.driver {
+            l.shutdown();
+        }
         tracing::info!(
             "stopping: {} commands clamped, {} setpoints rejected or ignored, {} overruns, {} robot ticks missed",
             self.driver.commands_clamped(),

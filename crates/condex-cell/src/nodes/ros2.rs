@@ -152,8 +152,9 @@ impl Sender {
             let m = ros::JointState {
                 header: Header { stamp: ros_time(s.header.stamp_ns), frame_id: String::new() },
                 name: self.joint_names.clone(),
-                position: s.q.to_vec(),
-                velocity: s.dq.to_vec(),
+                // One value per named joint: a six-joint arm's seventh slot is not a joint.
+                position: s.q[..self.joint_names.len()].to_vec(),
+                velocity: s.dq[..self.joint_names.len()].to_vec(),
                 effort: Vec::new(),
             };
             p.send(&m)?;

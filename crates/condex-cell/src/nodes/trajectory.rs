@@ -8,7 +8,7 @@
 //! jumps. When arm-control reports a fault or e-stop, the motion is dropped.
 //!
 //! An arm whose controller takes each motion whole (`hardware.arm = "ros2"`) gets the whole
-//! motion at once instead: its chunks one after another (16 a step), starting 150 ms out so
+//! motion at once instead: its chunks one after another (8 a step), starting 150 ms out so
 //! arm-control has them all and has checked them before the start; a new grasp while it moves
 //! is refused (a controller's trajectory is not spliced). The gripper commands still follow
 //! the arm's control clock, which there is the motion's progress on the controller.
@@ -29,9 +29,10 @@ use condex_motion::{GraspMotionConfig, GraspPlan, JointSample, Phase, Robot, pla
 use condex_msgs::{ArmMode, ArmState, GraspCommand, GripperCommand, JointSetpoints, SETPOINT_CHUNK, now_ns};
 
 /// How far out a whole-motion arm's motion starts: time for all its chunks and the check.
-const WHOLE_MOTION_LEAD_NS: u64 = 150_000_000;
-/// Chunks a step sends a whole-motion arm (a 10 s motion is 79 chunks; the bus keeps 64).
-const WHOLE_MOTION_CHUNKS_PER_STEP: usize = 16;
+pub const WHOLE_MOTION_LEAD_NS: u64 = 150_000_000;
+/// Chunks a step sends a whole-motion arm: a 14 s motion is 110 chunks, and the bus keeps
+/// 64 for arm-control, which drains them every cycle.
+pub const WHOLE_MOTION_CHUNKS_PER_STEP: usize = 8;
 
 pub struct Trajectory {
     cfg: TrajectoryConfig,
@@ -201,7 +202,9 @@ impl Trajectory {
     /// state is too old to keep). `now`: the arm's time; `host_now`: this host's.
     fn void_reason(&self, a: &Motion, now: u64, host_now: u64) -> Option<(String, bool)> {
         let state = self.latest_state?;
-        if host_now.saturating_sub(state.header.stamp_ns) > 100_000_000 {
+        // A whole-motion arm's controller runs the motion on, whatever arm-control does: its
+        // phases (the gripper's close and open) go on at the extrapolated time.
+        if !self.whole_motions && host_now.saturating_sub(state.header.stamp_ns) > 100_000_000 {
             return Some(("arm-control is silent (no arm state for 100 ms)".into(), true));
         }
         let mode = ArmMode::from_code(state.mode);
