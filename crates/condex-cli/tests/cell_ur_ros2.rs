@@ -7,7 +7,9 @@
 //! stops following is stopped with the controller's own stop and faulted; joint states that
 //! are not the arm's are dropped, counted and logged, and nothing moves.
 //!
-//! And `condex cell up` on the same config, with the peer's depth driver as the camera: the
+//! `condex calibrate capture` drives the UR5e through its poses, each motion whole through
+//! the controller (the peer's camera sees no sphere, so the capture ends saying so). And
+//! `condex cell up` on the same config, with the peer's depth driver as the camera: the
 //! planner plans on the driver's frames, the UR5e executes the grasp through the controller,
 //! and the 2F-85 holds the object.
 //!
@@ -315,4 +317,80 @@ fn cell_up_on_the_ur_config_plans_on_the_ros2_camera_and_grasps_through_the_ros2
     assert_eq!(t["accepted"], true, "the controller took the pick: {t}");
     let ingest = std::fs::read_to_string(logs.join("run/camera-ingest.log")).unwrap();
     assert!(ingest.contains("ROS 2 camera: 640x480"), "{ingest}");
+}
+
+#[test]
+fn calibrate_capture_moves_the_ur5e_through_its_poses_one_whole_trajectory_each() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(py) = python() else { return };
+    let Some(robotiq) = RobotiqSim::start(&["--activation-s", "0.5"]) else { return };
+    let (_router, port) = router(&py);
+    let port_s = port.to_string();
+    let mut driver = Peer::spawn(&py, &["controller", "--port", &port_s]);
+    driver.wait_for("ready", Duration::from_secs(20));
+    let logs = common::test_log_dir("cell_ur_ros2/capture");
+    let config_path = ur_config(&logs, port, &robotiq.port);
+    // `calibrate capture` finds the cell by its config's bus namespace: the test's own.
+    let text = std::fs::read_to_string(&config_path).unwrap();
+    std::fs::write(&config_path, format!("{text}\n[bus]\nnamespace = \"it-ur-capture-{}\"\n", std::process::id())).unwrap();
+    let config = condex_cell::config::CellConfig::load(Some(&config_path)).unwrap();
+    // The camera sees the table and an object, and no sphere.
+    let depth = common::scene_mm(&logs, &config);
+    let k = condex_camera::CameraCalibration::sim_default().intrinsics;
+    let (fx, fy, cx, cy) = (k.fx.to_string(), k.fy.to_string(), k.cx.to_string(), k.cy.to_string());
+    let mut camera = Peer::spawn(
+        &py,
+        &[
+            "camera",
+            "--port",
+            &port_s,
+            "--depth",
+            depth.to_str().unwrap(),
+            "--width",
+            "640",
+            "--height",
+            "480",
+            "--fx",
+            &fx,
+            "--fy",
+            &fy,
+            "--cx",
+            &cx,
+            "--cy",
+            &cy,
+            "--fps",
+            "10",
+        ],
+    );
+    camera.wait_for("ready", Duration::from_secs(20));
+    let ns = config.bus.namespace.clone();
+    let cfg = config_path.to_str().unwrap();
+    let nodes: Vec<NodeProcess> =
+        ["arm-control", "camera-ingest"].iter().map(|n| NodeProcess::spawn_with(n, &ns, &logs, &["--config", cfg])).collect();
+    let bus = Bus::open("test", &ns).unwrap();
+    let arm = bus.subscriber::<ArmState>(&Topics::default().arm_state).unwrap();
+    common::wait_for("the arm idle", Duration::from_secs(60), || {
+        arm.latest().unwrap().filter(|s| s.mode == ArmMode::Idle.code()).map(|_| ())
+    });
+    let out = logs.join("hand_eye.toml");
+    let run = common::condex(&[
+        "calibrate",
+        "capture",
+        "--config",
+        cfg,
+        "--diameter-m",
+        "0.04",
+        "--poses",
+        "6",
+        "--out",
+        out.to_str().unwrap(),
+        "--yes",
+    ]);
+    let text = common::text(&run);
+    let node_logs: String = nodes.iter().map(|n| format!("--- {} ---\n{}\n", n.name, n.log_text())).collect();
+    assert!(!run.status.success() && text.contains("the sphere was found at 0 of 6 poses"), "{text}\n{node_logs}");
+    let sent = driver.collect("trajectory", Duration::from_secs(2));
+    assert_eq!(sent.len(), 6, "one trajectory a pose: {sent:?}\n{text}\n{node_logs}");
+    assert!(sent.iter().all(|t| t["accepted"] == true && t["points"].as_u64().unwrap() > 10), "{sent:?}");
+    assert!(!node_logs.contains("motion refused") && !node_logs.contains("faulted"), "{node_logs}");
 }
