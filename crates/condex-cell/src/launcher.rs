@@ -368,8 +368,24 @@ impl Cell {
     /// stops.
     pub fn start(plan: &RunPlan) -> Result<(Self, Option<anyhow::Error>)> {
         let topics = &plan.topics;
-        let bus = Bus::open("cell-up", &plan.config.bus.namespace)?;
+        let ns = &plan.config.bus.namespace;
+        let bus = Bus::open("cell-up", ns)?;
         bus.reap_dead_peers();
+        // One cell a namespace: a second one's nodes would command the same arm.
+        let cell_nodes: Vec<String> = bus
+            .live_peers()
+            .into_iter()
+            .filter(|p| {
+                let name = p.rsplit('/').next().unwrap_or_default();
+                name == "cell-up" || NodeName::CELL.iter().any(|n| n.as_str() == name)
+            })
+            .collect();
+        if !cell_nodes.is_empty() {
+            bail!(
+                "a cell is already running in namespace {ns:?} ({}): stop it first, or start this one in another namespace (`--namespace NAME`, or `[bus] namespace`)",
+                cell_nodes.join(", ")
+            );
+        }
         let mut cell = Cell {
             readiness: Readiness::open(&bus, topics)?,
             outcomes: bus.subscriber::<GraspOutcome>(&topics.grasp_outcome)?,

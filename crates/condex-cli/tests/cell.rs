@@ -577,3 +577,26 @@ fn replay_check_of_a_recording_without_grasp_commands_checks_nothing_and_says_so
     assert!(!out.status.success(), "a check of nothing passed:\n{said}");
     assert!(said.contains("empty.mcap") && said.contains("no grasp command") && said.contains("would check nothing"), "{said}");
 }
+
+#[test]
+fn cell_up_refuses_a_namespace_where_a_cell_runs_and_names_its_nodes() {
+    let ns = format!("it-second-{}", std::process::id());
+    let logs = common::test_log_dir("cell/second");
+    let trajectory = common::NodeProcess::spawn("trajectory", &ns, &logs);
+    common::wait_for("the trajectory node up", Duration::from_secs(60), || trajectory.log_text().contains("ready").then_some(()));
+    let started = Instant::now();
+    let out = common::command()
+        .args(["cell", "up", "--namespace", &ns, "--run-id", "second", "--logs-dir"])
+        .arg(&logs)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let text = common::text(&out);
+    assert!(!out.status.success(), "a second cell started:\n{text}");
+    assert!(
+        text.contains(&format!("a cell is already running in namespace {ns:?}")) && text.contains(&format!("{ns}/trajectory")),
+        "{text}"
+    );
+    assert!(!text.contains("started sim-hw") && !text.contains("started recorder"), "{text}");
+    assert!(started.elapsed() < Duration::from_secs(60), "refused at once, not after a timeout");
+}
