@@ -22,6 +22,9 @@ pub struct SimHardware {
     dt_s: f64,
     q: Joints,
     dq: Joints,
+    /// When the last step ran: the joint velocity is the motion over the time that really
+    /// passed (a stalled simulator catching up moves as far as the commands did, over as long).
+    last_step_ns: Option<u64>,
     last_command_ns: Option<u64>,
     hold_after_ns: u64,
     /// Commands the arm refused to follow past its position limits.
@@ -45,6 +48,7 @@ impl SimHardware {
             dt_s,
             q: q0,
             dq: [0.0; 7],
+            last_step_ns: None,
             last_command_ns: None,
             hold_after_ns: hold_after_ms * 1_000_000,
             limit_clamps: 0,
@@ -113,8 +117,10 @@ impl SimHardware {
                 }
             }
         }
+        let elapsed_s = self.last_step_ns.map_or(self.dt_s, |t| now_ns.saturating_sub(t) as f64 * 1e-9).max(self.dt_s);
+        self.last_step_ns = Some(now_ns);
         for ((dq, q), q_before) in self.dq.iter_mut().zip(&self.q).zip(&previous) {
-            *dq = (q - q_before) / self.dt_s;
+            *dq = (q - q_before) / elapsed_s;
         }
         let world_from_tcp = self.world_from_tcp();
         self.world.step(&world_from_tcp);
@@ -182,6 +188,12 @@ mod tests {
         }
         assert_eq!(hw.joints().0, q);
         assert!((hw.joints().1[0] - 0.5).abs() < 1e-9, "dq = 0.0005 rad per ms");
+        // A step that comes 6 ms late with the command 6 ms on reports the velocity the
+        // motion had, not six times it.
+        q[0] += 0.003;
+        t += 6_000_000;
+        hw.step(t, Some(&q));
+        assert!((hw.joints().1[0] - 0.5).abs() < 1e-9, "after a stall: {} rad/s", hw.joints().1[0]);
         for _ in 0..50 {
             t += 1_000_000;
             hw.step(t, None);
