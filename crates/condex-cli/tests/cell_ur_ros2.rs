@@ -48,6 +48,46 @@ fn ur_config(dir: &std::path::Path, port: u16, robotiq: &str) -> std::path::Path
     path
 }
 
+/// The router, the driver, the depth driver (the simulated camera's frame of the cell's first
+/// object: the table and an object, no sphere) and the Robotiq model (`robotiq_args`), with
+/// the UR config reaching them (`extra` appended to it).
+struct RosCell {
+    _router: Peer,
+    driver: Peer,
+    _camera: Peer,
+    _robotiq: RobotiqSim,
+    config_path: std::path::PathBuf,
+    config: condex_cell::config::CellConfig,
+}
+
+impl RosCell {
+    fn start(logs: &std::path::Path, robotiq_args: &[&str], extra: &str) -> Option<Self> {
+        let py = python()?;
+        let robotiq = RobotiqSim::start(&[&["--activation-s", "0.5"], robotiq_args].concat())?;
+        let (router_peer, port) = router(&py);
+        let port_s = port.to_string();
+        let mut driver = Peer::spawn(&py, &["controller", "--port", &port_s]);
+        driver.wait_for("ready", Duration::from_secs(20));
+        let config_path = ur_config(logs, port, &robotiq.port);
+        let text = std::fs::read_to_string(&config_path).unwrap();
+        std::fs::write(&config_path, format!("{text}{extra}")).unwrap();
+        let config = condex_cell::config::CellConfig::load(Some(&config_path)).unwrap();
+        let depth = common::scene_mm(logs, &config);
+        let k = condex_camera::CameraCalibration::sim_default().intrinsics;
+        let (fx, fy, cx, cy) = (k.fx.to_string(), k.fy.to_string(), k.cx.to_string(), k.cy.to_string());
+        let depth = depth.to_str().unwrap();
+        let mut camera = Peer::spawn(
+            &py,
+            &[
+                "camera", "--port", &port_s, "--depth", depth, "--width", "640", "--height", "480", "--fx", &fx, "--fy", &fy, "--cx", &cx,
+                "--cy", &cy, "--fps", "10",
+            ],
+        );
+        camera.wait_for("ready", Duration::from_secs(20));
+        Some(RosCell { _router: router_peer, driver, _camera: camera, _robotiq: robotiq, config_path, config })
+    }
+}
+
 struct UrCell {
     _router: Peer,
     driver: Peer,
@@ -172,11 +212,14 @@ fn a_pick_runs_through_the_drivers_trajectory_controller_and_ends_at_home() {
     assert!((points - duration_s * 500.0).abs() <= 2.0, "{points} points for {duration_s} s at 500 Hz");
     assert_eq!(t["joint_names"][0], "shoulder_pan_joint");
     // It ends where the motion ends (home), at rest; the driver played nothing else.
-    let end = cell.wait("the motion to finish", Duration::from_secs(60), || {
-        arm.latest().unwrap().filter(|s| s.mode == ArmMode::Idle.code() && s.phase == Phase::None.code() && s.grasp_id == 1).map(|s| *s)
-    });
     let home = condex_motion::Robot::ur5e().home();
-    assert!((0..6).all(|j| (end.q[j] - home[j]).abs() < 1e-3), "home: {:?}", end.q);
+    let end = cell.wait("the motion to finish at home", Duration::from_secs(60), || {
+        arm.latest()
+            .unwrap()
+            .filter(|s| s.mode == ArmMode::Idle.code() && s.phase == Phase::None.code() && s.grasp_id == 1)
+            .filter(|s| (0..6).all(|j| (s.q[j] - home[j]).abs() < 1e-3) && s.joints_still())
+            .map(|s| *s)
+    });
     assert_eq!(end.setpoints_rejected, 0, "{logs}");
     cell.driver.wait_for("done", Duration::from_secs(5));
 
@@ -244,45 +287,9 @@ fn an_arm_that_stops_following_gets_the_controllers_stop_and_is_faulted_and_the_
 #[test]
 fn cell_up_on_the_ur_config_plans_on_the_ros2_camera_and_grasps_through_the_ros2_arm() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(py) = python() else { return };
-    let Some(robotiq) = RobotiqSim::start(&["--activation-s", "0.5", "--object-width-mm", &(OBJECT_WIDTH_M * 1e3).to_string()]) else {
-        return;
-    };
-    let (_router, port) = router(&py);
-    let port_s = port.to_string();
-    let mut driver = Peer::spawn(&py, &["controller", "--port", &port_s]);
-    driver.wait_for("ready", Duration::from_secs(20));
     let logs = common::test_log_dir("cell_ur_ros2/cell-up");
-    let config_path = ur_config(&logs, port, &robotiq.port);
-    let config = condex_cell::config::CellConfig::load(Some(&config_path)).unwrap();
-    let depth = common::scene_mm(&logs, &config);
-    let k = condex_camera::CameraCalibration::sim_default().intrinsics;
-    let (fx, fy, cx, cy) = (k.fx.to_string(), k.fy.to_string(), k.cx.to_string(), k.cy.to_string());
-    let mut camera = Peer::spawn(
-        &py,
-        &[
-            "camera",
-            "--port",
-            &port_s,
-            "--depth",
-            depth.to_str().unwrap(),
-            "--width",
-            "640",
-            "--height",
-            "480",
-            "--fx",
-            &fx,
-            "--fy",
-            &fy,
-            "--cx",
-            &cx,
-            "--cy",
-            &cy,
-            "--fps",
-            "10",
-        ],
-    );
-    camera.wait_for("ready", Duration::from_secs(20));
+    let Some(peers) = RosCell::start(&logs, &["--object-width-mm", &(OBJECT_WIDTH_M * 1e3).to_string()], "") else { return };
+    let (config_path, mut driver) = (peers.config_path.clone(), peers.driver);
     let ns = format!("it-ur-cellup-{}", std::process::id());
     let out_path = logs.join("cell-up.out");
     let out = std::fs::File::create(&out_path).unwrap();
@@ -322,47 +329,11 @@ fn cell_up_on_the_ur_config_plans_on_the_ros2_camera_and_grasps_through_the_ros2
 #[test]
 fn calibrate_capture_moves_the_ur5e_through_its_poses_one_whole_trajectory_each() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(py) = python() else { return };
-    let Some(robotiq) = RobotiqSim::start(&["--activation-s", "0.5"]) else { return };
-    let (_router, port) = router(&py);
-    let port_s = port.to_string();
-    let mut driver = Peer::spawn(&py, &["controller", "--port", &port_s]);
-    driver.wait_for("ready", Duration::from_secs(20));
     let logs = common::test_log_dir("cell_ur_ros2/capture");
-    let config_path = ur_config(&logs, port, &robotiq.port);
     // `calibrate capture` finds the cell by its config's bus namespace: the test's own.
-    let text = std::fs::read_to_string(&config_path).unwrap();
-    std::fs::write(&config_path, format!("{text}\n[bus]\nnamespace = \"it-ur-capture-{}\"\n", std::process::id())).unwrap();
-    let config = condex_cell::config::CellConfig::load(Some(&config_path)).unwrap();
-    // The camera sees the table and an object, and no sphere.
-    let depth = common::scene_mm(&logs, &config);
-    let k = condex_camera::CameraCalibration::sim_default().intrinsics;
-    let (fx, fy, cx, cy) = (k.fx.to_string(), k.fy.to_string(), k.cx.to_string(), k.cy.to_string());
-    let mut camera = Peer::spawn(
-        &py,
-        &[
-            "camera",
-            "--port",
-            &port_s,
-            "--depth",
-            depth.to_str().unwrap(),
-            "--width",
-            "640",
-            "--height",
-            "480",
-            "--fx",
-            &fx,
-            "--fy",
-            &fy,
-            "--cx",
-            &cx,
-            "--cy",
-            &cy,
-            "--fps",
-            "10",
-        ],
-    );
-    camera.wait_for("ready", Duration::from_secs(20));
+    let bus_section = format!("\n[bus]\nnamespace = \"it-ur-capture-{}\"\n", std::process::id());
+    let Some(peers) = RosCell::start(&logs, &[], &bus_section) else { return };
+    let (config_path, config, mut driver) = (peers.config_path.clone(), peers.config.clone(), peers.driver);
     let ns = config.bus.namespace.clone();
     let cfg = config_path.to_str().unwrap();
     let nodes: Vec<NodeProcess> =

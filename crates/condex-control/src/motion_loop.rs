@@ -17,8 +17,9 @@
 //!   the motion somewhere between `max_lag_ms` behind `tau` and a little ahead of it: the
 //!   readings lag the reference by the controller's tracking and the transport. Farther off,
 //!   the arm is stopped and faulted.
-//! - **End.** Once `tau` reaches the motion's end and the arm stands on its last sample the
-//!   loop is idle again; an arm that does not get there within `settle_timeout_ms` is faulted.
+//! - **End.** Once `tau` reaches the motion's end and the arm stands on its last sample
+//!   (within [`START_TOLERANCE_RAD`], nearly still: where a next motion may start) the loop is
+//!   idle again; an arm that does not get there within `settle_timeout_ms` is faulted.
 //! - **Outcome.** On the cycle the lift phase ends, the grasp's outcome is decided from the
 //!   gripper ([`crate::grasp_held`], as for a streamed arm).
 //!
@@ -543,7 +544,8 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
             && let Some(ended_ns) = m.ended_ns
         {
             let last = m.samples[m.samples.len() - 1].q;
-            let on_it = worst(&last, &measured.q).1 <= tol && measured.dq.iter().all(|v| v.abs() < ArmState::STILL_VELOCITY_RAD_S);
+            // Done when the arm stands where the next motion may start from.
+            let on_it = worst(&last, &measured.q).1 <= START_TOLERANCE_RAD && measured.dq.iter().all(|v| v.abs() < START_SPEED_RAD_S);
             if on_it {
                 tracing::info!(grasp_id = m.grasp_id, "motion done: the arm stands on its last sample");
                 self.hold_q = last;
