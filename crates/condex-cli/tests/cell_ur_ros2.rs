@@ -365,3 +365,40 @@ fn calibrate_capture_moves_the_ur5e_through_its_poses_one_whole_trajectory_each(
     assert!(sent.iter().all(|t| t["accepted"] == true && t["points"].as_u64().unwrap() > 10), "{sent:?}");
     assert!(!node_logs.contains("motion refused") && !node_logs.contains("faulted"), "{node_logs}");
 }
+
+#[test]
+fn an_estop_mid_motion_sends_the_controllers_stop_and_its_release_resets_the_arm_at_rest() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let Some(mut cell) = UrCell::start("estop", &[]) else { return };
+    let arm = cell.bus.subscriber::<ArmState>(&cell.topics.arm_state).unwrap();
+    let mut estop = cell.bus.publisher::<condex_msgs::EStop>(&cell.topics.estop, "").unwrap();
+    let _grasps = cell.send_grasp(4);
+    let moving = cell.wait("the arm moving fast", Duration::from_secs(30), || {
+        arm.latest().unwrap().filter(|s| s.mode == ArmMode::Moving.code() && s.dq.iter().any(|v| v.abs() > 0.2)).map(|s| *s)
+    });
+    estop.send_with(|m| m.engaged = 1).unwrap();
+    let stopped = cell
+        .wait("the e-stop", Duration::from_secs(2), || arm.latest().unwrap().filter(|s| s.mode == ArmMode::EStopped.code()).map(|s| *s));
+    let motion = cell.driver.wait_for("trajectory", Duration::from_secs(5));
+    assert!(motion["points"].as_u64().unwrap() > 1, "the pick first: {motion}");
+    let stop = cell.driver.wait_for("trajectory", Duration::from_secs(5));
+    assert_eq!((stop["points"].as_u64(), stop["accepted"].as_bool()), (Some(1), Some(true)), "the controller's stop: {stop}");
+    // The braking position lies ahead of the arm along its motion, no farther than braking
+    // at half the UR5e's acceleration from the speed it had takes it.
+    let hold: Vec<f64> = stop["last"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+    let a = condex_motion::Robot::ur5e().limits().acceleration;
+    for j in 0..6 {
+        let v = stopped.dq[j].abs().max(moving.dq[j].abs());
+        let reach = v * v / a[j] + 0.02;
+        assert!((hold[j] - stopped.q[j]).abs() <= reach, "joint {}: hold {} from {} (reach {reach})", j + 1, hold[j], stopped.q[j]);
+    }
+    // The arm comes to rest; the release resets it, and it takes a grasp again.
+    let rest = cell.wait("the arm at rest", Duration::from_secs(10), || arm.latest().unwrap().filter(|s| s.joints_still()).map(|s| *s));
+    assert_eq!(rest.mode, ArmMode::EStopped.code());
+    estop.send_with(|m| m.engaged = 0).unwrap();
+    cell.wait("the reset", Duration::from_secs(5), || arm.latest().unwrap().filter(|s| s.mode == ArmMode::Idle.code()).map(|_| ()));
+    let _again = cell.send_grasp(5);
+    let again = cell.driver.wait_for("trajectory", Duration::from_secs(10));
+    assert_eq!(again["accepted"], true, "a pick after the reset: {again}");
+    cell.terminate();
+}
