@@ -563,6 +563,12 @@ mod tests {
         assert!(e.contains("hardware.ros2_arm.trajectory_topic"), "{e}");
         let e = on("[hardware]\ngripper = \"sim\"\n");
         assert!(e.contains("arm = \"ros2\" with gripper = \"sim\""), "{e}");
+        let e = on("[hardware]\ngripper = \"franka\"\n[hardware.franka]\nhost = \"172.16.0.2\"\n");
+        assert!(e.contains("arm = \"ros2\" with gripper = \"franka\""), "{e}");
+        let e = on(
+            "[hardware]\narm = \"franka\"\ngripper = \"franka\"\n[hardware.franka]\nhost = \"172.16.0.2\"\n[arm_control]\nrate_hz = 1000.0\n",
+        );
+        assert!(e.contains("robot.model") && e.contains("a Franka is a panda or an fr3"), "{e}");
         let e = on("[ros2.out.joint_states]\ntopic = \"/joint_states\"\nmax_rate_hz = 50.0\nreliability = \"reliable\"\ndepth = 10\n");
         assert!(e.contains("ros2.out.joint_states") && e.contains("back onto its driver's topic"), "{e}");
         // Without its place pose, the UR cell would place at the default Franka posture.
