@@ -326,13 +326,13 @@ fn move_to(
     let period = Duration::from_millis(config.trajectory.send_period_ms.max(1));
     let deadline = Instant::now() + Duration::from_secs_f64(samples.len() as f64 * CONTROL_DT_S + 10.0);
     if whole {
-        for batch in (0..motion.whole_chunks()).collect::<Vec<_>>().chunks(crate::nodes::trajectory::WHOLE_MOTION_CHUNKS_PER_STEP) {
-            for &k in batch {
-                setpoints.send_with(|m| {
-                    motion.write_whole_chunk(k, m);
-                })?;
+        for k in 0..motion.whole_chunks() {
+            setpoints.send_with(|m| {
+                motion.write_whole_chunk(k, m);
+            })?;
+            if (k + 1) % crate::nodes::trajectory::WHOLE_MOTION_CHUNKS_PER_STEP == 0 {
+                std::thread::sleep(period);
             }
-            std::thread::sleep(period);
         }
     }
     loop {

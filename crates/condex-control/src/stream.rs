@@ -127,17 +127,7 @@ impl Motion {
         if i0 >= self.samples.len() {
             return false;
         }
-        let end = (i0 + SETPOINT_CHUNK).min(self.samples.len());
-        m.grasp_id = self.grasp_id;
-        m.t0_ns = self.t0_ns + i0 as u64 * self.dt_ns;
-        m.dt_ns = self.dt_ns as u32;
-        m.count = (end - i0) as u32;
-        for (i, (p, s)) in self.samples[i0..end].iter().enumerate() {
-            m.phase[i] = phase_code(*p);
-            m.q[i] = s.q;
-            m.dq[i] = s.dq;
-        }
-        m.last = (end == self.samples.len()) as u8;
+        self.fill(i0, (i0 + SETPOINT_CHUNK).min(self.samples.len()), m);
         true
     }
 
@@ -146,6 +136,12 @@ impl Motion {
     pub fn write_chunk(&self, now_ns: u64, lookahead: usize, m: &mut JointSetpoints) {
         let i0 = self.index_at(now_ns.saturating_sub(BACKLOG_NS));
         let end = (i0 + lookahead + (BACKLOG_NS / self.dt_ns) as usize).min(self.samples.len()).min(i0 + SETPOINT_CHUNK);
+        self.fill(i0, end, m);
+    }
+
+    /// Fills `m` with samples `i0..end` (none where `i0` is past `end`); `last` set when
+    /// `end` is the motion's end.
+    fn fill(&self, i0: usize, end: usize, m: &mut JointSetpoints) {
         let chunk = &self.samples[i0.min(end)..end];
         m.grasp_id = self.grasp_id;
         m.t0_ns = self.t0_ns + i0 as u64 * self.dt_ns;
