@@ -8,16 +8,21 @@
 //! setpoint chunks (so every command still passes its limit enforcer). At each pose, once the
 //! arm has stood still for `settle`, it finds the sphere in the newest metric frame
 //! ([`condex_camera::target::find_sphere`]), pairs its center with the TCP pose the arm
-//! measured, and finally solves for `base_from_camera` with the sphere's place on the TCP as
-//! a second unknown ([`condex_camera::target::solve_points`]). Eye-to-hand only: the poses of
-//! an eye-in-hand capture (a sphere fixed in the cell, the camera on the arm) are not generated
-//! yet; such pairs can be solved with `condex calibrate hand-eye --points`.
+//! measured, and finally solves the point-set registration
+//! ([`condex_camera::target::solve_points`]). The cell's hand-eye calibration says which:
+//! - **eye-to-hand** (a fixed camera, the sphere held by the hand): `base_from_camera`, with
+//!   the sphere's place on the TCP as a second unknown; the poses turn the sphere toward the
+//!   camera;
+//! - **eye-in-hand** (a wrist camera, the sphere fixed in the cell): `tcp_from_camera`, with
+//!   the sphere's place in the base as a second unknown; the poses look at the sphere from
+//!   around the view the arm starts at, where the camera must already see it (or give its
+//!   rough place).
 
 use crate::config::CellConfig;
 use anyhow::{Context, Result, bail};
 use condex_bus::{Bus, Topics};
 use condex_camera::CameraCalibration;
-use condex_camera::hand_eye::{CameraMount, HandEyeFile};
+use condex_camera::hand_eye::{CameraMount, HandEyeFile, Mount};
 use condex_camera::target::{PointPair, PointsResult, SphereSearch, find_sphere, solve_points};
 use condex_control::stream::Motion;
 use condex_motion::{CONTROL_DT_S, JointSample, Phase, Robot, joint_motion};
@@ -32,10 +37,16 @@ pub struct CaptureOptions {
     pub diameter_m: f64,
     /// Poses to visit (those whose sphere is found count).
     pub poses: usize,
-    /// Where the sphere's center roughly is on the TCP, m (to aim the poses; it is solved for).
+    /// Eye-to-hand: where the sphere's center roughly is on the TCP, m (to aim the poses; it
+    /// is solved for).
     pub center_in_tcp_guess_m: [f64; 3],
+    /// Eye-in-hand: where the fixed sphere's center roughly is in the base, m; absent: where
+    /// the camera sees it at the arm's starting pose (by the current calibration).
+    pub target_in_base_guess_m: Option<[f64; 3]>,
     /// How long the arm stands still before a frame is taken.
     pub settle: Duration,
+    /// Frames per pose whose sphere centers are averaged (more than half must find it).
+    pub frames_per_pose: usize,
     /// The sphere's distance from the camera, m: the poses stay within it.
     pub distance_m: (f64, f64),
     pub seed: u64,
@@ -49,7 +60,9 @@ impl CaptureOptions {
             diameter_m,
             poses,
             center_in_tcp_guess_m: [0.0, 0.0, 0.05],
+            target_in_base_guess_m: None,
             settle: Duration::from_millis(400),
+            frames_per_pose: 3,
             distance_m: (0.30, 0.42),
             seed: 1,
             yes: false,
@@ -60,10 +73,12 @@ impl CaptureOptions {
 /// What came out.
 #[derive(Clone, Debug)]
 pub struct Capture {
+    pub mount: Mount,
     pub pairs: Vec<PointPair>,
     pub result: PointsResult,
-    /// The calibration the capture started from.
-    pub initial_base_from_camera: Isometry3<f64>,
+    /// The calibration the capture started from (`base_from_camera` or `tcp_from_camera`, as
+    /// `result.transform`).
+    pub initial: Isometry3<f64>,
     /// Poses visited whose sphere was not found, with why.
     pub skipped: Vec<String>,
 }
@@ -82,13 +97,17 @@ pub fn run(config: &CellConfig, options: &CaptureOptions, progress: &mut dyn FnM
         .with_context(|| format!("the camera calibration (field `calibration.camera` = {})", config.calibration.camera.display()))?;
     let hand_eye = HandEyeFile::load(&config.calibration.hand_eye)
         .with_context(|| format!("the hand-eye calibration (field `calibration.hand_eye` = {})", config.calibration.hand_eye.display()))?;
-    let initial = match hand_eye.mount_transform(&config.calibration.hand_eye)? {
-        CameraMount::EyeToHand { base_from_camera } => base_from_camera,
-        CameraMount::EyeInHand { .. } => bail!(
-            "{}: an eye-in-hand capture is not built yet (only eye-to-hand: the camera fixed, the sphere on the arm); solve collected pairs with `condex calibrate hand-eye --points`",
-            config.calibration.hand_eye.display()
-        ),
+    let mount = hand_eye.mount_transform(&config.calibration.hand_eye)?;
+    let (initial, kind) = match mount {
+        CameraMount::EyeToHand { base_from_camera } => (base_from_camera, Mount::EyeToHand),
+        CameraMount::EyeInHand { tcp_from_camera } => (tcp_from_camera, Mount::EyeInHand),
     };
+    if kind == Mount::EyeToHand && options.target_in_base_guess_m.is_some() {
+        bail!(
+            "the sphere's place in the base (--target-in-base-m) is for an eye-in-hand capture; {} is eye-to-hand (the sphere rides on the TCP: --center-in-tcp-m)",
+            config.calibration.hand_eye.display()
+        );
+    }
     let robot = config.robot.model.robot();
     let bus = Bus::open("calibrate-capture", &config.bus.namespace)?;
     let topics = Topics::default();
@@ -113,9 +132,38 @@ pub fn run(config: &CellConfig, options: &CaptureOptions, progress: &mut dyn FnM
     let first = wait_arm(&arm, Duration::from_secs(10))?;
     let table_z_in_base = (config.world_from_base().inverse() * Point3::origin()).z;
     let scale = config.trajectory.motion.joint_scale;
-    let targets = plan_poses(&robot, &initial, table_z_in_base, options, &first.q_commanded, &scale)?;
+    let search = SphereSearch::new(options.diameter_m);
+    let aim = match mount {
+        CameraMount::EyeToHand { base_from_camera } => {
+            let center_in_tcp = Vector3::from(options.center_in_tcp_guess_m);
+            if center_in_tcp.norm() < 1e-6 {
+                bail!("--center-in-tcp-m 0,0,0: give where the sphere is on the TCP (roughly), so the poses can turn it to the camera");
+            }
+            Aim::SphereOnTcp { base_from_camera, center_in_tcp }
+        }
+        CameraMount::EyeInHand { tcp_from_camera } => {
+            let base_from_camera = first.tcp_in_base.to_isometry() * tcp_from_camera;
+            let sphere_in_base = match options.target_in_base_guess_m {
+                Some(p) => Point3::from(p),
+                None => {
+                    let p = locate_fixed_sphere(&frames, &first, &search, options.distance_m)?;
+                    let b = base_from_camera * p;
+                    progress(&format!(
+                        "the sphere seen {:.3} m from the camera at the starting pose: at ({:.3}, {:.3}, {:.3}) m in the base by the current calibration",
+                        p.coords.norm(),
+                        b.x,
+                        b.y,
+                        b.z
+                    ));
+                    b
+                }
+            };
+            Aim::CameraOnTcp { tcp_from_camera, sphere_in_base, start_base_from_camera: base_from_camera }
+        }
+    };
+    let targets = plan_poses(&robot, &aim, table_z_in_base, options, &first.q_commanded, &scale)?;
     progress(&format!(
-        "{} poses planned around the camera's view, {:.2}-{:.2} m from it",
+        "{} poses planned with the sphere in the camera's view, {:.2}-{:.2} m from it",
         targets.len(),
         options.distance_m.0,
         options.distance_m.1
@@ -126,7 +174,6 @@ pub fn run(config: &CellConfig, options: &CaptureOptions, progress: &mut dyn FnM
             targets.len()
         );
     }
-    let search = SphereSearch::new(options.diameter_m);
     let mut pairs = Vec::new();
     let mut radii = Vec::new();
     let mut skipped = Vec::new();
@@ -144,31 +191,70 @@ pub fn run(config: &CellConfig, options: &CaptureOptions, progress: &mut dyn FnM
                 j + 1
             );
         }
-        let (k, depth) = wait_frame(&frames, rest.header.stamp_ns, Duration::from_secs(5))?;
+        // The sphere in `frames_per_pose` successive frames, averaged: the depth noise that
+        // changes from frame to frame averages out.
+        let mut centers = Vec::new();
+        let mut stamp_ns = rest.header.stamp_ns;
+        let mut last_error = None;
+        let mut inliers = 0;
+        for _ in 0..options.frames_per_pose {
+            let (k, depth, stamp) = wait_frame(&frames, stamp_ns, Duration::from_secs(5))?;
+            stamp_ns = stamp + 1;
+            match find_sphere(&depth, &k, &search) {
+                Ok(found) => {
+                    radii.push(found.fitted_radius_m);
+                    inliers += found.inliers;
+                    centers.push(found.center_in_camera.coords);
+                }
+                Err(e) => last_error = Some(e.to_string()),
+            }
+        }
         let after = wait_arm(&arm, Duration::from_secs(2))?;
         check_arm(&after, resets)?;
         if !after.joints_still() {
-            bail!("the arm moved while the frame of pose {} was taken: stopped", i + 1);
+            bail!("the arm moved while the frames of pose {} were taken: stopped", i + 1);
         }
-        match find_sphere(&depth, &k, &search) {
-            Ok(found) => {
-                radii.push(found.fitted_radius_m);
-                let p = found.center_in_camera;
+        // The centers that agree (within 3 mm of the one most others agree with): a frame whose
+        // fit took another round surface does not count.
+        let near = |a: &Vector3<f64>| centers.iter().filter(|b| (*b - a).norm() <= 0.003).count();
+        let agreed: Vec<Vector3<f64>> = match centers.iter().max_by_key(|c| near(c)) {
+            Some(best) => centers.iter().filter(|c| (*c - best).norm() <= 0.003).copied().collect(),
+            None => Vec::new(),
+        };
+        let mean = agreed.iter().sum::<Vector3<f64>>() / agreed.len().max(1) as f64;
+        let spread_m = agreed.iter().map(|c| (c - mean).norm()).fold(0.0, f64::max);
+        let skip = (2 * agreed.len() <= options.frames_per_pose).then(|| {
+            let others = if agreed.len() < centers.len() {
+                format!(", {} more elsewhere: something round beside it, or the camera or sphere moved", centers.len() - agreed.len())
+            } else {
+                String::new()
+            };
+            format!(
+                "the sphere found in {} of {} frames{others}{}",
+                agreed.len(),
+                options.frames_per_pose,
+                last_error.map(|e| format!(" ({e})")).unwrap_or_default()
+            )
+        });
+        match skip {
+            None => {
                 progress(&format!(
-                    "pose {}/{}: sphere at ({:.4}, {:.4}, {:.4}) m in the camera, {} points, rms {:.2} mm",
+                    "pose {}/{}: sphere at ({:.4}, {:.4}, {:.4}) m in the camera, in {} of {} frames within {:.2} mm, {} points a frame",
                     i + 1,
                     targets.len(),
-                    p.x,
-                    p.y,
-                    p.z,
-                    found.inliers,
-                    found.rms_m * 1e3
+                    mean.x,
+                    mean.y,
+                    mean.z,
+                    agreed.len(),
+                    options.frames_per_pose,
+                    spread_m * 1e3,
+                    inliers / centers.len()
                 ));
-                pairs.push(PointPair { base_from_tcp: rest.tcp_in_base.to_isometry(), target_in_camera: p });
+                pairs.push(PointPair { base_from_tcp: rest.tcp_in_base.to_isometry(), target_in_camera: Point3::from(mean) });
             }
-            Err(e) => {
-                progress(&format!("pose {}/{}: skipped: {e}", i + 1, targets.len()));
-                skipped.push(format!("pose {}: {e}", i + 1));
+            Some(why) => {
+                progress(&format!("pose {}/{}: skipped: {why}", i + 1, targets.len()));
+                skipped.push(format!("pose {}: {why}", i + 1));
             }
         }
     }
@@ -186,30 +272,115 @@ pub fn run(config: &CellConfig, options: &CaptureOptions, progress: &mut dyn FnM
             options.diameter_m
         ));
     }
-    let result = solve_points(condex_camera::hand_eye::Mount::EyeToHand, &pairs)?;
-    Ok(Capture { pairs, result, initial_base_from_camera: initial, skipped })
+    let result = solve_points(kind, &pairs)?;
+    Ok(Capture { mount: kind, pairs, result, initial, skipped })
 }
 
-/// Joint targets whose sphere lies in the camera's view (by the current calibration), at the
-/// configured distance, the hand behind the sphere as the camera sees it (the TCP-to-sphere
-/// direction within 25 degrees of the sphere-to-camera one, turned freely about it), each
-/// after the first reachable near the previous pose (no joint more than 1 rad from it), 0.05 rad inside every
-/// joint limit, with the TCP, the flange and the sphere 5 cm above the table and 15 cm from the
-/// camera along the whole motion there.
+/// Where the capture aims its poses.
+enum Aim {
+    /// Eye-to-hand: the sphere on the TCP, turned toward the fixed camera.
+    SphereOnTcp { base_from_camera: Isometry3<f64>, center_in_tcp: Vector3<f64> },
+    /// Eye-in-hand: the camera on the TCP, looking at the fixed sphere from around the view the
+    /// arm started at.
+    CameraOnTcp { tcp_from_camera: Isometry3<f64>, sphere_in_base: Point3<f64>, start_base_from_camera: Isometry3<f64> },
+}
+
+impl Aim {
+    /// A random TCP pose with the sphere `z` m in front of the camera, at (`x`, `y`) times `z`
+    /// off its axis.
+    fn sample(&self, rng: &mut impl RngExt, z: f64, x: f64, y: f64) -> Isometry3<f64> {
+        let in_camera = Vector3::new(x * z, y * z, z);
+        match self {
+            Aim::SphereOnTcp { base_from_camera, center_in_tcp } => {
+                let sphere = base_from_camera * Point3::from(in_camera);
+                let camera_in_base = base_from_camera.translation.vector;
+                // The TCP-to-sphere direction toward the camera, tilted up to 25 degrees, turned freely.
+                let to_camera = (camera_in_base - sphere.coords).normalize();
+                let tilt = random_tilt(rng, &to_camera, 25f64.to_radians());
+                let to_sphere_in_tcp = center_in_tcp.normalize();
+                let aim = UnitQuaternion::rotation_between(&to_sphere_in_tcp, &(tilt * to_camera)).unwrap_or_else(UnitQuaternion::identity);
+                let spin = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(to_sphere_in_tcp), rng.random_range(-3.1..3.1));
+                let rotation = aim * spin;
+                Isometry3::from_parts(Translation3::from(sphere.coords - rotation * center_in_tcp), rotation)
+            }
+            Aim::CameraOnTcp { tcp_from_camera, sphere_in_base, start_base_from_camera } => {
+                // The line of sight to the sphere: the start's, tilted up to 45 degrees.
+                let start = start_base_from_camera;
+                let start_sight = (sphere_in_base - start.translation.vector).coords.normalize();
+                let sight = random_tilt(rng, &start_sight, 45f64.to_radians()) * start_sight;
+                // The optical axis turned onto it from the start's, rolled up to 1.2 rad about
+                // it, then turned so the sphere lies at `in_camera`.
+                let axis = start.rotation * Vector3::z();
+                let onto = UnitQuaternion::rotation_between(&axis, &sight).unwrap_or_else(UnitQuaternion::identity);
+                let roll = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), rng.random_range(-1.2..1.2));
+                let off_axis = UnitQuaternion::rotation_between(&in_camera, &Vector3::z()).unwrap_or_else(UnitQuaternion::identity);
+                let rotation = onto * start.rotation * roll * off_axis;
+                let camera = sphere_in_base.coords - sight * in_camera.norm();
+                Isometry3::from_parts(Translation3::from(camera), rotation) * tcp_from_camera.inverse()
+            }
+        }
+    }
+
+    /// Whether the arm at `q` keeps clear: the TCP, the flange and the sphere (eye-to-hand) or
+    /// the camera (eye-in-hand) 5 cm above the table, and 15 cm from the camera (eye-to-hand)
+    /// or 12 cm from the sphere (eye-in-hand).
+    fn clear(&self, robot: &Robot, q: &condex_motion::Joints, table_z_in_base: f64) -> bool {
+        let tcp = robot.fk(q);
+        let (carried, keep_off, distance) = match self {
+            Aim::SphereOnTcp { base_from_camera, center_in_tcp } => {
+                ((tcp * Point3::from(*center_in_tcp)).coords, base_from_camera.translation.vector, 0.15)
+            }
+            Aim::CameraOnTcp { tcp_from_camera, sphere_in_base, .. } => {
+                ((tcp * tcp_from_camera).translation.vector, sphere_in_base.coords, 0.12)
+            }
+        };
+        let points = [tcp.translation.vector, robot.fk_flange(q).translation.vector, carried];
+        points.iter().all(|p| p.z > table_z_in_base + 0.05 && (p - keep_off).norm() > distance)
+    }
+}
+
+/// A rotation by a random angle up to `max_rad` about a random axis across `about`.
+fn random_tilt(rng: &mut impl RngExt, about: &Vector3<f64>, max_rad: f64) -> UnitQuaternion<f64> {
+    let random = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+    about.cross(&random).try_normalize(1e-9).map_or(UnitQuaternion::identity(), |a| {
+        UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_unchecked(a), rng.random_range(0.0..max_rad))
+    })
+}
+
+/// Eye-in-hand: the sphere's center in the camera at the arm's starting pose.
+fn locate_fixed_sphere(
+    frames: &condex_bus::Subscriber<DepthFrame>,
+    first: &ArmState,
+    search: &SphereSearch,
+    distance_m: (f64, f64),
+) -> Result<Point3<f64>> {
+    if !first.joints_still() {
+        bail!("the arm is moving: the capture starts with the arm at rest");
+    }
+    let (k, depth, _) = wait_frame(frames, first.header.stamp_ns, Duration::from_secs(5))?;
+    let found = find_sphere(&depth, &k, search).map_err(|e| {
+        anyhow::anyhow!(
+            "the wrist camera does not see the sphere at the arm's starting pose ({e}): move the arm so the camera sees it {}-{} m away, or give its rough place with --target-in-base-m X,Y,Z",
+            distance_m.0,
+            distance_m.1
+        )
+    })?;
+    Ok(found.center_in_camera)
+}
+
+/// Joint targets with the sphere in the camera's view (by the current calibration), at the
+/// configured distance and spread over the image (see [`Aim::sample`]), each after the first
+/// reachable near the previous pose (no joint more than 1 rad from it), 0.05 rad inside every
+/// joint limit, and clear ([`Aim::clear`]) along the whole motion there.
 fn plan_poses(
     robot: &Robot,
-    base_from_camera: &Isometry3<f64>,
+    aim: &Aim,
     table_z_in_base: f64,
     o: &CaptureOptions,
     q_now: &condex_motion::Joints,
     scale: &condex_motion::LimitScale,
 ) -> Result<Vec<condex_motion::Joints>> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(o.seed);
-    let center_in_tcp = Vector3::from(o.center_in_tcp_guess_m);
-    let Some(to_sphere_in_tcp) = center_in_tcp.try_normalize(1e-6) else {
-        bail!("--center-in-tcp-m 0,0,0: give where the sphere is on the TCP (roughly), so the poses can turn it to the camera");
-    };
-    let camera_in_base = base_from_camera.translation.vector;
     let limits = robot.limits();
     let ik = condex_motion::IkOptions { restarts: 0, ..Default::default() };
     let mut out: Vec<condex_motion::Joints> = Vec::new();
@@ -222,18 +393,8 @@ fn plan_poses(
         let z = rng.random_range(o.distance_m.0..o.distance_m.1);
         // Spread over most of the image (a 640x480 D435-like view is 0.52 of the distance
         // across from the axis, 0.39 up): a wide spread of points pins the rotation down.
-        let in_camera = Point3::new(rng.random_range(-0.3..0.3) * z, rng.random_range(-0.22..0.22) * z, z);
-        let sphere = base_from_camera * in_camera;
-        // The TCP-to-sphere direction toward the camera, tilted up to 25 degrees, turned freely.
-        let to_camera = (camera_in_base - sphere.coords).normalize();
-        let random = Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
-        let tilt = to_camera.cross(&random).try_normalize(1e-9).map_or(UnitQuaternion::identity(), |a| {
-            UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_unchecked(a), rng.random_range(0.0..25f64.to_radians()))
-        });
-        let aim = UnitQuaternion::rotation_between(&to_sphere_in_tcp, &(tilt * to_camera)).unwrap_or_else(UnitQuaternion::identity);
-        let spin = UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(to_sphere_in_tcp), rng.random_range(-3.1..3.1));
-        let rotation = aim * spin;
-        let tcp = Isometry3::from_parts(Translation3::from(sphere.coords - rotation * center_in_tcp), rotation);
+        let (x, y) = (rng.random_range(-0.3..0.3), rng.random_range(-0.22..0.22));
+        let tcp = aim.sample(&mut rng, z, x, y);
         // The first pose anywhere the arm reaches (its motion is checked like every other),
         // the next ones near the previous.
         let first = out.is_empty();
@@ -257,21 +418,27 @@ fn plan_poses(
             *refused.entry("no motion").or_default() += 1;
             continue;
         };
-        let clear = samples.iter().step_by(10).all(|s| {
-            let tcp = robot.fk(&s.q);
-            let points = [tcp.translation.vector, robot.fk_flange(&s.q).translation.vector, (tcp * Point3::from(center_in_tcp)).coords];
-            points.iter().all(|p| p.z > table_z_in_base + 0.05 && (p - camera_in_base).norm() > 0.15)
-        });
-        if !clear {
-            *refused.entry("the motion passes near the table or the camera").or_default() += 1;
+        if !samples.iter().step_by(10).all(|s| aim.clear(robot, &s.q, table_z_in_base)) {
+            *refused
+                .entry(match aim {
+                    Aim::SphereOnTcp { .. } => "the motion passes near the table or the camera",
+                    Aim::CameraOnTcp { .. } => "the motion passes near the table or the sphere",
+                })
+                .or_default() += 1;
             continue;
         }
         out.push(q);
         seed = q;
     }
     if out.len() < 6 {
+        let check = match aim {
+            Aim::SphereOnTcp { .. } => "check calibration.hand_eye (the camera's rough pose) and --center-in-tcp-m",
+            Aim::CameraOnTcp { .. } => {
+                "check calibration.hand_eye (the camera's rough place on the TCP) and the sphere's place (start with the camera seeing it from above, or give --target-in-base-m)"
+            }
+        };
         bail!(
-            "only {} poses keep the sphere in view, facing the camera, within reach and clear of the table and camera (refused: {refused:?}): check calibration.hand_eye (the camera's rough pose) and --center-in-tcp-m",
+            "only {} poses keep the sphere in view, within reach and clear of the table, the camera and the sphere (refused: {refused:?}): {check}",
             out.len()
         );
     }
@@ -375,13 +542,13 @@ fn wait_still(arm: &condex_bus::Subscriber<ArmState>, settle: Duration, resets: 
     }
 }
 
-/// The first metric frame taken after `after_ns`: its intrinsics (the camera's, as
-/// camera-ingest sends them) and depth.
+/// The first metric frame taken at or after `after_ns`: its intrinsics (the camera's, as
+/// camera-ingest sends them), depth and capture stamp.
 fn wait_frame(
     frames: &condex_bus::Subscriber<DepthFrame>,
     after_ns: u64,
     timeout: Duration,
-) -> Result<(condex_camera::CameraIntrinsics, Vec<f32>)> {
+) -> Result<(condex_camera::CameraIntrinsics, Vec<f32>, u64)> {
     let started = Instant::now();
     loop {
         if let Some(f) = frames.latest()?
@@ -389,7 +556,7 @@ fn wait_frame(
         {
             let [fx, fy, cx, cy] = f.intrinsics;
             let k = condex_camera::CameraIntrinsics { width: f.width, height: f.height, fx, fy, cx, cy };
-            return Ok((k, f.pixels().to_vec()));
+            return Ok((k, f.pixels().to_vec(), f.capture_stamp_ns));
         }
         if started.elapsed() > timeout {
             bail!("no depth frame in {} s after the arm came to rest: is camera-ingest running?", timeout.as_secs());

@@ -472,10 +472,14 @@ pub struct TrajectoryConfig {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SimHwConfig {
-    /// A calibration target the simulated camera renders on the TCP (`condex calibrate
-    /// capture`); absent: none.
+    /// A calibration target the simulated camera renders, on the TCP or fixed in the cell
+    /// (`condex calibrate capture`); absent: none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub calibration_sphere: Option<CalibrationSphere>,
+    /// The simulated camera rides on the TCP at this pose (`tcp_from_camera`: a wrist camera,
+    /// eye-in-hand); absent: it stands fixed above the table (eye-to-hand).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera_on_tcp: Option<condex_camera::PoseToml>,
     pub rate_hz: f64,
     pub spin_us: u64,
     pub realtime_priority: i32,
@@ -486,13 +490,37 @@ pub struct SimHwConfig {
     pub object_seed: u64,
 }
 
-/// `sim_hw.calibration_sphere`: a sphere held by the simulated hand, for the hand-eye capture.
+/// `sim_hw.calibration_sphere`: a sphere for the hand-eye capture, held by the simulated hand
+/// (`center_in_tcp_m`, for the fixed camera) or fixed in the cell (`center_in_base_m`, for
+/// the camera on the TCP). Exactly one of the two.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CalibrationSphere {
     pub diameter_m: f64,
     /// Its center in the TCP frame, m.
-    pub center_in_tcp_m: [f64; 3],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub center_in_tcp_m: Option<[f64; 3]>,
+    /// Its center in the robot's base frame, m.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub center_in_base_m: Option<[f64; 3]>,
+}
+
+/// Where the simulated calibration sphere is.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum SpherePlace {
+    OnTcp(nalgebra::Vector3<f64>),
+    InBase(nalgebra::Point3<f64>),
+}
+
+impl CalibrationSphere {
+    /// Its place (the config check refuses both or neither).
+    pub fn place(&self) -> SpherePlace {
+        match (self.center_in_tcp_m, self.center_in_base_m) {
+            (_, Some(b)) => SpherePlace::InBase(b.into()),
+            (Some(t), None) => SpherePlace::OnTcp(t.into()),
+            (None, None) => SpherePlace::OnTcp(nalgebra::Vector3::zeros()),
+        }
+    }
 }
 
 /// The dotted name of the field whose value is at byte `offset` of a TOML text: its table's
@@ -684,13 +712,45 @@ impl CellConfig {
         if let Some(c) = &s.calibration_sphere {
             if self.hardware.arm != ArmBackend::Sim {
                 bail!(
-                    "field `sim_hw.calibration_sphere`: the simulated sphere rides on the simulated arm; with hardware.arm = \"{}\" it never moves: remove it",
+                    "field `sim_hw.calibration_sphere`: the simulated sphere is seen with the simulated arm; with hardware.arm = \"{}\" the simulated camera never sees it move: remove it",
                     self.hardware.arm.name()
                 );
             }
             range("sim_hw.calibration_sphere.diameter_m", c.diameter_m, 0.005, 0.3)?;
-            for (i, v) in c.center_in_tcp_m.iter().enumerate() {
-                range(&format!("sim_hw.calibration_sphere.center_in_tcp_m[{i}]"), *v, -0.5, 0.5)?;
+            match (c.center_in_tcp_m, c.center_in_base_m) {
+                (Some(_), Some(_)) | (None, None) => bail!(
+                    "field `sim_hw.calibration_sphere`: give one of `center_in_tcp_m` (a sphere in the hand, for a fixed camera) and `center_in_base_m` (a sphere fixed in the cell, for a camera on the arm)"
+                ),
+                (Some(t), None) => {
+                    if s.camera_on_tcp.is_some() {
+                        bail!(
+                            "field `sim_hw.calibration_sphere.center_in_tcp_m`: with the camera on the TCP (`sim_hw.camera_on_tcp`) a sphere in the hand never moves in its view: fix it in the cell with `center_in_base_m`"
+                        );
+                    }
+                    for (i, v) in t.iter().enumerate() {
+                        range(&format!("sim_hw.calibration_sphere.center_in_tcp_m[{i}]"), *v, -0.5, 0.5)?;
+                    }
+                }
+                (None, Some(b)) => {
+                    for (i, v) in b.iter().enumerate() {
+                        range(&format!("sim_hw.calibration_sphere.center_in_base_m[{i}]"), *v, -2.0, 2.0)?;
+                    }
+                }
+            }
+        }
+        if let Some(pose) = &s.camera_on_tcp {
+            if self.hardware.arm != ArmBackend::Sim {
+                bail!(
+                    "field `sim_hw.camera_on_tcp`: the simulated camera can ride on the simulated arm only; with hardware.arm = \"{}\" remove it",
+                    self.hardware.arm.name()
+                );
+            }
+            let iso = pose.to_isometry().map_err(|m| anyhow::anyhow!("field `sim_hw.camera_on_tcp`: {m}"))?;
+            if iso.translation.vector.norm() > 0.5 {
+                bail!(
+                    "field `sim_hw.camera_on_tcp.translation_m`: the camera is {:.3} m from the TCP; a wrist camera is within 0.5 m",
+                    iso.translation.vector.norm()
+                );
             }
         }
         Ok(())
@@ -918,6 +978,39 @@ mod tests {
         let back: CellConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
         assert_eq!(back.launcher.order, c.launcher.order);
         assert_eq!(back.launcher.restart, c.launcher.restart);
+    }
+
+    #[test]
+    fn the_simulated_sphere_and_wrist_camera_are_checked_naming_the_field() {
+        let with = |lines: &str| {
+            let dir = tempfile::tempdir().unwrap();
+            let p = dir.path().join("cell.toml");
+            std::fs::write(&p, DEFAULT_CELL_TOML.replacen("[sim_hw]\n", &format!("[sim_hw]\n{lines}\n"), 1)).unwrap();
+            CellConfig::load(Some(&p)).map_err(|e| format!("{e:#}"))
+        };
+        let camera = "camera_on_tcp = { translation_m = [0.06, 0.0, -0.09], rotation_xyzw = [0.0, 0.0, 0.7071068, 0.7071068] }";
+        let fixed = "calibration_sphere = { diameter_m = 0.04, center_in_base_m = [0.4, 0.05, 0.2] }";
+        let held = "calibration_sphere = { diameter_m = 0.04, center_in_tcp_m = [0.0, 0.0, 0.05] }";
+        let c = with(&format!("{camera}\n{fixed}")).unwrap();
+        assert!(c.sim_hw.camera_on_tcp.is_some());
+        assert_eq!(c.sim_hw.calibration_sphere.unwrap().place(), SpherePlace::InBase(nalgebra::Point3::new(0.4, 0.05, 0.2)));
+        assert_eq!(
+            with(held).unwrap().sim_hw.calibration_sphere.unwrap().place(),
+            SpherePlace::OnTcp(nalgebra::Vector3::new(0.0, 0.0, 0.05))
+        );
+        let e = with(&format!("{camera}\n{held}")).unwrap_err();
+        assert!(e.contains("sim_hw.calibration_sphere.center_in_tcp_m") && e.contains("center_in_base_m"), "{e}");
+        let e = with("calibration_sphere = { diameter_m = 0.04 }").unwrap_err();
+        assert!(e.contains("sim_hw.calibration_sphere") && e.contains("one of"), "{e}");
+        let e = with("calibration_sphere = { diameter_m = 0.04, center_in_tcp_m = [0.0, 0.0, 0.05], center_in_base_m = [0.4, 0.0, 0.2] }")
+            .unwrap_err();
+        assert!(e.contains("one of"), "{e}");
+        let e = with("calibration_sphere = { diameter_m = 0.04, center_in_base_m = [400.0, 0.0, 0.2] }").unwrap_err();
+        assert!(e.contains("sim_hw.calibration_sphere.center_in_base_m[0]"), "{e}");
+        let e = with("camera_on_tcp = { translation_m = [0.06, 0.0, -0.09], rotation_xyzw = [0.0, 0.0, 0.0, 0.0] }").unwrap_err();
+        assert!(e.contains("sim_hw.camera_on_tcp"), "{e}");
+        let e = with("camera_on_tcp = { translation_m = [60.0, 0.0, -90.0], rotation_xyzw = [0.0, 0.0, 0.0, 1.0] }").unwrap_err();
+        assert!(e.contains("sim_hw.camera_on_tcp"), "{e}");
     }
 
     const FRANKA_TOML: &str = include_str!("../../../config/cell-franka.toml");

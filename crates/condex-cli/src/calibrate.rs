@@ -11,7 +11,8 @@ use std::path::PathBuf;
 /// The calibration targets `capture` can find.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 pub enum Target {
-    /// A sphere of `--diameter-m` on the arm.
+    /// A sphere of `--diameter-m`: on the arm for a fixed camera, fixed in the cell for a camera
+    /// on the arm (the cell's hand-eye calibration says which).
     Sphere,
 }
 
@@ -26,9 +27,14 @@ pub struct CaptureArgs {
     pub diameter_m: f64,
     #[arg(long, default_value_t = 15)]
     pub poses: usize,
-    /// Where the sphere's center roughly is on the TCP, m (`X,Y,Z`): to aim the poses.
-    #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = [0.0, 0.0, 0.05])]
-    pub center_in_tcp_m: Vec<f64>,
+    /// Eye-to-hand: where the sphere's center roughly is on the TCP, m (`X,Y,Z`): to aim the
+    /// poses.
+    #[arg(long, value_parser = parse_xyz, default_value = "0,0,0.05", allow_hyphen_values = true)]
+    pub center_in_tcp_m: [f64; 3],
+    /// Eye-in-hand: where the fixed sphere's center roughly is in the base, m (`X,Y,Z`);
+    /// absent: where the wrist camera sees it at the arm's starting pose.
+    #[arg(long, value_parser = parse_xyz, allow_hyphen_values = true)]
+    pub target_in_base_m: Option<[f64; 3]>,
     /// Refuse a calibration whose worst per-pose residual exceeds this, m.
     #[arg(long, default_value_t = 0.005)]
     pub max_residual_m: f64,
@@ -43,27 +49,42 @@ pub struct CaptureArgs {
     pub yes: bool,
 }
 
+/// `X,Y,Z` in meters.
+fn parse_xyz(text: &str) -> Result<[f64; 3], String> {
+    let values: Vec<f64> = text
+        .split(',')
+        .map(|v| v.trim().parse::<f64>().map_err(|_| format!("{v:?} is not a number: give X,Y,Z in meters, e.g. 0.4,-0.1,0.2")))
+        .collect::<Result<_, _>>()?;
+    match values[..] {
+        [x, y, z] if values.iter().all(|v| v.is_finite()) => Ok([x, y, z]),
+        _ => Err(format!("{text:?}: give three finite numbers X,Y,Z in meters, e.g. 0.4,-0.1,0.2")),
+    }
+}
+
 pub fn capture(a: &CaptureArgs) -> Result<()> {
     let config = condex_cell::config::CellConfig::load(a.config.as_deref())?;
     if !(a.max_residual_m > 0.0 && a.max_residual_m <= 0.1) {
         bail!("--max-residual-m {} is outside (0, 0.1] m", a.max_residual_m);
     }
     let mut options = condex_cell::capture::CaptureOptions::new(a.diameter_m, a.poses);
-    options.center_in_tcp_guess_m = [a.center_in_tcp_m[0], a.center_in_tcp_m[1], a.center_in_tcp_m[2]];
+    options.center_in_tcp_guess_m = a.center_in_tcp_m;
+    options.target_in_base_guess_m = a.target_in_base_m;
     options.yes = a.yes;
     let c = condex_cell::capture::run(&config, &options, &mut |line| println!("{line}"))?;
     let r = &c.result;
     for (i, e) in r.residuals_m.iter().enumerate() {
         println!("pair {i}: residual {:.2} mm", e * 1e3);
     }
-    let d = c.initial_base_from_camera.inverse() * r.transform;
+    let mount = c.mount;
+    let d = c.initial.inverse() * r.transform;
+    let target_frame = if mount == hand_eye::Mount::EyeToHand { "on the TCP" } else { "in the base" };
     println!(
         "uncertainty (1 sigma, from the residuals): {:.2} mm, {:.3} deg",
         r.translation_sigma_m * 1e3,
         r.rotation_sigma_rad.to_degrees()
     );
     println!(
-        "{} pairs ({} poses skipped): residual rms {:.2} mm, worst {:.2} mm; the sphere's center at ({:.4}, {:.4}, {:.4}) m on the TCP; {:.2} deg and {:.1} mm from the calibration it started from",
+        "{} pairs ({} poses skipped): residual rms {:.2} mm, worst {:.2} mm; the sphere's center at ({:.4}, {:.4}, {:.4}) m {target_frame}; {:.2} deg and {:.1} mm from the calibration it started from",
         c.pairs.len(),
         c.skipped.len(),
         r.rms_m() * 1e3,
@@ -74,7 +95,6 @@ pub fn capture(a: &CaptureArgs) -> Result<()> {
         d.rotation.angle().to_degrees(),
         d.translation.vector.norm() * 1e3
     );
-    let mount = hand_eye::Mount::EyeToHand;
     if let Some(path) = &a.points_out {
         let file = target::PointsFile {
             mount,
@@ -93,8 +113,9 @@ pub fn capture(a: &CaptureArgs) -> Result<()> {
     }
     r.check(a.max_residual_m).map_err(|e| anyhow::anyhow!("{e}: the calibration is not written"))?;
     let method = format!(
-        "condex calibrate capture: a {:.3} m sphere on the TCP seen at {} poses, point-set registration with its position unknown",
+        "condex calibrate capture: a {:.3} m sphere {} seen at {} poses, point-set registration with its position unknown",
         a.diameter_m,
+        if mount == hand_eye::Mount::EyeToHand { "on the TCP" } else { "fixed in the cell, seen by the camera on the arm," },
         c.pairs.len()
     );
     let file = HandEyeFile::from_points(mount, r, &condex_record::time::utc_date(), method);

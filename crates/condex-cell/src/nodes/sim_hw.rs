@@ -8,7 +8,7 @@
 //! loop, and the next object is placed as soon as the last attempt on the current one ends.
 
 use super::NodeContext;
-use crate::config::{ArmBackend, GripperBackend, SimHwConfig};
+use crate::config::{ArmBackend, GripperBackend, SimHwConfig, SpherePlace};
 use crate::runner::{Flow, Late, Node, Pace, Telemetry, Tick};
 use anyhow::{Context, Result};
 use condex_bus::{Bus, Publisher, Subscriber};
@@ -58,10 +58,12 @@ pub struct SimHw {
     gripper_commands: Subscriber<GripperCommand>,
     joint_state: Publisher<JointState>,
     gripper_state: Publisher<GripperState>,
-    /// The object as the camera thread renders it.
-    scene: Arc<Mutex<Option<Mesh>>>,
-    /// The calibration sphere and its place on the TCP, when configured.
-    sphere: Option<(Mesh, nalgebra::Translation3<f64>)>,
+    /// What the camera thread renders, and from where.
+    view: Arc<Mutex<View>>,
+    /// The calibration sphere and its place, when configured.
+    sphere: Option<(Mesh, SpherePlace)>,
+    /// The camera on the TCP (`sim_hw.camera_on_tcp`), when it rides there.
+    tcp_from_camera: Option<Isometry3<f64>>,
     stop_camera: Arc<AtomicBool>,
     camera: Option<std::thread::JoinHandle<Result<()>>>,
     swap_pending: bool,
@@ -70,19 +72,31 @@ pub struct SimHw {
     /// Neither the arm nor the gripper is simulated: only the camera and the object, with no
     /// 1 kHz physics (a real arm is not in the simulated world).
     camera_only: bool,
+    world_from_base: Isometry3<f64>,
 }
 
 /// The bookkeeping rate of a camera-only `sim-hw`, Hz.
 const CAMERA_ONLY_RATE_HZ: f64 = 100.0;
 
-/// What the camera renders: the object, and the calibration sphere on the TCP.
-fn scene_of(hw: &SimHardware, sphere: Option<&(Mesh, nalgebra::Translation3<f64>)>) -> Option<Mesh> {
+/// What the camera thread renders: the scene in the world, and the camera's pose when it
+/// rides on the arm (otherwise its fixed calibration's).
+#[derive(Default)]
+struct View {
+    scene: Option<Arc<Mesh>>,
+    world_from_camera: Option<Isometry3<f64>>,
+}
+
+/// What the camera renders: the object, and the calibration sphere on the TCP or in the cell.
+fn scene_of(hw: &SimHardware, world_from_base: &Isometry3<f64>, sphere: Option<&(Mesh, SpherePlace)>) -> Option<Arc<Mesh>> {
     let mut mesh = hw.world().object_mesh_in_world();
-    if let Some((ball, tcp_from_center)) = sphere {
-        let pose = hw.world_from_tcp() * nalgebra::Isometry3::from_parts(*tcp_from_center, nalgebra::UnitQuaternion::identity());
-        mesh.get_or_insert_with(Mesh::default).append(ball, &pose);
+    if let Some((ball, place)) = sphere {
+        let center = match place {
+            SpherePlace::OnTcp(c) => hw.world_from_tcp() * nalgebra::Point3::from(*c),
+            SpherePlace::InBase(c) => world_from_base * c,
+        };
+        mesh.get_or_insert_with(Mesh::default).append(ball, &Isometry3::translation(center.x, center.y, center.z));
     }
-    mesh
+    mesh.map(Arc::new)
 }
 
 impl SimHw {
@@ -95,7 +109,7 @@ impl SimHw {
                 self.object = configured_object(&self.cfg, &self.sim, self.object_index)?;
                 self.placement = Collector::placement(&self.object);
                 self.hw.set_object(&self.object, &self.placement);
-                *self.scene.lock().expect("scene lock") = scene_of(&self.hw, self.sphere.as_ref());
+                self.view.lock().expect("view lock").scene = scene_of(&self.hw, &self.world_from_base, self.sphere.as_ref());
                 tracing::info!("object {} on the table", self.object.name);
             }
         }
@@ -125,13 +139,32 @@ impl Node for SimHw {
 
         // The camera renders on its own thread (1.6 ms a frame would break the 1 kHz loop).
         let sphere = cfg.calibration_sphere.map(|c| {
-            tracing::info!("a calibration sphere of {} m at {:?} m on the TCP, in the camera's view", c.diameter_m, c.center_in_tcp_m);
-            (Mesh::sphere(c.diameter_m / 2.0), nalgebra::Translation3::from(nalgebra::Vector3::from(c.center_in_tcp_m)))
+            let place = c.place();
+            match place {
+                SpherePlace::OnTcp(p) => tracing::info!("a calibration sphere of {} m at {:?} m on the TCP", c.diameter_m, p.as_slice()),
+                SpherePlace::InBase(p) => {
+                    tracing::info!("a calibration sphere of {} m fixed at {:?} m in the base", c.diameter_m, p.coords.as_slice())
+                }
+            }
+            (Mesh::sphere(c.diameter_m / 2.0), place)
         });
-        let scene: Arc<Mutex<Option<Mesh>>> = Arc::new(Mutex::new(scene_of(&hw, sphere.as_ref())));
+        let tcp_from_camera = match &cfg.camera_on_tcp {
+            Some(pose) => {
+                let iso = pose.to_isometry().map_err(|m| anyhow::anyhow!("field `sim_hw.camera_on_tcp`: {m}"))?;
+                tracing::info!("the simulated camera rides on the TCP (tcp_from_camera {iso})");
+                Some(iso)
+            }
+            None => None,
+        };
+        let world_from_base = ctx.config.world_from_base();
+        let view = View {
+            scene: scene_of(&hw, &world_from_base, sphere.as_ref()),
+            world_from_camera: tcp_from_camera.map(|x| hw.world_from_tcp() * x),
+        };
+        let view = Arc::new(Mutex::new(view));
         let stop_camera = Arc::new(AtomicBool::new(false));
         let camera = {
-            let (scene, stop) = (scene.clone(), stop_camera.clone());
+            let (view, stop) = (view.clone(), stop_camera.clone());
             let (namespace, topic, rate) = (ctx.config.bus.namespace.clone(), ctx.topics.raw_depth.clone(), cfg.camera_rate_hz);
             let calibration = condex_camera::CameraCalibration::sim_default();
             let noise = sim.camera.noise;
@@ -140,10 +173,15 @@ impl Node for SimHw {
                 let mut frames = bus.publisher::<RawDepthFrame>(&topic, "camera_depth_optical_frame")?;
                 let mut camera = SimCamera::new(calibration, noise, 0);
                 let mut ticker = Ticker::new(1.0 / rate, 0);
+                let fixed = camera.calibration.world_from_camera;
                 while !stop.load(Ordering::Relaxed) {
                     ticker.wait();
-                    let mesh = scene.lock().expect("scene lock").clone();
-                    let img = camera.render(mesh.as_ref());
+                    let (mesh, pose) = {
+                        let v = view.lock().expect("view lock");
+                        (v.scene.clone(), v.world_from_camera)
+                    };
+                    camera.calibration.world_from_camera = pose.unwrap_or(fixed);
+                    let img = camera.render(mesh.as_deref());
                     frames.send_with(|f| SimCamera::write_raw(&img, f))?;
                 }
                 Ok(())
@@ -163,8 +201,10 @@ impl Node for SimHw {
             gripper_commands,
             joint_state,
             gripper_state,
-            scene,
+            view,
             sphere,
+            tcp_from_camera,
+            world_from_base,
             stop_camera,
             camera: Some(camera),
             swap_pending: false,
@@ -197,6 +237,10 @@ impl Node for SimHw {
         }
         let hw = &mut self.hw;
         hw.step(tick.deadline_ns, command.as_ref().map(|c| &c.q));
+        if let Some(tcp_from_camera) = &self.tcp_from_camera {
+            // A wrist camera sees from where the arm is now.
+            self.view.lock().expect("view lock").world_from_camera = Some(hw.world_from_tcp() * tcp_from_camera);
+        }
         let (q, dq) = hw.joints();
         // The simulated device's own state stream: a failed send is an error of the device.
         self.joint_state.send_with(|m| {
@@ -258,7 +302,7 @@ impl Node for SimHw {
                 self.failed_since_placed = false;
                 self.hw.set_object(&self.object, &self.placement);
             }
-            *self.scene.lock().expect("scene lock") = scene_of(&self.hw, self.sphere.as_ref());
+            self.view.lock().expect("view lock").scene = scene_of(&self.hw, &self.world_from_base, self.sphere.as_ref());
         }
         Ok(Flow::Continue)
     }
