@@ -7,6 +7,10 @@
 //!   They need zenoh user/password
 //!   authentication configured (`[auth]`): the bridge then refuses every zenoh peer without
 //!   credentials in its dictionary, so an unauthenticated peer's command never arrives.
+//!   Each names who may send it (`from`: certificate common names with `[tls]`, user names
+//!   without), enforced by zenoh's access control: an authenticated peer off the list is
+//!   refused too. Each comes in at most `max_rate_hz` (a burst of two); the rest are dropped,
+//!   counted and logged, except an e-stop that engages, which always comes in.
 //! - `side = "remote"` is the other end, on a remote machine that runs a planner on its own
 //!   bus: it takes the cell's telemetry (`into_cell`: frames, arm and gripper state, outcomes,
 //!   heartbeats) into that bus and sends only commands (`out`: `grasp/command`, `estop`) back.
@@ -48,6 +52,12 @@ pub struct OutTopic {
 #[serde(deny_unknown_fields)]
 pub struct InTopic {
     pub topic: String,
+    /// At most this many a second come in (a burst of two); the rest are dropped, counted
+    /// and logged. An e-stop that engages always comes in.
+    pub max_rate_hz: f64,
+    /// Who may send it: the peers' certificate common names with `[tls]`, their `[auth]` user
+    /// names without. zenoh's access control refuses it from anyone else.
+    pub from: Vec<String>,
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -209,6 +219,24 @@ impl BridgeConfig {
             if self.out.iter().any(|o| o.topic == it.topic) {
                 return Err(field(&format!("into_cell[{i}].topic"), format!("{:?} is also in `out`: a topic goes one way", it.topic)));
             }
+            if self.into_cell[..i].iter().any(|o| o.topic == it.topic) {
+                return Err(field(&format!("into_cell[{i}].topic"), format!("{:?} is listed twice", it.topic)));
+            }
+            if !(it.max_rate_hz.is_finite() && it.max_rate_hz > 0.0 && it.max_rate_hz <= 10_000.0) {
+                return Err(field(&format!("into_cell[{i}].max_rate_hz"), format!("{} is not in (0, 10000]", it.max_rate_hz)));
+            }
+            let who = if self.tls.is_some() { "the certificate common names" } else { "the [auth] user names" };
+            if it.from.is_empty() {
+                return Err(field(&format!("into_cell[{i}].from"), format!("give {who} of the peers that may send {:?}", it.topic)));
+            }
+            for (j, name) in it.from.iter().enumerate() {
+                if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.@".contains(c)) {
+                    return Err(field(
+                        &format!("into_cell[{i}].from[{j}]"),
+                        format!("{name:?}: {who} are letters, digits, '-', '_', '.' or '@'"),
+                    ));
+                }
+            }
         }
         // Whatever comes in, on either side, comes only from authenticated peers: commands into
         // a cell, and a remote planner's inputs (and a remote-side config run by mistake on the
@@ -269,7 +297,55 @@ impl BridgeConfig {
                 set("transport/auth/usrpwd/dictionary_file", serde_json::to_string(d).expect("a path"))?;
             }
         }
+        if let Some(acl) = self.access_control() {
+            set("access_control", acl.to_string())?;
+        }
         Ok(c)
+    }
+
+    /// zenoh's access control for what comes in (absent when nothing does): every peer is
+    /// refused `put` and `delete` on every `into_cell` key, and each peer named in a `from` list
+    /// is allowed on the keys that list it. A peer matches the subject `everyone` and its own
+    /// (by certificate common name with `[tls]`, by user name without); zenoh lets a message in
+    /// when any of a peer's subjects allows it, and a subject's deny rules win within it, so
+    /// each named peer's policy denies the keys it is not listed on.
+    pub fn access_control(&self) -> Option<serde_json::Value> {
+        use serde_json::json;
+        if self.into_cell.is_empty() {
+            return None;
+        }
+        let rule = |i: usize, permission: &str| {
+            json!({
+                "id": format!("{permission}-{}", self.into_cell[i].topic),
+                "permission": permission,
+                "flows": ["ingress"],
+                "messages": ["put", "delete"],
+                "key_exprs": [self.key(&self.into_cell[i].topic)],
+            })
+        };
+        let n = self.into_cell.len();
+        let mut rules: Vec<serde_json::Value> = (0..n).map(|i| rule(i, "deny")).collect();
+        rules.extend((0..n).map(|i| rule(i, "allow")));
+        let mut names: Vec<&str> = self.into_cell.iter().flat_map(|t| t.from.iter().map(String::as_str)).collect();
+        names.sort_unstable();
+        names.dedup();
+        let property = if self.tls.is_some() { "cert_common_names" } else { "usernames" };
+        let mut subjects = vec![json!({ "id": "everyone" })];
+        let mut policies = vec![json!({
+            "id": "nobody-sends-in",
+            "subjects": ["everyone"],
+            "rules": self.into_cell.iter().map(|t| format!("deny-{}", t.topic)).collect::<Vec<_>>(),
+        })];
+        for (k, name) in names.iter().enumerate() {
+            subjects.push(json!({ "id": format!("peer-{k}"), property: [name] }));
+            let rules: Vec<String> = self
+                .into_cell
+                .iter()
+                .map(|t| format!("{}-{}", if t.from.iter().any(|f| f == name) { "allow" } else { "deny" }, t.topic))
+                .collect();
+            policies.push(json!({ "id": format!("from-{name}"), "subjects": [format!("peer-{k}")], "rules": rules }));
+        }
+        Some(json!({ "enabled": true, "default_permission": "allow", "rules": rules, "subjects": subjects, "policies": policies }))
     }
 
     pub fn key(&self, topic: &str) -> String {
@@ -284,6 +360,8 @@ pub struct Counts {
     /// Out: samples superseded by a newer one within the rate limit. In: payloads that did not
     /// decode or validate.
     pub dropped: u64,
+    /// In: valid messages over the topic's rate limit.
+    pub over_rate: u64,
 }
 
 trait Forward {
@@ -365,6 +443,9 @@ impl<T: Message> Forward for Out<T> {
 struct In<T: Message> {
     subscriber: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
     publisher: Publisher<T>,
+    limit: RateLimit,
+    /// A message that passes the rate limit regardless (an e-stop that engages).
+    urgent: fn(&T) -> bool,
     counts: Counts,
 }
 
@@ -373,16 +454,23 @@ impl<T: Message> Forward for In<T> {
         self.publisher.topic()
     }
 
-    fn poll(&mut self, _now_ns: u64) -> Result<bool, BridgeError> {
+    fn poll(&mut self, now_ns: u64) -> Result<bool, BridgeError> {
         let mut busy = false;
         while let Ok(Some(sample)) = self.subscriber.try_recv() {
             busy = true;
             let bytes = sample.payload().to_bytes();
-            // Decoded straight into the loaned shared-memory sample, sent only when valid (the
-            // publisher then stamps the header with the cell's sequence and time).
+            // Decoded straight into the loaned shared-memory sample, sent only when valid and
+            // within the rate (the publisher then stamps the header with the cell's sequence
+            // and time).
             let mut error = None;
+            let mut over_rate = false;
+            let (limit, urgent) = (&mut self.limit, self.urgent);
             let sent = self.publisher.send_if(|m| match wire::decode_into(&bytes, m) {
-                Ok(()) => true,
+                Ok(()) if urgent(m) || limit.try_take(now_ns) => true,
+                Ok(()) => {
+                    over_rate = true;
+                    false
+                }
                 Err(e) => {
                     error = Some(e);
                     false
@@ -390,6 +478,16 @@ impl<T: Message> Forward for In<T> {
             })?;
             if sent {
                 self.counts.forwarded += 1;
+            } else if over_rate {
+                self.counts.over_rate += 1;
+                if self.counts.over_rate <= 5 || self.counts.over_rate.is_power_of_two() {
+                    tracing::warn!(
+                        topic = self.publisher.topic(),
+                        over_rate = self.counts.over_rate,
+                        "{} comes in faster than its max_rate_hz: dropped",
+                        sample.key_expr()
+                    );
+                }
             } else {
                 self.counts.dropped += 1;
                 if self.counts.dropped <= 5 || self.counts.dropped.is_power_of_two() {
@@ -458,9 +556,14 @@ impl Bridge {
                 .map_err(|e| BridgeError::Zenoh(format!("subscribing to {}: {e}", config.key(&t.topic))))?;
             macro_rules! inward {
                 ($t:ty) => {
+                    inward!($t, |_| false)
+                };
+                ($t:ty, $urgent:expr) => {
                     Box::new(In::<$t> {
                         subscriber,
                         publisher: bus.publisher::<$t>(&t.topic, frame_of(<$t>::NAME))?,
+                        limit: RateLimit::new(t.max_rate_hz),
+                        urgent: $urgent,
                         counts: Counts::default(),
                     })
                 };
@@ -473,7 +576,7 @@ impl Bridge {
                 n if n == ArmState::NAME => inward!(ArmState),
                 n if n == GripperState::NAME => inward!(GripperState),
                 n if n == Heartbeat::NAME => inward!(Heartbeat),
-                _ => inward!(EStop),
+                _ => inward!(EStop, |e: &EStop| e.engaged != 0),
             });
         }
         Ok(Self { _session: session, forwards })
@@ -523,7 +626,7 @@ mod tests {
     fn commands_into_the_cell_need_authentication() {
         let topics = Topics::default();
         let mut c = BridgeConfig::load(None, &topics).unwrap();
-        c.into_cell.push(InTopic { topic: "grasp/command".into() });
+        c.into_cell.push(InTopic { topic: "grasp/command".into(), max_rate_hz: 10.0, from: vec!["planner".into()] });
         let e = c.validate(Path::new("b.toml"), &topics).unwrap_err().to_string();
         assert!(e.contains("into_cell[0].topic") && e.contains("one way"), "the default sends commands out: {e}");
         c.out.retain(|o| o.topic != "grasp/command");
@@ -537,7 +640,7 @@ mod tests {
         c.auth = Some(AuthConfig { user: "cell".into(), password: "pw".into(), dictionary_file: Some(dict) });
         c.validate(Path::new("b.toml"), &topics).unwrap();
         for forbidden in ["hw/joint_command", "arm/state"] {
-            c.into_cell.push(InTopic { topic: forbidden.into() });
+            c.into_cell.push(InTopic { topic: forbidden.into(), max_rate_hz: 10.0, from: vec!["planner".into()] });
             let e = c.validate(Path::new("b.toml"), &topics).unwrap_err().to_string();
             assert!(e.contains("into_cell[1].topic") && e.contains("may not come into the cell"), "{e}");
             c.into_cell.pop();
@@ -547,17 +650,70 @@ mod tests {
         r.side = Side::Remote;
         r.auth = Some(AuthConfig { user: "planner".into(), password: "pw".into(), dictionary_file: None });
         r.out = vec![OutTopic { topic: "grasp/command".into(), max_rate_hz: 100.0 }];
-        r.into_cell = ["camera/depth", "arm/state", "grasp/outcome"].map(|t| InTopic { topic: t.into() }).to_vec();
+        r.into_cell = ["camera/depth", "arm/state", "grasp/outcome"]
+            .map(|t| InTopic { topic: t.into(), max_rate_hz: 100.0, from: vec!["cell".into()] })
+            .to_vec();
         assert!(
             r.validate(Path::new("r.toml"), &topics).unwrap_err().to_string().contains("auth.dictionary_file"),
             "telemetry in comes from authenticated peers only"
         );
         r.auth = Some(AuthConfig { user: "planner".into(), password: "pw".into(), dictionary_file: Some(dir.path().join("users.txt")) });
         r.validate(Path::new("r.toml"), &topics).unwrap();
-        r.into_cell.push(InTopic { topic: "hw/joint_command".into() });
+        r.into_cell.push(InTopic { topic: "hw/joint_command".into(), max_rate_hz: 100.0, from: vec!["cell".into()] });
         assert!(r.validate(Path::new("r.toml"), &topics).unwrap_err().to_string().contains("into_cell[3].topic"));
         r.into_cell.pop();
         r.out.push(OutTopic { topic: "arm/state".into(), max_rate_hz: 50.0 });
         assert!(r.validate(Path::new("r.toml"), &topics).unwrap_err().to_string().contains("out[1].topic"));
+    }
+
+    #[test]
+    fn what_comes_in_names_its_senders_and_rate_and_zenoh_takes_the_access_control() {
+        let topics = Topics::default();
+        let dir = tempfile::tempdir().unwrap();
+        let dict = dir.path().join("users.txt");
+        std::fs::write(&dict, "planner:secret\npendant:secret\n").unwrap();
+        let mut c = BridgeConfig::load(None, &topics).unwrap();
+        c.out.retain(|o| o.topic != "grasp/command" && o.topic != "estop");
+        c.auth = Some(AuthConfig { user: "cell".into(), password: "pw".into(), dictionary_file: Some(dict) });
+        c.into_cell = vec![
+            InTopic { topic: "grasp/command".into(), max_rate_hz: 10.0, from: vec!["planner".into()] },
+            InTopic { topic: "estop".into(), max_rate_hz: 50.0, from: vec!["planner".into(), "pendant".into()] },
+        ];
+        c.validate(Path::new("b.toml"), &topics).unwrap();
+        let check = |c: &BridgeConfig| c.validate(Path::new("b.toml"), &topics).unwrap_err().to_string();
+        let mut bad = c.clone();
+        bad.into_cell[1].from.clear();
+        let e = check(&bad);
+        assert!(e.contains("into_cell[1].from") && e.contains("user names"), "{e}");
+        bad.into_cell[1].from = vec!["pen dant".into()];
+        assert!(check(&bad).contains("into_cell[1].from[0]"));
+        bad = c.clone();
+        bad.into_cell[0].max_rate_hz = f64::INFINITY;
+        assert!(check(&bad).contains("into_cell[0].max_rate_hz"));
+        bad = c.clone();
+        bad.into_cell[1].topic = "grasp/command".into();
+        assert!(check(&bad).contains("listed twice"));
+
+        let acl = c.access_control().unwrap();
+        assert_eq!(acl["default_permission"], "allow");
+        let policies = acl["policies"].as_array().unwrap();
+        let rules_of = |id: &str| -> Vec<String> {
+            let p = policies.iter().find(|p| p["id"] == id).unwrap();
+            p["rules"].as_array().unwrap().iter().map(|r| r.as_str().unwrap().to_string()).collect()
+        };
+        assert_eq!(rules_of("nobody-sends-in"), ["deny-grasp/command", "deny-estop"]);
+        assert_eq!(rules_of("from-planner"), ["allow-grasp/command", "allow-estop"]);
+        assert_eq!(rules_of("from-pendant"), ["deny-grasp/command", "allow-estop"], "the pendant may stop the arm, never command it");
+        let rule = acl["rules"].as_array().unwrap().iter().find(|r| r["id"] == "deny-estop").unwrap();
+        assert_eq!(rule["key_exprs"][0], "condex/cell0/estop");
+        assert!(acl["subjects"].as_array().unwrap().iter().any(|s| s["usernames"][0] == "pendant"));
+        // zenoh itself reads it: a session opens with it (no endpoints, nothing sent).
+        let mut config = c.clone();
+        config.listen.clear();
+        config.connect.clear();
+        use zenoh::Wait;
+        let session = zenoh::open(config.zenoh_config().unwrap()).wait().expect("zenoh takes the access control");
+        drop(session);
+        assert!(BridgeConfig { into_cell: Vec::new(), ..c }.access_control().is_none());
     }
 }

@@ -1,7 +1,9 @@
 //! The `bridge` node as a process, with zenoh on loopback (multicast scouting off): cell
 //! telemetry reaches an authenticated remote peer as the documented wire form; a command
-//! from an unauthenticated peer never reaches the cell, an authenticated peer's does, and a
-//! payload that does not decode is dropped and counted, never passed on.
+//! from an unauthenticated peer never reaches the cell, nor one from an authenticated peer off
+//! the topic's `from` list (by user name, and with TLS by certificate common name); a listed
+//! peer's does, at most at the topic's rate; and a payload that does not decode is dropped
+//! and counted, never passed on.
 
 mod common;
 
@@ -74,11 +76,11 @@ fn telemetry_goes_out_and_only_authenticated_commands_come_in() {
     let dir = common::test_log_dir("bridge");
     let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    std::fs::write(dir.join("users.txt"), "planner:planner-pw\n").unwrap();
+    std::fs::write(dir.join("users.txt"), "planner:planner-pw\nviewer:viewer-pw\n").unwrap();
     let config = format!(
         "cell_id = \"{cell_id}\"\nmode = \"peer\"\nlisten = [\"{endpoint}\"]\nconnect = []\nmulticast_scouting = false\n\
          [[out]]\ntopic = \"arm/state\"\nmax_rate_hz = 50.0\n\
-         [[into_cell]]\ntopic = \"grasp/command\"\n\
+         [[into_cell]]\ntopic = \"grasp/command\"\nmax_rate_hz = 20.0\nfrom = [\"planner\"]\n\
          [auth]\nuser = \"bridge\"\npassword = \"bridge-pw\"\ndictionary_file = {:?}\n",
         dir.join("users.txt")
     );
@@ -134,11 +136,46 @@ fn telemetry_goes_out_and_only_authenticated_commands_come_in() {
     });
     assert!(log_text().contains("layout version"), "the version mismatch is named:\n{}", log_text());
 
+    // An authenticated peer off the `from` list: it gets the telemetry, but zenoh's access
+    // control refuses its commands.
+    let viewer = peer(&endpoint, Some(("viewer", "viewer-pw"))).expect("an authenticated viewer connects");
+    let viewer_states = viewer.declare_subscriber(format!("condex/{cell_id}/arm/state")).wait().unwrap();
+    wait_for("the arm state at the viewer", Duration::from_secs(30), || {
+        arm.send_with(|m| m.tcp_in_base = Pose::IDENTITY).unwrap();
+        std::thread::sleep(Duration::from_millis(5));
+        viewer_states.try_recv().unwrap().map(|_| ())
+    });
+    while commands.receive().unwrap().is_some() {}
+    for i in 0..20 {
+        viewer.put(&key, wire::encode(&*command(1000 + i))).wait().unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(commands.receive().unwrap().is_none(), "a peer off the `from` list commanded the cell\n{}", log_text());
+
+    // A flood from the listed peer: at most 20 a second (a burst of two) come in.
+    let started = std::time::Instant::now();
+    let mut sent = 0;
+    while started.elapsed() < Duration::from_secs(1) {
+        remote.put(&key, wire::encode(&*command(5000 + sent))).wait().unwrap();
+        sent += 1;
+    }
+    std::thread::sleep(Duration::from_millis(500));
+    let elapsed = started.elapsed().as_secs_f64();
+    let mut arrived = 0;
+    while commands.receive().unwrap().is_some() {
+        arrived += 1;
+    }
+    eprintln!("a flood of {sent} commands in 1 s: {arrived} came in within {elapsed:.2} s");
+    assert!(sent > 500, "the flood sent only {sent}");
+    assert!(arrived >= 10 && arrived as f64 <= 20.0 * elapsed + 3.0, "{arrived} of {sent} came in within {elapsed:.2} s");
+    wait_for("the bridge to log the flood", Duration::from_secs(10), || log_text().contains("faster than its max_rate_hz").then_some(()));
+
     stop_bridge(&mut node, &dir);
     assert!(log_text().contains("bridge counts"), "{}", log_text());
 }
 
-/// A peer on `endpoint` with `tls` (or plain TCP), as the bridge's own session would be.
+/// A peer on `endpoint` with `tls` (or plain TCP), as the bridge's own session would be, with
+/// the user name and password of the bridge's dictionary.
 fn tls_peer(endpoint: &str, tls: Option<&condex_link::TlsConfig>) -> zenoh::Result<zenoh::Session> {
     let mut c = zenoh::Config::default();
     for (k, v) in [
@@ -149,6 +186,8 @@ fn tls_peer(endpoint: &str, tls: Option<&condex_link::TlsConfig>) -> zenoh::Resu
         ("connect/endpoints", format!("[{endpoint:?}]")),
         ("connect/timeout_ms", "2000".into()),
         ("connect/exit_on_failure", "true".into()),
+        ("transport/auth/usrpwd/user", "\"remote\"".into()),
+        ("transport/auth/usrpwd/password", "\"remote-pw\"".into()),
     ] {
         c.insert_json5(k, &v).unwrap();
     }
@@ -165,7 +204,7 @@ fn with_tls_only_a_peer_with_a_certificate_of_the_labs_ca_gets_telemetry() {
     let dir = common::test_log_dir("bridge-tls");
     let certs = tempfile::tempdir().unwrap();
     let other = tempfile::tempdir().unwrap();
-    for (d, names) in [(certs.path(), &["cell", "planner"][..]), (other.path(), &["intruder"][..])] {
+    for (d, names) in [(certs.path(), &["cell", "planner", "viewer"][..]), (other.path(), &["intruder"][..])] {
         let status =
             std::process::Command::new("bash").arg(common::repo("scripts/certs/make-lab-certs.sh")).arg(d).args(names).status().unwrap();
         assert!(status.success());
@@ -182,9 +221,15 @@ fn with_tls_only_a_peer_with_a_certificate_of_the_labs_ca_gets_telemetry() {
     let config = format!(
         "cell_id = \"{cell_id}\"\nmode = \"peer\"\nlisten = [\"{endpoint}\"]\nconnect = []\nmulticast_scouting = false\n\
          [[out]]\ntopic = \"arm/state\"\nmax_rate_hz = 50.0\n\
+         [[into_cell]]\ntopic = \"grasp/command\"\nmax_rate_hz = 20.0\nfrom = [\"planner\"]\n\
+         [auth]\nuser = \"bridge\"\npassword = \"bridge-pw\"\ndictionary_file = {:?}\n\
          [tls]\nroot_ca_certificate = {:?}\ncertificate = {:?}\nprivate_key = {:?}\n",
-        t.root_ca_certificate, t.certificate, t.private_key
+        dir.join("users.txt"),
+        t.root_ca_certificate,
+        t.certificate,
+        t.private_key
     );
+    std::fs::write(dir.join("users.txt"), "remote:remote-pw\n").unwrap();
     std::fs::write(dir.join("bridge.toml"), &config).unwrap();
     // A plaintext listener beside TLS is refused by the config check, naming the field.
     std::fs::write(
@@ -226,5 +271,22 @@ fn with_tls_only_a_peer_with_a_certificate_of_the_labs_ca_gets_telemetry() {
             assert!(!gets(&s, Duration::from_secs(3)), "{what}: got the telemetry");
         }
     }
+    // The lab's certificate, but not the one `from` names: telemetry yes, commands no. The
+    // one it names commands the cell.
+    let viewer = tls_peer(&endpoint, Some(&tls_of(certs.path(), "viewer"))).expect("the lab's certificate connects");
+    assert!(gets(&viewer, Duration::from_secs(30)), "the viewer gets the telemetry\n{}", log_text());
+    let commands = bus.subscriber::<GraspCommand>(&topics.grasp_command).unwrap();
+    let key = format!("condex/{cell_id}/grasp/command");
+    for i in 0..20 {
+        viewer.put(&key, wire::encode(&*command(100 + i))).wait().unwrap();
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(commands.receive().unwrap().is_none(), "a certificate off the `from` list commanded the cell\n{}", log_text());
+    let got = wait_for("the listed certificate's command", Duration::from_secs(30), || {
+        planner.put(&key, wire::encode(&*command(77))).wait().unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+        commands.receive().unwrap().map(|c| c.grasp_id)
+    });
+    assert_eq!(got, 77);
     stop_bridge(&mut node, &dir);
 }

@@ -415,7 +415,7 @@ fn a_remote_planner_behind_the_bridge_runs_the_cell() {
         &endpoint,
         "",
         &format!(
-            "{out}[[into_cell]]\ntopic = \"grasp/command\"\n[auth]\nuser = \"cell\"\npassword = \"cell-pw\"\ndictionary_file = {:?}\n",
+            "{out}[[into_cell]]\ntopic = \"grasp/command\"\nmax_rate_hz = 10.0\nfrom = [\"planner\"]\n[auth]\nuser = \"cell\"\npassword = \"cell-pw\"\ndictionary_file = {:?}\n",
             dir.join("users.txt")
         ),
     );
@@ -423,7 +423,7 @@ fn a_remote_planner_behind_the_bridge_runs_the_cell() {
     // The remote machine (another process tree on loopback): its own bus, the planner on it.
     let inputs: String = ["camera/depth", "arm/state", "gripper/state", "grasp/outcome"]
         .iter()
-        .map(|t| format!("[[into_cell]]\ntopic = \"{t}\"\n"))
+        .map(|t| format!("[[into_cell]]\ntopic = \"{t}\"\nmax_rate_hz = 1000.0\nfrom = [\"cell\"]\n"))
         .collect();
     let remote_side = bridge_toml(
         &cell_id,
@@ -538,7 +538,7 @@ fn bad_config_and_missing_files_are_named_before_any_node_starts() {
         "\"tcp/127.0.0.1:7999\"",
         "",
         &format!(
-            "[[into_cell]]\ntopic = \"grasp/command\"\n[auth]\nuser = \"cell\"\npassword = \"pw\"\ndictionary_file = {:?}\n",
+            "[[into_cell]]\ntopic = \"grasp/command\"\nmax_rate_hz = 10.0\nfrom = [\"planner\"]\n[auth]\nuser = \"cell\"\npassword = \"pw\"\ndictionary_file = {:?}\n",
             dir.join("users.txt")
         ),
     );

@@ -22,7 +22,7 @@ pub struct BridgeNode {
 impl BridgeNode {
     fn report(&self) {
         for (topic, c) in self.bridge.counts() {
-            tracing::info!(topic, forwarded = c.forwarded, dropped = c.dropped, "bridge counts");
+            tracing::info!(topic, forwarded = c.forwarded, dropped = c.dropped, over_rate = c.over_rate, "bridge counts");
         }
     }
 }
