@@ -38,8 +38,8 @@ pub struct CaptureOptions {
     /// Poses to visit (those whose sphere is found count).
     pub poses: usize,
     /// Eye-to-hand: where the sphere's center roughly is on the TCP, m (to aim the poses; it
-    /// is solved for).
-    pub center_in_tcp_guess_m: [f64; 3],
+    /// is solved for); absent: 5 cm along the TCP's z.
+    pub center_in_tcp_guess_m: Option<[f64; 3]>,
     /// Eye-in-hand: where the fixed sphere's center roughly is in the base, m; absent: where
     /// the camera sees it at the arm's starting pose (by the current calibration).
     pub target_in_base_guess_m: Option<[f64; 3]>,
@@ -59,7 +59,7 @@ impl CaptureOptions {
         CaptureOptions {
             diameter_m,
             poses,
-            center_in_tcp_guess_m: [0.0, 0.0, 0.05],
+            center_in_tcp_guess_m: None,
             target_in_base_guess_m: None,
             settle: Duration::from_millis(400),
             frames_per_pose: 3,
@@ -102,11 +102,21 @@ pub fn run(config: &CellConfig, options: &CaptureOptions, progress: &mut dyn FnM
         CameraMount::EyeToHand { base_from_camera } => (base_from_camera, Mount::EyeToHand),
         CameraMount::EyeInHand { tcp_from_camera } => (tcp_from_camera, Mount::EyeInHand),
     };
+    config.check_sim_camera_mount(&mount)?;
     if kind == Mount::EyeToHand && options.target_in_base_guess_m.is_some() {
         bail!(
             "the sphere's place in the base (--target-in-base-m) is for an eye-in-hand capture; {} is eye-to-hand (the sphere rides on the TCP: --center-in-tcp-m)",
             config.calibration.hand_eye.display()
         );
+    }
+    if kind == Mount::EyeInHand && options.center_in_tcp_guess_m.is_some() {
+        bail!(
+            "the sphere's place on the TCP (--center-in-tcp-m) is for an eye-to-hand capture; {} is eye-in-hand (the sphere stands fixed in the cell: --target-in-base-m)",
+            config.calibration.hand_eye.display()
+        );
+    }
+    if options.frames_per_pose == 0 {
+        bail!("frames per pose: give at least 1");
     }
     let robot = config.robot.model.robot();
     let bus = Bus::open("calibrate-capture", &config.bus.namespace)?;
@@ -135,7 +145,7 @@ pub fn run(config: &CellConfig, options: &CaptureOptions, progress: &mut dyn FnM
     let search = SphereSearch::new(options.diameter_m);
     let aim = match mount {
         CameraMount::EyeToHand { base_from_camera } => {
-            let center_in_tcp = Vector3::from(options.center_in_tcp_guess_m);
+            let center_in_tcp = Vector3::from(options.center_in_tcp_guess_m.unwrap_or([0.0, 0.0, 0.05]));
             if center_in_tcp.norm() < 1e-6 {
                 bail!("--center-in-tcp-m 0,0,0: give where the sphere is on the TCP (roughly), so the poses can turn it to the camera");
             }
@@ -146,7 +156,7 @@ pub fn run(config: &CellConfig, options: &CaptureOptions, progress: &mut dyn FnM
             let sphere_in_base = match options.target_in_base_guess_m {
                 Some(p) => Point3::from(p),
                 None => {
-                    let p = locate_fixed_sphere(&frames, &first, &search, options.distance_m)?;
+                    let p = locate_fixed_sphere(&arm, &frames, &search, options, first.resets, progress)?;
                     let b = base_from_camera * p;
                     progress(&format!(
                         "the sphere seen {:.3} m from the camera at the starting pose: at ({:.3}, {:.3}, {:.3}) m in the base by the current calibration",
@@ -191,68 +201,30 @@ pub fn run(config: &CellConfig, options: &CaptureOptions, progress: &mut dyn FnM
                 j + 1
             );
         }
-        // The sphere in `frames_per_pose` successive frames, averaged: the depth noise that
-        // changes from frame to frame averages out.
-        let mut centers = Vec::new();
-        let mut stamp_ns = rest.header.stamp_ns;
-        let mut last_error = None;
-        let mut inliers = 0;
-        for _ in 0..options.frames_per_pose {
-            let (k, depth, stamp) = wait_frame(&frames, stamp_ns, Duration::from_secs(5))?;
-            stamp_ns = stamp + 1;
-            match find_sphere(&depth, &k, &search) {
-                Ok(found) => {
-                    radii.push(found.fitted_radius_m);
-                    inliers += found.inliers;
-                    centers.push(found.center_in_camera.coords);
-                }
-                Err(e) => last_error = Some(e.to_string()),
-            }
-        }
+        let measured = measure_sphere(&frames, rest.header.stamp_ns, &search, options.frames_per_pose)?;
         let after = wait_arm(&arm, Duration::from_secs(2))?;
         check_arm(&after, resets)?;
         if !after.joints_still() {
             bail!("the arm moved while the frames of pose {} were taken: stopped", i + 1);
         }
-        // The centers that agree (within 3 mm of the one most others agree with): a frame whose
-        // fit took another round surface does not count.
-        let near = |a: &Vector3<f64>| centers.iter().filter(|b| (*b - a).norm() <= 0.003).count();
-        let agreed: Vec<Vector3<f64>> = match centers.iter().max_by_key(|c| near(c)) {
-            Some(best) => centers.iter().filter(|c| (*c - best).norm() <= 0.003).copied().collect(),
-            None => Vec::new(),
-        };
-        let mean = agreed.iter().sum::<Vector3<f64>>() / agreed.len().max(1) as f64;
-        let spread_m = agreed.iter().map(|c| (c - mean).norm()).fold(0.0, f64::max);
-        let skip = (2 * agreed.len() <= options.frames_per_pose).then(|| {
-            let others = if agreed.len() < centers.len() {
-                format!(", {} more elsewhere: something round beside it, or the camera or sphere moved", centers.len() - agreed.len())
-            } else {
-                String::new()
-            };
-            format!(
-                "the sphere found in {} of {} frames{others}{}",
-                agreed.len(),
-                options.frames_per_pose,
-                last_error.map(|e| format!(" ({e})")).unwrap_or_default()
-            )
-        });
-        match skip {
-            None => {
+        match measured {
+            Ok(m) => {
                 progress(&format!(
                     "pose {}/{}: sphere at ({:.4}, {:.4}, {:.4}) m in the camera, in {} of {} frames within {:.2} mm, {} points a frame",
                     i + 1,
                     targets.len(),
-                    mean.x,
-                    mean.y,
-                    mean.z,
-                    agreed.len(),
+                    m.center.x,
+                    m.center.y,
+                    m.center.z,
+                    m.frames,
                     options.frames_per_pose,
-                    spread_m * 1e3,
-                    inliers / centers.len()
+                    m.spread_m * 1e3,
+                    m.inliers
                 ));
-                pairs.push(PointPair { base_from_tcp: rest.tcp_in_base.to_isometry(), target_in_camera: Point3::from(mean) });
+                radii.extend(m.radii);
+                pairs.push(PointPair { base_from_tcp: rest.tcp_in_base.to_isometry(), target_in_camera: m.center });
             }
-            Some(why) => {
+            Err(why) => {
                 progress(&format!("pose {}/{}: skipped: {why}", i + 1, targets.len()));
                 skipped.push(format!("pose {}: {why}", i + 1));
             }
@@ -347,25 +319,90 @@ fn random_tilt(rng: &mut impl RngExt, about: &Vector3<f64>, max_rad: f64) -> Uni
     })
 }
 
-/// Eye-in-hand: the sphere's center in the camera at the arm's starting pose.
-fn locate_fixed_sphere(
+/// The sphere seen in `n` successive frames taken at or after `after_ns`.
+struct Measured {
+    /// The mean of the centers that agree, in the camera.
+    center: Point3<f64>,
+    /// How many agree, and the farthest of them from the mean, m.
+    frames: usize,
+    spread_m: f64,
+    /// Their fitted radii, m, and mean inliers.
+    radii: Vec<f64>,
+    inliers: usize,
+}
+
+/// The sphere in `n` successive frames, its centers that agree averaged (the depth noise that
+/// changes from frame to frame averages out): those within 3 mm of the one most others agree
+/// with, so a frame whose fit took another round surface does not count. Why not, when fewer
+/// than half of them agree (the outer error is the bus's or the camera's).
+fn measure_sphere(
     frames: &condex_bus::Subscriber<DepthFrame>,
-    first: &ArmState,
+    after_ns: u64,
     search: &SphereSearch,
-    distance_m: (f64, f64),
-) -> Result<Point3<f64>> {
-    if !first.joints_still() {
-        bail!("the arm is moving: the capture starts with the arm at rest");
+    n: usize,
+) -> Result<std::result::Result<Measured, String>> {
+    let mut found = Vec::new();
+    let mut stamp_ns = after_ns;
+    let mut last_error = None;
+    for _ in 0..n {
+        let (k, depth, stamp) = wait_frame(frames, stamp_ns, Duration::from_secs(5))?;
+        stamp_ns = stamp + 1;
+        match find_sphere(&depth, &k, search) {
+            Ok(f) => found.push(f),
+            Err(e) => last_error = Some(e.to_string()),
+        }
     }
-    let (k, depth, _) = wait_frame(frames, first.header.stamp_ns, Duration::from_secs(5))?;
-    let found = find_sphere(&depth, &k, search).map_err(|e| {
+    let near = |a: &Point3<f64>| found.iter().filter(|b| (b.center_in_camera - a).norm() <= 0.003).count();
+    let agreed: Vec<_> = match found.iter().max_by_key(|f| near(&f.center_in_camera)) {
+        Some(best) => found.iter().filter(|f| (f.center_in_camera - best.center_in_camera).norm() <= 0.003).collect(),
+        None => Vec::new(),
+    };
+    if 2 * agreed.len() <= n {
+        let others = if agreed.len() < found.len() {
+            format!(", {} more elsewhere: something round beside it, or the camera or sphere moved", found.len() - agreed.len())
+        } else {
+            String::new()
+        };
+        return Ok(Err(format!(
+            "the sphere found in {} of {n} frames{others}{}",
+            agreed.len(),
+            last_error.map(|e| format!(" ({e})")).unwrap_or_default()
+        )));
+    }
+    let center = Point3::from(agreed.iter().map(|f| f.center_in_camera.coords).sum::<Vector3<f64>>() / agreed.len() as f64);
+    Ok(Ok(Measured {
+        center,
+        frames: agreed.len(),
+        spread_m: agreed.iter().map(|f| (f.center_in_camera - center).norm()).fold(0.0, f64::max),
+        radii: agreed.iter().map(|f| f.fitted_radius_m).collect(),
+        inliers: agreed.iter().map(|f| f.inliers).sum::<usize>() / agreed.len(),
+    }))
+}
+
+/// Eye-in-hand: the sphere's center in the camera at the arm's starting pose, once the arm
+/// has stood still for `settle`, measured as at every pose.
+fn locate_fixed_sphere(
+    arm: &condex_bus::Subscriber<ArmState>,
+    frames: &condex_bus::Subscriber<DepthFrame>,
+    search: &SphereSearch,
+    options: &CaptureOptions,
+    resets: u64,
+    progress: &mut dyn FnMut(&str),
+) -> Result<Point3<f64>> {
+    let rest = wait_still(arm, options.settle, resets)?;
+    let (near, far) = options.distance_m;
+    let m = measure_sphere(frames, rest.header.stamp_ns, search, options.frames_per_pose)?.map_err(|why| {
         anyhow::anyhow!(
-            "the wrist camera does not see the sphere at the arm's starting pose ({e}): move the arm so the camera sees it {}-{} m away, or give its rough place with --target-in-base-m X,Y,Z",
-            distance_m.0,
-            distance_m.1
+            "the wrist camera does not see the sphere at the arm's starting pose ({why}): move the arm so the camera sees it {near}-{far} m away, or give its rough place with --target-in-base-m X,Y,Z"
         )
     })?;
-    Ok(found.center_in_camera)
+    let d = m.center.coords.norm();
+    if !(near..=far).contains(&d) {
+        progress(&format!(
+            "warning: the sphere is {d:.3} m from the camera at the starting pose, outside the {near}-{far} m the poses keep: they may be hard to reach from here"
+        ));
+    }
+    Ok(m.center)
 }
 
 /// Joint targets with the sphere in the camera's view (by the current calibration), at the

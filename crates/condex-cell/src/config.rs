@@ -732,6 +732,11 @@ impl CellConfig {
                     }
                 }
                 (None, Some(b)) => {
+                    if s.camera_on_tcp.is_none() {
+                        bail!(
+                            "field `sim_hw.calibration_sphere.center_in_base_m`: a sphere fixed in the cell never moves in the fixed camera's view: hold it on the TCP with `center_in_tcp_m`, or mount the camera on the TCP with `sim_hw.camera_on_tcp`"
+                        );
+                    }
                     for (i, v) in b.iter().enumerate() {
                         range(&format!("sim_hw.calibration_sphere.center_in_base_m[{i}]"), *v, -2.0, 2.0)?;
                     }
@@ -754,6 +759,25 @@ impl CellConfig {
             }
         }
         Ok(())
+    }
+
+    /// The simulated camera and the hand-eye calibration agree: eye-in-hand exactly when the
+    /// camera rides on the TCP (`sim_hw.camera_on_tcp`). Nothing to check with a real camera.
+    pub fn check_sim_camera_mount(&self, mount: &condex_camera::hand_eye::CameraMount) -> Result<()> {
+        use condex_camera::hand_eye::CameraMount;
+        if self.hardware.camera != CameraBackend::Sim {
+            return Ok(());
+        }
+        let path = self.calibration.hand_eye.display();
+        match (mount, self.sim_hw.camera_on_tcp.is_some()) {
+            (CameraMount::EyeToHand { .. }, true) => bail!(
+                "{path} (field `calibration.hand_eye`) is an eye-to-hand calibration, but the simulated camera rides on the TCP (`sim_hw.camera_on_tcp`): give an eye-in-hand one (mount = \"eye-in-hand\", tcp_from_camera)"
+            ),
+            (CameraMount::EyeInHand { .. }, false) => bail!(
+                "{path} (field `calibration.hand_eye`) is an eye-in-hand calibration, but the simulated camera stands fixed above the table: mount it on the TCP with `sim_hw.camera_on_tcp`, or give an eye-to-hand calibration"
+            ),
+            _ => Ok(()),
+        }
     }
 
     /// The combinations of `[hardware]` the cell can run.
@@ -1005,7 +1029,9 @@ mod tests {
         let e = with("calibration_sphere = { diameter_m = 0.04, center_in_tcp_m = [0.0, 0.0, 0.05], center_in_base_m = [0.4, 0.0, 0.2] }")
             .unwrap_err();
         assert!(e.contains("one of"), "{e}");
-        let e = with("calibration_sphere = { diameter_m = 0.04, center_in_base_m = [400.0, 0.0, 0.2] }").unwrap_err();
+        let e = with(fixed).unwrap_err();
+        assert!(e.contains("sim_hw.calibration_sphere.center_in_base_m") && e.contains("camera_on_tcp"), "{e}");
+        let e = with(&format!("{camera}\ncalibration_sphere = {{ diameter_m = 0.04, center_in_base_m = [400.0, 0.0, 0.2] }}")).unwrap_err();
         assert!(e.contains("sim_hw.calibration_sphere.center_in_base_m[0]"), "{e}");
         let e = with("camera_on_tcp = { translation_m = [0.06, 0.0, -0.09], rotation_xyzw = [0.0, 0.0, 0.0, 0.0] }").unwrap_err();
         assert!(e.contains("sim_hw.camera_on_tcp"), "{e}");

@@ -27,10 +27,10 @@ pub struct CaptureArgs {
     pub diameter_m: f64,
     #[arg(long, default_value_t = 15)]
     pub poses: usize,
-    /// Eye-to-hand: where the sphere's center roughly is on the TCP, m (`X,Y,Z`): to aim the
-    /// poses.
-    #[arg(long, value_parser = parse_xyz, default_value = "0,0,0.05", allow_hyphen_values = true)]
-    pub center_in_tcp_m: [f64; 3],
+    /// Eye-to-hand: where the sphere's center roughly is on the TCP, m (`X,Y,Z`; absent:
+    /// 0,0,0.05): to aim the poses.
+    #[arg(long, value_parser = parse_xyz, allow_hyphen_values = true)]
+    pub center_in_tcp_m: Option<[f64; 3]>,
     /// Eye-in-hand: where the fixed sphere's center roughly is in the base, m (`X,Y,Z`);
     /// absent: where the wrist camera sees it at the arm's starting pose.
     #[arg(long, value_parser = parse_xyz, allow_hyphen_values = true)]

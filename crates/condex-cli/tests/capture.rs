@@ -156,4 +156,15 @@ fn a_sphere_place_in_the_base_is_refused_for_a_fixed_camera_before_anything_move
     let text = common::text(&run);
     assert!(!run.status.success());
     assert!(text.contains("--target-in-base-m") && text.contains("eye-to-hand") && text.contains("sim_hand_eye.toml"), "{text}");
+    // An eye-in-hand calibration with the simulated camera fixed above the table: refused,
+    // naming the field that mounts it on the TCP.
+    let dir = tempfile::tempdir().unwrap();
+    let hand_eye = wrong_calibration(dir.path(), Mount::EyeInHand, &Isometry3::translation(0.05, 0.0, -0.1));
+    let cell = std::fs::read_to_string(common::repo("config/cell.toml")).unwrap();
+    let cell = cell.replacen("hand_eye = \"calibration/sim_hand_eye.toml\"", &format!("hand_eye = {:?}", hand_eye.to_str().unwrap()), 1);
+    std::fs::write(dir.path().join("cell.toml"), cell).unwrap();
+    let config = dir.path().join("cell.toml");
+    let run = common::condex(&["calibrate", "capture", "--config", config.to_str().unwrap(), "--diameter-m", "0.04"]);
+    let text = common::text(&run);
+    assert!(!run.status.success() && text.contains("eye-in-hand") && text.contains("sim_hw.camera_on_tcp"), "{text}");
 }

@@ -78,6 +78,7 @@ impl PlannerSetup {
             format!("the hand-eye calibration (field `calibration.hand_eye` = {})", config.calibration.hand_eye.display())
         })?;
         let mount = hand_eye.mount_transform(&config.calibration.hand_eye)?;
+        config.check_sim_camera_mount(&mount)?;
         Ok((camera, mount))
     }
 }

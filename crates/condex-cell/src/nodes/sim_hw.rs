@@ -237,9 +237,12 @@ impl Node for SimHw {
         }
         let hw = &mut self.hw;
         hw.step(tick.deadline_ns, command.as_ref().map(|c| &c.q));
-        if let Some(tcp_from_camera) = &self.tcp_from_camera {
-            // A wrist camera sees from where the arm is now.
-            self.view.lock().expect("view lock").world_from_camera = Some(hw.world_from_tcp() * tcp_from_camera);
+        if let Some(tcp_from_camera) = &self.tcp_from_camera
+            && let Ok(mut view) = self.view.try_lock()
+        {
+            // A wrist camera sees from where the arm is now (while the camera thread holds the
+            // view, the next cycle updates it: the 1 kHz loop never waits for it).
+            view.world_from_camera = Some(hw.world_from_tcp() * tcp_from_camera);
         }
         let (q, dq) = hw.joints();
         // The simulated device's own state stream: a failed send is an error of the device.
@@ -302,7 +305,9 @@ impl Node for SimHw {
                 self.failed_since_placed = false;
                 self.hw.set_object(&self.object, &self.placement);
             }
-            self.view.lock().expect("view lock").scene = scene_of(&self.hw, &self.world_from_base, self.sphere.as_ref());
+            let scene = scene_of(&self.hw, &self.world_from_base, self.sphere.as_ref());
+            // The scene it replaces is dropped after the lock is released.
+            let _old = std::mem::replace(&mut self.view.lock().expect("view lock").scene, scene);
         }
         Ok(Flow::Continue)
     }
