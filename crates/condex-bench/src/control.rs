@@ -47,7 +47,7 @@ fn burn(seconds: f64) {
 }
 
 /// Runs a 1 kHz loop for `seconds` on a fresh thread; returns lateness samples (ns).
-fn loop_lateness(seconds: f64, spin_us: u64, priority: Option<i32>) -> Result<(Vec<u64>, Option<String>, u64)> {
+pub(crate) fn loop_lateness(seconds: f64, spin_us: u64, priority: Option<i32>) -> Result<(Vec<u64>, Option<String>, u64)> {
     std::thread::Builder::new()
         .name("bench-1khz".into())
         .spawn(move || {

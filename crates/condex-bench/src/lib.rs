@@ -5,6 +5,7 @@
 pub mod bridge;
 pub mod cell;
 pub mod control;
+pub mod flood;
 pub mod franka;
 pub mod ipc;
 pub mod model;

@@ -14,6 +14,12 @@ use std::process::{Child, Command};
 use std::time::{Duration, Instant};
 
 /// A node's child process and its log.
+/// The log filter of `condex` and of the nodes it starts, unless `RUST_LOG` says otherwise:
+/// condex at info, zenoh's warnings, and zenoh's accepting side of each session handshake at
+/// debug, which logs every link it accepts (the peer's zenoh id and address) and every one it
+/// refuses (a failed login, a bad handshake).
+pub const DEFAULT_LOG_FILTER: &str = "info,zenoh=warn,zenoh_transport=warn,zenoh_transport::unicast::establishment::accept=debug";
+
 pub struct NodeChild {
     pub name: NodeName,
     pub child: Child,
@@ -41,7 +47,7 @@ pub fn spawn(
     }
     cmd.args(extra);
     if std::env::var_os("RUST_LOG").is_none() {
-        cmd.env("RUST_LOG", "info,zenoh=warn");
+        cmd.env("RUST_LOG", DEFAULT_LOG_FILTER);
     }
     cmd.stdin(std::process::Stdio::null()).stdout(file.try_clone()?).stderr(file);
     let parent = std::process::id() as i32;

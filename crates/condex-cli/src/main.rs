@@ -172,6 +172,9 @@ enum BenchCommand {
     Cell(bench::cell::BenchCellArgs),
     /// Depth frames through the zenoh bridge to a loopback peer: latency p50/p99.
     Bridge(bench::bridge::BenchBridgeArgs),
+    /// A flood of commands into the bridge: the 1 kHz loop's lateness and the planner's
+    /// latency beside it, and what came into the cell.
+    Flood(bench::flood::BenchFloodArgs),
     /// The recorder under a cell's traffic: MB/s written, compression, CPU share, drops.
     Record(bench::record::BenchRecordArgs),
     /// A Franka (or franka-sim) at the robot's pace for a minute with the planner scoring
@@ -194,7 +197,7 @@ fn main() {
     keep_large_allocations();
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info,zenoh=warn,zenoh_transport=warn".into()),
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| condex_cell::process::DEFAULT_LOG_FILTER.into()),
         )
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
@@ -214,6 +217,7 @@ fn main() {
         Command::Bench { command: BenchCommand::Cell(a) } => bench::cell::run(&a),
         Command::Bench { command: BenchCommand::Record(a) } => bench::record::run(&a),
         Command::Bench { command: BenchCommand::Bridge(a) } => bench::bridge::run(&a),
+        Command::Bench { command: BenchCommand::Flood(a) } => bench::flood::run(&a),
         Command::Bench { command: BenchCommand::Franka(a) } => bench::franka::run(&a),
         Command::Demo(a) => demo::run(&a),
         Command::Train(a) => train::run(&a),

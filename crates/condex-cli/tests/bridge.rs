@@ -39,7 +39,8 @@ fn spawn_bridge(ns: &str, dir: &std::path::Path) -> (std::process::Child, Bus) {
     let node = common::command()
         .args(["node", "bridge", "--namespace", ns, "--bridge"])
         .arg(dir.join("bridge.toml"))
-        .env("RUST_LOG", "info")
+        // The default log filter: what a lab's bridge logs.
+        .env_remove("RUST_LOG")
         .stdout(log.try_clone().unwrap())
         .stderr(log)
         .stdin(Stdio::null())
@@ -118,6 +119,17 @@ fn telemetry_goes_out_and_only_authenticated_commands_come_in() {
         }
         assert!(commands.receive().unwrap().is_none(), "an unauthenticated peer's command reached the cell\n{}", log_text());
     }
+
+    // A wrong password: refused too, and the bridge's log says so (zenoh's handshake, logged
+    // at the default filter), as it logs every peer it accepts with its address.
+    if let Ok(guesser) = peer(&endpoint, Some(("planner", "not-the-password"))) {
+        assert_eq!(guesser.info().peers_zid().wait().count(), 0, "the bridge accepted a wrong password");
+    }
+    wait_for("the refused logins in the bridge's log", Duration::from_secs(10), || {
+        let log = log_text();
+        (log.contains("Invalid password") && log.contains("Expected extension")).then_some(())
+    });
+    assert!(log_text().contains("New transport link accepted from"), "{}", log_text());
 
     // The authenticated peer's garbage is dropped; its valid command arrives.
     let key = format!("condex/{cell_id}/grasp/command");
@@ -271,6 +283,7 @@ fn with_tls_only_a_peer_with_a_certificate_of_the_labs_ca_gets_telemetry() {
             assert!(!gets(&s, Duration::from_secs(3)), "{what}: got the telemetry");
         }
     }
+    assert!(log_text().contains("invalid peer certificate"), "the refused certificate is logged:\n{}", log_text());
     // The lab's certificate, but not the one `from` names: telemetry yes, commands no. The
     // one it names commands the cell.
     let viewer = tls_peer(&endpoint, Some(&tls_of(certs.path(), "viewer"))).expect("the lab's certificate connects");

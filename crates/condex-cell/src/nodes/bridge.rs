@@ -51,7 +51,7 @@ impl Node for BridgeNode {
 
     /// Forwards for up to 100 ms: woken by any out topic's send; every 0.5 ms regardless, for
     /// what zenoh brought in and for samples the rate limit held back.
-    fn step(&mut self, _ctx: &NodeContext, tick: Tick, _telemetry: &mut Telemetry) -> Result<Flow> {
+    fn step(&mut self, ctx: &NodeContext, tick: Tick, _telemetry: &mut Telemetry) -> Result<Flow> {
         let guards = self.listeners.iter().map(|l| self.waitset.attach_notification(l)).collect::<Result<Vec<_>, _>>();
         let _guards = guards.map_err(|e| anyhow::anyhow!("attaching the bridge's topics to a WaitSet: {e:?}"))?;
         let until = tick.deadline_ns + 100_000_000;
@@ -61,6 +61,15 @@ impl Node for BridgeNode {
                 break;
             }
             if !self.bridge.poll(now)? {
+                if self.listeners.is_empty() {
+                    // Nothing goes out (a bridge that only takes commands in): no topic to
+                    // wake on, only zenoh's to poll.
+                    if ctx.bus.termination_requested() {
+                        return Ok(Flow::Stop);
+                    }
+                    std::thread::sleep(Duration::from_micros(500));
+                    continue;
+                }
                 match self.waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Stop, Duration::from_micros(500)) {
                     Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => return Ok(Flow::Stop),
                     Ok(_) => {}
