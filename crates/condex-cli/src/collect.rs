@@ -66,6 +66,11 @@ pub fn run(a: &CollectArgs) -> Result<()> {
     };
     let writer = DatasetWriter::open(&a.out, run_info)?;
     let missing = writer.missing_shards();
+    for &k in &missing {
+        if let Some(why) = writer.damaged(k) {
+            tracing::warn!("{why}: collecting that shard again");
+        }
+    }
     let todo_objects: u64 = missing.iter().map(|&k| writer.shard_objects(k).len() as u64).sum();
     if missing.len() < writer.shard_count() as usize {
         tracing::info!(

@@ -21,6 +21,8 @@ pub struct StatsArgs {
 
 pub fn run(a: &StatsArgs) -> Result<DatasetStats> {
     let dataset = Dataset::open(&a.dir)?;
+    // Every shard read and checked first: the manifest's figures are then the rows'.
+    let rows = dataset.rows()?;
     let stats = compute_stats(&dataset.manifest);
     println!("dataset: {}", stats.dataset);
     println!("objects: {}", stats.objects);
@@ -42,7 +44,7 @@ pub fn run(a: &StatsArgs) -> Result<DatasetStats> {
             c.objects
         );
     }
-    let locality = outcome_locality(&dataset.rows()?, &dataset.manifest.objects);
+    let locality = outcome_locality(&rows, &dataset.manifest.objects);
     for l in &locality {
         print_locality(l);
     }

@@ -106,6 +106,18 @@ fn a_killed_collection_resumes_to_the_same_bytes() {
     let again = common::command().args(args(&killed)).output().unwrap();
     assert!(again.status.success(), "{}", text(&again));
     assert_eq!(std::fs::read(&second).unwrap(), good);
+    // One flipped bit in a finished shard: `dataset stats` refuses it, naming the file, and
+    // the next collection redoes it (saying why) to the same bytes.
+    let mut flipped = good.clone();
+    let last = flipped.len() - 1;
+    flipped[last] ^= 0x01;
+    std::fs::write(&second, &flipped).unwrap();
+    let refused = condex(&["dataset", "stats", killed.to_str().unwrap()]);
+    assert!(!refused.status.success() && text(&refused).contains("shard-00001"), "{}", text(&refused));
+    let again = common::command().args(args(&killed)).env("RUST_LOG", "info").output().unwrap();
+    assert!(again.status.success(), "{}", text(&again));
+    assert!(text(&again).contains("shard-00001") && text(&again).contains("collecting that shard again"), "{}", text(&again));
+    assert_eq!(std::fs::read(&second).unwrap(), good);
 
     // Stats: the figures, one a line, plus JSON and a PNG.
     let stats = condex(&["dataset", "stats", killed.to_str().unwrap()]);

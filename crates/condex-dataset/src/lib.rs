@@ -16,7 +16,7 @@ pub mod seeds;
 mod shard;
 mod stats;
 
-pub use shard::{GRASP_FIELDS, ObjectRecord, SHARD_FORMAT, Sensitivity, ShardData, TrialRow, read_shard, write_shard};
+pub use shard::{GRASP_FIELDS, ObjectRecord, SHARD_FORMAT, Sensitivity, ShardData, TrialRow, parse_shard, read_shard, write_shard};
 pub use stats::{CategoryStats, DatasetStats, LOCALITY_BINS_M, LocalityBin, OutcomeLocality, compute_stats, outcome_locality};
 
 use serde::{Deserialize, Serialize};
@@ -114,6 +114,10 @@ pub struct ShardEntry {
     pub first_object: u32,
     pub objects: u32,
     pub rows: u32,
+    /// FNV-1a 64 of the whole file, hex: the shard the manifest was written with (absent in
+    /// manifests from before it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fnv64: Option<String>,
 }
 
 /// `manifest.json` of a finished collection.
@@ -205,14 +209,25 @@ impl DatasetWriter {
         start..(start + self.run.objects_per_shard).min(self.run.object_count)
     }
 
-    /// Shards not yet written (or unreadable: those are collected again).
+    /// Shards not yet written (or damaged: those are collected again; see [`Self::damaged`]).
     pub fn missing_shards(&self) -> Vec<u32> {
-        (0..self.shard_count())
-            .filter(|&k| {
-                let path = self.dir.join(shard_file_name(k));
-                !path.exists() || read_shard(&path).map(|s| s.objects.len() as u32 != self.shard_objects(k).len() as u32).unwrap_or(true)
-            })
-            .collect()
+        (0..self.shard_count()).filter(|&k| !self.dir.join(shard_file_name(k)).exists() || self.damaged(k).is_some()).collect()
+    }
+
+    /// Why written shard `k` cannot be kept (its checksum, its values, or the wrong objects),
+    /// if it cannot.
+    pub fn damaged(&self, k: u32) -> Option<String> {
+        let path = self.dir.join(shard_file_name(k));
+        if !path.exists() {
+            return None;
+        }
+        match read_shard(&path) {
+            Err(e) => Some(e.to_string()),
+            Ok(s) if s.objects.iter().map(|o| o.index).ne(self.shard_objects(k)) => {
+                Some(format!("{}: holds other objects than shard {k}'s", path.display()))
+            }
+            Ok(_) => None,
+        }
     }
 
     /// Writes shard `k` (atomically).
@@ -228,9 +243,17 @@ impl DatasetWriter {
         let mut total_rows = 0u64;
         for k in 0..self.shard_count() {
             let file = shard_file_name(k);
-            let data = read_shard(&self.dir.join(&file))?;
+            let path = self.dir.join(&file);
+            let bytes = condex_files::read(&path, condex_files::DATA_MAX_BYTES).map_err(io_err(&path))?;
+            let data = parse_shard(&path, &bytes)?;
             let range = self.shard_objects(k);
-            shards.push(ShardEntry { file, first_object: range.start, objects: range.len() as u32, rows: data.rows.len() as u32 });
+            shards.push(ShardEntry {
+                file,
+                first_object: range.start,
+                objects: range.len() as u32,
+                rows: data.rows.len() as u32,
+                fnv64: Some(fnv_hex(&bytes)),
+            });
             total_rows += data.rows.len() as u64;
             objects.extend(data.objects);
         }
@@ -268,11 +291,30 @@ impl Dataset {
         Ok(Self { dir: dir.to_owned(), manifest })
     }
 
-    /// Reads one shard; its file is checked against the manifest.
+    /// Reads one shard; its file is checked against the manifest: its hash, its rows, and its
+    /// objects' records (the manifest's figures are the shards', so `dataset stats` says what
+    /// the rows hold).
     pub fn shard(&self, k: usize) -> Result<ShardData, DatasetError> {
         let entry = &self.manifest.shards[k];
         let path = self.dir.join(&entry.file);
-        let data = read_shard(&path)?;
+        let bytes = condex_files::read(&path, condex_files::DATA_MAX_BYTES).map_err(io_err(&path))?;
+        if let Some(expected) = &entry.fnv64
+            && fnv_hex(&bytes) != *expected
+        {
+            return Err(DatasetError::Mismatch {
+                path,
+                message: format!("hash {}, the manifest says {expected}: not the shard this dataset was finished with", fnv_hex(&bytes)),
+            });
+        }
+        let data = parse_shard(&path, &bytes)?;
+        let before: usize = self.manifest.shards[..k].iter().map(|s| s.objects as usize).sum();
+        let listed = self.manifest.objects.get(before..before + entry.objects as usize);
+        if listed.is_some_and(|l| l != data.objects.as_slice()) || listed.is_none() {
+            return Err(DatasetError::Mismatch {
+                path,
+                message: "its objects' records differ from manifest.json's (a changed or swapped file)".into(),
+            });
+        }
         if data.rows.len() as u32 != entry.rows || data.objects.len() as u32 != entry.objects {
             return Err(DatasetError::Mismatch {
                 path,
@@ -295,5 +337,90 @@ impl Dataset {
             rows.extend(self.shard(k)?.rows);
         }
         Ok(rows)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(objects: u32) -> RunInfo {
+        RunInfo {
+            format: RUN_FORMAT.into(),
+            dataset: "letters".into(),
+            homogeneous: false,
+            objects_dir: "objects".into(),
+            objects_manifest_hash: "0".into(),
+            seed: 1,
+            trials_per_object: 4,
+            objects_per_shard: 2,
+            sim_config_hash: "0".into(),
+            object_count: objects,
+            sensitivity_every: 0,
+        }
+    }
+
+    /// Shard `k` of a run of 2 objects a shard, 4 trials each.
+    fn shard(k: u32, seed: f32) -> ShardData {
+        let mut d = ShardData::default();
+        for o in 2 * k..2 * k + 2 {
+            d.objects.push(ObjectRecord {
+                index: o,
+                name: format!("obj{o}"),
+                category: "L".into(),
+                split: Split::Train,
+                candidates: 40,
+                trials: 4,
+                positives: 2,
+                camera_height_m: 0.6,
+                sensitivity: None,
+            });
+            for r in 0..4u8 {
+                d.rows.push(TrialRow {
+                    crop: vec![0.5 + seed; 1024],
+                    depth_m: 0.55,
+                    label: r % 2,
+                    object: o,
+                    result: r % 2,
+                    grasp: [0.1; 8],
+                });
+            }
+        }
+        d
+    }
+
+    #[test]
+    fn a_damaged_shard_is_collected_again_and_a_swapped_one_is_refused_on_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let w = DatasetWriter::open(dir.path(), run(4)).unwrap();
+        assert_eq!(w.missing_shards(), [0, 1]);
+        w.write(0, &shard(0, 0.0)).unwrap();
+        w.write(1, &shard(1, 0.0)).unwrap();
+        assert!(w.missing_shards().is_empty());
+        // One flipped bit in a crop: a resumed collection redoes that shard.
+        let path = dir.path().join(shard_file_name(1));
+        let good = std::fs::read(&path).unwrap();
+        let mut bad = good.clone();
+        let at = bad.len() - 3000;
+        bad[at] ^= 0x10;
+        std::fs::write(&path, &bad).unwrap();
+        assert_eq!(w.missing_shards(), [1]);
+        std::fs::write(&path, &good).unwrap();
+        let manifest = w.finish().unwrap();
+        assert!(manifest.shards.iter().all(|s| s.fnv64.is_some()));
+        let d = Dataset::open(dir.path()).unwrap();
+        assert_eq!(d.rows().unwrap().len(), 16);
+        // A valid shard, but not the one the dataset was finished with.
+        w.write(1, &shard(1, 0.25)).unwrap();
+        let e = Dataset::open(dir.path()).unwrap().rows().unwrap_err().to_string();
+        assert!(e.contains("shard-00001") && e.contains("the manifest says"), "{e}");
+        // The manifest's records edited (its positive rates are what `dataset stats` shows).
+        std::fs::write(&path, &good).unwrap();
+        let text = std::fs::read_to_string(dir.path().join("manifest.json")).unwrap();
+        let mut m: Manifest = serde_json::from_str(&text).unwrap();
+        m.objects[2].positives = 4;
+        std::fs::write(dir.path().join("manifest.json"), serde_json::to_string(&m).unwrap()).unwrap();
+        let e = Dataset::open(dir.path()).unwrap().rows().unwrap_err().to_string();
+        assert!(e.contains("shard-00001") && e.contains("records differ"), "{e}");
     }
 }
