@@ -64,9 +64,11 @@ impl CameraIntrinsics {
         if self.height == 0 || self.height > 8192 {
             return Err(("height", format!("{} is not in 1..=8192", self.height)));
         }
+        // A focal length beyond 100,000 px is a field of view under 0.5 degrees at 8192 px wide:
+        // no depth camera's.
         for (name, value) in [("fx", self.fx), ("fy", self.fy)] {
-            if !(value.is_finite() && value > 0.0) {
-                return Err((name, format!("{value} must be a positive focal length in pixels")));
+            if !(value.is_finite() && value >= 1.0 && value <= 1e5) {
+                return Err((name, format!("{value} must be a focal length of 1 to 100000 pixels")));
             }
         }
         for (name, value, limit) in [("cx", self.cx, self.width as f64), ("cy", self.cy, self.height as f64)] {
@@ -117,6 +119,9 @@ mod tests {
         let mut k = CameraIntrinsics::realsense_640x480();
         k.cx = 700.0;
         assert_eq!(k.validate().unwrap_err().0, "cx");
+        let mut k = CameraIntrinsics::realsense_640x480();
+        k.fx = 1e300;
+        assert_eq!(k.validate().unwrap_err().0, "fx", "a finite but absurd focal length");
     }
 
     proptest! {

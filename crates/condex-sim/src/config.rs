@@ -106,15 +106,22 @@ impl Check<'_> {
     fn err(&self, field: &str, message: impl Into<String>) -> SimError {
         SimError::Config { path: self.path.to_owned(), field: field.into(), message: message.into() }
     }
-    fn positive(&self, field: &str, v: f64) -> Result<(), SimError> {
-        if v.is_finite() && v > 0.0 { Ok(()) } else { Err(self.err(field, format!("{v} must be a positive number"))) }
-    }
     fn range(&self, field: &str, r: Range, min: f64, max: f64) -> Result<(), SimError> {
         let [lo, hi] = r;
         if !(lo.is_finite() && hi.is_finite() && lo <= hi && lo >= min && hi <= max) {
             return Err(self.err(field, format!("[{lo}, {hi}] must be [low, high] with {min} <= low <= high <= {max}")));
         }
         Ok(())
+    }
+    /// A value in (0, max], or [0, max] with `zero_allowed`: a plausible physical quantity.
+    fn within(&self, field: &str, v: f64, zero_allowed: bool, max: f64) -> Result<(), SimError> {
+        let low_ok = if zero_allowed { v >= 0.0 } else { v > 0.0 };
+        if v.is_finite() && low_ok && v <= max {
+            Ok(())
+        } else {
+            let low = if zero_allowed { "[0" } else { "(0" };
+            Err(self.err(field, format!("{v} is not in {low}, {max}]")))
+        }
     }
     fn fraction(&self, field: &str, v: f64) -> Result<(), SimError> {
         if (0.0..1.0).contains(&v) { Ok(()) } else { Err(self.err(field, format!("{v} must be in [0, 1)"))) }
@@ -192,52 +199,51 @@ impl SimConfig {
         }
         c.range("physics.contact_natural_frequency_hz", [p.contact_natural_frequency_hz; 2], 1.0, 1e6)?;
         c.range("physics.table_friction", [p.table_friction; 2], 0.0, 5.0)?;
-        if p.settle_max_steps == 0 {
-            return Err(c.err("physics.settle_max_steps", "must be at least 1"));
+        if !(1..=100_000).contains(&p.settle_max_steps) {
+            return Err(c.err("physics.settle_max_steps", "must be in 1..=100000"));
         }
 
+        // Each within what a parallel-jaw gripper can be (a 2F-140 opens 0.14 m, a Robotiq
+        // Hand-E holds 185 N; the bounds leave an order of magnitude).
         let g = &self.gripper;
-        for (name, v) in [
-            ("gripper.max_opening_m", g.max_opening_m),
-            ("gripper.max_force_n", g.max_force_n),
-            ("gripper.grasp_force_n", g.grasp_force_n),
-            ("gripper.close_speed_m_s", g.close_speed_m_s),
-            ("gripper.finger_length_m", g.finger_length_m),
-            ("gripper.pad_width_m", g.pad_width_m),
-            ("gripper.finger_thickness_m", g.finger_thickness_m),
-            ("gripper.finger_mass_kg", g.finger_mass_kg),
-            ("gripper.finger_friction", g.finger_friction),
+        for (name, v, max) in [
+            ("gripper.max_opening_m", g.max_opening_m, 0.5),
+            ("gripper.max_force_n", g.max_force_n, 2000.0),
+            ("gripper.grasp_force_n", g.grasp_force_n, 2000.0),
+            ("gripper.close_speed_m_s", g.close_speed_m_s, 2.0),
+            ("gripper.finger_length_m", g.finger_length_m, 0.3),
+            ("gripper.pad_width_m", g.pad_width_m, 0.1),
+            ("gripper.finger_thickness_m", g.finger_thickness_m, 0.1),
+            ("gripper.finger_mass_kg", g.finger_mass_kg, 10.0),
+            ("gripper.finger_friction", g.finger_friction, 5.0),
         ] {
-            c.positive(name, v)?;
+            c.within(name, v, false, max)?;
         }
         for v in g.palm_extents_m {
-            c.positive("gripper.palm_extents_m", v)?;
+            c.within("gripper.palm_extents_m", v, false, 1.0)?;
         }
         if g.grasp_force_n > g.max_force_n {
             return Err(c.err("gripper.grasp_force_n", format!("{} N exceeds gripper.max_force_n ({} N)", g.grasp_force_n, g.max_force_n)));
         }
-        if !(g.approach_clearance_m.is_finite() && g.approach_clearance_m >= 0.0) {
-            return Err(c.err("gripper.approach_clearance_m", "must be >= 0"));
-        }
+        c.within("gripper.approach_clearance_m", g.approach_clearance_m, true, 0.1)?;
 
+        // A trial is seconds long: its phases within 30 s each.
         let t = &self.trial;
-        for (name, v) in [
-            ("trial.close_time_s", t.close_time_s),
-            ("trial.lift_height_m", t.lift_height_m),
-            ("trial.lift_time_s", t.lift_time_s),
-            ("trial.max_tilt_deg", t.max_tilt_deg),
+        for (name, v, max) in [
+            ("trial.close_time_s", t.close_time_s, 10.0),
+            ("trial.lift_height_m", t.lift_height_m, 1.0),
+            ("trial.lift_time_s", t.lift_time_s, 10.0),
+            ("trial.max_tilt_deg", t.max_tilt_deg, 90.0),
         ] {
-            c.positive(name, v)?;
+            c.within(name, v, false, max)?;
         }
-        for (name, v) in [
-            ("trial.hold_time_s", t.hold_time_s),
-            ("trial.shake_amplitude_m", t.shake_amplitude_m),
-            ("trial.shake_frequency_hz", t.shake_frequency_hz),
-            ("trial.shake_time_s", t.shake_time_s),
+        for (name, v, max) in [
+            ("trial.hold_time_s", t.hold_time_s, 30.0),
+            ("trial.shake_amplitude_m", t.shake_amplitude_m, 0.1),
+            ("trial.shake_frequency_hz", t.shake_frequency_hz, 50.0),
+            ("trial.shake_time_s", t.shake_time_s, 30.0),
         ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(c.err(name, format!("{v} must be >= 0")));
-            }
+            c.within(name, v, true, max)?;
         }
 
         c.range("camera.height_m", self.camera.height_m, 0.1, 5.0)?;
@@ -249,8 +255,8 @@ impl SimConfig {
                 format!("{} m exceeds the gripper stroke gripper.max_opening_m ({} m)", self.sampler.max_width_m, g.max_opening_m),
             ));
         }
-        if self.collection.trials_per_object == 0 {
-            return Err(c.err("collection.trials_per_object", "must be at least 1"));
+        if !(1..=10_000).contains(&self.collection.trials_per_object) {
+            return Err(c.err("collection.trials_per_object", "must be in 1..=10000"));
         }
         Ok(())
     }
@@ -291,6 +297,18 @@ mod tests {
         assert!(e.contains("letters.cross_category"), "{e}");
         let e = err_of(&DEFAULT_SIM_TOML.replace("field_cell_px = 16", "field_cell_px = 0"));
         assert!(e.contains("camera.noise.field_cell_px"), "{e}");
+        // Absurd but finite values: forces, frequencies and durations out of any gripper's range.
+        for (from, to, field) in [
+            ("max_force_n = 70.0", "max_force_n = 1e9", "gripper.max_force_n"),
+            ("shake_frequency_hz = 4.0", "shake_frequency_hz = 1e12", "trial.shake_frequency_hz"),
+            ("hold_time_s = 0.1", "hold_time_s = 1e6", "trial.hold_time_s"),
+            ("contact_natural_frequency_hz = 1000.0", "contact_natural_frequency_hz = 1e12", "physics.contact_natural_frequency_hz"),
+            ("trials_per_object = 30", "trials_per_object = 4000000000", "collection.trials_per_object"),
+        ] {
+            assert!(DEFAULT_SIM_TOML.contains(from), "{from}");
+            let e = err_of(&DEFAULT_SIM_TOML.replace(from, to));
+            assert!(e.contains(field), "{to}: {e}");
+        }
     }
 
     #[test]

@@ -125,6 +125,9 @@ impl Part {
     }
 }
 
+/// The farthest a part may sit from its object's origin, m: tabletop objects are smaller.
+pub const MAX_PART_OFFSET_M: f64 = 1.0;
+
 /// An object instance of a dataset.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ObjectModel {
@@ -189,8 +192,12 @@ impl ObjectModel {
                 return Err(format!("part `{}` friction {} is not in [0, 5]", p.name, p.friction));
             }
             let t = p.object_from_part.translation.vector;
-            if !t.iter().all(|v| v.is_finite()) {
-                return Err(format!("part `{}` position is not finite", p.name));
+            if !(t.iter().all(|v| v.is_finite()) && t.norm() <= MAX_PART_OFFSET_M) {
+                return Err(format!(
+                    "part `{}` position {:?} m is not within {MAX_PART_OFFSET_M} m of the object's origin (meters, not millimeters?)",
+                    p.name,
+                    t.as_slice()
+                ));
             }
         }
         Ok(())

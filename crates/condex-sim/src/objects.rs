@@ -172,6 +172,26 @@ pub fn write_objects(
     Ok(manifest)
 }
 
+/// The first place where two JSON values differ (numbers by more than 1e-6 of their size,
+/// and 1e-9), as a dotted path; `None` when they agree.
+fn differs(a: &serde_json::Value, b: &serde_json::Value, at: &str) -> Option<String> {
+    use serde_json::Value;
+    let here = |k: &str| if at.is_empty() { k.to_string() } else { format!("{at}.{k}") };
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let (x, y) = (x.as_f64()?, y.as_f64()?);
+            ((x - y).abs() > 1e-6 * x.abs().max(y.abs()) + 1e-9).then(|| at.to_string())
+        }
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
+            x.iter().zip(y).enumerate().find_map(|(i, (x, y))| differs(x, y, &format!("{at}[{i}]")))
+        }
+        (Value::Object(x), Value::Object(y)) if x.len() == y.len() => {
+            x.iter().find_map(|(k, v)| y.get(k).map_or_else(|| Some(here(k)), |w| differs(v, w, &here(k))))
+        }
+        _ => (a != b).then(|| at.to_string()),
+    }
+}
+
 /// An object set read back from disk.
 pub struct ObjectSet {
     pub dir: PathBuf,
@@ -199,7 +219,14 @@ impl ObjectSet {
             return Err(SimError::Objects { path, message: format!("format `{}`, this build reads `{OBJECTS_FORMAT}`", manifest.format) });
         }
         let mut objects = Vec::with_capacity(manifest.objects.len());
+        let mut seen = std::collections::HashSet::new();
         for e in &manifest.objects {
+            if !seen.insert(&e.name) || manifest.objects.iter().filter(|o| o.file == e.file).count() > 1 {
+                return Err(SimError::Objects {
+                    path: path.clone(),
+                    message: format!("object `{}` (file {}) is listed more than once", e.name, e.file),
+                });
+            }
             let file = dir.join(&e.file);
             let text = condex_files::read_to_string(&file, condex_files::CONFIG_MAX_BYTES).map_err(io(&file))?;
             let (name, parts) = match manifest.dataset {
@@ -221,6 +248,13 @@ impl ObjectSet {
                     path: file,
                     message: format!("total mass {mass} kg differs from objects.json's {} kg", e.total_mass_kg),
                 });
+            }
+            // Everything else objects.json says of it (center of mass, parts), as the
+            // file makes it (numbers within the precision the file keeps).
+            let from_file = serde_json::to_value(entry(&object, e.split, e.file.clone())).expect("an entry serializes");
+            let listed = serde_json::to_value(e).expect("an entry serializes");
+            if let Some(field) = differs(&listed, &from_file, "") {
+                return Err(SimError::Objects { path: file, message: format!("objects.json's `{field}` differs from this file's") });
             }
             objects.push((object, e.split));
         }
@@ -260,5 +294,48 @@ mod tests {
             let f0 = y.parts[0].friction;
             assert!(y.parts.iter().all(|p| p.friction == f0));
         }
+    }
+
+    #[test]
+    fn an_object_set_reads_back_and_what_objects_json_gets_wrong_is_named() {
+        let cfg = SimConfig::default();
+        let dir = tempfile::tempdir().unwrap();
+        let objects = generate(DatasetKind::Letters, false, Some(1), 3, &cfg);
+        write_objects(dir.path(), DatasetKind::Letters, false, 3, &objects[..3], &cfg).unwrap();
+        let set = ObjectSet::load(dir.path()).unwrap();
+        assert_eq!(set.objects.len(), 3);
+        let path = dir.path().join(MANIFEST_FILE);
+        let good: serde_json::Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+        let load_with = |edit: &dyn Fn(&mut serde_json::Value)| {
+            let mut m = good.clone();
+            edit(&mut m);
+            std::fs::write(&path, serde_json::to_vec(&m).unwrap()).unwrap();
+            ObjectSet::load(dir.path()).err().map(|e| e.to_string()).unwrap_or_default()
+        };
+        let e = load_with(&|m| {
+            let first = m["objects"][0].clone();
+            m["objects"].as_array_mut().unwrap().push(first);
+        });
+        assert!(e.contains("listed more than once"), "{e}");
+        let e = load_with(&|m| m["objects"][1]["parts"][0]["friction"] = 4.0.into());
+        assert!(e.contains("parts[0].friction") && e.contains("differs"), "{e}");
+        let e = load_with(&|m| m["objects"][2]["center_of_mass_m"][2] = 0.5.into());
+        assert!(e.contains("center_of_mass_m[2]"), "{e}");
+        load_with(&|_| {});
+        // A part 1e300 m away in the file itself.
+        let file = dir.path().join(good["objects"][0]["file"].as_str().unwrap());
+        let text = std::fs::read_to_string(&file).unwrap();
+        let far = regex_free_replace_first_origin(&text);
+        std::fs::write(&file, far).unwrap();
+        let e = ObjectSet::load(dir.path()).err().map(|e| e.to_string()).unwrap_or_default();
+        assert!(e.contains("not within 1 m"), "{e}");
+    }
+
+    /// A URDF with its first part's origin (every copy of it) at x = 1e300.
+    fn regex_free_replace_first_origin(text: &str) -> String {
+        let at = text.find("<origin xyz=\"").expect("a URDF with an origin");
+        let tag = &text[at..at + text[at..].find("/>").unwrap()];
+        let far = format!("<origin xyz=\"1e300{}", &tag["<origin xyz=\"".len() + tag["<origin xyz=\"".len()..].find(' ').unwrap()..]);
+        text.replace(tag, &far)
     }
 }
