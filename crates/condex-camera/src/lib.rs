@@ -67,7 +67,7 @@ impl CameraIntrinsics {
         // A focal length beyond 100,000 px is a field of view under 0.5 degrees at 8192 px wide:
         // no depth camera's.
         for (name, value) in [("fx", self.fx), ("fy", self.fy)] {
-            if !(value.is_finite() && value >= 1.0 && value <= 1e5) {
+            if !(1.0..=1e5).contains(&value) {
                 return Err((name, format!("{value} must be a focal length of 1 to 100000 pixels")));
             }
         }
