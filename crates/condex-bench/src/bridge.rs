@@ -41,25 +41,8 @@ pub fn run(a: &BenchBridgeArgs) -> Result<()> {
         ),
     )?;
     let log_path = dir.join("bench-bridge.log");
-    let log = std::fs::File::create(&log_path)?;
-    let mut child = std::process::Command::new(std::env::current_exe()?)
-        .args(["node", "bridge", "--namespace", &ns, "--bridge"])
-        .arg(&config)
-        .stdout(log.try_clone()?)
-        .stderr(log)
-        .spawn()
-        .context("starting the bridge node")?;
+    let bridge = BridgeProcess::start(&ns, &config, &log_path)?;
     let result = (|| -> Result<serde_json::Value> {
-        let started = Instant::now();
-        while !std::fs::read_to_string(&log_path).unwrap_or_default().contains("condex node bridge ready") {
-            if let Some(s) = child.try_wait()? {
-                bail!("the bridge exited ({s}): {}", std::fs::read_to_string(&log_path).unwrap_or_default());
-            }
-            if started.elapsed() > Duration::from_secs(60) {
-                bail!("the bridge did not get ready in 60 s; see {}", log_path.display());
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
         let session = zenoh::open(crate::ipc::zenoh_config(Some("tcp/127.0.0.1:0"), Some(&endpoint))?)
             .wait()
             .map_err(|e| anyhow::anyhow!("opening the zenoh peer: {e}"))?;
@@ -125,11 +108,49 @@ pub fn run(a: &BenchBridgeArgs) -> Result<()> {
             json!({ "frames_sent": count, "frames_delivered": v.len(), "p50_ms": p50, "p99_ms": p99, "max_ms": max, "frame_bytes": size_of::<DepthFrame>(), "machine": crate::machine_note() }),
         )
     })();
-    // SAFETY: kill(2) on our own child.
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-    let _ = child.wait();
+    drop(bridge);
     let report = result?;
     std::fs::write(&a.out, serde_json::to_string_pretty(&report)? + "\n").with_context(|| format!("writing {}", a.out.display()))?;
     println!("wrote {}", a.out.display());
     Ok(())
+}
+
+/// A `condex node bridge` process on a bridge config, its output in a log file; stopped
+/// (SIGTERM) when dropped.
+pub(crate) struct BridgeProcess {
+    child: std::process::Child,
+}
+
+impl BridgeProcess {
+    /// Starts it in bus namespace `ns` and waits until it says it is ready (60 s at most).
+    pub(crate) fn start(ns: &str, config: &std::path::Path, log_path: &std::path::Path) -> Result<Self> {
+        let log = std::fs::File::create(log_path)?;
+        let child = std::process::Command::new(std::env::current_exe()?)
+            .args(["node", "bridge", "--namespace", ns, "--bridge"])
+            .arg(config)
+            .stdout(log.try_clone()?)
+            .stderr(log)
+            .spawn()
+            .context("starting the bridge node")?;
+        let mut bridge = Self { child };
+        let started = Instant::now();
+        while !std::fs::read_to_string(log_path).unwrap_or_default().contains("condex node bridge ready") {
+            if let Some(s) = bridge.child.try_wait()? {
+                bail!("the bridge exited ({s}): {}", std::fs::read_to_string(log_path).unwrap_or_default());
+            }
+            if started.elapsed() > Duration::from_secs(60) {
+                bail!("the bridge did not get ready in 60 s; see {}", log_path.display());
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        Ok(bridge)
+    }
+}
+
+impl Drop for BridgeProcess {
+    fn drop(&mut self) {
+        // SAFETY: kill(2) on our own child.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        let _ = self.child.wait();
+    }
 }

@@ -66,25 +66,8 @@ pub fn run(a: &BenchFloodArgs) -> Result<()> {
         ),
     )?;
     let log_path = dir.join("bench-flood-bridge.log");
-    let log = std::fs::File::create(&log_path)?;
-    let mut child = std::process::Command::new(std::env::current_exe()?)
-        .args(["node", "bridge", "--namespace", &ns, "--bridge"])
-        .arg(&config)
-        .stdout(log.try_clone()?)
-        .stderr(log)
-        .spawn()
-        .context("starting the bridge node")?;
+    let bridge = crate::bridge::BridgeProcess::start(&ns, &config, &log_path)?;
     let result = (|| -> Result<serde_json::Value> {
-        let started = Instant::now();
-        while !std::fs::read_to_string(&log_path).unwrap_or_default().contains("condex node bridge ready") {
-            if let Some(s) = child.try_wait()? {
-                bail!("the bridge exited ({s}): {}", std::fs::read_to_string(&log_path).unwrap_or_default());
-            }
-            if started.elapsed() > Duration::from_secs(60) {
-                bail!("the bridge did not get ready in 60 s; see {}", log_path.display());
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        }
         let peer = |user: &str, password: &str| -> Result<zenoh::Session> {
             let mut c = crate::ipc::zenoh_config(Some("tcp/127.0.0.1:0"), Some(&endpoint))?;
             c.insert_json5("transport/auth/usrpwd/user", &format!("{user:?}")).map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -189,9 +172,7 @@ pub fn run(a: &BenchFloodArgs) -> Result<()> {
         }
         Ok(json!({ "phases": phases, "rate_limit_hz": COMMANDS_IN_HZ, "seconds_per_phase": a.seconds, "machine": crate::machine_note() }))
     })();
-    // SAFETY: kill(2) on our own child.
-    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
-    let _ = child.wait();
+    drop(bridge);
     let report = result?;
     std::fs::write(&a.out, serde_json::to_string_pretty(&report)? + "\n").with_context(|| format!("writing {}", a.out.display()))?;
     println!("wrote {}", a.out.display());
