@@ -9,8 +9,10 @@
 //!   credentials in its dictionary, so an unauthenticated peer's command never arrives.
 //!   Each names who may send it (`from`: certificate common names with `[tls]`, user names
 //!   without), enforced by zenoh's access control: an authenticated peer off the list is
-//!   refused too. Each comes in at most `max_rate_hz` (a burst of two); the rest are dropped,
-//!   counted and logged, except an e-stop that engages, which always comes in.
+//!   refused too; and only samples put on the topic's own key come in (a put on a wildcard
+//!   that matches it passes the access control's rules). Each comes in at most `max_rate_hz`
+//!   (a burst of two); the rest are dropped, counted and logged, except an e-stop that
+//!   engages after a release, which comes in at once.
 //! - `side = "remote"` is the other end, on a remote machine that runs a planner on its own
 //!   bus: it takes the cell's telemetry (`into_cell`: frames, arm and gripper state, outcomes,
 //!   heartbeats) into that bus and sends only commands (`out`: `grasp/command`, `estop`) back.
@@ -53,7 +55,7 @@ pub struct OutTopic {
 pub struct InTopic {
     pub topic: String,
     /// At most this many a second come in (a burst of two); the rest are dropped, counted
-    /// and logged. An e-stop that engages always comes in.
+    /// and logged. An e-stop that engages after a release comes in at once.
     pub max_rate_hz: f64,
     /// Who may send it: the peers' certificate common names with `[tls]`, their `[auth]` user
     /// names without. zenoh's access control refuses it from anyone else.
@@ -357,7 +359,8 @@ impl BridgeConfig {
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Counts {
     pub forwarded: u64,
-    /// Out: samples superseded by a newer one within the rate limit. In: payloads that did not
+    /// Out: samples superseded by a newer one within the rate limit. In: samples put on another
+    /// key than the topic's (a wildcard), and payloads that did not
     /// decode or validate.
     pub dropped: u64,
     /// In: valid messages over the topic's rate limit.
@@ -442,12 +445,21 @@ impl<T: Message> Forward for Out<T> {
 
 struct In<T: Message> {
     subscriber: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    /// The topic's own key: a sample put on any other (a wildcard that matches it) is dropped.
+    key: String,
     publisher: Publisher<T>,
     limit: RateLimit,
-    /// A message that passes the rate limit regardless (an e-stop that engages).
+    /// A message that passes the rate limit when the last one forwarded was not such (an
+    /// e-stop that engages after a release): the change comes in at once, its repeats at
+    /// the rate.
     urgent: fn(&T) -> bool,
+    urgent_last: bool,
     counts: Counts,
 }
+
+/// The most samples one forwarder takes in per poll, so a flood on one topic cannot keep the
+/// others (an e-stop) waiting.
+const MAX_IN_PER_POLL: usize = 64;
 
 impl<T: Message> Forward for In<T> {
     fn topic(&self) -> &str {
@@ -456,20 +468,42 @@ impl<T: Message> Forward for In<T> {
 
     fn poll(&mut self, now_ns: u64) -> Result<bool, BridgeError> {
         let mut busy = false;
-        while let Ok(Some(sample)) = self.subscriber.try_recv() {
+        for _ in 0..MAX_IN_PER_POLL {
+            let Ok(Some(sample)) = self.subscriber.try_recv() else { break };
             busy = true;
+            // zenoh's access control matches a put by the rules' keys that include its key,
+            // so a put on a wildcard (`condex/<cell>/**`) passes rules written for the exact
+            // key, and reaches this subscriber: only the exact key comes in.
+            if sample.key_expr().as_str() != self.key {
+                self.counts.dropped += 1;
+                if self.counts.dropped <= 5 || self.counts.dropped.is_power_of_two() {
+                    tracing::warn!(
+                        topic = self.publisher.topic(),
+                        dropped = self.counts.dropped,
+                        "a put on {} dropped: only one on {} comes in",
+                        sample.key_expr(),
+                        self.key
+                    );
+                }
+                continue;
+            }
             let bytes = sample.payload().to_bytes();
             // Decoded straight into the loaned shared-memory sample, sent only when valid and
             // within the rate (the publisher then stamps the header with the cell's sequence
             // and time).
             let mut error = None;
             let mut over_rate = false;
-            let (limit, urgent) = (&mut self.limit, self.urgent);
+            let mut was_urgent = false;
+            let (limit, urgent, urgent_last) = (&mut self.limit, self.urgent, self.urgent_last);
             let sent = self.publisher.send_if(|m| match wire::decode_into(&bytes, m) {
-                Ok(()) if urgent(m) || limit.try_take(now_ns) => true,
                 Ok(()) => {
-                    over_rate = true;
-                    false
+                    was_urgent = urgent(m);
+                    if (was_urgent && !urgent_last) || limit.try_take(now_ns) {
+                        true
+                    } else {
+                        over_rate = true;
+                        false
+                    }
                 }
                 Err(e) => {
                     error = Some(e);
@@ -478,6 +512,7 @@ impl<T: Message> Forward for In<T> {
             })?;
             if sent {
                 self.counts.forwarded += 1;
+                self.urgent_last = was_urgent;
             } else if over_rate {
                 self.counts.over_rate += 1;
                 if self.counts.over_rate <= 5 || self.counts.over_rate.is_power_of_two() {
@@ -561,9 +596,11 @@ impl Bridge {
                 ($t:ty, $urgent:expr) => {
                     Box::new(In::<$t> {
                         subscriber,
+                        key: config.key(&t.topic),
                         publisher: bus.publisher::<$t>(&t.topic, frame_of(<$t>::NAME))?,
                         limit: RateLimit::new(t.max_rate_hz),
                         urgent: $urgent,
+                        urgent_last: false,
                         counts: Counts::default(),
                     })
                 };

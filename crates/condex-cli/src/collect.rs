@@ -166,13 +166,6 @@ pub fn run(a: &CollectArgs) -> Result<()> {
     bar.finish_and_clear();
     result?;
     let manifest = writer.finish()?;
-    if manifest.total_rows == 0 {
-        anyhow::bail!(
-            "{}: no trial on any of its {} objects (no grasp candidate was found on any): check the camera and sampler of the simulation config",
-            a.out.display(),
-            manifest.objects.len()
-        );
-    }
     let seconds = started.elapsed().as_secs_f64();
     let positives: u64 = manifest.objects.iter().map(|o| o.positives as u64).sum();
     let new_trials = trials_done.load(std::sync::atomic::Ordering::Relaxed);

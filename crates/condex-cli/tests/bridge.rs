@@ -163,6 +163,17 @@ fn telemetry_goes_out_and_only_authenticated_commands_come_in() {
         std::thread::sleep(Duration::from_millis(50));
     }
     assert!(commands.receive().unwrap().is_none(), "a peer off the `from` list commanded the cell\n{}", log_text());
+    // Nor on a wildcard key that matches the command topic's (the access control's rules
+    // name the exact key; the bridge takes only the exact key in).
+    for wildcard in [format!("condex/{cell_id}/**"), format!("condex/{cell_id}/grasp/*"), "**".to_string()] {
+        for i in 0..5 {
+            viewer.put(&wildcard, wire::encode(&*command(2000 + i))).wait().unwrap();
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+    std::thread::sleep(Duration::from_millis(300));
+    assert!(commands.receive().unwrap().is_none(), "a wildcard put commanded the cell\n{}", log_text());
+    wait_for("the wildcard puts in the log", Duration::from_secs(10), || log_text().contains("only one on").then_some(()));
 
     // A flood from the listed peer: at most 20 a second (a burst of two) come in.
     let started = std::time::Instant::now();

@@ -221,11 +221,17 @@ impl DatasetWriter {
         if !path.exists() {
             return None;
         }
-        match read_shard(&path) {
+        let bytes = match condex_files::read(&path, condex_files::DATA_MAX_BYTES) {
+            Ok(b) => b,
+            Err(e) => return Some(format!("{}: {e}", path.display())),
+        };
+        match parse_shard(&path, &bytes) {
             Err(e) => Some(e.to_string()),
             Ok(s) if s.objects.iter().map(|o| o.index).ne(self.shard_objects(k)) => {
                 Some(format!("{}: holds other objects than shard {k}'s", path.display()))
             }
+            // An older format reads, but a collection finished now is all of this one.
+            Ok(_) if !shard::is_current_format(&bytes) => Some(format!("{}: written by an older condex (no checksum)", path.display())),
             Ok(_) => None,
         }
     }
@@ -256,6 +262,15 @@ impl DatasetWriter {
             });
             total_rows += data.rows.len() as u64;
             objects.extend(data.objects);
+        }
+        if total_rows == 0 {
+            return Err(DatasetError::Mismatch {
+                path: self.dir.clone(),
+                message: format!(
+                    "no trial on any of its {} objects (no grasp candidate was found on any): check the camera and sampler of the simulation config; manifest.json is not written",
+                    objects.len()
+                ),
+            });
         }
         let manifest = Manifest { format: MANIFEST_FORMAT.into(), run: self.run.clone(), objects, shards, total_rows };
         let text = serde_json::to_string_pretty(&manifest).expect("manifest serializes");
@@ -422,5 +437,21 @@ mod tests {
         std::fs::write(dir.path().join("manifest.json"), serde_json::to_string(&m).unwrap()).unwrap();
         let e = Dataset::open(dir.path()).unwrap().rows().unwrap_err().to_string();
         assert!(e.contains("shard-00001") && e.contains("records differ"), "{e}");
+    }
+
+    #[test]
+    fn a_collection_of_no_trial_writes_no_manifest() {
+        let dir = tempfile::tempdir().unwrap();
+        let w = DatasetWriter::open(dir.path(), run(2)).unwrap();
+        let mut empty = shard(0, 0.0);
+        empty.rows.clear();
+        for o in &mut empty.objects {
+            (o.trials, o.positives) = (0, 0);
+        }
+        w.write(0, &empty).unwrap();
+        assert!(w.missing_shards().is_empty(), "an empty shard is a valid shard");
+        let e = w.finish().unwrap_err().to_string();
+        assert!(e.contains("no trial"), "{e}");
+        assert!(!dir.path().join("manifest.json").exists());
     }
 }

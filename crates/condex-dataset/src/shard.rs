@@ -135,6 +135,16 @@ fn checksum<'a>(tensors: impl Iterator<Item = &'a [u8]>, objects: &[ObjectRecord
     format!("{h:016x}")
 }
 
+/// Whether a shard file is of this build's format (with its checksum): what a resumed
+/// collection keeps.
+pub(crate) fn is_current_format(bytes: &[u8]) -> bool {
+    SafeTensors::read_metadata(bytes)
+        .ok()
+        .and_then(|(_, m)| m.metadata().as_ref().and_then(|m| m.get("condex")).cloned())
+        .and_then(|text| serde_json::from_str::<ShardMeta>(&text).ok())
+        .is_some_and(|meta| meta.format == SHARD_FORMAT)
+}
+
 pub fn read_shard(path: &Path) -> Result<ShardData, DatasetError> {
     let bytes = condex_files::read(path, condex_files::DATA_MAX_BYTES).map_err(io_err(path))?;
     parse_shard(path, &bytes)
