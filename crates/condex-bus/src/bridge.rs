@@ -58,7 +58,10 @@ pub struct InTopic {
     /// and logged. An e-stop that engages after a release comes in at once.
     pub max_rate_hz: f64,
     /// Who may send it: the peers' certificate common names with `[tls]`, their `[auth]` user
-    /// names without. zenoh's access control refuses it from anyone else.
+    /// names without. zenoh's access control refuses it from anyone else. Required on a
+    /// bridge that listens; on one that only connects (no `listen`), its peers are the ones
+    /// it dials, whose names zenoh's user/password check does not tell it: leave it out there.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub from: Vec<String>,
 }
 
@@ -228,8 +231,17 @@ impl BridgeConfig {
                 return Err(field(&format!("into_cell[{i}].max_rate_hz"), format!("{} is not in (0, 10000]", it.max_rate_hz)));
             }
             let who = if self.tls.is_some() { "the certificate common names" } else { "the [auth] user names" };
-            if it.from.is_empty() {
-                return Err(field(&format!("into_cell[{i}].from"), format!("give {who} of the peers that may send {:?}", it.topic)));
+            match (self.listen.is_empty(), it.from.is_empty()) {
+                (false, true) => {
+                    return Err(field(&format!("into_cell[{i}].from"), format!("give {who} of the peers that may send {:?}", it.topic)));
+                }
+                (true, false) => {
+                    return Err(field(
+                        &format!("into_cell[{i}].from"),
+                        "this bridge only connects (no `listen`): what comes in comes from the peers it dials (`connect`), and zenoh does not tell it their names: remove `from`".into(),
+                    ));
+                }
+                _ => {}
             }
             for (j, name) in it.from.iter().enumerate() {
                 if name.is_empty() || !name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.@".contains(c)) {
@@ -305,7 +317,8 @@ impl BridgeConfig {
         Ok(c)
     }
 
-    /// zenoh's access control for what comes in (absent when nothing does): every peer is
+    /// zenoh's access control for what comes in (absent when nothing does, or when the bridge
+    /// does not listen): every peer is
     /// refused `put` and `delete` on every `into_cell` key, and each peer named in a `from` list
     /// is allowed on the keys that list it. A peer matches the subject `everyone` and its own
     /// (by certificate common name with `[tls]`, by user name without); zenoh lets a message in
@@ -313,7 +326,8 @@ impl BridgeConfig {
     /// each named peer's policy denies the keys it is not listed on.
     pub fn access_control(&self) -> Option<serde_json::Value> {
         use serde_json::json;
-        if self.into_cell.is_empty() {
+        // A bridge that only connects takes in from the peers it dials (see `InTopic::from`).
+        if self.into_cell.is_empty() || self.listen.is_empty() {
             return None;
         }
         let rule = |i: usize, permission: &str| {
@@ -751,6 +765,17 @@ mod tests {
         use zenoh::Wait;
         let session = zenoh::open(config.zenoh_config().unwrap()).wait().expect("zenoh takes the access control");
         drop(session);
-        assert!(BridgeConfig { into_cell: Vec::new(), ..c }.access_control().is_none());
+        assert!(BridgeConfig { into_cell: Vec::new(), ..c.clone() }.access_control().is_none());
+        // A bridge that only connects takes in from the peers it dials: no `from`, no rules.
+        let mut dialing = c.clone();
+        dialing.listen.clear();
+        dialing.connect = vec!["tcp/127.0.0.1:7447".into()];
+        let e = check(&dialing);
+        assert!(e.contains("into_cell[0].from") && e.contains("only connects"), "{e}");
+        for t in &mut dialing.into_cell {
+            t.from.clear();
+        }
+        dialing.validate(Path::new("b.toml"), &topics).unwrap();
+        assert!(dialing.access_control().is_none());
     }
 }

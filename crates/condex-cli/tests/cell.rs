@@ -423,7 +423,7 @@ fn a_remote_planner_behind_the_bridge_runs_the_cell() {
     // The remote machine (another process tree on loopback): its own bus, the planner on it.
     let inputs: String = ["camera/depth", "arm/state", "gripper/state", "grasp/outcome"]
         .iter()
-        .map(|t| format!("[[into_cell]]\ntopic = \"{t}\"\nmax_rate_hz = 1000.0\nfrom = [\"cell\"]\n"))
+        .map(|t| format!("[[into_cell]]\ntopic = \"{t}\"\nmax_rate_hz = 1000.0\n"))
         .collect();
     let remote_side = bridge_toml(
         &cell_id,
