@@ -303,6 +303,28 @@ impl Dataset {
                 message: format!("format `{}`, this build reads `{MANIFEST_FORMAT}`", manifest.format),
             });
         }
+        // Each shard is the one its place names, inside the dataset (never a path elsewhere),
+        // and the objects and rows add up.
+        for (k, e) in manifest.shards.iter().enumerate() {
+            if e.file != shard_file_name(k as u32) {
+                return Err(DatasetError::Mismatch {
+                    path,
+                    message: format!("shards[{k}].file is {:?}, not {:?}", e.file, shard_file_name(k as u32)),
+                });
+            }
+        }
+        let objects: u64 = manifest.shards.iter().map(|e| e.objects as u64).sum();
+        let rows: u64 = manifest.shards.iter().map(|e| e.rows as u64).sum();
+        if objects != manifest.objects.len() as u64 || rows != manifest.total_rows {
+            return Err(DatasetError::Mismatch {
+                path,
+                message: format!(
+                    "its shards hold {objects} objects and {rows} rows, it lists {} objects and total_rows {}",
+                    manifest.objects.len(),
+                    manifest.total_rows
+                ),
+            });
+        }
         Ok(Self { dir: dir.to_owned(), manifest })
     }
 
@@ -437,6 +459,17 @@ mod tests {
         std::fs::write(dir.path().join("manifest.json"), serde_json::to_string(&m).unwrap()).unwrap();
         let e = Dataset::open(dir.path()).unwrap().rows().unwrap_err().to_string();
         assert!(e.contains("shard-00001") && e.contains("records differ"), "{e}");
+        // A shard path out of the dataset, and totals that do not add up.
+        m.objects[2].positives = 2;
+        let mut out = m.clone();
+        out.shards[1].file = "../../../etc/passwd".into();
+        std::fs::write(dir.path().join("manifest.json"), serde_json::to_string(&out).unwrap()).unwrap();
+        let e = Dataset::open(dir.path()).err().unwrap().to_string();
+        assert!(e.contains("shards[1].file"), "{e}");
+        let mut total = m.clone();
+        total.total_rows = 17;
+        std::fs::write(dir.path().join("manifest.json"), serde_json::to_string(&total).unwrap()).unwrap();
+        assert!(Dataset::open(dir.path()).err().unwrap().to_string().contains("total_rows 17"));
     }
 
     #[test]
@@ -453,5 +486,15 @@ mod tests {
         let e = w.finish().unwrap_err().to_string();
         assert!(e.contains("no trial"), "{e}");
         assert!(!dir.path().join("manifest.json").exists());
+    }
+
+    #[test]
+    fn the_fuzz_seed_manifest_opens_with_its_shard() {
+        let dir = tempfile::tempdir().unwrap();
+        let fuzz = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fuzz/corpus");
+        std::fs::create_dir_all(dir.path().join("shards")).unwrap();
+        std::fs::copy(fuzz.join("shard/two-rows-checked.safetensors"), dir.path().join(shard_file_name(0))).unwrap();
+        std::fs::copy(fuzz.join("manifest/one-shard.json"), dir.path().join("manifest.json")).unwrap();
+        assert_eq!(Dataset::open(dir.path()).unwrap().rows().unwrap().len(), 2);
     }
 }
