@@ -132,11 +132,15 @@ pub struct Manifest {
 
 /// FNV-1a 64 of some bytes.
 pub fn fnv64(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in bytes {
-        h = (h ^ *b as u64).wrapping_mul(0x0100_0000_01b3);
-    }
-    h
+    fnv64_continue(FNV64_OFFSET, bytes)
+}
+
+/// FNV-1a 64's starting value.
+pub(crate) const FNV64_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+
+/// FNV-1a 64 of the bytes hashed so far (`h`) followed by `bytes`.
+pub(crate) fn fnv64_continue(h: u64, bytes: &[u8]) -> u64 {
+    bytes.iter().fold(h, |h, b| (h ^ *b as u64).wrapping_mul(0x0100_0000_01b3))
 }
 
 /// FNV-1a 64 of some bytes, as 16 hex digits.

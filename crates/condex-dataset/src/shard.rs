@@ -124,15 +124,8 @@ fn corrupt(path: &Path, message: impl Into<String>) -> DatasetError {
 /// FNV-1a 64 over `tensors` in order, then the JSON of `objects`, as 16 hex digits.
 fn checksum<'a>(tensors: impl Iterator<Item = &'a [u8]>, objects: &[ObjectRecord]) -> String {
     let objects = serde_json::to_vec(objects).expect("records serialize");
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    let mut add = |bytes: &[u8]| {
-        for b in bytes {
-            h = (h ^ *b as u64).wrapping_mul(0x0100_0000_01b3);
-        }
-    };
-    tensors.for_each(&mut add);
-    add(&objects);
-    format!("{h:016x}")
+    let h = tensors.fold(crate::FNV64_OFFSET, crate::fnv64_continue);
+    format!("{:016x}", crate::fnv64_continue(h, &objects))
 }
 
 /// Whether a shard file is of this build's format (with its checksum): what a resumed
