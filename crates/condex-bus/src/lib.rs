@@ -172,9 +172,11 @@ impl Bus {
             .map_err(|e| BusError::Node { node: self.name.clone(), what: format!("cannot create a WaitSet: {e:?}") })
     }
 
-    /// True once SIGINT or SIGTERM arrived.
+    /// True once SIGINT or SIGTERM arrived. Any other signal that interrupts the wait is not a
+    /// request to stop: a process stopped (SIGSTOP, Ctrl-Z, a debugger) and continued sees its
+    /// sleep fail with EINTR, and must run on.
     pub fn termination_requested(&self) -> bool {
-        self.node.wait(Duration::ZERO).is_err()
+        matches!(self.node.wait(Duration::ZERO), Err(iceoryx2::node::NodeWaitFailure::TerminationRequest))
     }
 
     /// The live nodes of this namespace other than this one.

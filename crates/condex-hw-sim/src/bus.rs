@@ -114,7 +114,9 @@ impl Camera for BusCamera {
             .waitset
             .attach_notification(self.frames.listener())
             .map_err(|e| HwError::Device { device: CAMERA.into(), message: format!("cannot wait on {}: {e:?}", self.frames.topic()) })?;
-        if let Ok(iceoryx2::waitset::WaitSetRunResult::TerminationRequest | iceoryx2::waitset::WaitSetRunResult::Interrupt) =
+        // Only SIGINT/SIGTERM stop: a wait interrupted by another signal (the process was
+        // stopped and continued) goes on.
+        if let Ok(iceoryx2::waitset::WaitSetRunResult::TerminationRequest) =
             self.waitset.wait_and_process_once_with_timeout(|_| iceoryx2::prelude::CallbackProgression::Stop, timeout)
         {
             self.terminated = true;

@@ -71,7 +71,8 @@ impl Node for BridgeNode {
                     continue;
                 }
                 match self.waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Stop, Duration::from_micros(500)) {
-                    Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => return Ok(Flow::Stop),
+                    // Only SIGINT/SIGTERM stop (another signal's interruption, as a stop and continue, goes on).
+                    Ok(WaitSetRunResult::TerminationRequest) => return Ok(Flow::Stop),
                     Ok(_) => {}
                     Err(e) => anyhow::bail!("waiting for the bridge's topics: {e:?}"),
                 }

@@ -306,7 +306,9 @@ impl GraspPlanner {
         let _outcomes = self.waitset.attach_notification(self.outcomes.listener()).map_err(attach)?;
         let _tick = self.waitset.attach_interval(Duration::from_millis(50)).map_err(attach)?;
         let stop = match self.waitset.wait_and_process_once(|_| CallbackProgression::Continue) {
-            Ok(iceoryx2::waitset::WaitSetRunResult::TerminationRequest | iceoryx2::waitset::WaitSetRunResult::Interrupt) => true,
+            // Only SIGINT/SIGTERM stop: a wait interrupted by another signal (the process was
+            // stopped and continued) goes on.
+            Ok(iceoryx2::waitset::WaitSetRunResult::TerminationRequest) => true,
             Ok(_) => false,
             Err(e) => bail!("waiting for frames: {e:?}"),
         };

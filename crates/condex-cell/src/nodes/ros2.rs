@@ -378,7 +378,8 @@ impl Node for Ros2Node {
         while now_ns() < until {
             if !self.sender.poll()? {
                 match self.waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Stop, Duration::from_millis(5)) {
-                    Ok(WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) => return Ok(Flow::Stop),
+                    // Only SIGINT/SIGTERM stop (another signal's interruption, as a stop and continue, goes on).
+                    Ok(WaitSetRunResult::TerminationRequest) => return Ok(Flow::Stop),
                     Ok(_) => {}
                     Err(e) => anyhow::bail!("waiting for the ros2 node's topics: {e:?}"),
                 }
