@@ -1,6 +1,6 @@
 //! The cell's motion side as real processes over iceoryx2: `sim-hw` + `arm-control` +
 //! `trajectory` execute a scripted grasp on the simulated Letters object and lift it; a
-//! kill -9 of `trajectory` mid-motion brings a controlled stop; a kill -9 of `arm-control`
+//! kill -9 of `trajectory` mid-motion brings a controlled stop, idle where the arm stopped; a kill -9 of `arm-control`
 //! leaves the simulated arm holding still; restarted nodes make the cell work again.
 //!
 //! The tests run one at a time (each runs two 1 kHz processes on a 2-core machine).
@@ -10,7 +10,7 @@ mod common;
 use common::{NodeProcess, wait_for};
 use condex_bus::{Bus, Topics};
 use condex_motion::Robot;
-use condex_msgs::{ArmMode, ArmState, EStop, GraspCommand, GraspOutcome, JointState, Phase, Pose};
+use condex_msgs::{ArmMode, ArmState, GraspCommand, GraspOutcome, JointState, Phase, Pose};
 use condex_sim::collect::Collector;
 use condex_sim::{DatasetKind, SimConfig};
 use nalgebra::{Isometry3, Vector3};
@@ -176,7 +176,8 @@ fn killing_trajectory_mid_motion_stops_the_arm_within_limits_and_a_restart_recov
     let a_max = robot.limits().acceleration;
     let mut window: Vec<ArmState> = Vec::new();
     let mut modes = Vec::new();
-    let state = wait_or_logs("a controlled stop into Faulted", Duration::from_secs(10), &nodes, || {
+    let mut braked = false;
+    let state = wait_or_logs("a controlled stop, then idle where the arm stopped", Duration::from_secs(10), &nodes, || {
         while let Some(s) = arm.receive().unwrap() {
             let mode = ArmMode::from_code(s.mode).unwrap();
             if modes.last() != Some(&mode) {
@@ -197,22 +198,23 @@ fn killing_trajectory_mid_motion_stops_the_arm_within_limits_and_a_restart_recov
                     assert!(acc.abs() <= limit * (1.0 + 1e-6) + 1e-6, "joint {} accelerated at {acc} rad/s^2 in {mode:?}", j + 1);
                 }
             }
-            if mode == ArmMode::Faulted {
+            assert_ne!(mode, ArmMode::Faulted, "a lost motion is no fault of the arm");
+            braked |= mode == ArmMode::Stopping;
+            if braked && mode == ArmMode::Idle {
                 return Some(*s);
             }
         }
         None
     });
-    assert!(modes.contains(&ArmMode::Stopping), "it braked before faulting: {modes:?}");
+    assert_eq!(modes.last(), Some(&ArmMode::Idle), "{modes:?}");
+    assert_eq!(state.resets, 1, "the lost motion is void");
     std::thread::sleep(Duration::from_millis(100));
     let rest = arm.latest().unwrap().map(|s| *s).expect("arm state");
-    assert_eq!(rest.mode, ArmMode::Faulted.code());
+    assert_eq!(rest.mode, ArmMode::Idle.code());
     assert_eq!(rest.q_commanded, state.q_commanded, "no motion after the stop");
     assert_eq!(rest.dq, [0.0; 7], "at rest");
-    // Restart trajectory, reset through the e-stop topic: the cell works again.
+    // Restart trajectory: the cell works again, from where the arm stopped, with no reset.
     nodes[2] = NodeProcess::spawn("trajectory", &ns, &logs);
-    let mut estop = obs.bus.publisher::<EStop>(&obs.topics.estop, "").unwrap();
-    estop.send_with(|m| m.engaged = 0).unwrap();
     wait_ready(&obs);
     let outcomes = obs.bus.subscriber::<GraspOutcome>(&obs.topics.grasp_outcome).unwrap();
     obs.send_grasp(2, &grasp_in_base, width);

@@ -7,7 +7,10 @@
 //!
 //! Safety behaviour (unit-tested without processes):
 //! - Setpoints stop while moving (the chunk ran out without being the motion's last, or none
-//!   arrived for `setpoint_timeout_ms`): a controlled stop within the limits, then `Faulted`.
+//!   arrived for `setpoint_timeout_ms`: the trajectory died or stalled): a controlled stop
+//!   within the limits, then `Idle` where the arm stopped, counted as a reset (the lost motion
+//!   is void, and the next one starts from there). Nothing is wrong with the arm, so nothing
+//!   needs resetting by hand, as with a trajectory controller whose client went away.
 //! - E-stop engaged: braking starts in the same cycle; `EStopped` until released. Releasing
 //!   the e-stop (an `EStop` with `engaged = 0`) also resets a fault once the arm is at rest.
 //! - Setpoints arriving while stopping, faulted or e-stopped are ignored (counted).
@@ -57,6 +60,9 @@ pub struct ArmController {
     estop: bool,
     /// An e-stop release that arrived while still braking: reset once at rest.
     release_pending: bool,
+    /// What a controlled stop ends in: `Idle` when only the setpoints stopped, `Faulted` when
+    /// something failed (the gripper).
+    after_stop: ArmMode,
     /// False after a hardware or tracking fault: nothing is sent to the arm until a reset
     /// re-synchronizes with where the arm really is.
     commanding: bool,
@@ -97,6 +103,7 @@ impl ArmController {
             chunk_received_ns: 0,
             estop: false,
             release_pending: false,
+            after_stop: ArmMode::Faulted,
             commanding: true,
             measured_q: Some(*measured_q),
             history: [*measured_q; HISTORY],
@@ -254,6 +261,8 @@ impl ArmController {
     /// its limits and stays faulted until a reset; a gripper that still fails then faults it
     /// again.
     pub fn on_gripper_fault(&mut self, why: &str) {
+        // A stop already under way (the setpoints stopped) ends faulted too.
+        self.after_stop = ArmMode::Faulted;
         if !matches!(self.mode, ArmMode::Stopping | ArmMode::Faulted | ArmMode::EStopped) {
             tracing::error!(
                 "the gripper failed: {why}; the arm brakes to a stop and stays faulted: fix the gripper and restart arm-control (a new start reconnects and reactivates it)"
@@ -331,7 +340,14 @@ impl ArmController {
             }
             ArmMode::Stopping => {
                 let q = self.brake();
-                if self.enforcer.is_at_rest() {
+                if self.enforcer.is_at_rest() && self.after_stop == ArmMode::Idle {
+                    self.resets += 1;
+                    tracing::warn!(
+                        resets = self.resets,
+                        "controlled stop complete: the arm rests where it stopped; the lost motion is void, the next one starts here"
+                    );
+                    self.enter(ArmMode::Idle);
+                } else if self.enforcer.is_at_rest() {
                     tracing::warn!("controlled stop complete: faulted until reset (release the e-stop topic to reset)");
                     self.enter(ArmMode::Faulted);
                     self.try_reset();
@@ -395,6 +411,7 @@ impl ArmController {
                 elapsed as f64 / 1e6,
                 count as u64 * dt / 1_000_000
             );
+            self.after_stop = ArmMode::Idle;
             self.enter(ArmMode::Stopping);
             return self.brake();
         }
@@ -509,10 +526,8 @@ mod tests {
         assert_eq!(c.commands_clamped, 0);
     }
 
-    #[test]
-    fn setpoints_that_stop_mid_motion_bring_a_controlled_stop_then_a_fault() {
-        let (robot, mut c, home) = setup();
-        // Joint 1 moving at 0.5 rad/s, then the chunks stop coming.
+    /// Joint 1 moving at 0.5 rad/s for 100 ms, then the chunks stop coming; returns the time.
+    fn moving_then_silent(c: &mut ArmController, home: Joints) -> u64 {
         let v = 0.5e-3;
         let mut t = 0;
         for n in 0..10 {
@@ -537,21 +552,64 @@ mod tests {
             }
         }
         assert_eq!(c.mode(), ArmMode::Moving);
+        t
+    }
+
+    #[test]
+    fn setpoints_that_stop_mid_motion_bring_a_controlled_stop_then_idle_where_it_stopped() {
+        let (robot, mut c, home) = setup();
+        let mut t = moving_then_silent(&mut c, home);
         let mut last_dq = c.enforcer.last().dq[0];
         let a_max = robot.limits().acceleration[0];
         let mut steps = 0;
-        while c.mode() != ArmMode::Faulted {
+        let mut modes = vec![c.mode()];
+        while steps < 5 || c.mode() != ArmMode::Idle {
             let out = c.cycle(t);
             t += MS;
             steps += 1;
+            if modes.last() != Some(&out.mode) {
+                modes.push(out.mode);
+            }
             assert!(((out.dq[0] - last_dq) / 0.001).abs() <= a_max * (1.0 + 1e-6), "braking within the acceleration limit");
             last_dq = out.dq[0];
             assert!(steps < 2000, "stopped in time");
+            if c.mode() == ArmMode::Stopping {
+                // Setpoints are ignored while braking.
+                c.on_setpoints(&chunk(t, |_| home, 5, true, Phase::Home), t);
+            }
         }
+        assert_eq!(modes, [ArmMode::Moving, ArmMode::Stopping, ArmMode::Idle]);
+        assert!(c.setpoints_ignored > 0);
         assert!(c.enforcer.is_at_rest());
-        // Setpoints are ignored while faulted; releasing the e-stop resets.
+        assert_eq!(c.resets, 1, "the lost motion is void: a reset");
+        // The next motion starts where the arm stopped, with no reset by hand.
+        let stopped = c.enforcer.last().q;
+        let mut there = stopped;
+        there[0] -= 0.002;
+        c.on_setpoints(&chunk(t, |k| if k == 0 { stopped } else { there }, 15, true, Phase::Home), t);
+        for _ in 0..400 {
+            c.cycle(t);
+            t += MS;
+        }
+        assert!((c.enforcer.last().q[0] - there[0]).abs() < 1e-9, "the next motion is followed");
+    }
+
+    #[test]
+    fn a_gripper_fault_during_a_controlled_stop_ends_it_faulted_until_a_reset() {
+        let (_, mut c, home) = setup();
+        let t = moving_then_silent(&mut c, home);
+        let mut t = t + 30 * MS;
+        c.cycle(t);
+        assert_eq!(c.mode(), ArmMode::Stopping);
+        c.on_gripper_fault("the hand reports an error");
+        while c.mode() == ArmMode::Stopping {
+            c.cycle(t);
+            t += MS;
+            assert!(t < 5_000 * MS);
+        }
+        assert_eq!(c.mode(), ArmMode::Faulted);
         c.on_setpoints(&chunk(t, |_| home, 5, true, Phase::Home), t);
-        assert_eq!(c.setpoints_ignored, 1);
+        assert!(c.setpoints_ignored > 0, "ignored while faulted");
         // The reset needs the arm to be where it was commanded.
         let mut elsewhere = c.enforcer.last().q;
         elsewhere[0] += 0.2;
