@@ -80,7 +80,7 @@ fn main() {
             let mut hw = SimHardware::new(&config, robot.clone(), world_from_base, robot.home(), 0.001, 20);
             hw.set_object(&object, &placement);
             let start = hw.world().world_from_object().expect("an object is placed");
-            let (mut t_ns, mut last) = (0u64, None);
+            let (mut t_ns, mut seq, mut last) = (0u64, 0u64, None);
             let mut outcome = "no outcome";
             for (phase, sample) in plan.samples() {
                 if last != Some(phase) {
@@ -117,7 +117,8 @@ fn main() {
                     last = Some(phase);
                 }
                 t_ns += 1_000_000;
-                hw.step(t_ns, Some(&sample.q));
+                seq += 1;
+                hw.step(t_ns, Some(&condex_hw_sim::SimCommand { q: sample.q, stamp_ns: t_ns, seq }));
             }
             println!("{} width {:.1} mm: trial {:?}, cell {outcome}", object.name, grasp.width_m * 1e3, trial.result);
             *table.entry((format!("{:?}", trial.result), outcome)).or_default() += 1;

@@ -15,6 +15,16 @@ use condex_sim::render::{Mesh, render_depth};
 use condex_sim::{ObjectModel, SimConfig};
 use nalgebra::Isometry3;
 
+/// A joint command as the simulated arm takes it.
+#[derive(Clone, Copy, Debug)]
+pub struct SimCommand {
+    pub q: Joints,
+    /// When it was sent (this host's monotonic clock), ns.
+    pub stamp_ns: u64,
+    /// Its sequence number: one a cycle of the controller.
+    pub seq: u64,
+}
+
 pub struct SimHardware {
     robot: Robot,
     world: CellWorld,
@@ -22,9 +32,10 @@ pub struct SimHardware {
     dt_s: f64,
     q: Joints,
     dq: Joints,
-    /// When the last step ran: the joint velocity is the motion over the time that really
-    /// passed (a stalled simulator catching up moves as far as the commands did, over as long).
-    last_step_ns: Option<u64>,
+    /// The command the arm last took: the joint velocity is the motion over the commands'
+    /// own time (a stalled simulator catching up takes the newest command and moves as far as
+    /// the commands did, over as long as they did).
+    last_command: Option<(u64, u64)>,
     last_command_ns: Option<u64>,
     hold_after_ns: u64,
     /// Commands the arm refused to follow past its position limits.
@@ -48,7 +59,7 @@ impl SimHardware {
             dt_s,
             q: q0,
             dq: [0.0; 7],
-            last_step_ns: None,
+            last_command: None,
             last_command_ns: None,
             hold_after_ns: hold_after_ms * 1_000_000,
             limit_clamps: 0,
@@ -95,10 +106,22 @@ impl SimHardware {
     }
 
     /// One 1 kHz cycle at time `now_ns`, with the newest joint command if one arrived.
-    pub fn step(&mut self, now_ns: u64, command: Option<&Joints>) {
+    ///
+    /// The joint velocity it reports is the motion over the time the commands took for it:
+    /// the cycles of the controller between the commands (their sequence numbers, one period
+    /// each) or the time between their stamps, whichever is longer. A command is one cycle of
+    /// the controller whatever the wall clock did, so two commands sent 1.9 ms apart after a
+    /// late cycle are 2 ms of motion.
+    pub fn step(&mut self, now_ns: u64, command: Option<&SimCommand>) {
         let previous = self.q;
+        let mut elapsed_s = self.dt_s;
         match command {
-            Some(q_cmd) if q_cmd.iter().all(|v| v.is_finite()) => {
+            Some(SimCommand { q: q_cmd, stamp_ns, seq }) if q_cmd.iter().all(|v| v.is_finite()) => {
+                if let Some((last_stamp_ns, last_seq)) = self.last_command {
+                    let cycles = seq.saturating_sub(last_seq).max(1) as f64 * self.dt_s;
+                    elapsed_s = cycles.max(stamp_ns.saturating_sub(last_stamp_ns) as f64 * 1e-9);
+                }
+                self.last_command = Some((*stamp_ns, *seq));
                 let limits = self.robot.limits();
                 let clamped = limits.clamp(q_cmd);
                 if clamped != *q_cmd {
@@ -117,8 +140,6 @@ impl SimHardware {
                 }
             }
         }
-        let elapsed_s = self.last_step_ns.map_or(self.dt_s, |t| now_ns.saturating_sub(t) as f64 * 1e-9).max(self.dt_s);
-        self.last_step_ns = Some(now_ns);
         for ((dq, q), q_before) in self.dq.iter_mut().zip(&self.q).zip(&previous) {
             *dq = (q - q_before) / elapsed_s;
         }
@@ -181,19 +202,35 @@ mod tests {
         let mut hw = hw();
         let mut q = hw.joints().0;
         let mut t = 0;
+        let cmd = |q: Joints, stamp_ns: u64, seq: u64| Some(SimCommand { q, stamp_ns, seq });
+        let mut seq = 0;
         for _ in 0..100 {
             q[0] += 0.0005;
             t += 1_000_000;
-            hw.step(t, Some(&q));
+            seq += 1;
+            hw.step(t, cmd(q, t, seq).as_ref());
         }
         assert_eq!(hw.joints().0, q);
         assert!((hw.joints().1[0] - 0.5).abs() < 1e-9, "dq = 0.0005 rad per ms");
-        // A step that comes 6 ms late with the command 6 ms on reports the velocity the
-        // motion had, not six times it.
+        // After a stall of 6 ms, the first step catching up (its tick 1 ms on) takes the
+        // newest command, 6 ms on: it reports the velocity the motion had, not six times it.
         q[0] += 0.003;
-        t += 6_000_000;
-        hw.step(t, Some(&q));
+        seq += 6;
+        hw.step(t + 1_000_000, cmd(q, t + 6_000_000, seq).as_ref());
         assert!((hw.joints().1[0] - 0.5).abs() < 1e-9, "after a stall: {} rad/s", hw.joints().1[0]);
+        t += 6_000_000;
+        // Two commands in one step, sent 1.9 ms apart (the controller ran late, then on
+        // time): two cycles of motion over two periods, not over 1.9 ms.
+        q[0] += 0.001;
+        seq += 2;
+        hw.step(t + 1_000_000, cmd(q, t + 1_900_000, seq).as_ref());
+        assert!((hw.joints().1[0] - 0.5).abs() < 1e-9, "{} rad/s", hw.joints().1[0]);
+        let previous_stamp = t + 1_900_000;
+        // A late command (sent 3 ms after the one before): the motion over those 3 ms.
+        q[0] += 0.0006;
+        seq += 1;
+        hw.step(t + 2_000_000, cmd(q, previous_stamp + 3_000_000, seq).as_ref());
+        assert!((hw.joints().1[0] - 0.2).abs() < 1e-9, "{} rad/s", hw.joints().1[0]);
         for _ in 0..50 {
             t += 1_000_000;
             hw.step(t, None);
@@ -209,11 +246,11 @@ mod tests {
         let mut hw = hw();
         let mut q = hw.joints().0;
         q[3] = 1.0; // joint 4 must stay below -0.0698 rad
-        hw.step(1_000_000, Some(&q));
+        hw.step(1_000_000, Some(&SimCommand { q, stamp_ns: 1_000_000, seq: 1 }));
         assert!(hw.joints().0[3] <= -0.0698 + 1e-9);
         assert_eq!(hw.limit_clamps, 1);
         q[2] = f64::NAN;
-        hw.step(2_000_000, Some(&q));
+        hw.step(2_000_000, Some(&SimCommand { q, stamp_ns: 2_000_000, seq: 2 }));
         assert!(hw.joints().0.iter().all(|v| v.is_finite()));
     }
 }

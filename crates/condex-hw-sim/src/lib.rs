@@ -12,4 +12,4 @@ pub mod bus;
 pub mod hardware;
 
 pub use bus::{BusArm, BusCamera, BusGripper};
-pub use hardware::{SIM_DEPTH_UNIT_M, SimCamera, SimHardware};
+pub use hardware::{SIM_DEPTH_UNIT_M, SimCamera, SimCommand, SimHardware};
