@@ -24,6 +24,7 @@ fuzz_target!(|data: &[u8]| {
     one::<Heartbeat>(data);
     one::<EStop>(data);
     one::<NewObject>(data);
+    one::<FaultInjected>(data);
     one::<JointCommand>(data);
     one::<JointState>(data);
     // The frames are 0.6 and 1.2 MB: only inputs of their size reach their payload check.

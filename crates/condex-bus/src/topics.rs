@@ -37,10 +37,17 @@ pub struct Topics {
     /// Absent in topics files from before it: `grasp/new_object`.
     #[serde(default = "default_new_object")]
     pub new_object: String,
+    /// Absent in topics files from before it: `cell/faults`.
+    #[serde(default = "default_faults")]
+    pub faults: String,
 }
 
 fn default_new_object() -> String {
     "grasp/new_object".into()
+}
+
+fn default_faults() -> String {
+    "cell/faults".into()
 }
 
 impl Default for Topics {
@@ -68,7 +75,7 @@ impl Topics {
         Ok(t)
     }
 
-    pub fn all(&self) -> [(&'static str, &str); 16] {
+    pub fn all(&self) -> [(&'static str, &str); 17] {
         [
             ("raw_depth", &self.raw_depth),
             ("depth", &self.depth),
@@ -86,6 +93,7 @@ impl Topics {
             ("heartbeat", &self.heartbeat),
             ("estop", &self.estop),
             ("new_object", &self.new_object),
+            ("faults", &self.faults),
         ]
     }
 

@@ -343,6 +343,82 @@ pub struct LauncherConfig {
     pub stall_timeout_s: u64,
     /// Run logs go to `<logs_dir>/<run-id>/`.
     pub logs_dir: PathBuf,
+    /// Faults injected into the running nodes (a soak, a test); absent: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub faults: Option<FaultsConfig>,
+}
+
+/// `[launcher.faults]`: the launcher kills or stalls a random node at random intervals, from a
+/// seed, so a soak shows what the cell survives and a failing run can be repeated.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultsConfig {
+    pub seed: u64,
+    /// The time between faults, uniform in [min, max], s; the first comes this long after the
+    /// cell runs.
+    pub interval_s: [f64; 2],
+    /// What a fault does: `kill` (SIGKILL; only to a node whose restart policy is `always`),
+    /// `stall` (SIGSTOP, then SIGCONT after `stall_ms`), or `estop` (the e-stop topic engaged
+    /// for `stall_ms`, then released: only with the simulated arm).
+    pub kinds: Vec<condex_msgs::FaultKind>,
+    /// How long a stall or an e-stop lasts, uniform in [min, max], ms.
+    pub stall_ms: [u64; 2],
+    /// The nodes faults go to.
+    pub nodes: Vec<NodeName>,
+}
+
+impl FaultsConfig {
+    /// The kinds of fault node `n` may get under `restart`: a kill only where the restart
+    /// policy brings the node back (an e-stop goes to no node).
+    pub fn kinds_for(&self, n: NodeName, restart: &BTreeMap<NodeName, Restart>) -> Vec<condex_msgs::FaultKind> {
+        use condex_msgs::FaultKind;
+        let bridge_policy = if n == NodeName::Bridge { NodeName::GraspPlanner } else { n };
+        self.kinds
+            .iter()
+            .copied()
+            .filter(|k| match k {
+                FaultKind::Kill => restart.get(&bridge_policy) == Some(&Restart::Always),
+                FaultKind::Stall => true,
+                FaultKind::Estop => false,
+            })
+            .collect()
+    }
+
+    fn validate(&self, restart: &BTreeMap<NodeName, Restart>, arm: ArmBackend) -> Result<()> {
+        if self.kinds.contains(&condex_msgs::FaultKind::Estop) && arm != ArmBackend::Sim {
+            bail!(
+                "field `launcher.faults.kinds`: \"estop\" engages and releases the e-stop by itself, which is only for the simulated arm (`hardware.arm = \"sim\"`)"
+            );
+        }
+        let [lo, hi] = self.interval_s;
+        range("launcher.faults.interval_s[0]", lo, 0.5, 86_400.0)?;
+        range("launcher.faults.interval_s[1]", hi, lo, 86_400.0)?;
+        let [lo, hi] = self.stall_ms;
+        range("launcher.faults.stall_ms[0]", lo as f64, 1.0, 60_000.0)?;
+        range("launcher.faults.stall_ms[1]", hi as f64, lo as f64, 60_000.0)?;
+        if self.kinds.is_empty() {
+            bail!("field `launcher.faults.kinds`: give at least one of \"kill\", \"stall\"");
+        }
+        let node_faults = self.kinds.iter().any(|k| *k != condex_msgs::FaultKind::Estop);
+        if node_faults && self.nodes.is_empty() {
+            bail!("field `launcher.faults.nodes`: give the nodes kills and stalls go to");
+        }
+        for (i, n) in self.nodes.iter().enumerate() {
+            if !NodeName::CELL.contains(n) {
+                bail!("field `launcher.faults.nodes[{i}]`: {:?} is not a node `cell up` starts", n.as_str());
+            }
+            if self.nodes[..i].contains(n) {
+                bail!("field `launcher.faults.nodes[{i}]`: {:?} is listed twice", n.as_str());
+            }
+            if node_faults && self.kinds_for(*n, restart).is_empty() {
+                bail!(
+                    "field `launcher.faults.nodes[{i}]`: {:?} can get no fault: its restart policy is stop-cell, so a kill would stop the cell; add \"stall\" to `launcher.faults.kinds`, or take it off the list",
+                    n.as_str()
+                );
+            }
+        }
+        Ok(())
+    }
 }
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -631,6 +707,9 @@ impl CellConfig {
         range("launcher.finish_grasp_timeout_s", l.finish_grasp_timeout_s as f64, 0.0, 600.0)?;
         range("launcher.stop_timeout_s", l.stop_timeout_s as f64, 1.0, 600.0)?;
         range("launcher.stall_timeout_s", l.stall_timeout_s as f64, 10.0, 86_400.0)?;
+        if let Some(f) = &l.faults {
+            f.validate(&l.restart, self.hardware.arm)?;
+        }
         let r = &self.recorder;
         for (i, t) in r.topics.iter().enumerate() {
             if !crate::nodes::recorder::RECORDABLE.contains(&t.as_str()) {
@@ -1063,6 +1142,44 @@ mod tests {
         let p = dir.path().join("cell.toml");
         std::fs::write(&p, text).unwrap();
         CellConfig::load(Some(&p))
+    }
+
+    #[test]
+    fn the_soak_config_injects_faults_and_faults_a_node_cannot_survive_are_refused() {
+        let soak = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/cell-soak.toml");
+        let c = CellConfig::load(Some(&soak)).unwrap();
+        let f = c.launcher.faults.as_ref().expect("the soak injects faults");
+        assert_eq!(f.kinds, [condex_msgs::FaultKind::Kill, condex_msgs::FaultKind::Stall]);
+        assert!(!c.recorder.topics.contains(&"raw_depth".to_string()), "a long soak records no frames");
+        assert!(CellConfig::load(None).unwrap().launcher.faults.is_none(), "the cell injects none by default");
+        let with = |faults: &str, extra: &str| {
+            let dir = tempfile::tempdir().unwrap();
+            let p = dir.path().join("cell.toml");
+            std::fs::write(&p, format!("inherit = {:?}\n{extra}\n[launcher.faults]\nseed = 1\n{faults}\n", soak.display().to_string()))
+                .unwrap();
+            CellConfig::load(Some(&p)).map_err(|e| format!("{e:#}"))
+        };
+        let base = "interval_s = [5.0, 10.0]\nstall_ms = [10, 100]";
+        let ok = with(&format!("{base}\nkinds = [\"stall\", \"estop\"]\nnodes = [\"arm-control\"]"), "").unwrap();
+        let f = ok.launcher.faults.unwrap();
+        assert_eq!(f.kinds_for(NodeName::ArmControl, &ok.launcher.restart), [condex_msgs::FaultKind::Stall]);
+        for (faults, extra, named) in [
+            ("kinds = [\"kill\"]\nnodes = [\"arm-control\"]", "", "launcher.faults.nodes[0]"),
+            ("kinds = [\"kill\"]\nnodes = [\"trajectory\", \"trajectory\"]", "", "listed twice"),
+            ("kinds = []\nnodes = [\"trajectory\"]", "", "launcher.faults.kinds"),
+            ("kinds = [\"stall\"]\nnodes = []", "", "launcher.faults.nodes"),
+            ("kinds = [\"explode\"]\nnodes = [\"trajectory\"]", "", "explode"),
+            (
+                "kinds = [\"estop\"]\nnodes = []",
+                "[hardware]\narm = \"franka\"\n[hardware.franka]\nhost = \"127.0.0.1\"",
+                "the simulated arm",
+            ),
+        ] {
+            let e = with(&format!("{base}\n{faults}"), extra).unwrap_err();
+            assert!(e.contains(named), "{faults}: {e}");
+        }
+        let e = with("interval_s = [10.0, 5.0]\nstall_ms = [10, 100]\nkinds = [\"stall\"]\nnodes = [\"trajectory\"]", "").unwrap_err();
+        assert!(e.contains("launcher.faults.interval_s[1]"), "{e}");
     }
 
     #[test]

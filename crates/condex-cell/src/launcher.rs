@@ -337,9 +337,40 @@ pub struct Cell {
     grasps: Vec<GraspRecord>,
     outcome_times_s: Vec<f64>,
     /// Each grasp command seen: when (s since start) and its frame-to-command latency (ms).
-    commanded: BTreeMap<u64, (f64, Option<f64>)>,
+    commanded: BTreeMap<u64, Commanded>,
     /// The newest grasp command (a newer one replaces the motion of an older).
     last_command: Option<LastCommand>,
+    /// `launcher.faults`: the faults it injects once the cell runs.
+    faults: Option<crate::faults::FaultInjector>,
+    /// The nodes' memory and descriptors, every [`RESOURCE_SAMPLE`].
+    resources: crate::resources::Sampler,
+    /// The machine's iceoryx2 entries before the nodes started.
+    ipc_entries_before: u64,
+}
+
+/// How often the launcher samples its nodes' memory and descriptors.
+const RESOURCE_SAMPLE: Duration = Duration::from_secs(5);
+
+/// A grasp command the launcher saw.
+#[derive(Clone, Copy, Debug)]
+struct Commanded {
+    object_id: u64,
+    attempt: u32,
+    /// Seconds since the start.
+    at_s: f64,
+    frame_to_command_ms: Option<f64>,
+}
+
+/// A grasp that was commanded and has no outcome: its motion was stopped (a fault, an
+/// e-stop), or the cell stopped first. The planner plans the same attempt again.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Abandoned {
+    pub grasp_id: u64,
+    pub object_id: u64,
+    pub attempt: u32,
+    /// Seconds since the start.
+    pub commanded_at_s: f64,
+    pub reason: String,
 }
 
 /// The newest grasp command, as far as the launcher can tell how it went.
@@ -400,6 +431,9 @@ impl Cell {
             outcome_times_s: Vec::new(),
             commanded: BTreeMap::new(),
             last_command: None,
+            faults: None,
+            resources: crate::resources::Sampler::new(&plan.run_dir.join("resources.csv")),
+            ipc_entries_before: crate::resources::ipc_entries(),
         };
         let ready_timeout = Duration::from_secs(plan.config.launcher.ready_timeout_s);
         for name in plan.nodes() {
@@ -427,7 +461,8 @@ impl Cell {
     fn take_grasps(&mut self, plan: &RunPlan) -> Result<bool> {
         while let Some(c) = self.commands.receive()? {
             let latency = (c.frame_stamp_ns > 0).then(|| c.header.stamp_ns.saturating_sub(c.frame_stamp_ns) as f64 * 1e-6);
-            self.commanded.insert(c.grasp_id, (self.t0.elapsed().as_secs_f64(), latency));
+            let at_s = self.t0.elapsed().as_secs_f64();
+            self.commanded.insert(c.grasp_id, Commanded { object_id: c.object_id, attempt: c.attempt, at_s, frame_to_command_ms: latency });
             self.last_command = Some(LastCommand { grasp_id: c.grasp_id, at: Instant::now(), taken_up: false, done: false });
         }
         let mut progress = false;
@@ -439,7 +474,7 @@ impl Cell {
                 continue; // the history of an earlier run, or a grasp nobody planned
             }
             let now_s = self.t0.elapsed().as_secs_f64();
-            let (at, latency) = self.commanded.get(&o.grasp_id).copied().map_or((None, None), |(t, l)| (Some(t), l));
+            let (at, latency) = self.commanded.get(&o.grasp_id).map_or((None, None), |c| (Some(c.at_s), c.frame_to_command_ms));
             self.grasps.push(GraspRecord {
                 grasp_id: o.grasp_id,
                 object_id: o.object_id,
@@ -471,7 +506,19 @@ impl Cell {
         let mut pending_restart: Vec<(usize, Instant)> = Vec::new();
         let mut last_mode = None;
         let mut last_reap = Instant::now();
+        let mut last_sample: Option<Instant> = None;
         println!("cell running (Ctrl-C stops it with the arm at rest)");
+        if let Some(f) = &l.faults {
+            println!(
+                "injecting faults (launcher.faults, seed {}): {} every {}-{} s into {}",
+                f.seed,
+                f.kinds.iter().map(|k| k.name().to_lowercase()).collect::<Vec<_>>().join(" or "),
+                f.interval_s[0],
+                f.interval_s[1],
+                f.nodes.iter().map(|n| n.as_str()).collect::<Vec<_>>().join(", ")
+            );
+            self.faults = Some(crate::faults::FaultInjector::new(f, &l.restart, &self.bus, &plan.topics, self.t0)?);
+        }
         loop {
             std::thread::sleep(Duration::from_millis(20));
             if self.bus.termination_requested() {
@@ -504,6 +551,14 @@ impl Cell {
             }
             if let Some(why) = self.exited(l, &mut pending_restart)? {
                 return Ok(StopReason::Failed(why));
+            }
+            if let Some(f) = &mut self.faults {
+                let restarting: Vec<usize> = pending_restart.iter().map(|(i, _)| *i).collect();
+                f.step(&mut self.children, &restarting)?;
+            }
+            if last_sample.is_none_or(|t| t.elapsed() >= RESOURCE_SAMPLE) {
+                self.resources.sample(self.t0.elapsed().as_secs_f64(), &self.children);
+                last_sample = Some(Instant::now());
             }
             let now = Instant::now();
             let due: Vec<usize> = pending_restart.iter().filter(|(_, t)| *t <= now).map(|(i, _)| *i).collect();
@@ -576,7 +631,7 @@ impl Cell {
     }
 
     /// Phase 4: the orderly stop, then the summary (printed, and in `summary.json`).
-    pub fn shutdown(mut self, plan: &RunPlan, reason: StopReason) -> Result<()> {
+    pub fn shutdown(mut self, plan: &RunPlan, reason: StopReason, plot: ResourcePlot) -> Result<()> {
         let l = &plan.config.launcher;
         println!(
             "stopping the cell ({})",
@@ -587,6 +642,10 @@ impl Cell {
             }
         );
         let stop_timeout = Duration::from_secs(l.stop_timeout_s);
+        // A stalled node is continued first: it could neither finish nor stop.
+        if let Some(f) = &mut self.faults {
+            f.resume()?;
+        }
         // No new grasps: the planner (or the bridge that brings a remote planner's) goes first.
         if let Some(c) = self.children.iter_mut().find(|c| matches!(c.name, NodeName::GraspPlanner | NodeName::Bridge)) {
             stop_child(c, stop_timeout);
@@ -601,6 +660,9 @@ impl Cell {
 
         let max_attempts = plan.config.grasp_planner.max_attempts;
         let summary = Summary::of(&self.grasps, &self.outcome_times_s, max_attempts);
+        let abandoned = self.abandoned();
+        let resources = self.resources.per_node();
+        let ipc_entries_after = crate::resources::ipc_entries();
         let recordings: Vec<PathBuf> = match (&plan.recording, self.children.iter().find(|c| c.name == NodeName::Recorder)) {
             (Some(first), Some(c)) => (0..=c.restarts).map(|i| recording_path(first, i)).collect(),
             _ => Vec::new(),
@@ -617,6 +679,14 @@ impl Cell {
             "restarts": self.children.iter().map(|c| (c.name.as_str(), c.restarts)).collect::<BTreeMap<_, _>>(),
             "stop": format!("{reason:?}"),
             "recordings": recordings,
+            "faults": self.faults.as_ref().map(|f| f.injected.clone()).unwrap_or_default(),
+            "abandoned": abandoned,
+            "resources": resources,
+            "ipc_entries": {
+                "before_start": self.ipc_entries_before,
+                "max_while_running": self.resources.ipc_entries.iter().map(|e| e.1).max().unwrap_or(0),
+                "after_stop": ipc_entries_after,
+            },
         });
         let summary_path = plan.run_dir.join("summary.json");
         std::fs::write(&summary_path, serde_json::to_string_pretty(&json)?)
@@ -629,6 +699,23 @@ impl Cell {
         for line in summary.lines() {
             println!("{line}");
         }
+        println!("grasps abandoned (commanded, no outcome): {}", abandoned.len());
+        for (node, r) in &resources {
+            println!(
+                "{node}: {:.1} -> {:.1} MiB resident ({:+.2} MiB/h), {} -> {} descriptors ({:+.1}/h)",
+                r.rss_kib_first as f64 / 1024.0,
+                r.rss_kib_last as f64 / 1024.0,
+                r.rss_kib_per_hour / 1024.0,
+                r.fds_first,
+                r.fds_last,
+                r.fds_per_hour
+            );
+        }
+        println!("iceoryx2 entries on this machine: {} before the start, {ipc_entries_after} after the stop", self.ipc_entries_before);
+        plot(&plan.run_dir, &self.resources.series());
+        if let Some(f) = &self.faults {
+            println!("faults injected: {}", f.injected.len());
+        }
         for r in &recordings {
             println!("recording: {} (`condex record info {}`; open it in Foxglove)", r.display(), r.display());
         }
@@ -639,8 +726,51 @@ impl Cell {
     }
 }
 
-/// `condex cell up`: preflight, start, supervise, shutdown.
-pub fn up(a: &CellUpArgs) -> Result<()> {
+impl Cell {
+    /// The grasps of this run that were commanded and have no outcome, each with what stopped
+    /// it as far as the launcher knows: the faults it injected while the grasp was the newest.
+    fn abandoned(&self) -> Vec<Abandoned> {
+        let done: std::collections::BTreeSet<u64> = self.grasps.iter().map(|g| g.grasp_id).collect();
+        let times: Vec<f64> = self.commanded.values().map(|c| c.at_s).collect();
+        self.commanded
+            .iter()
+            .enumerate()
+            .filter(|(_, (id, c))| !done.contains(id) && c.object_id != 0)
+            .map(|(i, (&grasp_id, c))| {
+                let until = times.get(i + 1).copied().unwrap_or(f64::INFINITY);
+                let faults: Vec<String> = self
+                    .faults
+                    .iter()
+                    .flat_map(|f| &f.injected)
+                    .filter(|f| f.at_s >= c.at_s && f.at_s < until)
+                    .map(|f| {
+                        format!(
+                            "fault {} ({} of {}, {:.1} s after the command)",
+                            f.number,
+                            f.kind.name().to_lowercase(),
+                            f.node,
+                            f.at_s - c.at_s
+                        )
+                    })
+                    .collect();
+                let reason = match (faults.is_empty(), until.is_finite()) {
+                    (false, _) => format!("after {}", faults.join(", ")),
+                    (true, true) => "no outcome, and no fault injected: the planner planned again (see its log)".into(),
+                    (true, false) => "the cell stopped before its outcome".into(),
+                };
+                Abandoned { grasp_id, object_id: c.object_id, attempt: c.attempt, commanded_at_s: c.at_s, reason }
+            })
+            .collect()
+    }
+}
+
+/// A run's node resources, for the caller to plot: the run's folder, and each process's
+/// samples (node, [(t_s, rss_kib, fds)]).
+pub type ResourcePlot<'a> = &'a dyn Fn(&Path, &[(String, Vec<crate::resources::Sample>)]);
+
+/// `condex cell up`: preflight, start, supervise, shutdown; `plot` draws the node resources
+/// into the run's folder (the launcher draws nothing itself).
+pub fn up(a: &CellUpArgs, plot: ResourcePlot) -> Result<()> {
     let plan = preflight(a)?;
     println!(
         "condex cell up: run {}, {} planner, {} objects, logs in {}",
@@ -654,7 +784,7 @@ pub fn up(a: &CellUpArgs) -> Result<()> {
         Some(e) => StopReason::Failed(format!("{e:#}")),
         None => cell.supervise(&plan).unwrap_or_else(|e| StopReason::Failed(format!("{e:#}"))),
     };
-    cell.shutdown(&plan, reason)
+    cell.shutdown(&plan, reason, plot)
 }
 
 /// The arm at rest for the launcher: not braking, no motion phase, every joint still.

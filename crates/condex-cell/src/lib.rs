@@ -4,7 +4,8 @@
 //! readiness on the bus, termination, telemetry failures), the cell config
 //! ([`config::CellConfig`], whose `[hardware]` section picks each device's backend, turned
 //! into devices by [`hardware`] alone), the launcher (`condex cell up`: preflight, start,
-//! supervise, shutdown), the operator's `cell new-object` and hardware-in-the-loop replay.
+//! supervise, shutdown; [`faults`]: the faults a soak injects), `condex record check` ([`check`]: the
+//! safety limits verified from a recording alone), the operator's `cell new-object` and hardware-in-the-loop replay.
 //!
 //! | node | in | out |
 //! | --- | --- | --- |
@@ -24,13 +25,16 @@
 //! needs (the file, the field, the node), reported by the `condex` binary.
 
 pub mod capture;
+pub mod check;
 pub mod config;
+pub mod faults;
 pub mod hardware;
 pub mod launcher;
 pub mod nodes;
 pub mod operator;
 pub mod process;
 pub mod replay;
+pub mod resources;
 pub mod ros2;
 pub mod runner;
 

@@ -145,6 +145,10 @@ enum RecordCommand {
     /// Copy every readable message of a damaged recording (a killed recorder's: up to its
     /// last complete chunk) into a complete file.
     Recover(record::RecoverArgs),
+    /// Verify the safety limits from a recording alone: commanded and measured joints within
+    /// the robot model's position, velocity and acceleration limits, no motion without a
+    /// command, every e-stop honored within one cycle. Fails on any violation.
+    Check(condex_cell::check::CheckArgs),
 }
 
 #[derive(Subcommand)]
@@ -193,6 +197,16 @@ fn keep_large_allocations() {
     }
 }
 
+/// `cell up`'s node resources as `resources.png` in the run's folder (a failure is said, the
+/// run stands).
+fn plot_resources(run_dir: &std::path::Path, series: &[(String, condex_eval::plot::ResourceSamples)]) {
+    let png = run_dir.join("resources.png");
+    match condex_eval::plot::node_resources("node resources over the run", series, &png) {
+        Ok(()) => println!("node resources: {} (every sample: {})", png.display(), run_dir.join("resources.csv").display()),
+        Err(e) => eprintln!("warning: {e:#}"),
+    }
+}
+
 fn main() {
     keep_large_allocations();
     tracing_subscriber::fmt()
@@ -223,13 +237,14 @@ fn main() {
         Command::Train(a) => train::run(&a),
         Command::Eval(a) => eval::run(&a),
         Command::Node(a) => nodes::run(&a),
-        Command::Cell { command: CellCommand::Up(a) } => launcher::up(&a),
+        Command::Cell { command: CellCommand::Up(a) } => launcher::up(&a, &plot_resources),
         Command::Cell { command: CellCommand::NewObject(a) } => condex_cell::operator::new_object(&a),
         Command::Calibrate { command: CalibrateCommand::HandEye(a) } => calibrate::hand_eye(&a),
         Command::Calibrate { command: CalibrateCommand::Capture(a) } => calibrate::capture(&a),
         Command::Record { command: RecordCommand::Info(a) } => record::info(&a),
         Command::Replay(a) => replay::run(&a),
         Command::Record { command: RecordCommand::Recover(a) } => record::recover(&a),
+        Command::Record { command: RecordCommand::Check(a) } => condex_cell::check::check(&a),
         Command::Hw { command: HwCommand::Check { device: hw::CheckCommand::Franka(a) } } => hw::check_franka(&a),
         Command::Hw { command: HwCommand::Check { device: hw::CheckCommand::Robotiq(a) } } => hw::check_robotiq(&a),
         Command::Hw { command: HwCommand::Check { device: hw::CheckCommand::Realsense(a) } } => hw::check_realsense(&a),

@@ -509,7 +509,7 @@ fn bad_config_and_missing_files_are_named_before_any_node_starts() {
         ("models/letters-condex-attentive.safetensors", "models/no-such.safetensors", "models/no-such.safetensors"),
         ("calibration/sim_hand_eye.toml", "calibration/no-such.toml", "calibration.hand_eye"),
         ("grasp-planner = \"always\"", "grasp-planner = \"sometimes\"", "sometimes"),
-        ("\"estop\", \"new_object\"]", "\"estop\", \"new_objects\"]", "recorder.topics"),
+        ("\"new_object\", \"faults\"]", "\"new_objects\", \"faults\"]", "recorder.topics"),
     ];
     for (i, (from, to, named)) in cases.iter().enumerate() {
         assert!(base.contains(from), "config/cell.toml has no {from:?}");

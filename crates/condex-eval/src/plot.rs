@@ -249,3 +249,56 @@ pub fn grasp_accuracy(title: &str, groups: &[String], policies: &[(String, Vec<f
     root.present().map_err(err(path))?;
     Ok(())
 }
+
+/// One process's samples in time order: (t_s, rss_kib, fds).
+pub type ResourceSamples = Vec<(f64, u64, u64)>;
+
+/// A long run's node resources: resident memory (top) and open descriptors (bottom) against
+/// minutes, one color a node and one line a process (a restart starts a new one). `series`:
+/// (node, its samples) per process.
+pub fn node_resources(title: &str, series: &[(String, ResourceSamples)], path: &Path) -> Result<()> {
+    register_font();
+    let root = BitMapBackend::new(path, (1000, 760)).into_drawing_area();
+    root.fill(&WHITE).map_err(err(path))?;
+    let root = root.titled(title, ("sans-serif", 22)).map_err(err(path))?;
+    let (top, bottom) = root.split_vertically(380);
+    let t_max = series.iter().flat_map(|s| s.1.iter().map(|p| p.0 / 60.0)).fold(1.0f64, f64::max);
+    let nodes: Vec<&str> = {
+        let mut n: Vec<&str> = series.iter().map(|s| s.0.as_str()).collect();
+        n.sort();
+        n.dedup();
+        n
+    };
+    type Pick = fn(&(f64, u64, u64)) -> f64;
+    let memory: Pick = |p| p.1 as f64 / 1024.0;
+    let descriptors: Pick = |p| p.2 as f64;
+    for (area, y_desc, y) in [(&top, "resident memory (MiB)", memory), (&bottom, "open descriptors", descriptors)] {
+        let y_max = series.iter().flat_map(|s| s.1.iter().map(y)).fold(1.0f64, f64::max);
+        let mut chart = ChartBuilder::on(area)
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0f64..t_max, 0.0f64..y_max * 1.15)
+            .map_err(err(path))?;
+        chart.configure_mesh().x_desc("minutes since the start").y_desc(y_desc).draw().map_err(err(path))?;
+        let mut labeled = std::collections::BTreeSet::new();
+        for (node, points) in series {
+            let color = Palette99::pick(nodes.iter().position(|n| n == node).unwrap_or(0)).to_rgba();
+            let line = LineSeries::new(points.iter().map(|p| (p.0 / 60.0, y(p))), color.stroke_width(2));
+            let drawn = chart.draw_series(line).map_err(err(path))?;
+            if labeled.insert(node.clone()) {
+                drawn.label(node.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(3)));
+            }
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 13))
+            .draw()
+            .map_err(err(path))?;
+    }
+    root.present().map_err(err(path))?;
+    Ok(())
+}

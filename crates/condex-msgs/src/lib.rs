@@ -561,6 +561,35 @@ pub struct NewObject {
     pub reason: Name,
 }
 
+/// A fault the launcher injected into one of its nodes (`launcher.faults`: a soak or a test),
+/// published just before it acts, so the recording says what happened when.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Serialize, Deserialize)]
+pub struct FaultInjected {
+    pub header: Header,
+    /// The node it goes to (`grasp-planner`, ...).
+    pub node: Name,
+    pub pid: u32,
+    /// A [`FaultKind`] code.
+    pub kind: u32,
+    /// How long a stall or an e-stop lasts, ms; 0 for a kill.
+    pub stall_ms: u64,
+    /// The fault's number in the run, from 1.
+    pub number: u64,
+}
+
+code_enum!(
+    /// What an injected fault does to its node.
+    FaultKind {
+        /// SIGKILL: the restart policy brings the node back.
+        Kill = 0,
+        /// SIGSTOP, then SIGCONT after `stall_ms`: a node that stops running for a while.
+        Stall = 1,
+        /// The e-stop topic engaged for `stall_ms`, then released (`node` is arm-control).
+        Estop = 2,
+    }
+);
+
 /// Hardware joint command (arm-control -> the `Arm` backend), one per 1 kHz cycle.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Serialize, Deserialize)]
@@ -705,6 +734,12 @@ message!(EStop, 10, 1, |s| {
 });
 message!(NewObject, 14, |s| {
     s.reason.validate("NewObject", "reason")?;
+});
+// The recent faults are kept for a late subscriber: a restarted recorder records the kill of
+// the recorder before it (and the others again: `number` tells them apart).
+message!(FaultInjected, 15, 16, |s| {
+    s.node.validate("FaultInjected", "node")?;
+    check_code("FaultInjected", "kind", s.kind, FaultKind::from_code)?;
 });
 message!(JointCommand, 11, |s| {
     finite("JointCommand", "q", &s.q)?;

@@ -14,8 +14,8 @@ use anyhow::{Context, Result, bail};
 use condex_bus::{Sample, Subscriber};
 use condex_camera::hand_eye::{CameraMount, HandEyeFile};
 use condex_msgs::{
-    ArmState, DepthFrame, EStop, GraspCandidates, GraspCommand, GraspOutcome, GripperCommand, GripperState, Heartbeat, JointCommand,
-    JointSetpoints, JointState, Message, NewObject, Pose, RawDepthFrame, now_ns,
+    ArmState, DepthFrame, EStop, FaultInjected, GraspCandidates, GraspCommand, GraspOutcome, GripperCommand, GripperState, Heartbeat,
+    JointCommand, JointSetpoints, JointState, Message, NewObject, Pose, RawDepthFrame, now_ns,
 };
 use condex_record::{ChannelKey, ChannelSpec, Encoded, GapCounter, Recorder, View, WriteSettings, encode, realtime_ns};
 use std::collections::BTreeMap;
@@ -23,7 +23,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 /// Topic fields of config/topics.toml the recorder can take.
-pub const RECORDABLE: [&str; 16] = [
+pub const RECORDABLE: [&str; 17] = [
     "raw_depth",
     "depth",
     "grasp_command",
@@ -40,6 +40,7 @@ pub const RECORDABLE: [&str; 16] = [
     "heartbeat",
     "estop",
     "new_object",
+    "faults",
 ];
 
 /// The raw depth channel's unit: 1 mm, a RealSense D4xx's (and the simulated camera's); a
@@ -255,6 +256,7 @@ fn channel_for(ctx: &NodeContext, field: &str, key: ChannelKey) -> Result<(Chann
         "heartbeat" => (ChannelSpec::json::<Heartbeat>(&t.heartbeat), tap::<Heartbeat>(ctx, &t.heartbeat, key)?),
         "estop" => (ChannelSpec::json::<EStop>(&t.estop), tap::<EStop>(ctx, &t.estop, key)?),
         "new_object" => (ChannelSpec::json::<NewObject>(&t.new_object), tap::<NewObject>(ctx, &t.new_object, key)?),
+        "faults" => (ChannelSpec::json::<FaultInjected>(&t.faults), tap::<FaultInjected>(ctx, &t.faults, key)?),
         other => bail!("field `recorder.topics`: {other:?} is not a topic ({})", RECORDABLE.join(", ")),
     })
 }

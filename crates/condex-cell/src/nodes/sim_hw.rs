@@ -236,7 +236,8 @@ impl Node for SimHw {
             self.hw.command_gripper(&GripperSetpoint::from_msg(&g));
         }
         let hw = &mut self.hw;
-        hw.step(tick.deadline_ns, command.as_ref().map(|c| &c.q));
+        let command = command.map(|c| condex_hw_sim::SimCommand { q: c.q, stamp_ns: c.header.stamp_ns, seq: c.header.seq });
+        hw.step(tick.deadline_ns, command.as_ref());
         if let Some(tcp_from_camera) = &self.tcp_from_camera
             && let Ok(mut view) = self.view.try_lock()
         {
