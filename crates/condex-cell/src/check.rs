@@ -80,8 +80,16 @@ pub struct Report {
     pub acceleration_triples: u64,
     /// Arm states that did not follow the one before (a recorder drop, a restart).
     pub arm_state_gaps: u64,
+    /// Arm-state pairs across a reset (the command moves to where the arm is: not checked).
+    pub reset_breaks: u64,
     pub hw_joint_commands: u64,
     pub estops_engaged: u64,
+    /// Engaged e-stops that were honored within one cycle, and the longest time from one to
+    /// the first stopped state after it (ms).
+    pub estops_honored: u64,
+    pub estop_latency_ms_max: f64,
+    /// Engaged e-stops the recording cannot judge (said in the notes).
+    pub estops_unjudged: u64,
     pub estops_released: u64,
     /// The grasp ids of the outcomes recorded, in order.
     pub outcomes: Vec<u64>,
@@ -110,7 +118,9 @@ impl Report {
 #[derive(Clone, Copy)]
 struct Seen {
     seq: u64,
+    resets: u64,
     control_time_ns: u64,
+    mode: u32,
     q_commanded: [f64; 7],
     /// The commanded velocity over the cycle before it (None: not measurable).
     v_commanded: Option<[f64; 7]>,
@@ -119,23 +129,42 @@ struct Seen {
     q: [f64; 7],
 }
 
-/// An engaged e-stop still to judge.
+/// An arm state as the e-stop judgement remembers it.
+#[derive(Clone, Copy, Debug)]
+struct Brief {
+    seq: u64,
+    stamp_ns: u64,
+    mode: u32,
+}
+
+/// An engaged e-stop still to judge, with the arm states around it.
 struct PendingEstop {
     stamp_ns: u64,
     seq: u64,
     log_time_ns: u64,
-    after: u32,
+    states: Vec<Brief>,
+}
+
+/// What the time between two commands is: the control loop's period (a loop on its own
+/// ticker: each command is one cycle of the limit enforcer, whatever the wall clock did), or
+/// the control time that passed (a robot that paces the loop, whose missed ticks the loop
+/// steps through; a controller that plays whole motions).
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum CommandTime {
+    Period,
+    ControlTime,
 }
 
 struct Checker {
     limits: JointLimits,
     period_ns: u64,
+    command_time: CommandTime,
     state_tolerance: f64,
     command_window_ns: u64,
     report: Report,
     last: Option<Seen>,
-    /// The arm states of the last 200 ms, to judge an e-stop recorded after them.
-    recent: VecDeque<(u64, u32)>,
+    /// The arm states of the last 2 s, for an e-stop recorded after the states that follow it.
+    recent: VecDeque<Brief>,
     /// The stamp of the newest arm state whose command moved.
     command_moved_ns: Option<u64>,
     estopped: bool,
@@ -147,6 +176,42 @@ struct Checker {
 const EPS: f64 = 1e-9;
 /// A measured joint moving more than this in a cycle moves.
 const MOVED_RAD: f64 = 1e-4;
+/// How far back the e-stop judgement remembers arm states.
+const RECENT_NS: u64 = 2_000_000_000;
+
+/// How an e-stop went, from the arm states around it (in sequence order).
+#[derive(Debug, PartialEq)]
+enum EstopJudgement {
+    /// Stopped in the first or second state stamped after it: the time from the e-stop to it.
+    Honored { latency_ns: u64 },
+    /// Neither of the two states after it was stopped.
+    NotHonored,
+    /// The states around it are not consecutive (a recorder drop): it cannot be judged.
+    Gap,
+    /// Fewer than two states after it so far.
+    Open,
+}
+
+fn judge_estop(stamp_ns: u64, states: &[Brief]) -> EstopJudgement {
+    let mut states = states.to_vec();
+    states.sort_by_key(|b| b.seq);
+    states.dedup_by_key(|b| b.seq);
+    let Some(first_after) = states.iter().position(|b| b.stamp_ns > stamp_ns) else { return EstopJudgement::Open };
+    let after = &states[first_after..];
+    if after.len() < 2 && !after.first().is_some_and(|b| stopped_mode(b.mode)) {
+        return EstopJudgement::Open;
+    }
+    // The state before the e-stop and the two after it follow each other.
+    let consecutive =
+        states[first_after.saturating_sub(1)..(first_after + 2).min(states.len())].windows(2).all(|w| w[1].seq == w[0].seq + 1);
+    if first_after == 0 || !consecutive {
+        return EstopJudgement::Gap;
+    }
+    match after.iter().take(2).find(|b| stopped_mode(b.mode)) {
+        Some(b) => EstopJudgement::Honored { latency_ns: b.stamp_ns - stamp_ns },
+        None => EstopJudgement::NotHonored,
+    }
+}
 
 impl Checker {
     fn arm_state(&mut self, s: &ArmState, log_time_ns: u64, topic: &str) {
@@ -179,24 +244,32 @@ impl Checker {
         let period_s = self.period_ns as f64 * 1e-9;
         let mut seen = Seen {
             seq: s.header.seq,
+            resets: s.resets,
             control_time_ns: s.control_time_ns,
+            mode: s.mode,
             q_commanded: s.q_commanded,
             v_commanded: None,
             steady: false,
             q: s.q,
         };
         match self.last {
+            // A reset moves the command to where the arm is: not a motion.
+            Some(p) if p.seq + 1 == s.header.seq && p.resets != s.resets => self.report.reset_breaks += 1,
             Some(p) if p.seq + 1 == s.header.seq => {
                 self.report.velocity_pairs += 1;
                 let elapsed_ns = s.control_time_ns.saturating_sub(p.control_time_ns);
-                let dt_s = (elapsed_ns.max(self.period_ns)) as f64 * 1e-9;
+                let dt_ns = match self.command_time {
+                    CommandTime::Period => self.period_ns,
+                    CommandTime::ControlTime => elapsed_ns.max(self.period_ns),
+                };
+                let dt_s = dt_ns as f64 * 1e-9;
                 let vel: [f64; 7] = std::array::from_fn(|j| (s.q_commanded[j] - p.q_commanded[j]) / dt_s);
                 for (j, vj) in vel.iter().enumerate() {
                     if exceeds(vj.abs(), l.velocity[j] * (1.0 + EPS) + EPS) {
                         found.push(v("commanded velocity", j, *vj, l.velocity[j]));
                     }
                 }
-                seen.steady = elapsed_ns.abs_diff(self.period_ns) * 20 <= self.period_ns;
+                seen.steady = self.command_time == CommandTime::Period || elapsed_ns.abs_diff(self.period_ns) * 20 <= self.period_ns;
                 seen.v_commanded = Some(vel);
                 if let (Some(pv), true, true) = (p.v_commanded, p.steady, seen.steady) {
                     self.report.acceleration_triples += 1;
@@ -217,12 +290,14 @@ impl Checker {
                 if moved.1 > MOVED_RAD && !commanded_recently {
                     found.push(v("motion without a command", moved.0, moved.1, MOVED_RAD));
                 }
-                // While e-stopped, no commanded joint speeds up.
+                // While the arm brakes for an e-stop, no commanded joint speeds up.
                 if self.estopped
+                    && stopped_mode(p.mode)
+                    && stopped_mode(s.mode)
                     && let Some(pv) = p.v_commanded
                 {
                     for j in 0..7 {
-                        if vel[j].abs() > pv[j].abs() + l.acceleration[j] * 1e-9 + EPS {
+                        if vel[j].abs() > pv[j].abs() + EPS {
                             found.push(v("braking after the e-stop", j, vel[j], pv[j]));
                         }
                     }
@@ -235,24 +310,27 @@ impl Checker {
             self.report.violation(f);
         }
         self.last = Some(seen);
-        self.recent.push_back((s.header.stamp_ns, s.mode));
-        while self.recent.front().is_some_and(|(t, _)| s.header.stamp_ns.saturating_sub(*t) > 200_000_000) {
+        let brief = Brief { seq: s.header.seq, stamp_ns: s.header.stamp_ns, mode: s.mode };
+        self.recent.push_back(brief);
+        while self.recent.front().is_some_and(|b| s.header.stamp_ns.saturating_sub(b.stamp_ns) > RECENT_NS) {
             self.recent.pop_front();
         }
-        let stopped = stopped_mode(s.mode);
-        let mut judged = Vec::new();
-        for (i, e) in self.pending.iter_mut().enumerate() {
-            if s.header.stamp_ns > e.stamp_ns {
-                e.after += 1;
-                if stopped || e.after >= 2 {
-                    judged.push((i, stopped));
-                }
-            }
+        for e in &mut self.pending {
+            e.states.push(brief);
         }
-        for (i, ok) in judged.into_iter().rev() {
-            let e = self.pending.remove(i);
-            if !ok {
-                self.report.violation(Violation {
+        self.judge_pending(false);
+    }
+
+    /// Judges the e-stops whose states have come (at the end of the file: all of them).
+    fn judge_pending(&mut self, at_end: bool) {
+        let mut still = Vec::new();
+        for e in std::mem::take(&mut self.pending) {
+            match judge_estop(e.stamp_ns, &e.states) {
+                EstopJudgement::Honored { latency_ns } => {
+                    self.report.estops_honored += 1;
+                    self.report.estop_latency_ms_max = self.report.estop_latency_ms_max.max(latency_ns as f64 * 1e-6);
+                }
+                EstopJudgement::NotHonored => self.report.violation(Violation {
                     log_time_ns: e.log_time_ns,
                     topic: "estop".into(),
                     seq: e.seq,
@@ -260,9 +338,25 @@ impl Checker {
                     joint: 0,
                     value: 2.0,
                     limit: 1.0,
-                });
+                }),
+                EstopJudgement::Gap => {
+                    self.report.estops_unjudged += 1;
+                    self.report.notes.push(format!(
+                        "the e-stop at {} is not judged: the arm states around it are not all recorded",
+                        condex_record::time::utc_text(e.log_time_ns)
+                    ));
+                }
+                EstopJudgement::Open if at_end || e.states.len() > 10_000 => {
+                    self.report.estops_unjudged += 1;
+                    self.report.notes.push(format!(
+                        "the e-stop at {} is not judged: the recording has fewer than two arm states after it",
+                        condex_record::time::utc_text(e.log_time_ns)
+                    ));
+                }
+                EstopJudgement::Open => still.push(e),
             }
         }
+        self.pending = still;
     }
 
     fn estop(&mut self, e: &EStop, log_time_ns: u64) {
@@ -273,23 +367,13 @@ impl Checker {
         }
         self.report.estops_engaged += 1;
         self.estopped = true;
-        // The arm states recorded before the e-stop message but stamped after it.
-        let later: Vec<u32> = self.recent.iter().filter(|(t, _)| *t > e.header.stamp_ns).map(|(_, m)| *m).collect();
-        match later.iter().take(2).position(|m| stopped_mode(*m)) {
-            Some(_) => {}
-            None if later.len() >= 2 => self.report.violation(Violation {
-                log_time_ns,
-                topic: "estop".into(),
-                seq: e.header.seq,
-                check: "e-stop honored within one cycle",
-                joint: 0,
-                value: 2.0,
-                limit: 1.0,
-            }),
-            None => {
-                self.pending.push(PendingEstop { stamp_ns: e.header.stamp_ns, seq: e.header.seq, log_time_ns, after: later.len() as u32 })
-            }
-        }
+        self.pending.push(PendingEstop {
+            stamp_ns: e.header.stamp_ns,
+            seq: e.header.seq,
+            log_time_ns,
+            states: self.recent.iter().copied().collect(),
+        });
+        self.judge_pending(false);
     }
 
     fn hw_joint_command(&mut self, c: &JointCommand, log_time_ns: u64, topic: &str) {
@@ -311,8 +395,9 @@ impl Checker {
                 found.push(v("hardware command position", j, q, if q < l.position_min[j] { l.position_min[j] } else { l.position_max[j] }));
             }
         }
+        // Consecutive commands are consecutive cycles of the control loop.
         if let Some(p) = self.last_hw.filter(|p| p.header.seq + 1 == c.header.seq) {
-            let dt_s = c.header.stamp_ns.saturating_sub(p.header.stamp_ns).max(self.period_ns) as f64 * 1e-9;
+            let dt_s = self.period_ns as f64 * 1e-9;
             for j in 0..7 {
                 let vel = (c.q[j] - p.q[j]) / dt_s;
                 if exceeds(vel.abs(), l.velocity[j] * (1.0 + EPS) + EPS) {
@@ -363,6 +448,12 @@ pub fn check_file(path: &Path, topics: &Topics, state_tolerance: f64, command_wi
     let mut c = Checker {
         limits: robot.limits().clone(),
         period_ns: (1e9 / config.arm_control.rate_hz) as u64,
+        // sim-hw's arm runs arm-control on its ticker; a Franka paces it, a ROS 2 arm's
+        // controller plays whole motions.
+        command_time: match config.hardware.arm {
+            crate::config::ArmBackend::Sim => CommandTime::Period,
+            _ => CommandTime::ControlTime,
+        },
         state_tolerance,
         command_window_ns: command_window_ms * 1_000_000,
         report: Report { file: path.to_owned(), robot: config.robot.model.name().into(), ..Report::default() },
@@ -412,6 +503,7 @@ pub fn check_file(path: &Path, topics: &Topics, state_tolerance: f64, command_wi
     if let Some(what) = problem {
         bail!("{}: a recorded message does not read: {what}", path.display());
     }
+    c.judge_pending(true);
     if let Err(d) = end {
         c.report.notes.push(format!(
             "the file ends at byte offset {} without its summary: checked up to there (a killed recorder's file; `condex record recover` completes it)",
@@ -460,7 +552,13 @@ fn print_report(r: &Report) {
         r.arm_states, r.velocity_pairs, r.acceleration_triples, r.arm_state_gaps
     );
     println!("  hardware joint commands: {}", r.hw_joint_commands);
-    println!("  e-stops: {} engaged, {} released", r.estops_engaged, r.estops_released);
+    println!(
+        "  e-stops: {} engaged ({} honored within one cycle, at most {:.1} ms after; {} not judged), {} released",
+        r.estops_engaged, r.estops_honored, r.estop_latency_ms_max, r.estops_unjudged, r.estops_released
+    );
+    if r.reset_breaks > 0 {
+        println!("  resets (the command moved to the arm, not checked as motion): {}", r.reset_breaks);
+    }
     println!("  grasp outcomes: {}", r.outcomes.len());
     println!("  injected faults recorded: {}", r.faults.len());
     for n in &r.notes {
@@ -495,6 +593,7 @@ mod tests {
         Checker {
             limits: Robot::panda().limits().clone(),
             period_ns: MS,
+            command_time: CommandTime::Period,
             state_tolerance: 0.0,
             command_window_ns: 50 * MS,
             report: Report::default(),
@@ -589,6 +688,32 @@ mod tests {
     }
 
     #[test]
+    fn a_reset_that_moves_the_command_to_the_arm_is_no_motion() {
+        let mut c = checker();
+        let q = home();
+        let mut elsewhere = q;
+        elsewhere[4] += 0.3;
+        c.arm_state(&state(0, q, elsewhere, [0.0; 7], ArmMode::Faulted), 0, "arm/state");
+        let mut reset = state(1, elsewhere, elsewhere, [0.0; 7], ArmMode::Idle);
+        reset.resets = 1;
+        c.arm_state(&reset, MS, "arm/state");
+        assert_eq!((c.report.violations, c.report.reset_breaks), (0, 1), "{:?}", c.report.first_violations);
+    }
+
+    #[test]
+    fn an_estop_among_states_the_recording_lacks_is_not_judged_and_one_at_the_end_is_said() {
+        let mut c = checker();
+        let q = home();
+        for k in [0, 1, 2, 5, 6] {
+            c.arm_state(&state(k, q, q, [0.0; 7], ArmMode::Idle), k * MS, "arm/state");
+        }
+        c.estop(&estop(3 * MS, true), 7 * MS);
+        c.estop(&estop(6 * MS + MS / 2 + 1, true), 7 * MS);
+        c.judge_pending(true);
+        assert_eq!((c.report.violations, c.report.estops_unjudged, c.report.estops_honored), (0, 2, 0), "{:?}", c.report.notes);
+    }
+
+    #[test]
     fn a_cycle_the_recording_lacks_is_not_bridged() {
         let mut c = checker();
         let q = home();
@@ -654,6 +779,10 @@ mod tests {
             }
             let honored = !c.report.by_check.contains_key("e-stop honored within one cycle");
             assert_eq!(honored, delay <= 2, "stopped {delay} states after, the e-stop recorded late: {recorded_late}");
+            assert_eq!(c.report.estops_honored, honored as u64);
+            if honored {
+                assert!((c.report.estop_latency_ms_max - (delay as f64 - 0.5)).abs() < 1e-9, "{}", c.report.estop_latency_ms_max);
+            }
             assert_eq!(c.report.estops_engaged, 1);
         }
     }

@@ -384,10 +384,29 @@ impl FaultsConfig {
             .collect()
     }
 
-    fn validate(&self, restart: &BTreeMap<NodeName, Restart>, arm: ArmBackend) -> Result<()> {
+    fn validate(&self, l: &LauncherConfig, arm: ArmBackend, recorded: &[String]) -> Result<()> {
+        let restart = &l.restart;
         if self.kinds.contains(&condex_msgs::FaultKind::Estop) && arm != ArmBackend::Sim {
             bail!(
                 "field `launcher.faults.kinds`: \"estop\" engages and releases the e-stop by itself, which is only for the simulated arm (`hardware.arm = \"sim\"`)"
+            );
+        }
+        if arm != ArmBackend::Sim
+            && let Some(i) = self.nodes.iter().position(|n| matches!(n, NodeName::ArmControl | NodeName::SimHw))
+        {
+            bail!(
+                "field `launcher.faults.nodes[{i}]`: faults to {} are only for the simulated arm (`hardware.arm = \"sim\"`): a real arm must not lose its controller on purpose",
+                self.nodes[i].as_str()
+            );
+        }
+        if !recorded.iter().any(|t| t == "faults") {
+            bail!("field `recorder.topics`: add \"faults\", so the recording says which faults were injected when (`launcher.faults`)");
+        }
+        if self.stall_ms[1] as f64 >= l.stall_timeout_s as f64 * 1000.0 / 2.0 {
+            bail!(
+                "field `launcher.faults.stall_ms[1]`: {} ms must be well under `launcher.stall_timeout_s` ({} s), or a stall would stop the cell",
+                self.stall_ms[1],
+                l.stall_timeout_s
             );
         }
         let [lo, hi] = self.interval_s;
@@ -397,7 +416,7 @@ impl FaultsConfig {
         range("launcher.faults.stall_ms[0]", lo as f64, 1.0, 60_000.0)?;
         range("launcher.faults.stall_ms[1]", hi as f64, lo as f64, 60_000.0)?;
         if self.kinds.is_empty() {
-            bail!("field `launcher.faults.kinds`: give at least one of \"kill\", \"stall\"");
+            bail!("field `launcher.faults.kinds`: give at least one of \"kill\", \"stall\", \"estop\"");
         }
         let node_faults = self.kinds.iter().any(|k| *k != condex_msgs::FaultKind::Estop);
         if node_faults && self.nodes.is_empty() {
@@ -708,7 +727,7 @@ impl CellConfig {
         range("launcher.stop_timeout_s", l.stop_timeout_s as f64, 1.0, 600.0)?;
         range("launcher.stall_timeout_s", l.stall_timeout_s as f64, 10.0, 86_400.0)?;
         if let Some(f) = &l.faults {
-            f.validate(&l.restart, self.hardware.arm)?;
+            f.validate(l, self.hardware.arm, &self.recorder.topics)?;
         }
         let r = &self.recorder;
         for (i, t) in r.topics.iter().enumerate() {
@@ -1174,12 +1193,24 @@ mod tests {
                 "[hardware]\narm = \"franka\"\n[hardware.franka]\nhost = \"127.0.0.1\"",
                 "the simulated arm",
             ),
+            (
+                "kinds = [\"stall\"]\nnodes = [\"arm-control\"]",
+                "[hardware]\narm = \"franka\"\n[hardware.franka]\nhost = \"127.0.0.1\"",
+                "a real arm must not lose its controller",
+            ),
+            ("kinds = [\"stall\"]\nnodes = [\"trajectory\"]", "[recorder]\ntopics = [\"arm_state\"]", "add \"faults\""),
         ] {
             let e = with(&format!("{base}\n{faults}"), extra).unwrap_err();
             assert!(e.contains(named), "{faults}: {e}");
         }
         let e = with("interval_s = [10.0, 5.0]\nstall_ms = [10, 100]\nkinds = [\"stall\"]\nnodes = [\"trajectory\"]", "").unwrap_err();
         assert!(e.contains("launcher.faults.interval_s[1]"), "{e}");
+        let e = with(
+            "interval_s = [5.0, 10.0]\nstall_ms = [10, 40000]\nkinds = [\"stall\"]\nnodes = [\"trajectory\"]",
+            "[launcher]\nstall_timeout_s = 60",
+        )
+        .unwrap_err();
+        assert!(e.contains("launcher.stall_timeout_s"), "{e}");
     }
 
     #[test]

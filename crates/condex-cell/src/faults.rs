@@ -36,6 +36,8 @@ pub struct FaultRecord {
 /// A stalled node to continue, or an e-stop to release, at `until`.
 struct Stall {
     kind: FaultKind,
+    /// The node's index among the launcher's children.
+    index: usize,
     pid: u32,
     node: &'static str,
     until: Instant,
@@ -52,6 +54,8 @@ pub struct FaultInjector {
     next_at: Instant,
     stall: Option<Stall>,
     pub injected: Vec<FaultRecord>,
+    /// Times the launcher reset arm-control after a fault that followed an injected one.
+    pub soak_resets: u64,
 }
 
 /// How long a fault's message has to reach the recorder before the fault acts (it polls every
@@ -74,17 +78,21 @@ impl FaultInjector {
             next_at,
             stall: None,
             injected: Vec::new(),
+            soak_resets: 0,
         })
     }
 
-    /// Ends a stall or an e-stop whose time is up, and injects the next fault when it is due
-    /// (a kill or a stall into a node that runs: `restarting` are the indices of nodes
-    /// waiting for their restart).
+    /// Ends a stall or an e-stop whose time is up, and injects the next fault when it is due.
+    /// No fault is injected while a node waits for its restart (`restarting`: their indices;
+    /// the launcher waits for a restarted node, and a stall would outlast its time). The draws
+    /// (the kind, the time, the node among those listed for the kind) do not depend on what
+    /// runs, so a seed gives the same faults in the same order: one due to a node that does not
+    /// run is skipped and said.
     pub fn step(&mut self, children: &mut [NodeChild], restarting: &[usize]) -> Result<()> {
         if self.stall.as_ref().is_some_and(|s| Instant::now() >= s.until) {
-            self.resume()?;
+            self.resume(children)?;
         }
-        if self.stall.is_some() || Instant::now() < self.next_at {
+        if self.stall.is_some() || !restarting.is_empty() || Instant::now() < self.next_at {
             return Ok(());
         }
         self.next_at = Instant::now() + interval(&mut self.rng, &self.config);
@@ -94,32 +102,32 @@ impl FaultInjector {
             FaultKind::Kill => 0,
             FaultKind::Stall | FaultKind::Estop => self.rng.random_range(lo..=hi),
         };
-        let (node, pid) = if kind == FaultKind::Estop {
-            match children.iter().find(|c| c.name == NodeName::ArmControl) {
-                Some(c) => (c.name.as_str(), c.child.id()),
-                None => return Ok(()),
-            }
-        } else {
-            // The candidates: listed, running, not waiting for a restart, and open to this
-            // kind. The bridge that stands in for a remote planner takes the planner's faults.
-            let mut candidates = Vec::new();
-            for (i, c) in children.iter_mut().enumerate() {
-                let listed = if c.name == NodeName::Bridge { NodeName::GraspPlanner } else { c.name };
-                if self.config.nodes.contains(&listed)
-                    && self.config.kinds_for(c.name, &self.restart).contains(&kind)
-                    && !restarting.contains(&i)
-                    && matches!(c.child.try_wait(), Ok(None))
-                {
-                    candidates.push(i);
+        let target = match kind {
+            FaultKind::Estop => NodeName::ArmControl,
+            _ => {
+                let listed: Vec<NodeName> =
+                    self.config.nodes.iter().copied().filter(|n| self.config.kinds_for(*n, &self.restart).contains(&kind)).collect();
+                if listed.is_empty() {
+                    return Ok(());
                 }
+                listed[self.rng.random_range(0..listed.len())]
             }
-            if candidates.is_empty() {
-                tracing::warn!("a {} is due, but no listed node that can take it runs: skipped", kind.name().to_lowercase());
-                return Ok(());
-            }
-            let c = &children[candidates[self.rng.random_range(0..candidates.len())]];
-            (c.name.as_str(), c.child.id())
         };
+        // The bridge that stands in for a remote planner takes the planner's faults.
+        let mut running = None;
+        for (i, c) in children.iter_mut().enumerate() {
+            if (c.name == target || (target == NodeName::GraspPlanner && c.name == NodeName::Bridge))
+                && matches!(c.child.try_wait(), Ok(None))
+            {
+                running = Some((i, &*c));
+                break;
+            }
+        }
+        let Some((index, c)) = running else {
+            tracing::warn!("a {} of {} is due, but it does not run: skipped", kind.name().to_lowercase(), target.as_str());
+            return Ok(());
+        };
+        let (node, pid) = (c.name.as_str(), c.child.id());
         let record =
             FaultRecord { number: self.injected.len() as u64 + 1, at_s: self.t0.elapsed().as_secs_f64(), node, pid, kind, stall_ms };
         self.announce(&record)?;
@@ -140,10 +148,16 @@ impl FaultInjector {
             }
         }
         if kind != FaultKind::Kill {
-            self.stall = Some(Stall { kind, pid, node, until: Instant::now() + Duration::from_millis(stall_ms) });
+            self.stall = Some(Stall { kind, index, pid, node, until: Instant::now() + Duration::from_millis(stall_ms) });
         }
         self.injected.push(record);
         Ok(())
+    }
+
+    /// The number of the newest fault injected within `window_s` before `now_s` (the
+    /// launcher's clock), if any.
+    pub fn within(&self, now_s: f64, window_s: f64) -> Option<u64> {
+        self.injected.last().filter(|f| now_s - f.at_s <= window_s + f.stall_ms as f64 * 1e-3).map(|f| f.number)
     }
 
     /// Logs, prints and publishes the fault, then gives the recorder time to write it down.
@@ -167,7 +181,7 @@ impl FaultInjector {
     }
 
     /// Continues the stalled node, or releases the injected e-stop, if any.
-    pub fn resume(&mut self) -> Result<()> {
+    pub fn resume(&mut self, children: &mut [NodeChild]) -> Result<()> {
         let Some(s) = self.stall.take() else { return Ok(()) };
         match s.kind {
             FaultKind::Estop => {
@@ -178,10 +192,16 @@ impl FaultInjector {
                 tracing::info!("injected e-stop released");
             }
             _ => {
-                // SAFETY: kill(2) on our own child; a child that died meanwhile is a zombie until
-                // the launcher reaps it, so the pid is still its own.
-                unsafe { libc::kill(s.pid as i32, libc::SIGCONT) };
-                tracing::info!(node = s.node, pid = s.pid, "stalled node continued");
+                // Only the same, unreaped child: a stalled node killed meanwhile (and reaped by
+                // the launcher) has given its pid back.
+                let same = children.get_mut(s.index).is_some_and(|c| c.child.id() == s.pid && matches!(c.child.try_wait(), Ok(None)));
+                if same {
+                    // SAFETY: kill(2) on our own child, alive and not reaped (checked above).
+                    unsafe { libc::kill(s.pid as i32, libc::SIGCONT) };
+                    tracing::info!(node = s.node, pid = s.pid, "stalled node continued");
+                } else {
+                    tracing::warn!(node = s.node, pid = s.pid, "the stalled node exited meanwhile: nothing to continue");
+                }
             }
         }
         Ok(())

@@ -336,8 +336,9 @@ pub struct Cell {
     children: Vec<NodeChild>,
     grasps: Vec<GraspRecord>,
     outcome_times_s: Vec<f64>,
-    /// Each grasp command seen: when (s since start) and its frame-to-command latency (ms).
-    commanded: BTreeMap<u64, Commanded>,
+    /// Each grasp command seen, in order, and whether its outcome came (a restarted planner
+    /// may use a grasp id again, so they are not keyed by it).
+    commanded: Vec<(Commanded, bool)>,
     /// The newest grasp command (a newer one replaces the motion of an older).
     last_command: Option<LastCommand>,
     /// `launcher.faults`: the faults it injects once the cell runs.
@@ -348,12 +349,19 @@ pub struct Cell {
     ipc_entries_before: u64,
 }
 
+/// How long a fault's effects last after it ends (a killed node's restart and readiness), s.
+const FAULT_AFTERMATH_S: f64 = 5.0;
+
+/// A fault of arm-control this soon after an injected fault (s) is the injected fault's doing.
+const SOAK_RESET_WINDOW_S: f64 = 15.0;
+
 /// How often the launcher samples its nodes' memory and descriptors.
 const RESOURCE_SAMPLE: Duration = Duration::from_secs(5);
 
 /// A grasp command the launcher saw.
 #[derive(Clone, Copy, Debug)]
 struct Commanded {
+    grasp_id: u64,
     object_id: u64,
     attempt: u32,
     /// Seconds since the start.
@@ -429,7 +437,7 @@ impl Cell {
             children: Vec::new(),
             grasps: Vec::new(),
             outcome_times_s: Vec::new(),
-            commanded: BTreeMap::new(),
+            commanded: Vec::new(),
             last_command: None,
             faults: None,
             resources: crate::resources::Sampler::new(&plan.run_dir.join("resources.csv")),
@@ -462,7 +470,10 @@ impl Cell {
         while let Some(c) = self.commands.receive()? {
             let latency = (c.frame_stamp_ns > 0).then(|| c.header.stamp_ns.saturating_sub(c.frame_stamp_ns) as f64 * 1e-6);
             let at_s = self.t0.elapsed().as_secs_f64();
-            self.commanded.insert(c.grasp_id, Commanded { object_id: c.object_id, attempt: c.attempt, at_s, frame_to_command_ms: latency });
+            self.commanded.push((
+                Commanded { grasp_id: c.grasp_id, object_id: c.object_id, attempt: c.attempt, at_s, frame_to_command_ms: latency },
+                false,
+            ));
             self.last_command = Some(LastCommand { grasp_id: c.grasp_id, at: Instant::now(), taken_up: false, done: false });
         }
         let mut progress = false;
@@ -474,7 +485,12 @@ impl Cell {
                 continue; // the history of an earlier run, or a grasp nobody planned
             }
             let now_s = self.t0.elapsed().as_secs_f64();
-            let (at, latency) = self.commanded.get(&o.grasp_id).map_or((None, None), |c| (Some(c.at_s), c.frame_to_command_ms));
+            // The newest command of this id without an outcome.
+            let command = self.commanded.iter_mut().rev().find(|(c, done)| c.grasp_id == o.grasp_id && !done);
+            let (at, latency) = command.map_or((None, None), |(c, done)| {
+                *done = true;
+                (Some(c.at_s), c.frame_to_command_ms)
+            });
             self.grasps.push(GraspRecord {
                 grasp_id: o.grasp_id,
                 object_id: o.object_id,
@@ -538,7 +554,32 @@ impl Cell {
             if let Some(s) = self.arm.latest()? {
                 let mode = ArmMode::from_code(s.mode);
                 if mode != last_mode && mode == Some(ArmMode::Faulted) {
-                    return Ok(StopReason::Failed("arm-control faulted (its log says why); the cell stopped with the arm at rest: check the cell, then start it again".into()));
+                    // A soak on the simulated arm stands in for the operator: a fault that follows
+                    // one it injected (a motion lost with an object in the hand) is reset.
+                    let injected = (plan.config.hardware.arm == crate::config::ArmBackend::Sim)
+                        .then(|| self.faults.as_ref().and_then(|f| f.within(self.t0.elapsed().as_secs_f64(), SOAK_RESET_WINDOW_S)))
+                        .flatten();
+                    match injected {
+                        Some(number) => {
+                            println!("  arm-control faulted after fault {number}: the soak resets it (the e-stop topic released)");
+                            tracing::warn!(
+                                fault = number,
+                                "arm-control faulted after an injected fault: releasing the e-stop topic to reset it"
+                            );
+                            self.estop.send_with(|m| {
+                                m.engaged = 0;
+                                m.reason = condex_msgs::Name::new("cell up: soak reset");
+                            })?;
+                            if let Some(f) = &mut self.faults {
+                                f.soak_resets += 1;
+                            }
+                        }
+                        None => {
+                            return Ok(StopReason::Failed(
+                                "arm-control faulted (its log says why); the cell stopped with the arm at rest: check the cell, then start it again".into(),
+                            ));
+                        }
+                    }
                 }
                 last_mode = mode;
             }
@@ -643,8 +684,10 @@ impl Cell {
         );
         let stop_timeout = Duration::from_secs(l.stop_timeout_s);
         // A stalled node is continued first: it could neither finish nor stop.
-        if let Some(f) = &mut self.faults {
-            f.resume()?;
+        if let Some(f) = &mut self.faults
+            && let Err(e) = f.resume(&mut self.children)
+        {
+            tracing::warn!("ending the injected fault: {e:#}");
         }
         // No new grasps: the planner (or the bridge that brings a remote planner's) goes first.
         if let Some(c) = self.children.iter_mut().find(|c| matches!(c.name, NodeName::GraspPlanner | NodeName::Bridge)) {
@@ -680,6 +723,7 @@ impl Cell {
             "stop": format!("{reason:?}"),
             "recordings": recordings,
             "faults": self.faults.as_ref().map(|f| f.injected.clone()).unwrap_or_default(),
+            "soak_resets": self.faults.as_ref().map_or(0, |f| f.soak_resets),
             "abandoned": abandoned,
             "resources": resources,
             "ipc_entries": {
@@ -714,7 +758,7 @@ impl Cell {
         println!("iceoryx2 entries on this machine: {} before the start, {ipc_entries_after} after the stop", self.ipc_entries_before);
         plot(&plan.run_dir, &self.resources.series());
         if let Some(f) = &self.faults {
-            println!("faults injected: {}", f.injected.len());
+            println!("faults injected: {} (arm-control reset after them: {})", f.injected.len(), f.soak_resets);
         }
         for r in &recordings {
             println!("recording: {} (`condex record info {}`; open it in Foxglove)", r.display(), r.display());
@@ -728,29 +772,30 @@ impl Cell {
 
 impl Cell {
     /// The grasps of this run that were commanded and have no outcome, each with what stopped
-    /// it as far as the launcher knows: the faults it injected while the grasp was the newest.
+    /// it as far as the launcher knows: the faults injected while it was the newest grasp, or
+    /// shortly before it (a node killed just before a command is still restarting when it
+    /// comes).
     fn abandoned(&self) -> Vec<Abandoned> {
-        let done: std::collections::BTreeSet<u64> = self.grasps.iter().map(|g| g.grasp_id).collect();
-        let times: Vec<f64> = self.commanded.values().map(|c| c.at_s).collect();
+        let times: Vec<f64> = self.commanded.iter().map(|(c, _)| c.at_s).collect();
         self.commanded
             .iter()
             .enumerate()
-            .filter(|(_, (id, c))| !done.contains(id) && c.object_id != 0)
-            .map(|(i, (&grasp_id, c))| {
+            .filter(|(_, (c, done))| !done && c.object_id != 0)
+            .map(|(i, (c, _))| {
                 let until = times.get(i + 1).copied().unwrap_or(f64::INFINITY);
                 let faults: Vec<String> = self
                     .faults
                     .iter()
                     .flat_map(|f| &f.injected)
-                    .filter(|f| f.at_s >= c.at_s && f.at_s < until)
+                    .filter(|f| f.at_s + f.stall_ms as f64 * 1e-3 + FAULT_AFTERMATH_S >= c.at_s && f.at_s < until)
                     .map(|f| {
-                        format!(
-                            "fault {} ({} of {}, {:.1} s after the command)",
-                            f.number,
-                            f.kind.name().to_lowercase(),
-                            f.node,
-                            f.at_s - c.at_s
-                        )
+                        let when = f.at_s - c.at_s;
+                        let when = if when >= 0.0 {
+                            format!("{when:.1} s after the command")
+                        } else {
+                            format!("{:.1} s before the command", -when)
+                        };
+                        format!("fault {} ({} of {}, {when})", f.number, f.kind.name().to_lowercase(), f.node)
                     })
                     .collect();
                 let reason = match (faults.is_empty(), until.is_finite()) {
@@ -758,7 +803,7 @@ impl Cell {
                     (true, true) => "no outcome, and no fault injected: the planner planned again (see its log)".into(),
                     (true, false) => "the cell stopped before its outcome".into(),
                 };
-                Abandoned { grasp_id, object_id: c.object_id, attempt: c.attempt, commanded_at_s: c.at_s, reason }
+                Abandoned { grasp_id: c.grasp_id, object_id: c.object_id, attempt: c.attempt, commanded_at_s: c.at_s, reason }
             })
             .collect()
     }

@@ -8,9 +8,11 @@
 //! Safety behaviour (unit-tested without processes):
 //! - Setpoints stop while moving (the chunk ran out without being the motion's last, or none
 //!   arrived for `setpoint_timeout_ms`: the trajectory died or stalled): a controlled stop
-//!   within the limits, then `Idle` where the arm stopped, counted as a reset (the lost motion
-//!   is void, and the next one starts from there). Nothing is wrong with the arm, so nothing
-//!   needs resetting by hand, as with a trajectory controller whose client went away.
+//!   within the limits. Before the fingers close (to the pregrasp, the approach, home), it ends
+//!   `Idle` where the arm stopped, counted as a reset (the lost motion is void, the next one
+//!   starts from there), as with a trajectory controller whose client went away. From the
+//!   close on an object may be in the hand, which the next motion would open wherever the arm
+//!   stopped: it ends `Faulted`, until a reset.
 //! - E-stop engaged: braking starts in the same cycle; `EStopped` until released. Releasing
 //!   the e-stop (an `EStop` with `engaged = 0`) also resets a fault once the arm is at rest.
 //! - Setpoints arriving while stopping, faulted or e-stopped are ignored (counted).
@@ -411,7 +413,11 @@ impl ArmController {
                 elapsed as f64 / 1e6,
                 count as u64 * dt / 1_000_000
             );
-            self.after_stop = ArmMode::Idle;
+            // Before the fingers close nothing is in the hand: the next motion may start where
+            // the arm stops. From the close on, an object may be in it, and the next motion
+            // would open the hand wherever the arm stopped: that waits for a person (a reset).
+            let hand_empty = matches!(self.phase, Phase::None | Phase::ToPregrasp | Phase::Approach | Phase::Home);
+            self.after_stop = if hand_empty { ArmMode::Idle } else { ArmMode::Faulted };
             self.enter(ArmMode::Stopping);
             return self.brake();
         }
@@ -526,8 +532,9 @@ mod tests {
         assert_eq!(c.commands_clamped, 0);
     }
 
-    /// Joint 1 moving at 0.5 rad/s for 100 ms, then the chunks stop coming; returns the time.
-    fn moving_then_silent(c: &mut ArmController, home: Joints) -> u64 {
+    /// Joint 1 moving at 0.5 rad/s for 100 ms in `phase`, then the chunks stop coming; returns
+    /// the time.
+    fn moving_then_silent_in(c: &mut ArmController, home: Joints, phase: Phase) -> u64 {
         let v = 0.5e-3;
         let mut t = 0;
         for n in 0..10 {
@@ -542,7 +549,7 @@ mod tests {
                     },
                     30,
                     false,
-                    Phase::ToPregrasp,
+                    phase,
                 ),
                 t,
             );
@@ -553,6 +560,25 @@ mod tests {
         }
         assert_eq!(c.mode(), ArmMode::Moving);
         t
+    }
+
+    fn moving_then_silent(c: &mut ArmController, home: Joints) -> u64 {
+        moving_then_silent_in(c, home, Phase::ToPregrasp)
+    }
+
+    #[test]
+    fn setpoints_that_stop_once_the_hand_may_hold_an_object_end_faulted() {
+        for phase in [Phase::Close, Phase::Lift, Phase::Place, Phase::Open] {
+            let (_, mut c, home) = setup();
+            let mut t = moving_then_silent_in(&mut c, home, phase);
+            while matches!(c.mode(), ArmMode::Moving | ArmMode::Stopping) {
+                c.cycle(t);
+                t += MS;
+                assert!(t < 5_000 * MS);
+            }
+            assert_eq!(c.mode(), ArmMode::Faulted, "a stop in {phase:?}");
+            assert_eq!(c.resets, 0);
+        }
     }
 
     #[test]

@@ -36,6 +36,8 @@ pub struct SimHardware {
     /// own time (a stalled simulator catching up takes the newest command and moves as far as
     /// the commands did, over as long as they did).
     last_command: Option<(u64, u64)>,
+    /// The controller's period: each command is one of its cycles.
+    command_period_s: f64,
     last_command_ns: Option<u64>,
     hold_after_ns: u64,
     /// Commands the arm refused to follow past its position limits.
@@ -60,6 +62,7 @@ impl SimHardware {
             q: q0,
             dq: [0.0; 7],
             last_command: None,
+            command_period_s: dt_s,
             last_command_ns: None,
             hold_after_ns: hold_after_ms * 1_000_000,
             limit_clamps: 0,
@@ -105,21 +108,26 @@ impl SimHardware {
         });
     }
 
+    /// The period of the controller that sends the commands (default: this simulator's).
+    pub fn set_command_period_s(&mut self, period_s: f64) {
+        self.command_period_s = period_s;
+    }
+
     /// One 1 kHz cycle at time `now_ns`, with the newest joint command if one arrived.
     ///
-    /// The joint velocity it reports is the motion over the time the commands took for it:
-    /// the cycles of the controller between the commands (their sequence numbers, one period
-    /// each) or the time between their stamps, whichever is longer. A command is one cycle of
-    /// the controller whatever the wall clock did, so two commands sent 1.9 ms apart after a
-    /// late cycle are 2 ms of motion.
+    /// The joint velocity it reports is the motion over the controller's cycles between the
+    /// commands it took (their sequence numbers, one controller period each): the arm follows
+    /// each command in the controller's time, as a robot takes one command a tick of its own
+    /// clock, whatever the wall clock did between the sends. So a command that jumps is seen
+    /// as the speed it asks for, and a simulator catching up after a stall (taking the newest
+    /// of several commands) reports the speed the commands had.
     pub fn step(&mut self, now_ns: u64, command: Option<&SimCommand>) {
         let previous = self.q;
         let mut elapsed_s = self.dt_s;
         match command {
             Some(SimCommand { q: q_cmd, stamp_ns, seq }) if q_cmd.iter().all(|v| v.is_finite()) => {
-                if let Some((last_stamp_ns, last_seq)) = self.last_command {
-                    let cycles = seq.saturating_sub(last_seq).max(1) as f64 * self.dt_s;
-                    elapsed_s = cycles.max(stamp_ns.saturating_sub(last_stamp_ns) as f64 * 1e-9);
+                if let Some((_, last_seq)) = self.last_command {
+                    elapsed_s = seq.saturating_sub(last_seq).max(1) as f64 * self.command_period_s;
                 }
                 self.last_command = Some((*stamp_ns, *seq));
                 let limits = self.robot.limits();
@@ -220,17 +228,18 @@ mod tests {
         assert!((hw.joints().1[0] - 0.5).abs() < 1e-9, "after a stall: {} rad/s", hw.joints().1[0]);
         t += 6_000_000;
         // Two commands in one step, sent 1.9 ms apart (the controller ran late, then on
-        // time): two cycles of motion over two periods, not over 1.9 ms.
+        // time): two cycles of motion over two periods.
         q[0] += 0.001;
         seq += 2;
         hw.step(t + 1_000_000, cmd(q, t + 1_900_000, seq).as_ref());
         assert!((hw.joints().1[0] - 0.5).abs() < 1e-9, "{} rad/s", hw.joints().1[0]);
         let previous_stamp = t + 1_900_000;
-        // A late command (sent 3 ms after the one before): the motion over those 3 ms.
-        q[0] += 0.0006;
+        // A command that jumps (3 mrad in one cycle, sent 3 ms after the one before): the
+        // speed it asks for, 3 rad/s, not the 1 rad/s of its wall-clock time.
+        q[0] += 0.003;
         seq += 1;
         hw.step(t + 2_000_000, cmd(q, previous_stamp + 3_000_000, seq).as_ref());
-        assert!((hw.joints().1[0] - 0.2).abs() < 1e-9, "{} rad/s", hw.joints().1[0]);
+        assert!((hw.joints().1[0] - 3.0).abs() < 1e-9, "{} rad/s", hw.joints().1[0]);
         for _ in 0..50 {
             t += 1_000_000;
             hw.step(t, None);

@@ -562,7 +562,8 @@ pub struct NewObject {
 }
 
 /// A fault the launcher injected into one of its nodes (`launcher.faults`: a soak or a test),
-/// published just before it acts, so the recording says what happened when.
+/// published just before it acts: the header's stamp is when. A restarted recorder records the
+/// recent ones again (at its own receive time; `number` tells them apart).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend, Serialize, Deserialize)]
 pub struct FaultInjected {

@@ -71,8 +71,10 @@ impl Node for BridgeNode {
                     continue;
                 }
                 match self.waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Stop, Duration::from_micros(500)) {
-                    // Only SIGINT/SIGTERM stop (another signal's interruption, as a stop and continue, goes on).
                     Ok(WaitSetRunResult::TerminationRequest) => return Ok(Flow::Stop),
+                    // SIGINT/SIGTERM interrupt the wait (taken now), and so does another signal (a
+                    // stop and continue), after which the node goes on.
+                    Ok(WaitSetRunResult::Interrupt) if ctx.bus.termination_requested() => return Ok(Flow::Stop),
                     Ok(_) => {}
                     Err(e) => anyhow::bail!("waiting for the bridge's topics: {e:?}"),
                 }

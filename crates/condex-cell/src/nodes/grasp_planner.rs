@@ -182,8 +182,8 @@ impl Node for GraspPlanner {
 
     /// Waits (at most 50 ms) for a frame or an outcome, then takes the outcomes and, with
     /// the arm at rest and the object settled, plans on the newest frame.
-    fn step(&mut self, _ctx: &NodeContext, _tick: Tick, _telemetry: &mut Telemetry) -> Result<Flow> {
-        if self.wait()? {
+    fn step(&mut self, ctx: &NodeContext, _tick: Tick, _telemetry: &mut Telemetry) -> Result<Flow> {
+        if self.wait(&ctx.bus)? {
             return Ok(Flow::Stop);
         }
         let now = now_ns();
@@ -300,15 +300,16 @@ impl GraspPlanner {
     }
 
     /// Waits for a frame, an outcome or 50 ms; true on SIGINT/SIGTERM.
-    fn wait(&self) -> Result<bool> {
+    fn wait(&self, bus: &condex_bus::Bus) -> Result<bool> {
         let attach = |e| anyhow::anyhow!("waiting for frames: {e:?}");
         let _frames = self.waitset.attach_notification(self.frames.listener()).map_err(attach)?;
         let _outcomes = self.waitset.attach_notification(self.outcomes.listener()).map_err(attach)?;
         let _tick = self.waitset.attach_interval(Duration::from_millis(50)).map_err(attach)?;
         let stop = match self.waitset.wait_and_process_once(|_| CallbackProgression::Continue) {
-            // Only SIGINT/SIGTERM stop: a wait interrupted by another signal (the process was
-            // stopped and continued) goes on.
             Ok(iceoryx2::waitset::WaitSetRunResult::TerminationRequest) => true,
+            // An interrupted wait: SIGINT/SIGTERM (taken now, before another step plans), or
+            // another signal (the process was stopped and continued), after which it goes on.
+            Ok(iceoryx2::waitset::WaitSetRunResult::Interrupt) => bus.termination_requested(),
             Ok(_) => false,
             Err(e) => bail!("waiting for frames: {e:?}"),
         };

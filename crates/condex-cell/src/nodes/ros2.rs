@@ -371,15 +371,17 @@ impl Node for Ros2Node {
     }
 
     /// Sends for up to 100 ms, woken by any of its bus topics.
-    fn step(&mut self, _ctx: &NodeContext, tick: Tick, _telemetry: &mut Telemetry) -> Result<Flow> {
+    fn step(&mut self, ctx: &NodeContext, tick: Tick, _telemetry: &mut Telemetry) -> Result<Flow> {
         let guards = self.listeners.iter().map(|l| self.waitset.attach_notification(l)).collect::<Result<Vec<_>, _>>();
         let _guards = guards.map_err(|e| anyhow::anyhow!("attaching the ros2 node's topics to a WaitSet: {e:?}"))?;
         let until = tick.deadline_ns + 100_000_000;
         while now_ns() < until {
             if !self.sender.poll()? {
                 match self.waitset.wait_and_process_once_with_timeout(|_| CallbackProgression::Stop, Duration::from_millis(5)) {
-                    // Only SIGINT/SIGTERM stop (another signal's interruption, as a stop and continue, goes on).
                     Ok(WaitSetRunResult::TerminationRequest) => return Ok(Flow::Stop),
+                    // SIGINT/SIGTERM interrupt the wait (taken now), and so does another signal (a
+                    // stop and continue), after which the node goes on.
+                    Ok(WaitSetRunResult::Interrupt) if ctx.bus.termination_requested() => return Ok(Flow::Stop),
                     Ok(_) => {}
                     Err(e) => anyhow::bail!("waiting for the ros2 node's topics: {e:?}"),
                 }

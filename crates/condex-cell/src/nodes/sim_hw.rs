@@ -127,6 +127,7 @@ impl Node for SimHw {
         let home = robot.home();
         let dt_s = 1.0 / cfg.rate_hz;
         let mut hw = SimHardware::new(&sim, robot, ctx.config.world_from_base(), home, dt_s, cfg.hold_after_ms);
+        hw.set_command_period_s(1.0 / ctx.config.arm_control.rate_hz);
         let object = configured_object(&cfg, &sim, 0)?;
         let placement = Collector::placement(&object);
         hw.set_object(&object, &placement);
