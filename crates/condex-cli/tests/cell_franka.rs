@@ -296,9 +296,11 @@ fn interrupt_a_pick(tag: &str, stopped_mode: ArmMode, interrupt: impl FnOnce(&mu
 #[test]
 fn killing_trajectory_mid_motion_on_the_simulated_fr3_is_a_controlled_stop_with_no_reflex() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let Some(cell) = interrupt_a_pick("kill-traj", ArmMode::Faulted, |cell| cell.nodes[1].kill9()) else { return };
+    // On the way to the pregrasp (the hand empty), a lost motion ends idle where the arm
+    // stopped, with no reset by hand.
+    let Some(cell) = interrupt_a_pick("kill-traj", ArmMode::Idle, |cell| cell.nodes[1].kill9()) else { return };
     let logs = cell.logs();
-    assert!(logs.contains("setpoints stopped while moving"), "{logs}");
+    assert!(logs.contains("setpoints stopped while moving") && logs.contains("the lost motion is void"), "{logs}");
 }
 
 #[test]
