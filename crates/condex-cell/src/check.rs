@@ -228,13 +228,11 @@ impl Checker {
         };
         let mut found = Vec::new();
         for j in 0..7 {
-            let qc = s.q_commanded[j];
-            if outside(qc, l.position_min[j], l.position_max[j]) {
-                found.push(v("commanded position", j, qc, if qc < l.position_min[j] { l.position_min[j] } else { l.position_max[j] }));
+            if let Some(bound) = breached_bound(s.q_commanded[j], l.position_min[j], l.position_max[j]) {
+                found.push(v("commanded position", j, s.q_commanded[j], bound));
             }
-            let q = s.q[j];
-            if outside(q, l.position_min[j], l.position_max[j]) {
-                found.push(v("measured position", j, q, if q < l.position_min[j] { l.position_min[j] } else { l.position_max[j] }));
+            if let Some(bound) = breached_bound(s.q[j], l.position_min[j], l.position_max[j]) {
+                found.push(v("measured position", j, s.q[j], bound));
             }
             let vmax = l.velocity[j] * (1.0 + self.state_tolerance);
             if exceeds(s.dq[j].abs(), vmax + EPS) {
@@ -390,9 +388,8 @@ impl Checker {
             limit,
         };
         for j in 0..7 {
-            let q = c.q[j];
-            if outside(q, l.position_min[j], l.position_max[j]) {
-                found.push(v("hardware command position", j, q, if q < l.position_min[j] { l.position_min[j] } else { l.position_max[j] }));
+            if let Some(bound) = breached_bound(c.q[j], l.position_min[j], l.position_max[j]) {
+                found.push(v("hardware command position", j, c.q[j], bound));
             }
         }
         // Consecutive commands are consecutive cycles of the control loop.
@@ -417,9 +414,16 @@ fn exceeds(value: f64, bound: f64) -> bool {
     !matches!(value.partial_cmp(&bound), Some(std::cmp::Ordering::Less | std::cmp::Ordering::Equal))
 }
 
-/// `q` outside `[lo, hi]` (by more than the arithmetic's tolerance), or NaN.
-fn outside(q: f64, lo: f64, hi: f64) -> bool {
-    exceeds(lo - EPS, q) || exceeds(q, hi + EPS)
+/// The bound of `[lo, hi]` that `q` is outside of (by more than the arithmetic's tolerance;
+/// a NaN breaches the upper one), if any.
+fn breached_bound(q: f64, lo: f64, hi: f64) -> Option<f64> {
+    if exceeds(lo - EPS, q) && q < lo {
+        Some(lo)
+    } else if exceeds(lo - EPS, q) || exceeds(q, hi + EPS) {
+        Some(hi)
+    } else {
+        None
+    }
 }
 
 fn stopped_mode(mode: u32) -> bool {
