@@ -207,16 +207,25 @@ fn plot_resources(run_dir: &std::path::Path, series: &[(String, condex_eval::plo
     }
 }
 
-fn main() {
-    keep_large_allocations();
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| condex_cell::process::DEFAULT_LOG_FILTER.into()),
-        )
+/// The log on stderr, filtered by `RUST_LOG` (default [`DEFAULT_LOG_FILTER`]), and beside it the
+/// access control's refusals said with the peer's identity, whatever the filter hides of zenoh.
+///
+/// [`DEFAULT_LOG_FILTER`]: condex_cell::process::DEFAULT_LOG_FILTER
+fn init_log() {
+    use tracing_subscriber::prelude::*;
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| condex_cell::process::DEFAULT_LOG_FILTER.into());
+    let log = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_thread_names(true)
-        .init();
+        .with_filter(filter);
+    let refusals = condex_link::refusals::AccessRefusals::new().with_filter(condex_link::refusals::AccessRefusals::filter());
+    tracing_subscriber::registry().with(log).with(refusals).init();
+}
+
+fn main() {
+    keep_large_allocations();
+    init_log();
     // iceoryx2 prints its own warnings to stderr; ours go through tracing.
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let cli = Cli::parse();

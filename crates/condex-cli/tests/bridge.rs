@@ -163,6 +163,14 @@ fn telemetry_goes_out_and_only_authenticated_commands_come_in() {
         std::thread::sleep(Duration::from_millis(50));
     }
     assert!(commands.receive().unwrap().is_none(), "a peer off the `from` list commanded the cell\n{}", log_text());
+    // Each refusal is logged with the peer's identity (its user name), a flood in part.
+    let refused = format!("access control refused an incoming put on `{key}` from peer {}", viewer.zid());
+    let refusal_lines = wait_for("the access control's refusals in the bridge's log", Duration::from_secs(10), || {
+        let lines: Vec<String> = log_text().lines().filter(|l| l.contains(&refused)).map(str::to_owned).collect();
+        (lines.len() >= 5).then_some(lines)
+    });
+    assert!(refusal_lines.iter().all(|l| l.contains("Username(viewer)") && l.contains("WARN")), "{refusal_lines:#?}");
+    assert!(refusal_lines.len() <= 7 && refusal_lines.iter().any(|l| l.ends_with("16 refused so far")), "{refusal_lines:#?}");
     // Nor on a wildcard key that matches the command topic's (the access control's rules
     // name the exact key; the bridge takes only the exact key in).
     for wildcard in [format!("condex/{cell_id}/**"), format!("condex/{cell_id}/grasp/*"), "**".to_string()] {
@@ -306,6 +314,11 @@ fn with_tls_only_a_peer_with_a_certificate_of_the_labs_ca_gets_telemetry() {
         std::thread::sleep(Duration::from_millis(50));
     }
     assert!(commands.receive().unwrap().is_none(), "a certificate off the `from` list commanded the cell\n{}", log_text());
+    // The refusal names the certificate's common name.
+    let refused = format!("access control refused an incoming put on `{key}` from peer {}", viewer.zid());
+    wait_for("the access control's refusal in the bridge's log", Duration::from_secs(10), || {
+        log_text().lines().any(|l| l.contains(&refused) && l.contains("CertCommonName(viewer)")).then_some(())
+    });
     let got = wait_for("the listed certificate's command", Duration::from_secs(30), || {
         planner.put(&key, wire::encode(&*command(77))).wait().unwrap();
         std::thread::sleep(Duration::from_millis(100));

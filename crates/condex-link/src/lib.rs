@@ -10,6 +10,10 @@
 //!   learned locators too ([`tls_only`]); without, only `tcp/`. Nothing may follow HOST:PORT.
 //! - [`MAX_MESSAGE_BYTES`]: zenoh reassembles fragmented messages up to 1 GiB by default; the
 //!   links cap it at what their largest message needs.
+//! - [`refusals::AccessRefusals`]: the puts zenoh's access control refuses, logged as warnings
+//!   with the peer's identity (zenoh says them only at its trace level).
+
+pub mod refusals;
 
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
