@@ -759,7 +759,12 @@ impl CellConfig {
         range("arm_control.spin_us", a.spin_us as f64, 0.0, 1000.0)?;
         range("arm_control.realtime_priority", a.realtime_priority as f64, 0.0, 99.0)?;
         range("arm_control.setpoint_timeout_ms", a.setpoint_timeout_ms as f64, 2.0, 500.0)?;
-        range("arm_control.hardware_timeout_ms", a.hardware_timeout_ms as f64, 2.0, 5000.0)?;
+        if let Some(ms) = a.hardware_timeout_ms {
+            range("arm_control.hardware_timeout_ms", ms as f64, 2.0, 5000.0)?;
+        }
+        if let Some(ms) = a.max_late_ms {
+            range("arm_control.max_late_ms", ms as f64, 1.0, 5000.0)?;
+        }
         range("arm_control.min_grasp_width_m", a.min_grasp_width_m, 0.0, 0.05)?;
         range("arm_control.max_in_hand_rotation_deg", a.max_in_hand_rotation_deg, 0.0, 180.0)?;
         range("arm_control.max_gripper_force_n", a.max_gripper_force_n, 1.0, 70.0)?;

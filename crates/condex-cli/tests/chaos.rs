@@ -85,7 +85,7 @@ fn recordings(s: &Value) -> Vec<PathBuf> {
 fn a_short_soak_under_kills_stalls_and_estops_keeps_every_limit_and_loses_nothing() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let config = format!(
-        "inherit = {:?}\n\n[launcher.faults]\nseed = 11\ninterval_s = [5.0, 10.0]\nkinds = [\"kill\", \"stall\", \"estop\"]\nstall_ms = [50, 1500]\nnodes = [\"recorder\", \"trajectory\", \"camera-ingest\", \"grasp-planner\"]\n",
+        "inherit = {:?}\n\n[launcher.faults]\nseed = 11\ninterval_s = [5.0, 10.0]\nkinds = [\"kill\", \"stall\", \"estop\"]\nstall_ms = [50, 1500]\nnodes = [\"recorder\", \"trajectory\", \"camera-ingest\", \"grasp-planner\", \"arm-control\"]\n",
         common::repo("config/cell-soak.toml").display().to_string()
     );
     let objects = 20;
@@ -144,6 +144,14 @@ fn a_short_soak_under_kills_stalls_and_estops_keeps_every_limit_and_loses_nothin
         assert!(s["resources"][node]["samples"].as_u64().unwrap() > 10, "{node}: {}", s["resources"]);
     }
     assert!(run_dir.join("resources.png").is_file() && run_dir.join("resources.csv").is_file());
+    // A stall of arm-control past the simulated arm's 250 ms deadline in a motion stops the
+    // arm and faults it (the soak resets it); the run above finished, so each was reset.
+    let arm_log = std::fs::read_to_string(run_dir.join("arm-control.log")).unwrap();
+    let deadline_faults = arm_log.matches("after its deadline (at most").count();
+    let arm_stalls: Vec<u64> =
+        faults.iter().filter(|f| f["kind"] == "stall" && f["node"] == "arm-control").map(|f| f["stall_ms"].as_u64().unwrap()).collect();
+    println!("arm-control stalls {arm_stalls:?}, deadline faults {deadline_faults}, soak resets {}", s["soak_resets"]);
+    assert!(deadline_faults as u64 <= s["soak_resets"].as_u64().unwrap(), "{text}");
 }
 
 /// A busy process per core, at normal priority, until dropped.
@@ -167,26 +175,39 @@ impl Drop for Stress {
 #[test]
 fn under_cpu_starvation_the_loop_goes_on_or_stops_the_arm_and_never_breaks_a_limit() {
     let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    // The 1 kHz loops at normal priority: they compete with the load like any process.
+    // The 1 kHz loops at normal priority: they compete with the load like any process. The
+    // loop keeps a real position-streamed arm's deadline (a Franka's: 20 ms), not the
+    // simulated arm's lenient one.
     let config = format!(
-        "inherit = {:?}\n\n[arm_control]\nrealtime_priority = 0\n\n[sim_hw]\nrealtime_priority = 0\n",
+        "inherit = {:?}\n\n[arm_control]\nrealtime_priority = 0\nmax_late_ms = 20\n\n[sim_hw]\nrealtime_priority = 0\n",
         common::repo("config/cell.toml").display().to_string()
     );
     let stress = Stress::start(std::thread::available_parallelism().map_or(2, |n| n.get()));
     let (ok, text, run_dir) = cell_up("starved", &config, 2, Duration::from_secs(900));
     drop(stress);
     let s = summary(&run_dir);
+    let arm_log = std::fs::read_to_string(run_dir.join("arm-control.log")).unwrap();
     if !ok {
-        // The only acceptable failure: arm-control stopped the arm and faulted.
+        // The only acceptable failure: arm-control stopped the arm and faulted, because a cycle
+        // ran past its deadline or the simulated arm's state went stale.
         assert!(text.contains("arm-control faulted"), "cell up failed otherwise under load\n{text}");
+        assert!(
+            arm_log.contains("after its deadline") || arm_log.contains("stopped reporting joint state"),
+            "faulted for another reason\n{arm_log}"
+        );
     } else {
         assert_eq!(s["summary"]["objects"], 2, "{text}");
     }
     let (checked, reports, check_text) = record_check(&recordings(&s));
     assert!(checked, "limit violations under load\n{check_text}");
     assert!(reports[0]["arm_states"].as_u64().unwrap() > 1000, "{check_text}");
-    let arm_log = std::fs::read_to_string(run_dir.join("arm-control.log")).unwrap();
-    let missed: u64 =
-        arm_log.lines().filter_map(|l| l.split(" overruns").next()?.rsplit(", ").next()?.parse().ok()).next_back().unwrap_or(0);
-    println!("under load: cell up {}, arm-control overruns {missed}", if ok { "finished" } else { "faulted" });
+    let count = |what: &str| -> u64 {
+        arm_log.lines().filter_map(|l| l.split(what).next()?.rsplit(", ").next()?.parse().ok()).next_back().unwrap_or(0)
+    };
+    println!(
+        "under load: cell up {}, arm-control overruns {}, cycles past the 20 ms deadline {}",
+        if ok { "finished" } else { "faulted" },
+        count(" overruns"),
+        count(" cycles past the deadline")
+    );
 }

@@ -5,7 +5,8 @@
 //! `arm-control` node: the bus).
 //!
 //! Each cycle: read the arm (a reading far from every recent command is a tracking fault;
-//! none for `hardware_timeout_ms` of the loop's own running time is a fault), apply the
+//! none for the backend's state timeout, of the loop's own running time, is a fault; a cycle
+//! later than the backend's deadline while the arm moves brakes it and faults), apply the
 //! e-stop messages, the grasp commands and the newest setpoint chunk, run the controller,
 //! command the arm (only while it is followed), pass the gripper command on (clamped to the
 //! hand's limits; only while idle or moving), read the gripper, and, on the cycle a grasp's
@@ -13,7 +14,7 @@
 
 use crate::controller::{ArmController, CycleOutput, StallClock};
 use crate::device_clock::DeviceClock;
-use condex_hw::{Arm, Gripper, GripperReading, GripperSetpoint, HwError, JointReading};
+use condex_hw::{Arm, Deadlines, Gripper, GripperReading, GripperSetpoint, HwError, JointReading};
 use condex_motion::{MotionError, Robot};
 use condex_msgs::{ArmMode, GraspCommand, JointSetpoints, now_ns};
 use nalgebra::Isometry3;
@@ -27,7 +28,13 @@ pub struct ArmControlConfig {
     pub spin_us: u64,
     pub realtime_priority: i32,
     pub setpoint_timeout_ms: u64,
-    pub hardware_timeout_ms: u64,
+    /// Overrides the backend's state timeout ([`Deadlines::state_timeout_ms`]); absent: the
+    /// backend's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hardware_timeout_ms: Option<u64>,
+    /// Overrides the backend's deadline ([`Deadlines::max_late_ms`]); absent: the backend's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_late_ms: Option<u64>,
     pub min_grasp_width_m: f64,
     /// Absent in configs (and recordings) from before the check: off.
     #[serde(default = "rotation_check_off")]
@@ -37,6 +44,16 @@ pub struct ArmControlConfig {
 
 fn rotation_check_off() -> f64 {
     180.0
+}
+
+impl ArmControlConfig {
+    /// The backend's deadlines with this config's overrides.
+    pub fn deadlines(&self, backend: Deadlines) -> Deadlines {
+        Deadlines {
+            state_timeout_ms: self.hardware_timeout_ms.unwrap_or(backend.state_timeout_ms),
+            max_late_ms: self.max_late_ms.unwrap_or(backend.max_late_ms),
+        }
+    }
 }
 
 /// The most missed device ticks a cycle steps through (a robot stops itself after a few).
@@ -178,6 +195,7 @@ pub struct ArmLoop<A: Arm, G: Gripper> {
     config: ArmControlConfig,
     max_opening_m: f64,
     controller: ArmController,
+    deadlines: Deadlines,
     /// This loop's own stalls: the hardware's silence counts only while the loop runs.
     clock: StallClock,
     /// The cycle's time on a device that paces the loop, and the device time of its last
@@ -217,7 +235,14 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
         let dt_s = 1.0 / config.rate_hz;
         let limits = robot.limits().scaled(&arm.command_scale());
         let controller = ArmController::new(&limits, dt_s, config.setpoint_timeout_ms, &first.q)?;
-        tracing::info!("controlling the arm from q = {:?}", first.q);
+        let deadlines = config.deadlines(arm.deadlines());
+        tracing::info!(
+            "controlling the arm from q = {:?}; its state may be {} ms old at most, a cycle {} ms late while it moves (the backend's: {:?})",
+            first.q,
+            deadlines.state_timeout_ms,
+            deadlines.max_late_ms,
+            arm.deadlines()
+        );
         Ok(Some(Self {
             arm,
             gripper,
@@ -225,6 +250,7 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
             config,
             max_opening_m,
             controller,
+            deadlines,
             clock: StallClock::new(dt_s),
             device_clock: DeviceClock::new(),
             last_device_ns: None,
@@ -248,6 +274,11 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
 
     pub fn controller(&self) -> &ArmController {
         &self.controller
+    }
+
+    /// The deadlines the loop keeps: the backend's, with the config's overrides.
+    pub fn deadlines(&self) -> Deadlines {
+        self.deadlines
     }
 
     /// Setpoints the controller ignored or rejected (stopping, faulted, e-stopped, jumps,
@@ -287,12 +318,16 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
                 let idle = !self.controller.has_motion() && !matches!(self.controller.mode(), ArmMode::Moving | ArmMode::Stopping);
                 let now = self.device_clock.observe(device_ns, received_ns, idle);
                 let period_ns = (1e9 / self.config.rate_hz) as u64;
-                let ticks = self.last_device_ns.map_or(1, |last| (device_ns.saturating_sub(last) / period_ns).clamp(1, MAX_CATCH_UP_TICKS));
+                let ticks = self.last_device_ns.map_or(1, |last| (device_ns.saturating_sub(last) / period_ns).max(1));
                 self.last_device_ns = Some(device_ns);
                 (now, ticks - 1)
             }
             None => (deadline_ns, 0),
         };
+        // How late this cycle is: after its ticker's deadline, or by the device's ticks it did
+        // not answer.
+        let late_ms = (late_ns / 1_000_000).max((missed_ticks as f64 * 1e3 / self.config.rate_hz) as u64);
+        let missed_ticks = missed_ticks.min(MAX_CATCH_UP_TICKS - 1);
         if let Some(m) = measured
             && m.stamp_ns != self.last_reading_ns
         {
@@ -302,12 +337,15 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
         }
         // Credited stalls stretch the timeout to at most 3x in wall time: a loop that is slow by
         // itself must not hide a dead driver for long.
-        let hardware_timeout_ns = self.config.hardware_timeout_ms * 1_000_000;
+        let hardware_timeout_ns = self.deadlines.state_timeout_ms * 1_000_000;
         let silent_ns = now_ns().saturating_sub(self.last_reading_ns);
         if silent_ns.saturating_sub(self.clock.stalled_ns - self.stalled_at_reading_ns) > hardware_timeout_ns
             || silent_ns > 3 * hardware_timeout_ns
         {
             self.controller.on_hardware_silent();
+        }
+        if late_ms > self.deadlines.max_late_ms {
+            self.controller.on_deadline_missed(late_ms, self.deadlines.max_late_ms);
         }
         for &engaged in inputs.estops {
             self.controller.on_estop(engaged);
@@ -504,7 +542,8 @@ mod tests {
             spin_us: 0,
             realtime_priority: 0,
             setpoint_timeout_ms: 20,
-            hardware_timeout_ms: 20,
+            hardware_timeout_ms: Some(20),
+            max_late_ms: None,
             min_grasp_width_m: 0.002,
             max_in_hand_rotation_deg: 20.0,
             max_gripper_force_n: 70.0,
@@ -655,6 +694,78 @@ mod tests {
             chunk.phase[k] = Phase::Home.code();
         }
         chunk
+    }
+
+    /// A motion of joint 1 at 0.3 rad/s for 2 s from home, in one chunk.
+    fn moving_chunk(t0_ns: u64) -> JointSetpoints {
+        let home = Robot::panda().home();
+        let mut chunk = *condex_msgs::boxed_zeroed::<JointSetpoints>();
+        let count = 100;
+        (chunk.grasp_id, chunk.t0_ns, chunk.dt_ns, chunk.count, chunk.last) = (3, t0_ns, 20_000_000, count as u32, 1);
+        for k in 0..count {
+            chunk.q[k] = home;
+            chunk.q[k][0] += 0.3 * 0.02 * k as f64;
+            chunk.phase[k] = Phase::Approach.code();
+        }
+        chunk
+    }
+
+    /// Runs the motion at 1 ms cycles for 300 ms, then one cycle `late_ms` late, then 600
+    /// cycles more; the modes seen after the late cycle.
+    fn late_in_a_motion(config: ArmControlConfig, late_ms: u64) -> (Vec<ArmMode>, u64) {
+        let (arm, gripper) = (TestArm::default(), TestGripper::default());
+        arm.state.borrow_mut().q = Some(Robot::panda().home());
+        let mut l = ArmLoop::start(arm.clone(), gripper.clone(), Robot::panda(), config, 0.08, || false).unwrap().unwrap();
+        let t0 = now_ns();
+        let chunk = moving_chunk(t0);
+        for k in 0..300u64 {
+            let r =
+                l.cycle(t0 + k * 1_000_000, 0, Inputs { setpoints: k.is_multiple_of(10).then_some(&chunk), ..Inputs::default() }).unwrap();
+            assert!(k < 5 || r.out.mode == ArmMode::Moving, "cycle {k}: {:?}", r.out.mode);
+        }
+        // The trajectory node goes on sending (the chunk again, every 10 ms).
+        let mut modes = vec![
+            l.cycle(t0 + 300 * 1_000_000, late_ms * 1_000_000, Inputs { setpoints: Some(&chunk), ..Inputs::default() }).unwrap().out.mode,
+        ];
+        for k in 1..600u64 {
+            let inputs = Inputs { setpoints: k.is_multiple_of(10).then_some(&chunk), ..Inputs::default() };
+            modes.push(l.cycle(t0 + (300 + late_ms + k) * 1_000_000, 0, inputs).unwrap().out.mode);
+        }
+        (modes, l.controller().deadlines_missed)
+    }
+
+    #[test]
+    fn a_cycle_past_the_backends_deadline_brakes_a_moving_arm_and_faults_it_and_one_within_does_not() {
+        let config = || ArmControlConfig { hardware_timeout_ms: None, setpoint_timeout_ms: 100, ..config() };
+        // The test arm keeps the default deadlines: 100 ms late at most while it moves.
+        let (modes, missed) = late_in_a_motion(config(), 150);
+        assert_eq!(modes[0], ArmMode::Stopping, "the late cycle starts a controlled stop");
+        assert_eq!(missed, 1);
+        assert_eq!(*modes.last().unwrap(), ArmMode::Faulted, "braked, then faulted: {:?}", &modes[..5]);
+        assert!(modes.iter().all(|m| matches!(m, ArmMode::Stopping | ArmMode::Faulted)));
+        let (modes, missed) = late_in_a_motion(config(), 60);
+        assert_eq!(missed, 0);
+        assert!(modes.iter().take(500).all(|m| *m == ArmMode::Moving), "60 ms late is within the deadline: {:?}", &modes[..5]);
+        // The config's override tightens it.
+        let (modes, missed) = late_in_a_motion(ArmControlConfig { max_late_ms: Some(40), ..config() }, 60);
+        assert_eq!((modes[0], missed), (ArmMode::Stopping, 1));
+        assert_eq!(*modes.last().unwrap(), ArmMode::Faulted);
+    }
+
+    #[test]
+    fn a_late_cycle_of_an_arm_at_rest_is_counted_and_changes_nothing() {
+        let (arm, gripper) = (TestArm::default(), TestGripper::default());
+        let mut l = started(&arm, &gripper);
+        let t0 = now_ns();
+        l.cycle(t0, 0, Inputs::default()).unwrap();
+        let r = l.cycle(t0 + 1_000_000, 500_000_000, Inputs::default()).unwrap();
+        assert_eq!(r.out.mode, ArmMode::Idle);
+        assert_eq!(l.controller().deadlines_missed, 1);
+        assert_eq!(
+            l.deadlines(),
+            Deadlines { state_timeout_ms: 20, max_late_ms: 100 },
+            "the config's state timeout, the backend's deadline"
+        );
     }
 
     #[test]

@@ -76,6 +76,8 @@ pub struct ArmController {
     history_next: usize,
     /// Resets since start (reported in ArmState; a motion planned before one must not resume).
     pub resets: u64,
+    /// Cycles that ran later than the backend's deadline (in any mode), since start.
+    pub deadlines_missed: u64,
     phase: Phase,
     grasp_id: u64,
     /// Largest distance per joint between the arm and a new chunk's current sample (20 ms at
@@ -112,6 +114,7 @@ impl ArmController {
             history_len: 1,
             history_next: 1,
             resets: 0,
+            deadlines_missed: 0,
             phase: Phase::None,
             grasp_id: 0,
             jump_limit: limits.velocity.map(|v| v * 0.02),
@@ -257,6 +260,29 @@ impl ArmController {
         }
         self.commanding = false;
         self.enter(ArmMode::Faulted);
+    }
+
+    /// A cycle ran `late_ms` after its deadline, more than the backend's `max_late_ms`: the
+    /// device stood on the last command meanwhile. A motion is void: the arm brakes to a stop
+    /// within its limits and stays faulted until a reset (a loop that cannot keep time needs a
+    /// look). A stop under way ends faulted too; an arm at rest stays as it is.
+    pub fn on_deadline_missed(&mut self, late_ms: u64, max_late_ms: u64) {
+        self.deadlines_missed += 1;
+        match self.mode {
+            ArmMode::Moving => {
+                tracing::error!(
+                    grasp_id = self.grasp_id,
+                    "the control loop ran {late_ms} ms after its deadline (at most {max_late_ms} ms while the arm moves): the arm brakes to a stop and stays faulted; give the loop a real-time priority or an idle core"
+                );
+                self.after_stop = ArmMode::Faulted;
+                self.enter(ArmMode::Stopping);
+            }
+            ArmMode::Stopping if self.after_stop != ArmMode::Faulted => {
+                tracing::error!("the control loop ran {late_ms} ms after its deadline while braking: the stop ends faulted");
+                self.after_stop = ArmMode::Faulted;
+            }
+            _ => {}
+        }
     }
 
     /// The gripper failed (its link, or a fault of its own): the arm brakes to a stop within

@@ -122,6 +122,8 @@ pub struct MotionLoop<A: TrajectoryArm, G: Gripper> {
     motion: Option<Active>,
     measured: Option<JointReading>,
     last_reading_ns: u64,
+    /// No new reading for this long is a lost arm (the backend's, or the config's override).
+    state_timeout_ns: u64,
     last_cycle_ns: Option<u64>,
     estop: bool,
     /// An e-stop release not yet acted on: the reset waits for the arm at rest and a fresh
@@ -157,7 +159,8 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
         stop_requested: impl Fn() -> bool,
     ) -> Result<Option<Self>, ControlError> {
         let Some(first) = crate::arm_loop::first_reading(|| arm.read(), stop_requested)? else { return Ok(None) };
-        tracing::info!("watching the arm's controller from q = {:?}", first.q);
+        let state_timeout_ms = config.hardware_timeout_ms.unwrap_or(arm.state_timeout_ms());
+        tracing::info!("watching the arm's controller from q = {:?}; its state may be {state_timeout_ms} ms old at most", first.q);
         let mut l = Self {
             arm,
             gripper,
@@ -172,6 +175,7 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
             motion: None,
             measured: Some(first),
             last_reading_ns: first.stamp_ns,
+            state_timeout_ns: state_timeout_ms * 1_000_000,
             last_cycle_ns: None,
             estop: false,
             release_pending: false,
@@ -358,7 +362,7 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
         // following. The braking time covers the faster of the reading's and the
         // reference's speeds (a driver may report no velocities).
         let reference = reference.map(|(q, dq)| JointSample { q, dq, ddq: [0.0; DOF] });
-        let stale = now_ns().saturating_sub(self.last_reading_ns) > self.config.hardware_timeout_ms * 1_000_000;
+        let stale = now_ns().saturating_sub(self.last_reading_ns) > self.state_timeout_ns;
         let (q, dq) = match (self.measured, reference) {
             (_, Some(r)) if stale => (r.q, r.dq),
             (Some(m), _) => (m.q, m.dq),
@@ -395,7 +399,7 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
             self.last_reading_ns = m.stamp_ns;
         }
         let silent_ns = now_ns().saturating_sub(self.last_reading_ns);
-        if silent_ns > self.config.hardware_timeout_ms * 1_000_000 && self.mode != ArmMode::Faulted {
+        if silent_ns > self.state_timeout_ns && self.mode != ArmMode::Faulted {
             let silent_ms = silent_ns / 1_000_000;
             self.stop(ArmMode::Faulted, &format!("no joint state from the arm for {silent_ms} ms"));
         }
@@ -454,7 +458,7 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
         if !self.release_pending || self.estop || !matches!(self.mode, ArmMode::EStopped | ArmMode::Faulted) {
             return;
         }
-        let fresh = now_ns().saturating_sub(self.last_reading_ns) <= self.config.hardware_timeout_ms * 1_000_000;
+        let fresh = now_ns().saturating_sub(self.last_reading_ns) <= self.state_timeout_ns;
         match self.measured {
             Some(m) if fresh && at_rest(&m) => {
                 self.release_pending = false;
@@ -699,7 +703,8 @@ mod tests {
             spin_us: 0,
             realtime_priority: 0,
             setpoint_timeout_ms: 20,
-            hardware_timeout_ms: 1000,
+            hardware_timeout_ms: Some(1000),
+            max_late_ms: None,
             min_grasp_width_m: 0.002,
             max_in_hand_rotation_deg: 20.0,
             max_gripper_force_n: 70.0,
@@ -882,7 +887,7 @@ mod tests {
     #[test]
     fn a_silent_arm_is_stopped_from_the_motions_reference_and_ending_mid_motion_stops_it() {
         let (arm, mut l, motion) = setup(1.0);
-        l.config.hardware_timeout_ms = 20;
+        l.state_timeout_ns = 20_000_000;
         send_all(&mut l, &motion);
         let mut t = 0;
         run(&arm, &mut l, &mut t, |r| r.out.mode == ArmMode::Moving && r.control_time_ns > 1500 * MS);

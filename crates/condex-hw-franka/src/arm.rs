@@ -1,7 +1,7 @@
 //! [`FrankaArm`]: a Franka arm as an [`Arm`] whose state stream paces the loop.
 
 use crate::{Realtime, connect, device_name, error_names, not_ready};
-use condex_hw::{Arm, HwError, JointReading};
+use condex_hw::{Arm, Deadlines, HwError, JointReading};
 use condex_motion::{Joints, LimitScale, RobotModel, smoothstep};
 use franka::{
     ActiveMotionGenerator, FrankaError, JointPositions, MAX_JOINT_ACCELERATION, MAX_JOINT_JERK, MoveControllerMode, Robot, RobotState,
@@ -191,6 +191,11 @@ impl FrankaArm {
     }
 }
 
+/// A Franka stops its motion (`communication_constraints_violation`) when 20 commands in a row
+/// missed their 1 ms cycle: the loop stops the arm itself at that lateness rather than
+/// command a robot that has stopped, and takes 20 ms without a state for a lost robot.
+const DEADLINES: Deadlines = Deadlines { state_timeout_ms: 20, max_late_ms: 20 };
+
 impl Arm for FrankaArm {
     fn read(&mut self) -> Result<Option<JointReading>, HwError> {
         let previous_ms = self.state.time.as_millis();
@@ -319,6 +324,9 @@ impl Arm for FrankaArm {
     /// 0.01 rad once the motion ended (2026-12-20, beside two busy loops).
     fn holds_itself(&self) -> bool {
         true
+    }
+    fn deadlines(&self) -> Deadlines {
+        DEADLINES
     }
 }
 

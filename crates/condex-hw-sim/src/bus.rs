@@ -2,7 +2,7 @@
 //! `sim-hw` node serves (joint command and state, gripper command and state, raw depth).
 
 use condex_bus::{Bus, BusError, Publisher, Subscriber, Topics};
-use condex_hw::{Arm, Camera, Gripper, GripperReading, GripperSetpoint, HwError, JointReading};
+use condex_hw::{Arm, Camera, Deadlines, Gripper, GripperReading, GripperSetpoint, HwError, JointReading};
 use condex_motion::Joints;
 use condex_msgs::{GripperCommand, GripperState, JointCommand, JointState, RawDepthFrame};
 
@@ -47,6 +47,14 @@ impl Arm for BusArm {
                 m.dq = *dq;
             })
             .map_err(bus_error(ARM))
+    }
+
+    /// sim-hw publishes a state every millisecond on this host: 100 ms without one is a dead
+    /// process. A late cycle leaves the simulated arm on its last command, which harms
+    /// nothing; 250 ms is beyond the whole-machine stalls a shared or loaded host shows (up
+    /// to 100 ms), so only a loop that truly cannot run stops the arm.
+    fn deadlines(&self) -> Deadlines {
+        Deadlines { state_timeout_ms: 100, max_late_ms: 250 }
     }
 }
 

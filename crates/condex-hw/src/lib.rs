@@ -104,6 +104,25 @@ impl GripperSetpoint {
     }
 }
 
+/// How far a backend lets the loop fall behind before it stops the arm: what its device
+/// tolerates. The cell config may tighten or widen them (`arm_control.hardware_timeout_ms`,
+/// `arm_control.max_late_ms`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Deadlines {
+    /// No new state from the device for this long (in the loop's own running time) is a lost
+    /// arm: faulted, nothing more is sent.
+    pub state_timeout_ms: u64,
+    /// A cycle that runs this much after its deadline while the arm is commanded in motion
+    /// (the device stood on the last command meanwhile) voids the motion: the arm is braked
+    /// to a stop within its limits and faulted.
+    pub max_late_ms: u64,
+}
+
+impl Deadlines {
+    /// What a backend that says nothing gets.
+    pub const DEFAULT: Self = Self { state_timeout_ms: 100, max_late_ms: 100 };
+}
+
 /// A position-controlled arm, commanded once per control cycle.
 pub trait Arm {
     /// The newest joint reading, if one arrived since start (`None` until the arm reports).
@@ -132,6 +151,10 @@ pub trait Arm {
     fn holds_itself(&self) -> bool {
         false
     }
+    /// How far the loop may fall behind this device ([`Deadlines::DEFAULT`] unless it says).
+    fn deadlines(&self) -> Deadlines {
+        Deadlines::DEFAULT
+    }
 }
 
 /// An arm whose own controller executes whole motions (a ROS 2 `joint_trajectory_controller`:
@@ -151,6 +174,11 @@ pub trait TrajectoryArm {
     fn progress_rate(&mut self) -> f64 {
         1.0
     }
+    /// No new state from the arm for this long is a lost arm: faulted (the controller runs the
+    /// motion's cycles, so only the state's age is this side's to watch).
+    fn state_timeout_ms(&self) -> u64 {
+        Deadlines::DEFAULT.state_timeout_ms
+    }
 }
 
 impl<T: TrajectoryArm + ?Sized> TrajectoryArm for Box<T> {
@@ -165,6 +193,9 @@ impl<T: TrajectoryArm + ?Sized> TrajectoryArm for Box<T> {
     }
     fn progress_rate(&mut self) -> f64 {
         (**self).progress_rate()
+    }
+    fn state_timeout_ms(&self) -> u64 {
+        (**self).state_timeout_ms()
     }
 }
 
@@ -223,6 +254,9 @@ impl<T: Arm + ?Sized> Arm for Box<T> {
     }
     fn holds_itself(&self) -> bool {
         (**self).holds_itself()
+    }
+    fn deadlines(&self) -> Deadlines {
+        (**self).deadlines()
     }
 }
 

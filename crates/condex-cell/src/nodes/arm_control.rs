@@ -57,6 +57,14 @@ impl Driver {
             Driver::WholeMotions(_) => 0,
         }
     }
+    /// Cycles later than the backend's deadline (its controller keeps the motion's on an arm
+    /// that takes whole motions).
+    fn deadlines_missed(&self) -> u64 {
+        match self {
+            Driver::Streamed(l) => l.controller().deadlines_missed,
+            Driver::WholeMotions(_) => 0,
+        }
+    }
 }
 
 pub struct ArmControl {
@@ -229,11 +237,12 @@ impl Node for ArmControl {
             l.shutdown();
         }
         tracing::info!(
-            "stopping: {} commands clamped, {} setpoints rejected or ignored, {} overruns, {} robot ticks missed",
+            "stopping: {} commands clamped, {} setpoints rejected or ignored, {} overruns, {} robot ticks missed, {} cycles past the deadline",
             self.driver.commands_clamped(),
             self.setpoints.counts().1 + self.driver.setpoints_ignored(),
             self.overruns,
-            self.driver.device_ticks_missed()
+            self.driver.device_ticks_missed(),
+            self.driver.deadlines_missed()
         );
         Ok(())
     }
