@@ -26,8 +26,9 @@ impl DepthNoise {
 
     /// Checks every field; the error names the first bad field.
     pub fn validate(&self) -> Result<(), (&'static str, String)> {
-        if !(self.gamma_shape.is_finite() && self.gamma_shape >= 0.0) {
-            return Err(("gamma_shape", format!("{} must be >= 0 (0 disables)", self.gamma_shape)));
+        // The multiplicative noise's relative spread is 1/sqrt(shape): 1e8 is 0.01 %.
+        if !(self.gamma_shape.is_finite() && (0.0..=1e8).contains(&self.gamma_shape)) {
+            return Err(("gamma_shape", format!("{} must be in [0, 1e8] (0 disables)", self.gamma_shape)));
         }
         if !(self.field_sigma_m.is_finite() && (0.0..0.1).contains(&self.field_sigma_m)) {
             return Err(("field_sigma_m", format!("{} must be in [0, 0.1) m", self.field_sigma_m)));

@@ -41,29 +41,37 @@ impl AntipodalConfig {
         };
         pos("friction_coef", self.friction_coef)?;
         pos("depth_grad_thresh_m", self.depth_grad_thresh_m)?;
+        // Friction cones wider than 84 degrees (mu 10) and depth steps over a metre are no
+        // contact a gripper makes nor an edge an object has.
+        if self.friction_coef > 10.0 {
+            return Err(("friction_coef", format!("{} must be at most 10", self.friction_coef)));
+        }
+        if self.depth_grad_thresh_m > 1.0 {
+            return Err(("depth_grad_thresh_m", format!("{} m must be at most 1 m", self.depth_grad_thresh_m)));
+        }
         pos("min_width_m", self.min_width_m)?;
         pos("max_width_m", self.max_width_m)?;
         if self.min_width_m >= self.max_width_m {
             return Err(("max_width_m", "must exceed min_width_m".into()));
         }
-        if !(self.min_depth_offset_m.is_finite() && self.min_depth_offset_m >= 0.0) {
-            return Err(("min_depth_offset_m", "must be >= 0".into()));
+        if !(self.min_depth_offset_m.is_finite() && (0.0..=0.5).contains(&self.min_depth_offset_m)) {
+            return Err(("min_depth_offset_m", format!("{} m must be in [0, 0.5]", self.min_depth_offset_m)));
         }
         let [lo, hi] = self.depth_fraction;
         if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo < hi && hi <= 1.0) {
             return Err(("depth_fraction", format!("[{lo}, {hi}] must satisfy 0 <= low < high <= 1")));
         }
-        if !(self.tip_clearance_m.is_finite() && self.tip_clearance_m >= 0.0) {
-            return Err(("tip_clearance_m", "must be >= 0".into()));
+        if !(self.tip_clearance_m.is_finite() && (0.0..=0.1).contains(&self.tip_clearance_m)) {
+            return Err(("tip_clearance_m", format!("{} m must be in [0, 0.1]", self.tip_clearance_m)));
         }
-        if self.max_candidates == 0 {
-            return Err(("max_candidates", "must be at least 1".into()));
+        if !(1..=100_000).contains(&self.max_candidates) {
+            return Err(("max_candidates", format!("{} must be in 1..=100000", self.max_candidates)));
         }
-        if self.max_edge_pixels < 2 {
-            return Err(("max_edge_pixels", "must be at least 2".into()));
+        if !(2..=10_000_000).contains(&self.max_edge_pixels) {
+            return Err(("max_edge_pixels", format!("{} must be in 2..=10000000", self.max_edge_pixels)));
         }
-        if !(self.min_grasp_distance_px.is_finite() && self.min_grasp_distance_px >= 0.0) {
-            return Err(("min_grasp_distance_px", "must be >= 0".into()));
+        if !(self.min_grasp_distance_px.is_finite() && (0.0..=10_000.0).contains(&self.min_grasp_distance_px)) {
+            return Err(("min_grasp_distance_px", format!("{} must be in [0, 10000] pixels", self.min_grasp_distance_px)));
         }
         Ok(())
     }

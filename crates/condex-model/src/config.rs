@@ -202,8 +202,10 @@ impl ModelConfig {
         if !(t.min_learning_rate.is_finite() && t.min_learning_rate >= 0.0 && t.min_learning_rate <= t.learning_rate) {
             return Err(err("training.min_learning_rate", format!("{} must be in [0, training.learning_rate]", t.min_learning_rate)));
         }
-        if !(t.weight_decay.is_finite() && t.weight_decay >= 0.0) {
-            return Err(err("training.weight_decay", "must be >= 0".into()));
+        // Decoupled decay multiplies the weights by 1 - lr * decay each step: beyond 1 / lr it
+        // flips their sign.
+        if !(t.weight_decay.is_finite() && (0.0..=1.0).contains(&t.weight_decay)) {
+            return Err(err("training.weight_decay", format!("{} must be in [0, 1]", t.weight_decay)));
         }
         for (field, v) in [
             ("training.batch_objects", t.batch_objects),
@@ -214,6 +216,16 @@ impl ModelConfig {
         ] {
             if v == 0 {
                 return Err(err(field, "must be at least 1".into()));
+            }
+        }
+        // What a step allocates: a batch's crops and contexts.
+        for (field, v, most) in [
+            ("training.batch_objects", t.batch_objects, 4096),
+            ("training.batch_samples", t.batch_samples, 65_536),
+            ("training.max_context", t.max_context, 1024),
+        ] {
+            if v > most {
+                return Err(err(field, format!("{v} must be at most {most}")));
             }
         }
         self.igml.validate().map_err(|(field, message)| err(&format!("igml.{field}"), message))

@@ -139,6 +139,20 @@ impl GraspMotionConfig {
         if let Some(v) = values.iter().find(|v| !v.is_finite()) {
             return bad(field, format!("{v} is not finite"));
         }
+        // No arm reaches farther than 2 m from its base; an angle beyond a turn either way is
+        // a slip of units.
+        match &self.place {
+            PlaceTarget::Pose { xyz_m, .. } if xyz_m.iter().any(|v| v.abs() > 2.0) => {
+                return bad("place.xyz_m", format!("{xyz_m:?} m must lie within 2 m of the base on each axis"));
+            }
+            PlaceTarget::Pose { rpy_rad, .. } if rpy_rad.iter().any(|v| v.abs() > std::f64::consts::TAU) => {
+                return bad("place.rpy_rad", format!("{rpy_rad:?} rad must lie within a turn either way"));
+            }
+            PlaceTarget::Joints { q_rad } if q_rad.iter().any(|v| v.abs() > std::f64::consts::TAU) => {
+                return bad("place.q_rad", format!("{q_rad:?} rad must lie within a turn either way"));
+            }
+            _ => {}
+        }
         Ok(())
     }
 }
