@@ -2,7 +2,7 @@
 # Builds the fuzz targets with libFuzzer's coverage instrumentation (the flags cargo-fuzz
 # passes) on the nightly toolchain, and runs one target for a fixed time:
 #   fuzz/run.sh TARGET SECONDS      one target (wire, mcap, urdf_mjcf, calibration, configs, shard,
-#                                   manifest, robotiq_status, ros2_cdr), from its seed corpus in fuzz/corpus/TARGET
+#                                   manifest, robotiq_status, ros2_cdr, fci_state), from its seed corpus in fuzz/corpus/TARGET
 #   fuzz/run.sh all SECONDS         each in turn
 # A crash or a hang fails it, with the input in fuzz/artifacts/TARGET/. New inputs libFuzzer
 # finds go into target/fuzz-corpus/TARGET (not committed). For hours: fuzz/run.sh mcap 14400.
@@ -14,7 +14,7 @@ export RUSTFLAGS="-Cpasses=sancov-module -Cllvm-args=-sanitizer-coverage-level=4
 export CARGO_TARGET_DIR="${CARGO_TARGET_DIR_FUZZ:-$(pwd)/../target/fuzz}"
 # --target: the instrumentation goes into the targets, not into build scripts and proc macros.
 cargo +nightly build --release --bins --quiet --target x86_64-unknown-linux-gnu
-targets=(wire mcap urdf_mjcf calibration configs shard manifest robotiq_status ros2_cdr)
+targets=(wire mcap urdf_mjcf calibration configs shard manifest robotiq_status ros2_cdr fci_state)
 [ "$target" = all ] || targets=("$target")
 for t in "${targets[@]}"; do
   corpus="$CARGO_TARGET_DIR/../fuzz-corpus/$t"

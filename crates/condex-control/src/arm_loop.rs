@@ -304,6 +304,11 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
                 self.controller.on_device_fault(&format!("{device}: {message}"));
                 None
             }
+            // A reading that is no position is a device fault: nothing is commanded on it.
+            Ok(Some(m)) if !m.is_finite() => {
+                self.controller.on_device_fault(&format!("the arm reported a non-finite joint state (q {:?}, dq {:?})", m.q, m.dq));
+                None
+            }
             r => r?,
         };
         // On a device that paces the loop, the time of this cycle is the device's (one tick per
@@ -415,7 +420,7 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
             self.controller.on_gripper_fault(&e.to_string());
         }
         self.previous_mode = out.mode;
-        let (gripper, gripper_read) = match self.gripper.read() {
+        let (gripper, gripper_read) = match GripperReading::checked(self.gripper.read(), "the gripper") {
             Ok(g) => (g, true),
             Err(e) => {
                 self.controller.on_gripper_fault(&e.to_string());
@@ -750,6 +755,22 @@ mod tests {
         let (modes, missed) = late_in_a_motion(ArmControlConfig { max_late_ms: Some(40), ..config() }, 60);
         assert_eq!((modes[0], missed), (ArmMode::Stopping, 1));
         assert_eq!(*modes.last().unwrap(), ArmMode::Faulted);
+    }
+
+    #[test]
+    fn a_non_finite_reading_faults_the_arm_which_is_then_never_commanded() {
+        let (arm, gripper) = (TestArm::default(), TestGripper::default());
+        let mut l = started(&arm, &gripper);
+        let t0 = now_ns();
+        l.cycle(t0, 0, Inputs::default()).unwrap();
+        let commanded = arm.state.borrow().commands;
+        arm.state.borrow_mut().off_rad = f64::NAN;
+        for i in 1..10 {
+            let r = l.cycle(t0 + i * 1_000_000, 0, Inputs::default()).unwrap();
+            assert_eq!(r.out.mode, ArmMode::Faulted);
+            assert!(r.measured.is_none_or(|m| m.q.iter().all(|v| v.is_finite())), "the bad reading is not passed on");
+        }
+        assert_eq!(arm.state.borrow().commands, commanded, "nothing is sent on a reading that is no position");
     }
 
     #[test]

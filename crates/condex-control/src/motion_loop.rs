@@ -392,6 +392,12 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
                 self.stop(ArmMode::Faulted, &format!("{device}: {message}"));
                 None
             }
+            Ok(Some(m)) if !m.is_finite() => {
+                if self.mode != ArmMode::Faulted {
+                    self.stop(ArmMode::Faulted, &format!("the arm reported a non-finite joint state (q {:?}, dq {:?})", m.q, m.dq));
+                }
+                None
+            }
             r => r?.filter(|m| m.stamp_ns != self.last_reading_ns),
         };
         if let Some(m) = fresh {
@@ -417,7 +423,7 @@ impl<A: TrajectoryArm, G: Gripper> MotionLoop<A, G> {
         let lift_done = self.follow(host_ns, elapsed_ns, progress, fresh.is_some());
         self.pass_gripper(inputs.gripper);
         self.previous_mode = self.mode;
-        let (gripper, gripper_read) = match self.gripper.read() {
+        let (gripper, gripper_read) = match GripperReading::checked(self.gripper.read(), "the gripper") {
             Ok(g) => (g, true),
             Err(e) => {
                 self.stop(ArmMode::Faulted, &format!("the gripper failed: {e}"));

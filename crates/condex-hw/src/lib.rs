@@ -66,6 +66,36 @@ pub struct GripperReading {
     pub stamp_ns: u64,
 }
 
+impl JointReading {
+    /// Whether every position and velocity is a number: the loops treat any other reading as
+    /// a device fault and command nothing on it.
+    pub fn is_finite(&self) -> bool {
+        self.q.iter().chain(&self.dq).all(|v| v.is_finite())
+    }
+}
+
+impl GripperReading {
+    /// Whether the width, force and rotation are numbers: any other reading is the gripper's
+    /// failure.
+    pub fn is_finite(&self) -> bool {
+        self.width_m.is_finite() && self.force_n.is_finite() && self.in_hand_rotation_rad.is_none_or(f64::is_finite)
+    }
+
+    /// `read`'s result with a reading that is no number turned into a device error of `device`.
+    pub fn checked(read: Result<Option<Self>, HwError>, device: &str) -> Result<Option<Self>, HwError> {
+        match read {
+            Ok(Some(g)) if !g.is_finite() => Err(HwError::Device {
+                device: device.to_owned(),
+                message: format!(
+                    "a reading that is no number (width {} m, force {} N, rotation {:?} rad)",
+                    g.width_m, g.force_n, g.in_hand_rotation_rad
+                ),
+            }),
+            r => r,
+        }
+    }
+}
+
 /// A gripper command.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum GripperSetpoint {
