@@ -4,6 +4,8 @@
 //! and no non-finite number is ever accepted. Each number of each file, made absurd (1e300,
 //! -1e300, the largest integer), is refused.
 //!
+//! A failure prints the case (file, field, change), which is all it takes to redo it.
+//!
 //! These configs' loaders pull zenoh into the build, which the coverage-guided fuzz build
 //! (`fuzz/`, nightly) leaves out to stay within CI's time; `fuzz/fuzz_targets/configs.rs`
 //! fuzzes the simulation's and the pick motion's with libFuzzer.
@@ -39,6 +41,8 @@ const FILES: &[(&str, Loader)] = &[
     ("config/topics.toml", Loader::Topics),
     ("config/model/light.toml", Loader::Model),
     ("config/model/full.toml", Loader::Model),
+    ("config/model/light-attentive.toml", Loader::Model),
+    ("config/model/light-constant.toml", Loader::Model),
     ("config/sim.toml", Loader::Sim),
 ];
 

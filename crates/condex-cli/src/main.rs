@@ -214,6 +214,7 @@ fn plot_resources(run_dir: &std::path::Path, series: &[(String, condex_eval::plo
 fn init_log() {
     use tracing_subscriber::prelude::*;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| condex_cell::process::DEFAULT_LOG_FILTER.into());
+    let most = filter.max_level_hint();
     let log = tracing_subscriber::fmt::layer()
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
@@ -221,6 +222,19 @@ fn init_log() {
         .with_filter(filter);
     let refusals = condex_link::refusals::AccessRefusals::new().with_filter(condex_link::refusals::AccessRefusals::filter());
     tracing_subscriber::registry().with(log).with(refusals).init();
+    // The refusals' filter raises the most verbose level to trace, which `init` passes on to
+    // the `log` records of the dependencies: those stay at the log filter's level.
+    if let Some(most) = most {
+        use tracing::Level;
+        log::set_max_level(match most.into_level() {
+            None => log::LevelFilter::Off,
+            Some(l) if l == Level::ERROR => log::LevelFilter::Error,
+            Some(l) if l == Level::WARN => log::LevelFilter::Warn,
+            Some(l) if l == Level::INFO => log::LevelFilter::Info,
+            Some(l) if l == Level::DEBUG => log::LevelFilter::Debug,
+            Some(_) => log::LevelFilter::Trace,
+        });
+    }
 }
 
 fn main() {

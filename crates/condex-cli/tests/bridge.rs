@@ -32,9 +32,22 @@ fn peer(endpoint: &str, credentials: Option<(&str, &str)>) -> zenoh::Result<zeno
     zenoh::open(c).wait()
 }
 
+/// A bridge process, killed if a test ends (or fails) without stopping it: a bridge left
+/// running reaps the dead nodes of every later test's cell.
+struct BridgeProcess(std::process::Child);
+
+impl Drop for BridgeProcess {
+    fn drop(&mut self) {
+        if self.0.try_wait().ok().flatten().is_none() {
+            let _ = self.0.kill();
+            let _ = self.0.wait();
+        }
+    }
+}
+
 /// `condex node bridge` on `dir/bridge.toml`, its output in `dir/bridge.log`, once its
 /// heartbeat is on the bus (returned with it).
-fn spawn_bridge(ns: &str, dir: &std::path::Path) -> (std::process::Child, Bus) {
+fn spawn_bridge(ns: &str, dir: &std::path::Path) -> (BridgeProcess, Bus) {
     let log = std::fs::File::create(dir.join("bridge.log")).unwrap();
     let node = common::command()
         .args(["node", "bridge", "--namespace", ns, "--bridge"])
@@ -46,6 +59,7 @@ fn spawn_bridge(ns: &str, dir: &std::path::Path) -> (std::process::Child, Bus) {
         .stdin(Stdio::null())
         .spawn()
         .unwrap();
+    let node = BridgeProcess(node);
     let bus = Bus::open("test", ns).unwrap();
     let heartbeat = bus.subscriber::<condex_msgs::Heartbeat>(&Topics::default().heartbeat).unwrap();
     wait_for("the bridge's heartbeat", Duration::from_secs(60), || heartbeat.receive().unwrap().map(|_| ()));
@@ -53,7 +67,8 @@ fn spawn_bridge(ns: &str, dir: &std::path::Path) -> (std::process::Child, Bus) {
 }
 
 /// SIGTERM, and a clean exit within 20 s.
-fn stop_bridge(node: &mut std::process::Child, dir: &std::path::Path) {
+fn stop_bridge(node: &mut BridgeProcess, dir: &std::path::Path) {
+    let node = &mut node.0;
     // SAFETY: kill(2) on our own child.
     unsafe { libc::kill(node.id() as i32, libc::SIGTERM) };
     let status = common::try_wait_for(Duration::from_secs(20), || node.try_wait().unwrap()).expect("the bridge stops on SIGTERM");
@@ -200,6 +215,10 @@ fn telemetry_goes_out_and_only_authenticated_commands_come_in() {
     assert!(sent > 500, "the flood sent only {sent}");
     assert!(arrived >= 10 && arrived as f64 <= 20.0 * elapsed + 3.0, "{arrived} of {sent} came in within {elapsed:.2} s");
     wait_for("the bridge to log the flood", Duration::from_secs(10), || log_text().contains("faster than its max_rate_hz").then_some(()));
+    // The listed peer matches the access control's `everyone` (refused) and its own subject
+    // (allowed): none of its commands is said to be refused.
+    let planner_refused = format!("from peer {}", remote.zid());
+    assert!(!log_text().lines().any(|l| l.contains("access control refused") && l.contains(&planner_refused)), "{}", log_text());
 
     stop_bridge(&mut node, &dir);
     assert!(log_text().contains("bridge counts"), "{}", log_text());

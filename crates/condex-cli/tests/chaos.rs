@@ -152,6 +152,11 @@ fn a_short_soak_under_kills_stalls_and_estops_keeps_every_limit_and_loses_nothin
         faults.iter().filter(|f| f["kind"] == "stall" && f["node"] == "arm-control").map(|f| f["stall_ms"].as_u64().unwrap()).collect();
     println!("arm-control stalls {arm_stalls:?}, deadline faults {deadline_faults}, soak resets {}", s["soak_resets"]);
     assert!(deadline_faults as u64 <= s["soak_resets"].as_u64().unwrap(), "{text}");
+    // The arm moves most of the time: of several stalls past the deadline, one lands in a
+    // motion (seed 11 gave 7 of 8 on 2026-12-24).
+    if arm_stalls.iter().filter(|&&ms| ms > 400).count() >= 3 {
+        assert!(deadline_faults >= 1, "no stall of arm-control faulted the arm: {arm_stalls:?}\n{arm_log}");
+    }
 }
 
 /// A busy process per core, at normal priority, until dropped.
@@ -189,10 +194,11 @@ fn under_cpu_starvation_the_loop_goes_on_or_stops_the_arm_and_never_breaks_a_lim
     let arm_log = std::fs::read_to_string(run_dir.join("arm-control.log")).unwrap();
     if !ok {
         // The only acceptable failure: arm-control stopped the arm and faulted, because a cycle
-        // ran past its deadline or the simulated arm's state went stale.
+        // ran past its deadline, the simulated arm's state went stale, or the setpoints starved
+        // while the hand may hold the object.
         assert!(text.contains("arm-control faulted"), "cell up failed otherwise under load\n{text}");
         assert!(
-            arm_log.contains("after its deadline") || arm_log.contains("stopped reporting joint state"),
+            ["after its deadline", "stopped reporting joint state", "setpoints stopped while moving"].iter().any(|w| arm_log.contains(w)),
             "faulted for another reason\n{arm_log}"
         );
     } else {

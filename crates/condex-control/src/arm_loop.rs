@@ -212,6 +212,10 @@ pub struct ArmLoop<A: Arm, G: Gripper> {
     /// handed over to the arm (it holds itself).
     still_cycles: u64,
     handed_over: bool,
+    /// Consecutive cycles that commanded the arm: the robot's clock runs on while a backend
+    /// starts or ends a motion (a handshake), so missed ticks count as lateness only from the
+    /// second command of a motion on.
+    streamed_cycles: u64,
     /// Gripper command fields clamped to the hand's limits.
     pub gripper_clamped: u64,
     /// Device ticks the loop missed (on a robot that paces it: states it did not answer,
@@ -262,6 +266,7 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
             cycles: 0,
             still_cycles: 0,
             handed_over: false,
+            streamed_cycles: 0,
             gripper_clamped: 0,
             device_ticks_missed: 0,
         }))
@@ -330,8 +335,9 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
             None => (deadline_ns, 0),
         };
         // How late this cycle is: after its ticker's deadline, or by the device's ticks it did
-        // not answer.
-        let late_ms = (late_ns / 1_000_000).max((missed_ticks as f64 * 1e3 / self.config.rate_hz) as u64);
+        // not answer while it streamed a motion (not those a motion's start or end took).
+        let missed_streaming = if self.streamed_cycles >= 2 { missed_ticks } else { 0 };
+        let late_ms = (late_ns / 1_000_000).max((missed_streaming as f64 * 1e3 / self.config.rate_hz) as u64);
         let missed_ticks = missed_ticks.min(MAX_CATCH_UP_TICKS - 1);
         if let Some(m) = measured
             && m.stamp_ns != self.last_reading_ns
@@ -391,11 +397,13 @@ impl<A: Arm, G: Gripper> ArmLoop<A, G> {
             }
         }
         if self.controller.commanding() && !hand_over {
+            self.streamed_cycles += 1;
             match self.arm.command(&out.q, &out.dq) {
                 Err(HwError::Fault { device, message }) => self.controller.on_device_fault(&format!("{device}: {message}")),
                 r => r?,
             }
         } else {
+            self.streamed_cycles = 0;
             match self.arm.release() {
                 Err(HwError::Fault { device, message }) => self.controller.on_device_fault(&format!("{device}: {message}")),
                 r => r?,
@@ -484,6 +492,8 @@ mod tests {
         holds_itself: bool,
         /// Where the arm stands off its command (joint 1), rad.
         off_rad: f64,
+        /// The device's clock, ms, on an arm that stamps its states with it.
+        device_ms: Option<u64>,
     }
 
     impl Arm for TestArm {
@@ -495,7 +505,7 @@ mod tests {
             } else {
                 s.q.map(|mut q| {
                     q[0] += off;
-                    JointReading { q, dq: [0.0; 7], stamp_ns: now_ns(), device_time_ns: None }
+                    JointReading { q, dq: [0.0; 7], stamp_ns: now_ns(), device_time_ns: s.device_ms.map(|ms| ms * 1_000_000) }
                 })
             })
         }
@@ -771,6 +781,38 @@ mod tests {
             assert!(r.measured.is_none_or(|m| m.q.iter().all(|v| v.is_finite())), "the bad reading is not passed on");
         }
         assert_eq!(arm.state.borrow().commands, commanded, "nothing is sent on a reading that is no position");
+    }
+
+    #[test]
+    fn ticks_of_a_robots_clock_missed_in_a_motion_past_the_deadline_fault_the_arm_and_a_motions_start_does_not() {
+        // A robot that stamps its states: 1 ms a state; its clock jumps while the loop is away.
+        let run = |jump_at: u64, jump_ms: u64| {
+            let (arm, gripper) = (TestArm::default(), TestGripper::default());
+            arm.state.borrow_mut().q = Some(Robot::panda().home());
+            arm.state.borrow_mut().device_ms = Some(1000);
+            let config = ArmControlConfig { hardware_timeout_ms: None, setpoint_timeout_ms: 100, max_late_ms: Some(20), ..config() };
+            let mut l = ArmLoop::start(arm.clone(), gripper.clone(), Robot::panda(), config, 0.08, || false).unwrap().unwrap();
+            let mut modes = Vec::new();
+            let mut chunk = moving_chunk(0);
+            for k in 0..400u64 {
+                let device_ms = 1000 + k + if k >= jump_at { jump_ms } else { 0 };
+                arm.state.borrow_mut().device_ms = Some(device_ms);
+                if k == 0 {
+                    chunk = moving_chunk(device_ms * 1_000_000);
+                }
+                let inputs = Inputs { setpoints: k.is_multiple_of(10).then_some(&chunk), ..Inputs::default() };
+                modes.push(l.cycle(now_ns(), 0, inputs).unwrap().out.mode);
+            }
+            (modes, l.controller().deadlines_missed)
+        };
+        let (modes, missed) = run(200, 30);
+        assert_eq!((modes[200], missed), (ArmMode::Stopping, 1), "30 ms of the robot's clock missed mid-motion: {:?}", &modes[195..205]);
+        let (modes, missed) = run(200, 10);
+        assert_eq!(missed, 0, "10 ms is within the deadline");
+        assert!(modes[200..].iter().all(|m| *m == ArmMode::Moving));
+        // The first command of a motion may block for the backend's handshake.
+        let (modes, missed) = run(1, 30);
+        assert_eq!(missed, 0, "{:?}", &modes[..5]);
     }
 
     #[test]

@@ -26,7 +26,9 @@
 //! A stop (a fault, an e-stop, a gripper that fails) is the controller's own kind: a one-point
 //! trajectory to the braking position, reached at half the model's acceleration
 //! ([`TrajectoryArm::stop`]). The release of the e-stop resets a stopped arm once it is at
-//! rest. An arm silent for `hardware_timeout_ms` is faulted.
+//! rest. An arm silent for its backend's state timeout ([`TrajectoryArm::state_timeout_ms`],
+//! or `arm_control.hardware_timeout_ms`) is faulted; the controller keeps the motion's cycles,
+//! so `arm_control.max_late_ms` does not apply.
 
 use crate::arm_loop::{ArmControlConfig, ControlError, Inputs, Outcome, RecentCommands, Report, clamp_gripper, judge_outcome};
 use crate::controller::CycleOutput;
