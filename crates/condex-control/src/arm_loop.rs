@@ -785,34 +785,47 @@ mod tests {
 
     #[test]
     fn ticks_of_a_robots_clock_missed_in_a_motion_past_the_deadline_fault_the_arm_and_a_motions_start_does_not() {
-        // A robot that stamps its states: 1 ms a state; its clock jumps while the loop is away.
-        let run = |jump_at: u64, jump_ms: u64| {
+        // A robot that stamps its states: 1 ms a state; its clock jumps `jump_ms` at cycle
+        // `jump_at` while the loop is away. The motion starts at cycle `start`.
+        let run = |start: u64, jump_at: u64, jump_ms: u64, holds_itself: bool| {
             let (arm, gripper) = (TestArm::default(), TestGripper::default());
             arm.state.borrow_mut().q = Some(Robot::panda().home());
             arm.state.borrow_mut().device_ms = Some(1000);
+            arm.state.borrow_mut().holds_itself = holds_itself;
             let config = ArmControlConfig { hardware_timeout_ms: None, setpoint_timeout_ms: 100, max_late_ms: Some(20), ..config() };
             let mut l = ArmLoop::start(arm.clone(), gripper.clone(), Robot::panda(), config, 0.08, || false).unwrap().unwrap();
-            let mut modes = Vec::new();
-            let mut chunk = moving_chunk(0);
-            for k in 0..400u64 {
+            let (mut modes, mut chunk) = (Vec::new(), None);
+            for k in 0..start + 400 {
                 let device_ms = 1000 + k + if k >= jump_at { jump_ms } else { 0 };
                 arm.state.borrow_mut().device_ms = Some(device_ms);
-                if k == 0 {
-                    chunk = moving_chunk(device_ms * 1_000_000);
+                let inputs = Inputs { setpoints: chunk.as_ref().filter(|_| (k - start).is_multiple_of(10)), ..Inputs::default() };
+                let r = l.cycle(now_ns(), 0, inputs).unwrap();
+                // The motion is stamped on the loop's clock (the trajectory node reads it from
+                // the arm state).
+                if k + 1 == start {
+                    chunk = Some(moving_chunk(r.control_time_ns + 1_000_000));
                 }
-                let inputs = Inputs { setpoints: k.is_multiple_of(10).then_some(&chunk), ..Inputs::default() };
-                modes.push(l.cycle(now_ns(), 0, inputs).unwrap().out.mode);
+                modes.push(r.out.mode);
             }
             (modes, l.controller().deadlines_missed)
         };
-        let (modes, missed) = run(200, 30);
-        assert_eq!((modes[200], missed), (ArmMode::Stopping, 1), "30 ms of the robot's clock missed mid-motion: {:?}", &modes[195..205]);
-        let (modes, missed) = run(200, 10);
+        let (modes, missed) = run(1, 200, 30, false);
+        // Braked over the missed ticks (stepped through), then faulted.
+        assert_eq!(missed, 1, "30 ms of the robot's clock missed mid-motion: {:?}", &modes[195..205]);
+        assert!(modes[..200].iter().skip(5).all(|m| *m == ArmMode::Moving), "{:?}", &modes[..10]);
+        assert!(
+            matches!(modes[200], ArmMode::Stopping | ArmMode::Faulted) && *modes.last().unwrap() == ArmMode::Faulted,
+            "{:?}",
+            &modes[195..205]
+        );
+        let (modes, missed) = run(1, 200, 10, false);
         assert_eq!(missed, 0, "10 ms is within the deadline");
         assert!(modes[200..].iter().all(|m| *m == ArmMode::Moving));
-        // The first command of a motion may block for the backend's handshake.
-        let (modes, missed) = run(1, 30);
-        assert_eq!(missed, 0, "{:?}", &modes[..5]);
+        // An arm that holds itself is released at rest; the first command of the next motion
+        // may block for the backend's handshake while the robot's clock runs on.
+        let (modes, missed) = run(300, 301, 30, true);
+        assert_eq!(missed, 0, "{:?}", &modes[298..305]);
+        assert!(modes[310..].iter().all(|m| *m == ArmMode::Moving), "{:?}", &modes[298..320]);
     }
 
     #[test]

@@ -165,8 +165,9 @@ impl AccessRefusals {
     /// One event of a thread: the refusals it settles.
     fn step(&self, seen: &mut Seen, state: &mut ThreadState, message: &str, now: std::time::Instant) -> Vec<Judgement> {
         let mut settled = Vec::new();
-        if let Some(rest) =
-            message.strip_prefix("ACL (ingress): caching permissions for `").or_else(|| message.strip_prefix("ACL (egress): caching permissions for `"))
+        if let Some(rest) = message
+            .strip_prefix("ACL (ingress): caching permissions for `")
+            .or_else(|| message.strip_prefix("ACL (egress): caching permissions for `"))
         {
             settled.extend(state.pending.take().map(|(j, _)| j));
             let key = rest.split_once('`').map_or(rest, |(k, _)| k);
