@@ -13,8 +13,9 @@
 //! 16th, 32nd... with the count, so a flood cannot fill the log. Authorized puts are not
 //! logged. zenoh judges a peer against each access control subject it matches and lets a
 //! message in at the first that allows it, so a refusal judged outside the cache counts only
-//! once its thread has judged the peer's other subjects (or after 50 ms); the judgements zenoh
-//! makes to build its cache for a key are no message and are not counted.
+//! once its thread has judged the peer's other subjects (or after 50 ms): an allow for the
+//! same message cancels it; on that path a message refused by two subjects counts twice. The
+//! judgements zenoh makes to build its cache for a key are no message and are not counted.
 //!
 //! Install it beside the log's own layer, with [`AccessRefusals::filter`] as its filter (a
 //! global filter that hides zenoh's trace level from the process would hide these events
@@ -202,13 +203,10 @@ impl AccessRefusals {
             return settled;
         }
         match state.pending.take() {
-            // The same message, judged against the peer's next subject: allowed after all,
-            // or refused again (still one message).
-            Some((p, at)) if p.same_message(&j) => {
-                if !j.allowed {
-                    state.pending = Some((p, at));
-                }
-            }
+            // The same message, judged against the peer's next subject: allowed after all.
+            // (Refused again, it may be the same message refused by a second subject, or the
+            // next message: it counts, so a flood is never under-counted.)
+            Some((p, _)) if p.same_message(&j) && j.allowed => {}
             other => {
                 settled.extend(other.map(|(p, _)| p));
                 if !j.allowed {
@@ -346,7 +344,7 @@ mod tests {
     }
 
     #[test]
-    fn a_peer_one_of_whose_subjects_allows_the_message_is_not_refused_and_two_refusing_count_once() {
+    fn a_peer_one_of_whose_subjects_allows_the_message_is_not_refused_and_each_refusal_counts() {
         let (t, t0) = (std::thread::current().id(), Instant::now());
         let deny = "z2 on lo+planner+tcp+z2 is unauthorized to Put (ingress) on condex/c/**";
         let allow = "z2 on lo+planner+tcp+z2 is authorized to Put (ingress) on condex/c/**";
@@ -354,10 +352,11 @@ mod tests {
         // `everyone` refuses, then the peer's own subject allows: no refusal.
         let layer = AccessRefusals::new();
         assert!(run(&layer, t0, &[(t, deny), (t, allow), (t, later)]).is_empty());
-        // Both subjects refuse: one refusal, said once the thread moves on.
+        // Refused again: counted again (a second subject, or the next message of a flood).
         let layer = AccessRefusals::new();
-        let lines = run(&layer, t0, &[(t, deny), (t, deny), (t, later)]);
-        assert_eq!(lines, vec!["access control refused an incoming put on `condex/c/**` from peer z2 (lo+planner+tcp+z2)"]);
+        let lines = run(&layer, t0, &[(t, deny), (t, deny), (t, deny), (t, later)]);
+        assert_eq!(lines.len(), 3, "{lines:?}");
+        assert_eq!(lines[0], "access control refused an incoming put on `condex/c/**` from peer z2 (lo+planner+tcp+z2)");
         // A refusal its thread leaves waiting is said by the next event of any thread after
         // 50 ms, not before.
         let layer = AccessRefusals::new();
