@@ -157,6 +157,7 @@ impl AccessRefusals {
         if state.caching.is_some() || state.pending.is_some() {
             seen.threads.insert(thread, state);
         }
+        ANY_STATE.store(!seen.threads.is_empty(), std::sync::atomic::Ordering::Relaxed);
         for j in settled {
             lines.extend(seen.count(j));
         }
@@ -262,9 +263,9 @@ impl Seen {
     }
 }
 
-struct Message(String);
+struct Message<'a>(&'a mut String);
 
-impl Visit for Message {
+impl Visit for Message<'_> {
     fn record_str(&mut self, field: &Field, value: &str) {
         if field.name() == "message" {
             self.0.push_str(value);
@@ -277,14 +278,31 @@ impl Visit for Message {
     }
 }
 
+thread_local! {
+    /// The message buffer of this thread's events (no allocation per event).
+    static BUFFER: std::cell::RefCell<String> = const { std::cell::RefCell::new(String::new()) };
+}
+
+/// Whether any thread holds a refusal waiting or a cache build: until then a judgement the cache
+/// allowed (every message a peer may send, a flood's included) changes nothing and takes no lock.
+static ANY_STATE: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
 impl<S: tracing::Subscriber> Layer<S> for AccessRefusals {
     fn on_event(&self, event: &tracing::Event<'_>, _ctx: Context<'_, S>) {
         if !event.metadata().target().starts_with(ACCESS_CONTROL_TARGET) {
             return;
         }
-        let mut m = Message(String::new());
-        event.record(&mut m);
-        for line in self.observe(&m.0, std::thread::current().id(), std::time::Instant::now()) {
+        let lines = BUFFER.with(|b| {
+            let Ok(mut buffer) = b.try_borrow_mut() else { return Vec::new() };
+            buffer.clear();
+            event.record(&mut Message(&mut buffer));
+            let allowed_by_the_cache = buffer.starts_with("Using cached result: ") && buffer.contains(" is authorized to ");
+            if allowed_by_the_cache && !ANY_STATE.load(std::sync::atomic::Ordering::Relaxed) {
+                return Vec::new();
+            }
+            self.observe(&buffer, std::thread::current().id(), std::time::Instant::now())
+        });
+        for line in lines {
             tracing::warn!(target: "condex_link::refusals", "{line}");
         }
     }
