@@ -59,6 +59,15 @@ fn load(loader: Loader, path: &Path) -> Result<(), String> {
     }
 }
 
+/// Writes `text` as a copy of shipped config `name` (its file name, in a directory of its own)
+/// and loads it.
+fn load_copy(name: &str, loader: Loader, text: &str) -> Result<(), String> {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join(Path::new(name).file_name().unwrap());
+    std::fs::write(&path, text).unwrap();
+    load(loader, &path)
+}
+
 /// The file's table, its `inherit` and the repository's files it names made absolute (the
 /// copy lies elsewhere).
 fn table(file: &str) -> toml::Table {
@@ -199,16 +208,14 @@ proptest! {
                 text[..cut].to_string()
             }
         };
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join(Path::new(name).file_name().unwrap());
-        std::fs::write(&path, &text).unwrap();
-        match load(loader, &path) {
+        let file_name = Path::new(name).file_name().unwrap().to_str().unwrap();
+        match load_copy(name, loader, &text) {
             Ok(()) => {
                 prop_assert!(!non_finite, "{name}: `{}` = {mutation:?} was accepted", at.join("."));
                 prop_assert!(!absurd, "{name}: `{}` = {mutation:?} (no physical quantity) was accepted", at.join("."));
                 prop_assert!(!unknown, "{name}: an unknown field beside `{}` was accepted", at.join("."));
             }
-            Err(e) => prop_assert!(e.contains(path.file_name().unwrap().to_str().unwrap()), "{name}: the error names no file: {e}"),
+            Err(e) => prop_assert!(e.contains(file_name), "{name}: the error names no file: {e}"),
         }
     }
 }
@@ -216,10 +223,7 @@ proptest! {
 #[test]
 fn every_shipped_config_loads_as_it_is() {
     for &(name, loader) in FILES {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join(Path::new(name).file_name().unwrap());
-        std::fs::write(&path, toml::to_string(&table(name)).unwrap()).unwrap();
-        if let Err(e) = load(loader, &path) {
+        if let Err(e) = load_copy(name, loader, &toml::to_string(&table(name)).unwrap()) {
             panic!("{name}: {e}");
         }
     }
@@ -248,10 +252,7 @@ fn every_number_of_every_shipped_config_refuses_an_absurd_magnitude() {
             };
             for v in absurd {
                 *leaf_mut(&mut changed, &at) = v.clone();
-                let dir = tempfile::tempdir().unwrap();
-                let path = dir.path().join(Path::new(name).file_name().unwrap());
-                std::fs::write(&path, toml::to_string(&changed).unwrap()).unwrap();
-                if load(loader, &path).is_ok() {
+                if load_copy(name, loader, &toml::to_string(&changed).unwrap()).is_ok() {
                     accepted.push(format!("{name}: `{}` = {v}", at.join(".")));
                 }
             }

@@ -125,6 +125,10 @@ struct Seen {
 #[derive(Default)]
 pub struct AccessRefusals {
     seen: Mutex<Seen>,
+    /// Whether any thread holds a refusal waiting or a cache build: until then a judgement the
+    /// cache allowed (every message a peer may send, a flood's included) changes nothing and
+    /// takes no lock.
+    any_state: std::sync::atomic::AtomicBool,
 }
 
 impl AccessRefusals {
@@ -153,11 +157,11 @@ impl AccessRefusals {
             lines.extend(seen.count(j));
         }
         let mut state = seen.threads.remove(&thread).unwrap_or_default();
-        let settled = self.step(&mut seen, &mut state, message, now);
+        let settled = Self::step(&mut seen, &mut state, message, now);
         if state.caching.is_some() || state.pending.is_some() {
             seen.threads.insert(thread, state);
         }
-        ANY_STATE.store(!seen.threads.is_empty(), std::sync::atomic::Ordering::Relaxed);
+        self.any_state.store(!seen.threads.is_empty(), std::sync::atomic::Ordering::Relaxed);
         for j in settled {
             lines.extend(seen.count(j));
         }
@@ -165,7 +169,7 @@ impl AccessRefusals {
     }
 
     /// One event of a thread: the refusals it settles.
-    fn step(&self, seen: &mut Seen, state: &mut ThreadState, message: &str, now: std::time::Instant) -> Vec<Judgement> {
+    fn step(seen: &mut Seen, state: &mut ThreadState, message: &str, now: std::time::Instant) -> Vec<Judgement> {
         let mut settled = Vec::new();
         if let Some(rest) = message
             .strip_prefix("ACL (ingress): caching permissions for `")
@@ -283,10 +287,6 @@ thread_local! {
     static BUFFER: std::cell::RefCell<String> = const { std::cell::RefCell::new(String::new()) };
 }
 
-/// Whether any thread holds a refusal waiting or a cache build: until then a judgement the cache
-/// allowed (every message a peer may send, a flood's included) changes nothing and takes no lock.
-static ANY_STATE: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
-
 impl<S: tracing::Subscriber> Layer<S> for AccessRefusals {
     fn on_event(&self, event: &tracing::Event<'_>, _ctx: Context<'_, S>) {
         if !event.metadata().target().starts_with(ACCESS_CONTROL_TARGET) {
@@ -297,7 +297,7 @@ impl<S: tracing::Subscriber> Layer<S> for AccessRefusals {
             buffer.clear();
             event.record(&mut Message(&mut buffer));
             let allowed_by_the_cache = buffer.starts_with("Using cached result: ") && buffer.contains(" is authorized to ");
-            if allowed_by_the_cache && !ANY_STATE.load(std::sync::atomic::Ordering::Relaxed) {
+            if allowed_by_the_cache && !self.any_state.load(std::sync::atomic::Ordering::Relaxed) {
                 return Vec::new();
             }
             self.observe(&buffer, std::thread::current().id(), std::time::Instant::now())
