@@ -1,11 +1,13 @@
 //! `condex collect`: the paper's 30 random grasps per object, in parallel across cores,
 //! written as shards of fixed object ranges so an interrupted run resumes exactly where it
-//! stopped (finished shards are kept, unfinished ones redone, nothing duplicated).
+//! stopped (finished shards are kept, unfinished ones redone, nothing duplicated). The trials
+//! run on rapier or, in a build with the `mujoco` feature, on MuJoCo (`--engine`).
 
 use anyhow::{Context, Result, bail};
 use condex_dataset::{DatasetWriter, ObjectRecord, RUN_FORMAT, RunInfo, Sensitivity, ShardData, TrialRow, fnv_hex};
 use condex_sim::collect::Collector;
 use condex_sim::objects::ObjectSet;
+use condex_sim::{Engine, GraspEngine};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use std::path::PathBuf;
@@ -35,6 +37,9 @@ pub struct CollectArgs {
     /// Camera calibration TOML (default: the embedded simulation camera).
     #[arg(long)]
     pub calibration: Option<PathBuf>,
+    /// The physics engine of the trials: rapier, or mujoco (a build with `--features mujoco`).
+    #[arg(long, default_value_t = Engine::Rapier)]
+    pub engine: Engine,
 }
 
 const OBJECTS_PER_SHARD: u32 = 16;
@@ -49,8 +54,10 @@ pub fn run(a: &CollectArgs) -> Result<()> {
         None => condex_camera::CameraCalibration::sim_default(),
         Some(p) => condex_camera::CameraCalibration::load(p).context("loading the camera calibration")?,
     };
+    let version = a.engine.check()?;
     let set = ObjectSet::load(&a.objects)?;
-    let config_text = toml::to_string(&config).context("serializing the config")?;
+    check_object_files(a.engine, &set)?;
+    let config_text = config.run_toml(a.engine);
     let run_info = RunInfo {
         format: RUN_FORMAT.into(),
         dataset: set.manifest.dataset.name().into(),
@@ -63,6 +70,7 @@ pub fn run(a: &CollectArgs) -> Result<()> {
         sim_config_hash: fnv_hex(config_text.as_bytes()),
         object_count: set.objects.len() as u32,
         sensitivity_every: a.sensitivity_every,
+        engine: a.engine.name().into(),
     };
     let writer = DatasetWriter::open(&a.out, run_info)?;
     let missing = writer.missing_shards();
@@ -81,6 +89,7 @@ pub fn run(a: &CollectArgs) -> Result<()> {
             todo_objects
         );
     }
+    tracing::info!("collecting on {version}");
     let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs.max(1))
@@ -95,73 +104,15 @@ pub fn run(a: &CollectArgs) -> Result<()> {
     );
     let started = Instant::now();
     let trials_done = std::sync::atomic::AtomicU64::new(0);
-    let sensitivity_every = a.sensitivity_every;
-    let seed = a.seed;
-    let intrinsics = calibration.intrinsics;
-    let result: Result<()> = pool.install(|| {
-        missing.par_iter().try_for_each_init(
-            || Collector::new(&config, intrinsics),
-            |collector, &k| -> Result<()> {
-                let mut shard = ShardData::default();
-                for index in writer.shard_objects(k) {
-                    let (object, split) = &set.objects[index as usize];
-                    let object = Collector::seeded(object, seed);
-                    let trials = collector.collect(&object);
-                    let sensitivity = (sensitivity_every > 0 && index % sensitivity_every == 0).then(|| {
-                        let twin = collector.rerun_homogeneous(&object, &trials);
-                        Sensitivity {
-                            trials: twin.len() as u32,
-                            flips: twin.iter().zip(&trials.trials).filter(|(h, t)| h.success() != t.outcome.success()).count() as u32,
-                            homogeneous_positives: twin.iter().filter(|h| h.success()).count() as u32,
-                        }
-                    });
-                    let positives = trials.trials.iter().filter(|t| t.outcome.success()).count() as u32;
-                    shard.objects.push(ObjectRecord {
-                        index,
-                        name: object.name.clone(),
-                        category: object.category.clone(),
-                        split: *split,
-                        candidates: trials.candidates as u32,
-                        trials: trials.trials.len() as u32,
-                        positives,
-                        camera_height_m: trials.camera_height_m,
-                        sensitivity,
-                    });
-                    for t in &trials.trials {
-                        let g = &t.grasp_in_world;
-                        shard.rows.push(TrialRow {
-                            crop: t.crop.to_vec(),
-                            depth_m: t.grasp.depth_m as f32,
-                            label: t.outcome.success() as u8,
-                            object: index,
-                            result: t.outcome.result.code(),
-                            grasp: [
-                                t.grasp.center_px[0] as f32,
-                                t.grasp.center_px[1] as f32,
-                                t.grasp.angle_rad as f32,
-                                t.grasp.width_m as f32,
-                                g.center_in_world.x as f32,
-                                g.center_in_world.y as f32,
-                                g.center_in_world.z as f32,
-                                g.axis_in_world.y.atan2(g.axis_in_world.x) as f32,
-                            ],
-                        });
-                    }
-                    let done = trials_done.fetch_add(trials.trials.len() as u64, std::sync::atomic::Ordering::Relaxed)
-                        + trials.trials.len() as u64;
-                    bar.inc(1);
-                    let rate = done as f64 / started.elapsed().as_secs_f64();
-                    bar.set_message(format!("{rate:.0} trials/s"));
-                    // Without a terminal the bar is hidden: log every tenth of the way.
-                    let objects_done = bar.position();
-                    if bar.is_hidden() && (objects_done * 10 / todo_objects.max(1)) != ((objects_done - 1) * 10 / todo_objects.max(1)) {
-                        tracing::info!("collect: {objects_done}/{todo_objects} objects, {rate:.0} trials/s");
-                    }
-                }
-                writer.write(k, &shard)?;
-                Ok(())
-            },
-        )
+    let work = Work { a, set: &set, writer: &writer, bar: &bar, started, trials_done: &trials_done, todo_objects };
+    let result: Result<()> = pool.install(|| match a.engine {
+        Engine::Rapier => work.shards(&missing, || Ok(Collector::new(&config, calibration.intrinsics))),
+        #[cfg(feature = "mujoco")]
+        Engine::Mujoco => {
+            work.shards(&missing, || Ok(Collector::with_engine(condex_sim::mujoco::MujocoSimulator::new(&config)?, calibration.intrinsics)))
+        }
+        #[cfg(not(feature = "mujoco"))]
+        Engine::Mujoco => unreachable!("Engine::check refuses an engine this build lacks"),
     });
     bar.finish_and_clear();
     result?;
@@ -170,7 +121,7 @@ pub fn run(a: &CollectArgs) -> Result<()> {
     let positives: u64 = manifest.objects.iter().map(|o| o.positives as u64).sum();
     let new_trials = trials_done.load(std::sync::atomic::Ordering::Relaxed);
     println!(
-        "collected {} trials on {} objects into {} ({} new trials in {:.1} s, {:.0} trials/s on {} threads); positive rate {:.3}",
+        "collected {} trials on {} objects into {} ({} new trials in {:.1} s, {:.0} trials/s on {} threads, {}); positive rate {:.3}",
         manifest.total_rows,
         manifest.objects.len(),
         a.out.display(),
@@ -178,7 +129,113 @@ pub fn run(a: &CollectArgs) -> Result<()> {
         seconds,
         new_trials as f64 / seconds.max(1e-9),
         jobs,
+        a.engine,
         positives as f64 / manifest.total_rows.max(1) as f64
     );
     Ok(())
+}
+
+/// MuJoCo compiles each object's own file (the Bottles' MJCF, the Letters' URDF) before any
+/// trial: a file it refuses stops the run with its error, element and line.
+fn check_object_files(engine: Engine, set: &ObjectSet) -> Result<()> {
+    #[cfg(feature = "mujoco")]
+    if engine == Engine::Mujoco {
+        for e in &set.manifest.objects {
+            condex_sim::mujoco::check_object_file(&set.dir.join(&e.file))?;
+        }
+    }
+    let _ = (engine, set);
+    Ok(())
+}
+
+/// One collection's shared state, for the worker threads.
+struct Work<'a> {
+    a: &'a CollectArgs,
+    set: &'a ObjectSet,
+    writer: &'a DatasetWriter,
+    bar: &'a ProgressBar,
+    started: Instant,
+    trials_done: &'a std::sync::atomic::AtomicU64,
+    todo_objects: u64,
+}
+
+impl Work<'_> {
+    /// Collects the `missing` shards, each worker with a collector from `make`.
+    fn shards<E: GraspEngine>(
+        &self,
+        missing: &[u32],
+        make: impl Fn() -> Result<Collector<E>, condex_sim::SimError> + Sync + Send,
+    ) -> Result<()>
+    where
+        E::Settled: Send,
+    {
+        missing.par_iter().try_for_each_init(make, |collector, &k| -> Result<()> {
+            let collector = collector.as_mut().map_err(|e| anyhow::anyhow!("starting a worker's physics engine: {e}"))?;
+            self.shard(collector, k)
+        })
+    }
+
+    fn shard<E: GraspEngine>(&self, collector: &mut Collector<E>, k: u32) -> Result<()> {
+        let (writer, bar, sensitivity_every, seed) = (self.writer, self.bar, self.a.sensitivity_every, self.a.seed);
+        let mut shard = ShardData::default();
+        for index in writer.shard_objects(k) {
+            let (object, split) = &self.set.objects[index as usize];
+            let object = Collector::seeded(object, seed);
+            let trials = collector.collect(&object).with_context(|| format!("object {index} ({})", object.name))?;
+            let sensitivity = if sensitivity_every > 0 && index % sensitivity_every == 0 {
+                let twin = collector.rerun_homogeneous(&object, &trials)?;
+                Some(Sensitivity {
+                    trials: twin.len() as u32,
+                    flips: twin.iter().zip(&trials.trials).filter(|(h, t)| h.success() != t.outcome.success()).count() as u32,
+                    homogeneous_positives: twin.iter().filter(|h| h.success()).count() as u32,
+                })
+            } else {
+                None
+            };
+            let positives = trials.trials.iter().filter(|t| t.outcome.success()).count() as u32;
+            shard.objects.push(ObjectRecord {
+                index,
+                name: object.name.clone(),
+                category: object.category.clone(),
+                split: *split,
+                candidates: trials.candidates as u32,
+                trials: trials.trials.len() as u32,
+                positives,
+                camera_height_m: trials.camera_height_m,
+                sensitivity,
+            });
+            for t in &trials.trials {
+                let g = &t.grasp_in_world;
+                shard.rows.push(TrialRow {
+                    crop: t.crop.to_vec(),
+                    depth_m: t.grasp.depth_m as f32,
+                    label: t.outcome.success() as u8,
+                    object: index,
+                    result: t.outcome.result.code(),
+                    grasp: [
+                        t.grasp.center_px[0] as f32,
+                        t.grasp.center_px[1] as f32,
+                        t.grasp.angle_rad as f32,
+                        t.grasp.width_m as f32,
+                        g.center_in_world.x as f32,
+                        g.center_in_world.y as f32,
+                        g.center_in_world.z as f32,
+                        g.axis_in_world.y.atan2(g.axis_in_world.x) as f32,
+                    ],
+                });
+            }
+            let done =
+                self.trials_done.fetch_add(trials.trials.len() as u64, std::sync::atomic::Ordering::Relaxed) + trials.trials.len() as u64;
+            bar.inc(1);
+            let rate = done as f64 / self.started.elapsed().as_secs_f64();
+            bar.set_message(format!("{rate:.0} trials/s"));
+            // Without a terminal the bar is hidden: log every tenth of the way.
+            let (objects_done, todo) = (bar.position(), self.todo_objects.max(1));
+            if bar.is_hidden() && (objects_done * 10 / todo) != ((objects_done - 1) * 10 / todo) {
+                tracing::info!("collect: {objects_done}/{} objects, {rate:.0} trials/s", self.todo_objects);
+            }
+        }
+        writer.write(k, &shard)?;
+        Ok(())
+    }
 }

@@ -36,6 +36,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         sensitivity_every: 2,
         config: None,
         calibration: None,
+        engine: condex_sim::Engine::Rapier,
     };
     if let Err(e) = crate::collect::run(&collect_args) {
         tracing::warn!("{e:#}: starting the demo's collection afresh");

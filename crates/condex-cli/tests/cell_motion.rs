@@ -29,7 +29,7 @@ fn scripted_grasp() -> (Isometry3<f64>, f64) {
         .find(|o| o.category == "S" && o.instance == 0)
         .expect("the default sim-hw object");
     let mut collector = Collector::new(&sim, condex_camera::CameraIntrinsics::realsense_640x480());
-    let trials = collector.collect(&object);
+    let trials = collector.collect(&object).unwrap();
     let com = object.mass_properties().center_of_mass_m;
     let com_in_world = trials.world_from_object * com;
     let best = trials

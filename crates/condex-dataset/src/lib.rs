@@ -102,6 +102,14 @@ pub struct RunInfo {
     pub object_count: u32,
     /// Objects that also run their grasps on the homogeneous twin (physics sensitivity).
     pub sensitivity_every: u32,
+    /// The physics engine that ran the trials (`rapier` in runs from before there was a
+    /// choice).
+    #[serde(default = "rapier")]
+    pub engine: String,
+}
+
+fn rapier() -> String {
+    "rapier".into()
 }
 
 pub const RUN_FORMAT: &str = "condex-trials-run/1";
@@ -391,6 +399,7 @@ mod tests {
             dataset: "letters".into(),
             homogeneous: false,
             objects_dir: "objects".into(),
+            engine: "rapier".into(),
             objects_manifest_hash: "0".into(),
             seed: 1,
             trials_per_object: 4,

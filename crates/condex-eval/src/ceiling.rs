@@ -90,7 +90,11 @@ pub fn run(a: &CeilingArgs) -> Result<()> {
     }
     let mut config = condex_sim::SimConfig::load(a.config.as_deref())?;
     config.collection.trials_per_object = run.trials_per_object;
-    let config_hash = fnv_hex(toml::to_string(&config).context("serializing the config")?.as_bytes());
+    let engine: condex_sim::Engine = run.engine.parse().map_err(|e| anyhow::anyhow!("{}: run.json's engine: {e}", a.data.display()))?;
+    if engine != condex_sim::Engine::Rapier {
+        bail!("{} was labeled in {engine}; the ceiling analysis replays trials in rapier: pass a rapier collection", a.data.display());
+    }
+    let config_hash = fnv_hex(config.run_toml(engine).as_bytes());
     if config_hash != run.sim_config_hash {
         bail!(
             "{} was collected with another simulation config (hash {} against {} here): pass the --config it was collected with",

@@ -188,7 +188,7 @@ pub fn run(a: &GraspEvalArgs) -> Result<()> {
                 let mut results = vec![Vec::with_capacity(a.grasps); specs.len()];
                 for g in 0..a.grasps {
                     let placed = Collector::seeded(object, derive_seed(a.seed, &["eval-grasp", &index.to_string(), &g.to_string()]));
-                    let scene = collector.scene(&placed, &Collector::placement(&placed));
+                    let scene = collector.scene(&placed, &Collector::placement(&placed))?;
                     let mut rng = rng_for(placed.seed, &["grasps"]);
                     let candidates = sample_antipodal(&scene.depth, &intrinsics, &sim_config.sampler, Some(&fingers), &mut rng);
                     if candidates.is_empty() {

@@ -114,7 +114,7 @@ pub fn object_grasps(objects_dir: &Path, index: usize, seed: u64, path: &Path) -
     let object = Collector::seeded(object, seed);
     let config = condex_sim::SimConfig::default();
     let intrinsics = condex_camera::CameraIntrinsics::realsense_640x480();
-    let trials = Collector::new(&config, intrinsics).collect(&object);
+    let trials = Collector::new(&config, intrinsics).collect(&object)?;
     let (w, h) = (trials.depth.width, trials.depth.height);
     let root = BitMapBackend::new(path, (w, h + 30)).into_drawing_area();
     root.fill(&WHITE).map_err(err(path))?;

@@ -192,7 +192,7 @@ pub fn run(a: &RegraspEvalArgs) -> Result<()> {
             |collector, &(index, s)| -> Result<Option<SceneResult>> {
                 let (object, _) = &set.objects[index];
                 let placed = Collector::seeded(object, derive_seed(a.seed, &["eval-regrasp", &index.to_string(), &s.to_string()]));
-                let scene = collector.scene(&placed, &Collector::placement(&placed));
+                let scene = collector.scene(&placed, &Collector::placement(&placed))?;
                 let mut rng = rng_for(placed.seed, &["grasps"]);
                 let candidates = sample_antipodal(&scene.depth, &intrinsics, &sim_config.sampler, Some(&fingers), &mut rng);
                 bar.inc(1);

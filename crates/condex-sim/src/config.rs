@@ -78,6 +78,38 @@ pub struct CollectionConfig {
     pub trials_per_object: u32,
 }
 
+/// The MuJoCo engine's own settings (`condex collect --engine mujoco`); rapier ignores them.
+/// What each value is and why it was chosen: `config/sim.toml` and `docs/physics.md`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MujocoConfig {
+    /// MuJoCo's time step, s.
+    pub timestep_s: f64,
+    /// Contact `solref`: time constant (s) and damping ratio.
+    pub solref: [f64; 2],
+    /// Contact `solimp`: dmin, dmax, width (m), midpoint, power.
+    pub solimp: [f64; 5],
+    /// Contact dimensionality: 3 (sliding friction), 4 (and torsional) or 6 (and rolling).
+    pub condim: u32,
+    /// Torsional friction as a length: a contact's torsional coefficient is its sliding one
+    /// times this (a line contact of length L resists twisting with about mu N L / 4).
+    pub torsional_length_m: f64,
+    /// Rolling friction as a length (used with `condim = 6`), times the sliding coefficient.
+    pub rolling_length_m: f64,
+    /// Ratio of frictional to normal constraint impedance (MuJoCo's `impratio`; > 1 makes
+    /// slip under a grasp rarer, with elliptic cones).
+    pub impratio: f64,
+    /// Gain of each finger's velocity actuator, N per (m/s); the force is capped at
+    /// `gripper.grasp_force_n`.
+    pub finger_kv: f64,
+}
+
+impl Default for MujocoConfig {
+    fn default() -> Self {
+        SimConfig::default().mujoco
+    }
+}
+
 /// The whole simulation config.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -90,6 +122,9 @@ pub struct SimConfig {
     pub camera: CameraConfig,
     pub sampler: AntipodalConfig,
     pub collection: CollectionConfig,
+    /// Absent in configs written before the MuJoCo engine: the embedded default's.
+    #[serde(default)]
+    pub mujoco: MujocoConfig,
 }
 
 impl Default for SimConfig {
@@ -258,7 +293,64 @@ impl SimConfig {
         if !(1..=10_000).contains(&self.collection.trials_per_object) {
             return Err(c.err("collection.trials_per_object", "must be in 1..=10000"));
         }
+
+        let m = &self.mujoco;
+        c.range("mujoco.timestep_s", [m.timestep_s; 2], 1e-5, 0.01)?;
+        c.range("mujoco.solref[0]", [m.solref[0]; 2], 1e-4, 1.0)?;
+        if m.solref[0] < 2.0 * m.timestep_s {
+            return Err(c.err(
+                "mujoco.solref",
+                format!("time constant {} s is below twice mujoco.timestep_s ({} s): MuJoCo would raise it", m.solref[0], m.timestep_s),
+            ));
+        }
+        c.range("mujoco.solref[1]", [m.solref[1]; 2], 0.1, 10.0)?;
+        let [dmin, dmax, width, mid, power] = m.solimp;
+        if !(0.0 < dmin && dmin <= dmax && dmax < 1.0) {
+            return Err(c.err("mujoco.solimp", format!("dmin {dmin} and dmax {dmax} must satisfy 0 < dmin <= dmax < 1")));
+        }
+        c.range("mujoco.solimp[2]", [width; 2], 0.0, 0.1)?;
+        c.range("mujoco.solimp[3]", [mid; 2], 0.0, 1.0)?;
+        c.range("mujoco.solimp[4]", [power; 2], 1.0, 10.0)?;
+        if ![3, 4, 6].contains(&m.condim) {
+            return Err(c.err("mujoco.condim", format!("{} must be 3, 4 or 6", m.condim)));
+        }
+        c.within("mujoco.torsional_length_m", m.torsional_length_m, true, 0.1)?;
+        c.within("mujoco.rolling_length_m", m.rolling_length_m, true, 0.1)?;
+        c.range("mujoco.impratio", [m.impratio; 2], 1.0, 1000.0)?;
+        c.within("mujoco.finger_kv", m.finger_kv, false, 1e6)?;
         Ok(())
+    }
+
+    /// The config's TOML as a run records it (its hash names the run's config): the
+    /// `[mujoco]` section only for a MuJoCo run, so a rapier run's hash is what it was before
+    /// that section existed.
+    pub fn run_toml(&self, engine: crate::engine::Engine) -> String {
+        /// The config as it was before the `[mujoco]` section, field for field.
+        #[derive(Serialize)]
+        struct WithoutMujoco<'a> {
+            letters: &'a LettersConfig,
+            bottles: &'a BottlesConfig,
+            physics: &'a PhysicsConfig,
+            gripper: &'a GripperConfig,
+            trial: &'a TrialConfig,
+            camera: &'a CameraConfig,
+            sampler: &'a AntipodalConfig,
+            collection: &'a CollectionConfig,
+        }
+        match engine {
+            crate::engine::Engine::Mujoco => toml::to_string(self),
+            crate::engine::Engine::Rapier => toml::to_string(&WithoutMujoco {
+                letters: &self.letters,
+                bottles: &self.bottles,
+                physics: &self.physics,
+                gripper: &self.gripper,
+                trial: &self.trial,
+                camera: &self.camera,
+                sampler: &self.sampler,
+                collection: &self.collection,
+            }),
+        }
+        .expect("the config serializes")
     }
 
     /// The simulation time step, seconds.
@@ -309,6 +401,18 @@ mod tests {
             let e = err_of(&DEFAULT_SIM_TOML.replace(from, to));
             assert!(e.contains(field), "{to}: {e}");
         }
+    }
+
+    #[test]
+    fn a_rapier_runs_config_text_has_no_mujoco_section_and_a_mujoco_runs_has() {
+        let c = SimConfig::default();
+        let rapier = c.run_toml(crate::Engine::Rapier);
+        let mujoco = c.run_toml(crate::Engine::Mujoco);
+        assert!(!rapier.contains("[mujoco]") && mujoco.contains("[mujoco]"));
+        assert!(mujoco.starts_with(&rapier), "the sections before [mujoco] are the same text");
+        // A config written before the section loads with the embedded one.
+        let old = DEFAULT_SIM_TOML[..DEFAULT_SIM_TOML.find("[mujoco]").unwrap()].to_string();
+        assert_eq!(SimConfig::from_toml_str(&old, Path::new("old.toml")).unwrap(), c);
     }
 
     #[test]

@@ -17,26 +17,29 @@ pub fn write_mjcf(name: &str, parts: &[Part]) -> String {
         esc(name)
     );
     for p in parts {
-        let (kind, size) = match p.shape {
-            PartShape::Box { half_extents_m } => ("box", half_extents_m.to_vec()),
-            PartShape::Cylinder { radius_m, half_length_m } => ("cylinder", vec![radius_m, half_length_m]),
-            PartShape::Capsule { radius_m, half_length_m } => ("capsule", vec![radius_m, half_length_m]),
-        };
-        let t = p.object_from_part.translation.vector;
-        let q = p.object_from_part.rotation.quaternion();
-        let _ = writeln!(
-            s,
-            "      <geom name=\"{}\" type=\"{kind}\" size=\"{}\" pos=\"{}\" quat=\"{}\" density=\"{}\" friction=\"{} 0.005 0.0001\"/>",
-            esc(&p.name),
-            nums(&size),
-            nums(&[t.x, t.y, t.z]),
-            nums(&[q.w, q.i, q.j, q.k]),
-            p.density_kg_m3,
-            p.friction
-        );
+        let _ = writeln!(s, "      {} friction=\"{} 0.005 0.0001\"/>", geom_open(&esc(&p.name), p), p.friction);
     }
     s.push_str("    </body>\n  </worldbody>\n</mujoco>\n");
     s
+}
+
+/// A part's `<geom` element up to its friction: name, MuJoCo type, size, pose and density
+/// (the tag left open).
+pub(crate) fn geom_open(name: &str, p: &Part) -> String {
+    let (kind, size) = match p.shape {
+        PartShape::Box { half_extents_m } => ("box", half_extents_m.to_vec()),
+        PartShape::Cylinder { radius_m, half_length_m } => ("cylinder", vec![radius_m, half_length_m]),
+        PartShape::Capsule { radius_m, half_length_m } => ("capsule", vec![radius_m, half_length_m]),
+    };
+    let t = p.object_from_part.translation.vector;
+    let q = p.object_from_part.rotation.quaternion();
+    format!(
+        "<geom name=\"{name}\" type=\"{kind}\" size=\"{}\" pos=\"{}\" quat=\"{}\" density=\"{}\"",
+        nums(&size),
+        nums(&[t.x, t.y, t.z]),
+        nums(&[q.w, q.i, q.j, q.k]),
+        p.density_kg_m3,
+    )
 }
 
 /// Reads an MJCF written by [`write_mjcf`] (or any MJCF of that form): the model name and

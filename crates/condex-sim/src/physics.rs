@@ -12,8 +12,10 @@
 
 use crate::config::SimConfig;
 use crate::object::{ObjectModel, PartShape};
+use crate::trial::{CloseWatch, GraspFrame, LiftRule, MISSED_GAP_M};
 use condex_grasp::WorldGrasp;
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
+use rapier3d::parry::shape::Shape;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -343,56 +345,30 @@ impl GraspSimulator {
     /// Executes one top-down grasp on a settled object.
     pub fn run_trial(&mut self, settled: &SettledObject, grasp: &WorldGrasp) -> TrialOutcome {
         let g = &self.config.gripper;
-        let t = &self.config.trial;
         let dt = self.config.dt_s();
         let fail = |result, gap, steps| TrialOutcome { result, closed_gap_m: gap, steps };
-
-        // Grasp frame: x = closing axis, z = up, origin at the fingertip center.
-        let x_axis = grasp.axis_in_world.into_inner();
-        let y_axis = Vector3::z().cross(&x_axis);
-        let rotation =
-            UnitQuaternion::from_rotation_matrix(&nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[
-                x_axis,
-                y_axis,
-                Vector3::z(),
-            ])));
-        let world_from_grasp = Isometry3::from_parts(grasp.center_in_world.coords.into(), rotation);
-        let opening = g.approach_opening_m(grasp.width_m);
-        let half_t = g.finger_thickness_m / 2.0;
-        let finger_offset = |sign: f64, z: f64| Isometry3::translation(sign * (opening / 2.0 + half_t), 0.0, z);
-        let palm_z = g.finger_length_m + g.palm_extents_m[2] / 2.0;
+        let frame = GraspFrame::new(g, grasp);
 
         // 1. The approach: fingers and palm swept straight down from far above.
-        if grasp.center_in_world.z < 0.0 {
-            return fail(TrialResult::ApproachCollision, 0.0, 0);
-        }
-        let sweep_half = 0.5;
-        let finger_sweep = SharedShape::cuboid(half_t as f32, (g.pad_width_m / 2.0) as f32, sweep_half as f32);
-        let palm_sweep = SharedShape::cuboid((g.palm_extents_m[0] / 2.0) as f32, (g.palm_extents_m[1] / 2.0) as f32, sweep_half as f32);
-        let sweeps = [
-            (finger_sweep.clone(), world_from_grasp * finger_offset(-1.0, sweep_half)),
-            (finger_sweep, world_from_grasp * finger_offset(1.0, sweep_half)),
-            (palm_sweep, world_from_grasp * Isometry3::translation(0.0, 0.0, g.finger_length_m + sweep_half)),
-        ];
-        for (shape, pose) in &sweeps {
-            let pose = to_pose(pose);
-            for &h in settled.object_colliders.iter().chain([&settled.table_collider]) {
+        let obstacles: Vec<(Pose, &dyn Shape)> = settled
+            .object_colliders
+            .iter()
+            .chain([&settled.table_collider])
+            .map(|&h| {
                 let c = &settled.state.colliders[h];
-                if rapier3d::parry::query::intersection_test(&pose, shape.as_ref(), c.position(), c.shape())
-                    .map(|i| i.intersecting)
-                    .unwrap_or(true)
-                {
-                    return fail(TrialResult::ApproachCollision, 0.0, 0);
-                }
-            }
+                (*c.position(), c.shape())
+            })
+            .collect();
+        if frame.approach_collides(g, grasp, &obstacles) {
+            return fail(TrialResult::ApproachCollision, 0.0, 0);
         }
 
         // 2. Place the open gripper.
         let mut state = settled.state.clone();
         let drive = FingerDrive::Close { speed_m_s: g.close_speed_m_s, force_n: g.grasp_force_n };
-        let palm_pose0 = world_from_grasp * Isometry3::translation(0.0, 0.0, palm_z);
-        let Hand { palm, fingers, finger_colliders, .. } = build_hand(&mut state, g, &world_from_grasp, opening / 2.0 + half_t, drive);
-
+        let Hand { palm, fingers, finger_colliders, .. } = build_hand(&mut state, g, &frame.world_from_grasp, frame.finger_offset_m, drive);
+        let half_t = g.finger_thickness_m / 2.0;
+        let x_axis = frame.x_axis;
         let mut steps = 0u32;
         let gap = |state: &WorldState| -> f64 {
             let a = to_iso(state.bodies[fingers[0]].position()).translation.vector;
@@ -401,56 +377,32 @@ impl GraspSimulator {
         };
 
         // 3. Close until the fingers stop.
-        let close_steps = (t.close_time_s / dt).ceil() as u32;
-        let mut still = 0;
+        let close_steps = (self.config.trial.close_time_s / dt).ceil() as u32;
+        let mut watch = CloseWatch::new(dt);
         for k in 0..close_steps {
             state.step(&mut self.pipeline, &self.params);
             steps += 1;
             let speed = fingers.iter().map(|&f| state.bodies[f].linvel().dot(vec3(x_axis)).abs()).fold(0.0f32, f32::max);
-            if k > 5 && speed < 0.003 {
-                still += 1;
-                if still >= 4 {
-                    break;
-                }
-            } else {
-                still = 0;
+            if watch.stopped(k, speed as f64) {
+                break;
             }
         }
         let closed_gap = gap(&state);
-        if closed_gap < 0.002 {
+        if closed_gap < MISSED_GAP_M {
             return fail(TrialResult::Missed, closed_gap, steps);
         }
         let palm_from_object0 = to_iso(state.bodies[palm].position()).inverse() * to_iso(state.bodies[settled.object].position());
-        let rest_z = settled.world_from_object.translation.z;
+        let rule = LiftRule::new(&self.config, dt, settled.world_from_object.translation.z, &palm_from_object0);
 
         // 4-6. Lift, hold, shake; the palm follows a smooth kinematic path.
-        let lift_steps = (t.lift_time_s / dt).ceil() as u32;
-        let hold_steps = (t.hold_time_s / dt).ceil() as u32;
-        let shake_steps = (t.shake_time_s / dt).ceil() as u32;
-        let max_tilt = t.max_tilt_deg.to_radians();
-        for k in 1..=lift_steps + hold_steps + shake_steps {
-            let lift_s = (k as f64 / lift_steps as f64).min(1.0);
-            let smooth = lift_s * lift_s * (3.0 - 2.0 * lift_s);
-            let shake_t = k.saturating_sub(lift_steps + hold_steps) as f64 * dt;
-            let shake = t.shake_amplitude_m * (std::f64::consts::TAU * t.shake_frequency_hz * shake_t).sin();
-            let target = Isometry3::translation(0.0, 0.0, t.lift_height_m * smooth)
-                * Isometry3::from_parts((y_axis * shake).into(), UnitQuaternion::identity())
-                * palm_pose0;
-            state.bodies[palm].set_next_kinematic_position(to_pose(&target));
+        for k in 1..=rule.steps() {
+            state.bodies[palm].set_next_kinematic_position(to_pose(&rule.palm_target(k, &frame)));
             state.step(&mut self.pipeline, &self.params);
             steps += 1;
-            if k % 8 == 0 || k == lift_steps + hold_steps + shake_steps {
-                let palm_now = to_iso(state.bodies[palm].position());
-                let object_now = to_iso(state.bodies[settled.object].position());
-                let rel = palm_now.inverse() * object_now;
-                let tilt = (rel.rotation * palm_from_object0.rotation.inverse()).angle();
-                if tilt > max_tilt {
-                    return fail(TrialResult::Tilted, closed_gap, steps);
-                }
-                let lifted_by = object_now.translation.z - rest_z;
-                if k > lift_steps / 2 && lifted_by < 0.25 * t.lift_height_m * smooth {
-                    return fail(TrialResult::Dropped, closed_gap, steps);
-                }
+            let palm_now = to_iso(state.bodies[palm].position());
+            let object_now = to_iso(state.bodies[settled.object].position());
+            if let Some(result) = rule.check(k, &palm_now, &object_now) {
+                return fail(result, closed_gap, steps);
             }
         }
         let object_z = state.bodies[settled.object].position().translation.z as f64;
@@ -458,10 +410,7 @@ impl GraspSimulator {
             settled.object_colliders.iter().any(|&c| state.narrow_phase.contact_pair(finger, c).is_some_and(|p| p.has_any_active_contact()))
         };
         let held = touching(finger_colliders[0]) && touching(finger_colliders[1]);
-        if !held || object_z - rest_z < 0.5 * t.lift_height_m {
-            return fail(TrialResult::Dropped, closed_gap, steps);
-        }
-        TrialOutcome { result: TrialResult::Success, closed_gap_m: closed_gap, steps }
+        TrialOutcome { result: rule.judge(held, object_z), closed_gap_m: closed_gap, steps }
     }
 }
 

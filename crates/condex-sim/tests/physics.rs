@@ -80,8 +80,8 @@ fn collecting_an_object_twice_gives_the_same_trials() {
     let cfg = SimConfig::default();
     let (o, _) = condex_sim::objects::generate(DatasetKind::Letters, false, Some(1), 2, &cfg).remove(3);
     let k = CameraIntrinsics::realsense_640x480();
-    let a = Collector::new(&cfg, k).collect(&o);
-    let b = Collector::new(&cfg, k).collect(&o);
+    let a = Collector::new(&cfg, k).collect(&o).unwrap();
+    let b = Collector::new(&cfg, k).collect(&o).unwrap();
     assert_eq!(a.trials.len(), 30);
     assert_eq!(a.depth, b.depth);
     for (x, y) in a.trials.iter().zip(&b.trials) {
@@ -101,8 +101,8 @@ fn letters_labels_depend_on_the_hidden_physics() {
     let objects = condex_sim::objects::generate(DatasetKind::Letters, false, Some(2), 21, &cfg);
     let (mut trials, mut flips, mut positives) = (0, 0, 0);
     for (o, _) in &objects {
-        let t = c.collect(o);
-        let twin = c.rerun_homogeneous(o, &t);
+        let t = c.collect(o).unwrap();
+        let twin = c.rerun_homogeneous(o, &t).unwrap();
         for (a, b) in t.trials.iter().zip(&twin) {
             trials += 1;
             positives += a.outcome.success() as u32;
