@@ -35,6 +35,9 @@ pub enum EvalCommand {
     /// (mass, center of mass, the friction under each finger), as CSV for
     /// `scripts/ceiling.py`.
     Ceiling(crate::ceiling::CeilingArgs),
+    /// The same grasps in rapier and MuJoCo: label agreement, and each checkpoint's error
+    /// vs context on both engines' labels (JSON + Markdown + PNG).
+    Engines(crate::engines::EnginesEvalArgs),
 }
 
 pub(crate) fn split_of(split: EvalSplit) -> Split {
@@ -81,6 +84,7 @@ pub fn run(a: &EvalArgs) -> Result<()> {
         Some(EvalCommand::Grasp(g)) => return crate::grasp::run(g),
         Some(EvalCommand::Regrasp(r)) => return crate::regrasp::run(r),
         Some(EvalCommand::Ceiling(c)) => return crate::ceiling::run(c),
+        Some(EvalCommand::Engines(e)) => return crate::engines::run(e),
         None => {}
     }
     let (Some(data), Some(split), Some(out)) = (&a.data, a.split, &a.out) else {

@@ -102,15 +102,50 @@ pub fn error_curve<R: Rng + ?Sized>(
     rng: &mut R,
     on_object: &mut dyn FnMut(usize),
 ) -> Result<Vec<f64>, ModelError> {
+    let per_object = error_counts(net, table, objects, ks, draws, rng, on_object)?;
+    Ok((0..ks.len())
+        .map(|ki| {
+            let (e, t) = per_object.iter().flatten().fold((0, 0), |(e, t), counts| (e + counts[ki].errors, t + counts[ki].targets));
+            if t == 0 { f64::NAN } else { e as f64 / t as f64 }
+        })
+        .collect())
+}
+
+/// One object's errors at one context count, over its draws.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ErrorCount {
+    pub errors: usize,
+    pub targets: usize,
+}
+
+impl ErrorCount {
+    pub fn rate(&self) -> f64 {
+        if self.targets == 0 { f64::NAN } else { self.errors as f64 / self.targets as f64 }
+    }
+}
+
+/// [`error_curve`]'s counts object by object (`None` for an object it skips), for paired
+/// comparisons: two networks, or one network on two labelings of the same trials, scored
+/// with one seed see the same splits.
+pub fn error_counts<R: Rng + ?Sized>(
+    net: &GraspNet,
+    table: &TrialTable,
+    objects: &[&ObjectSpan],
+    ks: &[usize],
+    draws: usize,
+    rng: &mut R,
+    on_object: &mut dyn FnMut(usize),
+) -> Result<Vec<Option<Vec<ErrorCount>>>, ModelError> {
     let k_max = ks.iter().copied().max().unwrap_or(0);
-    let mut errors = vec![0usize; ks.len()];
-    let mut totals = vec![0usize; ks.len()];
+    let mut out = Vec::with_capacity(objects.len());
     for (n, o) in objects.iter().enumerate() {
         on_object(n);
         if o.len <= k_max {
+            out.push(None);
             continue;
         }
         let scorer = ObjectScorer::new(net, table, o)?;
+        let mut counts = vec![ErrorCount::default(); ks.len()];
         for (ki, &k) in ks.iter().enumerate() {
             // The same draws for every method (DexNet's are cheap: its scores are computed once),
             // so all methods see the same context/target splits for one seed.
@@ -121,13 +156,14 @@ pub fn error_curve<R: Rng + ?Sized>(
                 let (ctx, tgt) = order.split_at(k);
                 let prob = scorer.probabilities(ctx, tgt)?;
                 for (q, &t) in prob.iter().zip(tgt) {
-                    errors[ki] += ((*q >= 0.5) != (scorer.labels[t as usize] == 1)) as usize;
-                    totals[ki] += 1;
+                    counts[ki].errors += ((*q >= 0.5) != (scorer.labels[t as usize] == 1)) as usize;
+                    counts[ki].targets += 1;
                 }
             }
         }
+        out.push(Some(counts));
     }
-    Ok(errors.iter().zip(&totals).map(|(&e, &t)| if t == 0 { f64::NAN } else { e as f64 / t as f64 }).collect())
+    Ok(out)
 }
 
 /// One object's trials, their features computed once, scored by one network against any
