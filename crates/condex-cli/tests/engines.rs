@@ -105,6 +105,8 @@ fn rapier_relabeling_its_own_collection_agrees_with_itself() {
     // label stays.
     let agreement = all["label_agreement"].as_f64().unwrap();
     assert!(agreement >= 0.95, "{agreement}");
+    let rates = &all["positive_rate"];
+    assert!(rates["rapier"].is_number() && rates["rapier-replayed"].is_number(), "{rates}");
     assert_eq!(report["rapier_with_itself_from_stored_grasps"]["trials"], 40);
     let methods = report["transfer"]["methods"].as_array().unwrap();
     assert_eq!(methods.len(), 2);
@@ -114,6 +116,37 @@ fn rapier_relabeling_its_own_collection_agrees_with_itself() {
         assert!(condex[key].is_number(), "{key}: {condex}");
     }
     assert!(md.contains("per-grasp label agreement") && md.contains("closed vs DexNet"), "{md}");
+}
+
+/// PyBullet runs the same Letters grasps through `scripts/pybullet/trials.py` (installed by
+/// `scripts/pybullet/setup.sh`, as CI does).
+#[test]
+fn bench_sim_runs_the_same_grasps_in_pybullet() {
+    let python = common::repo("target/pybullet/venv/bin/python");
+    assert!(python.exists(), "{} is missing: run scripts/pybullet/setup.sh", python.display());
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("bench.json");
+    let run = condex(&[
+        "bench",
+        "sim",
+        "--objects",
+        "2",
+        "--engine",
+        "rapier",
+        "--pybullet",
+        python.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "{}", text(&run));
+    let j = json(&out);
+    assert_eq!(j["pybullet"]["trials"], j["rapier"]["trials"], "{j}");
+    assert!(j["pybullet"]["trial"]["value"].as_f64().unwrap() > 0.0, "{j}");
+    let agree = j["label_agreement_rapier_pybullet"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&agree), "{j}");
+    // Bottles are MJCF: PyBullet is refused for them, saying why.
+    let refused = condex(&["bench", "sim", "--dataset", "bottles", "--pybullet", python.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(!refused.status.success() && text(&refused).contains("Letters only"), "{}", text(&refused));
 }
 
 #[cfg(not(feature = "mujoco"))]
@@ -171,6 +204,19 @@ mod mujoco {
         // Resuming a MuJoCo run as a rapier one is refused, naming the engine.
         let refused = collect(&objects, &b, "rapier");
         assert!(!refused.status.success() && text(&refused).contains("engine"), "{}", text(&refused));
+    }
+
+    #[test]
+    fn letters_collect_in_mujoco_from_their_urdf_checked_by_mujoco() {
+        let tmp = tempfile::tempdir().unwrap();
+        let objects = tmp.path().join("objects");
+        generate(&objects, "letters", 1);
+        let out_dir = tmp.path().join("trials");
+        let out = collect(&objects, &out_dir, "mujoco");
+        assert!(out.status.success(), "{}", text(&out));
+        let manifest = json(&out_dir.join("manifest.json"));
+        assert_eq!(manifest["run"]["engine"], "mujoco");
+        assert_eq!(manifest["objects"].as_array().unwrap().len(), 10);
     }
 
     #[test]

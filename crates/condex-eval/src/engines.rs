@@ -329,7 +329,12 @@ pub fn run(a: &EnginesEvalArgs) -> Result<()> {
     let mut config = SimConfig::load(a.config.as_deref())?;
     config.collection.trials_per_object = run.trials_per_object;
     if fnv_hex(config.run_toml(Engine::Rapier).as_bytes()) != run.sim_config_hash {
-        bail!("{} was collected with another simulation config: pass the --config it was collected with", a.data.display());
+        bail!(
+            "{} was collected with another simulation config (hash {} against {} here): pass the --config it was collected with",
+            a.data.display(),
+            run.sim_config_hash,
+            fnv_hex(config.run_toml(Engine::Rapier).as_bytes())
+        );
     }
     let relabeled_dir = a.relabeled.clone().unwrap_or_else(|| {
         let mut p = a.data.clone().into_os_string();
@@ -350,45 +355,55 @@ pub fn run(a: &EnginesEvalArgs) -> Result<()> {
         Engine::Mujoco => unreachable!("Engine::check refuses an engine this build lacks"),
     })?;
     let split = split_of(a.split);
-    let names = [Engine::Rapier.name(), a.engine.name()];
+    // The second labeling's name in the report: the engine's, or, for the control of
+    // rapier against itself, another one.
+    let other_name = if a.engine == Engine::Rapier { "rapier-replayed" } else { a.engine.name() };
+    let names = [Engine::Rapier.name(), other_name];
 
     // 2. Agreement, over every object and over the split; the control on the split.
     let (ours, theirs) = (labels_by_object(&source)?, labels_by_object(&relabeled)?);
     let mut all = Agreement::default();
     let mut in_split = Agreement::default();
-    for record in &source.manifest.objects {
+    // An object the sampler found no grasp on has no trials in either.
+    for record in source.manifest.objects.iter().filter(|o| o.trials > 0) {
         let (Some(x), Some(y)) = (ours.get(&record.index), theirs.get(&record.index)) else {
-            bail!("object {} has no trials in one of the datasets", record.index);
+            bail!("object {} has trials in one dataset only", record.index);
         };
         all.add_object(x, y);
         if record.split == split {
             in_split.add_object(x, y);
         }
     }
-    let split_records: Vec<&ObjectRecord> = source.manifest.objects.iter().filter(|o| o.split == split).collect();
+    let split_records: Vec<&ObjectRecord> = source.manifest.objects.iter().filter(|o| o.split == split && o.trials > 0).collect();
     let bar = progress(split_records.len() as u64, "rapier control");
-    let control: Vec<(Labels, Labels)> = pool.install(|| {
-        split_records
+    let mut shards: Vec<u32> = split_records.iter().map(|r| r.index / run.objects_per_shard).collect();
+    shards.dedup();
+    let control: Vec<Vec<(Labels, Labels)>> = pool.install(|| {
+        shards
             .par_iter()
             .map_init(
                 || Collector::new(&config, intrinsics),
-                |collector, record| -> Result<_> {
-                    let shard = source.shard((record.index / run.objects_per_shard) as usize)?;
-                    let rows = object_rows(&shard, record.index);
-                    let quiet = ObjectRecord { sensitivity: None, ..(*record).clone() };
-                    let (outcomes, _) = replay(collector, &set, run.seed, &quiet, &rows)?;
-                    bar.inc(1);
-                    Ok((
-                        rows.iter().map(|r| (r.label, r.result)).collect(),
-                        outcomes.iter().map(|o| (o.success() as u8, o.result.code())).collect(),
-                    ))
+                |collector, &k| -> Result<_> {
+                    let shard = source.shard(k as usize)?;
+                    let mut out = Vec::new();
+                    for record in shard.objects.iter().filter(|o| o.split == split && o.trials > 0) {
+                        let rows = object_rows(&shard, record.index);
+                        let quiet = ObjectRecord { sensitivity: None, ..record.clone() };
+                        let (outcomes, _) = replay(collector, &set, run.seed, &quiet, &rows)?;
+                        bar.inc(1);
+                        out.push((
+                            rows.iter().map(|r| (r.label, r.result)).collect(),
+                            outcomes.iter().map(|o| (o.success() as u8, o.result.code())).collect(),
+                        ));
+                    }
+                    Ok(out)
                 },
             )
             .collect::<Result<_>>()
     })?;
     bar.finish_and_clear();
     let mut self_agreement = Agreement::default();
-    for (x, y) in &control {
+    for (x, y) in control.iter().flatten() {
         self_agreement.add_object(x, y);
     }
     let sens = [sensitivity(&source, Some(split)), sensitivity(&relabeled, Some(split))];
@@ -412,6 +427,10 @@ pub fn run(a: &EnginesEvalArgs) -> Result<()> {
     let device = Device::Cpu;
     let tables = [TrialTable::load(&source, &device)?, TrialTable::load(&relabeled, &device)?];
     let spans: Vec<_> = tables[0].objects.iter().filter(|o| o.split == split && o.len > a.max_context).collect();
+    let same = |x: &condex_model::ObjectSpan, y: &condex_model::ObjectSpan| (x.index, x.start, x.len) == (y.index, y.start, y.len);
+    if tables[0].objects.len() != tables[1].objects.len() || !tables[0].objects.iter().zip(&tables[1].objects).all(|(x, y)| same(x, y)) {
+        bail!("{} does not hold the same trials as {}: relabel it again (remove it)", relabeled_dir.display(), a.data.display());
+    }
     if spans.is_empty() {
         bail!("{} has no {} objects with more than {} trials", a.data.display(), split.name(), a.max_context);
     }
@@ -522,7 +541,11 @@ fn transfer_report(methods: &[MethodCurves], ks: &[usize], names: [&str; 2]) -> 
         }
         out.push(json!({ "name": m.name, "method": m.method.name(), "objects": m.rapier.len(), "at": at }));
     }
-    json!({ "dexnet": dexnet.map(|d| d.name.clone()), "methods": out })
+    json!({
+        "dexnet": dexnet.map(|d| d.name.clone()),
+        "note": "the engine columns are pooled over every target trial; gap, closed and minus_dexnet are means over objects of per-object differences, with paired standard errors",
+        "methods": out,
+    })
 }
 
 fn markdown(report: &serde_json::Value, dataset: &str, split: Split, names: [&str; 2]) -> String {

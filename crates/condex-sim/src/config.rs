@@ -78,8 +78,9 @@ pub struct CollectionConfig {
     pub trials_per_object: u32,
 }
 
-/// The MuJoCo engine's own settings (`condex collect --engine mujoco`); rapier ignores them.
-/// What each value is and why it was chosen: `config/sim.toml` and `docs/physics.md`.
+/// The MuJoCo engine's own settings (`condex collect --engine mujoco`); rapier does not use
+/// them (they are checked all the same). What each value is and why it was chosen:
+/// `config/sim.toml` and docs/architecture.md ("A second engine").
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MujocoConfig {
@@ -89,7 +90,9 @@ pub struct MujocoConfig {
     pub solref: [f64; 2],
     /// Contact `solimp`: dmin, dmax, width (m), midpoint, power.
     pub solimp: [f64; 5],
-    /// Contact dimensionality: 3 (sliding friction), 4 (and torsional) or 6 (and rolling).
+    /// Contact dimensionality of cylinders and capsules: 3 (sliding friction), 4 (and
+    /// torsional) or 6 (and rolling). Boxes always get 3: a face on a face gets several
+    /// points, which resist twisting by themselves.
     pub condim: u32,
     /// Torsional friction as a length: a contact's torsional coefficient is its sliding one
     /// times this (a line contact of length L resists twisting with about mu N L / 4).

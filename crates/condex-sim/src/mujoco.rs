@@ -11,7 +11,10 @@
 //!   slide joints, each driven by a velocity actuator whose force is capped
 //!   at `gripper.grasp_force_n`;
 //! - every contact an explicit `<pair>` whose friction is the product of the two surfaces'
-//!   (rapier's rule here), with the `[mujoco]` section's solref, solimp and condim.
+//!   (rapier's rule here), with the `[mujoco]` section's solref and solimp; condim is the
+//!   section's on cylinders and capsules (MuJoCo touches them at one point, which cannot
+//!   resist twisting without torsional friction) and 3 on boxes (a face on a face gets
+//!   several points).
 //!
 //! Every trial on an object starts from a copy of the settled `mjData`, so its outcome does
 //! not depend on which trials ran before; MuJoCo on one thread is deterministic.
@@ -20,14 +23,14 @@ use crate::SimError;
 use crate::config::SimConfig;
 use crate::engine::{Engine, GraspEngine, Settled};
 use crate::object::{ObjectModel, PartShape};
-use crate::physics::{TABLE_HALF_M, TrialOutcome, TrialResult, part_shape, to_pose};
-use crate::trial::{CloseWatch, GraspFrame, LiftRule, MISSED_GAP_M};
+use crate::physics::{TABLE_HALF_M, TrialOutcome, TrialResult};
+use crate::trial::{CloseWatch, GraspFrame, LiftRule, MISSED_GAP_M, TOUCH_DISTANCE_M};
 use crate::xml::nums;
 use condex_grasp::WorldGrasp;
 use mujoco_rs::prelude::*;
 use mujoco_rs::wrappers::mj_model::MjtObjBase;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
-use rapier3d::parry::shape::{Cuboid, Shape, SharedShape};
+use rapier3d::parry::shape::SharedShape;
 use rapier3d::prelude::Pose;
 use std::fmt::Write;
 use std::path::Path;
@@ -67,6 +70,15 @@ pub fn check_object_file(path: &Path) -> Result<(), SimError> {
 
 fn error_text(e: &impl std::fmt::Display) -> String {
     e.to_string().split_whitespace().collect::<Vec<_>>().join(" ")
+}
+
+/// MuJoCo's message on a generated model, with the model's line it names.
+fn with_line(message: &str, xml: &str) -> String {
+    let line = message.split("line ").nth(1).and_then(|rest| rest.split(|c: char| !c.is_ascii_digit()).next()?.parse::<usize>().ok());
+    match line.and_then(|n| xml.lines().nth(n.checked_sub(1)?)) {
+        Some(text) => format!("{message} (the scene's line: `{}`)", text.trim()),
+        None => message.to_owned(),
+    }
 }
 
 /// Whether a part's contacts need torsional friction: MuJoCo touches a curved surface at one
@@ -262,7 +274,8 @@ impl GraspEngine for MujocoSimulator {
     fn settle_object(&mut self, object: &ObjectModel, world_from_object: &Isometry3<f64>) -> Result<MujocoSettled, SimError> {
         let xml = scene_mjcf(&self.config, object);
         let scene = || format!("<the MuJoCo scene of {}>", object.name);
-        let model = MjModel::from_xml_string(&xml).map_err(|e| SimError::Mujoco { path: scene().into(), message: error_text(&e) })?;
+        let model = MjModel::from_xml_string(&xml)
+            .map_err(|e| SimError::Mujoco { path: scene().into(), message: with_line(&error_text(&e), &xml) })?;
         let ids = ids(&model, object.parts.len()).map_err(|message| SimError::Mujoco { path: scene().into(), message })?;
         let mut data = MjData::new(Arc::new(model));
         // The same drop as rapier's: 0.5 mm above the pose.
@@ -295,15 +308,7 @@ impl GraspEngine for MujocoSimulator {
             }
         }
         let world_from_object = object_pose(&data, ids.object_qpos);
-        let obstacles = object
-            .parts
-            .iter()
-            .map(|p| (to_pose(&(world_from_object * p.object_from_part)), part_shape(&p.shape)))
-            .chain([(
-                to_pose(&Isometry3::translation(0.0, 0.0, -0.025)),
-                SharedShape::new(Cuboid::new(rapier3d::math::Vector::new(TABLE_HALF_M, TABLE_HALF_M, 0.025))),
-            )])
-            .collect();
+        let obstacles = crate::trial::obstacles(object, &world_from_object);
         Ok(MujocoSettled { data, ids, obstacles, world_from_object })
     }
 
@@ -315,8 +320,7 @@ impl GraspEngine for MujocoSimulator {
         let ids = &settled.ids;
 
         // 1. The approach: the same geometric check as rapier's, on the object at rest here.
-        let obstacles: Vec<(Pose, &dyn Shape)> = settled.obstacles.iter().map(|(p, s)| (*p, s.as_ref())).collect();
-        if frame.approach_collides(g, grasp, &obstacles) {
+        if frame.approach_collides(g, grasp, &crate::trial::obstacle_refs(&settled.obstacles)) {
             return fail(TrialResult::ApproachCollision, 0.0, 0);
         }
 
@@ -334,7 +338,7 @@ impl GraspEngine for MujocoSimulator {
         // 3. Close until the fingers stop.
         let mut steps = 0u32;
         let close_steps = (self.config.trial.close_time_s / dt).ceil() as u32;
-        let mut watch = CloseWatch::new(dt);
+        let mut watch = CloseWatch::new(&self.config, dt);
         for k in 0..close_steps {
             drive_palm(&mut data, ids, &frame.world_from_palm, &frame.world_from_palm, dt);
             data.step();
@@ -363,11 +367,9 @@ impl GraspEngine for MujocoSimulator {
                 return fail(result, closed_gap, steps);
             }
         }
-        let touching = |finger: i32| {
-            data.contact().iter().any(|c| {
-                let [a, b] = c.geom;
-                (a == finger && ids.parts.contains(&b)) || (b == finger && ids.parts.contains(&a))
-            })
+        // Touching as rapier's trial judges it: within its contact reach, not only pressing.
+        let mut touching = |finger: i32| {
+            ids.parts.clone().any(|part| data.geom_distance(finger as usize, part as usize, TOUCH_DISTANCE_M, None) < TOUCH_DISTANCE_M)
         };
         let held = touching(ids.finger_geoms[0]) && touching(ids.finger_geoms[1]);
         let object_z = object_pose(&data, ids.object_qpos).translation.z;

@@ -378,7 +378,7 @@ impl GraspSimulator {
 
         // 3. Close until the fingers stop.
         let close_steps = (self.config.trial.close_time_s / dt).ceil() as u32;
-        let mut watch = CloseWatch::new(dt);
+        let mut watch = CloseWatch::new(&self.config, dt);
         for k in 0..close_steps {
             state.step(&mut self.pipeline, &self.params);
             steps += 1;

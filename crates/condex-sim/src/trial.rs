@@ -2,24 +2,29 @@
 //! top-down approach check, when the fingers count as closed, the palm's lift-hold-shake
 //! path and the success rule. An engine only steps its own world and reports poses.
 //!
-//! The rule's step counts were set at 240 Hz (rapier's rate); they are kept as durations,
-//! so an engine at another step size applies the same rule in time, and rapier at 240 Hz
-//! applies exactly the counts it always did.
+//! The rule's step counts are counts of `physics.rate_hz` steps (rapier's rate); an engine
+//! at another step size applies them as the same durations, and rapier applies exactly the
+//! counts it always did, at any rate.
 
 use crate::config::SimConfig;
+use crate::object::ObjectModel;
+use crate::physics::{TABLE_HALF_M, part_shape};
 use crate::physics::{TrialResult, to_pose};
 use condex_grasp::{GripperConfig, WorldGrasp};
 use nalgebra::{Isometry3, Matrix3, Rotation3, UnitQuaternion, Vector3};
-use rapier3d::parry::shape::{Cuboid, Shape};
+use rapier3d::parry::shape::{Cuboid, Shape, SharedShape};
 use rapier3d::prelude::Pose;
 
-/// The rate the rule's step counts were set at, Hz.
-const RULE_RATE_HZ: f64 = 240.0;
-
-/// A count of 240 Hz steps as steps of `dt_s`, at least one.
-fn steps_at(count_at_240: f64, dt_s: f64) -> u32 {
-    ((count_at_240 / RULE_RATE_HZ / dt_s).round() as u32).max(1)
+/// `count` steps of `rule_dt_s` (the config's `physics.rate_hz`) as steps of `dt_s`, at
+/// least one; exactly `count` when the two steps are one.
+fn steps_at(count: u32, rule_dt_s: f64, dt_s: f64) -> u32 {
+    if rule_dt_s == dt_s { count } else { ((count as f64 * rule_dt_s / dt_s).round() as u32).max(1) }
 }
+
+/// How near a finger must be to the object at the end to count as touching it, m: rapier's
+/// reach for an active contact (its prediction distance, 0.02 at a length unit of 1 m),
+/// which rapier's trial has always judged by.
+pub const TOUCH_DISTANCE_M: f64 = 0.02;
 
 /// One grasp's geometry: where the hand goes and how wide it opens.
 #[derive(Clone, Debug)]
@@ -89,6 +94,25 @@ impl GraspFrame {
     }
 }
 
+/// The approach check's obstacles for `object` at `world_from_object`: its parts (the
+/// shapes rapier simulates) and the table.
+pub fn obstacles(object: &ObjectModel, world_from_object: &Isometry3<f64>) -> Vec<(Pose, SharedShape)> {
+    object
+        .parts
+        .iter()
+        .map(|p| (to_pose(&(world_from_object * p.object_from_part)), part_shape(&p.shape)))
+        .chain([(
+            to_pose(&Isometry3::translation(0.0, 0.0, -0.025)),
+            SharedShape::new(Cuboid::new(rapier3d::math::Vector::new(TABLE_HALF_M, TABLE_HALF_M, 0.025))),
+        )])
+        .collect()
+}
+
+/// [`obstacles`] as [`GraspFrame::approach_collides`] takes them.
+pub fn obstacle_refs(obstacles: &[(Pose, SharedShape)]) -> Vec<(Pose, &dyn Shape)> {
+    obstacles.iter().map(|(p, s)| (*p, s.as_ref())).collect()
+}
+
 /// When the closing fingers count as stopped: after a short start, both slower than
 /// 3 mm/s for a few steps in a row.
 pub struct CloseWatch {
@@ -98,8 +122,10 @@ pub struct CloseWatch {
 }
 
 impl CloseWatch {
-    pub fn new(dt_s: f64) -> Self {
-        Self { start_steps: steps_at(5.0, dt_s), still_steps: steps_at(4.0, dt_s), still: 0 }
+    /// The watch of an engine stepping `dt_s` under `config`'s rule.
+    pub fn new(config: &SimConfig, dt_s: f64) -> Self {
+        let rule = config.dt_s();
+        Self { start_steps: steps_at(5, rule, dt_s), still_steps: steps_at(4, rule, dt_s), still: 0 }
     }
 
     /// Step `k` (from 0) saw the fingers' fastest speed along the closing axis; true when
@@ -142,7 +168,7 @@ impl LiftRule {
             lift_steps: (t.lift_time_s / dt_s).ceil() as u32,
             hold_steps: (t.hold_time_s / dt_s).ceil() as u32,
             shake_steps: (t.shake_time_s / dt_s).ceil() as u32,
-            check_every: steps_at(8.0, dt_s),
+            check_every: steps_at(8, config.dt_s(), dt_s),
             dt_s,
             lift_height_m: t.lift_height_m,
             shake_amplitude_m: t.shake_amplitude_m,
@@ -191,13 +217,29 @@ impl LiftRule {
         None
     }
 
-    /// The end of the path: a success when both fingers still touch the object and it is
-    /// at least half the lift above where it rested.
+    /// The end of the path: a success when both fingers still touch the object (within
+    /// [`TOUCH_DISTANCE_M`]) and it is at least half the lift above where it rested.
     pub fn judge(&self, both_fingers_touch: bool, object_z_m: f64) -> TrialResult {
         if !both_fingers_touch || object_z_m - self.rest_z_m < 0.5 * self.lift_height_m {
             TrialResult::Dropped
         } else {
             TrialResult::Success
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn step_counts_are_exact_at_the_rules_rate_and_durations_at_another() {
+        let rule = 1.0 / 240.0;
+        assert_eq!(steps_at(5, rule, rule), 5);
+        let rule_480 = 1.0 / 480.0;
+        assert_eq!(steps_at(8, rule_480, rule_480), 8, "a rapier world at 480 Hz keeps its counts");
+        // 8 steps at 240 Hz are 33.3 ms: 33 steps of 1 ms.
+        assert_eq!(steps_at(8, rule, 0.001), 33);
+        assert_eq!(steps_at(1, rule, 0.1), 1, "at least one step");
     }
 }
