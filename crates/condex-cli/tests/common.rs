@@ -33,6 +33,23 @@ pub fn condex(args: &[&str]) -> Output {
     command().args(args).env("RUST_LOG", "warn").output().expect("running condex")
 }
 
+/// `condex objects generate` of `per_category` instances of each category of `dataset`.
+pub fn generate_objects(dir: &Path, dataset: &str, per_category: u32, seed: u64) {
+    let out = condex(&[
+        "objects",
+        "generate",
+        "--dataset",
+        dataset,
+        "--instances-per-category",
+        &per_category.to_string(),
+        "--seed",
+        &seed.to_string(),
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out));
+}
+
 pub fn text(out: &Output) -> String {
     format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr))
 }

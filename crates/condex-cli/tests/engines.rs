@@ -8,19 +8,7 @@ use common::{condex, text};
 use std::path::Path;
 
 fn generate(dir: &Path, dataset: &str, per_category: u32) {
-    let out = condex(&[
-        "objects",
-        "generate",
-        "--dataset",
-        dataset,
-        "--instances-per-category",
-        &per_category.to_string(),
-        "--seed",
-        "4",
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
-    assert!(out.status.success(), "{}", text(&out));
+    common::generate_objects(dir, dataset, per_category, 4);
 }
 
 fn collect(objects: &Path, out: &Path, engine: &str) -> std::process::Output {

@@ -8,19 +8,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 fn generate(dir: &Path, dataset: &str, per_category: u32, seed: u64) {
-    let out = condex(&[
-        "objects",
-        "generate",
-        "--dataset",
-        dataset,
-        "--instances-per-category",
-        &per_category.to_string(),
-        "--seed",
-        &seed.to_string(),
-        "--out",
-        dir.to_str().unwrap(),
-    ]);
-    assert!(out.status.success(), "{}", text(&out));
+    common::generate_objects(dir, dataset, per_category, seed);
 }
 
 fn shards(dir: &Path) -> Vec<(String, Vec<u8>)> {
