@@ -14,12 +14,17 @@ link a part, each with its own inertial and PyBullet's <lateral_friction>), drop
 and settled; a palm held by a fixed constraint that is moved along the path (the usual
 PyBullet gripper, so the palm has a velocity the contacts see); two fingers on prismatic
 joints in velocity control with the grasp force as the motor's limit. Frictions multiply
-(Bullet's rule, as rapier's here). Approach-collision grasps are filtered out by the caller
-(the check is geometry, the same for every engine). PyBullet's own solver settings are kept.
+(Bullet's rule, as rapier's here). PyBullet steps at the config's physics.rate_hz, so the
+rule's step counts are used as they are. The caller sends only grasps that pass the approach
+check on the object as rapier settles it (the check is geometry); PyBullet does not check them
+again on its own settled pose, as MuJoCo does. "Both fingers touch" is a finger within the
+job's touch_distance_m of the object (getClosestPoints). PyBullet's own solver settings are
+kept.
 """
 
 import json
 import math
+import os
 import sys
 import time
 
@@ -43,10 +48,6 @@ def quat_inv(q):
 
 def quat_angle(q):
     return 2.0 * math.acos(min(1.0, abs(q[3])))
-
-
-def steps_at(count_at_240, dt):
-    return max(1, round(count_at_240 / 240.0 / dt))
 
 
 def build_hand(c, center, yaw, offset):
@@ -96,7 +97,7 @@ def trial(c, obj, rest, grasp):
     try:
         for k in range(2):
             p.setJointMotorControl2(hand, k, p.VELOCITY_CONTROL, targetVelocity=-g["close_speed_m_s"], force=g["grasp_force_n"])
-        start, still_needed, still = steps_at(5, dt), steps_at(4, dt), 0
+        start, still_needed, still = 5, 4, 0
         for k in range(math.ceil(t["close_time_s"] / dt)):
             p.stepSimulation()
             steps += 1
@@ -114,7 +115,7 @@ def trial(c, obj, rest, grasp):
         _, obj_q0 = p.getBasePositionAndOrientation(obj)
         rel0 = quat_mul(quat_inv(palm_q0), obj_q0)
         lift, hold_n, shake_n = (math.ceil(t[k] / dt) for k in ("lift_time_s", "hold_time_s", "shake_time_s"))
-        every = steps_at(8, dt)
+        every = 8
         total = lift + hold_n + shake_n
         ey = (-math.sin(yaw), math.cos(yaw))
         for k in range(1, total + 1):
@@ -134,7 +135,8 @@ def trial(c, obj, rest, grasp):
                 if k > lift // 2 and obj_pos[2] - rest < 0.25 * t["lift_height_m"] * smooth:
                     return DROPPED, steps
         obj_z = p.getBasePositionAndOrientation(obj)[0][2]
-        held = all(len(p.getContactPoints(bodyA=hand, bodyB=obj, linkIndexA=j)) > 0 for j in range(2))
+        reach = c["touch_distance_m"]
+        held = all(len(p.getClosestPoints(bodyA=hand, bodyB=obj, distance=reach, linkIndexA=j)) > 0 for j in range(2))
         return (SUCCESS if held and obj_z - rest >= 0.5 * t["lift_height_m"] else DROPPED), steps
     finally:
         p.removeBody(hand)
@@ -144,6 +146,9 @@ def trial(c, obj, rest, grasp):
 
 def main():
     job = json.load(sys.stdin)
+    # Bullet's C code may print to fd 1: keep the real stdout for the reply alone.
+    reply = os.fdopen(os.dup(1), "w")
+    os.dup2(2, 1)
     c = job["config"]
     p.connect(p.DIRECT)
     results, seconds, steps = [], 0.0, 0
@@ -165,8 +170,9 @@ def main():
             results.append(r)
             steps += n
         seconds += time.perf_counter() - started
-    json.dump({"results": results, "trial_seconds": seconds, "steps": steps, "pybullet": p.getAPIVersion()}, sys.stdout)
-    print()
+    json.dump({"results": results, "trial_seconds": seconds, "steps": steps, "pybullet": p.getAPIVersion()}, reply)
+    reply.write("\n")
+    reply.flush()
 
 
 if __name__ == "__main__":

@@ -235,10 +235,14 @@ fn pybullet(python: &std::path::Path, config: &SimConfig, objects: &[ObjectModel
             "rate_hz": config.physics.rate_hz,
             "table_friction": config.physics.table_friction,
             "settle_max_steps": config.physics.settle_max_steps,
+            "touch_distance_m": condex_sim::trial::TOUCH_DISTANCE_M,
         },
         "objects": jobs,
     });
     let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/pybullet/trials.py");
+    if !script.exists() {
+        anyhow::bail!("{} is missing: --pybullet runs from the checkout this condex was built in", script.display());
+    }
     let mut child = std::process::Command::new(python)
         .arg(&script)
         .stdin(std::process::Stdio::piped())
@@ -252,7 +256,7 @@ fn pybullet(python: &std::path::Path, config: &SimConfig, objects: &[ObjectModel
     if !output.status.success() {
         anyhow::bail!("{} {} failed: {}", python.display(), script.display(), String::from_utf8_lossy(&output.stderr));
     }
-    let reply: serde_json::Value = serde_json::from_slice(&output.stdout)
+    let reply: serde_json::Value = serde_json::from_slice(output.stdout.trim_ascii())
         .map_err(|e| anyhow::anyhow!("{}'s reply is not JSON ({e}): {}", script.display(), String::from_utf8_lossy(&output.stdout)))?;
     let labels: Vec<bool> = reply["results"].as_array().into_iter().flatten().map(|r| r.as_u64() == Some(0)).collect();
     let expected: usize = scenes.iter().map(|s| s.grasps.len()).sum();

@@ -137,14 +137,19 @@ pub fn run(a: &CollectArgs) -> Result<()> {
 
 /// MuJoCo compiles each object's own file (the Bottles' MJCF, the Letters' URDF) before any
 /// trial: a file it refuses stops the run with its error, element and line.
+#[cfg(feature = "mujoco")]
 fn check_object_files(engine: Engine, set: &ObjectSet) -> Result<()> {
-    #[cfg(feature = "mujoco")]
     if engine == Engine::Mujoco {
         for e in &set.manifest.objects {
             condex_sim::mujoco::check_object_file(&set.dir.join(&e.file))?;
         }
     }
-    let _ = (engine, set);
+    Ok(())
+}
+
+/// A build without MuJoCo has no MuJoCo runs (`Engine::check` refused them).
+#[cfg(not(feature = "mujoco"))]
+fn check_object_files(_: Engine, _: &ObjectSet) -> Result<()> {
     Ok(())
 }
 

@@ -107,11 +107,17 @@ fn rapier_relabeling_its_own_collection_agrees_with_itself() {
 }
 
 /// PyBullet runs the same Letters grasps through `scripts/pybullet/trials.py` (installed by
-/// `scripts/pybullet/setup.sh`, as CI does).
+/// `scripts/pybullet/setup.sh` into `$CONDEX_PYBULLET_DIR`, default target/pybullet, as CI
+/// does). Outside CI its absence skips the test (said on stderr); in CI it fails it.
 #[test]
 fn bench_sim_runs_the_same_grasps_in_pybullet() {
-    let python = common::repo("target/pybullet/venv/bin/python");
-    assert!(python.exists(), "{} is missing: run scripts/pybullet/setup.sh", python.display());
+    let dir = std::env::var_os("CONDEX_PYBULLET_DIR").map(std::path::PathBuf::from).unwrap_or_else(|| common::repo("target/pybullet"));
+    let python = dir.join("venv/bin/python");
+    if !python.exists() {
+        assert!(std::env::var_os("CI").is_none(), "PyBullet is not installed in {}: .ci/run runs scripts/pybullet/setup.sh", dir.display());
+        eprintln!("SKIPPED: PyBullet is not installed in {} (run scripts/pybullet/setup.sh)", dir.display());
+        return;
+    }
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("bench.json");
     let run = condex(&[

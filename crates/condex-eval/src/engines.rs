@@ -354,6 +354,13 @@ pub fn run(a: &EnginesEvalArgs) -> Result<()> {
         #[cfg(not(feature = "mujoco"))]
         Engine::Mujoco => unreachable!("Engine::check refuses an engine this build lacks"),
     })?;
+    // The two labelings must be of the same trials, object for object.
+    let device = Device::Cpu;
+    let tables = [TrialTable::load(&source, &device)?, TrialTable::load(&relabeled, &device)?];
+    let same = |x: &condex_model::ObjectSpan, y: &condex_model::ObjectSpan| (x.index, x.start, x.len) == (y.index, y.start, y.len);
+    if tables[0].objects.len() != tables[1].objects.len() || !tables[0].objects.iter().zip(&tables[1].objects).all(|(x, y)| same(x, y)) {
+        bail!("{} does not hold the same trials as {}: relabel it again (remove it)", relabeled_dir.display(), a.data.display());
+    }
     let split = split_of(a.split);
     // The second labeling's name in the report: the engine's, or, for the control of
     // rapier against itself, another one.
@@ -424,13 +431,7 @@ pub fn run(a: &EnginesEvalArgs) -> Result<()> {
     );
 
     // 3. Transfer.
-    let device = Device::Cpu;
-    let tables = [TrialTable::load(&source, &device)?, TrialTable::load(&relabeled, &device)?];
     let spans: Vec<_> = tables[0].objects.iter().filter(|o| o.split == split && o.len > a.max_context).collect();
-    let same = |x: &condex_model::ObjectSpan, y: &condex_model::ObjectSpan| (x.index, x.start, x.len) == (y.index, y.start, y.len);
-    if tables[0].objects.len() != tables[1].objects.len() || !tables[0].objects.iter().zip(&tables[1].objects).all(|(x, y)| same(x, y)) {
-        bail!("{} does not hold the same trials as {}: relabel it again (remove it)", relabeled_dir.display(), a.data.display());
-    }
     if spans.is_empty() {
         bail!("{} has no {} objects with more than {} trials", a.data.display(), split.name(), a.max_context);
     }

@@ -21,9 +21,11 @@ fn steps_at(count: u32, rule_dt_s: f64, dt_s: f64) -> u32 {
     if rule_dt_s == dt_s { count } else { ((count as f64 * rule_dt_s / dt_s).round() as u32).max(1) }
 }
 
-/// How near a finger must be to the object at the end to count as touching it, m: rapier's
-/// reach for an active contact (its prediction distance, 0.02 at a length unit of 1 m),
-/// which rapier's trial has always judged by.
+/// How near a finger must be to the object at the end to count as touching it, m, for an
+/// engine that measures distance: rapier's reach for an active contact (its prediction
+/// distance, 0.02 at a length unit of 1 m), which rapier's trial has always judged by. An
+/// approximation of rapier's rule, whose reach is at least this: it also keeps contacts it
+/// recycles (up to 5 cm of drift) or predicts from the velocity.
 pub const TOUCH_DISTANCE_M: f64 = 0.02;
 
 /// One grasp's geometry: where the hand goes and how wide it opens.
