@@ -2,9 +2,10 @@
 //! planning, in process, on the sim camera's frames of the cell's objects (cross-category
 //! Letters on the table): ingest (raw u16 to meters, inpainting), segmentation, sampling,
 //! cropping and scoring, for each policy. Figures are p50/p99 over frames and repetitions;
-//! JSON beside. Each policy runs with f32 scoring and, where the CPU has AMX, with the bf16
-//! AMX trunk (`grasp_planner.inference = "bf16"`; "auto", the default, picks it where the CPU has AMX). The live cell's figure (real processes, with the 1 kHz loops competing for
-//! the cores) is the `frame to command` line of `condex cell up`'s summary.
+//! JSON beside. Each policy runs on the reference f32 kernels and on each fast kernel the CPU
+//! has (`grasp_planner.inference` = "avx2", "bf16"; "auto", the default, picks the fastest).
+//! The live cell's figure (real processes, with the 1 kHz loops competing for the cores) is
+//! the `frame to command` line of `condex cell up`'s summary.
 
 use anyhow::Result;
 use condex_camera::DepthImage;
@@ -14,6 +15,7 @@ use condex_cell::config::Inference;
 use condex_cell::launcher::quantile;
 use condex_cell::nodes::grasp_planner::PlannerSetup;
 use condex_hw_sim::{SimCamera, SimHardware};
+use condex_model::TrunkKernel;
 use condex_motion::Robot;
 use condex_msgs::RawDepthFrame;
 use condex_planner::{Planner, Policy};
@@ -69,18 +71,26 @@ pub fn run(a: &BenchCellArgs) -> Result<()> {
     let c = &config.camera_ingest;
     let mut report = serde_json::Map::new();
     println!("{} frames of {} objects, {} plans each, {} planner", frames.len(), a.objects, a.reps, g.planner.name());
-    // Each policy scored in f32 and, where the CPU has AMX, on the bf16 AMX trunk, side by side.
+    let (cpu_lines, cpu, _) = crate::cpu::describe(rayon::current_num_threads());
+    for line in &cpu_lines {
+        println!("{line}");
+    }
+    // Each policy scored on the reference kernels and on each fast kernel this CPU has, side
+    // by side.
     let mut runs = Vec::new();
     for (name, policy, candidates) in policies {
-        runs.push((format!("{name} f32"), policy, candidates, Inference::F32));
-        if condex_model::amx::available() {
-            runs.push((format!("{name} amx-bf16"), policy, candidates, Inference::Bf16));
+        for kernel in [TrunkKernel::Reference, TrunkKernel::Avx2, TrunkKernel::Amx] {
+            if kernel.available() {
+                let tag = serde_json::to_value(kernel)?.as_str().unwrap_or("?").to_string();
+                runs.push((format!("{name} {tag}"), policy, candidates, Inference::of(kernel)));
+            }
         }
     }
     for (name, policy, candidates, inference) in runs {
         let mut config = config.clone();
         config.grasp_planner.inference = inference;
         let setup = PlannerSetup::load(&config)?;
+        println!("{name}: scoring on the {} kernels", setup.model.net.inference_kernel().name());
         let base_from_camera = setup.mount.base_from_camera(&robot.fk(&robot.home()));
         let mut planner = Planner::new(setup.model, &setup.camera, &sim.gripper, sim.sampler, policy, candidates.max(1), g.seed)?;
         let (mut total, mut ingest, mut segment, mut sample, mut crop, mut score, mut scored) =
@@ -120,6 +130,7 @@ pub fn run(a: &BenchCellArgs) -> Result<()> {
         report.insert(name, serde_json::Value::Object(entry));
     }
     report.insert("machine".into(), crate::machine_note());
+    report.insert("cpu".into(), cpu);
     report.insert("planner".into(), json!(g.planner));
     if let Some(parent) = a.out.parent() {
         std::fs::create_dir_all(parent).ok();

@@ -5,6 +5,7 @@
 pub mod bridge;
 pub mod cell;
 pub mod control;
+pub mod cpu;
 pub mod flood;
 pub mod franka;
 pub mod ipc;
@@ -18,10 +19,5 @@ use serde_json::json;
 pub fn machine_note() -> serde_json::Value {
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0);
     let load = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
-    let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
-    let cpu = cpuinfo
-        .lines()
-        .find_map(|l| l.strip_prefix("model name").and_then(|r| r.split_once(':')).map(|(_, v)| v.trim().to_string()))
-        .unwrap_or_default();
-    json!({ "cpu": cpu, "cores": cores, "loadavg": load.split_whitespace().take(3).collect::<Vec<_>>().join(" ") })
+    json!({ "cpu": cpu::model_name(), "cores": cores, "loadavg": load.split_whitespace().take(3).collect::<Vec<_>>().join(" ") })
 }

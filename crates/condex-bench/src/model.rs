@@ -12,7 +12,7 @@
 use anyhow::Result;
 use candle_core::{Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
-use condex_model::{AdaptationState, GraspNet, Method, Model, ModelConfig, Normalization};
+use condex_model::{AdaptationState, GraspNet, Method, Model, ModelConfig, Normalization, TrunkKernel};
 use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -137,6 +137,10 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
     }
     let device = Device::Cpu;
     let threads = rayon::current_num_threads();
+    let (cpu_lines, cpu, peak) = crate::cpu::describe(threads);
+    for line in &cpu_lines {
+        println!("{line}");
+    }
     let mut results = Vec::new();
     for (name, text) in [("full", condex_model::config::FULL_TOML), ("light", condex_model::config::LIGHT_TOML)] {
         if a.network != "both" && a.network != name {
@@ -223,7 +227,8 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             r["score_400_gflop_per_s_at_p50"].as_f64().unwrap_or(0.0)
         );
         println!(
-            "candle {name}: score 400 candidates with 20 contexts p50 {:.1} ms, p99 {:.1} ms; add one trial p50 {:.2} ms, p99 {:.2} ms",
+            "candle {name}, {}: score 400 candidates with 20 contexts p50 {:.1} ms, p99 {:.1} ms; add one trial p50 {:.2} ms, p99 {:.2} ms",
+            TrunkKernel::Reference.name(),
             r["score_400_with_20_contexts_ms"]["p50"].as_f64().unwrap_or(0.0),
             r["score_400_with_20_contexts_ms"]["p99"].as_f64().unwrap_or(0.0),
             r["add_one_trial_ms"]["p50"].as_f64().unwrap_or(0.0),
@@ -235,9 +240,14 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             r["igml_adapt_on_20_and_score_400_ms"]["p99"].as_f64().unwrap_or(0.0)
         );
         let mut r = r;
-        // The same calls on the bf16 AMX trunk (the planner's default where the CPU has it).
-        if condex.net.enable_amx_inference()? {
-            dexnet.net.enable_amx_inference()?;
+        // The same calls on each fast kernel this CPU has (the planner's default is the
+        // fastest), against the reference's scores.
+        let mut kernels = serde_json::Map::new();
+        for kernel in [TrunkKernel::Avx2, TrunkKernel::Amx] {
+            if !(condex.net.set_inference_kernel(kernel)? && dexnet.net.set_inference_kernel(kernel)?) {
+                println!("candle {name}, {}: not run (this CPU lacks it, or the widths do not fit it)", kernel.name());
+                continue;
+            }
             let mut t = Vec::new();
             for _ in 0..a.reps + 1 {
                 let s = Instant::now();
@@ -247,29 +257,41 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
                 t.push(s.elapsed().as_secs_f64());
             }
             t.remove(0);
-            let amx_inference = 400.0 / median(&mut t);
-            let (mut amx_add, mut amx_score, amx_scores) = planner_calls(&condex.net, (&crops, &depths), (&cand, &cand_z), a.reps)?;
-            let max_diff = f32_scores.iter().zip(&amx_scores).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+            let fast_inference = 400.0 / median(&mut t);
+            let (mut fast_add, mut fast_score, fast_scores) = planner_calls(&condex.net, (&crops, &depths), (&cand, &cand_z), a.reps)?;
+            let max_diff = f32_scores.iter().zip(&fast_scores).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+            let gflops = 400.0 * condex_flops / (median(&mut fast_score.clone()) / 1e3) / 1e9;
+            let share = |g: f64| peak.map_or(String::new(), |p| format!(" ({:.0}% of the FMA peak)", 100.0 * g / p));
             println!(
-                "candle {name}, bf16 AMX trunk: inference {amx_inference:.0} grasps/s (batch 400), {:.0} GFLOP/s",
-                amx_inference * dexnet_flops / 1e9
+                "candle {name}, {}: inference {fast_inference:.0} grasps/s (batch 400), {:.0} GFLOP/s{}",
+                kernel.name(),
+                fast_inference * dexnet_flops / 1e9,
+                share(fast_inference * dexnet_flops / 1e9)
             );
             println!(
-                "candle {name}, bf16 AMX trunk: score 400 candidates with 20 contexts p50 {:.1} ms, p99 {:.1} ms; add one trial p50 {:.2} ms, p99 {:.2} ms; largest probability difference from f32 {max_diff:.4}",
-                median(&mut amx_score.clone()),
-                p99(&mut amx_score.clone()),
-                median(&mut amx_add.clone()),
-                p99(&mut amx_add.clone())
+                "candle {name}, {}: score 400 candidates with 20 contexts p50 {:.1} ms, p99 {:.1} ms ({gflops:.0} GFLOP/s{}); add one trial p50 {:.2} ms, p99 {:.2} ms; largest probability difference from the reference {max_diff:.2e}",
+                kernel.name(),
+                median(&mut fast_score.clone()),
+                p99(&mut fast_score.clone()),
+                share(gflops),
+                median(&mut fast_add.clone()),
+                p99(&mut fast_add.clone())
             );
-            r["amx_bf16"] = json!({
-                "inference_grasps_per_s_batch_400": amx_inference,
-                "score_400_with_20_contexts_ms": { "p50": median(&mut amx_score.clone()), "p99": p99(&mut amx_score) },
-                "add_one_trial_ms": { "p50": median(&mut amx_add.clone()), "p99": p99(&mut amx_add) },
-                "largest_probability_difference_from_f32": max_diff,
-            });
-        } else {
-            println!("candle {name}, bf16 AMX trunk: not run (this CPU has no AMX, or the widths do not fit its tiles)");
+            kernels.insert(
+                serde_json::to_value(kernel)?.as_str().unwrap_or("?").to_string(),
+                json!({
+                    "kernel": kernel.name(),
+                    "inference_grasps_per_s_batch_400": fast_inference,
+                    "score_400_with_20_contexts_ms": { "p50": median(&mut fast_score.clone()), "p99": p99(&mut fast_score) },
+                    "score_400_gflop_per_s_at_p50": gflops,
+                    "add_one_trial_ms": { "p50": median(&mut fast_add.clone()), "p99": p99(&mut fast_add) },
+                    "largest_probability_difference_from_reference": max_diff,
+                }),
+            );
         }
+        r["fast_kernels"] = serde_json::Value::Object(kernels);
+        condex.net.set_inference_kernel(TrunkKernel::Reference)?;
+        dexnet.net.set_inference_kernel(TrunkKernel::Reference)?;
         // PyTorch on the same layers and thread count, right after candle.
         match pytorch(&a.python, &cfg.network, threads, a.reps) {
             Ok((version, inf, train)) => {
@@ -286,7 +308,7 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
         }
         results.push(r);
     }
-    let report = json!({ "framework": "candle 0.11", "results": results, "machine": crate::machine_note() });
+    let report = json!({ "framework": "candle 0.11", "results": results, "machine": crate::machine_note(), "cpu": cpu });
     if let Some(parent) = a.out.parent() {
         std::fs::create_dir_all(parent).ok();
     }

@@ -81,19 +81,14 @@ pub fn floor_f64(x: f64) -> f64 {
     }
 }
 
-/// `x.round() as i64` (half away from zero, saturating, NaN to 0), without a libm call; for
-/// pixel lookups.
+/// `x.round() as i64` (half away from zero, saturating, NaN to 0), without a libm call and
+/// without a branch on the fraction (sub-pixel positions make such a branch a coin toss:
+/// mispredicted, it was most of the finger check's and the sampler's time); for pixel lookups.
 #[inline]
 pub fn round_i64(x: f64) -> i64 {
     let t = x as i64; // toward zero, saturating
     let fraction = x - t as f64;
-    if fraction >= 0.5 {
-        t.saturating_add(1)
-    } else if fraction <= -0.5 {
-        t.saturating_sub(1)
-    } else {
-        t
-    }
+    t.saturating_add((fraction >= 0.5) as i64).saturating_sub((fraction <= -0.5) as i64)
 }
 
 #[cfg(test)]

@@ -491,14 +491,17 @@ pub enum PolicyKind {
     Cem,
 }
 
-/// The arithmetic the planner scores in.
+/// The kernels the planner scores on (`condex_model::TrunkKernel`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Inference {
-    /// The bf16 AMX trunk where the CPU has AMX, else f32.
+    /// The fastest this CPU has for the checkpoint: AMX, else AVX2, else the reference.
     Auto,
     /// The bf16 AMX trunk; an error on a CPU without AMX.
     Bf16,
+    /// The f32 AVX2/FMA trunk; an error on a CPU without AVX2 and FMA.
+    Avx2,
+    /// The f32 reference kernels (candle + gemm), on any CPU.
     F32,
 }
 
@@ -507,7 +510,29 @@ impl Inference {
         match self {
             Inference::Auto => "auto",
             Inference::Bf16 => "bf16",
+            Inference::Avx2 => "avx2",
             Inference::F32 => "f32",
+        }
+    }
+
+    /// The kernel this names; `None` for `auto`.
+    pub fn kernel(self) -> Option<condex_model::TrunkKernel> {
+        use condex_model::TrunkKernel;
+        match self {
+            Inference::Auto => None,
+            Inference::Bf16 => Some(TrunkKernel::Amx),
+            Inference::Avx2 => Some(TrunkKernel::Avx2),
+            Inference::F32 => Some(TrunkKernel::Reference),
+        }
+    }
+
+    /// The value that names `kernel` (what `cell up` records for `auto`).
+    pub fn of(kernel: condex_model::TrunkKernel) -> Self {
+        use condex_model::TrunkKernel;
+        match kernel {
+            TrunkKernel::Amx => Inference::Bf16,
+            TrunkKernel::Avx2 => Inference::Avx2,
+            TrunkKernel::Reference => Inference::F32,
         }
     }
 }
@@ -521,9 +546,10 @@ pub struct GraspPlannerConfig {
     /// Absent in configs (and recordings) from before IGML: the shipped checkpoint.
     #[serde(default = "default_igml_checkpoint")]
     pub igml_checkpoint: std::path::PathBuf,
-    /// `auto` (the bf16 AMX trunk where the CPU has AMX, else f32), `bf16` (AMX required:
-    /// what `cell up` records when `auto` found it) or `f32`. Absent in configs and
-    /// recordings from before it: `f32`, the arithmetic they were made with.
+    /// `auto` (the fastest kernel this CPU has: the bf16 AMX trunk, else the f32 AVX2 one,
+    /// else the reference), `bf16` (AMX required), `avx2` (AVX2 and FMA required) or `f32`
+    /// (the reference kernels). `cell up` records what `auto` resolved to. Absent in configs
+    /// and recordings from before it: `f32`, the arithmetic they were made with.
     #[serde(default = "default_inference")]
     pub inference: Inference,
     pub num_candidates: usize,

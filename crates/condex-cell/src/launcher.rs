@@ -272,6 +272,7 @@ pub fn preflight(a: &CellUpArgs) -> Result<RunPlan> {
     config.validate().context("the cell config with the command-line overrides")?;
     let topics = Topics::load(a.topics.as_deref())?;
     config.hardware.load_sim_config()?;
+    let mut kernel = None;
     let bridge = match (&a.bridge, a.remote_planner) {
         (Some(path), true) => {
             let b = condex_bus::bridge::BridgeConfig::load(Some(path), &topics)?;
@@ -289,7 +290,7 @@ pub fn preflight(a: &CellUpArgs) -> Result<RunPlan> {
         }
         (Some(_), false) => bail!("--bridge is for --remote-planner (a bridge for telemetry alone runs as `condex node bridge`)"),
         _ => {
-            crate::nodes::grasp_planner::PlannerSetup::load(&config)?;
+            kernel = Some(crate::nodes::grasp_planner::PlannerSetup::load(&config)?.model.net.inference_kernel());
             None
         }
     };
@@ -297,10 +298,13 @@ pub fn preflight(a: &CellUpArgs) -> Result<RunPlan> {
         a.run_id.clone().unwrap_or_else(|| format!("{}-{}", condex_record::time::utc_stamp(), config.grasp_planner.planner.name()));
     let run_dir = config.launcher.logs_dir.join(&run_id);
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating the run's log folder {}", run_dir.display()))?;
-    // The effective config names the arithmetic "auto" resolves to on this machine, so the
-    // recording replays with the scores it was made with, or says why it cannot.
-    if config.grasp_planner.inference == Inference::Auto {
-        config.grasp_planner.inference = if condex_model::amx::available() { Inference::Bf16 } else { Inference::F32 };
+    // The effective config names the kernel "auto" resolved to on this machine (for this
+    // checkpoint), so the recording replays with the scores it was made with, or says why
+    // it cannot. A remote planner resolves it on its own machine.
+    if config.grasp_planner.inference == Inference::Auto
+        && let Some(kernel) = kernel
+    {
+        config.grasp_planner.inference = Inference::of(kernel);
     }
     let config_path = run_dir.join("cell.toml");
     std::fs::write(&config_path, toml::to_string(&config)?).with_context(|| format!("writing {}", config_path.display()))?;

@@ -179,12 +179,14 @@ pub fn sample_antipodal<R: Rng + ?Sized>(
     // sqrt(e2) < d implies e2 < d * d (rounded) * (1 + 2^-52); the margin keeps every duplicate.
     let duplicate_within_sq = config.min_grasp_distance_px * config.min_grasp_distance_px * (1.0 + 1e-9);
     let mut out: Vec<ImageGrasp> = Vec::new();
+    let mut kept = CenterGrid::new(image.width, image.height, config.min_grasp_distance_px);
     for (ua, va, ub, vb) in pairs {
         if out.len() >= config.max_candidates {
             break;
         }
         let center = [(ua + ub) / 2.0, (va + vb) / 2.0];
-        if out.iter().any(|g| {
+        if kept.near(center).any(|i| {
+            let g = &out[i];
             let (ex, ey) = (g.center_px[0] - center[0], g.center_px[1] - center[1]);
             let e2 = ex * ex + ey * ey;
             // The square root only where the squares cannot rule a duplicate out.
@@ -228,9 +230,63 @@ pub fn sample_antipodal<R: Rng + ?Sized>(
         if fingers.is_some_and(|f| !f.is_free(image, intrinsics, &grasp)) {
             continue;
         }
+        kept.insert(center, out.len());
         out.push(grasp);
     }
     out
+}
+
+/// The kept candidates' centers in square cells of the duplicate distance d: every center
+/// closer than d to a point lies in the cells that the point +- d falls in, so the duplicate
+/// test reads those few cells instead of every kept candidate (it was quadratic, and most
+/// of the sampling time when a frame's pairs run out before `max_candidates`). The cells
+/// are found with the same rounded arithmetic for the point and its neighbours, so no
+/// center closer than d is ever missed: the candidates are the same as the full scan's.
+struct CenterGrid {
+    cell_px: f64,
+    cols: usize,
+    rows: usize,
+    /// Candidate indices by cell, row-major; empty where d is 0 (nothing is a duplicate).
+    cells: Vec<Vec<usize>>,
+}
+
+impl CenterGrid {
+    fn new(width: u32, height: u32, min_distance_px: f64) -> Self {
+        if min_distance_px.is_nan() || min_distance_px <= 0.0 {
+            return Self { cell_px: 1.0, cols: 0, rows: 0, cells: Vec::new() };
+        }
+        // Centers lie inside the image; a cell at least a pixel keeps the grid small.
+        let cell_px = min_distance_px.max(1.0);
+        let cols = (width as f64 / cell_px).ceil() as usize + 1;
+        let rows = (height as f64 / cell_px).ceil() as usize + 1;
+        Self { cell_px, cols, rows, cells: vec![Vec::new(); cols * rows] }
+    }
+
+    /// The cell index range [lo, hi] along one axis for coordinates in (p - d, p + d).
+    fn span(&self, p: f64, d: f64, n: usize) -> (usize, usize) {
+        let index = |q: f64| ((q / self.cell_px).floor().max(0.0) as usize).min(n - 1);
+        (index(p - d), index(p + d))
+    }
+
+    fn cell(&self, p: [f64; 2]) -> usize {
+        let (x, _) = self.span(p[0], 0.0, self.cols);
+        let (y, _) = self.span(p[1], 0.0, self.rows);
+        y * self.cols + x
+    }
+
+    fn insert(&mut self, center: [f64; 2], index: usize) {
+        if !self.cells.is_empty() {
+            let c = self.cell(center);
+            self.cells[c].push(index);
+        }
+    }
+
+    /// The candidates that may lie within d of `p` (a superset of those that do).
+    fn near(&self, p: [f64; 2]) -> impl Iterator<Item = usize> + '_ {
+        let (d, empty) = (self.cell_px, self.cells.is_empty());
+        let ((x0, x1), (y0, y1)) = if empty { ((1, 0), (1, 0)) } else { (self.span(p[0], d, self.cols), self.span(p[1], d, self.rows)) };
+        (y0..=y1).flat_map(move |y| (x0..=x1).flat_map(move |x| self.cells[y * self.cols + x].iter().copied()))
+    }
 }
 
 /// The pairs `(a, b)` of edge pixels, `a` before `b` in `edges`, that fit the gripper and lie in

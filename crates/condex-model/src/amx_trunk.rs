@@ -24,13 +24,9 @@
 //! `condex bench model` measure it); the rank order of candidates is what the planner uses.
 
 use crate::amx::{self, TileConfig, bf16};
-use crate::net::Normalization;
-use candle_core::{Device, Module, Result, Tensor};
-use candle_nn::Linear;
+use crate::avx2_trunk::Lrn;
+use crate::fast_trunk::ConvWeights;
 use rayon::prelude::*;
-
-/// TensorFlow's LRN parameters: (radius, alpha, beta, bias).
-type Lrn = (usize, f32, f32, f32);
 
 /// One SAME convolution (stride 1, odd k) + bias + ReLU, weights packed as bf16 tiles.
 struct ConvLayer {
@@ -209,90 +205,45 @@ impl ConvLayer {
 }
 
 /// Per-thread buffers: each layer's padded input (borders stay zero) and the f32 result.
-struct Buffers {
+pub(crate) struct Buffers {
     inputs: [Vec<u16>; 4],
     acc: Vec<f32>,
 }
 
-/// The bf16 trunk: normalized crop -> the flattened features fc3 reads, then fc3 and the
-/// pose stream (f32, candle).
-pub struct AmxTrunk {
+/// The four convolutions of the trunk as bf16 tiles: normalized crop -> the flattened
+/// features fc3 reads (`crate::fast_trunk` adds fc3 and the pose stream).
+pub(crate) struct AmxConvs {
     layers: [ConvLayer; 4],
-    normalization: Normalization,
     lrn: Lrn,
-    /// fc3 with its input columns reordered from the f32 trunk's CHW flattening to HWC.
-    fc3: Linear,
-    pc1: Linear,
 }
 
-/// The weights [`AmxTrunk::new`] takes, as the f32 trunk holds them.
-pub struct TrunkWeights<'a> {
-    pub convs: [(&'a Tensor, &'a Tensor); 4],
-    pub fc3: &'a Linear,
-    pub pc1: &'a Linear,
-}
-
-impl AmxTrunk {
-    /// A snapshot of the trunk's weights; `None` where AMX is not available or the widths
-    /// do not fit the tiles (the f32 trunk then serves).
-    pub fn new(weights: &TrunkWeights, normalization: Normalization, lrn: Lrn) -> Result<Option<Self>> {
+impl AmxConvs {
+    /// `None` where AMX is not available, the LRN is not DexNet's or a layer's widths do not
+    /// fit the tiles. `convs`: (weight [O, C, k, k], bias [O]) with their shapes, on the
+    /// trunk's 32, 32, 16 and 16 pixel images.
+    pub(crate) fn new(convs: &[ConvWeights; 4], lrn: Lrn) -> Option<Self> {
         if !amx::available() || lrn.0 != 2 || lrn.2 != 0.75 {
-            return Ok(None);
+            return None;
         }
         let sizes = [(32, 32), (32, 32), (16, 16), (16, 16)];
-        let mut layers = Vec::new();
-        for ((weight, b), hw) in weights.convs.iter().zip(sizes) {
-            let (o, c, k, _) = weight.dims4()?;
-            if !ConvLayer::supported((o, c, k), hw) {
-                return Ok(None);
-            }
-            let wv: Vec<f32> = weight.flatten_all()?.to_vec1()?;
-            let bv: Vec<f32> = b.to_vec1()?;
-            layers.push(ConvLayer::new(&wv, &bv, (o, c, k), hw));
+        if convs.iter().zip(sizes).any(|(l, hw)| l.shape.1 == 0 || !ConvLayer::supported(l.shape, hw)) || !ConvWeights::chain(convs) {
+            return None;
         }
-        let layers: [ConvLayer; 4] = layers.try_into().map_err(|_| candle_core::Error::Msg("four conv layers".into()))?;
-        if layers[0].c != 1 || layers.windows(2).any(|p| p[1].c != p[0].o) {
-            candle_core::bail!("amx trunk: the conv layers do not chain from one input channel");
-        }
-        let f = layers[3].o;
-        // fc3 weight [fc3, f * 64] with columns c * 64 + y * 8 + x -> (y * 8 + x) * f + c.
-        let w3 = weights.fc3.weight();
-        let (out, inp) = w3.dims2()?;
-        if inp != f * 64 {
-            candle_core::bail!("fc3 reads {inp} features, the trunk gives {}", f * 64);
-        }
-        let w3v: Vec<f32> = w3.flatten_all()?.to_vec1()?;
-        let mut perm = vec![0f32; w3v.len()];
-        for row in 0..out {
-            for c in 0..f {
-                for yx in 0..64 {
-                    perm[row * inp + yx * f + c] = w3v[row * inp + c * 64 + yx];
-                }
-            }
-        }
-        // Copies: a `Var`'s storage is updated in place by the optimizer.
-        let fc3 =
-            Linear::new(Tensor::from_vec(perm, (out, inp), &Device::Cpu)?, weights.fc3.bias().map(|b| b.detach().copy()).transpose()?);
-        let pc1 = Linear::new(weights.pc1.weight().detach().copy()?, weights.pc1.bias().map(|b| b.detach().copy()).transpose()?);
-        Ok(Some(Self { layers, normalization, lrn, fc3, pc1 }))
+        let layers = std::array::from_fn(|i| ConvLayer::new(&convs[i].weight, &convs[i].bias, convs[i].shape, sizes[i]));
+        Some(Self { layers, lrn })
     }
 
-    fn buffers(&self) -> Buffers {
+    pub(crate) fn buffers(&self) -> Buffers {
         Buffers {
             inputs: std::array::from_fn(|i| vec![0u16; self.layers[i].padded_len()]),
             acc: vec![0f32; 32 * 32 * self.layers.iter().map(|l| l.o).max().unwrap_or(0)],
         }
     }
 
-    /// Raw crops [N * 32 * 32] (meters) and depths [N] -> (image features [N, fc3], pose
-    /// features [N, pose_fc]), as [`crate::GraspNet::features`] gives them.
-    pub fn features(&self, crops: &[f32], depth_m: &[f32]) -> Result<(Tensor, Tensor)> {
-        let n = depth_m.len();
-        if crops.len() != n * 1024 {
-            candle_core::bail!("amx trunk: {} crop values for {n} depths (32x32 each)", crops.len());
-        }
+    /// Normalized crops (`v * scale + shift` of crops [N * 32 * 32] in meters) -> `flat`
+    /// [N][8][8][f] (HWC), the images shared among the threads.
+    pub(crate) fn flat_features(&self, crops: &[f32], (scale, shift): (f32, f32), flat: &mut [f32]) {
         let f = self.layers[3].o;
-        let mut flat = vec![0f32; n * f * 64];
         flat.par_chunks_mut(f * 64).zip(crops.par_chunks(1024)).for_each_init(
             || self.buffers(),
             |bufs, (out, crop)| {
@@ -300,28 +251,20 @@ impl AmxTrunk {
                 // configured for this thread right here and released after the image.
                 unsafe {
                     TileConfig::all_full().load();
-                    self.image(crop, bufs, out);
+                    self.image(crop, (scale, shift), bufs, out);
                     amx::release();
                 }
             },
         );
-        let x = Tensor::from_vec(flat, (n, f * 64), &Device::Cpu)?;
-        let h = self.fc3.forward(&x)?.relu()?;
-        let nz = &self.normalization;
-        let z: Vec<f32> = depth_m.iter().map(|d| (d - nz.pose_mean) / nz.pose_std).collect();
-        let p = self.pc1.forward(&Tensor::from_vec(z, (n, 1), &Device::Cpu)?)?.relu()?;
-        Ok((h, p))
     }
 
     /// One crop through the four convolutions -> out [8][8][f] (HWC).
     ///
     /// # Safety
     /// AMX available and this thread's tiles configured.
-    unsafe fn image(&self, crop: &[f32], bufs: &mut Buffers, out: &mut [f32]) {
+    unsafe fn image(&self, crop: &[f32], (scale, shift): (f32, f32), bufs: &mut Buffers, out: &mut [f32]) {
         let [l0, l1, l2, l3] = &self.layers;
         let Buffers { inputs: [i0, i1, i2, i3], acc } = bufs;
-        let nz = &self.normalization;
-        let (scale, shift) = (1.0 / nz.im_std, -nz.im_mean / nz.im_std);
         for y in 0..32 {
             let dst = l0.interior(y, 0);
             for (d, &v) in i0[dst..dst + 32].iter_mut().zip(&crop[y * 32..(y + 1) * 32]) {
@@ -329,7 +272,7 @@ impl AmxTrunk {
             }
         }
         // SAFETY: AMX available and the tiles configured (this function's contract); every buffer
-        // is the size `Buffers::new` gave it for these layers.
+        // is the size `buffers` gave it for these layers.
         unsafe {
             l0.run(i0, acc);
             activate(acc, l0, None, Sink::Next(l1, i1));

@@ -6,10 +6,12 @@
 pub mod adapt;
 pub mod amx;
 pub mod amx_trunk;
+pub mod avx2_trunk;
 pub mod checkpoint;
 pub mod config;
 pub mod conv;
 pub mod data;
+pub mod fast_trunk;
 pub mod igml;
 pub mod lrn;
 pub mod net;
@@ -19,6 +21,7 @@ pub use adapt::AdaptationState;
 pub use checkpoint::{CheckpointMeta, Model};
 pub use config::{IgmlConfig, LrSchedule, ModelConfig, NetworkConfig, Precision, TrainingConfig};
 pub use data::{ObjectSpan, TrialTable};
+pub use fast_trunk::TrunkKernel;
 pub use net::{GraspNet, Method, Normalization};
 
 use std::path::PathBuf;

@@ -19,9 +19,9 @@
 //! computed once when its outcome arrives. The trunk learns from both losses; and sharing
 //! halves the parameters, which matters for the CPU model.
 
-use crate::amx_trunk::{AmxTrunk, TrunkWeights};
 use crate::config::{IgmlConfig, NetworkConfig};
 use crate::conv::conv2d_same_relu;
+use crate::fast_trunk::{FastTrunk, TrunkKernel, TrunkWeights};
 use crate::igml::HeadParams;
 use crate::lrn::lrn;
 use candle_core::{D, DType, Module, Result, Tensor};
@@ -196,8 +196,8 @@ pub struct GraspNet {
     attention: Option<Attention>,
     fc4: Linear,
     fc5: Linear,
-    /// A bf16 snapshot of the trunk for scoring ([`GraspNet::enable_amx_inference`]).
-    amx: Option<AmxTrunk>,
+    /// A snapshot of the trunk on a fast kernel for scoring ([`GraspNet::set_inference_kernel`]).
+    fast: Option<FastTrunk>,
 }
 
 impl GraspNet {
@@ -214,15 +214,16 @@ impl GraspNet {
             attention: (condex && network.attention_dim > 0).then(|| Attention::new(network, vb.clone())).transpose()?,
             fc4: linear(network.fc3 + network.pose_fc + extra, network.fc4, vb.pp("fc4"))?,
             fc5: linear(network.fc4, 2, vb.pp("fc5"))?,
-            amx: None,
+            fast: None,
         })
     }
 
-    /// From now on, [`GraspNet::inference_features`] runs the trunk in bf16 on AMX tiles
-    /// (`crate::amx_trunk`), on a snapshot of the weights as they are now: call it after
-    /// loading a checkpoint, never during training. Returns whether it took: false where
-    /// the CPU has no AMX or the widths do not fit its tiles; the f32 trunk then serves.
-    pub fn enable_amx_inference(&mut self) -> Result<bool> {
+    /// From now on, [`GraspNet::inference_features`] runs the trunk on `kernel`
+    /// (`crate::fast_trunk`), on a snapshot of the weights as they are now: call it after
+    /// loading a checkpoint, never during training. Returns whether it took: false where the
+    /// CPU lacks the kernel's instructions or the widths do not fit it; the reference f32
+    /// trunk then serves. [`TrunkKernel::Reference`] always takes.
+    pub fn set_inference_kernel(&mut self, kernel: TrunkKernel) -> Result<bool> {
         let (r, a, b, k) = LRN;
         let t = &self.trunk;
         let weights = TrunkWeights {
@@ -230,8 +231,8 @@ impl GraspNet {
             fc3: &t.fc3,
             pc1: &t.pc1,
         };
-        self.amx = AmxTrunk::new(&weights, self.normalization, (r, a as f32, b as f32, k as f32))?;
-        Ok(self.amx.is_some())
+        self.fast = FastTrunk::new(kernel, &weights, self.normalization, (r, a as f32, b as f32, k as f32))?;
+        Ok(self.inference_kernel() == kernel)
     }
 
     /// Mixed-precision convolutions for training: forward passes, input gradients and
@@ -246,17 +247,18 @@ impl GraspNet {
         on && crate::amx::available()
     }
 
-    /// Whether scoring runs on the bf16 AMX trunk.
-    pub fn amx_inference(&self) -> bool {
-        self.amx.is_some()
+    /// The kernel scoring runs on.
+    pub fn inference_kernel(&self) -> TrunkKernel {
+        self.fast.as_ref().map_or(TrunkKernel::Reference, FastTrunk::kernel)
     }
 
     /// [`GraspNet::features`] of raw crops [N * 32 * 32] (meters) and depths [N], for
-    /// scoring: on the AMX trunk where it is enabled, else the f32 trunk. No gradients.
+    /// scoring: on the fast trunk where one is set, else the reference f32 trunk. No
+    /// gradients.
     pub fn inference_features(&self, crops: &[f32], depth_m: &[f32], device: &candle_core::Device) -> Result<(Tensor, Tensor)> {
         let n = depth_m.len();
-        match &self.amx {
-            Some(amx) if device.is_cpu() => amx.features(crops, depth_m),
+        match &self.fast {
+            Some(fast) if device.is_cpu() => fast.features(crops, depth_m),
             _ => self.features(&Tensor::from_slice(crops, (n, 1, 32, 32), device)?, &Tensor::from_slice(depth_m, (n, 1), device)?),
         }
     }

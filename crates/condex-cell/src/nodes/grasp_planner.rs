@@ -9,14 +9,14 @@
 //! planner rebuilds the current object's context from it and carries on where it stopped.
 
 use super::NodeContext;
-use crate::config::{CellConfig, GraspPlannerConfig, Inference, PolicyKind};
+use crate::config::{CellConfig, GraspPlannerConfig, PolicyKind};
 use crate::runner::{Flow, Node, Pace, Telemetry, Tick};
 use anyhow::{Context, Result, bail};
 use condex_bus::{Publisher, Subscriber};
 use condex_camera::CameraCalibration;
 use condex_camera::DepthImage;
 use condex_camera::hand_eye::{CameraMount, HandEyeFile};
-use condex_model::{Method, Model};
+use condex_model::{Method, Model, TrunkKernel};
 use condex_msgs::{ArmMode, ArmState, DepthFrame, GraspCandidates, GraspCommand, GraspOutcome, NewObject, Phase, Pose, now_ns};
 use condex_planner::{ContextRule, ObjectShape, Outcome, Planner, Policy, Progress};
 use iceoryx2::prelude::CallbackProgression;
@@ -54,17 +54,35 @@ impl PlannerSetup {
         let mut model = condex_planner::load_checkpoint(path, method)?;
         let attention = if model.net.network.attention_dim > 0 { ", with attention over its context" } else { "" };
         tracing::info!("checkpoint {} ({}{attention})", path.display(), method.name());
-        let amx = cfg.inference != Inference::F32
-            && model.net.enable_amx_inference().with_context(|| format!("preparing {} for AMX scoring", path.display()))?;
-        if cfg.inference == Inference::Bf16 && !amx {
-            bail!(
-                "field `grasp_planner.inference` = \"bf16\": this CPU has no AMX tiles (or {}'s widths do not fit them); use \"auto\" or \"f32\" (a recording made on AMX replays here only with --config and inference = \"f32\", and its commands will then differ)",
-                path.display()
-            );
-        }
-        if cfg.inference == Inference::Auto && !amx {
-            tracing::info!("{}: no AMX on this CPU (or widths its tiles do not fit): scoring in f32", path.display());
-        }
+        let kernel = match cfg.inference.kernel() {
+            Some(kernel) => {
+                let took = model.net.set_inference_kernel(kernel).with_context(|| format!("preparing {} for scoring", path.display()))?;
+                if !took {
+                    bail!(
+                        "field `grasp_planner.inference` = \"{}\": {} ({}); use \"auto\" or \"f32\" (a recording made with it replays elsewhere only with --config and another value, and its commands may then differ)",
+                        cfg.inference.name(),
+                        if kernel.available() {
+                            format!("{}'s widths do not fit the kernel", path.display())
+                        } else {
+                            "this CPU lacks the kernel's instructions".into()
+                        },
+                        kernel.name()
+                    );
+                }
+                kernel
+            }
+            None => {
+                let mut chosen = TrunkKernel::Reference;
+                for kernel in TrunkKernel::ALL {
+                    if model.net.set_inference_kernel(kernel).with_context(|| format!("preparing {} for scoring", path.display()))? {
+                        chosen = kernel;
+                        break;
+                    }
+                }
+                chosen
+            }
+        };
+        tracing::info!("{}: scoring on the {} kernels", path.display(), kernel.name());
         let (camera, mount) = Self::calibrations(config)?;
         Ok(Self { method, model, camera, mount })
     }
@@ -138,10 +156,10 @@ impl Node for GraspPlanner {
         let setup = PlannerSetup::load(&ctx.config)?;
         let method = setup.method;
         let policy = policy(&cfg);
-        let precision = if setup.model.net.amx_inference() { "bf16 on AMX tiles" } else { "f32" };
+        let precision = setup.model.net.inference_kernel().name();
         let planner = Planner::new(setup.model, &setup.camera, &ctx.sim.gripper, ctx.sim.sampler, policy, cfg.num_candidates, cfg.seed)?;
         tracing::info!(
-            "{} planner, {:?}, {} candidates per frame scored in {precision}, {}",
+            "{} planner, {:?}, {} candidates per frame scored on {precision}, {}",
             method.name(),
             policy,
             cfg.num_candidates,
