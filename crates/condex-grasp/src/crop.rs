@@ -43,6 +43,12 @@ pub fn grasp_crop(image: &DepthImage, grasp: &ImageGrasp) -> DepthCrop {
     let interior =
         cx - reach >= 0.0 && cy - reach >= 0.0 && cx + reach + 1.0 < image.width as f64 && cy + reach + 1.0 < image.height as f64;
     let offsets = Offsets { x_of_gx, y_of_gx, s_gy, c_gy };
+    #[cfg(target_arch = "x86_64")]
+    if interior && image.depth_m.len() < i32::MAX as usize && std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2 was detected; the window lies inside the image (`interior`), whose
+        // indices fit an i32 (checked).
+        return unsafe { offsets.crop_interior_avx2(image) };
+    }
     if interior { offsets.crop(|x, y| bilinear_interior(image, x, y)) } else { offsets.crop(|x, y| bilinear(image, x, y)) }
 }
 
@@ -70,6 +76,80 @@ impl Offsets {
                     }
                 }
                 out[r * CROP_SIZE + col] = acc / 9.0;
+            }
+        }
+        out
+    }
+}
+
+impl Offsets {
+    /// [`Offsets::crop`] with [`bilinear_interior`] taps, eight crop columns at a time on
+    /// AVX2: the same operations in the same order on each lane (f64 positions, truncation
+    /// as the floor of a positive value, f32 interpolation as a multiply then an add, the 3x3
+    /// taps summed row by row, a division by 9), the four pixels gathered. Bit for bit the
+    /// scalar crop, at a fraction of its time (its taps were a tenth of a microsecond each,
+    /// most of a 400-candidate frame's crop time).
+    ///
+    /// # Safety
+    /// AVX2 available; every tap's four pixels inside the image (the window is interior), and
+    /// the image's indices below `i32::MAX`.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn crop_interior_avx2(&self, image: &DepthImage) -> DepthCrop {
+        use std::arch::x86_64::*;
+        // The source offsets of crop columns col * 3 + dx, contiguous for each dx.
+        let mut x_cols = [[0.0f64; CROP_SIZE]; 3];
+        let mut y_cols = [[0.0f64; CROP_SIZE]; 3];
+        for col in 0..CROP_SIZE {
+            for dx in 0..3 {
+                x_cols[dx][col] = self.x_of_gx[col * 3 + dx];
+                y_cols[dx][col] = self.y_of_gx[col * 3 + dx];
+            }
+        }
+        let mut out = [0.0f32; CROP_SIZE * CROP_SIZE];
+        let w = image.width as i32;
+        let base = image.depth_m.as_ptr();
+        // SAFETY: AVX2 (this function's contract); the loads read the arrays above within
+        // their 32 columns; the gathers read pixels (x0, y0) .. (x0 + 1, y0 + 1) of taps inside
+        // the image (this function's contract); the stores write the crop's rows.
+        unsafe {
+            let (width, one) = (_mm256_set1_epi32(w), _mm256_set1_epi32(1));
+            let nine = _mm256_set1_ps(9.0);
+            // Taps at (x, y) for four lanes of f64 -> (row index of (x0, y0), fx, fy).
+            let positions = |x: __m256d, y: __m256d| {
+                let (x0, y0) = (_mm256_cvttpd_epi32(x), _mm256_cvttpd_epi32(y));
+                let fx = _mm256_cvtpd_ps(_mm256_sub_pd(x, _mm256_cvtepi32_pd(x0)));
+                let fy = _mm256_cvtpd_ps(_mm256_sub_pd(y, _mm256_cvtepi32_pd(y0)));
+                (x0, y0, fx, fy)
+            };
+            for r in 0..CROP_SIZE {
+                for col in (0..CROP_SIZE).step_by(8) {
+                    let mut acc = _mm256_setzero_ps();
+                    for dy in 0..3 {
+                        let j = r * 3 + dy;
+                        let (s_gy, c_gy) = (_mm256_set1_pd(self.s_gy[j]), _mm256_set1_pd(self.c_gy[j]));
+                        for dx in 0..3 {
+                            let xs = x_cols[dx][col..].as_ptr();
+                            let ys = y_cols[dx][col..].as_ptr();
+                            let (xa, ya, fxa, fya) =
+                                positions(_mm256_sub_pd(_mm256_loadu_pd(xs), s_gy), _mm256_add_pd(_mm256_loadu_pd(ys), c_gy));
+                            let (xb, yb, fxb, fyb) =
+                                positions(_mm256_sub_pd(_mm256_loadu_pd(xs.add(4)), s_gy), _mm256_add_pd(_mm256_loadu_pd(ys.add(4)), c_gy));
+                            let x0 = _mm256_set_m128i(xb, xa);
+                            let y0 = _mm256_set_m128i(yb, ya);
+                            let (fx, fy) = (_mm256_set_m128(fxb, fxa), _mm256_set_m128(fyb, fya));
+                            let i = _mm256_add_epi32(_mm256_mullo_epi32(y0, width), x0);
+                            let d00 = _mm256_i32gather_ps::<4>(base, i);
+                            let d10 = _mm256_i32gather_ps::<4>(base, _mm256_add_epi32(i, one));
+                            let d01 = _mm256_i32gather_ps::<4>(base, _mm256_add_epi32(i, width));
+                            let d11 = _mm256_i32gather_ps::<4>(base, _mm256_add_epi32(_mm256_add_epi32(i, width), one));
+                            let top = _mm256_add_ps(d00, _mm256_mul_ps(_mm256_sub_ps(d10, d00), fx));
+                            let bottom = _mm256_add_ps(d01, _mm256_mul_ps(_mm256_sub_ps(d11, d01), fx));
+                            acc = _mm256_add_ps(acc, _mm256_add_ps(top, _mm256_mul_ps(_mm256_sub_ps(bottom, top), fy)));
+                        }
+                    }
+                    _mm256_storeu_ps(out[r * CROP_SIZE + col..].as_mut_ptr(), _mm256_div_ps(acc, nine));
+                }
             }
         }
         out

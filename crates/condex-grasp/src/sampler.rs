@@ -199,13 +199,7 @@ pub fn sample_antipodal<R: Rng + ?Sized>(
         let (vx, vy) = (dx / dist_px, dy / dist_px);
         // Nearest surface between the contacts, and the background just outside them.
         let steps = dist_px.ceil().max(1.0) as usize;
-        let top = (0..=steps)
-            .map(|k| {
-                let t = k as f64 / steps as f64;
-                image.get_clamped(round_i64(ua + t * dx), round_i64(va + t * dy))
-            })
-            .filter(|d| *d > 0.0)
-            .fold(f32::INFINITY, f32::min) as f64;
+        let top = nearest_surface(image, (ua, va), (dx, dy), steps) as f64;
         let background = [(ua - 4.0 * vx, va - 4.0 * vy), (ub + 4.0 * vx, vb + 4.0 * vy)]
             .iter()
             .map(|&(x, y)| image.get_clamped(round_i64(x), round_i64(y)))
@@ -234,6 +228,88 @@ pub fn sample_antipodal<R: Rng + ?Sized>(
         out.push(grasp);
     }
     out
+}
+
+/// The nearest surface (smallest positive depth) at the `steps + 1` points `a + k / steps d`
+/// of a segment, each rounded to its pixel; infinity where every point is missing (0).
+fn nearest_surface(image: &DepthImage, a: (f64, f64), d: (f64, f64), steps: usize) -> f32 {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // Both ends inside the image: so is every point between them, and its index fits.
+        let inside = |x: f64, y: f64| x >= 0.0 && y >= 0.0 && x < image.width as f64 && y < image.height as f64;
+        if inside(a.0, a.1)
+            && inside(a.0 + d.0, a.1 + d.1)
+            && image.depth_m.len() < i32::MAX as usize
+            && steps < i32::MAX as usize
+            && std::arch::is_x86_feature_detected!("avx2")
+        {
+            // SAFETY: AVX2 was detected; the segment lies inside the image (checked).
+            return unsafe { nearest_surface_avx2(image, a, d, steps) };
+        }
+    }
+    nearest_surface_scalar(image, a, d, steps)
+}
+
+fn nearest_surface_scalar(image: &DepthImage, (ua, va): (f64, f64), (dx, dy): (f64, f64), steps: usize) -> f32 {
+    (0..=steps)
+        .map(|k| {
+            let t = k as f64 / steps as f64;
+            image.get_clamped(round_i64(ua + t * dx), round_i64(va + t * dy))
+        })
+        .filter(|d| *d > 0.0)
+        .fold(f32::INFINITY, f32::min)
+}
+
+/// [`nearest_surface_scalar`] four points at a time: the same f64 operations on each lane
+/// (a division, a multiply, an add, rounding half away from zero), the pixels gathered; the
+/// minimum of positive values does not depend on their order, so the result is the same.
+/// Computed for every pair that is not a duplicate, this loop was a third of the sampler's
+/// time at 400 candidates.
+///
+/// # Safety
+/// AVX2 available; both ends of the segment inside the image, whose indices fit an i32.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn nearest_surface_avx2(image: &DepthImage, (ua, va): (f64, f64), (dx, dy): (f64, f64), steps: usize) -> f32 {
+    use std::arch::x86_64::*;
+    let (w, h) = (image.width as i32, image.height as i32);
+    // SAFETY: AVX2 (this function's contract); every gathered index is a clamped pixel of the
+    // image, below its length.
+    unsafe {
+        let n = _mm256_set1_pd(steps as f64);
+        let (ua, va, dx, dy) = (_mm256_set1_pd(ua), _mm256_set1_pd(va), _mm256_set1_pd(dx), _mm256_set1_pd(dy));
+        let (half, minus_half) = (_mm256_set1_pd(0.5), _mm256_set1_pd(-0.5));
+        let (zero, wmax, hmax, width) = (_mm_setzero_si128(), _mm_set1_epi32(w - 1), _mm_set1_epi32(h - 1), _mm_set1_epi32(w));
+        let inf = _mm_set1_ps(f32::INFINITY);
+        let round = |p: __m256d| {
+            let t = _mm256_cvttpd_epi32(p); // toward zero
+            let fraction = _mm256_sub_pd(p, _mm256_cvtepi32_pd(t));
+            // One where the fraction reaches a half up (or down), as `round_i64` adds it.
+            let up = _mm256_cvtpd_epi32(_mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(fraction, half), _mm256_set1_pd(1.0)));
+            let down = _mm256_cvtpd_epi32(_mm256_and_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(fraction, minus_half), _mm256_set1_pd(1.0)));
+            _mm_sub_epi32(_mm_add_epi32(t, up), down)
+        };
+        let mut best = inf;
+        let mut k = 0usize;
+        while k <= steps {
+            let lanes = (steps + 1 - k).min(4) as i32;
+            let ks = _mm256_set_pd((k + 3) as f64, (k + 2) as f64, (k + 1) as f64, k as f64);
+            let t = _mm256_div_pd(ks, n);
+            let u = round(_mm256_add_pd(ua, _mm256_mul_pd(t, dx)));
+            let v = round(_mm256_add_pd(va, _mm256_mul_pd(t, dy)));
+            let u = _mm_min_epi32(_mm_max_epi32(u, zero), wmax);
+            let v = _mm_min_epi32(_mm_max_epi32(v, zero), hmax);
+            let i = _mm_add_epi32(_mm_mullo_epi32(v, width), u);
+            let valid = _mm_cmplt_epi32(_mm_setr_epi32(0, 1, 2, 3), _mm_set1_epi32(lanes));
+            let d = _mm_mask_i32gather_ps::<4>(inf, image.depth_m.as_ptr(), i, _mm_castsi128_ps(valid));
+            let positive = _mm_cmpgt_ps(d, _mm_setzero_ps());
+            best = _mm_min_ps(best, _mm_blendv_ps(inf, d, positive));
+            k += 4;
+        }
+        let mut lanes = [0f32; 4];
+        _mm_storeu_ps(lanes.as_mut_ptr(), best);
+        lanes.into_iter().fold(f32::INFINITY, f32::min)
+    }
 }
 
 /// The kept candidates' centers in square cells of the duplicate distance d: every center
@@ -592,6 +668,28 @@ pub(crate) mod tests {
         }
         assert!(total > 500, "the scenes have candidates to compare ({total})");
         assert!(free_count > 200 && free_count < 4600, "both answers of the finger check are compared ({free_count} of 4800 free)");
+    }
+
+    #[test]
+    fn the_vector_segment_minimum_is_the_scalar_one() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let (w, h) = (97u32, 61u32);
+        let mut img = DepthImage::filled(w, h, 0.6);
+        for d in img.depth_m.iter_mut() {
+            *d = if rng.random_bool(0.1) { 0.0 } else { rng.random_range(0.4..0.7f32) };
+        }
+        for case in 0..5000 {
+            let a = (rng.random_range(0.0..w as f64), rng.random_range(0.0..h as f64));
+            // Integral and half-integral points too: the rounding's ties.
+            let a = if case % 7 == 0 { (a.0.floor() + 0.5, a.1.floor()) } else { a };
+            let b = (rng.random_range(-5.0..w as f64 + 5.0), rng.random_range(-5.0..h as f64 + 5.0));
+            let d = (b.0 - a.0, b.1 - a.1);
+            let steps = if case % 11 == 0 { rng.random_range(1..4) } else { (d.0 * d.0 + d.1 * d.1).sqrt().ceil().max(1.0) as usize };
+            let (fast, scalar) = (nearest_surface(&img, a, d, steps), nearest_surface_scalar(&img, a, d, steps));
+            assert_eq!(fast.to_bits(), scalar.to_bits(), "segment {a:?} + {d:?} in {steps} steps");
+        }
+        let empty = DepthImage::filled(w, h, 0.0);
+        assert_eq!(nearest_surface(&empty, (3.0, 3.0), (10.0, 5.0), 12), f32::INFINITY);
     }
 
     #[test]
