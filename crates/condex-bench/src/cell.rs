@@ -90,7 +90,7 @@ pub fn run(a: &BenchCellArgs) -> Result<()> {
         let mut config = config.clone();
         config.grasp_planner.inference = inference;
         let setup = PlannerSetup::load(&config)?;
-        println!("{name}: scoring on the {} kernels", setup.model.net.inference_kernel().name());
+        println!("{name}: scoring on {}", setup.model.net.inference_path());
         let base_from_camera = setup.mount.base_from_camera(&robot.fk(&robot.home()));
         let mut planner = Planner::new(setup.model, &setup.camera, &sim.gripper, sim.sampler, policy, candidates.max(1), g.seed)?;
         let (mut total, mut ingest, mut segment, mut sample, mut crop, mut score, mut scored) =

@@ -12,7 +12,7 @@
 use anyhow::Result;
 use candle_core::{Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
-use condex_model::{AdaptationState, GraspNet, Method, Model, ModelConfig, Normalization, TrunkKernel};
+use condex_model::{AdaptationState, ConvKernels, GraspNet, Method, Model, ModelConfig, Normalization, TrunkKernel};
 use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -160,10 +160,22 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
         }
         t.remove(0);
         let inference = 400.0 / median(&mut t);
-        // Training, batch 64: f32, then mixed precision on AMX tiles where the CPU has them.
-        let training = training_rate(&dexnet, a.reps)?;
-        let training_bf16 = if dexnet.net.set_bf16_training(true) { Some(training_rate(&dexnet, a.reps)?) } else { None };
-        dexnet.net.set_bf16_training(false);
+        // Training, batch 64: f32 on the reference kernels, on the AVX2 kernels (what
+        // `condex train` runs in f32 where the CPU has them), then mixed precision on AMX
+        // tiles where it has those.
+        let training_reference = training_rate(&dexnet, a.reps)?;
+        let training_avx2 = if dexnet.net.set_training_kernels(ConvKernels::Avx2) == ConvKernels::Avx2 {
+            Some(training_rate(&dexnet, a.reps)?)
+        } else {
+            None
+        };
+        let training = training_avx2.unwrap_or(training_reference);
+        let training_bf16 = if dexnet.net.set_training_kernels(ConvKernels::AmxBf16) == ConvKernels::AmxBf16 {
+            Some(training_rate(&dexnet, a.reps)?)
+        } else {
+            None
+        };
+        dexnet.net.set_training_kernels(ConvKernels::Reference);
         // The planner's calls, ConDex.
         let mut condex = Model::new(Method::Condex, &cfg.network, norm(), 0, &device)?;
         let (cx, cz) = inputs(20, &device)?;
@@ -205,6 +217,8 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             "threads": threads,
             "inference_grasps_per_s_batch_400": inference,
             "training_samples_per_s_batch_64": training,
+            "training_reference_samples_per_s_batch_64": training_reference,
+            "training_avx2_samples_per_s_batch_64": training_avx2,
             "training_bf16_amx_samples_per_s_batch_64": training_bf16,
             "score_400_with_20_contexts_ms": { "p50": median(&mut score.clone()), "p99": p99(&mut score) },
             "add_one_trial_ms": { "p50": median(&mut add.clone()), "p99": p99(&mut add) },
@@ -214,7 +228,11 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             "candle {name} ({} parameters, {threads} threads): inference {inference:.0} grasps/s (batch 400)",
             dexnet.parameter_count()
         );
-        println!("candle {name}: training {training:.0} samples/s (batch 64)");
+        println!("candle {name}, {}: training {training_reference:.0} samples/s (batch 64)", ConvKernels::Reference.name());
+        match training_avx2 {
+            Some(rate) => println!("candle {name}, {}: training {rate:.0} samples/s (batch 64)", ConvKernels::Avx2.name()),
+            None => println!("candle {name}, AVX2 convolutions: not run (this CPU lacks AVX2/FMA)"),
+        }
         match training_bf16 {
             Some(rate) => println!("candle {name}, bf16 AMX convolutions (mixed precision): training {rate:.0} samples/s (batch 64)"),
             None => println!("candle {name}, bf16 AMX convolutions: not run (this CPU has no AMX)"),
@@ -243,11 +261,13 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
         // The same calls on each fast kernel this CPU has (the planner's default is the
         // fastest), against the reference's scores.
         let mut kernels = serde_json::Map::new();
+        let mut fast_rates = Vec::new();
         for kernel in [TrunkKernel::Avx2, TrunkKernel::Amx] {
             if !(condex.net.set_inference_kernel(kernel)? && dexnet.net.set_inference_kernel(kernel)?) {
                 println!("candle {name}, {}: not run (this CPU lacks it, or the widths do not fit it)", kernel.name());
                 continue;
             }
+            println!("candle {name}, {}: path {}", kernel.name(), condex.net.inference_path());
             let mut t = Vec::new();
             for _ in 0..a.reps + 1 {
                 let s = Instant::now();
@@ -258,18 +278,21 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             }
             t.remove(0);
             let fast_inference = 400.0 / median(&mut t);
+            fast_rates.push((kernel, fast_inference));
             let (mut fast_add, mut fast_score, fast_scores) = planner_calls(&condex.net, (&crops, &depths), (&cand, &cand_z), a.reps)?;
             let max_diff = f32_scores.iter().zip(&fast_scores).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
             let gflops = 400.0 * condex_flops / (median(&mut fast_score.clone()) / 1e3) / 1e9;
-            let share = |g: f64| peak.map_or(String::new(), |p| format!(" ({:.0}% of the FMA peak)", 100.0 * g / p));
+            // GFLOP/s count a direct convolution's arithmetic: above 100% of the peak, the kernel
+            // does less of it (Winograd).
+            let share = |g: f64| peak.map_or(String::new(), |p| format!(", {:.0}% of the FMA peak", 100.0 * g / p));
             println!(
-                "candle {name}, {}: inference {fast_inference:.0} grasps/s (batch 400), {:.0} GFLOP/s{}",
+                "candle {name}, {}: inference {fast_inference:.0} grasps/s (batch 400), {:.0} direct-convolution GFLOP/s{}",
                 kernel.name(),
                 fast_inference * dexnet_flops / 1e9,
                 share(fast_inference * dexnet_flops / 1e9)
             );
             println!(
-                "candle {name}, {}: score 400 candidates with 20 contexts p50 {:.1} ms, p99 {:.1} ms ({gflops:.0} GFLOP/s{}); add one trial p50 {:.2} ms, p99 {:.2} ms; largest probability difference from the reference {max_diff:.2e}",
+                "candle {name}, {}: score 400 candidates with 20 contexts p50 {:.1} ms, p99 {:.1} ms ({gflops:.0} direct-convolution GFLOP/s{}); add one trial p50 {:.2} ms, p99 {:.2} ms; largest probability difference from the reference {max_diff:.2e}",
                 kernel.name(),
                 median(&mut fast_score.clone()),
                 p99(&mut fast_score.clone()),
@@ -281,6 +304,7 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
                 serde_json::to_value(kernel)?.as_str().unwrap_or("?").to_string(),
                 json!({
                     "kernel": kernel.name(),
+                    "path": condex.net.inference_path(),
                     "inference_grasps_per_s_batch_400": fast_inference,
                     "score_400_with_20_contexts_ms": { "p50": median(&mut fast_score.clone()), "p99": p99(&mut fast_score) },
                     "score_400_gflop_per_s_at_p50": gflops,
@@ -297,7 +321,14 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             Ok((version, inf, train)) => {
                 println!("pytorch {version} {name} ({threads} threads): inference {inf:.0} grasps/s (batch 400)");
                 println!("pytorch {name}: training {train:.0} samples/s (batch 64)");
-                println!("candle / pytorch {name}: inference {:.2}x, training {:.2}x", inference / inf, training / train);
+                println!(
+                    "candle / pytorch {name}: inference {:.2}x (reference kernels), training {:.2}x (f32, the kernels `condex train` uses here)",
+                    inference / inf,
+                    training / train
+                );
+                for (kernel, rate) in &fast_rates {
+                    println!("candle {} / pytorch {name}: inference {:.2}x", kernel.name(), rate / inf);
+                }
                 if let Some(rate) = training_bf16 {
                     println!("candle bf16 AMX / pytorch f32 {name}: training {:.2}x", rate / train);
                 }

@@ -24,6 +24,8 @@
 //! features agree to float rounding (about 1e-6 relative; the tests measure it).
 
 use crate::fast_trunk::ConvWeights;
+#[cfg(target_arch = "x86_64")]
+use crate::winograd::{Scratch, Winograd5};
 use rayon::prelude::*;
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
@@ -59,6 +61,11 @@ pub(crate) struct ConvLayer {
     /// [o / 16][ky][kx * c + ci][16] f32.
     packed: Vec<f32>,
     bias: Vec<f32>,
+    /// Whether the ReLU follows (the trunk's layers; not a gradient's convolution).
+    relu: bool,
+    /// The same layer by F(4x4, 5x5) where its shape allows (`crate::winograd`): what runs.
+    #[cfg(target_arch = "x86_64")]
+    winograd: Option<Winograd5>,
 }
 
 /// Where a convolution's activated pixels go: `base + y * row + x * o`, channel by channel.
@@ -79,7 +86,7 @@ impl ConvLayer {
     /// weight [O, C, k, k] (f32, row-major), bias [O], on images h x w. Panics on a shape
     /// [`ConvLayer::supported`] refuses or on buffers of the wrong length: the kernel's
     /// bounds rest on both.
-    pub(crate) fn new(weight: &[f32], bias: &[f32], (o, c, k): (usize, usize, usize), (h, w): (usize, usize)) -> Self {
+    pub(crate) fn new(weight: &[f32], bias: &[f32], (o, c, k): (usize, usize, usize), (h, w): (usize, usize), relu: bool) -> Self {
         assert!(Self::supported((o, c, k), (h, w)), "conv {o}x{c}x{k}x{k} on {h}x{w} does not fit the AVX2 kernel");
         assert_eq!(weight.len(), o * c * k * k, "weight [O, C, k, k]");
         assert_eq!(bias.len(), o, "bias [O]");
@@ -98,7 +105,32 @@ impl ConvLayer {
             }
         }
         let p = k / 2;
-        Self { c, o, k, h, w, ph: h + 2 * p, pw: w + 2 * p, packed, bias: bias.to_vec() }
+        Self {
+            c,
+            o,
+            k,
+            h,
+            w,
+            ph: h + 2 * p,
+            pw: w + 2 * p,
+            packed,
+            bias: bias.to_vec(),
+            relu,
+            #[cfg(target_arch = "x86_64")]
+            winograd: Winograd5::supported((o, c, k), (h, w)).then(|| Winograd5::new(weight, bias, (o, c), (h, w), relu)),
+        }
+    }
+
+    /// The per-thread scratch its Winograd form needs, if it has one.
+    fn scratch(&self) -> Option<Scratch> {
+        #[cfg(target_arch = "x86_64")]
+        {
+            self.winograd.as_ref().map(Winograd5::scratch)
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            None
+        }
     }
 
     pub(crate) fn padded_len(&self) -> usize {
@@ -124,16 +156,27 @@ impl ConvLayer {
         Dst { ptr: buf.as_mut_ptr(), len: buf.len(), base: at, row: self.w * self.o }
     }
 
-    /// relu(conv(input) + bias) into `dst`.
+    /// relu(conv(input) + bias) into `dst`: by F(4x4, 5x5) where the layer has that form
+    /// (with `scratch`, from [`ConvLayer::scratch`]), else directly.
     ///
     /// # Safety
     /// AVX2 and FMA available ([`available`]).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn run(&self, input: &[f32], dst: Dst) {
+    unsafe fn run(&self, input: &[f32], dst: Dst, scratch: Option<&mut Scratch>) {
         assert_eq!(input.len(), self.padded_len());
         // The farthest write: the last pixel's last channel.
         assert!(dst.base + (self.h - 1) * dst.row + self.w * self.o <= dst.len, "the destination holds every pixel");
+        if let (Some(winograd), Some(scratch)) = (&self.winograd, scratch) {
+            // SAFETY: AVX2 and FMA (this function's contract); `dst` describes `dst.len`
+            // writable floats that outlive this call (its constructors take them from a
+            // live mutable slice).
+            unsafe {
+                let out = std::slice::from_raw_parts_mut(dst.ptr, dst.len);
+                winograd.run(input, scratch, out, dst.base, dst.row);
+            }
+            return;
+        }
         let kc = self.k * self.c;
         let row = self.pw * self.c;
         for g in 0..self.o / 16 {
@@ -154,12 +197,12 @@ impl ConvLayer {
                     unsafe {
                         let out = dst.ptr.add(out);
                         match n {
-                            6 => block::<6>(src, weights.as_ptr(), bias.as_ptr(), out, (self.c, self.o, kc, row, self.k)),
-                            5 => block::<5>(src, weights.as_ptr(), bias.as_ptr(), out, (self.c, self.o, kc, row, self.k)),
-                            4 => block::<4>(src, weights.as_ptr(), bias.as_ptr(), out, (self.c, self.o, kc, row, self.k)),
-                            3 => block::<3>(src, weights.as_ptr(), bias.as_ptr(), out, (self.c, self.o, kc, row, self.k)),
-                            2 => block::<2>(src, weights.as_ptr(), bias.as_ptr(), out, (self.c, self.o, kc, row, self.k)),
-                            _ => block::<1>(src, weights.as_ptr(), bias.as_ptr(), out, (self.c, self.o, kc, row, self.k)),
+                            6 => block::<6>(src, weights.as_ptr(), bias.as_ptr(), out, (self.c, self.o, kc, row, self.k), self.relu),
+                            5 => block::<5>(src, weights.as_ptr(), bias.as_ptr(), out, (self.c, self.o, kc, row, self.k), self.relu),
+                            4 => block::<4>(src, weights.as_ptr(), bias.as_ptr(), out, (self.c, self.o, kc, row, self.k), self.relu),
+                            3 => block::<3>(src, weights.as_ptr(), bias.as_ptr(), out, (self.c, self.o, kc, row, self.k), self.relu),
+                            2 => block::<2>(src, weights.as_ptr(), bias.as_ptr(), out, (self.c, self.o, kc, row, self.k), self.relu),
+                            _ => block::<1>(src, weights.as_ptr(), bias.as_ptr(), out, (self.c, self.o, kc, row, self.k), self.relu),
                         }
                     }
                     x += n;
@@ -169,7 +212,8 @@ impl ConvLayer {
     }
 }
 
-/// P output pixels x 16 outputs: relu(bias + sum over (ky, kx, c) of input x weight).
+/// P output pixels x 16 outputs: bias + sum over (ky, kx, c) of input x weight, then the
+/// ReLU where `relu`.
 /// `src` is the first pixel's window origin in the padded input, `weights` the group's
 /// [k][kc][16] packed weights, `out` the first pixel's first output; (c, o, kc, row, k):
 /// channels in, pixel stride of the output, floats of a window row, floats of a padded row,
@@ -186,6 +230,7 @@ unsafe fn block<const P: usize>(
     bias: *const f32,
     out: *mut f32,
     (c, o, kc, row, k): (usize, usize, usize, usize, usize),
+    relu: bool,
 ) {
     // SAFETY: the caller's contract bounds every pointer below.
     unsafe {
@@ -206,10 +251,57 @@ unsafe fn block<const P: usize>(
         }
         let zero = _mm256_setzero_ps();
         for (p, a) in acc.iter().enumerate() {
-            _mm256_storeu_ps(out.add(p * o), _mm256_max_ps(a[0], zero));
-            _mm256_storeu_ps(out.add(p * o + 8), _mm256_max_ps(a[1], zero));
+            let (a0, a1) = if relu { (_mm256_max_ps(a[0], zero), _mm256_max_ps(a[1], zero)) } else { (a[0], a[1]) };
+            _mm256_storeu_ps(out.add(p * o), a0);
+            _mm256_storeu_ps(out.add(p * o + 8), a1);
         }
     }
+}
+
+/// A SAME convolution of an NCHW f32 batch on the AVX2 kernels (F(4x4, 5x5) for 5x5
+/// layers whose widths allow it, else direct): y [N, O, H, W] = x [N, C, H, W] (*) weight
+/// [O, C, k, k] (+ bias) (then ReLU), what `crate::conv`'s forward computes, to float
+/// rounding. f32 training runs its forward passes and input gradients on this. `None` where
+/// AVX2/FMA is not available or the shape does not fit (the caller's kernel then serves).
+pub(crate) fn conv_nchw(
+    x: &[f32],
+    (n, c, h, w): (usize, usize, usize, usize),
+    weight: &[f32],
+    o: usize,
+    k: usize,
+    bias: Option<&[f32]>,
+    relu: bool,
+) -> Option<Vec<f32>> {
+    if !available() || !ConvLayer::supported((o, c, k), (h, w)) || x.len() != n * c * h * w || weight.len() != o * c * k * k {
+        return None;
+    }
+    let zeros = vec![0f32; o];
+    let layer = ConvLayer::new(weight, bias.unwrap_or(&zeros), (o, c, k), (h, w), relu);
+    let hw = h * w;
+    let mut out = vec![0f32; n * o * hw];
+    out.par_chunks_mut(o * hw).zip(x.par_chunks(c * hw)).for_each_init(
+        || (vec![0f32; layer.padded_len()], vec![0f32; hw * o], layer.scratch()),
+        |(padded, dense, scratch), (y, xb)| {
+            for ci in 0..c {
+                for row in 0..h {
+                    for (col, &v) in xb[(ci * h + row) * w..][..w].iter().enumerate() {
+                        padded[layer.interior(row, col) + ci] = v;
+                    }
+                }
+            }
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: AVX2 and FMA are available (checked above); the buffers are the layer's sizes.
+            unsafe {
+                layer.run(padded, layer.to_dense(dense, 0), scratch.as_mut())
+            };
+            for (oc, yo) in y.chunks_exact_mut(hw).enumerate() {
+                for (px, v) in yo.iter_mut().enumerate() {
+                    *v = dense[px * o + oc];
+                }
+            }
+        },
+    );
+    Some(out)
 }
 
 /// Floats before and after a dense layer result in its buffer: the LRN's window loads reach
@@ -296,6 +388,8 @@ pub(crate) unsafe fn lrn_pool(dense: &[f32], l: &ConvLayer, (radius, alpha, beta
 pub(crate) struct Buffers {
     inputs: [Vec<f32>; 4],
     dense: Vec<f32>,
+    /// Each layer's Winograd scratch, where it has that form.
+    scratch: [Option<Scratch>; 4],
 }
 
 /// The four convolutions of the trunk, packed for the AVX2 kernel.
@@ -316,13 +410,31 @@ impl Avx2Convs {
         if convs.iter().zip(sizes).any(|(l, hw)| !ConvLayer::supported(l.shape, hw)) || !ConvWeights::chain(convs) {
             return None;
         }
-        let layers = std::array::from_fn(|i| ConvLayer::new(&convs[i].weight, &convs[i].bias, convs[i].shape, sizes[i]));
+        let layers = std::array::from_fn(|i| ConvLayer::new(&convs[i].weight, &convs[i].bias, convs[i].shape, sizes[i], true));
         Some(Self { layers, lrn })
+    }
+
+    /// How each layer runs, for the benches and the planner's log.
+    pub(crate) fn paths(&self) -> String {
+        let names = ["conv1_1", "conv1_2", "conv2_1", "conv2_2"];
+        let path = |l: &ConvLayer| {
+            #[cfg(target_arch = "x86_64")]
+            if l.winograd.is_some() {
+                return "Winograd F(4x4, 5x5)".to_string();
+            }
+            format!("direct {}x{}", l.k, l.k)
+        };
+        let layers: Vec<String> = names.iter().zip(&self.layers).map(|(n, l)| format!("{n} {}", path(l))).collect();
+        format!("{}; LRN and max-pool fused", layers.join(", "))
     }
 
     pub(crate) fn buffers(&self) -> Buffers {
         let dense = self.layers.iter().map(|l| l.h * l.w * l.o).max().unwrap_or(0);
-        Buffers { inputs: std::array::from_fn(|i| vec![0f32; self.layers[i].padded_len()]), dense: vec![0f32; GUARD + dense + GUARD] }
+        Buffers {
+            inputs: std::array::from_fn(|i| vec![0f32; self.layers[i].padded_len()]),
+            dense: vec![0f32; GUARD + dense + GUARD],
+            scratch: std::array::from_fn(|i| self.layers[i].scratch()),
+        }
     }
 
     /// Normalized crops (`v * scale + shift` of crops [N * 32 * 32] in meters) -> `flat`
@@ -337,7 +449,7 @@ impl Avx2Convs {
     /// One crop [32 * 32] (meters) normalized as `v * scale + shift` -> `out` [8][8][f] (HWC).
     fn image(&self, crop: &[f32], (scale, shift): (f32, f32), bufs: &mut Buffers, out: &mut [f32]) {
         let [l0, l1, l2, l3] = &self.layers;
-        let Buffers { inputs: [i0, i1, i2, i3], dense } = bufs;
+        let Buffers { inputs: [i0, i1, i2, i3], dense, scratch: [s0, s1, s2, s3] } = bufs;
         for y in 0..32 {
             let dst = l0.interior(y, 0);
             for (d, &v) in i0[dst..dst + 32].iter_mut().zip(&crop[y * 32..(y + 1) * 32]) {
@@ -348,16 +460,16 @@ impl Avx2Convs {
         // SAFETY: `new` returned Some only where `available()`; every buffer is the size
         // `buffers` gave it for these layers.
         unsafe {
-            l0.run(i0, l0.to_next(l1, i1));
-            l1.run(i1, l1.to_dense(dense, GUARD));
+            l0.run(i0, l0.to_next(l1, i1), s0.as_mut());
+            l1.run(i1, l1.to_dense(dense, GUARD), s1.as_mut());
             lrn_pool(dense, l1, self.lrn, PoolSink::Next(l2, i2));
-            l2.run(i2, l2.to_next(l3, i3));
-            l3.run(i3, l3.to_dense(dense, GUARD));
+            l2.run(i2, l2.to_next(l3, i3), s2.as_mut());
+            l3.run(i3, l3.to_dense(dense, GUARD), s3.as_mut());
             lrn_pool(dense, l3, self.lrn, PoolSink::Features(out));
         }
         #[cfg(not(target_arch = "x86_64"))]
         {
-            let _ = (l0, l1, l2, l3, i1, i2, i3, dense, out);
+            let _ = (l0, l1, l2, l3, i1, i2, i3, dense, out, s0, s1, s2, s3);
             unreachable!("AVX2 kernels run on x86_64 only (`available()` is false elsewhere)")
         }
     }
@@ -379,9 +491,18 @@ mod tests {
             eprintln!("AVX2/FMA not available on this CPU: the kernel is not tested here");
             return;
         }
-        for &(o, c, k, h, w) in &[(16, 1, 7, 5, 13), (32, 3, 3, 4, 7), (16, 16, 5, 3, 11), (48, 2, 1, 2, 5), (16, 5, 3, 6, 1)] {
+        for &(o, c, k, h, w, winograd) in &[
+            (16, 1, 7, 5, 13, false),
+            (32, 3, 3, 4, 7, false),
+            (16, 16, 5, 3, 11, false),
+            (48, 2, 1, 2, 5, false),
+            (16, 5, 3, 6, 1, false),
+            (16, 16, 5, 8, 12, true),
+            (32, 8, 5, 4, 28, true),
+            (16, 64, 5, 12, 4, true),
+        ] {
             let (weight, bias, x) = (data(o * c * k * k, 1), data(o, 2), data(c * h * w, 3));
-            let layer = ConvLayer::new(&weight, &bias, (o, c, k), (h, w));
+            let layer = ConvLayer::new(&weight, &bias, (o, c, k), (h, w), true);
             let mut padded = vec![0f32; layer.padded_len()];
             for ci in 0..c {
                 for y in 0..h {
@@ -391,28 +512,37 @@ mod tests {
                 }
             }
             let mut dense = vec![0f32; h * w * o];
+            let mut scratch = layer.scratch();
+            assert_eq!(scratch.is_some(), winograd, "{o}x{c}x{k} on {h}x{w}: the Winograd form where it fits");
             // SAFETY: AVX2 and FMA are available (checked above).
-            unsafe { layer.run(&padded, layer.to_dense(&mut dense, 0)) };
+            unsafe { layer.run(&padded, layer.to_dense(&mut dense, 0), scratch.as_mut()) };
             let p = (k / 2) as i64;
             for y in 0..h {
                 for xx in 0..w {
                     for oc in 0..o {
                         let mut want = bias[oc] as f64;
+                        let mut magnitude = (bias[oc] as f64).abs();
                         for ci in 0..c {
                             for ky in 0..k {
                                 for kx in 0..k {
                                     let (sy, sx) = (y as i64 + ky as i64 - p, xx as i64 + kx as i64 - p);
                                     if (0..h as i64).contains(&sy) && (0..w as i64).contains(&sx) {
-                                        want += weight[((oc * c + ci) * k + ky) * k + kx] as f64
+                                        let product = weight[((oc * c + ci) * k + ky) * k + kx] as f64
                                             * x[(ci * h + sy as usize) * w + sx as usize] as f64;
+                                        want += product;
+                                        magnitude += product.abs();
                                     }
                                 }
                             }
                         }
                         let got = dense[(y * w + xx) * o + oc] as f64;
+                        // Against the sum of the products' magnitudes: f32 rounding in another
+                        // order, and for Winograd also its transforms' coefficients (up to 21
+                        // and down to 1/720) rounded to f32.
+                        let tol = if winograd { 2e-6 } else { 2e-7 } * magnitude + 1e-6;
                         assert!(
-                            (got - want.max(0.0)).abs() <= 1e-5 * (1.0 + want.abs()),
-                            "{o}x{c}x{k} on {h}x{w}, ({y}, {xx}, {oc}): {got} against {want}"
+                            (got - want.max(0.0)).abs() <= tol,
+                            "{o}x{c}x{k} on {h}x{w}, ({y}, {xx}, {oc}): {got} against {want} (products' magnitude {magnitude})"
                         );
                     }
                 }
@@ -432,7 +562,7 @@ mod tests {
         let (h, w, c, k) = (6, 10, 16, 3);
         let lrn: Lrn = (2, 0.1, 0.75, 1.0);
         for o in [16, 32, 64] {
-            let layer = ConvLayer::new(&vec![0.0; o * c * k * k], &vec![0.0; o], (o, c, k), (h, w));
+            let layer = ConvLayer::new(&vec![0.0; o * c * k * k], &vec![0.0; o], (o, c, k), (h, w), true);
             let values: Vec<f32> = data(h * w * o, o).iter().map(|v| (v * 2.0).max(0.0)).collect();
             let mut dense = vec![f32::NAN; GUARD + h * w * o + GUARD];
             dense[GUARD..GUARD + h * w * o].copy_from_slice(&values);

@@ -201,13 +201,68 @@ fn conv_forward(
     out
 }
 
+/// The kernels a convolution of the f32 trunk (training, and the reference trunk's scores)
+/// runs on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum ConvKernels {
+    /// im2col and gemm, f32, on any CPU: the reference.
+    #[default]
+    Reference,
+    /// f32, the forward pass and the input gradient on the AVX2 kernels where the CPU has
+    /// them and the widths fit (`crate::avx2_trunk::conv_nchw`), the rest the reference's.
+    Avx2,
+    /// Mixed precision on AMX tiles where the CPU has them (see [`ConvRelu`]).
+    AmxBf16,
+}
+
+impl ConvKernels {
+    pub fn name(self) -> &'static str {
+        match self {
+            ConvKernels::Reference => "f32 im2col + gemm",
+            ConvKernels::Avx2 => "f32, forward and input gradients on the AVX2 kernels (F(4x4, 5x5) for 5x5), weight gradients on gemm",
+            ConvKernels::AmxBf16 => "mixed precision, bf16 AMX tiles",
+        }
+    }
+
+    /// Whether this CPU has the instructions.
+    pub fn available(self) -> bool {
+        match self {
+            ConvKernels::Reference => true,
+            ConvKernels::Avx2 => crate::avx2_trunk::available(),
+            ConvKernels::AmxBf16 => crate::amx::available(),
+        }
+    }
+
+    /// The forward kernel (and the input gradient's): `None` where it does not take.
+    #[allow(clippy::too_many_arguments)]
+    fn forward(
+        self,
+        x: &[f32],
+        dims: (usize, usize, usize, usize),
+        weight: &[f32],
+        o: usize,
+        k: usize,
+        bias: Option<&[f32]>,
+        relu: bool,
+    ) -> Vec<f32> {
+        let fast = match self {
+            ConvKernels::Reference => None,
+            ConvKernels::Avx2 => crate::avx2_trunk::conv_nchw(x, dims, weight, o, k, bias, relu),
+            ConvKernels::AmxBf16 => crate::amx_trunk::conv_nchw(x, dims, weight, o, k, bias, relu),
+        };
+        fast.unwrap_or_else(|| conv_forward(x, dims, weight, o, k, bias, relu))
+    }
+}
+
 /// relu(x [N, C, H, W] (*) weight [O, C, k, k] + bias [O]) -> [N, O, H, W], fused. With
-/// `bf16`, the forward pass and the input gradient run on AMX tiles where the CPU has them
+/// `ConvKernels::AmxBf16`, the forward pass and the input gradient run on AMX tiles where the CPU has them
 /// (`crate::amx_trunk::conv_nchw`), and the weight gradient too where its shape fits
-/// (`conv_grad_weight_nchw`: conv1_2); the rest stays f32.
+/// (`conv_grad_weight_nchw`: conv1_2); the rest stays f32. With `ConvKernels::Avx2` the
+/// forward pass and the input gradient run on the AVX2 kernels where the widths fit
+/// (F(4x4, 5x5) for conv1_2). Elsewhere im2col and gemm.
 struct ConvRelu {
     k: usize,
-    bf16: bool,
+    kernels: ConvKernels,
 }
 
 impl CustomOp3 for ConvRelu {
@@ -229,11 +284,7 @@ impl CustomOp3 for ConvRelu {
         let x = contiguous_f32(s1, l1, self.name())?;
         let wt = contiguous_f32(s2, l2, self.name())?;
         let bias = contiguous_f32(s3, l3, self.name())?;
-        let out = match self.bf16 {
-            true => crate::amx_trunk::conv_nchw(x, dims, wt, o, self.k, Some(bias), true),
-            false => None,
-        };
-        let out = out.unwrap_or_else(|| conv_forward(x, dims, wt, o, self.k, Some(bias), true));
+        let out = self.kernels.forward(x, dims, wt, o, self.k, Some(bias), true);
         Ok((CpuStorage::F32(out), Shape::from((dims.0, o, dims.2, dims.3))))
     }
 
@@ -247,8 +298,9 @@ impl CustomOp3 for ConvRelu {
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         // Through the ReLU: the gradient flows where the output is positive.
         let grad = (grad * res.gt(0f32)?.to_dtype(DType::F32)?)?.contiguous()?;
-        let dx = grad.apply_op2_no_bwd(&weight.contiguous()?, &ConvGradInput { k: self.k, bf16: self.bf16 })?;
-        let dw = x.contiguous()?.apply_op2_no_bwd(&grad, &ConvGradWeight { k: self.k, bf16: self.bf16 })?;
+        let dx = grad.apply_op2_no_bwd(&weight.contiguous()?, &ConvGradInput { k: self.k, kernels: self.kernels })?;
+        let bf16 = self.kernels == ConvKernels::AmxBf16;
+        let dw = x.contiguous()?.apply_op2_no_bwd(&grad, &ConvGradWeight { k: self.k, bf16 })?;
         let db = grad.sum(3)?.sum(2)?.sum(0)?;
         Ok((Some(dx), Some(dw), Some(db)))
     }
@@ -259,7 +311,7 @@ impl CustomOp3 for ConvRelu {
 /// transposed (O <-> C) and flipped in both axes, so it runs on the forward kernel.
 struct ConvGradInput {
     k: usize,
-    bf16: bool,
+    kernels: ConvKernels,
 }
 
 impl CustomOp2 for ConvGradInput {
@@ -284,11 +336,7 @@ impl CustomOp2 for ConvGradInput {
                 }
             }
         }
-        let out = match self.bf16 {
-            true => crate::amx_trunk::conv_nchw(grad, (n, o, h, w), &flipped, c, k, None, false),
-            false => None,
-        };
-        let out = out.unwrap_or_else(|| conv_forward(grad, (n, o, h, w), &flipped, c, k, None, false));
+        let out = self.kernels.forward(grad, (n, o, h, w), &flipped, c, k, None, false);
         Ok((CpuStorage::F32(out), Shape::from((n, c, h, w))))
     }
 }
@@ -358,15 +406,15 @@ impl CustomOp2 for ConvGradWeight {
 }
 
 /// A SAME-padded, stride-1 convolution followed by a ReLU: x [N, C, H, W], weight
-/// [O, C, k, k] (odd k), bias [O] -> relu(conv + bias) [N, O, H, W]. `bf16`: mixed
-/// precision on AMX tiles where the CPU has them (see [`ConvRelu`]).
-pub fn conv2d_same_relu(x: &Tensor, weight: &Tensor, bias: &Tensor, bf16: bool) -> Result<Tensor> {
+/// [O, C, k, k] (odd k), bias [O] -> relu(conv + bias) [N, O, H, W], on `kernels` (see
+/// [`ConvRelu`]).
+pub fn conv2d_same_relu(x: &Tensor, weight: &Tensor, bias: &Tensor, kernels: ConvKernels) -> Result<Tensor> {
     let (_, c, _, _) = x.dims4()?;
     let (o, wc, k, k2) = weight.dims4()?;
     if wc != c || k != k2 || k % 2 == 0 || bias.dims() != [o] {
         candle_core::bail!("conv2d_same_relu: input has {c} channels, kernel is {:?}, bias {:?}", weight.dims(), bias.dims());
     }
-    x.contiguous()?.apply_op3(&weight.contiguous()?, &bias.contiguous()?, ConvRelu { k, bf16 })
+    x.contiguous()?.apply_op3(&weight.contiguous()?, &bias.contiguous()?, ConvRelu { k, kernels })
 }
 
 #[cfg(test)]
@@ -384,21 +432,36 @@ mod tests {
         // The last case has several forward bands per image, the final one short (32 rows in 5s).
         // (1, 2, 40, 3, 6): many output channels on a small image of a width with no
         // fixed-width copy (6).
-        for (n, c, o, k, hw) in [(2, 1, 3, 7, 8), (3, 3, 4, 5, 6), (5, 4, 2, 3, 5), (2, 16, 8, 5, 32), (1, 2, 40, 3, 6)] {
-            let x = Var::from_vec(data(n * c * hw * hw, 1), (n, c, hw, hw), &dev).unwrap();
-            let wt = Var::from_vec(data(o * c * k * k, 2), (o, c, k, k), &dev).unwrap();
-            let b = Var::from_vec(data(o, 3), o, &dev).unwrap();
-            let ours = conv2d_same_relu(&x, &wt, &b, false).unwrap();
-            let theirs = x.conv2d(&wt, k / 2, 1, 1, 1).unwrap().broadcast_add(&b.reshape((1, o, 1, 1)).unwrap()).unwrap().relu().unwrap();
-            let diff = (&ours - &theirs).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
-            assert!(diff < 1e-4, "forward differs by {diff}");
-            let g1 = ours.sqr().unwrap().sum_all().unwrap().backward().unwrap();
-            let g2 = theirs.sqr().unwrap().sum_all().unwrap().backward().unwrap();
-            for (name, v) in [("x", x.as_tensor()), ("weight", wt.as_tensor()), ("bias", b.as_tensor())] {
-                let (a, bb) = (g1.get(v).unwrap(), g2.get(v).unwrap());
-                let d = (a - bb).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
-                let scale = bb.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap().max(1.0);
-                assert!(d / scale < 1e-4, "{name} gradient differs by {d} (scale {scale}) for c={c} o={o} k={k}");
+        // With `Avx2`, the last three run on the AVX2 kernels where the CPU has them: conv1_1's shape
+        // (its input gradient, one channel, on gemm), conv1_2's (F(4x4, 5x5) both ways) and
+        // a 3x3 one direct both ways.
+        for (n, c, o, k, hw) in [
+            (2, 1, 3, 7, 8),
+            (3, 3, 4, 5, 6),
+            (5, 4, 2, 3, 5),
+            (2, 16, 8, 5, 32),
+            (1, 2, 40, 3, 6),
+            (2, 1, 16, 7, 16),
+            (2, 16, 16, 5, 32),
+            (3, 16, 32, 3, 8),
+        ] {
+            for kernels in [ConvKernels::Reference, ConvKernels::Avx2] {
+                let x = Var::from_vec(data(n * c * hw * hw, 1), (n, c, hw, hw), &dev).unwrap();
+                let wt = Var::from_vec(data(o * c * k * k, 2), (o, c, k, k), &dev).unwrap();
+                let b = Var::from_vec(data(o, 3), o, &dev).unwrap();
+                let ours = conv2d_same_relu(&x, &wt, &b, kernels).unwrap();
+                let theirs =
+                    x.conv2d(&wt, k / 2, 1, 1, 1).unwrap().broadcast_add(&b.reshape((1, o, 1, 1)).unwrap()).unwrap().relu().unwrap();
+                let diff = (&ours - &theirs).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+                assert!(diff < 1e-4, "{kernels:?}: forward differs by {diff}");
+                let g1 = ours.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+                let g2 = theirs.sqr().unwrap().sum_all().unwrap().backward().unwrap();
+                for (name, v) in [("x", x.as_tensor()), ("weight", wt.as_tensor()), ("bias", b.as_tensor())] {
+                    let (a, bb) = (g1.get(v).unwrap(), g2.get(v).unwrap());
+                    let d = (a - bb).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+                    let scale = bb.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap().max(1.0);
+                    assert!(d / scale < 1e-4, "{kernels:?}: {name} gradient differs by {d} (scale {scale}) for c={c} o={o} k={k}");
+                }
             }
         }
     }
@@ -418,8 +481,8 @@ mod tests {
             let x = Var::from_vec(data(n * c * hw * hw, 1), (n, c, hw, hw), &dev).unwrap();
             let wt = Var::from_vec(data(o * c * k * k, 2).iter().map(|v| v * 0.1).collect(), (o, c, k, k), &dev).unwrap();
             let b = Var::from_vec(data(o, 3), o, &dev).unwrap();
-            let exact = conv2d_same_relu(&x, &wt, &b, false).unwrap();
-            let mixed = conv2d_same_relu(&x, &wt, &b, true).unwrap();
+            let exact = conv2d_same_relu(&x, &wt, &b, ConvKernels::Reference).unwrap();
+            let mixed = conv2d_same_relu(&x, &wt, &b, ConvKernels::AmxBf16).unwrap();
             let rel = |a: &Tensor, e: &Tensor| {
                 let d = (a - e).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
                 d / e.abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap().max(1e-6)

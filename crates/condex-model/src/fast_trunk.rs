@@ -75,8 +75,8 @@ impl ConvWeights {
 }
 
 enum Convs {
-    Amx(AmxConvs),
-    Avx2(Avx2Convs),
+    Amx(Box<AmxConvs>),
+    Avx2(Box<Avx2Convs>),
 }
 
 /// A snapshot of the trunk on a fast kernel: crops -> (image features, pose features).
@@ -108,8 +108,8 @@ impl FastTrunk {
         let convs: [ConvWeights; 4] = convs.try_into().map_err(|_| candle_core::Error::Msg("four conv layers".into()))?;
         let filters = convs[3].shape.0;
         let convs = match kernel {
-            TrunkKernel::Amx => AmxConvs::new(&convs, lrn).map(Convs::Amx),
-            TrunkKernel::Avx2 => Avx2Convs::new(&convs, lrn).map(Convs::Avx2),
+            TrunkKernel::Amx => AmxConvs::new(&convs, lrn).map(|c| Convs::Amx(Box::new(c))),
+            TrunkKernel::Avx2 => Avx2Convs::new(&convs, lrn).map(|c| Convs::Avx2(Box::new(c))),
             TrunkKernel::Reference => None,
         };
         let Some(convs) = convs else { return Ok(None) };
@@ -139,6 +139,14 @@ impl FastTrunk {
         match self.convs {
             Convs::Amx(_) => TrunkKernel::Amx,
             Convs::Avx2(_) => TrunkKernel::Avx2,
+        }
+    }
+
+    /// The kernel and how each layer runs on it, in words.
+    pub fn path(&self) -> String {
+        match &self.convs {
+            Convs::Amx(_) => format!("{}: the four convolutions as tile products, LRN and max-pool fused (AVX-512)", self.kernel().name()),
+            Convs::Avx2(c) => format!("{}: {}", self.kernel().name(), c.paths()),
         }
     }
 

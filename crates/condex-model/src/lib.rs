@@ -16,10 +16,13 @@ pub mod igml;
 pub mod lrn;
 pub mod net;
 pub mod train;
+#[cfg(target_arch = "x86_64")]
+mod winograd;
 
 pub use adapt::AdaptationState;
 pub use checkpoint::{CheckpointMeta, Model};
 pub use config::{IgmlConfig, LrSchedule, ModelConfig, NetworkConfig, Precision, TrainingConfig};
+pub use conv::ConvKernels;
 pub use data::{ObjectSpan, TrialTable};
 pub use fast_trunk::TrunkKernel;
 pub use net::{GraspNet, Method, Normalization};

@@ -20,7 +20,7 @@
 //! halves the parameters, which matters for the CPU model.
 
 use crate::config::{IgmlConfig, NetworkConfig};
-use crate::conv::conv2d_same_relu;
+use crate::conv::{ConvKernels, conv2d_same_relu};
 use crate::fast_trunk::{FastTrunk, TrunkKernel, TrunkWeights};
 use crate::igml::HeadParams;
 use crate::lrn::lrn;
@@ -92,17 +92,17 @@ const LRN: (usize, f64, f64, f64) = (2, 2e-5, 0.75, 1.0);
 struct Conv {
     weight: Tensor,
     bias: Tensor,
-    /// Mixed precision on AMX tiles ([`GraspNet::set_bf16_training`]).
-    bf16: bool,
+    /// The kernels it runs on ([`GraspNet::set_training_kernels`]).
+    kernels: ConvKernels,
 }
 
 impl Conv {
     fn new(in_c: usize, out_c: usize, k: usize, vb: VarBuilder) -> Result<Self> {
-        Ok(Self { weight: vb.get((out_c, in_c, k, k), "weight")?, bias: vb.get(out_c, "bias")?, bf16: false })
+        Ok(Self { weight: vb.get((out_c, in_c, k, k), "weight")?, bias: vb.get(out_c, "bias")?, kernels: ConvKernels::Reference })
     }
     /// relu(conv(x) + bias), fused.
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        conv2d_same_relu(x, &self.weight, &self.bias, self.bf16)
+        conv2d_same_relu(x, &self.weight, &self.bias, self.kernels)
     }
 }
 
@@ -235,16 +235,27 @@ impl GraspNet {
         Ok(self.inference_kernel() == kernel)
     }
 
-    /// Mixed-precision convolutions for training: forward passes, input gradients and
-    /// conv1_2's weight gradient with bf16 inputs and weights on AMX tiles (f32 sums); the
-    /// other weight gradients and everything else f32.
-    /// Returns whether it takes effect (false where the CPU has no AMX: f32 throughout).
-    pub fn set_bf16_training(&mut self, on: bool) -> bool {
+    /// The kernels the f32 trunk's convolutions run on from now on ([`ConvKernels`]):
+    /// training's forward passes and gradients, and [`GraspNet::features`]. Where this CPU
+    /// lacks them, the reference's. Returns the kernels that took. Scoring through
+    /// [`GraspNet::inference_features`] with no fast trunk set runs on these too, so a
+    /// trainer that changes them restores [`ConvKernels::Reference`] before scoring in the
+    /// reference's arithmetic.
+    pub fn set_training_kernels(&mut self, kernels: ConvKernels) -> ConvKernels {
+        let kernels = if kernels.available() { kernels } else { ConvKernels::Reference };
         let t = &mut self.trunk;
         for c in [&mut t.conv1_1, &mut t.conv1_2, &mut t.conv2_1, &mut t.conv2_2] {
-            c.bf16 = on;
+            c.kernels = kernels;
         }
-        on && crate::amx::available()
+        kernels
+    }
+
+    /// The kernel scoring runs on and how each layer runs on it, in words.
+    pub fn inference_path(&self) -> String {
+        match &self.fast {
+            Some(fast) => fast.path(),
+            None => format!("{}: im2col and gemm's FMA kernels, LRN and max-pool in candle", TrunkKernel::Reference.name()),
+        }
     }
 
     /// The kernel scoring runs on.

@@ -12,6 +12,7 @@
 use crate::ModelError;
 use crate::checkpoint::Model;
 use crate::config::ModelConfig;
+use crate::conv::ConvKernels;
 use crate::data::{ObjectSpan, TrialTable};
 use crate::igml;
 use crate::net::{GraspNet, Method};
@@ -412,10 +413,16 @@ pub fn train(
             model.net.igml, config.igml
         )));
     }
-    let bf16 = model.net.set_bf16_training(t.precision == crate::config::Precision::Bf16);
-    if t.precision == crate::config::Precision::Bf16 && !bf16 {
+    // The fastest kernels this CPU has for the precision asked; bf16 needs AMX.
+    let wanted = match t.precision {
+        crate::config::Precision::Bf16 if ConvKernels::AmxBf16.available() => ConvKernels::AmxBf16,
+        _ => ConvKernels::Avx2,
+    };
+    let kernels = model.net.set_training_kernels(wanted);
+    if t.precision == crate::config::Precision::Bf16 && kernels != ConvKernels::AmxBf16 {
         tracing::warn!("training.precision = \"bf16\", but this CPU has no AMX: training in f32");
     }
+    tracing::info!("training convolutions: {}", kernels.name());
     let mut opt =
         AdamW::new(model.vars.all_vars(), ParamsAdamW { lr: t.learning_rate, weight_decay: t.weight_decay, ..Default::default() })?;
     let mut rng = ChaCha8Rng::seed_from_u64(t.seed.wrapping_add(start_step as u64));

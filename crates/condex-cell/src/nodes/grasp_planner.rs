@@ -54,10 +54,12 @@ impl PlannerSetup {
         let mut model = condex_planner::load_checkpoint(path, method)?;
         let attention = if model.net.network.attention_dim > 0 { ", with attention over its context" } else { "" };
         tracing::info!("checkpoint {} ({}{attention})", path.display(), method.name());
-        let kernel = match cfg.inference.kernel() {
+        let prepare = |model: &mut Model, kernel: TrunkKernel| {
+            model.net.set_inference_kernel(kernel).with_context(|| format!("preparing {} for scoring", path.display()))
+        };
+        match cfg.inference.kernel() {
             Some(kernel) => {
-                let took = model.net.set_inference_kernel(kernel).with_context(|| format!("preparing {} for scoring", path.display()))?;
-                if !took {
+                if !prepare(&mut model, kernel)? {
                     bail!(
                         "field `grasp_planner.inference` = \"{}\": {} ({}); use \"auto\" or \"f32\" (a recording made with it replays elsewhere only with --config and another value, and its commands may then differ)",
                         cfg.inference.name(),
@@ -69,20 +71,17 @@ impl PlannerSetup {
                         kernel.name()
                     );
                 }
-                kernel
             }
+            // The fastest that takes; the reference always does.
             None => {
-                let mut chosen = TrunkKernel::Reference;
                 for kernel in TrunkKernel::ALL {
-                    if model.net.set_inference_kernel(kernel).with_context(|| format!("preparing {} for scoring", path.display()))? {
-                        chosen = kernel;
+                    if prepare(&mut model, kernel)? {
                         break;
                     }
                 }
-                chosen
             }
-        };
-        tracing::info!("{}: scoring on the {} kernels", path.display(), kernel.name());
+        }
+        tracing::info!("{}: scoring on {}", path.display(), model.net.inference_path());
         let (camera, mount) = Self::calibrations(config)?;
         Ok(Self { method, model, camera, mount })
     }
