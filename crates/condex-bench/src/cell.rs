@@ -81,8 +81,8 @@ pub fn run(a: &BenchCellArgs) -> Result<()> {
     for (name, policy, candidates) in policies {
         for kernel in [TrunkKernel::Reference, TrunkKernel::Avx2, TrunkKernel::Amx] {
             if kernel.available() {
-                let tag = serde_json::to_value(kernel)?.as_str().unwrap_or("?").to_string();
-                runs.push((format!("{name} {tag}"), policy, candidates, Inference::of(kernel)));
+                // Named as `grasp_planner.inference` names the kernel.
+                runs.push((format!("{name} {}", Inference::of(kernel).name()), policy, candidates, Inference::of(kernel)));
             }
         }
     }

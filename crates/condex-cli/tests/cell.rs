@@ -201,6 +201,10 @@ fn cell_up_grasps_objects_with_regrasping_and_stops_at_rest() {
     assert!(out.contains("the arm is at rest"), "{out}");
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(cell.run_dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["summary"]["objects"], 2);
+    // The run's config names the kernels "auto" resolved to on this CPU, for the replay below.
+    let effective = std::fs::read_to_string(cell.run_dir.join("cell.toml")).unwrap();
+    let resolved = condex_cell::config::Inference::of(condex_model::TrunkKernel::best_available()).name();
+    assert!(effective.contains(&format!("inference = \"{resolved}\"")), "the run's cell.toml does not name {resolved:?}:\n{effective}");
     // The recording holds exactly the grasps the bus carried, the frames, and no drops.
     let mcap = cell.run_dir.join("cell.mcap");
     assert!(out.contains(&format!("recording: {}", mcap.display())), "{out}");

@@ -44,9 +44,11 @@ pub fn grasp_crop(image: &DepthImage, grasp: &ImageGrasp) -> DepthCrop {
         cx - reach >= 0.0 && cy - reach >= 0.0 && cx + reach + 1.0 < image.width as f64 && cy + reach + 1.0 < image.height as f64;
     let offsets = Offsets { x_of_gx, y_of_gx, s_gy, c_gy };
     #[cfg(target_arch = "x86_64")]
-    if interior && image.depth_m.len() < i32::MAX as usize && std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: AVX2 was detected; the window lies inside the image (`interior`), whose
-        // indices fit an i32 (checked).
+    if interior && s.is_finite() && c.is_finite() && image.depth_m.len() < i32::MAX as usize && std::arch::is_x86_feature_detected!("avx2")
+    {
+        // SAFETY: AVX2 was detected; the window lies inside the image (`interior`, and a
+        // finite angle: a NaN one would put every tap at NaN), whose indices fit an i32
+        // (checked).
         return unsafe { offsets.crop_interior_avx2(image) };
     }
     if interior { offsets.crop(|x, y| bilinear_interior(image, x, y)) } else { offsets.crop(|x, y| bilinear(image, x, y)) }
@@ -263,6 +265,13 @@ mod tests {
             }
         }
         assert!(interior > 50 && interior < 250, "both paths are compared ({interior} of 300 inside)");
+        // An angle that is no number: every tap NaN, as the reference has it, inside the
+        // image too (the vector path must not gather from NaN positions).
+        for angle_rad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let g = ImageGrasp { center_px: [240.0, 180.0], angle_rad, width_m: 0.02, depth_m: 0.58 };
+            let (fast, reference) = (grasp_crop(&img, &g), reference_crop(&img, &g));
+            assert!(fast.iter().zip(&reference).all(|(a, b)| a.is_nan() && b.is_nan()), "angle {angle_rad}");
+        }
         // Integral and half-integral centers, axis-aligned: fractions of exactly zero.
         for g in
             [[240.0, 180.0], [240.5, 180.5], [0.0, 0.0]].map(|c| ImageGrasp { center_px: c, angle_rad: 0.0, width_m: 0.02, depth_m: 0.58 })

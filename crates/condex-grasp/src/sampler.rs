@@ -109,6 +109,22 @@ impl FingerFootprint {
             across.push((b * s, b * c));
             b += 1.0;
         }
+        #[cfg(target_arch = "x86_64")]
+        {
+            // Every position within 2^30 pixels of the origin: rounding fits an i32 lane.
+            let reach = grasp.center_px[0].abs().max(grasp.center_px[1].abs()) + outer.abs() + half_w.abs() + 2.0;
+            if reach < (1u64 << 30) as f64
+                && !image.depth_m.is_empty()
+                && s.is_finite()
+                && c.is_finite()
+                && image.depth_m.len() < i32::MAX as usize
+                && std::arch::is_x86_feature_detected!("avx2")
+            {
+                // SAFETY: AVX2 was detected; every position fits an i32 (checked), and the
+                // gathered pixels are clamped into the image.
+                return unsafe { footprint_free_avx2(image, grasp, &across, (inner, outer), (s, c)) };
+            }
+        }
         for sign in [-1.0, 1.0] {
             let mut a = inner;
             while a <= outer + 1e-9 {
@@ -124,6 +140,72 @@ impl FingerFootprint {
         }
         true
     }
+}
+
+/// [`FingerFootprint::is_free`]'s scan of the two fingers' pixels, four pixels of a row at a
+/// time: the same positions (`x_row - b s`, `y_row + b c`, rounded half away from zero and
+/// clamped), gathered; a row's answer is whether any of its pixels is a surface above the
+/// fingertips, which does not depend on the order. The finger check ran for most of a
+/// 400-candidate frame's pairs, a fifth of its sampling time.
+///
+/// # Safety
+/// AVX2 available; every position within 2^30 pixels of the origin; the image's indices
+/// below `i32::MAX`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn footprint_free_avx2(
+    image: &DepthImage,
+    grasp: &ImageGrasp,
+    across: &[(f64, f64)],
+    (inner, outer): (f64, f64),
+    (s, c): (f64, f64),
+) -> bool {
+    use std::arch::x86_64::*;
+    let n = across.len();
+    let lanes = n.div_ceil(4) * 4;
+    let (mut b_s, mut b_c) = (vec![0f64; lanes], vec![0f64; lanes]);
+    for (k, &(bs, bc)) in across.iter().enumerate() {
+        b_s[k] = bs;
+        b_c[k] = bc;
+    }
+    let (w, h) = (image.width as i32, image.height as i32);
+    // SAFETY: AVX2 (this function's contract); the loads read `b_s` and `b_c` within their
+    // `lanes` values; every gathered index is a pixel clamped into the image.
+    unsafe {
+        let (half, minus_half, one) = (_mm256_set1_pd(0.5), _mm256_set1_pd(-0.5), _mm256_set1_pd(1.0));
+        let (zero, wmax, hmax, width) = (_mm_setzero_si128(), _mm_set1_epi32(w - 1), _mm_set1_epi32(h - 1), _mm_set1_epi32(w));
+        let (zero_pd, depth) = (_mm256_setzero_pd(), _mm256_set1_pd(grasp.depth_m));
+        let round = |p: __m256d| {
+            let t = _mm256_cvttpd_epi32(p); // toward zero
+            let fraction = _mm256_sub_pd(p, _mm256_cvtepi32_pd(t));
+            let up = _mm256_cvtpd_epi32(_mm256_and_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(fraction, half), one));
+            let down = _mm256_cvtpd_epi32(_mm256_and_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(fraction, minus_half), one));
+            _mm_sub_epi32(_mm_add_epi32(t, up), down)
+        };
+        for sign in [-1.0, 1.0] {
+            let mut a = inner;
+            while a <= outer + 1e-9 {
+                let (x_row, y_row) = (grasp.center_px[0] + sign * a * c, grasp.center_px[1] + sign * a * s);
+                let (xr, yr) = (_mm256_set1_pd(x_row), _mm256_set1_pd(y_row));
+                for k in (0..n).step_by(4) {
+                    let u = round(_mm256_sub_pd(xr, _mm256_loadu_pd(b_s.as_ptr().add(k))));
+                    let v = round(_mm256_add_pd(yr, _mm256_loadu_pd(b_c.as_ptr().add(k))));
+                    let u = _mm_min_epi32(_mm_max_epi32(u, zero), wmax);
+                    let v = _mm_min_epi32(_mm_max_epi32(v, zero), hmax);
+                    let i = _mm_add_epi32(_mm_mullo_epi32(v, width), u);
+                    let valid = _mm_cmplt_epi32(_mm_setr_epi32(0, 1, 2, 3), _mm_set1_epi32((n - k) as i32));
+                    let d =
+                        _mm256_cvtps_pd(_mm_mask_i32gather_ps::<4>(_mm_setzero_ps(), image.depth_m.as_ptr(), i, _mm_castsi128_ps(valid)));
+                    let hit = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(d, zero_pd), _mm256_cmp_pd::<_CMP_LT_OQ>(d, depth));
+                    if _mm256_movemask_pd(hit) != 0 {
+                        return false;
+                    }
+                }
+                a += 1.0;
+            }
+        }
+    }
+    true
 }
 
 struct Edge {
@@ -331,8 +413,9 @@ impl CenterGrid {
         if min_distance_px.is_nan() || min_distance_px <= 0.0 {
             return Self { cell_px: 1.0, cols: 0, rows: 0, cells: Vec::new() };
         }
-        // Centers lie inside the image; a cell at least a pixel keeps the grid small.
-        let cell_px = min_distance_px.max(1.0);
+        // Any cell of at least d finds every neighbour; cells of at least 4 px keep the
+        // grid small (a few thousand cells on a frame's region of interest).
+        let cell_px = min_distance_px.max(4.0);
         let cols = (width as f64 / cell_px).ceil() as usize + 1;
         let rows = (height as f64 / cell_px).ceil() as usize + 1;
         Self { cell_px, cols, rows, cells: vec![Vec::new(); cols * rows] }

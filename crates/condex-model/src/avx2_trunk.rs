@@ -18,7 +18,7 @@
 //! **LRN and max-pool** ([`lrn_pool`]) read the layer's dense result once: a pixel's window
 //! of five channels is five unaligned loads at offsets -2..2 from its own channels, with the
 //! lanes that fall outside the pixel masked to zero, then x (bias + alpha s)^-0.75 as the f32
-//! LRN computes it (two square roots and a division), and the maximum of the 2x2 pixels.
+//! LRN computes it (two square roots, a reciprocal), and the maximum of the 2x2 pixels.
 //!
 //! **Precision.** The same f32 arithmetic as the reference kernels in another order: the
 //! features agree to float rounding (about 1e-6 relative; the tests measure it).
@@ -26,6 +26,9 @@
 use crate::fast_trunk::ConvWeights;
 #[cfg(target_arch = "x86_64")]
 use crate::winograd::{Scratch, Winograd5};
+/// Elsewhere there is no Winograd form (nor any AVX2 kernel: [`available`] is false).
+#[cfg(not(target_arch = "x86_64"))]
+pub(crate) struct Scratch;
 use rayon::prelude::*;
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
@@ -68,13 +71,14 @@ pub(crate) struct ConvLayer {
     winograd: Option<Winograd5>,
 }
 
-/// Where a convolution's activated pixels go: `base + y * row + x * o`, channel by channel.
-#[derive(Clone, Copy)]
-struct Dst {
+/// Where a convolution's activated pixels go: `base + y * row + x * o`, channel by channel,
+/// in a buffer borrowed mutably for `'a` (so it outlives the write and aliases nothing).
+struct Dst<'a> {
     ptr: *mut f32,
     len: usize,
     base: usize,
     row: usize,
+    _buffer: std::marker::PhantomData<&'a mut [f32]>,
 }
 
 impl ConvLayer {
@@ -144,16 +148,17 @@ impl ConvLayer {
     }
 
     /// Where this layer's outputs land in `next`'s padded input.
-    fn to_next(&self, next: &ConvLayer, buf: &mut [f32]) -> Dst {
+    fn to_next<'a>(&self, next: &ConvLayer, buf: &'a mut [f32]) -> Dst<'a> {
         assert_eq!(next.c, self.o, "the next layer reads this one's channels");
+        assert_eq!((next.h, next.w), (self.h, self.w), "the next layer's images are this one's");
         assert_eq!(buf.len(), next.padded_len());
-        Dst { ptr: buf.as_mut_ptr(), len: buf.len(), base: next.interior(0, 0), row: next.pw * next.c }
+        Dst { ptr: buf.as_mut_ptr(), len: buf.len(), base: next.interior(0, 0), row: next.pw * next.c, _buffer: std::marker::PhantomData }
     }
 
     /// Where this layer's outputs land in a dense [h][w][o] buffer starting at `at`.
-    fn to_dense(&self, buf: &mut [f32], at: usize) -> Dst {
+    fn to_dense<'a>(&self, buf: &'a mut [f32], at: usize) -> Dst<'a> {
         assert!(buf.len() >= at + self.h * self.w * self.o);
-        Dst { ptr: buf.as_mut_ptr(), len: buf.len(), base: at, row: self.w * self.o }
+        Dst { ptr: buf.as_mut_ptr(), len: buf.len(), base: at, row: self.w * self.o, _buffer: std::marker::PhantomData }
     }
 
     /// relu(conv(input) + bias) into `dst`: by F(4x4, 5x5) where the layer has that form
@@ -168,9 +173,8 @@ impl ConvLayer {
         // The farthest write: the last pixel's last channel.
         assert!(dst.base + (self.h - 1) * dst.row + self.w * self.o <= dst.len, "the destination holds every pixel");
         if let (Some(winograd), Some(scratch)) = (&self.winograd, scratch) {
-            // SAFETY: AVX2 and FMA (this function's contract); `dst` describes `dst.len`
-            // writable floats that outlive this call (its constructors take them from a
-            // live mutable slice).
+            // SAFETY: AVX2 and FMA (this function's contract); `dst` holds `dst.len` floats of
+            // a slice borrowed mutably for its lifetime, which outlives this call.
             unsafe {
                 let out = std::slice::from_raw_parts_mut(dst.ptr, dst.len);
                 winograd.run(input, scratch, out, dst.base, dst.row);
@@ -328,6 +332,7 @@ pub(crate) unsafe fn lrn_pool(dense: &[f32], l: &ConvLayer, (radius, alpha, beta
     let (dst, base, row) = match sink {
         PoolSink::Next(next, buf) => {
             assert_eq!(next.c, o);
+            assert_eq!((next.h, next.w), (h / 2, w / 2), "the next layer's images are the pooled ones");
             assert_eq!(buf.len(), next.padded_len());
             (buf, next.interior(0, 0), next.pw * o)
         }
@@ -344,7 +349,7 @@ pub(crate) unsafe fn lrn_pool(dense: &[f32], l: &ConvLayer, (radius, alpha, beta
     unsafe {
         let src = dense.as_ptr().add(GUARD);
         let out = dst.as_mut_ptr();
-        let (alpha, bias) = (_mm256_set1_ps(alpha), _mm256_set1_ps(bias));
+        let (alpha, bias, one) = (_mm256_set1_ps(alpha), _mm256_set1_ps(bias), _mm256_set1_ps(1.0));
         let all = _mm256_castsi256_ps(_mm256_set1_epi32(-1));
         // Lanes of the window loads that are this pixel's channels, for the first and last
         // vector of a pixel.
@@ -368,8 +373,8 @@ pub(crate) unsafe fn lrn_pool(dense: &[f32], l: &ConvLayer, (radius, alpha, beta
             sum = _mm256_fmadd_ps(xp2, xp2, sum);
             let s = _mm256_fmadd_ps(alpha, sum, bias);
             let r = _mm256_sqrt_ps(s);
-            // x * s^-0.75 = x / (sqrt(s) * sqrt(sqrt(s))), as the f32 LRN computes it.
-            _mm256_div_ps(x, _mm256_mul_ps(r, _mm256_sqrt_ps(r)))
+            // x * s^-0.75 = x * 1 / (sqrt(s) * sqrt(sqrt(s))), as the f32 LRN computes it.
+            _mm256_mul_ps(x, _mm256_div_ps(one, _mm256_mul_ps(r, _mm256_sqrt_ps(r))))
         };
         for y in 0..h / 2 {
             for x in 0..w / 2 {
@@ -475,7 +480,7 @@ impl Avx2Convs {
     }
 }
 
-#[cfg(test)]
+#[cfg(all(test, target_arch = "x86_64"))]
 mod tests {
     use super::*;
 
@@ -538,7 +543,7 @@ mod tests {
                         let got = dense[(y * w + xx) * o + oc] as f64;
                         // Against the sum of the products' magnitudes: f32 rounding in another
                         // order, and for Winograd also its transforms' coefficients (up to 21
-                        // and down to 1/720) rounded to f32.
+                        // and down to 1/360) rounded to f32.
                         let tol = if winograd { 2e-6 } else { 2e-7 } * magnitude + 1e-6;
                         assert!(
                             (got - want.max(0.0)).abs() <= tol,

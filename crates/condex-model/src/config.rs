@@ -74,9 +74,15 @@ pub struct TrainingConfig {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Precision {
-    /// f32 throughout.
+    /// f32 throughout, the convolutions' forward passes and input gradients on the AVX2
+    /// kernels where the CPU has them (`ConvKernels::Avx2`: the same arithmetic to float
+    /// rounding, in another order, and faster), else on im2col and gemm.
     #[default]
     F32,
+    /// f32 on im2col and gemm only, on any CPU: the kernels the shipped checkpoints were
+    /// trained on, for repeating such a run bit for bit.
+    #[serde(rename = "f32-reference")]
+    F32Reference,
     /// Mixed precision where the CPU has AMX: forward passes and input gradients of the
     /// convolutions, and conv1_2's weight gradient, with bf16 inputs and weights on AMX
     /// tiles (f32 sums); the other weight gradients, the optimizer, the weights and

@@ -416,6 +416,7 @@ pub fn train(
     // The fastest kernels this CPU has for the precision asked; bf16 needs AMX.
     let wanted = match t.precision {
         crate::config::Precision::Bf16 if ConvKernels::AmxBf16.available() => ConvKernels::AmxBf16,
+        crate::config::Precision::F32Reference => ConvKernels::Reference,
         _ => ConvKernels::Avx2,
     };
     let kernels = model.net.set_training_kernels(wanted);
@@ -549,7 +550,7 @@ pub fn train(
                     serde_json::json!({
                         "dataset": dataset_note, "step": step, "seed": t.seed, "val_error": e,
                         "train_objects": train_objects.len(), "val_objects": val_objects.len(),
-                        "config": config, "warm_start": warm_start,
+                        "config": config, "warm_start": warm_start, "convolutions": kernels.name(),
                     }),
                 )?;
             } else {

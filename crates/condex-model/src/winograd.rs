@@ -12,14 +12,16 @@
 //! pixels, where the bias and the ReLU are applied. Channels are the vector lanes
 //! throughout: every transform is the same arithmetic on eight channels at once.
 //!
-//! **Precision.** The transforms' coefficients (up to 21 in B, down to 1/720 in G) round in
-//! f32: the results differ from the direct convolution's by about 1e-6 of the layer's
-//! largest value (the tests measure it), against about 1e-7 for a change of summation order.
+//! **Precision.** The transforms' coefficients (up to 21 in B, down to 1/360 in G) round in
+//! f32 and the transformed values grow: the tests bound the difference from the direct
+//! convolution by 2e-6 of the sum of the products' magnitudes (1e-7 for a change of
+//! summation order), and the trunk's probabilities stay within 1e-6 of the reference's.
 
 use std::arch::x86_64::*;
 
-/// B^T: row i of the window transform (`bt` computes it with the rows' shared terms), on the points 0, 1, -1, 2, -2, 1/2, -1/2, infinity
-/// (rows 5 and 6 scaled by 1/16, G's rows by 16, to keep the coefficients small).
+/// B^T, the window transform on the points 0, 1, -1, 2, -2, 1/2, -1/2 and infinity (`bt`
+/// computes it with the rows' shared terms). Each row j is the interpolation's column for
+/// point j times a scale that makes it small integers; G's row j carries the inverse scale.
 #[cfg(test)]
 const BT: [[f32; 8]; 8] = [
     [4.0, 0.0, -21.0, 0.0, 21.0, 0.0, -4.0, 0.0],

@@ -459,6 +459,34 @@ mod tests {
         Planner::new(model, &camera, &sim.gripper, sim.sampler, Policy::Rank, 100, 0).unwrap()
     }
 
+    /// `grasp_planner.inference`: each value takes the kernel it names where the CPU has it
+    /// and is an error naming the field where it does not; `auto` takes the fastest here.
+    #[test]
+    fn inference_takes_the_kernel_it_names_or_says_why_not() {
+        use crate::config::Inference;
+        let mut config = CellConfig::load(None).unwrap();
+        let g = &mut config.grasp_planner;
+        g.condex_checkpoint = repo("models/letters-condex-attentive.safetensors");
+        for path in [&mut config.calibration.camera, &mut config.calibration.hand_eye] {
+            *path = repo(&path.to_string_lossy());
+        }
+        for inference in [Inference::Auto, Inference::Bf16, Inference::Avx2, Inference::F32] {
+            config.grasp_planner.inference = inference;
+            let wanted = inference.kernel().unwrap_or_else(TrunkKernel::best_available);
+            match PlannerSetup::load(&config) {
+                Ok(setup) => {
+                    assert!(wanted.available(), "{inference:?}: took a kernel this CPU lacks");
+                    assert_eq!(setup.model.net.inference_kernel(), wanted, "{inference:?}");
+                }
+                Err(e) => {
+                    let e = format!("{e:#}");
+                    assert!(!wanted.available(), "{inference:?}: {e}");
+                    assert!(e.contains("grasp_planner.inference") && e.contains(inference.name()), "{e}");
+                }
+            }
+        }
+    }
+
     /// The sim camera's frame of the cell's first object (Letters S 0 at its placement).
     fn frame() -> (DepthImage, Isometry3<f64>) {
         let config = CellConfig::load(None).unwrap();
