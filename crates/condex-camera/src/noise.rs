@@ -54,16 +54,20 @@ impl DepthNoise {
             let (gw, gh) = (w / cell + 2, h / cell + 2);
             let normal = Normal::new(0.0, self.field_sigma_m).expect("validated sigma");
             let grid: Vec<f32> = (0..gw * gh).map(|_| normal.sample(rng) as f32).collect();
+            // gx, gy >= 0: the truncation is the floor, and gx - floor(gx) is `fract` exactly
+            // (without the libm calls, once per pixel of every frame).
             for v in 0..h {
                 let gy = v as f32 / cell as f32;
-                let (y0, fy) = (gy.floor() as usize, gy.fract());
+                let y0 = gy as usize;
+                let fy = gy - y0 as f32;
                 for u in 0..w {
                     let d = &mut image.depth_m[v * w + u];
                     if *d <= 0.0 {
                         continue;
                     }
                     let gx = u as f32 / cell as f32;
-                    let (x0, fx) = (gx.floor() as usize, gx.fract());
+                    let x0 = gx as usize;
+                    let fx = gx - x0 as f32;
                     let at = |x: usize, y: usize| grid[y * gw + x];
                     let top = at(x0, y0) + (at(x0 + 1, y0) - at(x0, y0)) * fx;
                     let bottom = at(x0, y0 + 1) + (at(x0 + 1, y0 + 1) - at(x0, y0 + 1)) * fx;

@@ -103,27 +103,36 @@ impl FingerFootprint {
         // Pixel (a, b) of a finger (a along the closing axis, b across it) is at
         // center + sign a (c, s) + b (-s, c). The b terms are the same for every row of both
         // fingers: computed once, the positions are the same floats as term by term.
-        let mut across = Vec::with_capacity(half_w.clamp(0.0, 1e4) as usize * 2 + 2);
-        let mut b = -half_w;
-        while b <= half_w + 1e-9 {
-            across.push((b * s, b * c));
-            b += 1.0;
-        }
         #[cfg(target_arch = "x86_64")]
         {
-            // Every position within 2^30 pixels of the origin: rounding fits an i32 lane.
+            // Every position within 2^30 pixels of the origin: rounding fits an i32 lane; a
+            // finger at most 60 pixels wide: its terms fit the stack.
             let reach = grasp.center_px[0].abs().max(grasp.center_px[1].abs()) + outer.abs() + half_w.abs() + 2.0;
             if reach < (1u64 << 30) as f64
+                && half_w < 30.0
                 && !image.depth_m.is_empty()
                 && s.is_finite()
                 && c.is_finite()
                 && image.depth_m.len() < i32::MAX as usize
                 && std::arch::is_x86_feature_detected!("avx2")
             {
+                let (mut b_s, mut b_c, mut n) = ([0f64; 64], [0f64; 64], 0);
+                let mut b = -half_w;
+                while b <= half_w + 1e-9 {
+                    (b_s[n], b_c[n]) = (b * s, b * c);
+                    n += 1;
+                    b += 1.0;
+                }
                 // SAFETY: AVX2 was detected; every position fits an i32 (checked), and the
                 // gathered pixels are clamped into the image.
-                return unsafe { footprint_free_avx2(image, grasp, &across, (inner, outer), (s, c)) };
+                return unsafe { footprint_free_avx2(image, grasp, (&b_s, &b_c, n), (inner, outer), (s, c)) };
             }
+        }
+        let mut across = Vec::with_capacity(half_w.clamp(0.0, 1e4) as usize * 2 + 2);
+        let mut b = -half_w;
+        while b <= half_w + 1e-9 {
+            across.push((b * s, b * c));
+            b += 1.0;
         }
         for sign in [-1.0, 1.0] {
             let mut a = inner;
@@ -143,7 +152,7 @@ impl FingerFootprint {
 }
 
 /// [`FingerFootprint::is_free`]'s scan of the two fingers' pixels, four pixels of a row at a
-/// time: the same positions (`x_row - b s`, `y_row + b c`, rounded half away from zero and
+/// time (the across terms `b_s`, `b_c`, the first `n` of 64 given): the same positions (`x_row - b s`, `y_row + b c`, rounded half away from zero and
 /// clamped), gathered; a row's answer is whether any of its pixels is a surface above the
 /// fingertips, which does not depend on the order. The finger check ran for most of a
 /// 400-candidate frame's pairs, a fifth of its sampling time.
@@ -156,21 +165,16 @@ impl FingerFootprint {
 unsafe fn footprint_free_avx2(
     image: &DepthImage,
     grasp: &ImageGrasp,
-    across: &[(f64, f64)],
+    (b_s, b_c, n): (&[f64; 64], &[f64; 64], usize),
     (inner, outer): (f64, f64),
     (s, c): (f64, f64),
 ) -> bool {
     use std::arch::x86_64::*;
-    let n = across.len();
-    let lanes = n.div_ceil(4) * 4;
-    let (mut b_s, mut b_c) = (vec![0f64; lanes], vec![0f64; lanes]);
-    for (k, &(bs, bc)) in across.iter().enumerate() {
-        b_s[k] = bs;
-        b_c[k] = bc;
-    }
+    assert!(n <= 64);
     let (w, h) = (image.width as i32, image.height as i32);
-    // SAFETY: AVX2 (this function's contract); the loads read `b_s` and `b_c` within their
-    // `lanes` values; every gathered index is a pixel clamped into the image.
+    // SAFETY: AVX2 (this function's contract); the loads read `b_s` and `b_c` within their 64
+    // values (k + 4 <= 64 for k < n <= 64 in steps of 4); every gathered index is a pixel
+    // clamped into the image.
     unsafe {
         let (half, minus_half, one) = (_mm256_set1_pd(0.5), _mm256_set1_pd(-0.5), _mm256_set1_pd(1.0));
         let (zero, wmax, hmax, width) = (_mm_setzero_si128(), _mm_set1_epi32(w - 1), _mm_set1_epi32(h - 1), _mm_set1_epi32(w));

@@ -190,14 +190,40 @@ impl SimCamera {
         out.height = img.height;
         out.depth_unit_m = SIM_DEPTH_UNIT_M;
         for (o, &d) in out.data.iter_mut().zip(&img.depth_m) {
-            *o = if d.is_finite() && d > 0.0 { (d / SIM_DEPTH_UNIT_M).round().clamp(0.0, u16::MAX as f32) as u16 } else { 0 };
+            *o = if d.is_finite() && d > 0.0 { round_positive(d / SIM_DEPTH_UNIT_M).clamp(0.0, u16::MAX as f32) as u16 } else { 0 };
         }
+    }
+}
+
+/// `x.round()` for x >= 0 (half away from zero), without the libm call: below 2^23 the
+/// truncation and the fraction are exact, above it every f32 is an integer.
+#[inline]
+fn round_positive(x: f32) -> f32 {
+    if x < 8_388_608.0 {
+        let t = x as u32 as f32;
+        t + ((x - t >= 0.5) as u32 as f32)
+    } else {
+        x
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn inline_rounding_is_std_s() {
+        let mut x = 1e-6f32;
+        while x < 1e9 {
+            for v in [x, x.next_up(), x.next_down(), x.floor() + 0.5, (x.floor() + 0.5).next_down()] {
+                assert_eq!(round_positive(v).to_bits(), v.round().to_bits(), "{v}");
+            }
+            x *= 1.37;
+        }
+        for v in [0.0, 0.5, 1.5, 2.5, 65535.4, 65535.5, 8_388_607.5, 8_388_608.0, f32::MAX] {
+            assert_eq!(round_positive(v).to_bits(), v.round().to_bits(), "{v}");
+        }
+    }
 
     fn hw() -> SimHardware {
         let robot = Robot::panda();
