@@ -44,11 +44,16 @@ pub fn grasp_crop(image: &DepthImage, grasp: &ImageGrasp) -> DepthCrop {
         cx - reach >= 0.0 && cy - reach >= 0.0 && cx + reach + 1.0 < image.width as f64 && cy + reach + 1.0 < image.height as f64;
     let offsets = Offsets { x_of_gx, y_of_gx, s_gy, c_gy };
     #[cfg(target_arch = "x86_64")]
-    if interior && s.is_finite() && c.is_finite() && image.depth_m.len() < i32::MAX as usize && std::arch::is_x86_feature_detected!("avx2")
+    if interior
+        && s.is_finite()
+        && c.is_finite()
+        && image.depth_m.len() == image.width as usize * image.height as usize
+        && image.depth_m.len() < i32::MAX as usize
+        && std::arch::is_x86_feature_detected!("avx2")
     {
         // SAFETY: AVX2 was detected; the window lies inside the image (`interior`, and a
-        // finite angle: a NaN one would put every tap at NaN), whose indices fit an i32
-        // (checked).
+        // finite angle: a NaN one would put every tap at NaN), whose buffer holds all its
+        // pixels and whose indices fit an i32 (checked).
         return unsafe { offsets.crop_interior_avx2(image) };
     }
     if interior { offsets.crop(|x, y| bilinear_interior(image, x, y)) } else { offsets.crop(|x, y| bilinear(image, x, y)) }

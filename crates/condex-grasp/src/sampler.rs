@@ -107,10 +107,11 @@ impl FingerFootprint {
         {
             // Every position within 2^30 pixels of the origin: rounding fits an i32 lane; a
             // finger at most 60 pixels wide: its terms fit the stack.
-            let reach = grasp.center_px[0].abs().max(grasp.center_px[1].abs()) + outer.abs() + half_w.abs() + 2.0;
+            let reach = grasp.center_px[0].abs().max(grasp.center_px[1].abs()) + outer.abs().max(inner.abs()) + half_w.abs() + 2.0;
             if reach < (1u64 << 30) as f64
                 && half_w < 30.0
                 && !image.depth_m.is_empty()
+                && image.depth_m.len() == image.width as usize * image.height as usize
                 && s.is_finite()
                 && c.is_finite()
                 && image.depth_m.len() < i32::MAX as usize
@@ -124,7 +125,8 @@ impl FingerFootprint {
                     b += 1.0;
                 }
                 // SAFETY: AVX2 was detected; every position fits an i32 (checked), and the
-                // gathered pixels are clamped into the image.
+                // gathered pixels are clamped into the image, whose buffer holds them all
+                // (checked).
                 return unsafe { footprint_free_avx2(image, grasp, (&b_s, &b_c, n), (inner, outer), (s, c)) };
             }
         }
@@ -325,11 +327,13 @@ fn nearest_surface(image: &DepthImage, a: (f64, f64), d: (f64, f64), steps: usiz
         let inside = |x: f64, y: f64| x >= 0.0 && y >= 0.0 && x < image.width as f64 && y < image.height as f64;
         if inside(a.0, a.1)
             && inside(a.0 + d.0, a.1 + d.1)
+            && image.depth_m.len() == image.width as usize * image.height as usize
             && image.depth_m.len() < i32::MAX as usize
             && steps < i32::MAX as usize
             && std::arch::is_x86_feature_detected!("avx2")
         {
-            // SAFETY: AVX2 was detected; the segment lies inside the image (checked).
+            // SAFETY: AVX2 was detected; the segment lies inside the image, whose buffer
+            // holds all its pixels (checked).
             return unsafe { nearest_surface_avx2(image, a, d, steps) };
         }
     }
