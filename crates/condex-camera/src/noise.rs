@@ -44,8 +44,8 @@ impl DepthNoise {
         if self.gamma_shape > 0.0 {
             let gamma = Gamma::new(self.gamma_shape, 1.0 / self.gamma_shape).expect("validated gamma shape");
             let factor = gamma.sample(rng) as f32;
-            for d in image.depth_m.iter_mut().filter(|d| **d > 0.0) {
-                *d *= factor;
+            for d in &mut image.depth_m {
+                *d = if *d > 0.0 { *d * factor } else { *d };
             }
         }
         if self.field_sigma_m > 0.0 {
@@ -55,23 +55,27 @@ impl DepthNoise {
             let normal = Normal::new(0.0, self.field_sigma_m).expect("validated sigma");
             let grid: Vec<f32> = (0..gw * gh).map(|_| normal.sample(rng) as f32).collect();
             // gx, gy >= 0: the truncation is the floor, and gx - floor(gx) is `fract` exactly
-            // (without the libm calls, once per pixel of every frame).
-            for v in 0..h {
+            // (without the libm calls). Each column's cell and fraction once per frame, each
+            // row's two grid rows once per row; the pixel loop only blends (the same
+            // arithmetic, in the same order, as blending per pixel).
+            let columns: Vec<(usize, f32)> = (0..w)
+                .map(|u| {
+                    let gx = u as f32 / cell as f32;
+                    let x0 = gx as usize;
+                    (x0, gx - x0 as f32)
+                })
+                .collect();
+            for (v, row) in image.depth_m.chunks_exact_mut(w).take(h).enumerate() {
                 let gy = v as f32 / cell as f32;
                 let y0 = gy as usize;
                 let fy = gy - y0 as f32;
-                for u in 0..w {
-                    let d = &mut image.depth_m[v * w + u];
-                    if *d <= 0.0 {
-                        continue;
-                    }
-                    let gx = u as f32 / cell as f32;
-                    let x0 = gx as usize;
-                    let fx = gx - x0 as f32;
-                    let at = |x: usize, y: usize| grid[y * gw + x];
-                    let top = at(x0, y0) + (at(x0 + 1, y0) - at(x0, y0)) * fx;
-                    let bottom = at(x0, y0 + 1) + (at(x0 + 1, y0 + 1) - at(x0, y0 + 1)) * fx;
-                    *d += top + (bottom - top) * fy;
+                let (above, below) = (&grid[y0 * gw..(y0 + 1) * gw], &grid[(y0 + 1) * gw..(y0 + 2) * gw]);
+                for (d, &(x0, fx)) in row.iter_mut().zip(&columns) {
+                    let top = above[x0] + (above[x0 + 1] - above[x0]) * fx;
+                    let bottom = below[x0] + (below[x0 + 1] - below[x0]) * fx;
+                    let field = top + (bottom - top) * fy;
+                    // Missing (zero) pixels stay missing.
+                    *d = if *d <= 0.0 { *d } else { *d + field };
                 }
             }
         }
@@ -81,7 +85,7 @@ impl DepthNoise {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
+    use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 
     #[test]
@@ -89,6 +93,53 @@ mod tests {
         let mut img = DepthImage::filled(64, 48, 0.6);
         DepthNoise::none().apply(&mut img, &mut ChaCha8Rng::seed_from_u64(1));
         assert!(img.depth_m.iter().all(|&d| d == 0.6));
+    }
+
+    /// The field blended per pixel, as defined (bilinear in the cell's four grid values).
+    fn field_per_pixel(noise: &DepthNoise, image: &mut DepthImage, rng: &mut ChaCha8Rng) {
+        let cell = noise.field_cell_px as usize;
+        let (w, h) = (image.width as usize, image.height as usize);
+        let gw = w / cell + 2;
+        let normal = Normal::new(0.0, noise.field_sigma_m).unwrap();
+        let grid: Vec<f32> = (0..gw * (h / cell + 2)).map(|_| normal.sample(rng) as f32).collect();
+        for v in 0..h {
+            let gy = v as f32 / cell as f32;
+            let (y0, fy) = (gy.floor() as usize, gy.fract());
+            for u in 0..w {
+                let d = &mut image.depth_m[v * w + u];
+                if *d <= 0.0 {
+                    continue;
+                }
+                let gx = u as f32 / cell as f32;
+                let (x0, fx) = (gx.floor() as usize, gx.fract());
+                let at = |x: usize, y: usize| grid[y * gw + x];
+                let top = at(x0, y0) + (at(x0 + 1, y0) - at(x0, y0)) * fx;
+                let bottom = at(x0, y0 + 1) + (at(x0 + 1, y0 + 1) - at(x0, y0 + 1)) * fx;
+                *d += top + (bottom - top) * fy;
+            }
+        }
+    }
+
+    #[test]
+    fn the_field_is_the_per_pixel_blend_bit_for_bit() {
+        for (w, h, cell) in [(640, 480, 160), (64, 48, 8), (37, 23, 5), (10, 7, 1)] {
+            let noise = DepthNoise { gamma_shape: 0.0, field_sigma_m: 0.003, field_cell_px: cell };
+            let mut img = DepthImage::filled(w, h, 0.6);
+            let mut rng = ChaCha8Rng::seed_from_u64(3);
+            for (i, d) in img.depth_m.iter_mut().enumerate() {
+                *d = match i % 7 {
+                    0 => 0.0,
+                    1 => -0.0,
+                    2 => f32::NAN,
+                    _ => rng.random_range(0.2..1.5),
+                };
+            }
+            let mut expected = img.clone();
+            noise.apply(&mut img, &mut ChaCha8Rng::seed_from_u64(11));
+            field_per_pixel(&noise, &mut expected, &mut ChaCha8Rng::seed_from_u64(11));
+            let bits = |i: &DepthImage| i.depth_m.iter().map(|d| d.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&img), bits(&expected), "{w}x{h}, cell {cell}");
+        }
     }
 
     #[test]

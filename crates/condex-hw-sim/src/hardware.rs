@@ -190,21 +190,21 @@ impl SimCamera {
         out.height = img.height;
         out.depth_unit_m = SIM_DEPTH_UNIT_M;
         for (o, &d) in out.data.iter_mut().zip(&img.depth_m) {
-            *o = if d.is_finite() && d > 0.0 { round_positive(d / SIM_DEPTH_UNIT_M).clamp(0.0, u16::MAX as f32) as u16 } else { 0 };
+            *o = quantize(d);
         }
     }
 }
 
-/// `x.round()` for x >= 0 (half away from zero), without the libm call: below 2^23 the
-/// truncation and the fraction are exact, above it every f32 is an integer.
+/// A depth in meters as the raw frame's u16 ([`SIM_DEPTH_UNIT_M`] units, rounded half away
+/// from zero, at most `u16::MAX`); 0 (no reading) for zero, negative or no number. Branch
+/// free (a frame's loop vectorizes): clamped first, so the rounding works on [0, 65535],
+/// where truncation and the fraction are exact.
 #[inline]
-fn round_positive(x: f32) -> f32 {
-    if x < 8_388_608.0 {
-        let t = x as u32 as f32;
-        t + ((x - t >= 0.5) as u32 as f32)
-    } else {
-        x
-    }
+fn quantize(depth_m: f32) -> u16 {
+    let valid = (depth_m > 0.0) & (depth_m < f32::INFINITY);
+    let units = if valid { (depth_m / SIM_DEPTH_UNIT_M).min(u16::MAX as f32) } else { 0.0 };
+    let t = units as i32;
+    (t + ((units - t as f32 >= 0.5) as i32)) as u16
 }
 
 #[cfg(test)]
@@ -212,16 +212,18 @@ mod tests {
     use super::*;
 
     #[test]
-    fn inline_rounding_is_std_s() {
-        let mut x = 1e-6f32;
+    fn quantizing_is_rounding_then_clamping() {
+        let defined = |d: f32| if d.is_finite() && d > 0.0 { (d / SIM_DEPTH_UNIT_M).round().clamp(0.0, u16::MAX as f32) as u16 } else { 0 };
+        let mut x = 1e-9f32;
         while x < 1e9 {
-            for v in [x, x.next_up(), x.next_down(), x.floor() + 0.5, (x.floor() + 0.5).next_down()] {
-                assert_eq!(round_positive(v).to_bits(), v.round().to_bits(), "{v}");
+            let half = (x / SIM_DEPTH_UNIT_M).floor() + 0.5;
+            for v in [x, x.next_up(), x.next_down(), half * SIM_DEPTH_UNIT_M, (half * SIM_DEPTH_UNIT_M).next_down(), -x] {
+                assert_eq!(quantize(v), defined(v), "{v}");
             }
-            x *= 1.37;
+            x *= 1.07;
         }
-        for v in [0.0, 0.5, 1.5, 2.5, 65535.4, 65535.5, 8_388_607.5, 8_388_608.0, f32::MAX] {
-            assert_eq!(round_positive(v).to_bits(), v.round().to_bits(), "{v}");
+        for v in [0.0, -0.0, 0.0005, 0.0015, 65.5349, 65.535, 65.5351, 65.536, 8388.608, f32::MAX, f32::INFINITY, f32::NAN, -f32::NAN] {
+            assert_eq!(quantize(v), defined(v), "{v}");
         }
     }
 

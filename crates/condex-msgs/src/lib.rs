@@ -645,7 +645,13 @@ message!(RawDepthFrame, 1, 1, |s| {
 message!(DepthFrame, 2, 1, |s| {
     let n = check_size("DepthFrame", s.width, s.height)?;
     finite("DepthFrame", "intrinsics", &s.intrinsics)?;
-    if let Some(i) = s.depth_m[..n].iter().position(|v| !v.is_finite() || *v < 0.0) {
+    let depth_m = &s.depth_m[..n];
+    // A branch-free pass over blocks (it vectorizes: every subscriber checks 30 frames a
+    // second); the first bad pixel is looked for only in a block that has one.
+    let is_depth = |v: &f32| (*v >= 0.0) & (*v < f32::INFINITY);
+    let bad_block = depth_m.chunks(256).position(|b| !b.iter().fold(true, |ok, v| ok & is_depth(v)));
+    if let Some(block) = bad_block {
+        let i = block * 256 + depth_m[block * 256..].iter().position(|v| !is_depth(v)).unwrap_or(0);
         return Err(bad("DepthFrame", format!("depth_m[{i}]"), format!("{} is not a depth in meters", s.depth_m[i])));
     }
 });
@@ -803,6 +809,17 @@ mod tests {
         f.depth_m[1000] = f32::INFINITY;
         assert_eq!(f.validate().unwrap_err().field, "depth_m[1000]");
         f.depth_m[1000] = 0.5;
+        // The first bad pixel is named, wherever it lies in its block; -0.0 is a depth.
+        f.depth_m[5] = -0.0;
+        for (i, v) in [(255, f32::NAN), (256, -1e-6), (257, f32::NEG_INFINITY), (640 * 480 - 1, f32::NAN)] {
+            f.depth_m[i] = v;
+            let after = (i + 7).min(FRAME_PIXELS - 1)..(i + 9).min(FRAME_PIXELS);
+            f.depth_m[after.clone()].fill(f32::NAN);
+            assert_eq!(f.validate().unwrap_err().field, format!("depth_m[{i}]"));
+            f.depth_m[i..i + 1].fill(0.5);
+            f.depth_m[after].fill(0.5);
+        }
+        assert!(f.validate().is_ok());
         f.width = 641;
         assert!(f.validate().is_err());
     }

@@ -129,20 +129,19 @@ pub fn render_depth(intrinsics: &CameraIntrinsics, world_from_camera: &Isometry3
     let (ra, rb, rc) = (r.matrix().row(2)[0], r.matrix().row(2)[1], r.matrix().row(2)[2]);
     let (rxa, rxb, rxc) = (r.matrix().row(0)[0], r.matrix().row(0)[1], r.matrix().row(0)[2]);
     let (rya, ryb, ryc) = (r.matrix().row(1)[0], r.matrix().row(1)[1], r.matrix().row(1)[2]);
-    for v in 0..h {
+    // Each column's ray once; the pixel loop has no branch (it vectorizes) and does the
+    // arithmetic of a pixel-by-pixel ray cast, in the same order.
+    let dx_of: Vec<f64> = (0..w).map(|u| (u as f64 - intrinsics.cx) / intrinsics.fx).collect();
+    for (v, row) in img.depth_m.chunks_exact_mut(w).enumerate() {
         let dy = (v as f64 - intrinsics.cy) / intrinsics.fy;
-        for u in 0..w {
-            let dx = (u as f64 - intrinsics.cx) / intrinsics.fx;
-            let dz_world = ra * dx + rb * dy + rc;
-            if dz_world >= -1e-9 {
-                continue;
-            }
+        let (rb_dy, rxb_dy, ryb_dy) = (rb * dy, rxb * dy, ryb * dy);
+        for (d, &dx) in row.iter_mut().zip(&dx_of) {
+            let dz_world = ra * dx + rb_dy + rc;
             let t = -origin.z / dz_world; // camera-frame depth of the hit
-            let x = origin.x + t * (rxa * dx + rxb * dy + rxc);
-            let y = origin.y + t * (rya * dx + ryb * dy + ryc);
-            if t > 0.0 && x.abs() <= TABLE_HALF_M && y.abs() <= TABLE_HALF_M {
-                img.depth_m[v * w + u] = t as f32;
-            }
+            let x = origin.x + t * (rxa * dx + rxb_dy + rxc);
+            let y = origin.y + t * (rya * dx + ryb_dy + ryc);
+            let hit = (dz_world < -1e-9) & (t > 0.0) & (x.abs() <= TABLE_HALF_M) & (y.abs() <= TABLE_HALF_M);
+            *d = if hit { t as f32 } else { *d };
         }
     }
     let camera_from_world = world_from_camera.inverse();
@@ -203,6 +202,46 @@ mod tests {
     use super::*;
     use condex_camera::CameraCalibration;
     use nalgebra::{Point2, Vector3};
+
+    /// The table plane cast pixel by pixel, as defined.
+    fn table_per_pixel(k: &CameraIntrinsics, world_from_camera: &Isometry3<f64>) -> Vec<f32> {
+        let (w, h) = (k.width as usize, k.height as usize);
+        let mut depth_m = vec![0.0f32; w * h];
+        let m = *world_from_camera.rotation.to_rotation_matrix().matrix();
+        let o = world_from_camera.translation.vector;
+        for v in 0..h {
+            let dy = (v as f64 - k.cy) / k.fy;
+            for u in 0..w {
+                let dx = (u as f64 - k.cx) / k.fx;
+                let dz_world = m[(2, 0)] * dx + m[(2, 1)] * dy + m[(2, 2)];
+                if dz_world >= -1e-9 {
+                    continue;
+                }
+                let t = -o.z / dz_world;
+                let x = o.x + t * (m[(0, 0)] * dx + m[(0, 1)] * dy + m[(0, 2)]);
+                let y = o.y + t * (m[(1, 0)] * dx + m[(1, 1)] * dy + m[(1, 2)]);
+                if t > 0.0 && x.abs() <= TABLE_HALF_M && y.abs() <= TABLE_HALF_M {
+                    depth_m[v * w + u] = t as f32;
+                }
+            }
+        }
+        depth_m
+    }
+
+    #[test]
+    fn the_table_is_the_pixel_by_pixel_cast_bit_for_bit() {
+        let k = CameraIntrinsics::realsense_640x480();
+        let down = CameraCalibration::looking_down(0.6);
+        // Tilted far enough that part of the view misses the table or looks above the horizon.
+        for tilt in [0.0, 0.3, 0.9, 1.4, 1.7] {
+            for height in [0.3, 0.6, 2.0] {
+                let pose =
+                    Isometry3::translation(0.1, -0.05, height - 0.6) * down * Isometry3::rotation(Vector3::new(tilt, 0.2 * tilt, 0.0));
+                let bits = |d: &[f32]| d.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&render_depth(&k, &pose, &[]).depth_m), bits(&table_per_pixel(&k, &pose)), "tilt {tilt}, height {height}");
+            }
+        }
+    }
 
     #[test]
     fn table_depth_is_the_camera_height_under_a_downward_camera() {
