@@ -343,6 +343,11 @@ pub struct LauncherConfig {
     pub stall_timeout_s: u64,
     /// Run logs go to `<logs_dir>/<run-id>/`.
     pub logs_dir: PathBuf,
+    /// Per node: its CPU niceness (-20..19; absent: 0). A node sets it on itself before it
+    /// starts a thread, so all its threads have it (SCHED_FIFO loops are not affected by
+    /// it). Below 0 needs CAP_SYS_NICE; refused, the node says so and runs at 0.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub nice: BTreeMap<NodeName, i32>,
     /// Faults injected into the running nodes (a soak, a test); absent: none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub faults: Option<FaultsConfig>,
@@ -752,6 +757,9 @@ impl CellConfig {
         range("launcher.finish_grasp_timeout_s", l.finish_grasp_timeout_s as f64, 0.0, 600.0)?;
         range("launcher.stop_timeout_s", l.stop_timeout_s as f64, 1.0, 600.0)?;
         range("launcher.stall_timeout_s", l.stall_timeout_s as f64, 10.0, 86_400.0)?;
+        for (node, nice) in &l.nice {
+            range(&format!("launcher.nice.{}", node.as_str()), *nice as f64, -20.0, 19.0)?;
+        }
         if let Some(f) = &l.faults {
             f.validate(l, self.hardware.arm, &self.recorder.topics)?;
         }
@@ -1192,6 +1200,24 @@ mod tests {
         let p = dir.path().join("cell.toml");
         std::fs::write(&p, text).unwrap();
         CellConfig::load(Some(&p))
+    }
+
+    #[test]
+    fn niceness_is_per_node_within_the_os_range() {
+        let shipped = CellConfig::load(None).unwrap();
+        assert_eq!(shipped.launcher.nice.get(&NodeName::Recorder), Some(&5));
+        assert_eq!(shipped.launcher.nice.get(&NodeName::GraspPlanner), None, "the planner keeps the default");
+        let text = include_str!("../../../config/cell.toml");
+        let line = "nice = { recorder = 5, sim-hw = 5 }";
+        assert!(text.contains(line));
+        for (bad, field) in [("nice = { recorder = 20 }", "launcher.nice.recorder"), ("nice = { grasp-planner = -21 }", "launcher.nice.grasp-planner")] {
+            let e = format!("{:#}", load_text(&text.replacen(line, bad, 1)).unwrap_err());
+            assert!(e.contains(field), "{bad}: {e}");
+        }
+        let e = format!("{:#}", load_text(&text.replacen(line, "nice = { planner = 1 }", 1)).unwrap_err());
+        assert!(e.contains("planner"), "{e}");
+        let c = load_text(&text.replacen(line, "nice = { grasp-planner = -5, recorder = 19 }", 1)).unwrap();
+        assert_eq!(c.launcher.nice.get(&NodeName::GraspPlanner), Some(&-5));
     }
 
     #[test]

@@ -180,6 +180,13 @@ pub fn realtime(priority: i32) {
 
 /// Opens node `N`, says it is ready, steps it until SIGINT/SIGTERM or its own end, stops it.
 pub fn run<N: Node>(ctx: NodeContext) -> Result<()> {
+    // Before the node starts any thread: they all inherit it.
+    if let Some(&nice) = ctx.config.launcher.nice.get(&N::NAME) {
+        match condex_hw::rt::set_nice(nice) {
+            Ok(()) => tracing::info!("at nice {nice} (field `launcher.nice`)"),
+            Err(e) => tracing::warn!("at nice 0 (field `launcher.nice` asks for {nice}: {e})"),
+        }
+    }
     let mut telemetry = Telemetry::default();
     let mut housekeeping = Housekeeping::new(&ctx)?;
     let Some(mut node) = N::open(&ctx)? else {

@@ -78,6 +78,15 @@ pub fn try_realtime_priority(priority: i32) -> Result<(), String> {
     set_scheduler(libc::SCHED_FIFO, priority)
 }
 
+/// Sets the calling thread's niceness (-20..19; on Linux each thread has its own, and the
+/// threads it starts afterwards inherit it). Below 0 needs CAP_SYS_NICE; fails with the
+/// OS's reason.
+pub fn set_nice(nice: i32) -> Result<(), String> {
+    // SAFETY: setpriority on the calling thread (who = 0) is a plain syscall with no pointers.
+    let rc = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, nice) };
+    if rc == 0 { Ok(()) } else { Err(std::io::Error::last_os_error().to_string()) }
+}
+
 /// Puts the calling thread back on normal (SCHED_OTHER) scheduling, e.g. a worker spawned by
 /// a real-time thread, which inherits its policy.
 pub fn normal_priority() -> Result<(), String> {
