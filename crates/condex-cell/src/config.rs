@@ -508,6 +508,9 @@ pub enum Inference {
     Avx2,
     /// The f32 reference kernels (candle + gemm), on any CPU.
     F32,
+    /// f32 on the first NVIDIA GPU, every layer on candle's CUDA ops: a build with
+    /// `--features cuda` and a GPU required.
+    Cuda,
 }
 
 impl Inference {
@@ -517,14 +520,15 @@ impl Inference {
             Inference::Bf16 => "bf16",
             Inference::Avx2 => "avx2",
             Inference::F32 => "f32",
+            Inference::Cuda => "cuda",
         }
     }
 
-    /// The kernel this names; `None` for `auto`.
+    /// The CPU kernel this names; `None` for `auto` and `cuda`.
     pub fn kernel(self) -> Option<condex_model::TrunkKernel> {
         use condex_model::TrunkKernel;
         match self {
-            Inference::Auto => None,
+            Inference::Auto | Inference::Cuda => None,
             Inference::Bf16 => Some(TrunkKernel::Amx),
             Inference::Avx2 => Some(TrunkKernel::Avx2),
             Inference::F32 => Some(TrunkKernel::Reference),
@@ -552,9 +556,10 @@ pub struct GraspPlannerConfig {
     #[serde(default = "default_igml_checkpoint")]
     pub igml_checkpoint: std::path::PathBuf,
     /// `auto` (the fastest kernel this CPU has: the bf16 AMX trunk, else the f32 AVX2 one,
-    /// else the reference), `bf16` (AMX required), `avx2` (AVX2 and FMA required) or `f32`
-    /// (the reference kernels). `cell up` records what `auto` resolved to. Absent in configs
-    /// and recordings from before it: `f32`, the arithmetic they were made with.
+    /// else the reference), `bf16` (AMX required), `avx2` (AVX2 and FMA required), `f32`
+    /// (the reference kernels) or `cuda` (the first NVIDIA GPU; a `--features cuda` build).
+    /// `cell up` records what `auto` resolved to. Absent in configs and recordings from
+    /// before it: `f32`, the arithmetic they were made with.
     #[serde(default = "default_inference")]
     pub inference: Inference,
     pub num_candidates: usize,

@@ -2,7 +2,6 @@
 //! (loss, validation error), early stopping, and the best checkpoint written to `--out`.
 
 use anyhow::{Context, Result};
-use candle_core::Device;
 use condex_dataset::Dataset;
 use condex_model::train::Start;
 use condex_model::{Method, Model, ModelConfig, TrialTable};
@@ -34,6 +33,9 @@ pub struct TrainArgs {
     /// Override training.max_steps.
     #[arg(long)]
     pub max_steps: Option<usize>,
+    /// Where to train: cpu, or cuda / cuda:N (a build with `--features cuda`).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
 }
 
 pub fn run(a: &TrainArgs) -> Result<()> {
@@ -41,7 +43,7 @@ pub fn run(a: &TrainArgs) -> Result<()> {
     if let Some(s) = a.max_steps {
         config.training.max_steps = s;
     }
-    let device = Device::Cpu;
+    let device = condex_model::device(&a.device).context("option --device")?;
     let dataset = Dataset::open(&a.data)?;
     let table = TrialTable::load(&dataset, &device).with_context(|| format!("loading {}", a.data.display()))?;
     let start = if a.resume {

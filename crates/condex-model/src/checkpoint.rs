@@ -50,6 +50,11 @@ impl Model {
         Ok(Self { net, vars })
     }
 
+    /// The device the weights are on.
+    pub fn device(&self) -> Device {
+        self.vars.all_vars().first().map_or(Device::Cpu, |v| v.device().clone())
+    }
+
     pub fn parameter_count(&self) -> usize {
         self.vars.all_vars().iter().map(|v| v.elem_count()).sum()
     }

@@ -213,6 +213,10 @@ pub enum ConvKernels {
     Avx2,
     /// Mixed precision on AMX tiles where the CPU has them (see [`ConvRelu`]).
     AmxBf16,
+    /// candle's own `conv2d` and autograd ([`conv2d_same_relu_from_ops`]), with the LRN from
+    /// candle's ops: what every layer runs on a GPU, whatever is set; on the CPU, the check
+    /// of that path against the fused kernels.
+    CandleOps,
 }
 
 impl ConvKernels {
@@ -221,6 +225,7 @@ impl ConvKernels {
             ConvKernels::Reference => "f32 im2col + gemm",
             ConvKernels::Avx2 => "f32, forward and input gradients on the AVX2 kernels (F(4x4, 5x5) for 5x5), weight gradients on gemm",
             ConvKernels::AmxBf16 => "mixed precision, bf16 AMX tiles",
+            ConvKernels::CandleOps => "f32, candle's conv2d and autograd, LRN from candle ops",
         }
     }
 
@@ -230,6 +235,7 @@ impl ConvKernels {
             ConvKernels::Reference => true,
             ConvKernels::Avx2 => crate::avx2_trunk::available(),
             ConvKernels::AmxBf16 => crate::amx::available(),
+            ConvKernels::CandleOps => true,
         }
     }
 
@@ -246,7 +252,7 @@ impl ConvKernels {
         relu: bool,
     ) -> Vec<f32> {
         let fast = match self {
-            ConvKernels::Reference => None,
+            ConvKernels::Reference | ConvKernels::CandleOps => None,
             ConvKernels::Avx2 => crate::avx2_trunk::conv_nchw(x, dims, weight, o, k, bias, relu),
             ConvKernels::AmxBf16 => crate::amx_trunk::conv_nchw(x, dims, weight, o, k, bias, relu),
         };
@@ -414,7 +420,19 @@ pub fn conv2d_same_relu(x: &Tensor, weight: &Tensor, bias: &Tensor, kernels: Con
     if wc != c || k != k2 || k % 2 == 0 || bias.dims() != [o] {
         candle_core::bail!("conv2d_same_relu: input has {c} channels, kernel is {:?}, bias {:?}", weight.dims(), bias.dims());
     }
+    if kernels == ConvKernels::CandleOps || !x.device().is_cpu() {
+        // The fused kernels are CPU code; on a GPU candle's own convolution and autograd.
+        return conv2d_same_relu_from_ops(x, weight, bias);
+    }
     x.contiguous()?.apply_op3(&weight.contiguous()?, &bias.contiguous()?, ConvRelu { k, kernels })
+}
+
+/// [`conv2d_same_relu`] from candle's ops (`conv2d`, a broadcast add, `relu`; their
+/// gradients by candle's autograd), on any device: what the trunk runs on a GPU
+/// (`--features cuda`). Checked against the fused kernels on the CPU.
+pub fn conv2d_same_relu_from_ops(x: &Tensor, weight: &Tensor, bias: &Tensor) -> Result<Tensor> {
+    let k = weight.dim(2)?;
+    x.conv2d(weight, k / 2, 1, 1, 1)?.broadcast_add(&bias.reshape((1, (), 1, 1))?)?.relu()
 }
 
 #[cfg(test)]
@@ -450,8 +468,7 @@ mod tests {
                 let wt = Var::from_vec(data(o * c * k * k, 2), (o, c, k, k), &dev).unwrap();
                 let b = Var::from_vec(data(o, 3), o, &dev).unwrap();
                 let ours = conv2d_same_relu(&x, &wt, &b, kernels).unwrap();
-                let theirs =
-                    x.conv2d(&wt, k / 2, 1, 1, 1).unwrap().broadcast_add(&b.reshape((1, o, 1, 1)).unwrap()).unwrap().relu().unwrap();
+                let theirs = conv2d_same_relu_from_ops(&x, &wt, &b).unwrap();
                 let diff = (&ours - &theirs).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
                 assert!(diff < 1e-4, "{kernels:?}: forward differs by {diff}");
                 let g1 = ours.sqr().unwrap().sum_all().unwrap().backward().unwrap();

@@ -134,24 +134,31 @@ impl CustomOp2 for LrnGrad {
 
 /// LRN over dimension 1 (channels) of an NCHW tensor.
 pub fn lrn(x: &Tensor, radius: usize, alpha: f64, beta: f64, bias: f64) -> Result<Tensor> {
+    if !x.device().is_cpu() {
+        // The fused kernel is CPU code; on a GPU the layer from candle's ops.
+        return lrn_from_ops(x, radius, alpha, beta, bias);
+    }
     x.contiguous()?.apply_op1(Lrn { radius, alpha: alpha as f32, beta: beta as f32, bias: bias as f32 })
+}
+
+/// [`lrn`] from candle's ops (square, zero padding over the channels, the window's shifted
+/// sums, `powf`, the division; the gradient by candle's autograd), on any device: what the
+/// trunk runs on a GPU (`--features cuda`), and the reference the fused kernel's forward
+/// pass and gradient are tested against.
+pub fn lrn_from_ops(x: &Tensor, radius: usize, alpha: f64, beta: f64, bias: f64) -> Result<Tensor> {
+    let channels = x.dim(1)?;
+    let padded = x.sqr()?.pad_with_zeros(1, radius, radius)?;
+    let mut sum = padded.narrow(1, 0, channels)?;
+    for k in 1..=2 * radius {
+        sum = (sum + padded.narrow(1, k, channels)?)?;
+    }
+    x / sum.affine(alpha, bias)?.powf(beta)?
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use candle_core::{Device, Var};
-
-    /// The layer from candle ops, whose autograd is the reference for the fused backward.
-    fn reference(x: &Tensor, radius: usize, alpha: f64, beta: f64, bias: f64) -> Result<Tensor> {
-        let channels = x.dim(1)?;
-        let padded = x.sqr()?.pad_with_zeros(1, radius, radius)?;
-        let mut sum = padded.narrow(1, 0, channels)?;
-        for k in 1..=2 * radius {
-            sum = (sum + padded.narrow(1, k, channels)?)?;
-        }
-        x / sum.affine(alpha, bias)?.powf(beta)?
-    }
 
     fn data(len: usize) -> Vec<f32> {
         (0..len).map(|i| ((i * 37 % 23) as f32 - 11.0) * 0.3).collect()
@@ -190,7 +197,7 @@ mod tests {
                     .unwrap();
             let (r, alpha, bias) = (2usize, 0.2, 1.0);
             let ours = lrn(&x, r, alpha, beta, bias).unwrap();
-            let theirs = reference(&x, r, alpha, beta, bias).unwrap();
+            let theirs = lrn_from_ops(&x, r, alpha, beta, bias).unwrap();
             let d = (&ours - &theirs).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
             assert!(d < 1e-5, "forward differs by {d}");
             let g1 = (&ours * &weights).unwrap().sum_all().unwrap().backward().unwrap();

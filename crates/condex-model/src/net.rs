@@ -23,7 +23,7 @@ use crate::config::{IgmlConfig, NetworkConfig};
 use crate::conv::{ConvKernels, conv2d_same_relu};
 use crate::fast_trunk::{FastTrunk, TrunkKernel, TrunkWeights};
 use crate::igml::HeadParams;
-use crate::lrn::lrn;
+use crate::lrn::{lrn, lrn_from_ops};
 use candle_core::{D, DType, Module, Result, Tensor};
 use candle_nn::{Linear, VarBuilder, linear};
 use serde::{Deserialize, Serialize};
@@ -132,10 +132,13 @@ impl Trunk {
     /// Normalized crops [N, 1, 32, 32] and depths [N, 1] -> ([N, fc3], [N, pose_fc]).
     pub fn forward(&self, x: &Tensor, z: &Tensor) -> Result<(Tensor, Tensor)> {
         let (r, a, b, k) = LRN;
+        let lrn = |h: &Tensor| {
+            if self.conv1_1.kernels == ConvKernels::CandleOps { lrn_from_ops(h, r, a, b, k) } else { lrn(h, r, a, b, k) }
+        };
         let h = self.conv1_1.forward(x)?;
-        let h = lrn(&self.conv1_2.forward(&h)?, r, a, b, k)?.max_pool2d(2)?;
+        let h = lrn(&self.conv1_2.forward(&h)?)?.max_pool2d(2)?;
         let h = self.conv2_1.forward(&h)?;
-        let h = lrn(&self.conv2_2.forward(&h)?, r, a, b, k)?.max_pool2d(2)?;
+        let h = lrn(&self.conv2_2.forward(&h)?)?.max_pool2d(2)?;
         let h = self.fc3.forward(&h.flatten_from(1)?)?.relu()?;
         let p = self.pc1.forward(z)?.relu()?;
         Ok((h, p))
@@ -252,6 +255,10 @@ impl GraspNet {
 
     /// The kernel scoring runs on and how each layer runs on it, in words.
     pub fn inference_path(&self) -> String {
+        let device = self.trunk.conv1_1.weight.device();
+        if !device.is_cpu() {
+            return format!("cuda ({device:?}): f32, candle's conv2d, LRN from candle ops, max-pool and fc layers in candle");
+        }
         match &self.fast {
             Some(fast) => fast.path(),
             None => format!("{}: im2col and gemm's FMA kernels, LRN and max-pool in candle", TrunkKernel::Reference.name()),

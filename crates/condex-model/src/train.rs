@@ -413,14 +413,18 @@ pub fn train(
             model.net.igml, config.igml
         )));
     }
-    // The fastest kernels this CPU has for the precision asked; bf16 needs AMX.
+    // The fastest kernels this CPU has for the precision asked; bf16 needs AMX. On a GPU,
+    // candle's own (f32) ops, whatever the precision.
     let wanted = match t.precision {
+        _ if !device.is_cpu() => ConvKernels::CandleOps,
         crate::config::Precision::Bf16 if ConvKernels::AmxBf16.available() => ConvKernels::AmxBf16,
         crate::config::Precision::F32Reference => ConvKernels::Reference,
         _ => ConvKernels::Avx2,
     };
     let kernels = model.net.set_training_kernels(wanted);
-    if t.precision == crate::config::Precision::Bf16 && kernels != ConvKernels::AmxBf16 {
+    if t.precision == crate::config::Precision::Bf16 && kernels == ConvKernels::CandleOps {
+        tracing::warn!("training.precision = \"bf16\" is a CPU (AMX) precision: training on {device:?} in f32");
+    } else if t.precision == crate::config::Precision::Bf16 && kernels != ConvKernels::AmxBf16 {
         tracing::warn!("training.precision = \"bf16\", but this CPU has no AMX: training in f32");
     }
     tracing::info!("training convolutions: {}", kernels.name());

@@ -107,3 +107,46 @@ fn widths_no_fast_kernel_fits_keep_the_f32_trunk() {
         assert_eq!(m.net.inference_kernel(), TrunkKernel::Reference);
     }
 }
+
+/// Scores of `checkpoint` on `device` (the trunk's convolutions on `kernels`), with no
+/// context and after three trials (two failures, a success), the same trials each time.
+fn scores_with_context(model: &mut Model, kernels: condex_model::ConvKernels, crops: &[f32], depths: &[f32]) -> Vec<f32> {
+    assert_eq!(model.net.set_training_kernels(kernels), kernels);
+    let mut state = AdaptationState::new(&model.net, &model.device()).unwrap();
+    let mut scores = state.score(&model.net, crops, depths).unwrap();
+    state.add_trials(&model.net, &crops[..3 * 1024], &depths[..3], &[false, false, true]).unwrap();
+    scores.extend(state.score(&model.net, crops, depths).unwrap());
+    scores
+}
+
+/// The trunk on candle's own ops, as every layer runs on a GPU (`--features cuda`), scores
+/// as the fused CPU kernels do, on the CPU, for the shipped checkpoints (IGML's inner loop
+/// included): what a GPU adds is only candle's CUDA kernels for those ops.
+#[test]
+fn the_candle_ops_trunk_a_gpu_runs_scores_as_the_cpu_kernels_do() {
+    use condex_model::ConvKernels;
+    let (crops, depths) = crops(64, 11);
+    for checkpoint in ["letters-condex", "letters-condex-attentive", "letters-igml", "bottles-dexnet"] {
+        let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../../models/{checkpoint}.safetensors"));
+        if !shipped.exists() {
+            panic!("{} is missing: the shipped checkpoints are part of the repository", shipped.display());
+        }
+        let (mut model, _) = Model::load(&shipped, &Device::Cpu).unwrap();
+        let fused = scores_with_context(&mut model, ConvKernels::Reference, &crops, &depths);
+        let ops = scores_with_context(&mut model, ConvKernels::CandleOps, &crops, &depths);
+        let worst = fused.iter().zip(&ops).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+        assert!(worst <= 1e-4, "{checkpoint}: candle's ops differ from the fused kernels by {worst}");
+        assert!(fused.iter().any(|&p| p > 0.01 && p < 0.99), "{checkpoint}: the crops must give scores that are not saturated");
+        // On a GPU, where this build and machine have one: the same scores to 1e-3.
+        match condex_model::device("cuda") {
+            Ok(gpu) => {
+                let (mut on_gpu, _) = Model::load(&shipped, &gpu).unwrap();
+                let gpu_scores = scores_with_context(&mut on_gpu, ConvKernels::Reference, &crops, &depths);
+                let worst = fused.iter().zip(&gpu_scores).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+                assert!(worst <= 1e-3, "{checkpoint}: the GPU's scores differ from the CPU's by {worst}");
+                eprintln!("{checkpoint}: GPU scores within {worst:.2e} of the CPU's");
+            }
+            Err(e) => eprintln!("{checkpoint}: not on a GPU here ({e})"),
+        }
+    }
+}

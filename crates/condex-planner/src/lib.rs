@@ -155,7 +155,7 @@ impl Planner {
         candidates: usize,
         seed: u64,
     ) -> Result<Self> {
-        let adaptation = AdaptationState::new(&model.net, &Device::Cpu)?;
+        let adaptation = AdaptationState::new(&model.net, &model.device())?;
         let robot = Robot::panda();
         let mut sampler = sampler;
         sampler.max_candidates = candidates;
@@ -339,10 +339,16 @@ fn ms(t: Instant) -> f64 {
 
 /// Loads the checkpoint at `path` for scoring on the CPU; it must hold a `want` network.
 pub fn load_checkpoint(path: &Path, want: Method) -> Result<Model> {
+    load_checkpoint_on(path, want, &Device::Cpu)
+}
+
+/// [`load_checkpoint`] onto `device` (a GPU: `condex_model::device`); the planner scores
+/// where its model is.
+pub fn load_checkpoint_on(path: &Path, want: Method, device: &Device) -> Result<Model> {
     if !path.exists() {
         return Err(PlannerError::CheckpointMissing { path: path.to_owned(), method: want });
     }
-    let (model, _) = Model::load(path, &Device::Cpu).map_err(|source| PlannerError::Load { path: path.to_owned(), source })?;
+    let (model, _) = Model::load(path, device).map_err(|source| PlannerError::Load { path: path.to_owned(), source })?;
     if model.net.method != want {
         return Err(PlannerError::WrongMethod { path: path.to_owned(), found: model.net.method, want });
     }

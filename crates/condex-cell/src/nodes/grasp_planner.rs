@@ -9,7 +9,7 @@
 //! planner rebuilds the current object's context from it and carries on where it stopped.
 
 use super::NodeContext;
-use crate::config::{CellConfig, GraspPlannerConfig, PolicyKind};
+use crate::config::{CellConfig, GraspPlannerConfig, Inference, PolicyKind};
 use crate::runner::{Flow, Node, Pace, Telemetry, Tick};
 use anyhow::{Context, Result, bail};
 use condex_bus::{Publisher, Subscriber};
@@ -51,13 +51,19 @@ impl PlannerSetup {
             Method::Dexnet => &cfg.dexnet_checkpoint,
             Method::Igml => &cfg.igml_checkpoint,
         };
-        let mut model = condex_planner::load_checkpoint(path, method)?;
+        let device = match cfg.inference {
+            Inference::Cuda => condex_model::device("cuda").context("field `grasp_planner.inference` = \"cuda\"")?,
+            _ => candle_core::Device::Cpu,
+        };
+        let mut model = condex_planner::load_checkpoint_on(path, method, &device)?;
         let attention = if model.net.network.attention_dim > 0 { ", with attention over its context" } else { "" };
         tracing::info!("checkpoint {} ({}{attention})", path.display(), method.name());
         let prepare = |model: &mut Model, kernel: TrunkKernel| {
             model.net.set_inference_kernel(kernel).with_context(|| format!("preparing {} for scoring", path.display()))
         };
         match cfg.inference.kernel() {
+            // On the GPU every layer runs on candle's ops; the CPU kernels do not apply.
+            None if cfg.inference == Inference::Cuda => {}
             Some(kernel) => {
                 if !prepare(&mut model, kernel)? {
                     bail!(
@@ -155,7 +161,7 @@ impl Node for GraspPlanner {
         let setup = PlannerSetup::load(&ctx.config)?;
         let method = setup.method;
         let policy = policy(&cfg);
-        let precision = setup.model.net.inference_kernel().name();
+        let precision = if setup.model.device().is_cpu() { setup.model.net.inference_kernel().name() } else { "cuda" };
         let planner = Planner::new(setup.model, &setup.camera, &ctx.sim.gripper, ctx.sim.sampler, policy, cfg.num_candidates, cfg.seed)?;
         tracing::info!(
             "{} planner, {:?}, {} candidates per frame scored on {precision}, {}",
@@ -463,7 +469,6 @@ mod tests {
     /// and is an error naming the field where it does not; `auto` takes the fastest here.
     #[test]
     fn inference_takes_the_kernel_it_names_or_says_why_not() {
-        use crate::config::Inference;
         let mut config = CellConfig::load(None).unwrap();
         let g = &mut config.grasp_planner;
         g.condex_checkpoint = repo("models/letters-condex-attentive.safetensors");
@@ -482,6 +487,18 @@ mod tests {
                     let e = format!("{e:#}");
                     assert!(!wanted.available(), "{inference:?}: {e}");
                     assert!(e.contains("grasp_planner.inference") && e.contains(inference.name()), "{e}");
+                }
+            }
+        }
+        // `cuda`: the checkpoint on the GPU, or an error naming the field and what is missing.
+        config.grasp_planner.inference = Inference::Cuda;
+        match PlannerSetup::load(&config) {
+            Ok(setup) => assert!(setup.model.device().is_cuda() && setup.model.net.inference_path().starts_with("cuda")),
+            Err(e) => {
+                let e = format!("{e:#}");
+                assert!(e.contains("grasp_planner.inference") && e.contains("cuda"), "{e}");
+                if !condex_model::CUDA_BUILT {
+                    assert!(e.contains("--features cuda"), "{e}");
                 }
             }
         }
