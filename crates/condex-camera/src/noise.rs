@@ -51,6 +51,9 @@ impl DepthNoise {
         if self.field_sigma_m > 0.0 {
             let cell = self.field_cell_px as usize;
             let (w, h) = (image.width as usize, image.height as usize);
+            if w == 0 {
+                return;
+            }
             let (gw, gh) = (w / cell + 2, h / cell + 2);
             let normal = Normal::new(0.0, self.field_sigma_m).expect("validated sigma");
             let grid: Vec<f32> = (0..gw * gh).map(|_| normal.sample(rng) as f32).collect();

@@ -132,7 +132,7 @@ pub fn render_depth(intrinsics: &CameraIntrinsics, world_from_camera: &Isometry3
     // Each column's ray once; the pixel loop has no branch (it vectorizes) and does the
     // arithmetic of a pixel-by-pixel ray cast, in the same order.
     let dx_of: Vec<f64> = (0..w).map(|u| (u as f64 - intrinsics.cx) / intrinsics.fx).collect();
-    for (v, row) in img.depth_m.chunks_exact_mut(w).enumerate() {
+    for (v, row) in img.depth_m.chunks_exact_mut(w.max(1)).enumerate() {
         let dy = (v as f64 - intrinsics.cy) / intrinsics.fy;
         let (rb_dy, rxb_dy, ryb_dy) = (rb * dy, rxb * dy, ryb * dy);
         for (d, &dx) in row.iter_mut().zip(&dx_of) {
