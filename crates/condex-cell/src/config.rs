@@ -343,9 +343,11 @@ pub struct LauncherConfig {
     pub stall_timeout_s: u64,
     /// Run logs go to `<logs_dir>/<run-id>/`.
     pub logs_dir: PathBuf,
-    /// Per node: its CPU niceness (-20..19; absent: 0). A node sets it on itself before it
-    /// starts a thread, so all its threads have it (SCHED_FIFO loops are not affected by
-    /// it). Below 0 needs CAP_SYS_NICE; refused, the node says so and runs at 0.
+    /// Per node: its CPU niceness (-20..19; absent: unchanged, the launcher's). A node sets
+    /// it on itself before it starts a thread, so all its threads have it; a thread under
+    /// SCHED_FIFO is not affected by it, a loop whose SCHED_FIFO was refused is. Below the
+    /// current value needs CAP_SYS_NICE or an RLIMIT_NICE allowance; refused, the node says
+    /// so and keeps its niceness.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub nice: BTreeMap<NodeName, i32>,
     /// Faults injected into the running nodes (a soak, a test); absent: none.
@@ -616,6 +618,11 @@ pub struct SimHwConfig {
     pub realtime_priority: i32,
     pub hold_after_ms: u64,
     pub camera_rate_hz: f64,
+    /// The camera thread's CPU niceness (-20..19): the simulated camera stands in for a
+    /// camera's own processor, so it can yield to the cell's nodes. Absent in configs and
+    /// recordings from before it: 0.
+    #[serde(default)]
+    pub camera_nice: i32,
     pub object_categories: Vec<String>,
     pub object_instance: u32,
     pub object_seed: u64,
@@ -842,6 +849,7 @@ impl CellConfig {
         range("sim_hw.realtime_priority", s.realtime_priority as f64, 0.0, 99.0)?;
         range("sim_hw.hold_after_ms", s.hold_after_ms as f64, 1.0, 1000.0)?;
         range("sim_hw.camera_rate_hz", s.camera_rate_hz, 0.1, 90.0)?;
+        range("sim_hw.camera_nice", s.camera_nice as f64, -20.0, 19.0)?;
         // The objects come from the simulation config the simulated devices run.
         let categories = self.hardware.load_sim_config()?.letters.categories;
         if s.object_categories.is_empty() {
@@ -1210,19 +1218,24 @@ mod tests {
     #[test]
     fn niceness_is_per_node_within_the_os_range() {
         let shipped = CellConfig::load(None).unwrap();
-        assert_eq!(shipped.launcher.nice.get(&NodeName::Recorder), Some(&5));
-        assert_eq!(shipped.launcher.nice.get(&NodeName::GraspPlanner), None, "the planner keeps the default");
+        assert!(shipped.launcher.nice.is_empty(), "every node keeps the launcher's niceness");
+        assert_eq!(shipped.sim_hw.camera_nice, 5);
         let text = include_str!("../../../config/cell.toml");
-        let line = "nice = { recorder = 5, sim-hw = 5 }";
-        assert!(text.contains(line));
-        for (bad, field) in [("nice = { recorder = 20 }", "launcher.nice.recorder"), ("nice = { grasp-planner = -21 }", "launcher.nice.grasp-planner")] {
-            let e = format!("{:#}", load_text(&text.replacen(line, bad, 1)).unwrap_err());
+        let anchor = "logs_dir = \"logs\"\n";
+        let with = |line: &str| load_text(&text.replacen(anchor, &format!("{anchor}{line}\n"), 1));
+        for (bad, field) in
+            [("nice = { recorder = 20 }", "launcher.nice.recorder"), ("nice = { grasp-planner = -21 }", "launcher.nice.grasp-planner")]
+        {
+            let e = format!("{:#}", with(bad).unwrap_err());
             assert!(e.contains(field), "{bad}: {e}");
         }
-        let e = format!("{:#}", load_text(&text.replacen(line, "nice = { planner = 1 }", 1)).unwrap_err());
+        let e = format!("{:#}", with("nice = { planner = 1 }").unwrap_err());
         assert!(e.contains("planner"), "{e}");
-        let c = load_text(&text.replacen(line, "nice = { grasp-planner = -5, recorder = 19 }", 1)).unwrap();
+        let c = with("nice = { grasp-planner = -5, recorder = 19 }").unwrap();
         assert_eq!(c.launcher.nice.get(&NodeName::GraspPlanner), Some(&-5));
+        assert_eq!(c.launcher.nice.get(&NodeName::Recorder), Some(&19));
+        let e = format!("{:#}", load_text(&text.replacen("camera_nice = 5", "camera_nice = 20", 1)).unwrap_err());
+        assert!(e.contains("sim_hw.camera_nice"), "{e}");
     }
 
     #[test]

@@ -184,7 +184,7 @@ pub fn run<N: Node>(ctx: NodeContext) -> Result<()> {
     if let Some(&nice) = ctx.config.launcher.nice.get(&N::NAME) {
         match condex_hw::rt::set_nice(nice) {
             Ok(()) => tracing::info!("at nice {nice} (field `launcher.nice`)"),
-            Err(e) => tracing::warn!("at nice 0 (field `launcher.nice` asks for {nice}: {e})"),
+            Err(e) => tracing::warn!("at nice {} (field `launcher.nice` asks for {nice}: {e})", condex_hw::rt::nice()),
         }
     }
     let mut telemetry = Telemetry::default();

@@ -205,9 +205,12 @@ fn cell_up_grasps_objects_with_regrasping_and_stops_at_rest() {
     let effective = std::fs::read_to_string(cell.run_dir.join("cell.toml")).unwrap();
     let resolved = condex_cell::config::Inference::of(condex_model::TrunkKernel::best_available()).name();
     assert!(effective.contains(&format!("inference = \"{resolved}\"")), "the run's cell.toml does not name {resolved:?}:\n{effective}");
-    // The recorder set the niceness `launcher.nice` gives it on itself (or said why not).
-    let recorder_log = std::fs::read_to_string(cell.run_dir.join("recorder.log")).unwrap();
-    assert!(recorder_log.contains("at nice 5 (field `launcher.nice`)") || recorder_log.contains("field `launcher.nice` asks for 5"), "{recorder_log}");
+    // The simulated camera's thread took the niceness `sim_hw.camera_nice` gives it (or said why not).
+    let sim_log = std::fs::read_to_string(cell.run_dir.join("sim-hw.log")).unwrap();
+    assert!(
+        sim_log.contains("camera's thread at nice 5 (field `sim_hw.camera_nice`)") || sim_log.contains("`sim_hw.camera_nice` asks for 5"),
+        "{sim_log}"
+    );
     // The recording holds exactly the grasps the bus carried, the frames, and no drops.
     let mcap = cell.run_dir.join("cell.mcap");
     assert!(out.contains(&format!("recording: {}", mcap.display())), "{out}");

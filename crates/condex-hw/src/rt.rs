@@ -79,12 +79,19 @@ pub fn try_realtime_priority(priority: i32) -> Result<(), String> {
 }
 
 /// Sets the calling thread's niceness (-20..19; on Linux each thread has its own, and the
-/// threads it starts afterwards inherit it). Below 0 needs CAP_SYS_NICE; fails with the
-/// OS's reason.
+/// threads it starts afterwards inherit it). Below the current value needs CAP_SYS_NICE or
+/// an RLIMIT_NICE allowance; fails with the OS's reason.
 pub fn set_nice(nice: i32) -> Result<(), String> {
     // SAFETY: setpriority on the calling thread (who = 0) is a plain syscall with no pointers.
     let rc = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, nice) };
     if rc == 0 { Ok(()) } else { Err(std::io::Error::last_os_error().to_string()) }
+}
+
+/// The calling thread's niceness.
+pub fn nice() -> i32 {
+    // SAFETY: getpriority on the calling thread is a plain syscall with no pointers (-1 is a
+    // valid niceness, so errno is not consulted: for the calling thread it cannot fail).
+    unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) }
 }
 
 /// Puts the calling thread back on normal (SCHED_OTHER) scheduling, e.g. a worker spawned by

@@ -168,8 +168,17 @@ impl Node for SimHw {
             let (view, stop) = (view.clone(), stop_camera.clone());
             let (namespace, topic, rate) = (ctx.config.bus.namespace.clone(), ctx.topics.raw_depth.clone(), cfg.camera_rate_hz);
             let calibration = condex_camera::CameraCalibration::sim_default();
-            let noise = sim.camera.noise;
+            let (noise, nice) = (sim.camera.noise, cfg.camera_nice);
             std::thread::Builder::new().name("camera".into()).spawn(move || -> Result<()> {
+                if nice != 0 {
+                    match condex_hw::rt::set_nice(nice) {
+                        Ok(()) => tracing::info!("the simulated camera's thread at nice {nice} (field `sim_hw.camera_nice`)"),
+                        Err(e) => tracing::warn!(
+                            "the simulated camera's thread at nice {} (field `sim_hw.camera_nice` asks for {nice}: {e})",
+                            condex_hw::rt::nice()
+                        ),
+                    }
+                }
                 let bus = Bus::open("sim-hw-camera", &namespace)?;
                 let mut frames = bus.publisher::<RawDepthFrame>(&topic, "camera_depth_optical_frame")?;
                 let mut camera = SimCamera::new(calibration, noise, 0);
