@@ -89,7 +89,7 @@ fn pytorch(
 /// DexNet training samples/s at a batch of 64 (forward, backward, AdamW step), median of
 /// `reps` steps after one warm-up.
 fn training_rate(model: &Model, reps: usize) -> Result<f64> {
-    let device = Device::Cpu;
+    let device = model.device();
     let (x, z) = inputs(64, &device)?;
     let y = Tensor::from_vec((0..64u32).map(|i| i % 2).collect::<Vec<_>>(), 64, &device)?;
     let mut opt = AdamW::new(model.vars.all_vars(), ParamsAdamW { lr: 1e-4, ..Default::default() })?;
@@ -110,11 +110,12 @@ fn training_rate(model: &Model, reps: usize) -> Result<f64> {
 /// candidates against them `reps` times (ms each, after one warm-up), and the last scores.
 fn planner_calls(
     net: &GraspNet,
+    device: &Device,
     (crops, depths): (&[f32], &[f32]),
     (cand, cand_z): (&[f32], &[f32]),
     reps: usize,
 ) -> Result<(Vec<f64>, Vec<f64>, Vec<f32>)> {
-    let mut state = AdaptationState::new(net, &Device::Cpu)?;
+    let mut state = AdaptationState::new(net, device)?;
     let mut add = Vec::new();
     for i in 0..20 {
         let s = Instant::now();
@@ -184,7 +185,7 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
         let (sx, sz) = inputs(400, &device)?;
         let cand: Vec<f32> = sx.flatten_all()?.to_vec1()?;
         let cand_z: Vec<f32> = sz.flatten_all()?.to_vec1()?;
-        let (mut add, mut score, f32_scores) = planner_calls(&condex.net, (&crops, &depths), (&cand, &cand_z), a.reps)?;
+        let (mut add, mut score, f32_scores) = planner_calls(&condex.net, &device, (&crops, &depths), (&cand, &cand_z), a.reps)?;
         // IGML: after each new trial, the first score adapts the head (inner loop on every
         // trial so far), then scores; measured with 20 trials in the context.
         let igml = Model::new(Method::Igml, &cfg.network, norm(), 0, &device)?;
@@ -279,7 +280,8 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             t.remove(0);
             let fast_inference = 400.0 / median(&mut t);
             fast_rates.push((kernel, fast_inference));
-            let (mut fast_add, mut fast_score, fast_scores) = planner_calls(&condex.net, (&crops, &depths), (&cand, &cand_z), a.reps)?;
+            let (mut fast_add, mut fast_score, fast_scores) =
+                planner_calls(&condex.net, &device, (&crops, &depths), (&cand, &cand_z), a.reps)?;
             let max_diff = f32_scores.iter().zip(&fast_scores).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
             let gflops = 400.0 * condex_flops / (median(&mut fast_score.clone()) / 1e3) / 1e9;
             // GFLOP/s count a direct convolution's arithmetic: above 100% of the peak, the kernel
@@ -314,6 +316,35 @@ pub fn run(a: &BenchModelArgs) -> Result<()> {
             );
         }
         r["fast_kernels"] = serde_json::Value::Object(kernels);
+        // On a GPU, where this build and machine have one: the same weights (the same seeds),
+        // the planner's calls and training, against the CPU reference's scores.
+        r["cuda"] = match condex_model::device("cuda") {
+            Ok(gpu) => {
+                let on_gpu = Model::new(Method::Condex, &cfg.network, norm(), 0, &gpu)?;
+                println!("candle {name}, cuda: path {}", on_gpu.net.inference_path());
+                let (mut gpu_add, mut gpu_score, gpu_scores) =
+                    planner_calls(&on_gpu.net, &gpu, (&crops, &depths), (&cand, &cand_z), a.reps)?;
+                let max_diff = f32_scores.iter().zip(&gpu_scores).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+                let gpu_training = training_rate(&Model::new(Method::Dexnet, &cfg.network, norm(), 0, &gpu)?, a.reps)?;
+                println!(
+                    "candle {name}, cuda: score 400 candidates with 20 contexts p50 {:.1} ms, p99 {:.1} ms; add one trial p50 {:.2} ms; training {gpu_training:.0} samples/s (batch 64); largest probability difference from the CPU reference {max_diff:.2e}",
+                    median(&mut gpu_score.clone()),
+                    p99(&mut gpu_score.clone()),
+                    median(&mut gpu_add.clone())
+                );
+                json!({
+                    "path": on_gpu.net.inference_path(),
+                    "score_400_with_20_contexts_ms": { "p50": median(&mut gpu_score.clone()), "p99": p99(&mut gpu_score) },
+                    "add_one_trial_ms": { "p50": median(&mut gpu_add.clone()), "p99": p99(&mut gpu_add) },
+                    "training_samples_per_s_batch_64": gpu_training,
+                    "largest_probability_difference_from_reference": max_diff,
+                })
+            }
+            Err(e) => {
+                println!("candle {name}, cuda: not run ({e})");
+                json!({ "not_run": e.to_string() })
+            }
+        };
         condex.net.set_inference_kernel(TrunkKernel::Reference)?;
         dexnet.net.set_inference_kernel(TrunkKernel::Reference)?;
         // PyTorch on the same layers and thread count, right after candle.

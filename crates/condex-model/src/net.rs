@@ -132,13 +132,13 @@ impl Trunk {
     /// Normalized crops [N, 1, 32, 32] and depths [N, 1] -> ([N, fc3], [N, pose_fc]).
     pub fn forward(&self, x: &Tensor, z: &Tensor) -> Result<(Tensor, Tensor)> {
         let (r, a, b, k) = LRN;
-        let lrn = |h: &Tensor| {
+        let normalize = |h: &Tensor| {
             if self.conv1_1.kernels == ConvKernels::CandleOps { lrn_from_ops(h, r, a, b, k) } else { lrn(h, r, a, b, k) }
         };
         let h = self.conv1_1.forward(x)?;
-        let h = lrn(&self.conv1_2.forward(&h)?)?.max_pool2d(2)?;
+        let h = normalize(&self.conv1_2.forward(&h)?)?.max_pool2d(2)?;
         let h = self.conv2_1.forward(&h)?;
-        let h = lrn(&self.conv2_2.forward(&h)?)?.max_pool2d(2)?;
+        let h = normalize(&self.conv2_2.forward(&h)?)?.max_pool2d(2)?;
         let h = self.fc3.forward(&h.flatten_from(1)?)?.relu()?;
         let p = self.pc1.forward(z)?.relu()?;
         Ok((h, p))
@@ -227,6 +227,11 @@ impl GraspNet {
     /// CPU lacks the kernel's instructions or the widths do not fit it; the reference f32
     /// trunk then serves. [`TrunkKernel::Reference`] always takes.
     pub fn set_inference_kernel(&mut self, kernel: TrunkKernel) -> Result<bool> {
+        if !self.trunk.conv1_1.weight.device().is_cpu() {
+            // The fast trunks are CPU kernels: on a GPU the trunk stays on candle's ops.
+            self.fast = None;
+            return Ok(kernel == TrunkKernel::Reference);
+        }
         let (r, a, b, k) = LRN;
         let t = &self.trunk;
         let weights = TrunkWeights {

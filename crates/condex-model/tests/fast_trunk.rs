@@ -108,8 +108,8 @@ fn widths_no_fast_kernel_fits_keep_the_f32_trunk() {
     }
 }
 
-/// Scores of `checkpoint` on `device` (the trunk's convolutions on `kernels`), with no
-/// context and after three trials (two failures, a success), the same trials each time.
+/// `model`'s scores on its device (the trunk's convolutions on `kernels`), with no context
+/// and after three trials (two failures, a success), the same trials each time.
 fn scores_with_context(model: &mut Model, kernels: condex_model::ConvKernels, crops: &[f32], depths: &[f32]) -> Vec<f32> {
     assert_eq!(model.net.set_training_kernels(kernels), kernels);
     let mut state = AdaptationState::new(&model.net, &model.device()).unwrap();
