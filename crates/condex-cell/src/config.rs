@@ -1218,11 +1218,15 @@ mod tests {
     #[test]
     fn niceness_is_per_node_within_the_os_range() {
         let shipped = CellConfig::load(None).unwrap();
-        assert!(shipped.launcher.nice.is_empty(), "every node keeps the launcher's niceness");
+        assert_eq!(shipped.launcher.nice.get(&NodeName::Recorder), Some(&5));
+        for n in [NodeName::GraspPlanner, NodeName::ArmControl, NodeName::SimHw, NodeName::Trajectory] {
+            assert_eq!(shipped.launcher.nice.get(&n), None, "{n:?} keeps the launcher's niceness");
+        }
         assert_eq!(shipped.sim_hw.camera_nice, 5);
         let text = include_str!("../../../config/cell.toml");
-        let anchor = "logs_dir = \"logs\"\n";
-        let with = |line: &str| load_text(&text.replacen(anchor, &format!("{anchor}{line}\n"), 1));
+        let line = "nice = { recorder = 5 }\n";
+        assert!(text.contains(line));
+        let with = |other: &str| load_text(&text.replacen(line, &format!("{other}\n"), 1));
         for (bad, field) in
             [("nice = { recorder = 20 }", "launcher.nice.recorder"), ("nice = { grasp-planner = -21 }", "launcher.nice.grasp-planner")]
         {

@@ -205,8 +205,15 @@ fn cell_up_grasps_objects_with_regrasping_and_stops_at_rest() {
     let effective = std::fs::read_to_string(cell.run_dir.join("cell.toml")).unwrap();
     let resolved = condex_cell::config::Inference::of(condex_model::TrunkKernel::best_available()).name();
     assert!(effective.contains(&format!("inference = \"{resolved}\"")), "the run's cell.toml does not name {resolved:?}:\n{effective}");
-    // The simulated camera's thread took the niceness `sim_hw.camera_nice` gives it (or said why not).
-    let sim_log = std::fs::read_to_string(cell.run_dir.join("sim-hw.log")).unwrap();
+    // The recorder and the simulated camera's thread took the niceness the config gives them
+    // (or said why not).
+    let log = |node: &str| std::fs::read_to_string(cell.run_dir.join(format!("{node}.log"))).unwrap();
+    let recorder_log = log("recorder");
+    assert!(
+        recorder_log.contains("at nice 5 (field `launcher.nice`)") || recorder_log.contains("field `launcher.nice` asks for 5"),
+        "{recorder_log}"
+    );
+    let sim_log = log("sim-hw");
     assert!(
         sim_log.contains("camera's thread at nice 5 (field `sim_hw.camera_nice`)") || sim_log.contains("`sim_hw.camera_nice` asks for 5"),
         "{sim_log}"
