@@ -178,14 +178,21 @@ pub fn realtime(priority: i32) {
     }
 }
 
+/// Puts the calling thread at niceness `nice` (config field `field`) and says so, or says
+/// which niceness it keeps and why; `thread` names it in the log line ("" for a node's main
+/// thread).
+pub fn set_nice(thread: &str, nice: i32, field: &str) {
+    match condex_hw::rt::set_nice(nice) {
+        Ok(()) => tracing::info!("{thread}at nice {nice} (field `{field}`)"),
+        Err(e) => tracing::warn!("{thread}at nice {} (field `{field}` asks for {nice}: {e})", condex_hw::rt::nice()),
+    }
+}
+
 /// Opens node `N`, says it is ready, steps it until SIGINT/SIGTERM or its own end, stops it.
 pub fn run<N: Node>(ctx: NodeContext) -> Result<()> {
     // Before the node starts any thread: they all inherit it.
     if let Some(&nice) = ctx.config.launcher.nice.get(&N::NAME) {
-        match condex_hw::rt::set_nice(nice) {
-            Ok(()) => tracing::info!("at nice {nice} (field `launcher.nice`)"),
-            Err(e) => tracing::warn!("at nice {} (field `launcher.nice` asks for {nice}: {e})", condex_hw::rt::nice()),
-        }
+        set_nice("", nice, "launcher.nice");
     }
     let mut telemetry = Telemetry::default();
     let mut housekeeping = Housekeeping::new(&ctx)?;

@@ -171,13 +171,7 @@ impl Node for SimHw {
             let (noise, nice) = (sim.camera.noise, cfg.camera_nice);
             std::thread::Builder::new().name("camera".into()).spawn(move || -> Result<()> {
                 if nice != 0 {
-                    match condex_hw::rt::set_nice(nice) {
-                        Ok(()) => tracing::info!("the simulated camera's thread at nice {nice} (field `sim_hw.camera_nice`)"),
-                        Err(e) => tracing::warn!(
-                            "the simulated camera's thread at nice {} (field `sim_hw.camera_nice` asks for {nice}: {e})",
-                            condex_hw::rt::nice()
-                        ),
-                    }
+                    crate::runner::set_nice("the simulated camera's thread ", nice, "sim_hw.camera_nice");
                 }
                 let bus = Bus::open("sim-hw-camera", &namespace)?;
                 let mut frames = bus.publisher::<RawDepthFrame>(&topic, "camera_depth_optical_frame")?;
